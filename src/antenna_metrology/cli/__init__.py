@@ -1,0 +1,1 @@
+"""The ``antmet`` command line: a thin layer over the library."""

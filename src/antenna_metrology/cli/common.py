@@ -1,0 +1,68 @@
+"""Shared pieces of the command line: JSON output, progress bars, error exit."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
+from typing import Any, TypeVar
+
+import click
+import numpy as np
+
+T = TypeVar("T")
+
+#: Exit code for bad input (configuration, data file, argument value).
+EXIT_BAD_INPUT = 2
+
+
+def _plain(obj: Any) -> Any:
+    """numpy values -> Python; NaN and inf -> null (JSON has neither)."""
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _plain(obj.tolist())
+    if isinstance(obj, np.generic):
+        return _plain(obj.item())
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def emit_json(obj: Any) -> None:
+    """Print one JSON document on stdout."""
+    click.echo(json.dumps(_plain(obj), indent=2, allow_nan=False))
+
+
+def progress(enabled: bool):
+    """A ``progress(iterable, label)`` wrapper: a bar on an interactive stderr
+    when ``enabled``, else the iterable unchanged (never in --json mode)."""
+
+    show = enabled and sys.stderr.isatty()
+
+    def wrap(items: Iterable[T], label: str) -> Iterator[T]:
+        if not show:
+            yield from items
+            return
+        seq = list(items)
+        with click.progressbar(seq, label=label, file=sys.stderr) as bar:
+            yield from bar
+
+    return wrap
+
+
+@contextmanager
+def bad_input_exits():
+    """Turn an InputError into its message on stderr and exit code 2."""
+    from ..errors import InputError
+
+    try:
+        yield
+    except InputError as exc:
+        for line in str(exc).splitlines() or ["bad input"]:
+            click.echo(f"antmet: error: {line}", err=True)
+        sys.exit(EXIT_BAD_INPUT)

@@ -1,0 +1,221 @@
+"""``antmet``: command groups config, twin, data, psd, fbg, hexapod, encoders, monitor."""
+
+from __future__ import annotations
+
+import logging
+import sys
+import tempfile
+from pathlib import Path
+
+import click
+
+from .. import __version__
+from ..errors import InputError
+from .common import EXIT_BAD_INPUT, bad_input_exits, emit_json, progress
+
+log = logging.getLogger("antenna_metrology")
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, "--version", prog_name="antmet")
+@click.option("-v", "--verbose", count=True, help="More log output on stderr (-v, -vv).")
+def cli(verbose: int) -> None:
+    """Structural metrology of large steerable radio telescopes.
+
+    Every analysis command takes --json and then prints one JSON document on
+    stdout. Bad input ends with one line per problem on stderr and exit code 2.
+    """
+    level = logging.WARNING - 10 * min(verbose, 2)
+    logging.basicConfig(level=level, format="antmet: %(levelname)s: %(message)s")
+
+
+# --------------------------------------------------------------------------- config
+
+
+@cli.group()
+def config() -> None:
+    """Check metrology configuration files (docs/config.md)."""
+
+
+@config.command("check")
+@click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON document.")
+def config_check(file: Path, as_json: bool) -> None:
+    """Validate FILE; name every problem with its table and key."""
+    from ..config import load_config
+
+    with bad_input_exits():
+        cfg = load_config(file)
+    summary = {"file": str(file), "valid": True, "telescope": cfg.telescope.name,
+               "sections": cfg.sections()}
+    if cfg.psd is not None:
+        summary["psd"] = {"detectors": len(cfg.psd.detectors), "beams": len(cfg.psd.beams)}
+    if cfg.fbg is not None:
+        summary["fbg"] = {"legs": len(cfg.fbg.legs), "sensors": len(cfg.fbg.sensors),
+                          "temperature_sensors": len(cfg.fbg.temperature_sensors)}
+    if cfg.encoders is not None:
+        summary["encoders"] = {"channels": [k for k in "abcd" if getattr(cfg.encoders, k)]}
+    if as_json:
+        emit_json(summary)
+    else:
+        click.echo(f"{file}: valid ({cfg.telescope.name}; sections: "
+                   f"{', '.join(cfg.sections())})")
+
+
+# --------------------------------------------------------------------------- twin
+
+
+@cli.group()
+def twin() -> None:
+    """The digital twin: example set-ups and simulated sensors."""
+
+
+@twin.command("init")
+@click.argument("directory", type=click.Path(file_okay=False, path_type=Path))
+@click.option("--force", is_flag=True, help="Overwrite existing files.")
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON document.")
+def twin_init(directory: Path, force: bool, as_json: bool) -> None:
+    """Write the commented example configurations into DIRECTORY."""
+    from ..config import EXAMPLES, write_examples
+
+    try:
+        paths = write_examples(directory, overwrite=force)
+    except FileExistsError as exc:
+        click.echo(f"antmet: error: {exc}", err=True)
+        sys.exit(EXIT_BAD_INPUT)
+    if as_json:
+        emit_json({"written": [str(p) for p in paths]})
+    else:
+        for p in paths:
+            click.echo(f"{p}  {EXAMPLES[p.stem]}")
+
+
+# --------------------------------------------------------------------------- data
+
+
+@cli.group()
+def data() -> None:
+    """Check data files against docs/formats.md."""
+
+
+@data.command("check")
+@click.argument("kind", type=click.Choice(
+    ["spots", "beams", "poses", "wavelengths", "temperatures", "encoders"]))
+@click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON document.")
+def data_check(kind: str, file: Path, as_json: bool) -> None:
+    """Validate FILE (CSV or Parquet) as a table of KIND."""
+    from ..io import SCHEMAS, read_table
+
+    with bad_input_exits():
+        table = read_table(file, SCHEMAS[kind])
+    if as_json:
+        emit_json({"file": str(file), "kind": kind, "valid": True, "rows": len(table),
+                   "columns": list(table.columns)})
+    else:
+        click.echo(f"{file}: valid {kind} table, {len(table)} rows, columns "
+                   f"{', '.join(table.columns)}")
+
+
+# --------------------------------------------------------------------------- chains
+
+
+@cli.group()
+def psd() -> None:
+    """Optical chain: laser beams and PSDs -> subreflector pose (issue 3)."""
+
+
+@cli.group()
+def fbg() -> None:
+    """Contact chain: FBG strains and iFEM -> fixed-platform pose (issue 4)."""
+
+
+@cli.group()
+def hexapod() -> None:
+    """Stewart platform: pose -> strut commands (issue 5)."""
+
+
+@cli.group()
+def encoders() -> None:
+    """Elevation mechanism: four encoders -> error separation (issue 6)."""
+
+
+@cli.group()
+def monitor() -> None:
+    """Live monitoring service (a later issue)."""
+
+
+# --------------------------------------------------------------------------- demo
+
+
+@cli.command()
+@click.option("--workdir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Where to write configurations and tables (default: a temporary folder).")
+@click.option("--frames", type=click.IntRange(1, 10_000_000), default=20000, show_default=True,
+              help="Monte Carlo frames.")
+@click.option("--seed", type=int, default=1, show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON document.")
+def demo(workdir: Path | None, frames: int, seed: int, as_json: bool) -> None:
+    """Run what exists end to end on the built-in digital twin."""
+    from ..demo import run_demo
+
+    with bad_input_exits():
+        if workdir is None:
+            with tempfile.TemporaryDirectory(prefix="antmet-demo-") as tmp:
+                res = run_demo(tmp, n_frames=frames, seed=seed, progress=progress(not as_json))
+                res["roundtrip"]["file"] = "(temporary)"
+        else:
+            res = run_demo(workdir, n_frames=frames, seed=seed, progress=progress(not as_json))
+    if as_json:
+        emit_json(res)
+        return
+    _print_demo(res)
+
+
+def _fmt_pose(p: dict[str, float], digits: int = 6) -> str:
+    return ", ".join(f"{k}={v:.{digits}f}" for k, v in p.items())
+
+
+def _print_demo(res: dict) -> None:
+    echo = click.echo
+    echo("antenna-metrology demo on the digital twin")
+    echo("")
+    echo(f"1. Example configurations written and validated: {len(res['configs'])}")
+    for name, sections in res["configs"].items():
+        echo(f"   {name:22s} [{', '.join(sections)}]")
+    t = res["table2"]
+    echo("")
+    echo("2. Optical chain, Lin et al. 2022 Table 2 set-up (beams from 6 m, PSD at z = 50 mm)")
+    echo(f"   true PSD pose      : {_fmt_pose(t['truth'], 4)}")
+    for name, uv in t["spots_uv_mm"].items():
+        echo(f"   spot {name} on PSD  : u={uv[0]:+.4f} mm  v={uv[1]:+.4f} mm")
+    r, h = t["rigid"], t["paper_helmert"]
+    echo(f"   rigid fit (Umeyama): {_fmt_pose(r['pose'], 6)}")
+    exact = r["translation_error_mm"] < 1e-9 and r["rotation_error_deg"] < 1e-9
+    echo(f"      error {r['translation_error_mm']:.2e} mm, {r['rotation_error_deg']:.2e} deg"
+         + (" (exact to round-off)" if exact else ""))
+    echo(f"   paper fit (Eq. 17) : {_fmt_pose(h['pose'], 4)}  k={h['scale_k']:.2e}")
+    echo(f"      error {h['translation_error_mm']:.4f} mm, {h['rotation_error_deg']:.4f} deg"
+         " (small-angle linearisation at 3-4 deg)")
+    m = res["montecarlo"]
+    echo("")
+    echo(f"3. Rigid fit, {m['frames']} frames batched, {m['noise_um']:g} um noise on the 3D spots"
+         f" (spot triangle {m['spot_triangle_size_mm']:.2f} mm):")
+    echo("   RMS error  " + ", ".join(f"{k}={v:.2e}" for k, v in m["rms"].items()))
+    rt = res["roundtrip"]
+    echo("")
+    echo(f"4. Poses written and read back through the validating formats: {rt['rows']} rows, "
+         f"identical={rt['identical']}")
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point of the ``antmet`` script."""
+    try:
+        cli.main(args=argv, prog_name="antmet", standalone_mode=True)
+    except InputError as exc:  # pragma: no cover - commands catch their own
+        click.echo(f"antmet: error: {exc}", err=True)
+        sys.exit(EXIT_BAD_INPUT)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

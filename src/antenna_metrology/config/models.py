@@ -1,0 +1,509 @@
+"""Typed configuration of a telescope's metrology set-up (pydantic v2 models).
+
+One TOML file describes the set-up; each chain's section is optional, but at
+least one must be present. Lengths are mm, angles degrees, wavelengths nm;
+every field name carries its unit. Unknown keys are errors (a misspelt key must
+not be silently ignored). See ``docs/config.md`` and the commented examples that
+``antmet twin init`` writes.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal
+
+import numpy as np
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    PositiveFloat,
+    PositiveInt,
+    model_validator,
+)
+
+from ..frames import POSE_FIELDS, transform_points
+
+__all__ = [
+    "Beam",
+    "Detector",
+    "ElevationEncoder",
+    "EncodersSection",
+    "FbgSection",
+    "FbgTwin",
+    "Fibre",
+    "Gears",
+    "HexapodLimits",
+    "HexapodSection",
+    "Leg",
+    "Material",
+    "MetrologyConfig",
+    "PoseSpec",
+    "PsdSection",
+    "StrainSensor",
+    "Telescope",
+    "TemperatureSensor",
+]
+
+
+def _finite(v: float) -> float:
+    if not math.isfinite(v):
+        raise ValueError("must be a finite number")
+    return v
+
+
+Finite = Annotated[float, AfterValidator(_finite)]
+Vec3 = tuple[Finite, Finite, Finite]
+Name = Annotated[str, Field(pattern=r"^[A-Za-z0-9_.\-]+$", min_length=1, max_length=64)]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+
+def _unique(names: list[str], what: str) -> None:
+    seen: set[str] = set()
+    for n in names:
+        if n in seen:
+            raise ValueError(f"duplicate {what} name {n!r}")
+        seen.add(n)
+
+
+def _norm(v: tuple[float, float, float]) -> float:
+    return float(np.linalg.norm(np.asarray(v, dtype=float)))
+
+
+class PoseSpec(_Model):
+    """A pose ``child2parent`` (docs/conventions.md); omitted components are 0."""
+
+    x_mm: Finite = 0.0
+    y_mm: Finite = 0.0
+    z_mm: Finite = 0.0
+    rx_deg: Finite = 0.0
+    ry_deg: Finite = 0.0
+    rz_deg: Finite = 0.0
+
+    def as_array(self) -> np.ndarray:
+        """The pose vector ``(6,)``."""
+        return np.array([getattr(self, k) for k in POSE_FIELDS])
+
+
+class Telescope(_Model):
+    """Which telescope (or lab model) the file describes."""
+
+    name: Name
+    description: str = ""
+
+
+# --------------------------------------------------------------------------- PSD
+
+
+class Detector(_Model):
+    """A position-sensitive detector on the subreflector body.
+
+    ``mount`` is ``detector2body``: the detector's active surface is its local
+    z = 0 plane, spots are reported as ``(u_mm, v_mm)`` along its local x and y,
+    the centre of the active area at u = v = 0.
+    """
+
+    name: Name
+    mount: PoseSpec = PoseSpec()
+    size_mm: tuple[PositiveFloat, PositiveFloat] = (10.0, 10.0)
+    resolution_um: Annotated[float, Field(ge=0)] = 1.0
+    noise_um: Annotated[float, Field(ge=0)] = 1.0
+    readout: Literal["lateral-effect", "imaging"] = "lateral-effect"
+
+
+class Beam(_Model):
+    """A calibrated laser beam: a 3D line in the antenna frame.
+
+    Give ``origin_mm`` and exactly one of ``direction`` (any length, towards the
+    detectors) or ``through_mm`` (a second point on the beam).
+    """
+
+    name: Name
+    origin_mm: Vec3
+    direction: Vec3 | None = None
+    through_mm: Vec3 | None = None
+    detector: Name | None = None
+
+    @model_validator(mode="after")
+    def _line(self) -> Beam:
+        if (self.direction is None) == (self.through_mm is None):
+            raise ValueError("give exactly one of 'direction' or 'through_mm'")
+        if self.direction is not None and _norm(self.direction) == 0:
+            raise ValueError("'direction' must not be the zero vector")
+        if self.through_mm is not None and self.through_mm == self.origin_mm:
+            raise ValueError("'through_mm' must differ from 'origin_mm'")
+        return self
+
+    def unit_direction(self) -> np.ndarray:
+        """Unit vector along the beam, shape (3,)."""
+        if self.direction is not None:
+            d = np.asarray(self.direction, dtype=float)
+        else:
+            d = np.asarray(self.through_mm, dtype=float) - np.asarray(self.origin_mm, dtype=float)
+        return d / np.linalg.norm(d)
+
+
+class PsdSection(_Model):
+    """The optical chain: laser beams and the detectors on the subreflector."""
+
+    body_nominal: PoseSpec = PoseSpec()
+    firing: Literal["multiplexed", "simultaneous"] = "multiplexed"
+    dropout_probability: Annotated[float, Field(ge=0, lt=1)] = 0.0
+    detectors: Annotated[list[Detector], Field(min_length=1)]
+    beams: Annotated[list[Beam], Field(min_length=1)]
+
+    @model_validator(mode="after")
+    def _refs(self) -> PsdSection:
+        _unique([d.name for d in self.detectors], "detector")
+        _unique([b.name for b in self.beams], "beam")
+        known = {d.name for d in self.detectors}
+        for i, b in enumerate(self.beams):
+            if b.detector is not None and b.detector not in known:
+                raise ValueError(
+                    f"beams[{i}] ({b.name!r}): detector {b.detector!r} is not one of "
+                    f"{sorted(known)}"
+                )
+        return self
+
+
+# --------------------------------------------------------------------------- FBG
+
+
+class Material(_Model):
+    """Isotropic leg material. The FBG seed prints E = 7300 MPa for its aluminium
+    model, almost certainly a slip for 73 000 MPa; the examples use 73 000."""
+
+    youngs_modulus_mpa: PositiveFloat
+    poisson_ratio: Annotated[float, Field(gt=0, lt=0.5)]
+    density_kg_m3: PositiveFloat
+    thermal_expansion_per_k: Annotated[float, Field(ge=0, lt=1e-3)] = 23e-6
+    shear_correction: Annotated[float, Field(gt=0, le=1)] = 0.887
+
+
+class Fibre(_Model):
+    """FBG fibre constants (Zhao et al. 2019, Eq. 16 and 19)."""
+
+    photoelastic_pe: Annotated[float, Field(ge=0, lt=1)] = 0.22
+    thermal_expansion_per_k: Annotated[float, Field(ge=0, lt=1e-4)] = 0.55e-6
+    thermo_optic_per_k: Annotated[float, Field(ge=0, lt=1e-4)] = 6.7e-6
+
+
+class Leg(_Model):
+    """A support leg: a straight circular member from ``base_mm`` to ``end_mm``.
+
+    Local x runs from base to end; ``y_axis`` (any length, perpendicular to x)
+    fixes local y, and z = x cross y. The base is clamped.
+    """
+
+    name: Name
+    base_mm: Vec3
+    end_mm: Vec3
+    y_axis: Vec3
+    radius_mm: PositiveFloat
+    n_elements: Annotated[int, Field(ge=1, le=64)] = 1
+    element: Literal["linear", "higher-order"] = "higher-order"
+
+    @model_validator(mode="after")
+    def _frame(self) -> Leg:
+        x = np.subtract(self.end_mm, self.base_mm, dtype=float)
+        length = np.linalg.norm(x)
+        if length == 0:
+            raise ValueError("'end_mm' must differ from 'base_mm'")
+        ny = _norm(self.y_axis)
+        if ny == 0:
+            raise ValueError("'y_axis' must not be the zero vector")
+        cos = abs(float(np.dot(x, self.y_axis))) / (length * ny)
+        if cos > 1e-6:
+            raise ValueError(
+                f"'y_axis' must be perpendicular to the leg axis (base -> end); "
+                f"|cos(angle)| = {cos:.3g}, expected < 1e-6"
+            )
+        return self
+
+    @property
+    def length_mm(self) -> float:
+        """Length from base to end node."""
+        return float(np.linalg.norm(np.subtract(self.end_mm, self.base_mm, dtype=float)))
+
+    def local2global(self) -> np.ndarray:
+        """Rotation whose columns are the local x, y, z axes in global coordinates, (3, 3)."""
+        x = np.subtract(self.end_mm, self.base_mm, dtype=float)
+        x /= np.linalg.norm(x)
+        y = np.asarray(self.y_axis, dtype=float)
+        y /= np.linalg.norm(y)
+        return np.column_stack([x, y, np.cross(x, y)])
+
+
+class StrainSensor(_Model):
+    """An FBG strain sensor on a leg's surface at ``(x, theta, beta)``.
+
+    Position along the leg is ``x_mm`` from the base or ``x_frac`` of its length
+    (exactly one). ``theta_deg`` is measured from local +y towards +z, ``beta_deg``
+    from the leg axis towards increasing theta.
+    """
+
+    name: Name
+    leg: Name
+    x_mm: Finite | None = None
+    x_frac: Annotated[float, Field(ge=0, le=1)] | None = None
+    theta_deg: Finite
+    beta_deg: Annotated[float, Field(ge=-90, le=90)]
+    wavelength_ref_nm: Annotated[float, Field(gt=800, lt=1700)]
+    band_nm: tuple[Finite, Finite] | None = None
+    max_jump_pm: PositiveFloat | None = None
+    temperature_sensor: Name | None = None
+
+    @model_validator(mode="after")
+    def _check(self) -> StrainSensor:
+        if (self.x_mm is None) == (self.x_frac is None):
+            raise ValueError("give exactly one of 'x_mm' or 'x_frac'")
+        if self.band_nm is not None:
+            lo, hi = self.band_nm
+            if not lo < hi:
+                raise ValueError(f"'band_nm' must be (low, high) with low < high, got {self.band_nm}")
+            if not lo <= self.wavelength_ref_nm <= hi:
+                raise ValueError(
+                    f"'wavelength_ref_nm' {self.wavelength_ref_nm} lies outside 'band_nm' "
+                    f"{self.band_nm}"
+                )
+        return self
+
+
+class TemperatureSensor(_Model):
+    """A temperature reading assigned to a leg: an FBG temperature sensor (give its
+    reference wavelength and sensitivity) or a thermometer reporting in deg C."""
+
+    name: Name
+    leg: Name | None = None
+    kind: Literal["fbg", "thermometer"]
+    wavelength_ref_nm: Annotated[float, Field(gt=800, lt=1700)] | None = None
+    sensitivity_pm_per_k: PositiveFloat | None = None
+
+    @model_validator(mode="after")
+    def _check(self) -> TemperatureSensor:
+        if self.kind == "fbg" and (
+            self.wavelength_ref_nm is None or self.sensitivity_pm_per_k is None
+        ):
+            raise ValueError(
+                "an FBG temperature sensor needs 'wavelength_ref_nm' and 'sensitivity_pm_per_k'"
+            )
+        if self.kind == "thermometer" and (
+            self.wavelength_ref_nm is not None or self.sensitivity_pm_per_k is not None
+        ):
+            raise ValueError(
+                "a thermometer takes no 'wavelength_ref_nm' or 'sensitivity_pm_per_k'"
+            )
+        return self
+
+
+class FbgTwin(_Model):
+    """Loads of the digital twin's forward model (the seed lab: 37.5 kg subreflector)."""
+
+    payload_mass_kg: Annotated[float, Field(ge=0)] = 37.5
+    platform_mass_kg: Annotated[float, Field(ge=0)] = 0.0
+    payload_offset_mm: Vec3 = (0.0, 0.0, 0.0)
+    gravity_m_s2: PositiveFloat = 9.80665
+    elevation_axis: Vec3 = (1.0, 0.0, 0.0)
+    platform_stiffness_factor: Annotated[float, Field(ge=1)] = 1000.0
+
+
+class FbgSection(_Model):
+    """The contact chain: legs, strain and temperature sensors, constants."""
+
+    material: Material
+    fibre: Fibre = Fibre()
+    reference_temperature_c: Finite = 20.0
+    twin: FbgTwin = FbgTwin()
+    legs: Annotated[list[Leg], Field(min_length=1)]
+    sensors: Annotated[list[StrainSensor], Field(min_length=1)]
+    temperature_sensors: list[TemperatureSensor] = []
+
+    @model_validator(mode="after")
+    def _refs(self) -> FbgSection:
+        _unique([leg.name for leg in self.legs], "leg")
+        _unique([s.name for s in self.sensors] + [t.name for t in self.temperature_sensors],
+                "sensor")
+        legs = {leg.name: leg for leg in self.legs}
+        temps = {t.name for t in self.temperature_sensors}
+        for i, s in enumerate(self.sensors):
+            if s.leg not in legs:
+                raise ValueError(f"sensors[{i}] ({s.name!r}): leg {s.leg!r} is not one of "
+                                 f"{sorted(legs)}")
+            length = legs[s.leg].length_mm
+            if s.x_mm is not None and not 0 <= s.x_mm <= length:
+                raise ValueError(f"sensors[{i}] ({s.name!r}): x_mm = {s.x_mm} lies outside the "
+                                 f"leg (0 to {length:.3f} mm)")
+            if s.temperature_sensor is not None and s.temperature_sensor not in temps:
+                raise ValueError(f"sensors[{i}] ({s.name!r}): temperature_sensor "
+                                 f"{s.temperature_sensor!r} is not one of {sorted(temps)}")
+        for i, t in enumerate(self.temperature_sensors):
+            if t.leg is not None and t.leg not in legs:
+                raise ValueError(f"temperature_sensors[{i}] ({t.name!r}): leg {t.leg!r} is not "
+                                 f"one of {sorted(legs)}")
+        return self
+
+
+# --------------------------------------------------------------------------- hexapod
+
+
+class HexapodLimits(_Model):
+    """Actuator and joint limits. ``stroke_mm`` bounds ``|L - L_nominal|``."""
+
+    strut_min_mm: PositiveFloat
+    strut_max_mm: PositiveFloat
+    stroke_mm: PositiveFloat | None = None
+    base_joint_max_deg: Annotated[float, Field(gt=0, le=90)] = 30.0
+    platform_joint_max_deg: Annotated[float, Field(gt=0, le=90)] = 30.0
+
+    @model_validator(mode="after")
+    def _order(self) -> HexapodLimits:
+        if not self.strut_min_mm < self.strut_max_mm:
+            raise ValueError(
+                f"'strut_min_mm' ({self.strut_min_mm}) must be below 'strut_max_mm' "
+                f"({self.strut_max_mm})"
+            )
+        return self
+
+
+class HexapodSection(_Model):
+    """Stewart platform between the fixed platform (base) and the subreflector.
+
+    ``base_joints_mm`` are in the fixed-platform frame, ``platform_joints_mm`` and
+    ``pivot_mm`` in the subreflector frame; ``nominal`` is subreflector2platform.
+    """
+
+    base_joints_mm: Annotated[list[Vec3], Field(min_length=6, max_length=6)]
+    platform_joints_mm: Annotated[list[Vec3], Field(min_length=6, max_length=6)]
+    pivot_mm: Vec3 = (0.0, 0.0, 0.0)
+    nominal: PoseSpec
+    limits: HexapodLimits
+
+    @model_validator(mode="after")
+    def _geometry(self) -> HexapodSection:
+        for key in ("base_joints_mm", "platform_joints_mm"):
+            pts = np.asarray(getattr(self, key), dtype=float)
+            d = np.linalg.norm(pts[:, None] - pts[None], axis=-1) + np.eye(6)
+            if np.any(d < 1e-6):
+                i, j = np.argwhere(d < 1e-6)[0]
+                raise ValueError(f"{key}: joints {i} and {j} coincide")
+        p = transform_points(self.nominal.as_array(), np.asarray(self.platform_joints_mm, float))
+        lengths = np.linalg.norm(p - np.asarray(self.base_joints_mm, float), axis=-1)
+        lim = self.limits
+        for i, length in enumerate(lengths):
+            if not lim.strut_min_mm <= length <= lim.strut_max_mm:
+                raise ValueError(
+                    f"strut {i}: nominal length {length:.3f} mm lies outside limits "
+                    f"[{lim.strut_min_mm}, {lim.strut_max_mm}] mm"
+                )
+        return self
+
+
+# --------------------------------------------------------------------------- encoders
+
+
+class ElevationEncoder(_Model):
+    """One encoder channel.
+
+    A rotary encoder gives ``counts_per_rev``; a linear scale on a ring (the
+    magnetic scale, D) gives ``line_pitch_um`` (length per count) and
+    ``scale_radius_mm`` instead. ``counter_bits`` is the hardware counter width
+    (wrap-around is unwrapped); omit it for a counter that does not wrap.
+    """
+
+    counts_per_rev: PositiveInt | None = None
+    line_pitch_um: PositiveFloat | None = None
+    scale_radius_mm: PositiveFloat | None = None
+    sign: Literal[1, -1] = 1
+    zero_offset_counts: int = 0
+    counter_bits: Annotated[int, Field(ge=8, le=63)] | None = None
+    delay_s: Annotated[float, Field(ge=0, lt=1)] = 0.0
+
+    @model_validator(mode="after")
+    def _kind(self) -> ElevationEncoder:
+        rotary = self.counts_per_rev is not None
+        linear = self.line_pitch_um is not None or self.scale_radius_mm is not None
+        if rotary == linear:
+            raise ValueError(
+                "give either 'counts_per_rev' (rotary encoder) or both 'line_pitch_um' and "
+                "'scale_radius_mm' (scale on a ring)"
+            )
+        if linear and (self.line_pitch_um is None or self.scale_radius_mm is None):
+            raise ValueError("a ring scale needs both 'line_pitch_um' and 'scale_radius_mm'")
+        return self
+
+    def counts_per_revolution(self) -> float:
+        """Counts per revolution of the shaft the encoder sits on."""
+        if self.counts_per_rev is not None:
+            return float(self.counts_per_rev)
+        assert self.scale_radius_mm is not None and self.line_pitch_um is not None
+        return 2 * math.pi * self.scale_radius_mm * 1e3 / self.line_pitch_um
+
+
+class Gears(_Model):
+    """Elevation gear and driving gear (the seed: 198 and 38 teeth, module 1)."""
+
+    elevation_teeth: PositiveInt = 198
+    driving_teeth: PositiveInt = 38
+    module_mm: PositiveFloat = 1.0
+
+    @property
+    def ratio(self) -> float:
+        """Driving-gear turns per elevation-gear turn."""
+        return self.elevation_teeth / self.driving_teeth
+
+
+class EncodersSection(_Model):
+    """The elevation mechanism's four encoders.
+
+    A and B sit on the two motors' driving gears, C on the elevation shaft end,
+    D is the magnetic-scale readhead on the elevation gear. A channel left out is
+    unconfigured: a log that carries it is refused.
+    """
+
+    gears: Gears = Gears()
+    bearing_span_mm: PositiveFloat = 150.0
+    sample_rate_hz: PositiveFloat = 100.0
+    elevation_range_deg: tuple[Finite, Finite] = (5.0, 90.0)
+    a: ElevationEncoder | None = None
+    b: ElevationEncoder | None = None
+    c: ElevationEncoder | None = None
+    d: ElevationEncoder | None = None
+
+    @model_validator(mode="after")
+    def _check(self) -> EncodersSection:
+        lo, hi = self.elevation_range_deg
+        if not lo < hi:
+            raise ValueError(f"'elevation_range_deg' must be (low, high), got {(lo, hi)}")
+        if all(getattr(self, k) is None for k in "abcd"):
+            raise ValueError("configure at least one of the encoders 'a', 'b', 'c', 'd'")
+        return self
+
+
+# --------------------------------------------------------------------------- top level
+
+
+class MetrologyConfig(_Model):
+    """A whole metrology configuration file."""
+
+    schema_version: Literal[1] = 1
+    telescope: Telescope
+    psd: PsdSection | None = None
+    fbg: FbgSection | None = None
+    hexapod: HexapodSection | None = None
+    encoders: EncodersSection | None = None
+
+    @model_validator(mode="after")
+    def _some(self) -> MetrologyConfig:
+        if not self.sections():
+            raise ValueError(
+                "no section: give at least one of [psd], [fbg], [hexapod], [encoders]"
+            )
+        return self
+
+    def sections(self) -> list[str]:
+        """Names of the sections present."""
+        return [k for k in ("psd", "fbg", "hexapod", "encoders") if getattr(self, k) is not None]

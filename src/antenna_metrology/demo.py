@@ -1,0 +1,177 @@
+"""The main job on the built-in digital twin (``make demo``, ``antmet demo``).
+
+Until the monitoring service exists, the demo runs what the project has end to
+end on simulated data and returns real results (nothing here is canned):
+
+1. writes every bundled example configuration and validates it;
+2. optical chain, Lin et al. 2022 Table 2 set-up: moves the PSD by the paper's
+   pose, computes the exact spots from the beam/plane geometry, and recovers
+   the pose from the spots' 3D positions with the exact rigid fit (Umeyama) and
+   with the paper's linearised seven-parameter fit (Eq. 15-17), showing the
+   latter's small-angle bias;
+3. a batched Monte Carlo of the rigid fit with 1 um of isotropic noise on the
+   3D spot positions (the spot reconstruction of Eq. 9-11 arrives with the PSD
+   issue, so this is the noise on already reconstructed spots);
+4. writes the poses through the validating writer and reads them back.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .config import EXAMPLES, load_config, write_examples
+from .frames import (
+    compose,
+    euler_deg_from_rotation,
+    helmert_fit,
+    helmert_matrix,
+    pose_difference,
+    pose_to_dict,
+    rotation_angle_deg,
+    rotation_from_euler_deg,
+    transform_points,
+    umeyama,
+)
+from .io import POSES, read_table, write_table
+from .psd.geometry import spots_on_detector
+
+__all__ = ["TABLE2_TRUTH", "run_demo"]
+
+log = logging.getLogger(__name__)
+
+#: Lin et al. 2022, Table 2: PSD translation (1, 0.5, 1.5) mm, rotation (3, 2, 4) deg.
+TABLE2_TRUTH = np.array([1.0, 0.5, 1.5, 3.0, 2.0, 4.0])
+
+
+def _pose_error(estimate: np.ndarray, truth: np.ndarray) -> dict[str, float]:
+    """Translation error (mm, antenna frame) and rotation error angle (deg)."""
+    d = pose_difference(truth, estimate)
+    return {
+        "translation_error_mm": float(np.linalg.norm(estimate[..., :3] - truth[..., :3])),
+        "rotation_error_deg": float(rotation_angle_deg(rotation_from_euler_deg(d[3:]))),
+    }
+
+
+def run_demo(
+    workdir: str | Path,
+    *,
+    n_frames: int = 20000,
+    seed: int = 1,
+    progress: Callable[[Iterable[Any], str], Iterable[Any]] | None = None,
+) -> dict[str, Any]:
+    """Run the demo; returns a JSON-serialisable dict of its results.
+
+    Parameters
+    ----------
+    workdir : path
+        Where configurations and tables are written (created if needed).
+    n_frames : int
+        Frames of the Monte Carlo.
+    seed : int
+        Seed of the noise generator.
+    progress : callable, optional
+        ``progress(iterable, label)`` wrapping the steps (a CLI progress bar).
+    """
+    wd = Path(workdir)
+    steps = ["configs", "table2", "montecarlo", "roundtrip"]
+    it = progress(steps, "demo") if progress else steps
+    out: dict[str, Any] = {}
+    for step in it:
+        if step == "configs":
+            paths = write_examples(wd / "configs", overwrite=True)
+            out["configs"] = {p.stem: load_config(p).sections() for p in paths}
+            assert set(out["configs"]) == set(EXAMPLES)
+        elif step == "table2":
+            out["table2"] = _table2(wd / "configs" / "seed-psd-table2.toml")
+        elif step == "montecarlo":
+            out["montecarlo"] = _montecarlo(wd / "configs" / "seed-psd-table2.toml",
+                                            n_frames, seed)
+        elif step == "roundtrip":
+            out["roundtrip"] = _roundtrip(wd / "poses.csv", out["table2"])
+    return out
+
+
+def _spots_3d(cfg_path: Path, body2antenna: np.ndarray):
+    """Exact spots on the Table 2 detector: 3D in body and antenna frames."""
+    cfg = load_config(cfg_path)
+    psd = cfg.psd
+    assert psd is not None
+    det = psd.detectors[0]
+    names, uv, inside = spots_on_detector(psd, det.name, body2antenna)
+    if not np.all(inside):
+        raise RuntimeError("demo geometry: a beam misses the detector")
+    uv0 = np.concatenate([uv, np.zeros((*uv.shape[:-1], 1))], axis=-1)
+    p_body = transform_points(det.mount.as_array(), uv0)
+    p_ant = transform_points(body2antenna, p_body)
+    return names, uv, p_body, p_ant
+
+
+def _table2(cfg_path: Path) -> dict[str, Any]:
+    cfg = load_config(cfg_path)
+    assert cfg.psd is not None
+    nominal = cfg.psd.body_nominal.as_array()
+    # The paper's displacement, in the body's axes about the PSD centre.
+    truth = compose(nominal, TABLE2_TRUTH)
+    names, uv, p_body, p_ant = _spots_3d(cfg_path, truth)
+    rigid = umeyama(p_body, p_ant)
+    rigid_pose = rigid.pose
+    # The paper's fit: P_T = dP + (1 + k) M(e) P with its Eq. 13 matrix, the
+    # coordinate-frame convention M = I - [e]x, so the active angles are -e.
+    hf = helmert_fit(p_body, p_ant, "coordinate_frame")
+    eps = hf.params[4:]
+    paper_pose = np.concatenate([hf.params[:3], np.rad2deg(-eps)])
+    # M(e) itself maps body to antenna; orthonormalise it (nearest rotation)
+    # only to measure its angular error against the truth.
+    u, _, vt = np.linalg.svd(helmert_matrix(eps, "coordinate_frame"))
+    paper_pose_proper = np.concatenate([hf.params[:3], euler_deg_from_rotation(u @ vt)])
+    return {
+        "truth": pose_to_dict(truth),
+        "spots_uv_mm": {n: [float(a), float(b)] for n, (a, b) in zip(names, uv, strict=True)},
+        "spots_antenna_mm": {n: [float(x) for x in p] for n, p in zip(names, p_ant, strict=True)},
+        "rigid": {"pose": pose_to_dict(rigid_pose), **_pose_error(rigid_pose, truth),
+                  "rms_mm": float(rigid.rms_mm)},
+        "paper_helmert": {
+            "pose": pose_to_dict(paper_pose),
+            "scale_k": float(hf.params[3]),
+            **_pose_error(paper_pose_proper, truth),
+            "rms_mm": float(hf.rms_mm),
+        },
+    }
+
+
+def _montecarlo(cfg_path: Path, n: int, seed: int) -> dict[str, Any]:
+    cfg = load_config(cfg_path)
+    assert cfg.psd is not None
+    truth = compose(cfg.psd.body_nominal.as_array(), TABLE2_TRUTH)
+    _, _, p_body, p_ant = _spots_3d(cfg_path, truth)
+    rng = np.random.default_rng(seed)
+    noisy = p_ant + rng.normal(0.0, 1e-3, size=(n, *p_ant.shape))  # 1 um per coordinate
+    fit = umeyama(p_body, noisy)
+    est = fit.pose
+    d = pose_difference(np.broadcast_to(truth, est.shape), est)
+    rms = np.sqrt(np.mean(d**2, axis=0))
+    return {
+        "frames": n,
+        "noise_um": 1.0,
+        "rms": {k: float(v) for k, v in zip(
+            ("x_mm", "y_mm", "z_mm", "rx_deg", "ry_deg", "rz_deg"), rms, strict=True)},
+        "spot_triangle_size_mm": float(np.max(np.linalg.norm(
+            p_body[:, None] - p_body[None], axis=-1))),
+    }
+
+
+def _roundtrip(path: Path, table2: dict[str, Any]) -> dict[str, Any]:
+    rows = [table2["truth"], table2["rigid"]["pose"], table2["paper_helmert"]["pose"]]
+    cols: dict[str, Any] = {"frame": np.arange(3), "t_s": np.zeros(3)}
+    for k in rows[0]:
+        cols[k] = np.array([r[k] for r in rows])
+    cols["status"] = ["ok", "ok", "ok"]
+    write_table(path, POSES, cols)
+    back = read_table(path, POSES)
+    same = all(np.array_equal(back[k], cols[k]) for k in rows[0])
+    return {"file": str(path), "rows": len(back), "identical": bool(same)}

@@ -1,0 +1,136 @@
+"""The data formats of docs/formats.md, as table schemas.
+
+Long format, one observation per row, units in the column names. Each schema
+states which cells may be NaN (a reading that was lost is NaN, never a made-up
+number) and which columns form the unique key.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from ..frames import POSE_FIELDS
+from .tables import Column, TableSchema
+
+__all__ = [
+    "BEAM_CALIBRATION",
+    "ENCODER_LOG",
+    "FBG_WAVELENGTHS",
+    "POSES",
+    "POSE_STATUSES",
+    "SCHEMAS",
+    "SPOTS",
+    "TEMPERATURES",
+]
+
+#: Statuses a pose row may carry (the chains' per-frame outcomes).
+POSE_STATUSES: tuple[str, ...] = (
+    "ok",
+    "ambiguous",
+    "underdetermined",
+    "outside",
+    "bad-input",
+    "unobservable",
+    "out-of-range",
+)
+
+_T = Column("t_s", "float", description="time, seconds (any epoch, stated by the producer)")
+_FRAME = Column("frame", "int", minimum=0, description="frame number, >= 0")
+
+SPOTS = TableSchema(
+    "spots",
+    (
+        _FRAME,
+        _T,
+        Column("detector", "str", description="detector name from the configuration"),
+        Column("beam", "str", nullable=True, description="beam name; empty when unknown"),
+        Column("u_mm", "float", nullable=True, description="spot along detector x; NaN: lost"),
+        Column("v_mm", "float", nullable=True, description="spot along detector y; NaN: lost"),
+    ),
+    key=("frame", "detector", "beam"),
+    key_requires_nonempty="beam",
+)
+
+BEAM_CALIBRATION = TableSchema(
+    "beam calibration",
+    (
+        Column("beam", "str"),
+        Column("x_mm", "float"),
+        Column("y_mm", "float"),
+        Column("z_mm", "float"),
+    ),
+)
+
+
+def _pose_values_need_status(cols: Mapping[str, np.ndarray]):
+    """A pose row with status ``ok`` must carry all six numbers."""
+    ok = cols["status"] == "ok"
+    for name in POSE_FIELDS:
+        bad = ok & np.isnan(cols[name])
+        if bad.any():
+            return bad, name, "NaN in a pose with status 'ok' (a pose that failed must say so)"
+    return None
+
+
+POSES = TableSchema(
+    "poses",
+    (
+        _FRAME,
+        _T,
+        *(Column(n, "float", nullable=True) for n in POSE_FIELDS),
+        Column("status", "str", choices=POSE_STATUSES),
+    ),
+    key=("frame",),
+    extra=(("s(" + "|".join(POSE_FIELDS) + ")",
+            Column("s", "float", nullable=True, minimum=0.0,
+                   description="one-sigma of that pose component")),),
+    checks=(_pose_values_need_status,),
+)
+
+FBG_WAVELENGTHS = TableSchema(
+    "FBG wavelengths",
+    (
+        _T,
+        Column("sensor", "str"),
+        Column("wavelength_nm", "float", nullable=True, minimum=0.0,
+               description="Bragg peak; NaN: peak lost"),
+    ),
+    key=("t_s", "sensor"),
+)
+
+TEMPERATURES = TableSchema(
+    "temperatures",
+    (
+        _T,
+        Column("sensor", "str"),
+        Column("temperature_c", "float", nullable=True, minimum=-273.15),
+    ),
+    key=("t_s", "sensor"),
+)
+
+# Encoder logs carry the raw hardware counters: integers, never NaN. Which of
+# the four channels must be present depends on the configuration, so each is
+# optional here; time order and duplicates are the analysis' business (it
+# reports them with their sample ranges rather than refusing the file).
+ENCODER_LOG = TableSchema(
+    "encoder log",
+    (
+        _T,
+        Column("a_counts", "int", required=False),
+        Column("b_counts", "int", required=False),
+        Column("c_counts", "int", required=False),
+        Column("d_counts", "int", required=False),
+    ),
+)
+
+#: Schema by the name used on the command line (``antmet data check KIND``).
+SCHEMAS: dict[str, TableSchema] = {
+    "spots": SPOTS,
+    "beams": BEAM_CALIBRATION,
+    "poses": POSES,
+    "wavelengths": FBG_WAVELENGTHS,
+    "temperatures": TEMPERATURES,
+    "encoders": ENCODER_LOG,
+}

@@ -1,0 +1,1 @@
+"""Live monitoring service (a thin layer over the chains). Arrives with its issue."""
