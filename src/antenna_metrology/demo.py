@@ -89,8 +89,7 @@ def run_demo(
         elif step == "table2":
             out["table2"] = _table2(wd / "configs" / "seed-psd-table2.toml")
         elif step == "montecarlo":
-            out["montecarlo"] = _montecarlo(wd / "configs" / "seed-psd-table2.toml",
-                                            n_frames, seed)
+            out["montecarlo"] = _montecarlo(wd / "configs" / "seed-psd-table2.toml", n_frames, seed)
         elif step == "roundtrip":
             out["roundtrip"] = _roundtrip(wd / "poses.csv", out["table2"])
     return out
@@ -133,8 +132,11 @@ def _table2(cfg_path: Path) -> dict[str, Any]:
         "truth": pose_to_dict(truth),
         "spots_uv_mm": {n: [float(a), float(b)] for n, (a, b) in zip(names, uv, strict=True)},
         "spots_antenna_mm": {n: [float(x) for x in p] for n, p in zip(names, p_ant, strict=True)},
-        "rigid": {"pose": pose_to_dict(rigid_pose), **_pose_error(rigid_pose, truth),
-                  "rms_mm": float(rigid.rms_mm)},
+        "rigid": {
+            "pose": pose_to_dict(rigid_pose),
+            **_pose_error(rigid_pose, truth),
+            "rms_mm": float(rigid.rms_mm),
+        },
         "paper_helmert": {
             "pose": pose_to_dict(paper_pose),
             "scale_k": float(hf.params[3]),
@@ -158,10 +160,15 @@ def _montecarlo(cfg_path: Path, n: int, seed: int) -> dict[str, Any]:
     return {
         "frames": n,
         "noise_um": 1.0,
-        "rms": {k: float(v) for k, v in zip(
-            ("x_mm", "y_mm", "z_mm", "rx_deg", "ry_deg", "rz_deg"), rms, strict=True)},
-        "spot_triangle_size_mm": float(np.max(np.linalg.norm(
-            p_body[:, None] - p_body[None], axis=-1))),
+        "rms": {
+            k: float(v)
+            for k, v in zip(
+                ("x_mm", "y_mm", "z_mm", "rx_deg", "ry_deg", "rz_deg"), rms, strict=True
+            )
+        },
+        "spot_triangle_size_mm": float(
+            np.max(np.linalg.norm(p_body[:, None] - p_body[None], axis=-1))
+        ),
     }
 
 

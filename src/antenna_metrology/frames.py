@@ -238,7 +238,7 @@ def matrix_from_pose(pose: ArrayLike) -> FloatArray:
 
 
 def pose_from_matrix(matrix: ArrayLike) -> FloatArray:
-    """Pose ``(..., 6)`` from a homogeneous matrix ``(..., 4, 4)`` (rotation part must be proper)."""
+    """Pose ``(..., 6)`` from a homogeneous matrix ``(..., 4, 4)`` with a proper rotation."""
     m = _trailing(matrix, (4, 4), "matrix")
     return pose_from_rt(m[..., :3, :3], m[..., :3, 3])
 
@@ -587,7 +587,9 @@ def helmert_fit(
     mtm = np.swapaxes(m, -1, -2) @ m
     if np.any(np.linalg.cond(mtm) > 1e14):
         raise InputError("helmert_fit: points are collinear or coincident (M^T M singular)")
-    b = np.linalg.solve(mtm, np.einsum("...ki,...k->...i", m, a))
+    # solve with an explicit trailing column: numpy treats a stacked right-hand
+    # side of ndim > 1 as a matrix, not a batch of vectors.
+    b = np.linalg.solve(mtm, np.einsum("...ki,...k->...i", m, a)[..., None])[..., 0]
     r = a - np.einsum("...ki,...i->...k", m, b)
     dof = 3 * n - 7
     rss = np.sum(r**2, axis=-1)

@@ -46,20 +46,26 @@ def config_check(file: Path, as_json: bool) -> None:
 
     with bad_input_exits():
         cfg = load_config(file)
-    summary = {"file": str(file), "valid": True, "telescope": cfg.telescope.name,
-               "sections": cfg.sections()}
+    summary = {
+        "file": str(file),
+        "valid": True,
+        "telescope": cfg.telescope.name,
+        "sections": cfg.sections(),
+    }
     if cfg.psd is not None:
         summary["psd"] = {"detectors": len(cfg.psd.detectors), "beams": len(cfg.psd.beams)}
     if cfg.fbg is not None:
-        summary["fbg"] = {"legs": len(cfg.fbg.legs), "sensors": len(cfg.fbg.sensors),
-                          "temperature_sensors": len(cfg.fbg.temperature_sensors)}
+        summary["fbg"] = {
+            "legs": len(cfg.fbg.legs),
+            "sensors": len(cfg.fbg.sensors),
+            "temperature_sensors": len(cfg.fbg.temperature_sensors),
+        }
     if cfg.encoders is not None:
         summary["encoders"] = {"channels": [k for k in "abcd" if getattr(cfg.encoders, k)]}
     if as_json:
         emit_json(summary)
     else:
-        click.echo(f"{file}: valid ({cfg.telescope.name}; sections: "
-                   f"{', '.join(cfg.sections())})")
+        click.echo(f"{file}: valid ({cfg.telescope.name}; sections: {', '.join(cfg.sections())})")
 
 
 # --------------------------------------------------------------------------- twin
@@ -99,8 +105,10 @@ def data() -> None:
 
 
 @data.command("check")
-@click.argument("kind", type=click.Choice(
-    ["spots", "beams", "poses", "wavelengths", "temperatures", "encoders"]))
+@click.argument(
+    "kind",
+    type=click.Choice(["spots", "beams", "poses", "wavelengths", "temperatures", "encoders"]),
+)
 @click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON document.")
 def data_check(kind: str, file: Path, as_json: bool) -> None:
@@ -110,11 +118,19 @@ def data_check(kind: str, file: Path, as_json: bool) -> None:
     with bad_input_exits():
         table = read_table(file, SCHEMAS[kind])
     if as_json:
-        emit_json({"file": str(file), "kind": kind, "valid": True, "rows": len(table),
-                   "columns": list(table.columns)})
+        emit_json(
+            {
+                "file": str(file),
+                "kind": kind,
+                "valid": True,
+                "rows": len(table),
+                "columns": list(table.columns),
+            }
+        )
     else:
-        click.echo(f"{file}: valid {kind} table, {len(table)} rows, columns "
-                   f"{', '.join(table.columns)}")
+        click.echo(
+            f"{file}: valid {kind} table, {len(table)} rows, columns {', '.join(table.columns)}"
+        )
 
 
 # --------------------------------------------------------------------------- chains
@@ -149,10 +165,19 @@ def monitor() -> None:
 
 
 @cli.command()
-@click.option("--workdir", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Where to write configurations and tables (default: a temporary folder).")
-@click.option("--frames", type=click.IntRange(1, 10_000_000), default=20000, show_default=True,
-              help="Monte Carlo frames.")
+@click.option(
+    "--workdir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Where to write configurations and tables (default: a temporary folder).",
+)
+@click.option(
+    "--frames",
+    type=click.IntRange(1, 10_000_000),
+    default=20000,
+    show_default=True,
+    help="Monte Carlo frames.",
+)
 @click.option("--seed", type=int, default=1, show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON document.")
 def demo(workdir: Path | None, frames: int, seed: int, as_json: bool) -> None:
@@ -192,20 +217,28 @@ def _print_demo(res: dict) -> None:
     r, h = t["rigid"], t["paper_helmert"]
     echo(f"   rigid fit (Umeyama): {_fmt_pose(r['pose'], 6)}")
     exact = r["translation_error_mm"] < 1e-9 and r["rotation_error_deg"] < 1e-9
-    echo(f"      error {r['translation_error_mm']:.2e} mm, {r['rotation_error_deg']:.2e} deg"
-         + (" (exact to round-off)" if exact else ""))
+    echo(
+        f"      error {r['translation_error_mm']:.2e} mm, {r['rotation_error_deg']:.2e} deg"
+        + (" (exact to round-off)" if exact else "")
+    )
     echo(f"   paper fit (Eq. 17) : {_fmt_pose(h['pose'], 4)}  k={h['scale_k']:.2e}")
-    echo(f"      error {h['translation_error_mm']:.4f} mm, {h['rotation_error_deg']:.4f} deg"
-         " (small-angle linearisation at 3-4 deg)")
+    echo(
+        f"      error {h['translation_error_mm']:.4f} mm, {h['rotation_error_deg']:.4f} deg"
+        " (small-angle linearisation at 3-4 deg)"
+    )
     m = res["montecarlo"]
     echo("")
-    echo(f"3. Rigid fit, {m['frames']} frames batched, {m['noise_um']:g} um noise on the 3D spots"
-         f" (spot triangle {m['spot_triangle_size_mm']:.2f} mm):")
+    echo(
+        f"3. Rigid fit, {m['frames']} frames batched, {m['noise_um']:g} um noise on the 3D spots"
+        f" (spot triangle {m['spot_triangle_size_mm']:.2f} mm):"
+    )
     echo("   RMS error  " + ", ".join(f"{k}={v:.2e}" for k, v in m["rms"].items()))
     rt = res["roundtrip"]
     echo("")
-    echo(f"4. Poses written and read back through the validating formats: {rt['rows']} rows, "
-         f"identical={rt['identical']}")
+    echo(
+        f"4. Poses written and read back through the validating formats: {rt['rows']} rows, "
+        f"identical={rt['identical']}"
+    )
 
 
 def main(argv: list[str] | None = None) -> None:

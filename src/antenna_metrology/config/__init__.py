@@ -6,5 +6,11 @@ from .examples import EXAMPLES, example_text, write_examples
 from .loader import load_config, parse_config
 from .models import MetrologyConfig
 
-__all__ = ["EXAMPLES", "MetrologyConfig", "example_text", "load_config", "parse_config",
-           "write_examples"]
+__all__ = [
+    "EXAMPLES",
+    "MetrologyConfig",
+    "example_text",
+    "load_config",
+    "parse_config",
+    "write_examples",
+]

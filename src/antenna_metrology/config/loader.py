@@ -36,19 +36,27 @@ def _messages(source: str, exc: ValidationError) -> list[str]:
         # pydantic puts the name of a union/literal branch or a function in the
         # location; keep only the parts that name keys and indices of the file.
         loc = tuple(
-            p for p in err["loc"] if isinstance(p, int) or not (str(p).startswith("function-")
-                                                                 or "[" in str(p))
+            p
+            for p in err["loc"]
+            if isinstance(p, int) or not (str(p).startswith("function-") or "[" in str(p))
         )
         where = format_location(loc)
         msg = err["msg"]
         if msg.startswith("Value error, "):
-            msg = msg[len("Value error, "):]
+            msg = msg[len("Value error, ") :]
         if err["type"] == "extra_forbidden":
             msg = "unknown key (misspelt? see docs/config.md)"
+        elif err["type"] == "missing" and loc and isinstance(loc[-1], int):
+            where = format_location(loc[:-1])
+            msg = f"too few items: expected at least {loc[-1] + 1}, item [{loc[-1]}] is missing"
         elif err["type"] == "missing":
             msg = "required key is missing"
-        if err["type"] not in ("missing",) and "input" in err and not isinstance(
-            err["input"], dict
+        elif msg.startswith("Input should be "):
+            msg = "expected " + msg[len("Input should be ") :]
+        if (
+            err["type"] not in ("missing",)
+            and "input" in err
+            and not isinstance(err["input"], dict)
         ):
             msg += f"; got {_describe_input(err['input'])}"
         lines.append(f"{source}: [{where}] {msg}")

@@ -264,7 +264,9 @@ class StrainSensor(_Model):
         if self.band_nm is not None:
             lo, hi = self.band_nm
             if not lo < hi:
-                raise ValueError(f"'band_nm' must be (low, high) with low < high, got {self.band_nm}")
+                raise ValueError(
+                    f"'band_nm' must be (low, high) with low < high, got {self.band_nm}"
+                )
             if not lo <= self.wavelength_ref_nm <= hi:
                 raise ValueError(
                     f"'wavelength_ref_nm' {self.wavelength_ref_nm} lies outside 'band_nm' "
@@ -294,9 +296,7 @@ class TemperatureSensor(_Model):
         if self.kind == "thermometer" and (
             self.wavelength_ref_nm is not None or self.sensitivity_pm_per_k is not None
         ):
-            raise ValueError(
-                "a thermometer takes no 'wavelength_ref_nm' or 'sensitivity_pm_per_k'"
-            )
+            raise ValueError("a thermometer takes no 'wavelength_ref_nm' or 'sensitivity_pm_per_k'")
         return self
 
 
@@ -325,25 +325,33 @@ class FbgSection(_Model):
     @model_validator(mode="after")
     def _refs(self) -> FbgSection:
         _unique([leg.name for leg in self.legs], "leg")
-        _unique([s.name for s in self.sensors] + [t.name for t in self.temperature_sensors],
-                "sensor")
+        _unique(
+            [s.name for s in self.sensors] + [t.name for t in self.temperature_sensors], "sensor"
+        )
         legs = {leg.name: leg for leg in self.legs}
         temps = {t.name for t in self.temperature_sensors}
         for i, s in enumerate(self.sensors):
             if s.leg not in legs:
-                raise ValueError(f"sensors[{i}] ({s.name!r}): leg {s.leg!r} is not one of "
-                                 f"{sorted(legs)}")
+                raise ValueError(
+                    f"sensors[{i}] ({s.name!r}): leg {s.leg!r} is not one of {sorted(legs)}"
+                )
             length = legs[s.leg].length_mm
             if s.x_mm is not None and not 0 <= s.x_mm <= length:
-                raise ValueError(f"sensors[{i}] ({s.name!r}): x_mm = {s.x_mm} lies outside the "
-                                 f"leg (0 to {length:.3f} mm)")
+                raise ValueError(
+                    f"sensors[{i}] ({s.name!r}): x_mm = {s.x_mm} lies outside the "
+                    f"leg (0 to {length:.3f} mm)"
+                )
             if s.temperature_sensor is not None and s.temperature_sensor not in temps:
-                raise ValueError(f"sensors[{i}] ({s.name!r}): temperature_sensor "
-                                 f"{s.temperature_sensor!r} is not one of {sorted(temps)}")
+                raise ValueError(
+                    f"sensors[{i}] ({s.name!r}): temperature_sensor "
+                    f"{s.temperature_sensor!r} is not one of {sorted(temps)}"
+                )
         for i, t in enumerate(self.temperature_sensors):
             if t.leg is not None and t.leg not in legs:
-                raise ValueError(f"temperature_sensors[{i}] ({t.name!r}): leg {t.leg!r} is not "
-                                 f"one of {sorted(legs)}")
+                raise ValueError(
+                    f"temperature_sensors[{i}] ({t.name!r}): leg {t.leg!r} is not "
+                    f"one of {sorted(legs)}"
+                )
         return self
 
 
@@ -499,9 +507,7 @@ class MetrologyConfig(_Model):
     @model_validator(mode="after")
     def _some(self) -> MetrologyConfig:
         if not self.sections():
-            raise ValueError(
-                "no section: give at least one of [psd], [fbg], [hexapod], [encoders]"
-            )
+            raise ValueError("no section: give at least one of [psd], [fbg], [hexapod], [encoders]")
         return self
 
     def sections(self) -> list[str]:

@@ -83,9 +83,18 @@ POSES = TableSchema(
         Column("status", "str", choices=POSE_STATUSES),
     ),
     key=("frame",),
-    extra=(("s(" + "|".join(POSE_FIELDS) + ")",
-            Column("s", "float", nullable=True, minimum=0.0,
-                   description="one-sigma of that pose component")),),
+    extra=(
+        (
+            "s(" + "|".join(POSE_FIELDS) + ")",
+            Column(
+                "s",
+                "float",
+                nullable=True,
+                minimum=0.0,
+                description="one-sigma of that pose component",
+            ),
+        ),
+    ),
     checks=(_pose_values_need_status,),
 )
 
@@ -94,8 +103,13 @@ FBG_WAVELENGTHS = TableSchema(
     (
         _T,
         Column("sensor", "str"),
-        Column("wavelength_nm", "float", nullable=True, minimum=0.0,
-               description="Bragg peak; NaN: peak lost"),
+        Column(
+            "wavelength_nm",
+            "float",
+            nullable=True,
+            minimum=0.0,
+            description="Bragg peak; NaN: peak lost",
+        ),
     ),
     key=("t_s", "sensor"),
 )

@@ -102,8 +102,16 @@ class TableSchema:
                 return c
         for pattern, template in self.extra:
             if re.fullmatch(pattern, name):
-                return Column(name, template.kind, False, template.nullable, template.finite,
-                              template.minimum, template.choices, template.description)
+                return Column(
+                    name,
+                    template.kind,
+                    False,
+                    template.nullable,
+                    template.finite,
+                    template.minimum,
+                    template.choices,
+                    template.description,
+                )
         return None
 
     def expected(self) -> str:
@@ -190,8 +198,9 @@ def _convert_text(values: list[str], col: Column, where: _Where) -> np.ndarray:
     return out
 
 
-def _validate(schema: TableSchema, cols: dict[str, np.ndarray], where: _Where,
-              present: list[str]) -> None:
+def _validate(
+    schema: TableSchema, cols: dict[str, np.ndarray], where: _Where, present: list[str]
+) -> None:
     """Value rules of each column, then the key, then the cross-column checks."""
     for name in present:
         col = schema.column(name)
@@ -201,8 +210,11 @@ def _validate(schema: TableSchema, cols: dict[str, np.ndarray], where: _Where,
             nan = np.isnan(a)
             if not col.nullable and nan.any():
                 i = int(np.argmax(nan))
-                raise where.fail(i, name, "expected a number, got NaN or an empty cell "
-                                 "(not allowed in this column)")
+                raise where.fail(
+                    i,
+                    name,
+                    "expected a number, got NaN or an empty cell (not allowed in this column)",
+                )
             inf = np.isinf(a)
             if col.finite and inf.any():
                 i = int(np.argmax(inf))
@@ -217,8 +229,9 @@ def _validate(schema: TableSchema, cols: dict[str, np.ndarray], where: _Where,
                 bad = np.array([s not in col.choices for s in a], dtype=bool)
                 if bad.any():
                     i = int(np.argmax(bad))
-                    raise where.fail(i, name, f"expected one of {list(col.choices)}, got "
-                                     f"{_short(a[i])}")
+                    raise where.fail(
+                        i, name, f"expected one of {list(col.choices)}, got {_short(a[i])}"
+                    )
         if col.minimum is not None and col.kind in ("int", "float"):
             with np.errstate(invalid="ignore"):
                 low = a < col.minimum
@@ -235,8 +248,9 @@ def _validate(schema: TableSchema, cols: dict[str, np.ndarray], where: _Where,
             k = tuple(c[i].item() if isinstance(c[i], np.generic) else c[i] for c in keycols)
             if k in seen:
                 desc = ", ".join(f"{n}={v!r}" for n, v in zip(schema.key, k, strict=True))
-                raise where.fail(i, None, f"duplicate key ({desc}); first seen at "
-                                 f"{where.row(seen[k])}")
+                raise where.fail(
+                    i, None, f"duplicate key ({desc}); first seen at {where.row(seen[k])}"
+                )
             seen[k] = i
     for check in schema.checks:
         res = check(cols)
@@ -306,8 +320,9 @@ def read_csv_text(text: str, schema: TableSchema, source: str = "<text>") -> Tab
     try:
         header = next(reader)
     except StopIteration:
-        raise DataFormatError(f"{source}: empty file; expected a header line with columns: "
-                              f"{schema.expected()}") from None
+        raise DataFormatError(
+            f"{source}: empty file; expected a header line with columns: {schema.expected()}"
+        ) from None
     except csv.Error as exc:
         raise DataFormatError(f"{source}: line 1: {exc}") from None
     header = [h.strip() for h in header]
@@ -400,8 +415,7 @@ def _format_cell(v: Any, kind: Kind) -> str:
     return str(v)
 
 
-def write_table(path: str | Path, schema: TableSchema,
-                columns: Mapping[str, Any]) -> Path:
+def write_table(path: str | Path, schema: TableSchema, columns: Mapping[str, Any]) -> Path:
     """Validate ``columns`` against ``schema`` and write them atomically.
 
     The file appears complete or not at all (written to a temporary file in the
@@ -432,8 +446,9 @@ def write_table(path: str | Path, schema: TableSchema,
         a = np.asarray(columns[n])
         if col.kind == "int":
             if a.size and not np.issubdtype(a.dtype, np.integer):
-                raise DataFormatError(f"{source}: column {n!r}: expected integers, "
-                                      f"got dtype {a.dtype}")
+                raise DataFormatError(
+                    f"{source}: column {n!r}: expected integers, got dtype {a.dtype}"
+                )
             a = a.astype(np.int64)
         elif col.kind == "float":
             a = a.astype(np.float64)
@@ -460,8 +475,9 @@ def write_table(path: str | Path, schema: TableSchema,
                 w.writerow(order)
                 kinds = [schema.column(n).kind for n in order]  # type: ignore[union-attr]
                 for i in range(len(cols[order[0]]) if order else 0):
-                    w.writerow([_format_cell(cols[n][i], k)
-                                for n, k in zip(order, kinds, strict=True)])
+                    w.writerow(
+                        [_format_cell(cols[n][i], k) for n, k in zip(order, kinds, strict=True)]
+                    )
         os.replace(tmp, p)
     except BaseException:
         if os.path.exists(tmp):

@@ -81,8 +81,9 @@ def spots_on_detector(
     """
     det = next((d for d in psd.detectors if d.name == detector), None)
     if det is None:
-        raise KeyError(f"no detector {detector!r}; expected one of "
-                       f"{[d.name for d in psd.detectors]}")
+        raise KeyError(
+            f"no detector {detector!r}; expected one of {[d.name for d in psd.detectors]}"
+        )
     names, o, dirs = beam_lines(psd)
     det2ant = compose(np.asarray(body2antenna, dtype=float), det.mount.as_array())
     _, uv, hit = intersect_lines_with_plane(o, dirs, det2ant[..., None, :])

@@ -1,0 +1,241 @@
+"""Configuration loading and validation (antenna_metrology.config)."""
+
+from __future__ import annotations
+
+import tomllib
+
+import numpy as np
+import pytest
+
+from antenna_metrology.config import EXAMPLES, example_text, load_config, write_examples
+from antenna_metrology.errors import ConfigError
+
+MINIMAL_PSD = """
+schema_version = 1
+[telescope]
+name = "t"
+[psd]
+[[psd.detectors]]
+name = "d1"
+[[psd.beams]]
+name = "b1"
+origin_mm = [0.0, 0.0, 6000.0]
+through_mm = [0.0, 0.0, 0.0]
+"""
+
+
+def _write(tmp_path, text, name="cfg.toml"):
+    p = tmp_path / name
+    p.write_text(text, encoding="utf-8")
+    return p
+
+
+@pytest.mark.parametrize("name", sorted(EXAMPLES))
+def test_every_example_is_valid(name, tmp_path):
+    cfg = load_config(_write(tmp_path, example_text(name)))
+    assert cfg.telescope.name == name
+    assert cfg.sections()
+
+
+def test_write_examples_refuses_to_overwrite(tmp_path):
+    paths = write_examples(tmp_path)
+    assert sorted(p.stem for p in paths) == sorted(EXAMPLES)
+    with pytest.raises(FileExistsError, match="exists already"):
+        write_examples(tmp_path)
+    assert write_examples(tmp_path, overwrite=True) == paths
+
+
+def test_examples_carry_their_numbers():
+    # The seed lab set-ups hold the papers' values, not placeholders.
+    t2 = tomllib.loads(example_text("seed-psd-table2"))
+    assert [b["origin_mm"] for b in t2["psd"]["beams"]] == [
+        [-300.0, -200.0, 6000.0],
+        [300.0, -200.0, 6000.0],
+        [0.0, 200.0, 6000.0],
+    ]  # Table 2
+    fbg = load_config_text(example_text("seed-fbg-lab")).fbg
+    assert fbg is not None
+    assert fbg.material.youngs_modulus_mpa == 73000.0
+    assert all(abs(leg.length_mm - 1000.0) < 1e-3 for leg in fbg.legs)  # 1000 mm legs
+    assert all(leg.radius_mm == 10.0 for leg in fbg.legs)  # 20 mm diameter
+    assert len(fbg.sensors) == 24 and fbg.twin.payload_mass_kg == 37.5
+    placement = sorted({(s.x_frac, s.theta_deg, s.beta_deg) for s in fbg.sensors})
+    assert placement == sorted(
+        [(0.2, -120, 0), (0.2, 0, 0), (0.2, 120, 0), (0.8, -120, 0), (0.8, 0, 45), (0.8, 120, 0)]
+    )  # Table 1
+    enc = load_config_text(example_text("seed-elevation-lab")).encoders
+    assert enc is not None and enc.gears.ratio == pytest.approx(198 / 38)
+    assert enc.d is not None and enc.d.scale_radius_mm == 71.5
+    # a 1 um pitch on a 71.5 mm radius ring: 2 pi 71.5e3 counts per turn
+    assert enc.d.counts_per_revolution() == pytest.approx(2 * np.pi * 71.5e3)
+
+
+def load_config_text(text):
+    from antenna_metrology.config import parse_config
+
+    return parse_config(tomllib.loads(text))
+
+
+def test_leg_frame_is_right_handed():
+    fbg = load_config_text(example_text("seed-fbg-lab")).fbg
+    for leg in fbg.legs:
+        r = leg.local2global()
+        np.testing.assert_allclose(r.T @ r, np.eye(3), atol=1e-9)
+        assert np.linalg.det(r) == pytest.approx(1.0)
+        np.testing.assert_allclose(
+            r[:, 0] * leg.length_mm, np.subtract(leg.end_mm, leg.base_mm), atol=1e-6
+        )
+
+
+# Each case: an edit of a valid file, and the words the error must contain
+# (file name, the table/key path, and what was expected).
+BAD = {
+    "unknown key": (
+        MINIMAL_PSD.replace('name = "d1"', 'name = "d1"\nsize = [1, 1]'),
+        ["[psd.detectors[0].size]", "unknown key"],
+    ),
+    "missing key": (
+        MINIMAL_PSD.replace("origin_mm = [0.0, 0.0, 6000.0]\n", ""),
+        ["[psd.beams[0].origin_mm]", "required key is missing"],
+    ),
+    "wrong type": (
+        MINIMAL_PSD.replace('name = "d1"', 'name = "d1"\nnoise_um = "small"'),
+        ["[psd.detectors[0].noise_um]", "valid number", "'small'"],
+    ),
+    "negative noise": (
+        MINIMAL_PSD.replace('name = "d1"', 'name = "d1"\nnoise_um = -1.0'),
+        ["[psd.detectors[0].noise_um]", "greater than or equal to 0"],
+    ),
+    "wrong length vector": (
+        MINIMAL_PSD.replace("origin_mm = [0.0, 0.0, 6000.0]", "origin_mm = [0.0, 6000.0]"),
+        ["[psd.beams[0].origin_mm]", "too few items: expected at least 3"],
+    ),
+    "both direction and through": (
+        MINIMAL_PSD.replace(
+            "through_mm = [0.0, 0.0, 0.0]",
+            "through_mm = [0.0, 0.0, 0.0]\ndirection = [0.0, 0.0, -1.0]",
+        ),
+        ["[psd.beams[0]]", "exactly one of 'direction' or 'through_mm'"],
+    ),
+    "unknown detector reference": (
+        MINIMAL_PSD.replace(
+            "through_mm = [0.0, 0.0, 0.0]", 'through_mm = [0.0, 0.0, 0.0]\ndetector = "nope"'
+        ),
+        ["[psd]", "detector 'nope' is not one of ['d1']"],
+    ),
+    "duplicate names": (
+        MINIMAL_PSD + '[[psd.detectors]]\nname = "d1"\n',
+        ["[psd]", "duplicate detector name 'd1'"],
+    ),
+    "bad literal": (
+        MINIMAL_PSD.replace('name = "d1"', 'name = "d1"\nreadout = "camera"'),
+        ["[psd.detectors[0].readout]", "expected 'lateral-effect' or 'imaging'"],
+    ),
+    "no section": ('[telescope]\nname = "t"\n', ["no section"]),
+    "bad schema version": (
+        MINIMAL_PSD.replace("schema_version = 1", "schema_version = 2"),
+        ["[schema_version]", "1"],
+    ),
+    "infinite value": (
+        MINIMAL_PSD.replace("origin_mm = [0.0, 0.0, 6000.0]", "origin_mm = [0.0, 0.0, inf]"),
+        ["[psd.beams[0].origin_mm[2]]", "finite"],
+    ),
+    "empty detector list": (
+        MINIMAL_PSD.replace('[[psd.detectors]]\nname = "d1"\n', "detectors = []\n"),
+        ["[psd.detectors]", "at least 1"],
+    ),
+    "bad name": (
+        MINIMAL_PSD.replace('name = "d1"', 'name = "d 1"'),
+        ["[psd.detectors[0].name]", "pattern"],
+    ),
+    "toml syntax": (
+        MINIMAL_PSD.replace("[telescope]", "[telescope"),
+        ["TOML syntax error", "line"],
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_malformed_config_named_precisely(case, tmp_path):
+    text, words = BAD[case]
+    path = _write(tmp_path, text)
+    with pytest.raises(ConfigError) as exc:
+        load_config(path)
+    msg = str(exc.value)
+    assert str(path) in msg
+    for w in words:
+        assert w in msg, f"{case}: {w!r} not in {msg!r}"
+    assert "Traceback" not in msg and "pydantic" not in msg.lower()
+
+
+FBG_BAD = {
+    "y_axis not perpendicular": (
+        ("y_axis = [-0.707106781, 0.707106781, 0.0]", "y_axis = [0.0, 0.0, 1.0]"),
+        ["perpendicular"],
+    ),
+    "sensor on unknown leg": (
+        (
+            'leg = "leg1"\nx_frac = 0.2\ntheta_deg = -120',
+            'leg = "leg9"\nx_frac = 0.2\ntheta_deg = -120',
+        ),
+        ["leg 'leg9' is not one of"],
+    ),
+    "wavelength outside band": (
+        ("band_nm = [1528.000, 1532.000]", "band_nm = [1540.000, 1542.000]"),
+        ["outside 'band_nm'"],
+    ),
+    "E missing": (
+        ("youngs_modulus_mpa = 73000.0\n", ""),
+        ["[fbg.material.youngs_modulus_mpa]", "required key is missing"],
+    ),
+    "poisson out of range": (
+        ("poisson_ratio = 0.3", "poisson_ratio = 0.7"),
+        ["[fbg.material.poisson_ratio]", "less than 0.5"],
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(FBG_BAD))
+def test_malformed_fbg_section(case, tmp_path):
+    (old, new), words = FBG_BAD[case]
+    text = example_text("seed-fbg-lab")
+    assert old in text, f"test edit {old!r} not found"
+    path = _write(tmp_path, text.replace(old, new, 1))
+    with pytest.raises(ConfigError) as exc:
+        load_config(path)
+    for w in words:
+        assert w in str(exc.value), f"{case}: {w!r} not in {exc.value}"
+
+
+def test_hexapod_nominal_outside_limits(tmp_path):
+    text = example_text("seed-hexapod-lab").replace(
+        "nominal = { z_mm = 200.0 }", "nominal = { z_mm = 400.0 }"
+    )
+    with pytest.raises(ConfigError, match=r"strut 0: nominal length .* outside limits"):
+        load_config(_write(tmp_path, text))
+
+
+def test_encoder_needs_one_kind(tmp_path):
+    text = example_text("seed-elevation-lab").replace(
+        "counts_per_rev = 8388608            # 23-bit",
+        "counts_per_rev = 8388608\nline_pitch_um = 1.0",
+    )
+    with pytest.raises(ConfigError, match=r"\[encoders.c\] give either 'counts_per_rev'"):
+        load_config(_write(tmp_path, text))
+
+
+def test_missing_and_unreadable_files(tmp_path):
+    with pytest.raises(ConfigError, match="no such configuration file"):
+        load_config(tmp_path / "absent.toml")
+    p = tmp_path / "bin.toml"
+    p.write_bytes(b"\xff\xfe\x00")
+    with pytest.raises(ConfigError, match="not UTF-8"):
+        load_config(p)
+
+
+def test_several_problems_reported_together(tmp_path):
+    text = MINIMAL_PSD.replace('name = "d1"', 'name = "d1"\nnoise_um = -1\nresolution_um = -2')
+    with pytest.raises(ConfigError) as exc:
+        load_config(_write(tmp_path, text))
+    lines = str(exc.value).splitlines()
+    assert len(lines) == 2 and all(line.startswith(str(tmp_path)) for line in lines)

@@ -1,0 +1,45 @@
+"""The demo job, and what it shows against Lin et al. 2022 Table 3."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from antenna_metrology.demo import run_demo
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    return run_demo(tmp_path_factory.mktemp("demo"), n_frames=4000, seed=3)
+
+
+def test_rigid_fit_exact_on_noise_free_spots(demo):
+    r = demo["table2"]["rigid"]
+    assert r["translation_error_mm"] < 1e-9 and r["rotation_error_deg"] < 1e-9
+
+
+def test_paper_fit_reproduces_table3_rotations(demo):
+    # Lin et al. 2022 Table 3, "PSD attitude deflection results": 2.9968,
+    # 1.9996, 3.9547 deg for a true (3, 2, 4) deg. The linearised fit of
+    # Eq. 15-17 on the exact spots, with the body frame at the PSD centre,
+    # gives the same four printed digits: the paper's deviations are the
+    # small-angle linearisation, not noise.
+    p = demo["table2"]["paper_helmert"]["pose"]
+    np.testing.assert_allclose(
+        [p["rx_deg"], p["ry_deg"], p["rz_deg"]], [2.9968, 1.9996, 3.9547], atol=0.5e-4
+    )
+
+
+def test_monte_carlo_translation_noise_is_sigma_over_sqrt_n(demo):
+    # three points, 1 um isotropic noise: the centroid, hence the translation
+    # (the body origin sits in the spots' plane near their centroid), carries
+    # about 1/sqrt(3) um per axis; rotations scale as 1 um / (triangle ~ 5 mm).
+    m = demo["montecarlo"]["rms"]
+    for k in ("x_mm", "y_mm", "z_mm"):
+        assert 0.4e-3 < m[k] < 1.0e-3
+    for k in ("rx_deg", "ry_deg", "rz_deg"):
+        assert 0.005 < m[k] < 0.05
+
+
+def test_round_trip(demo):
+    assert demo["roundtrip"] == {**demo["roundtrip"], "rows": 3, "identical": True}
