@@ -1,0 +1,213 @@
+"""The measurement model of the optical chain: pose -> 2D spots, with its Jacobian.
+
+A *layout* holds the beams (lines in the antenna frame) and the detectors
+(planes on the subreflector body, each with its mount pose ``detector2body``).
+An observation *slot* is a (detector, beam) pair; a frame's data are the spots
+``(u_mm, v_mm)`` of some slots, NaN where not observed.
+
+Jacobian (derived in docs/psd.md): perturb the body pose as
+``t <- t + dt``, ``R <- exp([dtheta]x) R`` (rotation vector ``dtheta`` in the
+antenna frame). In the detector frame the beam is ``a = R_D^T (o - c_D)``,
+``b = R_D^T d`` and the spot is ``uv = a_xy - (a_z / b_z) b_xy``; then
+
+    da = -R_D^T dt + R_D^T [o - t]x dtheta,     db = R_D^T [d]x dtheta.
+
+Euler-angle derivatives follow from ``dtheta = E(rx, ry, rz) d(rx, ry, rz)``
+with ``E = [Rz Ry e_x, Rz e_y, e_z]`` (columns), so the Jacobian with respect to
+the pose vector is exact for the convention of docs/conventions.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..config.models import PsdSection
+from ..errors import InputError
+from ..frames import compose, rotation_from_euler_deg, rt_from_pose, skew
+
+__all__ = ["Layout", "euler_rate_matrix"]
+
+FloatArray = NDArray[np.float64]
+_GRAZING = np.cos(np.deg2rad(89.9))
+
+
+def euler_rate_matrix(r_deg: ArrayLike) -> FloatArray:
+    """``E`` with ``omega = E @ d(rx, ry, rz)`` for ``R = Rz Ry Rx`` (rates in rad).
+
+    ``omega`` is the rotation vector of a left (antenna-frame) perturbation.
+
+    Parameters
+    ----------
+    r_deg : array_like, shape (..., 3)
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+    """
+    r = np.deg2rad(np.asarray(r_deg, dtype=float))
+    cy, sy = np.cos(r[..., 1]), np.sin(r[..., 1])
+    cz, sz = np.cos(r[..., 2]), np.sin(r[..., 2])
+    e = np.zeros((*r.shape[:-1], 3, 3))
+    # column rx: Rz Ry e_x
+    e[..., 0, 0], e[..., 1, 0], e[..., 2, 0] = cz * cy, sz * cy, -sy
+    # column ry: Rz e_y
+    e[..., 0, 1], e[..., 1, 1] = -sz, cz
+    # column rz: e_z
+    e[..., 2, 2] = 1.0
+    return e
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Beams and detectors as arrays (compiled from a ``[psd]`` section).
+
+    Attributes
+    ----------
+    beam_names : tuple of str, length B
+    detector_names : tuple of str, length D
+    origins_mm, directions : ndarray, shape (B, 3)
+        Beam lines in the antenna frame (unit directions).
+    mounts : ndarray, shape (D, 6)
+        ``detector2body`` poses.
+    half_size_mm : ndarray, shape (D, 2)
+    noise_mm : ndarray, shape (D,)
+        One-sigma spot noise per coordinate.
+    resolution_mm : ndarray, shape (D,)
+    imaging : ndarray of bool, shape (D,)
+        True for imaging detectors (several spots per frame, ids unknown).
+    body_nominal : ndarray, shape (6,)
+    """
+
+    beam_names: tuple[str, ...]
+    detector_names: tuple[str, ...]
+    origins_mm: FloatArray
+    directions: FloatArray
+    mounts: FloatArray
+    half_size_mm: FloatArray
+    noise_mm: FloatArray
+    resolution_mm: FloatArray
+    imaging: NDArray[np.bool_]
+    body_nominal: FloatArray
+    multiplexed: bool = True
+
+    @classmethod
+    def from_config(cls, psd: PsdSection) -> Layout:
+        """Compile a validated ``[psd]`` section."""
+        return cls(
+            beam_names=tuple(b.name for b in psd.beams),
+            detector_names=tuple(d.name for d in psd.detectors),
+            origins_mm=np.array([b.origin_mm for b in psd.beams], dtype=float),
+            directions=np.array([b.unit_direction() for b in psd.beams]),
+            mounts=np.array([d.mount.as_array() for d in psd.detectors]),
+            half_size_mm=np.array([d.size_mm for d in psd.detectors], dtype=float) / 2.0,
+            noise_mm=np.array([d.noise_um for d in psd.detectors], dtype=float) * 1e-3,
+            resolution_mm=np.array([d.resolution_um for d in psd.detectors], dtype=float) * 1e-3,
+            imaging=np.array([d.readout == "imaging" for d in psd.detectors]),
+            body_nominal=psd.body_nominal.as_array(),
+            multiplexed=psd.firing == "multiplexed",
+        )
+
+    # ------------------------------------------------------------------ names
+
+    def beam_index(self, name: str) -> int:
+        try:
+            return self.beam_names.index(name)
+        except ValueError:
+            raise InputError(f"unknown beam {name!r}; expected one of {list(self.beam_names)}")
+
+    def detector_index(self, name: str) -> int:
+        try:
+            return self.detector_names.index(name)
+        except ValueError:
+            raise InputError(
+                f"unknown detector {name!r}; expected one of {list(self.detector_names)}"
+            ) from None
+
+    def all_slots(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """Every (detector, beam) pair: ``(slot_det, slot_beam)``, each shape (D*B,)."""
+        d, b = np.meshgrid(
+            np.arange(len(self.detector_names)), np.arange(len(self.beam_names)), indexing="ij"
+        )
+        return d.ravel(), b.ravel()
+
+    # ------------------------------------------------------------------ model
+
+    def predict(
+        self,
+        body2antenna: ArrayLike,
+        slot_det: ArrayLike,
+        slot_beam: ArrayLike,
+        *,
+        jacobian: bool = False,
+    ) -> tuple[FloatArray, NDArray[np.bool_], NDArray[np.bool_], FloatArray | None]:
+        """Spots of the slots for body poses.
+
+        Parameters
+        ----------
+        body2antenna : array_like, shape (..., 6)
+        slot_det, slot_beam : array_like of int, shape (S,)
+        jacobian : bool
+            Also return d(uv)/d(pose) with the pose in (mm, mm, mm, rad, rad, rad)
+            of the pose vector's Euler angles.
+
+        Returns
+        -------
+        uv_mm : ndarray, shape (..., S, 2)
+            NaN where the beam does not meet the plane.
+        hit : ndarray of bool, shape (..., S)
+            The beam meets the detector plane (in front of its origin).
+        inside : ndarray of bool, shape (..., S)
+            ... on the detector's front face (the beam travels against the
+            detector's +z normal), and the spot lies on the active area.
+        jac : ndarray, shape (..., S, 2, 6) or None
+        """
+        pose = np.asarray(body2antenna, dtype=float)
+        sd = np.asarray(slot_det, dtype=np.int64)
+        sb = np.asarray(slot_beam, dtype=np.int64)
+        det2ant = compose(pose[..., None, :], self.mounts[sd])  # (..., S, 6)
+        r_d, c_d = rt_from_pose(det2ant)
+        o = self.origins_mm[sb]
+        d = self.directions[sb]
+        rt = np.swapaxes(r_d, -1, -2)
+        a = np.einsum("...ij,...j->...i", rt, o - c_d)
+        b = np.einsum("...ij,...j->...i", rt, np.broadcast_to(d, a.shape))
+        bz = b[..., 2]
+        hit = np.abs(bz) > _GRAZING
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(hit, a[..., 2] / np.where(hit, bz, 1.0), np.nan)
+        hit &= ratio < 0  # the plane lies ahead of the beam origin: s = -a_z/b_z > 0
+        uv = a[..., :2] - ratio[..., None] * b[..., :2]
+        uv = np.where(hit[..., None], uv, np.nan)
+        # the beam must arrive on the detector's front face (against its +z normal)
+        facing = bz < 0
+        with np.errstate(invalid="ignore"):
+            inside = hit & facing & np.all(np.abs(uv) <= self.half_size_mm[sd], axis=-1)
+        jac = None
+        if jacobian:
+            t = pose[..., None, :3]
+            # d uv / d a and d uv / d b, shape (..., S, 2, 3)
+            inv_bz = 1.0 / np.where(hit, bz, 1.0)
+            dua = np.zeros((*a.shape[:-1], 2, 3))
+            dua[..., 0, 0] = dua[..., 1, 1] = 1.0
+            dua[..., 0, 2] = -b[..., 0] * inv_bz
+            dua[..., 1, 2] = -b[..., 1] * inv_bz
+            dub = np.zeros_like(dua)
+            dub[..., 0, 0] = dub[..., 1, 1] = -ratio
+            dub[..., 0, 2] = a[..., 2] * b[..., 0] * inv_bz**2
+            dub[..., 1, 2] = a[..., 2] * b[..., 1] * inv_bz**2
+            da_dt = -rt
+            da_dth = rt @ skew(o - t)
+            db_dth = rt @ skew(np.broadcast_to(d, a.shape))
+            j_t = dua @ da_dt
+            j_th = dua @ da_dth + dub @ db_dth
+            e = euler_rate_matrix(pose[..., 3:])[..., None, :, :]
+            jac = np.concatenate([j_t, j_th @ e], axis=-1)
+            jac = np.where(hit[..., None, None], jac, np.nan)
+        return uv, hit, inside, jac
+
+    def rotation_nominal(self) -> FloatArray:
+        """Rotation of the nominal body pose, (3, 3)."""
+        return rotation_from_euler_deg(self.body_nominal[3:])

@@ -1,0 +1,591 @@
+"""Subreflector pose from 2D spots: the paper's solver, a rigid fit, and maximum likelihood.
+
+Methods (all batched over frames):
+
+``paper``
+    Lin et al. 2022: 3D spots from Eq. 6-11 (:mod:`.reconstruct`), then the
+    linearised seven-parameter fit of Eq. 15-17 (coordinate-frame convention,
+    so the reported angles are ``-e``). Small-angle: biased at degrees.
+``rigid``
+    The same 3D spots, exact rigid fit (Umeyama, scale 1).
+``ml`` (default)
+    Maximum likelihood: Levenberg-Marquardt on all 2D spot residuals of every
+    detector on the body, whitened by each detector's noise, with the analytic
+    Jacobian of :class:`.model.Layout` and multiplicative updates on SO(3).
+    Started from ``rigid`` (every valid reconstruction, so that alternative
+    minima are found), else from a given pose or the nominal one. Optional
+    constraints: fixed DOFs and a Gaussian prior.
+
+Every frame gets a pose, its covariance (from the spot noise: the inverse
+Fisher information at the solution), the residual RMS, the number of spots and
+a status: ``ok``, ``ambiguous`` (alternatives listed), ``underdetermined``,
+``outside`` (a measured beam's spot predicted off its detector), ``bad-input``.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..errors import InputError
+from ..frames import (
+    POSE_FIELDS,
+    euler_deg_from_rotation,
+    helmert_fit,
+    rotation_from_euler_deg,
+    skew,
+    transform_points,
+    umeyama,
+)
+from .model import Layout, euler_rate_matrix
+from .reconstruct import reconstruct_three
+
+__all__ = ["METHODS", "PoseResult", "so3_exp", "solve_poses"]
+
+log = logging.getLogger(__name__)
+
+Method = Literal["ml", "rigid", "paper"]
+METHODS: tuple[str, ...] = ("ml", "rigid", "paper")
+FloatArray = NDArray[np.float64]
+
+_DEG = np.pi / 180.0
+#: Two solutions closer than this (mm, deg) are the same solution.
+_SAME_MM, _SAME_DEG = 1e-6, 1e-6
+#: An alternative minimum is kept if its chi^2 exceeds the best by less than this
+#: (25 = a 5-sigma difference for one degree of freedom).
+_CHI2_ALT = 25.0
+#: Whitened-Fisher condition number above which a frame is rank-deficient.
+_COND_MAX = 1e12
+
+
+def so3_exp(omega: ArrayLike) -> FloatArray:
+    """Rotation matrix of a rotation vector (Rodrigues), shape (..., 3) -> (..., 3, 3)."""
+    w = np.asarray(omega, dtype=float)
+    th = np.linalg.norm(w, axis=-1)[..., None, None]
+    k = skew(w)
+    small = th < 1e-8
+    th_s = np.where(small, 1.0, th)
+    a = np.where(small, 1.0 - th**2 / 6.0, np.sin(th_s) / th_s)
+    b = np.where(small, 0.5 - th**2 / 24.0, (1.0 - np.cos(th_s)) / th_s**2)
+    return np.eye(3) + a * k + b * (k @ k)
+
+
+@dataclass
+class PoseResult:
+    """Per-frame outcome of :func:`solve_poses` (F frames).
+
+    Attributes
+    ----------
+    pose : ndarray, shape (F, 6)
+        ``body2antenna``; NaN where the status is ``underdetermined`` or
+        ``bad-input``.
+    covariance : ndarray, shape (F, 6, 6)
+        In (mm, mm, mm, deg, deg, deg); zero rows/columns for fixed DOFs.
+    rms_mm : ndarray, shape (F,)
+        RMS of the 2D spot residuals (per coordinate).
+    chi2 : ndarray, shape (F,)
+        Sum of squared whitened residuals (spots and prior).
+    n_spots : ndarray of int, shape (F,)
+    status : ndarray of str, shape (F,)
+    iterations : ndarray of int, shape (F,)
+    alternatives : dict of int -> ndarray (k, 6)
+        Other solutions of ambiguous frames, by frame index.
+    message : ndarray of str, shape (F,)
+    """
+
+    pose: FloatArray
+    covariance: FloatArray
+    rms_mm: FloatArray
+    chi2: FloatArray
+    n_spots: NDArray[np.int64]
+    status: NDArray[np.object_]
+    iterations: NDArray[np.int64]
+    alternatives: dict[int, FloatArray] = field(default_factory=dict)
+    message: NDArray[np.object_] | None = None
+
+    @property
+    def sigma(self) -> FloatArray:
+        """One-sigma per pose component, shape (F, 6)."""
+        return np.sqrt(np.clip(np.diagonal(self.covariance, axis1=-2, axis2=-1), 0, None))
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """Pose columns and one-sigma columns (``s<name>``) for the poses format."""
+        out: dict[str, np.ndarray] = {}
+        for i, k in enumerate(POSE_FIELDS):
+            out[k] = self.pose[:, i]
+        sig = self.sigma
+        for i, k in enumerate(POSE_FIELDS):
+            out["s" + k] = np.where(np.isfinite(self.pose[:, i]), sig[:, i], np.nan)
+        return out
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _validate_inputs(layout: Layout, slot_det, slot_beam, uv):
+    sd = np.asarray(slot_det, dtype=np.int64)
+    sb = np.asarray(slot_beam, dtype=np.int64)
+    uv = np.asarray(uv, dtype=float)
+    if uv.ndim != 3 or uv.shape[1:] != (sd.size, 2) or sb.shape != sd.shape:
+        raise InputError(
+            f"spots: expected uv of shape (frames, {sd.size}, 2) for {sd.size} slots, "
+            f"got {uv.shape}"
+        )
+    if sd.size and (sd.min() < 0 or sd.max() >= len(layout.detector_names)):
+        raise InputError("slot_det: detector index out of range")
+    if sb.size and (sb.min() < 0 or sb.max() >= len(layout.beam_names)):
+        raise InputError("slot_beam: beam index out of range")
+    pairs = set()
+    for d, b in zip(sd.tolist(), sb.tolist(), strict=True):
+        if (d, b) in pairs:
+            raise InputError(
+                f"slot ({layout.detector_names[d]}, {layout.beam_names[b]}) given twice"
+            )
+        pairs.add((d, b))
+    return sd, sb, uv
+
+
+def _body_points(layout: Layout, sd, uv):
+    """Spots as 3D points in the body frame, (F, S, 3)."""
+    uv0 = np.concatenate([uv, np.zeros((*uv.shape[:-1], 1))], axis=-1)
+    return transform_points(layout.mounts[sd], uv0[..., None, :])[..., 0, :]
+
+
+def _reconstruct_candidates(layout, sd, sb, uv, valid, prior_pose):
+    """Per frame, candidate 3D spot sets from Eq. 6-11, one detector at a time.
+
+    Returns a list over detectors of (frames_idx, slots_idx (n,3), points (n,C,3,3),
+    ok (n,C)) for frames where that detector has >= 3 valid spots; candidates
+    are filtered by facing (the detector's front towards the beams).
+    """
+    out = []
+    for det in range(len(layout.detector_names)):
+        cols = np.flatnonzero(sd == det)
+        if cols.size < 3:
+            continue
+        v = valid[:, cols]
+        frames = np.flatnonzero(v.sum(1) >= 3)
+        if frames.size == 0:
+            continue
+        # first three valid slots of this detector in each frame
+        order = np.argsort(~v[frames], axis=1, kind="stable")[:, :3]
+        slots = cols[order]  # (n, 3)
+        beams = sb[slots]
+        o = layout.origins_mm[beams]
+        d = layout.directions[beams]
+        q = uv[frames[:, None], slots]  # (n, 3, 2)
+        dist = np.stack(
+            [
+                np.linalg.norm(q[:, 0] - q[:, 1], axis=-1),
+                np.linalg.norm(q[:, 0] - q[:, 2], axis=-1),
+                np.linalg.norm(q[:, 1] - q[:, 2], axis=-1),
+            ],
+            axis=-1,
+        )
+        sol = reconstruct_three(o, d, dist)
+        pts = sol.points_mm  # (n, 8, 3, 3)
+        ok = np.isfinite(sol.s_mm).all(-1) & (sol.s_mm > 0).all(-1)
+        # Facing: the proper rotation taking the detector-plane triangle onto the
+        # 3D one fixes the detector normal; beams must arrive against it.
+        q3 = np.concatenate([q, np.zeros((*q.shape[:-1], 1))], axis=-1)
+        fit = umeyama(np.broadcast_to(q3[:, None], pts.shape), np.nan_to_num(pts))
+        normal = fit.rotation[..., :, 2]
+        facing = np.einsum("nci,nji->ncj", normal, d).max(-1) < 0
+        ok &= facing
+        out.append((frames, slots, pts, ok))
+    return out
+
+
+def _within(poses, ref, search_range):
+    """Candidates within (mm, deg) of the reference pose (angle differences wrapped)."""
+    dmm = np.abs(poses[..., :3] - ref[..., :3]).max(-1)
+    ddeg = np.abs((poses[..., 3:] - ref[..., 3:] + 180.0) % 360.0 - 180.0).max(-1)
+    with np.errstate(invalid="ignore"):
+        return (dmm <= search_range[0]) & (ddeg <= search_range[1])
+
+
+def _rigid_from_candidates(layout, sd, uv, recon, n_frames, prior_pose, method, search_range):
+    """Per-frame candidate poses from the reconstructions, (F, C, 6) and mask."""
+    body_pts = _body_points(layout, sd, uv)
+    max_c = 8
+    cand = np.full((n_frames, max_c, 6), np.nan)
+    has = np.zeros((n_frames, max_c), dtype=bool)
+    for frames, slots, pts, ok in recon:
+        src = body_pts[frames[:, None], slots]  # (n, 3, 3)
+        src_c = np.broadcast_to(src[:, None], pts.shape)
+        if method == "paper":
+            poses = np.full((*pts.shape[:2], 6), np.nan)
+            idx = np.argwhere(ok)
+            if idx.size:
+                hf = helmert_fit(src_c[ok], pts[ok], "coordinate_frame")
+                poses[ok] = np.concatenate(
+                    [hf.params[:, :3], np.rad2deg(-hf.params[:, 4:])], axis=-1
+                )
+        else:
+            fit = umeyama(src_c, np.nan_to_num(pts))
+            poses = np.where(ok[..., None], fit.pose, np.nan)
+        # first detector with a reconstruction fills empty frames; more
+        # detectors do not multiply candidates (the ML stage joins them)
+        ok = ok & _within(poses, prior_pose[frames, None], search_range)
+        empty = ~has.any(1)
+        f_sel = frames[empty[frames]]
+        sel = empty[frames]
+        cand[f_sel] = poses[sel]
+        has[f_sel] = ok[sel]
+    # order candidates by closeness to the prior (nominal or given start)
+    dist = np.linalg.norm(cand[..., :3] - prior_pose[:, None, :3], axis=-1) + np.linalg.norm(
+        cand[..., 3:] - prior_pose[:, None, 3:], axis=-1
+    )
+    dist = np.where(has, dist, np.inf)
+    order = np.argsort(dist, axis=1)
+    cand = np.take_along_axis(cand, order[..., None], axis=1)
+    has = np.take_along_axis(has, order, axis=1)
+    return cand, has
+
+
+def _joint_rigid(layout, sd, uv, recon, pose0, frames_mask):
+    """Rigid fit over every detector's reconstruction, each detector's solution
+    chosen nearest to the points that ``pose0`` predicts. (F, 6), NaN if none."""
+    n_frames = uv.shape[0]
+    n_det = len(layout.detector_names)
+    body_pts = _body_points(layout, sd, uv)
+    src = np.zeros((n_frames, 3 * n_det, 3))
+    dst = np.zeros_like(src)
+    w = np.zeros((n_frames, 3 * n_det))
+    for det_i, (frames, slots, pts, ok) in enumerate(recon):
+        sel = frames_mask[frames] & np.isfinite(pose0[frames]).all(-1)
+        frames, slots, pts, ok = frames[sel], slots[sel], pts[sel], ok[sel]
+        if frames.size == 0:
+            continue
+        s_body = body_pts[frames[:, None], slots]  # (n, 3, 3)
+        pred = transform_points(pose0[frames], s_body)
+        err = np.where(ok, np.nansum((pts - pred[:, None]) ** 2, axis=(-1, -2)), np.inf)
+        c = np.argmin(err, axis=1)
+        good = np.isfinite(err[np.arange(frames.size), c])
+        cols = slice(3 * det_i, 3 * det_i + 3)
+        src[frames[good], cols] = s_body[good]
+        dst[frames[good], cols] = pts[np.arange(frames.size), c][good]
+        w[frames[good], cols] = 1.0
+    out = np.full((n_frames, 6), np.nan)
+    some = w.sum(1) >= 3
+    if some.any():
+        out[some] = umeyama(src[some], dst[some], weights=w[some]).pose
+    return out
+
+
+def _lm(layout, sd, sb, uv, w_mask, sigma, start, free, prior_mean, prior_isig, max_iter):
+    """Batched Levenberg-Marquardt. Returns pose, chi2, jac (whitened), iterations."""
+    n = start.shape[0]
+    pose = start.copy()
+    r_mat = rotation_from_euler_deg(pose[:, 3:])
+    lam = np.full(n, 1e-3)
+    iters = np.zeros(n, dtype=np.int64)
+    active = np.isfinite(pose).all(-1)
+    fixed = ~free
+
+    def residuals(p):
+        pred, _, _, jac = layout.predict(p, sd, sb, jacobian=True)
+        r = (pred - uv) / sigma[None, :, None]
+        r = np.where(w_mask[..., None], r, 0.0)
+        j = np.where(w_mask[..., None, None], jac / sigma[None, :, None, None], 0.0)
+        r = r.reshape(n, -1)
+        j = j.reshape(n, -1, 6)
+        bad = ~np.isfinite(r).all(-1) | ~np.isfinite(j).all((-1, -2))
+        # prior rows, pose units (mm, deg) whitened; d(deg)/d(rad) = 1/_DEG
+        diff = p - prior_mean
+        pr = diff * prior_isig
+        pj = np.zeros((n, 6, 6))
+        idx = np.arange(6)
+        pj[:, idx, idx] = prior_isig * np.where(idx < 3, 1.0, 1.0 / _DEG)
+        r = np.concatenate([np.nan_to_num(r), pr], axis=1)
+        j = np.concatenate([np.nan_to_num(j), pj], axis=1)
+        chi2 = np.where(bad, np.inf, np.sum(r * r, axis=1))
+        return r, j, chi2
+
+    r, j, chi2 = residuals(pose)
+    for _ in range(max_iter):
+        if not active.any():
+            break
+        jtj = np.einsum("nki,nkj->nij", j, j)
+        jtr = np.einsum("nki,nk->ni", j, r)
+        jtj[:, fixed, :] = 0.0
+        jtj[:, :, fixed] = 0.0
+        jtj[:, fixed, fixed] = 1.0
+        jtr[:, fixed] = 0.0
+        diag = np.einsum("nii->ni", jtj)
+        a = jtj + lam[:, None, None] * np.eye(6) * np.maximum(diag, 1e-30)[:, :, None]
+        try:
+            step = -np.linalg.solve(a, jtr[..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            step = -(np.linalg.pinv(a) @ jtr[..., None])[..., 0]
+        step = np.where(active[:, None], step, 0.0)
+        new = pose.copy()
+        new[:, :3] += step[:, :3]
+        omega = np.einsum("nij,nj->ni", euler_rate_matrix(pose[:, 3:]), step[:, 3:])
+        r_new = so3_exp(omega) @ r_mat
+        new[:, 3:] = euler_deg_from_rotation(r_new)
+        new[:, 3:] = np.where(fixed[3:], pose[:, 3:], new[:, 3:])  # re-impose exactly
+        r_new = rotation_from_euler_deg(new[:, 3:])
+        r2, j2, chi2_new = residuals(new)
+        better = active & (chi2_new <= chi2)
+        pose = np.where(better[:, None], new, pose)
+        r_mat = np.where(better[:, None, None], r_new, r_mat)
+        r = np.where(better[:, None], r2, r)
+        j = np.where(better[:, None, None], j2, j)
+        with np.errstate(invalid="ignore"):
+            dchi = chi2 - np.where(better, chi2_new, chi2)
+        chi2 = np.where(better, chi2_new, chi2)
+        lam = np.where(better, np.maximum(lam / 3.0, 1e-9), lam * 4.0)
+        iters += active
+        small = (np.abs(step[:, :3]).max(-1) < 1e-10) & (np.abs(step[:, 3:]).max(-1) < 1e-12)
+        done = better & (small | (dchi <= 1e-14 * (1.0 + chi2)))
+        active &= ~done & (lam < 1e12)
+    return pose, chi2, j, iters
+
+
+# --------------------------------------------------------------------------- public
+
+
+def solve_poses(
+    layout: Layout,
+    slot_det: ArrayLike,
+    slot_beam: ArrayLike,
+    uv_mm: ArrayLike,
+    *,
+    method: Method = "ml",
+    start: ArrayLike | None = None,
+    fixed: Sequence[str] = (),
+    prior_mean: ArrayLike | None = None,
+    prior_sigma: ArrayLike | None = None,
+    bad_input: ArrayLike | None = None,
+    search_range: tuple[float, float] = (50.0, 10.0),
+    max_iter: int = 50,
+) -> PoseResult:
+    """Solve the body pose of every frame.
+
+    Parameters
+    ----------
+    layout : Layout
+    slot_det, slot_beam : array_like of int, shape (S,)
+        The (detector, beam) pair of each observation slot.
+    uv_mm : array_like, shape (F, S, 2)
+        Measured spots; NaN where a slot is not observed in a frame.
+    method : {"ml", "rigid", "paper"}
+    start : array_like, shape (6,) or (F, 6), optional
+        Starting / prior-reference pose (previous frame, a guess); default the
+        nominal body pose. ``ml`` also starts from every ``rigid`` candidate.
+    fixed : sequence of str
+        Pose components held at their ``start`` value (``"z_mm"``, ``"rz_deg"``).
+    prior_mean, prior_sigma : array_like, shape (6,), optional
+        Gaussian prior on the pose (mm, deg); ``inf`` sigma for none.
+    bad_input : array_like of bool, shape (F,), optional
+        Frames already known to be bad (from the data conversion).
+    search_range : (mm, deg)
+        Solutions farther than this from ``start`` (or the nominal pose) are
+        not physical for a subreflector and are discarded (beams continue past
+        their crossing point, so the spot equations also have solutions far
+        behind it).
+    max_iter : int
+
+    Returns
+    -------
+    PoseResult
+    """
+    if method not in METHODS:
+        raise InputError(f"method: expected one of {list(METHODS)}, got {method!r}")
+    sd, sb, uv = _validate_inputs(layout, slot_det, slot_beam, uv_mm)
+    n_frames = uv.shape[0]
+    unknown = [f for f in fixed if f not in POSE_FIELDS]
+    if unknown:
+        raise InputError(
+            f"fixed: unknown pose component(s) {unknown}; expected {list(POSE_FIELDS)}"
+        )
+    free = np.array([k not in fixed for k in POSE_FIELDS])
+    start_pose = np.broadcast_to(
+        np.asarray(layout.body_nominal if start is None else start, dtype=float), (n_frames, 6)
+    ).copy()
+    pm = np.zeros(6) if prior_mean is None else np.asarray(prior_mean, dtype=float)
+    ps = np.full(6, np.inf) if prior_sigma is None else np.asarray(prior_sigma, dtype=float)
+    if pm.shape != (6,) or ps.shape != (6,) or np.any(ps <= 0):
+        raise InputError("prior_mean and prior_sigma: expected 6 values each, sigma > 0")
+    prior_isig = np.where(np.isfinite(ps), 1.0 / ps, 0.0)
+    has_prior = prior_isig > 0
+
+    infinite = np.isinf(uv).any(axis=(1, 2))
+    bad = infinite | (
+        np.zeros(n_frames, bool) if bad_input is None else np.asarray(bad_input, dtype=bool)
+    )
+    valid = np.isfinite(uv).all(-1) & ~bad[:, None]
+    n_spots = valid.sum(1)
+    sigma = np.sqrt(layout.noise_mm[sd] ** 2 + layout.resolution_mm[sd] ** 2 / 12.0)
+    sigma = np.where(sigma > 0, sigma, 1e-6)  # noise-free config: weights stay finite
+
+    status = np.full(n_frames, "ok", dtype=object)
+    message = np.full(n_frames, "", dtype=object)
+    n_info = 2 * n_spots + has_prior.sum() + (~free).sum()
+    no_constraints = int((~free).sum() + has_prior.sum()) == 0
+    under = ~bad & ((n_info < 6) | ((n_spots < 3) & no_constraints))
+    status[bad] = "bad-input"
+    message[infinite] = "infinite spot coordinate"
+    status[under] = "underdetermined"
+    message[under] = "fewer than 3 spots (and too few constraints)"
+    solvable = ~bad & ~under
+
+    pose = np.full((n_frames, 6), np.nan)
+    cov = np.full((n_frames, 6, 6), np.nan)
+    chi2 = np.full(n_frames, np.nan)
+    iters = np.zeros(n_frames, dtype=np.int64)
+    alternatives: dict[int, FloatArray] = {}
+    uv_f = np.where(valid[..., None], uv, np.nan)
+
+    recon = _reconstruct_candidates(layout, sd, sb, uv_f, valid & solvable[:, None], start_pose)
+    cand, has = _rigid_from_candidates(
+        layout,
+        sd,
+        uv_f,
+        recon,
+        n_frames,
+        start_pose,
+        "paper" if method == "paper" else "rigid",
+        search_range,
+    )
+
+    if method in ("rigid", "paper"):
+        # keep the candidates that every detector's spots agree with
+        c_n = cand.shape[1]
+        flat = np.where(has.reshape(-1)[:, None], cand.reshape(-1, 6), layout.body_nominal)
+        _, chi_c, _, _ = _lm(
+            layout,
+            sd,
+            sb,
+            np.repeat(uv_f, c_n, 0),
+            np.repeat(valid, c_n, 0),
+            sigma,
+            flat,
+            free,
+            pm,
+            prior_isig,
+            0,
+        )
+        chi_c = np.where(has, chi_c.reshape(n_frames, c_n), np.inf)
+        with np.errstate(invalid="ignore"):
+            best_chi = chi_c.min(1, initial=np.inf)
+            has &= chi_c <= best_chi[:, None] + np.maximum(_CHI2_ALT, best_chi[:, None])
+        first = np.argmax(has, axis=1)
+        got = solvable & has.any(1)
+        pose[got] = cand[got, first[got]]
+        if method == "rigid" and len(recon) > 1:
+            joint = _joint_rigid(layout, sd, uv_f, recon, pose, got)
+            pose = np.where(np.isfinite(joint).all(-1)[:, None], joint, pose)
+        nocand = solvable & ~got
+        status[nocand] = "underdetermined"
+        message[nocand] = "no detector with 3 spots and a real solution of Eq. 9-11"
+        for f in np.flatnonzero(got & (has.sum(1) > 1)):
+            others = [k for k in np.flatnonzero(has[f]) if k != first[f]]
+            alternatives[int(f)] = cand[f, others]
+            status[f] = "ambiguous"
+            message[f] = f"{has[f].sum()} solutions of Eq. 9-11 fit the spots"
+        # covariance from the ML Fisher information at the solution (no iteration)
+        at = np.where(got[:, None], pose, layout.body_nominal)
+        _, chi2_at, jac_all, _ = _lm(
+            layout, sd, sb, uv_f, valid, sigma, at, free, pm, prior_isig, 0
+        )
+        chi2[got] = chi2_at[got]
+    else:
+        # ML from every facing candidate and from the start pose
+        starts = np.concatenate([cand, start_pose[:, None]], axis=1)  # (F, C+1, 6)
+        use = np.concatenate([has, np.ones((n_frames, 1), bool)], axis=1) & solvable[:, None]
+        c = starts.shape[1]
+        flat = starts.reshape(-1, 6)
+
+        def rep(a):
+            return np.repeat(a, c, axis=0)
+
+        fixed_start = np.repeat(start_pose, c, axis=0)
+        flat = np.where(free, flat, fixed_start)
+        flat = np.where(use.reshape(-1)[:, None], flat, np.nan)
+        p_all, chi_all, j_all, it_all = _lm(
+            layout, sd, sb, rep(uv_f), rep(valid), sigma, flat, free, pm, prior_isig, max_iter
+        )
+        p_all = p_all.reshape(n_frames, c, 6)
+        in_range = _within(p_all, start_pose[:, None], search_range)
+        chi_all = np.where(use & in_range, chi_all.reshape(n_frames, c), np.inf)
+        j_all = j_all.reshape(n_frames, c, *j_all.shape[1:])
+        it_all = it_all.reshape(n_frames, c)
+        fr = np.arange(n_frames)
+        # among minima of equal chi^2 (exactly determined frames: every
+        # solution fits), take the one nearest the start pose
+        with np.errstate(invalid="ignore"):
+            tie = chi_all <= chi_all.min(1, initial=np.inf)[:, None] + 1e-6 * (
+                1.0 + chi_all.min(1, initial=np.inf)[:, None]
+            )
+        near = np.abs(p_all[..., :3] - start_pose[:, None, :3]).sum(-1) + np.abs(
+            (p_all[..., 3:] - start_pose[:, None, 3:] + 180.0) % 360.0 - 180.0
+        ).sum(-1)
+        best = np.argmin(np.where(tie, near, np.inf), axis=1)
+        ok_f = solvable & np.isfinite(chi_all[fr, best])
+        pose[ok_f] = p_all[fr, best][ok_f]
+        chi2[ok_f] = chi_all[fr, best][ok_f]
+        iters[ok_f] = it_all[fr, best][ok_f]
+        jac_all = j_all[fr, best]
+        failed = solvable & ~ok_f
+        status[failed] = "outside"
+        message[failed] = "no start pose puts every measured beam on its detector"
+        # alternatives: other converged minima with chi^2 close to the best
+        with np.errstate(invalid="ignore"):
+            close = (chi_all - chi_all[fr, best][:, None] < _CHI2_ALT) & np.isfinite(chi_all)
+        for f in np.flatnonzero(ok_f & (close.sum(1) > 1)):
+            alts = []
+            for k in np.flatnonzero(close[f]):
+                p = p_all[f, k]
+                dist_mm = np.abs(p[:3] - pose[f, :3]).max()
+                dist_deg = np.abs(((p[3:] - pose[f, 3:]) + 180) % 360 - 180).max()
+                if dist_mm > _SAME_MM * 1e3 or dist_deg > _SAME_DEG * 1e3:
+                    if all(np.abs(p - a).max() > 1e-3 for a in alts):
+                        alts.append(p)
+            if alts:
+                alternatives[int(f)] = np.array(alts)
+                status[f] = "ambiguous"
+                message[f] = f"{len(alts) + 1} poses fit the spots equally well"
+
+    # covariance (inverse Fisher information) and rank check
+    have = np.isfinite(pose).all(-1)
+    jtj = np.einsum("nki,nkj->nij", jac_all, jac_all)
+    jtj_free = jtj[:, free][:, :, free]
+    scale = np.sqrt(np.maximum(np.einsum("nii->ni", jtj_free), 1e-300))
+    normed = jtj_free / scale[:, :, None] / scale[:, None, :]
+    cond = np.where(
+        have, np.linalg.cond(np.where(have[:, None, None], normed, np.eye(free.sum()))), np.inf
+    )
+    deficient = have & (cond > _COND_MAX) & (status != "bad-input")
+    status[deficient] = "underdetermined"
+    message[deficient] = "rank-deficient: some pose component is not observed"
+    inv = np.full_like(jtj_free, np.nan)
+    good_rank = have & ~deficient
+    if good_rank.any():
+        inv[good_rank] = np.linalg.inv(jtj_free[good_rank])
+    units = np.where(np.arange(6) < 3, 1.0, 1.0 / _DEG)[free]
+    inv = inv * units[None, :, None] * units[None, None, :]
+    cov_full = np.zeros((n_frames, 6, 6))
+    cov_full[np.ix_(np.arange(n_frames), np.flatnonzero(free), np.flatnonzero(free))] = inv
+    cov = np.where(have[:, None, None], cov_full, np.nan)
+
+    # residual RMS and the outside check at the solution
+    pred, _, inside, _ = layout.predict(np.where(have[:, None], pose, layout.body_nominal), sd, sb)
+    res = np.where(valid[..., None], pred - uv_f, np.nan)
+    sq = np.where(valid[..., None], res, 0.0) ** 2
+    rms = np.sqrt(sq.reshape(n_frames, -1).sum(1) / np.maximum(2 * n_spots, 1))
+    rms = np.where(have & (n_spots > 0), rms, np.nan)
+    off = have & (valid & ~inside).any(1)
+    status[off] = "outside"
+    message[off] = "a measured beam's spot is predicted off its detector"
+    pose[status == "underdetermined"] = np.nan
+    pose[status == "bad-input"] = np.nan
+    return PoseResult(
+        pose, cov, rms, chi2, n_spots.astype(np.int64), status, iters, alternatives, message
+    )
