@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..config.models import PsdSection
 from ..errors import InputError
-from ..frames import compose, rotation_from_euler_deg, rt_from_pose, skew
+from ..frames import rotation_from_euler_deg, rt_from_pose
 
 __all__ = ["Layout", "euler_rate_matrix"]
 
@@ -165,15 +165,43 @@ class Layout:
         jac : ndarray, shape (..., S, 2, 6) or None
         """
         pose = np.asarray(body2antenna, dtype=float)
+        r_b, t_b = rt_from_pose(pose)
+        batch = pose.shape[:-1]
+        uv, hit, inside, jac = self.predict_rt(
+            r_b.reshape(-1, 3, 3), t_b.reshape(-1, 3), slot_det, slot_beam, jacobian=jacobian
+        )
+        if jac is not None:
+            # rotation-vector columns -> Euler-angle columns: dtheta = E de
+            e = euler_rate_matrix(pose.reshape(-1, 6)[:, 3:])
+            jac[..., 3:] = jac[..., 3:] @ e[:, None]
+            jac = jac.reshape(*batch, *jac.shape[1:])
+        s = uv.shape[1]
+        return (uv.reshape(*batch, s, 2), hit.reshape(*batch, s), inside.reshape(*batch, s), jac)
+
+    def predict_rt(
+        self,
+        r_body: FloatArray,
+        t_body_mm: FloatArray,
+        slot_det: ArrayLike,
+        slot_beam: ArrayLike,
+        *,
+        jacobian: bool = False,
+    ) -> tuple[FloatArray, NDArray[np.bool_], NDArray[np.bool_], FloatArray | None]:
+        """:meth:`predict` for body rotations ``(N, 3, 3)`` and translations ``(N, 3)``.
+
+        The Jacobian columns are (dt_mm, dtheta_rad): translation and the
+        rotation vector of a left perturbation ``R <- exp([dtheta]x) R``.
+        """
         sd = np.asarray(slot_det, dtype=np.int64)
         sb = np.asarray(slot_beam, dtype=np.int64)
-        det2ant = compose(pose[..., None, :], self.mounts[sd])  # (..., S, 6)
-        r_d, c_d = rt_from_pose(det2ant)
-        o = self.origins_mm[sb]
+        r_m, t_m = self._mount_rt()
+        r_d = r_body[:, None] @ r_m[sd][None]  # (N, S, 3, 3)
+        c_d = t_body_mm[:, None, :] + np.einsum("nij,sj->nsi", r_body, t_m[sd])
+        o = self.origins_mm[sb][None]
         d = self.directions[sb]
-        rt = np.swapaxes(r_d, -1, -2)
-        a = np.einsum("...ij,...j->...i", rt, o - c_d)
-        b = np.einsum("...ij,...j->...i", rt, np.broadcast_to(d, a.shape))
+        rel = o - c_d
+        a = np.einsum("nsji,nsj->nsi", r_d, rel)
+        b = np.einsum("nsji,sj->nsi", r_d, d)
         bz = b[..., 2]
         hit = np.abs(bz) > _GRAZING
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -187,26 +215,38 @@ class Layout:
             inside = hit & facing & np.all(np.abs(uv) <= self.half_size_mm[sd], axis=-1)
         jac = None
         if jacobian:
-            t = pose[..., None, :3]
-            # d uv / d a and d uv / d b, shape (..., S, 2, 3)
             inv_bz = 1.0 / np.where(hit, bz, 1.0)
-            dua = np.zeros((*a.shape[:-1], 2, 3))
-            dua[..., 0, 0] = dua[..., 1, 1] = 1.0
-            dua[..., 0, 2] = -b[..., 0] * inv_bz
-            dua[..., 1, 2] = -b[..., 1] * inv_bz
-            dub = np.zeros_like(dua)
-            dub[..., 0, 0] = dub[..., 1, 1] = -ratio
-            dub[..., 0, 2] = a[..., 2] * b[..., 0] * inv_bz**2
-            dub[..., 1, 2] = a[..., 2] * b[..., 1] * inv_bz**2
-            da_dt = -rt
-            da_dth = rt @ skew(o - t)
-            db_dth = rt @ skew(np.broadcast_to(d, a.shape))
-            j_t = dua @ da_dt
-            j_th = dua @ da_dth + dub @ db_dth
-            e = euler_rate_matrix(pose[..., 3:])[..., None, :, :]
-            jac = np.concatenate([j_t, j_th @ e], axis=-1)
+            gx, gy = b[..., 0] * inv_bz, b[..., 1] * inv_bz  # d uv / d a_z = -(gx, gy)
+            # d uv / d a = [[1, 0, -gx], [0, 1, -gy]];
+            # d uv / d b = [[-ratio, 0, ratio*gx], [0, -ratio, ratio*gy]]
+            # da = -R_D^T dt + R_D^T [o - t]x dtheta = -R_D^T dt + [a_t]x R_D^T dtheta,
+            # db = [b]x R_D^T dtheta, with a_t = R_D^T (o - t).
+            rdt = np.swapaxes(r_d, -1, -2)  # R_D^T, rows are the detector axes
+            a_t = np.einsum("nsji,nsj->nsi", r_d, o - t_body_mm[:, None, :])
+            w_a = np.stack([np.ones_like(gx), np.zeros_like(gx), -gx], -1)
+            w_b = np.stack([np.zeros_like(gx), np.ones_like(gx), -gy], -1)
+            jac = np.empty((*uv.shape[:-1], 2, 6))
+            for row, (wa, wbx, wby) in enumerate(
+                ((w_a, -ratio, ratio * gx), (w_b, -ratio, ratio * gy))
+            ):
+                # d uv_row / d a = wa; d uv_row / d b = (row==0: (wbx, 0, wby); row==1: (0, wbx, wby))
+                wb = np.zeros_like(wa)
+                wb[..., row] = wbx
+                wb[..., 2] = wby
+                jac[..., row, :3] = -np.einsum("nsi,nsij->nsj", wa, rdt)
+                # wa . ([a_t]x R^T x) = (a_t x ... ): wa^T [a_t]x = (wa x a_t)^T ... use
+                # wa^T [v]x = -(v x wa)^T = (wa x v)^T
+                g = np.cross(wa, a_t) + np.cross(wb, b)
+                jac[..., row, 3:] = np.einsum("nsi,nsij->nsj", g, rdt)
             jac = np.where(hit[..., None, None], jac, np.nan)
         return uv, hit, inside, jac
+
+    def _mount_rt(self) -> tuple[FloatArray, FloatArray]:
+        cached = self.__dict__.get("_mount_cache")
+        if cached is None:
+            cached = rt_from_pose(self.mounts)
+            object.__setattr__(self, "_mount_cache", cached)
+        return cached
 
     def rotation_nominal(self) -> FloatArray:
         """Rotation of the nominal body pose, (3, 3)."""

@@ -279,72 +279,89 @@ def _joint_rigid(layout, sd, uv, recon, pose0, frames_mask):
 
 
 def _lm(layout, sd, sb, uv, w_mask, sigma, start, free, prior_mean, prior_isig, max_iter):
-    """Batched Levenberg-Marquardt. Returns pose, chi2, jac (whitened), iterations."""
-    n = start.shape[0]
-    pose = start.copy()
-    r_mat = rotation_from_euler_deg(pose[:, 3:])
-    lam = np.full(n, 1e-3)
-    iters = np.zeros(n, dtype=np.int64)
-    active = np.isfinite(pose).all(-1)
-    fixed = ~free
+    """Batched Levenberg-Marquardt over N problems (frames x starts).
 
-    def residuals(p):
-        pred, _, _, jac = layout.predict(p, sd, sb, jacobian=True)
-        r = (pred - uv) / sigma[None, :, None]
-        r = np.where(w_mask[..., None], r, 0.0)
-        j = np.where(w_mask[..., None, None], jac / sigma[None, :, None, None], 0.0)
-        r = r.reshape(n, -1)
-        j = j.reshape(n, -1, 6)
-        bad = ~np.isfinite(r).all(-1) | ~np.isfinite(j).all((-1, -2))
-        # prior rows, pose units (mm, deg) whitened; d(deg)/d(rad) = 1/_DEG
-        diff = p - prior_mean
-        pr = diff * prior_isig
-        pj = np.zeros((n, 6, 6))
-        idx = np.arange(6)
-        pj[:, idx, idx] = prior_isig * np.where(idx < 3, 1.0, 1.0 / _DEG)
-        r = np.concatenate([np.nan_to_num(r), pr], axis=1)
+    Linearised in the pose vector's components (mm and Euler rad), updated on
+    SO(3): ``R <- exp([E de]x) R``; fixed components are re-imposed exactly.
+    Only the problems still iterating are evaluated.
+
+    Returns pose (N, 6), chi2 (N,), whitened Jacobian (N, K, 6), iterations (N,).
+    """
+    n = start.shape[0]
+    s_n = sd.size
+    pose = start.copy()
+    ok0 = np.isfinite(pose).all(-1)
+    pose[~ok0] = layout.body_nominal
+    r_mat = rotation_from_euler_deg(pose[:, 3:])
+    fixed = ~free
+    inv_sig = 1.0 / sigma
+    idx6 = np.arange(6)
+    prior_j = prior_isig * np.where(idx6 < 3, 1.0, 1.0 / _DEG)
+
+    def evaluate(rows, p, rm):
+        pred, _, _, jac = layout.predict_rt(rm, p[:, :3], sd, sb, jacobian=True)
+        jac[..., 3:] = jac[..., 3:] @ euler_rate_matrix(p[:, 3:])[:, None]
+        m = w_mask[rows]
+        r = np.where(m[..., None], (pred - uv[rows]) * inv_sig[None, :, None], 0.0)
+        j = np.where(m[..., None, None], jac * inv_sig[None, :, None, None], 0.0)
+        r = r.reshape(rows.size, 2 * s_n)
+        j = j.reshape(rows.size, 2 * s_n, 6)
+        bad = ~(np.isfinite(r).all(-1) & np.isfinite(j).all((-1, -2)))
+        r = np.concatenate([np.nan_to_num(r), (p - prior_mean) * prior_isig], axis=1)
+        pj = np.zeros((rows.size, 6, 6))
+        pj[:, idx6, idx6] = prior_j
         j = np.concatenate([np.nan_to_num(j), pj], axis=1)
-        chi2 = np.where(bad, np.inf, np.sum(r * r, axis=1))
+        chi2 = np.where(bad, np.inf, np.einsum("nk,nk->n", r, r))
         return r, j, chi2
 
-    r, j, chi2 = residuals(pose)
+    all_rows = np.arange(n)
+    r, j, chi2 = evaluate(all_rows, pose, r_mat)
+    lam = np.full(n, 1e-3)
+    iters = np.zeros(n, dtype=np.int64)
+    active = ok0 & np.isfinite(chi2)
     for _ in range(max_iter):
-        if not active.any():
+        rows = np.flatnonzero(active)
+        if rows.size == 0:
             break
-        jtj = np.einsum("nki,nkj->nij", j, j)
-        jtr = np.einsum("nki,nk->ni", j, r)
+        ja, ra = j[rows], r[rows]
+        jtj = np.einsum("nki,nkj->nij", ja, ja)
+        jtr = np.einsum("nki,nk->ni", ja, ra)
         jtj[:, fixed, :] = 0.0
         jtj[:, :, fixed] = 0.0
         jtj[:, fixed, fixed] = 1.0
         jtr[:, fixed] = 0.0
-        diag = np.einsum("nii->ni", jtj)
-        a = jtj + lam[:, None, None] * np.eye(6) * np.maximum(diag, 1e-30)[:, :, None]
+        diag = np.maximum(np.einsum("nii->ni", jtj), 1e-30)
+        a = jtj + lam[rows, None, None] * (np.eye(6) * diag[:, :, None])
         try:
             step = -np.linalg.solve(a, jtr[..., None])[..., 0]
         except np.linalg.LinAlgError:
             step = -(np.linalg.pinv(a) @ jtr[..., None])[..., 0]
-        step = np.where(active[:, None], step, 0.0)
-        new = pose.copy()
+        new = pose[rows].copy()
         new[:, :3] += step[:, :3]
-        omega = np.einsum("nij,nj->ni", euler_rate_matrix(pose[:, 3:]), step[:, 3:])
-        r_new = so3_exp(omega) @ r_mat
+        omega = np.einsum("nij,nj->ni", euler_rate_matrix(new[:, 3:]), step[:, 3:])
+        r_new = so3_exp(omega) @ r_mat[rows]
         new[:, 3:] = euler_deg_from_rotation(r_new)
-        new[:, 3:] = np.where(fixed[3:], pose[:, 3:], new[:, 3:])  # re-impose exactly
-        r_new = rotation_from_euler_deg(new[:, 3:])
-        r2, j2, chi2_new = residuals(new)
-        better = active & (chi2_new <= chi2)
-        pose = np.where(better[:, None], new, pose)
-        r_mat = np.where(better[:, None, None], r_new, r_mat)
-        r = np.where(better[:, None], r2, r)
-        j = np.where(better[:, None, None], j2, j)
+        if fixed[3:].any():
+            new[:, 3:] = np.where(fixed[3:], pose[rows, 3:], new[:, 3:])
+            r_new = rotation_from_euler_deg(new[:, 3:])
+        r2, j2, chi2_new = evaluate(rows, new, r_new)
+        better = chi2_new <= chi2[rows]
+        acc = rows[better]
+        pose[acc], r_mat[acc] = new[better], r_new[better]
+        r[acc], j[acc] = r2[better], j2[better]
         with np.errstate(invalid="ignore"):
-            dchi = chi2 - np.where(better, chi2_new, chi2)
-        chi2 = np.where(better, chi2_new, chi2)
-        lam = np.where(better, np.maximum(lam / 3.0, 1e-9), lam * 4.0)
-        iters += active
-        small = (np.abs(step[:, :3]).max(-1) < 1e-10) & (np.abs(step[:, 3:]).max(-1) < 1e-12)
-        done = better & (small | (dchi <= 1e-14 * (1.0 + chi2)))
-        active &= ~done & (lam < 1e12)
+            dchi = chi2[acc] - chi2_new[better]
+        chi2[acc] = chi2_new[better]
+        lam[rows] = np.where(better, np.maximum(lam[rows] / 3.0, 1e-9), lam[rows] * 4.0)
+        iters[rows] += 1
+        small = (np.abs(step[better, :3]).max(-1) < 1e-10) & (
+            np.abs(step[better, 3:]).max(-1) < 1e-12
+        )
+        done = small | (dchi <= 1e-14 * (1.0 + chi2[acc]))
+        active[acc[done]] = False
+        active[rows[~better & (lam[rows] >= 1e12)]] = False
+    pose[~ok0] = np.nan
+    chi2[~ok0] = np.inf
     return pose, chi2, j, iters
 
 
@@ -364,6 +381,7 @@ def solve_poses(
     prior_sigma: ArrayLike | None = None,
     bad_input: ArrayLike | None = None,
     search_range: tuple[float, float] = (50.0, 10.0),
+    init: Literal["rigid", "start"] = "rigid",
     max_iter: int = 50,
 ) -> PoseResult:
     """Solve the body pose of every frame.
@@ -390,6 +408,10 @@ def solve_poses(
         not physical for a subreflector and are discarded (beams continue past
         their crossing point, so the spot equations also have solutions far
         behind it).
+    init : {"rigid", "start"}
+        ``ml`` only. ``"rigid"``: start from every solution of Eq. 9-11 that the
+        spots agree with (finds alternative minima: ``ambiguous``); ``"start"``:
+        start from ``start`` alone (previous frame; fastest, no ambiguity check).
     max_iter : int
 
     Returns
@@ -398,6 +420,8 @@ def solve_poses(
     """
     if method not in METHODS:
         raise InputError(f"method: expected one of {list(METHODS)}, got {method!r}")
+    if init not in ("rigid", "start"):
+        raise InputError(f"init: expected 'rigid' or 'start', got {init!r}")
     sd, sb, uv = _validate_inputs(layout, slot_det, slot_beam, uv_mm)
     n_frames = uv.shape[0]
     unknown = [f for f in fixed if f not in POSE_FIELDS]
@@ -443,39 +467,50 @@ def solve_poses(
     alternatives: dict[int, FloatArray] = {}
     uv_f = np.where(valid[..., None], uv, np.nan)
 
-    recon = _reconstruct_candidates(layout, sd, sb, uv_f, valid & solvable[:, None], start_pose)
-    cand, has = _rigid_from_candidates(
-        layout,
-        sd,
-        uv_f,
-        recon,
-        n_frames,
-        start_pose,
-        "paper" if method == "paper" else "rigid",
-        search_range,
-    )
-
-    if method in ("rigid", "paper"):
-        # keep the candidates that every detector's spots agree with
-        c_n = cand.shape[1]
-        flat = np.where(has.reshape(-1)[:, None], cand.reshape(-1, 6), layout.body_nominal)
-        _, chi_c, _, _ = _lm(
+    def run_lm(frame_idx, starts, n_iter):
+        """LM on chosen (frame, start) pairs; results scattered by pair."""
+        return _lm(
             layout,
             sd,
             sb,
-            np.repeat(uv_f, c_n, 0),
-            np.repeat(valid, c_n, 0),
+            uv_f[frame_idx],
+            valid[frame_idx],
             sigma,
-            flat,
+            np.where(free, starts, start_pose[frame_idx]),
             free,
             pm,
             prior_isig,
-            0,
+            n_iter,
         )
-        chi_c = np.where(has, chi_c.reshape(n_frames, c_n), np.inf)
+
+    n_c = 1
+    if method in ("rigid", "paper") or init == "rigid":
+        recon = _reconstruct_candidates(layout, sd, sb, uv_f, valid & solvable[:, None], start_pose)
+        cand, has = _rigid_from_candidates(
+            layout,
+            sd,
+            uv_f,
+            recon,
+            n_frames,
+            start_pose,
+            "paper" if method == "paper" else "rigid",
+            search_range,
+        )
+        n_c = cand.shape[1]
+        # keep the candidates that every detector's spots agree with
+        pf, pc = np.nonzero(has)
+        chi_c = np.full((n_frames, n_c), np.inf)
+        if pf.size:
+            chi_c[pf, pc] = run_lm(pf, cand[pf, pc], 0)[1]
         with np.errstate(invalid="ignore"):
             best_chi = chi_c.min(1, initial=np.inf)
             has &= chi_c <= best_chi[:, None] + np.maximum(_CHI2_ALT, best_chi[:, None])
+    else:
+        recon = []
+        cand = np.full((n_frames, 1, 6), np.nan)
+        has = np.zeros((n_frames, 1), dtype=bool)
+
+    if method in ("rigid", "paper"):
         first = np.argmax(has, axis=1)
         got = solvable & has.any(1)
         pose[got] = cand[got, first[got]]
@@ -492,38 +527,31 @@ def solve_poses(
             message[f] = f"{has[f].sum()} solutions of Eq. 9-11 fit the spots"
         # covariance from the ML Fisher information at the solution (no iteration)
         at = np.where(got[:, None], pose, layout.body_nominal)
-        _, chi2_at, jac_all, _ = _lm(
-            layout, sd, sb, uv_f, valid, sigma, at, free, pm, prior_isig, 0
-        )
+        _, chi2_at, jac_all, _ = run_lm(np.arange(n_frames), at, 0)
         chi2[got] = chi2_at[got]
     else:
-        # ML from every facing candidate and from the start pose
+        # ML from every consistent candidate, or from the start pose
+        no_cand = ~has.any(1)
         starts = np.concatenate([cand, start_pose[:, None]], axis=1)  # (F, C+1, 6)
-        use = np.concatenate([has, np.ones((n_frames, 1), bool)], axis=1) & solvable[:, None]
+        use = np.concatenate([has, no_cand[:, None]], axis=1) & solvable[:, None]
         c = starts.shape[1]
-        flat = starts.reshape(-1, 6)
-
-        def rep(a):
-            return np.repeat(a, c, axis=0)
-
-        fixed_start = np.repeat(start_pose, c, axis=0)
-        flat = np.where(free, flat, fixed_start)
-        flat = np.where(use.reshape(-1)[:, None], flat, np.nan)
-        p_all, chi_all, j_all, it_all = _lm(
-            layout, sd, sb, rep(uv_f), rep(valid), sigma, flat, free, pm, prior_isig, max_iter
-        )
-        p_all = p_all.reshape(n_frames, c, 6)
+        pf, pc = np.nonzero(use)
+        p_all = np.full((n_frames, c, 6), np.nan)
+        chi_all = np.full((n_frames, c), np.inf)
+        it_all = np.zeros((n_frames, c), dtype=np.int64)
+        k_rows = 2 * sd.size + 6
+        j_best = np.zeros((n_frames, k_rows, 6))
+        if pf.size:
+            p_r, chi_r, j_r, it_r = run_lm(pf, starts[pf, pc], max_iter)
+            p_all[pf, pc], chi_all[pf, pc], it_all[pf, pc] = p_r, chi_r, it_r
         in_range = _within(p_all, start_pose[:, None], search_range)
-        chi_all = np.where(use & in_range, chi_all.reshape(n_frames, c), np.inf)
-        j_all = j_all.reshape(n_frames, c, *j_all.shape[1:])
-        it_all = it_all.reshape(n_frames, c)
+        chi_all = np.where(in_range, chi_all, np.inf)
         fr = np.arange(n_frames)
         # among minima of equal chi^2 (exactly determined frames: every
         # solution fits), take the one nearest the start pose
         with np.errstate(invalid="ignore"):
-            tie = chi_all <= chi_all.min(1, initial=np.inf)[:, None] + 1e-6 * (
-                1.0 + chi_all.min(1, initial=np.inf)[:, None]
-            )
+            low = chi_all.min(1, initial=np.inf)[:, None]
+            tie = chi_all <= low + 1e-6 * (1.0 + low)
         near = np.abs(p_all[..., :3] - start_pose[:, None, :3]).sum(-1) + np.abs(
             (p_all[..., 3:] - start_pose[:, None, 3:] + 180.0) % 360.0 - 180.0
         ).sum(-1)
@@ -532,7 +560,10 @@ def solve_poses(
         pose[ok_f] = p_all[fr, best][ok_f]
         chi2[ok_f] = chi_all[fr, best][ok_f]
         iters[ok_f] = it_all[fr, best][ok_f]
-        jac_all = j_all[fr, best]
+        if pf.size:
+            sel = (pc == best[pf]) & ok_f[pf]
+            j_best[pf[sel]] = j_r[sel]
+        jac_all = j_best
         failed = solvable & ~ok_f
         status[failed] = "outside"
         message[failed] = "no start pose puts every measured beam on its detector"
@@ -540,14 +571,14 @@ def solve_poses(
         with np.errstate(invalid="ignore"):
             close = (chi_all - chi_all[fr, best][:, None] < _CHI2_ALT) & np.isfinite(chi_all)
         for f in np.flatnonzero(ok_f & (close.sum(1) > 1)):
-            alts = []
+            alts: list[np.ndarray] = []
             for k in np.flatnonzero(close[f]):
                 p = p_all[f, k]
                 dist_mm = np.abs(p[:3] - pose[f, :3]).max()
                 dist_deg = np.abs(((p[3:] - pose[f, 3:]) + 180) % 360 - 180).max()
-                if dist_mm > _SAME_MM * 1e3 or dist_deg > _SAME_DEG * 1e3:
-                    if all(np.abs(p - a).max() > 1e-3 for a in alts):
-                        alts.append(p)
+                distinct = dist_mm > _SAME_MM * 1e3 or dist_deg > _SAME_DEG * 1e3
+                if distinct and all(np.abs(p - a).max() > 1e-3 for a in alts):
+                    alts.append(p)
             if alts:
                 alternatives[int(f)] = np.array(alts)
                 status[f] = "ambiguous"

@@ -1,0 +1,204 @@
+"""Beam calibration: a 3D line through measured points of each beam.
+
+``method="tls"`` (default): total least squares, the line through the centroid
+along the first principal axis (SVD); errors in all three coordinates.
+
+``method="paper"``: Lin et al. 2022, Eq. 1-5: ``x = a1 z + a2``, ``y = b1 z + b2``
+by ordinary least squares in z (normal equations of Eq. 4-5). It assumes z is
+error-free and fails for a beam perpendicular to z.
+
+Both give per-beam RMS, covariance and iterative outlier flagging (points whose
+perpendicular residual exceeds ``outlier_sigma`` robust sigmas are dropped and
+the line refitted until nothing changes).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..errors import InputError
+
+__all__ = ["BeamFit", "fit_beam", "fit_beams"]
+
+FloatArray = NDArray[np.float64]
+#: median of a 2D Rayleigh |r| is sigma * sqrt(2 ln 2)
+_RAYLEIGH_MEDIAN = np.sqrt(2.0 * np.log(2.0))
+
+
+@dataclass(frozen=True)
+class BeamFit:
+    """A fitted beam.
+
+    Attributes
+    ----------
+    name : str
+    method : {"tls", "paper"}
+    origin_mm : ndarray, shape (3,)
+        A point on the line (TLS: the centroid of the inliers; paper: z = 0).
+    direction : ndarray, shape (3,)
+        Unit direction, oriented along ``reference_direction``.
+    rms_mm : float
+        RMS perpendicular distance of the inliers to the line.
+    sigma_mm : float
+        Estimated one-sigma per coordinate of the points (TLS: perpendicular
+        residuals over 2 (N - 2) degrees of freedom; paper: x and y residuals).
+    cov_origin : ndarray, shape (3, 3)
+    cov_direction : ndarray, shape (3, 3)
+    outliers : ndarray of bool, shape (N,)
+    paper_coefficients : ndarray, shape (4,) or None
+        ``(a1, a2, b1, b2)`` of Eq. 1 (paper method).
+    """
+
+    name: str
+    method: str
+    origin_mm: FloatArray
+    direction: FloatArray
+    rms_mm: float
+    sigma_mm: float
+    cov_origin: FloatArray
+    cov_direction: FloatArray
+    outliers: NDArray[np.bool_]
+    paper_coefficients: FloatArray | None = None
+
+    @property
+    def n_points(self) -> int:
+        return int((~self.outliers).sum())
+
+
+def _perp(points, origin, direction):
+    rel = points - origin
+    return rel - np.outer(rel @ direction, direction)
+
+
+def _tls(p: FloatArray):
+    c = p.mean(0)
+    _, sv, vt = np.linalg.svd(p - c, full_matrices=False)
+    v = vt[0]
+    if sv.size > 1 and sv[1] > 0.5 * sv[0]:
+        raise InputError("points do not lie along a line (their spread is not elongated)")
+    n = p.shape[0]
+    r = _perp(p, c, v)
+    ss = float(np.sum(r * r))
+    dof = max(2 * (n - 2), 1)
+    s2 = ss / dof
+    t = (p - c) @ v
+    pperp = np.eye(3) - np.outer(v, v)
+    cov_o = s2 / n * pperp
+    cov_d = s2 / max(float(np.sum(t * t)), 1e-300) * pperp
+    return c, v, ss, s2, cov_o, cov_d, None
+
+
+def _paper(p: FloatArray):
+    z = p[:, 2]
+    n = p.shape[0]
+    # Eq. 4-5: [a1 a2; b1 b2] = [sum xz, sum x; sum yz, sum y] [sum z^2, sum z; sum z, n]^-1
+    nz = np.array([[np.sum(z * z), np.sum(z)], [np.sum(z), n]])
+    if np.linalg.cond(nz) > 1e12:
+        raise InputError("paper fit: all points at the same z (Eq. 5 is singular)")
+    rhs = np.array([[np.sum(p[:, 0] * z), np.sum(p[:, 0])], [np.sum(p[:, 1] * z), np.sum(p[:, 1])]])
+    coef = rhs @ np.linalg.inv(nz)
+    a1, a2 = coef[0]
+    b1, b2 = coef[1]
+    rx = p[:, 0] - (a1 * z + a2)
+    ry = p[:, 1] - (b1 * z + b2)
+    ss = float(np.sum(rx * rx + ry * ry))
+    s2 = ss / max(2 * (n - 2), 1)
+    inv = np.linalg.inv(nz)  # covariance of (slope, intercept) per axis / s2
+    d_raw = np.array([a1, b1, 1.0])
+    norm = np.linalg.norm(d_raw)
+    v = d_raw / norm
+    origin = np.array([a2, b2, 0.0])
+    cov_o = np.zeros((3, 3))
+    cov_o[0, 0] = cov_o[1, 1] = s2 * inv[1, 1]
+    # d v / d (a1, b1) for v = (a1, b1, 1) / |.|
+    jac = (np.eye(3) - np.outer(v, v))[:, :2] / norm
+    cov_d = jac @ (s2 * inv[0, 0] * np.eye(2)) @ jac.T
+    return origin, v, ss, s2, cov_o, cov_d, np.array([a1, a2, b1, b2])
+
+
+def fit_beam(
+    points_mm: ArrayLike,
+    *,
+    method: Literal["tls", "paper"] = "tls",
+    name: str = "",
+    reference_direction: ArrayLike = (0.0, 0.0, 1.0),
+    outlier_sigma: float = 4.0,
+    max_rounds: int = 10,
+) -> BeamFit:
+    """Fit one beam to its calibration points.
+
+    Parameters
+    ----------
+    points_mm : array_like, shape (N, 3)
+        N >= 3 points on the beam, antenna frame.
+    method : {"tls", "paper"}
+    name : str
+        For messages and the result.
+    reference_direction : array_like, shape (3,)
+        The fitted direction is oriented to have a positive component along it
+        (points alone do not say which way the light travels).
+    outlier_sigma : float
+        Flag points beyond this many robust sigmas; ``inf`` disables flagging.
+    max_rounds : int
+
+    Raises
+    ------
+    InputError
+        Fewer than 3 points, non-finite points, or points that are not a line.
+    """
+    p = np.asarray(points_mm, dtype=float)
+    what = f"beam {name!r}" if name else "beam"
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise InputError(f"{what}: expected points of shape (N, 3), got {p.shape}")
+    if p.shape[0] < 3:
+        raise InputError(f"{what}: need at least 3 calibration points, got {p.shape[0]}")
+    if not np.isfinite(p).all():
+        raise InputError(f"{what}: calibration points must be finite")
+    fit = _tls if method == "tls" else _paper if method == "paper" else None
+    if fit is None:
+        raise InputError(f"method: expected 'tls' or 'paper', got {method!r}")
+    out = np.zeros(p.shape[0], dtype=bool)
+    for _ in range(max_rounds):
+        try:
+            origin, v, ss, s2, cov_o, cov_d, coef = fit(p[~out])
+        except InputError as exc:
+            raise InputError(f"{what}: {exc}") from None
+        r = np.linalg.norm(_perp(p, origin, v), axis=1)
+        robust = np.median(r[~out]) / _RAYLEIGH_MEDIAN
+        new = r > outlier_sigma * max(robust, 1e-12) if np.isfinite(outlier_sigma) else out
+        if (~new).sum() < 3 or np.array_equal(new, out):
+            break
+        out = new
+    ref = np.asarray(reference_direction, dtype=float)
+    if v @ ref < 0:
+        v = -v
+    n_in = int((~out).sum())
+    rms = float(np.sqrt(ss / n_in))
+    return BeamFit(name, method, origin, v, rms, float(np.sqrt(s2)), cov_o, cov_d, out, coef)
+
+
+def fit_beams(
+    names: ArrayLike,
+    points_mm: ArrayLike,
+    *,
+    method: Literal["tls", "paper"] = "tls",
+    reference_direction: ArrayLike = (0.0, 0.0, 1.0),
+    outlier_sigma: float = 4.0,
+) -> dict[str, BeamFit]:
+    """Fit every beam of a calibration table (rows grouped by beam name, order kept)."""
+    n = np.asarray(names, dtype=object)
+    p = np.asarray(points_mm, dtype=float)
+    out: dict[str, BeamFit] = {}
+    for beam in dict.fromkeys(n.tolist()):
+        out[beam] = fit_beam(
+            p[n == beam],
+            method=method,
+            name=beam,
+            reference_direction=reference_direction,
+            outlier_sigma=outlier_sigma,
+        )
+    return out

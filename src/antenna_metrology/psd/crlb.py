@@ -1,0 +1,124 @@
+"""Observability: the Cramer-Rao lower bound of the pose for a layout.
+
+For Gaussian spot noise the Fisher information of the pose is ``J^T W J`` with
+``J`` the Jacobian of :meth:`.model.Layout.predict` (exact for the pose vector
+of docs/conventions.md) and ``W`` the inverse spot variances (noise plus the
+uniform quantisation variance ``q^2 / 12`` of the detector resolution). Its
+inverse bounds the covariance of any unbiased estimator; the ML solver reaches
+it in the linear regime (tests/psd/test_solve.py, Monte Carlo).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..errors import InputError
+from ..frames import POSE_FIELDS
+from .model import Layout
+
+__all__ = ["Bound", "crlb"]
+
+_DEG = np.pi / 180.0
+
+
+@dataclass(frozen=True)
+class Bound:
+    """Cramer-Rao bound at one pose (or a batch of poses, leading dims ``...``).
+
+    Attributes
+    ----------
+    sigma : ndarray, shape (..., 6)
+        One-sigma lower bound per pose component (mm, deg); inf if unobservable.
+    covariance : ndarray, shape (..., 6, 6)
+    condition : ndarray, shape (...)
+        Condition number of the Fisher matrix after scaling it to unit
+        diagonal: independent of units, it measures how nearly some DOFs are
+        confused with others (1 = independent).
+    n_spots : ndarray of int, shape (...)
+    """
+
+    sigma: NDArray[np.float64]
+    covariance: NDArray[np.float64]
+    condition: NDArray[np.float64]
+    n_spots: NDArray[np.int64]
+
+    def as_dict(self) -> dict:
+        """JSON form of a single bound."""
+        return {
+            "sigma": {k: float(v) for k, v in zip(POSE_FIELDS, self.sigma, strict=True)},
+            "condition": float(self.condition),
+            "n_spots": int(self.n_spots),
+        }
+
+
+def crlb(
+    layout: Layout,
+    body2antenna: ArrayLike,
+    *,
+    noise_um: float | ArrayLike | None = None,
+    quantisation: bool = True,
+    slots: tuple[ArrayLike, ArrayLike] | None = None,
+    fixed: Sequence[str] = (),
+    prior_sigma: ArrayLike | None = None,
+) -> Bound:
+    """Cramer-Rao lower bound of the pose.
+
+    Parameters
+    ----------
+    layout : Layout
+    body2antenna : array_like, shape (..., 6)
+    noise_um : float or array_like (D,), optional
+        Spot noise per coordinate; default the detectors' configured noise.
+        When given, no quantisation is added (a pure noise figure).
+    quantisation : bool
+        Add the resolution's ``q^2/12`` when using the configured noise.
+    slots : (slot_det, slot_beam), optional
+        Observations to count; default every beam that lands on a detector's
+        active area at that pose.
+    fixed : sequence of str
+        Pose components known exactly (removed from the information).
+    prior_sigma : array_like, shape (6,), optional
+        Gaussian prior one-sigma per component (mm, deg), ``inf`` for none.
+    """
+    pose = np.asarray(body2antenna, dtype=float)
+    sd, sb = layout.all_slots() if slots is None else (np.asarray(slots[0]), np.asarray(slots[1]))
+    _, _, inside, jac = layout.predict(pose, sd, sb, jacobian=True)
+    if slots is not None:
+        inside = np.isfinite(jac).all((-1, -2))
+    if noise_um is None:
+        var = layout.noise_mm**2 + (layout.resolution_mm**2 / 12.0 if quantisation else 0.0)
+    else:
+        var = (
+            np.broadcast_to(np.asarray(noise_um, dtype=float) * 1e-3, (len(layout.detector_names),))
+            ** 2
+        )
+    if np.any(var <= 0):
+        raise InputError("crlb: spot noise must be > 0 (zero noise has no bound)")
+    w = np.where(inside, 1.0 / var[sd], 0.0)
+    j = np.where(inside[..., None, None], jac, 0.0)
+    fisher = np.einsum("...s,...sai,...saj->...ij", w, j, j)
+    units = np.where(np.arange(6) < 3, 1.0, _DEG)  # to (mm, deg) parameters
+    fisher = fisher * units[:, None] * units[None, :]
+    if prior_sigma is not None:
+        ps = np.asarray(prior_sigma, dtype=float)
+        fisher = fisher + np.diag(np.where(np.isfinite(ps), 1.0 / ps**2, 0.0))
+    free = np.array([k not in fixed for k in POSE_FIELDS])
+    unknown = [k for k in fixed if k not in POSE_FIELDS]
+    if unknown:
+        raise InputError(f"fixed: unknown pose component(s) {unknown}")
+    ff = fisher[..., free, :][..., :, free]
+    dg = np.sqrt(np.maximum(np.einsum("...ii->...i", ff), 1e-300))
+    normed = ff / dg[..., :, None] / dg[..., None, :]
+    cond = np.linalg.cond(normed)
+    cov = np.zeros((*pose.shape[:-1], 6, 6))
+    singular = ~np.isfinite(cond) | (cond > 1e14)
+    inv = np.linalg.pinv(ff)
+    idx = np.flatnonzero(free)
+    cov[..., idx[:, None], idx[None, :]] = inv
+    sig = np.sqrt(np.clip(np.einsum("...ii->...i", cov), 0.0, None))
+    sig = np.where(singular[..., None] & free, np.inf, sig)
+    return Bound(sig, cov, np.where(singular, np.inf, cond), inside.sum(-1))

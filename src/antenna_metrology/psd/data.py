@@ -1,0 +1,160 @@
+"""From a spots table (docs/formats.md) to the solver's arrays, and back to poses.
+
+Works on plain column arrays (the CLI reads and validates the file with
+:mod:`antenna_metrology.io`); the numeric core stays free of file handling.
+
+Each frame's rows become observation slots (detector, beam). A frame whose
+rows cannot be used gets ``bad-input`` with the reason, never a silent drop:
+
+* an unknown beam name;
+* a spot with an empty beam on a lateral-effect detector (a centroid of
+  several beams cannot be attributed);
+* spots with unknown ids on an imaging detector are identified by assignment
+  (Hungarian, scipy) to the spots predicted at a prior pose; a spot farther
+  than the gate from every free prediction makes the frame ``bad-input``.
+
+An unknown detector name is an error for the whole file (the configuration
+does not match the data).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import linear_sum_assignment
+
+from ..errors import InputError
+from .model import Layout
+
+__all__ = ["FrameData", "spots_to_frames"]
+
+
+@dataclass
+class FrameData:
+    """Frames of spots as arrays for :func:`.solve.solve_poses`.
+
+    Attributes
+    ----------
+    frame : ndarray of int, shape (F,)
+        Frame numbers, ascending.
+    t_s : ndarray, shape (F,)
+        Time of each frame (its first reading).
+    slot_det, slot_beam : ndarray of int, shape (S,)
+    uv_mm : ndarray, shape (F, S, 2)
+        NaN where not observed.
+    bad : ndarray of bool, shape (F,)
+    message : ndarray of str, shape (F,)
+    """
+
+    frame: NDArray[np.int64]
+    t_s: NDArray[np.float64]
+    slot_det: NDArray[np.int64]
+    slot_beam: NDArray[np.int64]
+    uv_mm: NDArray[np.float64]
+    bad: NDArray[np.bool_]
+    message: NDArray[np.object_]
+
+
+def spots_to_frames(
+    layout: Layout,
+    columns: dict[str, ArrayLike],
+    *,
+    prior_pose: ArrayLike | None = None,
+    gate_mm: float = 1.0,
+    source: str = "spots",
+) -> FrameData:
+    """Group spot rows into frames and slots.
+
+    Parameters
+    ----------
+    layout : Layout
+    columns : dict
+        ``frame, t_s, detector, beam, u_mm, v_mm`` as arrays.
+    prior_pose : array_like, shape (6,), optional
+        Pose at which unknown beam ids are predicted (default nominal).
+    gate_mm : float
+        Largest distance between a spot and its assigned prediction.
+    source : str
+        Name used in error messages.
+    """
+    frame = np.asarray(columns["frame"], dtype=np.int64)
+    t = np.asarray(columns["t_s"], dtype=float)
+    det = np.asarray(columns["detector"], dtype=object)
+    beam = np.asarray(columns["beam"], dtype=object)
+    u = np.asarray(columns["u_mm"], dtype=float)
+    v = np.asarray(columns["v_mm"], dtype=float)
+    det_idx = np.empty(det.size, dtype=np.int64)
+    names = {n: i for i, n in enumerate(layout.detector_names)}
+    for i, name in enumerate(det):
+        if name not in names:
+            raise InputError(
+                f"{source}: row {i + 1}: detector {name!r} is not in the "
+                f"configuration (expected one of {list(layout.detector_names)})"
+            )
+        det_idx[i] = names[name]
+    beams = {n: i for i, n in enumerate(layout.beam_names)}
+    beam_idx = np.array([beams.get(b, -2) if b != "" else -1 for b in beam], dtype=np.int64)
+
+    frames, inv = np.unique(frame, return_inverse=True)
+    n_f = frames.size
+    t_f = np.full(n_f, np.inf)
+    np.minimum.at(t_f, inv, t)
+    bad = np.zeros(n_f, dtype=bool)
+    message = np.full(n_f, "", dtype=object)
+    for i in np.flatnonzero(beam_idx == -2):
+        f = inv[i]
+        if not bad[f]:
+            bad[f] = True
+            message[f] = f"unknown beam {beam[i]!r} on {det[i]}"
+    unknown = beam_idx == -1
+    lateral = unknown & ~layout.imaging[det_idx]
+    for i in np.flatnonzero(lateral):
+        f = inv[i]
+        if not bad[f]:
+            bad[f] = True
+            message[f] = (
+                f"spot without beam id on lateral-effect detector {det[i]} "
+                "(a centroid of several beams cannot be attributed)"
+            )
+    # assignment of unknown ids on imaging detectors
+    if np.any(unknown & ~lateral):
+        pose0 = layout.body_nominal if prior_pose is None else np.asarray(prior_pose, float)
+        sd_all, sb_all = layout.all_slots()
+        pred, _, inside, _ = layout.predict(pose0, sd_all, sb_all)
+        known_taken = {
+            (int(inv[i]), int(det_idx[i]), int(beam_idx[i])) for i in np.flatnonzero(beam_idx >= 0)
+        }
+        rows = np.flatnonzero(unknown & ~lateral)
+        for f in np.unique(inv[rows]):
+            for d in np.unique(det_idx[rows][inv[rows] == f]):
+                sel = rows[(inv[rows] == f) & (det_idx[rows] == d)]
+                cand = np.flatnonzero((sd_all == d) & inside)
+                cand = np.array(
+                    [c for c in cand if (f, d, int(sb_all[c])) not in known_taken], dtype=np.int64
+                )
+                meas = np.column_stack([u[sel], v[sel]])
+                if cand.size < sel.size or not np.isfinite(meas).all():
+                    bad[f] = True
+                    message[f] = f"cannot identify {sel.size} spots on {layout.detector_names[d]}"
+                    continue
+                cost = np.linalg.norm(meas[:, None] - pred[cand][None], axis=-1)
+                ri, ci = linear_sum_assignment(cost)
+                if np.any(cost[ri, ci] > gate_mm):
+                    bad[f] = True
+                    message[f] = (
+                        f"a spot on {layout.detector_names[d]} is farther than "
+                        f"{gate_mm} mm from every predicted spot"
+                    )
+                    continue
+                beam_idx[sel[ri]] = sb_all[cand[ci]]
+    use = beam_idx >= 0
+    pairs = det_idx[use] * len(layout.beam_names) + beam_idx[use]
+    slot_keys, slot_of = np.unique(pairs, return_inverse=True)
+    slot_det = slot_keys // len(layout.beam_names)
+    slot_beam = slot_keys % len(layout.beam_names)
+    uv = np.full((n_f, slot_keys.size, 2), np.nan)
+    uv[inv[use], slot_of, 0] = u[use]
+    uv[inv[use], slot_of, 1] = v[use]
+    return FrameData(frames, t_f, slot_det, slot_beam, uv, bad, message)

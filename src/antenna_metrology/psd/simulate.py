@@ -1,0 +1,126 @@
+"""Simulated PSD readings: exact spots, noise, quantisation, dropouts, multiplexing.
+
+The twin's sensor model, from known body poses:
+
+* every beam that lands on a detector's active area (on its front face) gives a
+  spot; beams that miss give no reading;
+* noise: Gaussian per coordinate, the detector's ``noise_um`` unless overridden;
+* quantisation: rounded to the detector's ``resolution_um``;
+* dropouts: a reading lost with probability ``dropout_probability`` is written
+  as NaN (kept, never silently removed);
+* lateral-effect detectors with ``firing = "multiplexed"``: one beam per reading,
+  beam id known, the readings of a frame spread over the frame period;
+  imaging detectors: all spots of a frame at once, beam ids unknown (empty) and
+  in arbitrary order.
+
+``noise_um = 0`` gives exact spots (no noise, no quantisation).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ..errors import InputError
+from .model import Layout
+
+__all__ = ["simulate_spots"]
+
+
+def simulate_spots(
+    layout: Layout,
+    body2antenna: ArrayLike,
+    t_s: ArrayLike,
+    *,
+    noise_um: float | None = None,
+    dropout_probability: float = 0.0,
+    frame_period_s: float | None = None,
+    seed: int | None = 0,
+) -> dict[str, np.ndarray]:
+    """Spot table columns (docs/formats.md, ``spots``) for poses ``(F, 6)``.
+
+    Parameters
+    ----------
+    layout : Layout
+    body2antenna : array_like, shape (F, 6)
+    t_s : array_like, shape (F,)
+        Frame times.
+    noise_um : float, optional
+        Override every detector's noise; 0 turns noise and quantisation off.
+    dropout_probability : float
+    frame_period_s : float, optional
+        Time over which a multiplexed frame's readings are spread (default: the
+        median frame spacing, or 0.1 s for a single frame).
+    seed : int, optional
+    """
+    pose = np.asarray(body2antenna, dtype=float)
+    t = np.asarray(t_s, dtype=float)
+    if pose.ndim != 2 or pose.shape[1] != 6 or t.shape != (pose.shape[0],):
+        raise InputError(
+            f"simulate: expected poses (F, 6) and times (F,), got {pose.shape} and {t.shape}"
+        )
+    if not 0.0 <= dropout_probability < 1.0:
+        raise InputError("dropout_probability must be in [0, 1)")
+    rng = np.random.default_rng(seed)
+    sd, sb = layout.all_slots()
+    uv, _, inside, _ = layout.predict(pose, sd, sb)
+    exact = noise_um is not None and noise_um == 0
+    if not exact:
+        sig = layout.noise_mm[sd] if noise_um is None else np.full(sd.size, noise_um * 1e-3)
+        uv = uv + rng.normal(size=uv.shape) * sig[None, :, None]
+        q = layout.resolution_mm[sd]
+        quant = q > 0
+        uv[:, quant] = np.round(uv[:, quant] / q[quant, None]) * q[quant, None]
+    lost = rng.random(inside.shape) < dropout_probability
+    uv = np.where(lost[..., None], np.nan, uv)
+    if frame_period_s is None:
+        frame_period_s = float(np.median(np.diff(t))) if t.size > 1 else 0.1
+    rows_f, rows_s = np.nonzero(inside)
+    imaging = layout.imaging[sd[rows_s]]
+    # multiplexed readings: the k-th beam of a detector fires k/n of a period later
+    n_per = np.maximum(np.bincount(sd, minlength=len(layout.detector_names)), 1)
+    rank = np.zeros(sd.size)
+    for d in range(len(layout.detector_names)):
+        m = sd == d
+        rank[m] = np.arange(m.sum())
+    offset = np.where(
+        imaging | (not layout.multiplexed), 0.0, rank[rows_s] / n_per[sd[rows_s]] * frame_period_s
+    )
+    order = np.lexsort((rng.random(rows_f.size) * imaging, rows_s * ~imaging, rows_f))
+    rows_f, rows_s, offset, imaging = rows_f[order], rows_s[order], offset[order], imaging[order]
+    beam = np.array([layout.beam_names[b] for b in sb[rows_s]], dtype=object)
+    beam[imaging] = ""
+    u, v = uv[rows_f, rows_s, 0], uv[rows_f, rows_s, 1]
+    det_names = np.array([layout.detector_names[d] for d in sd[rows_s]], dtype=object)
+    times = t[rows_f] + offset
+    if not layout.multiplexed:
+        # A lateral-effect PSD under simultaneous firing reports one centroid of
+        # all its spots (equal power): what the hardware gives, beam unknown.
+        lat = ~imaging
+        key = rows_f[lat] * len(layout.detector_names) + sd[rows_s[lat]]
+        uniq, inv = np.unique(key, return_inverse=True)
+        cu = np.bincount(inv, u[lat]) / np.bincount(inv)
+        cv = np.bincount(inv, v[lat]) / np.bincount(inv)
+        f_c = uniq // len(layout.detector_names)
+        d_c = uniq % len(layout.detector_names)
+        keep = ~lat
+        rows_f = np.concatenate([rows_f[keep], f_c])
+        times = np.concatenate([times[keep], t[f_c]])
+        det_names = np.concatenate(
+            [det_names[keep], np.array([layout.detector_names[d] for d in d_c], object)]
+        )
+        beam = np.concatenate([beam[keep], np.full(f_c.size, "", dtype=object)])
+        u = np.concatenate([u[keep], cu])
+        v = np.concatenate([v[keep], cv])
+        o = np.argsort(rows_f, kind="stable")
+        rows_f, times, det_names, beam, u, v = (
+            a[o] for a in (rows_f, times, det_names, beam, u, v)
+        )
+    return {
+        "frame": rows_f.astype(np.int64),
+        "t_s": times,
+        "detector": det_names,
+        "beam": beam,
+        "u_mm": u,
+        "v_mm": v,
+    }
