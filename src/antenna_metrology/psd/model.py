@@ -116,7 +116,9 @@ class Layout:
         try:
             return self.beam_names.index(name)
         except ValueError:
-            raise InputError(f"unknown beam {name!r}; expected one of {list(self.beam_names)}")
+            raise InputError(
+                f"unknown beam {name!r}; expected one of {list(self.beam_names)}"
+            ) from None
 
     def detector_index(self, name: str) -> int:
         try:
@@ -229,13 +231,12 @@ class Layout:
             for row, (wa, wbx, wby) in enumerate(
                 ((w_a, -ratio, ratio * gx), (w_b, -ratio, ratio * gy))
             ):
-                # d uv_row / d a = wa; d uv_row / d b = (row==0: (wbx, 0, wby); row==1: (0, wbx, wby))
+                # d uv_row / d b: (wbx, 0, wby) for u, (0, wbx, wby) for v
                 wb = np.zeros_like(wa)
                 wb[..., row] = wbx
                 wb[..., 2] = wby
                 jac[..., row, :3] = -np.einsum("nsi,nsij->nsj", wa, rdt)
-                # wa . ([a_t]x R^T x) = (a_t x ... ): wa^T [a_t]x = (wa x a_t)^T ... use
-                # wa^T [v]x = -(v x wa)^T = (wa x v)^T
+                # row vector times a cross matrix: w^T [v]x = (w x v)^T
                 g = np.cross(wa, a_t) + np.cross(wb, b)
                 jac[..., row, 3:] = np.einsum("nsi,nsij->nsj", g, rdt)
             jac = np.where(hit[..., None, None], jac, np.nan)

@@ -444,16 +444,17 @@ def solve_poses(
     bad = infinite | (
         np.zeros(n_frames, bool) if bad_input is None else np.asarray(bad_input, dtype=bool)
     )
-    valid = np.isfinite(uv).all(-1) & ~bad[:, None]
-    n_spots = valid.sum(1)
+    finite = np.isfinite(uv).all(-1)
+    valid = finite & ~bad[:, None]
+    n_spots = finite.sum(1)  # reported as given, also for bad frames
     sigma = np.sqrt(layout.noise_mm[sd] ** 2 + layout.resolution_mm[sd] ** 2 / 12.0)
     sigma = np.where(sigma > 0, sigma, 1e-6)  # noise-free config: weights stay finite
 
     status = np.full(n_frames, "ok", dtype=object)
     message = np.full(n_frames, "", dtype=object)
-    n_info = 2 * n_spots + has_prior.sum() + (~free).sum()
+    n_info = 2 * valid.sum(1) + has_prior.sum() + (~free).sum()
     no_constraints = int((~free).sum() + has_prior.sum()) == 0
-    under = ~bad & ((n_info < 6) | ((n_spots < 3) & no_constraints))
+    under = ~bad & ((n_info < 6) | ((valid.sum(1) < 3) & no_constraints))
     status[bad] = "bad-input"
     message[infinite] = "infinite spot coordinate"
     status[under] = "underdetermined"
@@ -610,8 +611,9 @@ def solve_poses(
     pred, _, inside, _ = layout.predict(np.where(have[:, None], pose, layout.body_nominal), sd, sb)
     res = np.where(valid[..., None], pred - uv_f, np.nan)
     sq = np.where(valid[..., None], res, 0.0) ** 2
-    rms = np.sqrt(sq.reshape(n_frames, -1).sum(1) / np.maximum(2 * n_spots, 1))
-    rms = np.where(have & (n_spots > 0), rms, np.nan)
+    n_used = valid.sum(1)
+    rms = np.sqrt(sq.reshape(n_frames, -1).sum(1) / np.maximum(2 * n_used, 1))
+    rms = np.where(have & (n_used > 0), rms, np.nan)
     off = have & (valid & ~inside).any(1)
     status[off] = "outside"
     message[off] = "a measured beam's spot is predicted off its detector"

@@ -1,0 +1,134 @@
+"""Pose solvers: the paper's set-ups, statuses, Monte Carlo against the bound."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from antenna_metrology.errors import InputError
+from antenna_metrology.frames import compose, pose_difference
+from antenna_metrology.psd.crlb import crlb
+from antenna_metrology.psd.data import spots_to_frames
+from antenna_metrology.psd.simulate import simulate_spots
+from antenna_metrology.psd.solve import solve_poses
+
+TABLE2 = np.array([1.0, 0.5, 1.5, 3.0, 2.0, 4.0])  # Lin et al. 2022, Table 2
+
+
+def _exact(layout, truth):
+    sd, sb = layout.all_slots()
+    uv, _, inside, _ = layout.predict(truth, sd, sb)
+    keep = inside.reshape(-1, inside.shape[-1]).any(0)
+    return sd[keep], sb[keep], np.atleast_3d(uv[..., keep, :]).reshape(-1, keep.sum(), 2)
+
+
+@pytest.mark.parametrize("method", ["ml", "rigid"])
+def test_table2_exact_recovery(table2, method):
+    truth = compose(table2.body_nominal, TABLE2)
+    sd, sb, uv = _exact(table2, truth)
+    # started near the truth, the nearest exact solution is the truth
+    res = solve_poses(table2, sd, sb, uv, method=method, start=truth)
+    err = pose_difference(truth, res.pose[0])
+    assert np.abs(err[:3]).max() < 1e-6 and np.abs(err[3:]).max() < 1e-6
+    # and the other exact solutions are reported: 4 solutions face the beams
+    assert res.status[0] == "ambiguous"
+    assert len(res.alternatives[0]) == 3
+
+
+def test_table2_paper_method_shows_small_angle_deviation(table2):
+    truth = compose(table2.body_nominal, TABLE2)
+    sd, sb, uv = _exact(table2, truth)
+    res = solve_poses(table2, sd, sb, uv, method="paper", start=truth)
+    # the linearised fit's angles: Table 3 prints 2.9968, 1.9996, 3.9547 deg
+    np.testing.assert_allclose(res.pose[0, 3:], [2.9968, 1.9996, 3.9547], atol=0.5e-4)
+
+
+def test_ml_reaches_cramer_rao_bound(telescope, rng):
+    # well-conditioned layout (normalised Fisher condition ~1): the ML RMS error
+    # equals the bound within the Monte Carlo's own scatter (n = 3000 gives
+    # +-2.6 % on an RMS at 2 sigma) plus the quantisation already in the bound.
+    n = 3000
+    delta = np.column_stack([rng.uniform(-1, 1, (n, 3)), rng.uniform(-0.01, 0.01, (n, 3))])
+    truth = compose(telescope.body_nominal, delta)
+    cols = simulate_spots(telescope, truth, np.arange(n) * 0.1, seed=5)
+    fd = spots_to_frames(telescope, cols)
+    res = solve_poses(telescope, fd.slot_det, fd.slot_beam, fd.uv_mm, bad_input=fd.bad)
+    assert (res.status == "ok").all()
+    err = pose_difference(truth, res.pose)
+    rms = np.sqrt(np.mean(err**2, axis=0))
+    bound = crlb(telescope, telescope.body_nominal)
+    assert bound.condition < 10
+    np.testing.assert_allclose(rms, bound.sigma, rtol=0.10)
+    # and the reported per-frame sigma is the bound at each frame
+    np.testing.assert_allclose(res.sigma.mean(0), bound.sigma, rtol=0.05)
+
+
+def test_batched_equals_frame_by_frame(telescope, rng):
+    delta = np.column_stack([rng.uniform(-1, 1, (6, 3)), rng.uniform(-0.05, 0.05, (6, 3))])
+    truth = compose(telescope.body_nominal, delta)
+    fd = spots_to_frames(telescope, simulate_spots(telescope, truth, np.arange(6.0), seed=1))
+    batch = solve_poses(telescope, fd.slot_det, fd.slot_beam, fd.uv_mm)
+    for f in range(6):
+        one = solve_poses(telescope, fd.slot_det, fd.slot_beam, fd.uv_mm[f : f + 1])
+        np.testing.assert_allclose(one.pose[0], batch.pose[f], atol=1e-10)
+
+
+def test_statuses(telescope):
+    truth = compose(telescope.body_nominal, [0.2, 0.1, 0.3, 0.01, 0.0, 0.02])
+    sd, sb, uv = _exact(telescope, truth)
+    uv = np.repeat(uv, 4, axis=0)
+    uv[1, 2:] = np.nan  # only two spots left
+    uv[2, 0, 0] = np.inf
+    uv[3, 0] += [3.0, 0.0]  # a wrong spot no pose explains on its detector
+    res = solve_poses(telescope, sd, sb, uv)
+    assert res.status[0] == "ok"
+    assert res.status[1] == "underdetermined" and np.isnan(res.pose[1]).all()
+    assert res.status[2] == "bad-input" and "infinite" in res.message[2]
+    assert res.n_spots.tolist() == [12, 2, 11, 12]  # finite spots given
+    assert res.rms_mm[3] > 0.1  # the inconsistency shows in the residual
+
+
+def test_outside_when_solution_puts_a_spot_off_detector(table2):
+    # spots reported where the 10 mm detector has no active area: the body
+    # moved 6 mm in x puts two of the three beams past its edge (u < -5 mm)
+    sd, sb = table2.all_slots()
+    truth = compose(table2.body_nominal, [6.0, 0, 0, 0, 0, 0])
+    uv = table2.predict(truth, sd, sb)[0][None]
+    assert (uv[0, :, 0] < -5.0).sum() == 2
+    fixed = ["y_mm", "z_mm", "rx_deg", "ry_deg", "rz_deg"]
+    res = solve_poses(table2, sd, sb, uv, fixed=fixed, start=table2.body_nominal, init="start")
+    assert res.status[0] == "outside"
+    np.testing.assert_allclose(res.pose[0], truth, atol=1e-9)  # the numbers are still given
+
+
+def test_constraints_fix_and_prior(experiment):
+    # The experiment's beams (Eq. 18-20) barely see rx and ry; with them fixed
+    # the translation is well determined and the fixed components do not move.
+    truth = compose(experiment.body_nominal, [1.0, 0.5, 1.5, 0, 0, 0])
+    sd, sb, uv = _exact(experiment, truth)
+    res = solve_poses(experiment, sd, sb, uv, fixed=["rx_deg", "ry_deg"], start=np.zeros(6))
+    assert res.pose[0, 3] == 0.0 and res.pose[0, 4] == 0.0
+    np.testing.assert_allclose(res.pose[0], truth, atol=1e-7)
+    assert res.sigma[0, 3] == 0.0
+    prior = solve_poses(
+        experiment,
+        sd,
+        sb,
+        uv,
+        prior_mean=np.zeros(6),
+        prior_sigma=[np.inf, np.inf, np.inf, 0.01, 0.01, np.inf],
+        start=np.zeros(6),
+    )
+    assert prior.sigma[0, 3] < 0.01 and prior.sigma[0, 4] < 0.01
+
+
+def test_bad_arguments(telescope):
+    sd, sb = telescope.all_slots()
+    with pytest.raises(InputError, match="expected uv of shape"):
+        solve_poses(telescope, sd, sb, np.zeros((2, 3, 2)))
+    with pytest.raises(InputError, match="method"):
+        solve_poses(telescope, sd, sb, np.zeros((1, sd.size, 2)), method="magic")
+    with pytest.raises(InputError, match="unknown pose component"):
+        solve_poses(telescope, sd, sb, np.zeros((1, sd.size, 2)), fixed=["w_mm"])
+    with pytest.raises(InputError, match="given twice"):
+        solve_poses(telescope, [0, 0], [0, 0], np.zeros((1, 2, 2)))
