@@ -56,7 +56,7 @@ def test_outlier_flagged_and_excluded(rng):
 
 
 def test_orientation_and_grouping(rng):
-    p, d = _line_points(rng)
+    p, _ = _line_points(rng)
     names = np.array(["b"] * len(p) + ["a"] * len(p), dtype=object)
     both = np.concatenate([p, p[::-1] + 5.0])
     fits = fit_beams(names, both, reference_direction=(0, 0, -1))

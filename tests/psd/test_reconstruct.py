@@ -76,8 +76,8 @@ def test_table2_has_eight_real_solutions(table2):
 
 
 def test_batched_and_no_solution(rng):
-    o = np.zeros((3, 3)) + [[0, 0, 0], [10, 0, 0], [0, 10, 0]]
-    d = np.tile([0.0, 0.0, 1.0], (3, 1)) + [[0.01, 0, 0], [0, 0.01, 0], [0, 0, 0]]
+    o = np.array([[0.0, 0, 0], [10, 0, 0], [0, 10, 0]])
+    d = np.array([[0.01, 0, 1.0], [0, 0.01, 1.0], [0, 0, 1.0]])
     # distances far smaller than the lines' separation: no real solution
     sol = reconstruct_three(o, d, [[0.1, 0.1, 0.1], [10.0, 10.0, 14.142]])
     assert sol.count[0] == 0
