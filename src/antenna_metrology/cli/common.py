@@ -55,6 +55,23 @@ def progress(enabled: bool):
     return wrap
 
 
+def write_toml(path, data: dict, header: str = "") -> None:
+    """Write a TOML document atomically (temporary file, then rename)."""
+    import os
+    import tempfile
+    from pathlib import Path
+
+    import tomli_w
+
+    p = Path(path)
+    text = "".join(f"# {line}\n" for line in header.splitlines()) + tomli_w.dumps(_plain(data))
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
+    with os.fdopen(fd, "w", encoding="utf-8") as fh:
+        fh.write(text)
+    os.replace(tmp, p)
+
+
 @contextmanager
 def bad_input_exits():
     """Turn an InputError into its message on stderr and exit code 2."""

@@ -12,6 +12,7 @@ import click
 from .. import __version__
 from ..errors import InputError
 from .common import EXIT_BAD_INPUT, bad_input_exits, emit_json, progress
+from .psd import psd as psd_group
 
 log = logging.getLogger("antenna_metrology")
 
@@ -137,11 +138,6 @@ def data_check(kind: str, file: Path, as_json: bool) -> None:
 
 
 @cli.group()
-def psd() -> None:
-    """Optical chain: laser beams and PSDs -> subreflector pose (issue 3)."""
-
-
-@cli.group()
 def fbg() -> None:
     """Contact chain: FBG strains and iFEM -> fixed-platform pose (issue 4)."""
 
@@ -239,6 +235,9 @@ def _print_demo(res: dict) -> None:
         f"4. Poses written and read back through the validating formats: {rt['rows']} rows, "
         f"identical={rt['identical']}"
     )
+
+
+cli.add_command(psd_group)
 
 
 def main(argv: list[str] | None = None) -> None:

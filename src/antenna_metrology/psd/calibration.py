@@ -68,6 +68,15 @@ class BeamFit:
     def n_points(self) -> int:
         return int((~self.outliers).sum())
 
+    def emitter_point(self, upstream_mm: float) -> FloatArray:
+        """A point ``upstream_mm`` before ``origin_mm`` against the light.
+
+        The measurement model treats a beam's origin as where the light starts
+        (spots count only ahead of it); a fitted line's origin lies among the
+        calibration points, so give the model a point towards the emitter.
+        """
+        return self.origin_mm - upstream_mm * self.direction
+
 
 def _perp(points, origin, direction):
     rel = points - origin

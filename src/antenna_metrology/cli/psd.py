@@ -1,0 +1,418 @@
+"""``antmet psd ...``: the optical chain on the command line."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+import numpy as np
+
+from ..errors import InputError
+from .common import bad_input_exits, emit_json, progress, write_toml
+
+POSE_HELP = "X,Y,Z,RX,RY,RZ in mm and deg (body2antenna)"
+
+
+def _parse_pose(text: str) -> np.ndarray:
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise InputError(f"--pose: expected 6 numbers {POSE_HELP}, got {text!r}") from None
+    if len(vals) != 6 or not np.isfinite(vals).all():
+        raise InputError(f"--pose: expected 6 finite numbers {POSE_HELP}, got {text!r}")
+    return np.array(vals)
+
+
+def _layout(config: Path):
+    from ..config import load_config
+    from ..errors import ConfigError
+    from ..psd.model import Layout
+
+    cfg = load_config(config)
+    if cfg.psd is None:
+        raise ConfigError(f"{config}: no [psd] section")
+    return cfg, Layout.from_config(cfg.psd)
+
+
+@click.group()
+def psd() -> None:
+    """Optical chain: laser beams and PSDs -> subreflector pose."""
+
+
+@psd.command("fit-beams")
+@click.argument("calibration", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--method", type=click.Choice(["tls", "paper"]), default="tls", show_default=True)
+@click.option(
+    "--towards",
+    default="0,0,1",
+    show_default=True,
+    help="Direction the light travels (orients the fitted lines).",
+)
+@click.option(
+    "--upstream-mm",
+    type=float,
+    default=1000.0,
+    show_default=True,
+    help="Written origins lie this far before the calibration points.",
+)
+@click.option("--outlier-sigma", type=float, default=4.0, show_default=True)
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Write the beams as a TOML [[psd.beams]] fragment.",
+)
+@click.option("--json", "as_json", is_flag=True)
+def fit_beams(calibration, method, towards, upstream_mm, outlier_sigma, output, as_json):
+    """Fit a 3D line to each beam's calibration points (beam, x_mm, y_mm, z_mm)."""
+    from ..io import BEAM_CALIBRATION, read_table
+    from ..psd.calibration import fit_beams as fit
+
+    with bad_input_exits():
+        table = read_table(calibration, BEAM_CALIBRATION)
+        try:
+            ref = [float(v) for v in towards.split(",")]
+            assert len(ref) == 3
+        except (ValueError, AssertionError):
+            raise InputError(f"--towards: expected 3 numbers, got {towards!r}") from None
+        pts = np.column_stack([table["x_mm"], table["y_mm"], table["z_mm"]])
+        fits = fit(
+            table["beam"], pts, method=method, reference_direction=ref, outlier_sigma=outlier_sigma
+        )
+    doc = {
+        "method": method,
+        "beams": {
+            name: {
+                "origin_mm": f.origin_mm.tolist(),
+                "direction": f.direction.tolist(),
+                "rms_mm": f.rms_mm,
+                "sigma_mm": f.sigma_mm,
+                "points": f.n_points,
+                "outliers": int(f.outliers.sum()),
+                "sigma_direction": np.sqrt(np.diag(f.cov_direction)).tolist(),
+                "sigma_origin_mm": np.sqrt(np.diag(f.cov_origin)).tolist(),
+            }
+            for name, f in fits.items()
+        },
+    }
+    if output:
+        write_toml(
+            output,
+            {
+                "psd": {
+                    "beams": [
+                        {
+                            "name": n,
+                            "origin_mm": f.emitter_point(upstream_mm).tolist(),
+                            "direction": f.direction.tolist(),
+                        }
+                        for n, f in fits.items()
+                    ]
+                }
+            },
+            header=f"Beams fitted ({method}) from {calibration}; origins {upstream_mm} mm "
+            "upstream of the calibration points.",
+        )
+    if as_json:
+        emit_json(doc)
+        return
+    for name, b in doc["beams"].items():
+        click.echo(
+            f"{name}: rms {b['rms_mm'] * 1e3:.2f} um over {b['points']} points, "
+            f"{b['outliers']} outliers; direction " + ", ".join(f"{v:+.6f}" for v in b["direction"])
+        )
+
+
+@psd.command()
+@click.argument("config", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--poses",
+    "poses_file",
+    type=click.Path(dir_okay=False, path_type=Path),
+    required=True,
+    help="Poses table (body2antenna, or displacements with --relative).",
+)
+@click.option("--relative", is_flag=True, help="Poses are displacements from body_nominal.")
+@click.option(
+    "--noise-um",
+    type=click.FloatRange(min=0),
+    default=None,
+    help="Spot noise; default the detectors'. 0: exact spots.",
+)
+@click.option(
+    "--dropout",
+    type=click.FloatRange(0, 1, max_open=True),
+    default=None,
+    help="Probability a reading is lost (default: the config's).",
+)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True)
+@click.option("--json", "as_json", is_flag=True)
+def simulate(config, poses_file, relative, noise_um, dropout, seed, output, as_json):
+    """Simulate spot readings for the poses in POSES (docs/formats.md)."""
+    from ..frames import POSE_FIELDS, compose
+    from ..io import POSES, SPOTS, read_table, write_table
+    from ..psd.simulate import simulate_spots
+
+    with bad_input_exits():
+        cfg, lay = _layout(config)
+        table = read_table(poses_file, POSES)
+        poses = np.column_stack([table[k] for k in POSE_FIELDS])
+        if not np.isfinite(poses).all():
+            raise InputError(f"{poses_file}: every pose to simulate needs six numbers")
+        if relative:
+            poses = compose(lay.body_nominal, poses)
+        p = cfg.psd.dropout_probability if dropout is None else dropout
+        cols = simulate_spots(
+            lay, poses, table["t_s"], noise_um=noise_um, dropout_probability=p, seed=seed
+        )
+        cols["frame"] = table["frame"][cols["frame"]]
+        write_table(output, SPOTS, cols)
+    doc = {
+        "output": str(output),
+        "frames": len(table),
+        "readings": len(cols["frame"]),
+        "lost": int(np.isnan(cols["u_mm"]).sum()),
+    }
+    if as_json:
+        emit_json(doc)
+    else:
+        click.echo(
+            f"{output}: {doc['readings']} readings for {doc['frames']} frames ({doc['lost']} lost)"
+        )
+
+
+@psd.command()
+@click.argument("config", type=click.Path(dir_okay=False, path_type=Path))
+@click.argument("spots", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Poses table to write (with one-sigma columns).",
+)
+@click.option(
+    "--method", type=click.Choice(["ml", "rigid", "paper"]), default="ml", show_default=True
+)
+@click.option("--init", type=click.Choice(["rigid", "start"]), default="rigid", show_default=True)
+@click.option(
+    "--fix", default="", help="Pose components held at the nominal value, e.g. rx_deg,ry_deg."
+)
+@click.option("--chunk", type=click.IntRange(1), default=5000, show_default=True)
+@click.option("--json", "as_json", is_flag=True)
+def solve(config, spots, output, method, init, fix, chunk, as_json):
+    """Solve the subreflector pose of every frame in SPOTS."""
+    from ..io import POSES, SPOTS, read_table, write_table
+    from ..psd.data import spots_to_frames
+    from ..psd.solve import solve_poses
+
+    with bad_input_exits():
+        _, lay = _layout(config)
+        table = read_table(spots, SPOTS)
+        fd = spots_to_frames(lay, table.columns, source=str(spots))
+        fixed = [f for f in fix.split(",") if f]
+        n = len(fd.frame)
+        parts = []
+        for start in progress(not as_json)(range(0, max(n, 1), chunk), "solving"):
+            sl = slice(start, start + chunk)
+            parts.append(
+                solve_poses(
+                    lay,
+                    fd.slot_det,
+                    fd.slot_beam,
+                    fd.uv_mm[sl],
+                    method=method,
+                    init=init,
+                    fixed=fixed,
+                    bad_input=fd.bad[sl],
+                )
+            )
+    pose = np.concatenate([p.pose for p in parts]) if n else np.zeros((0, 6))
+    status = np.concatenate([p.status for p in parts]) if n else np.zeros(0, object)
+    message = np.concatenate([p.message for p in parts]) if n else np.zeros(0, object)
+    message = np.where(fd.bad, fd.message, message) if n else message
+    cols = {"frame": fd.frame, "t_s": fd.t_s}
+    for p_cols in [p.columns() for p in parts] if n else []:
+        for k, v in p_cols.items():
+            cols.setdefault(k, []).append(v)
+    cols = {k: (np.concatenate(v) if isinstance(v, list) else v) for k, v in cols.items()}
+    cols["status"] = status
+    alternatives = {}
+    offset = 0
+    for p in parts:
+        for f, alts in p.alternatives.items():
+            alternatives[int(fd.frame[offset + f])] = alts.tolist()
+        offset += len(p.pose)
+    if output:
+        with bad_input_exits():
+            write_table(output, POSES, cols)
+    counts = {s: int((status == s).sum()) for s in sorted(set(status.tolist()))}
+    doc = {
+        "frames": n,
+        "method": method,
+        "statuses": counts,
+        "output": str(output) if output else None,
+        "alternatives": alternatives,
+        "problems": {int(f): str(m) for f, m in zip(fd.frame, message, strict=True) if m},
+    }
+    if n <= 100:
+        from ..frames import POSE_FIELDS
+
+        doc["poses"] = [
+            {
+                "frame": int(fd.frame[i]),
+                "status": str(status[i]),
+                **{k: float(pose[i, j]) for j, k in enumerate(POSE_FIELDS)},
+            }
+            for i in range(n)
+        ]
+    if as_json:
+        emit_json(doc)
+    else:
+        click.echo(
+            f"{n} frames solved ({method}): " + ", ".join(f"{k} {v}" for k, v in counts.items())
+        )
+        for f, m in list(doc["problems"].items())[:10]:
+            click.echo(f"  frame {f}: {m}")
+
+
+@psd.command()
+@click.argument("config", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--pose", "pose_text", required=True, help=POSE_HELP)
+@click.option(
+    "--noise-um",
+    type=click.FloatRange(min=0, min_open=True),
+    default=None,
+    help="Spot noise per coordinate (default: the detectors', with quantisation).",
+)
+@click.option("--fix", default="", help="Pose components known exactly.")
+@click.option("--json", "as_json", is_flag=True)
+def crlb(config, pose_text, noise_um, fix, as_json):
+    """Cramer-Rao lower bound of each pose DOF at POSE."""
+    from ..psd.crlb import crlb as bound
+
+    with bad_input_exits():
+        _, lay = _layout(config)
+        b = bound(
+            lay, _parse_pose(pose_text), noise_um=noise_um, fixed=[f for f in fix.split(",") if f]
+        )
+    doc = b.as_dict()
+    if as_json:
+        emit_json(doc)
+        return
+    for k, v in doc["sigma"].items():
+        click.echo(f"  sigma {k:7s} {v:.3e}")
+    click.echo(f"  condition {doc['condition']:.3g}, spots {doc['n_spots']}")
+
+
+@psd.command()
+@click.option("--distance-mm", type=float, default=6000.0, show_default=True)
+@click.option("--range-mm", type=float, default=5.0, show_default=True)
+@click.option("--range-deg", type=float, default=0.1, show_default=True)
+@click.option("--noise-um", type=float, default=1.0, show_default=True)
+@click.option("--detector-mm", type=float, default=10.0, show_default=True)
+@click.option("--detectors", default="3,4,6", show_default=True, help="Counts to try.")
+@click.option("--mount-radius-mm", type=float, default=600.0, show_default=True)
+@click.option("--max-inclination-deg", type=float, default=20.0, show_default=True)
+@click.option("--target-mm", type=float, default=0.005, show_default=True)
+@click.option("--target-deg", type=float, default=0.0005, show_default=True)
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Write the chosen layout as a configuration file.",
+)
+@click.option("--json", "as_json", is_flag=True)
+def design(
+    distance_mm,
+    range_mm,
+    range_deg,
+    noise_um,
+    detector_mm,
+    detectors,
+    mount_radius_mm,
+    max_inclination_deg,
+    target_mm,
+    target_deg,
+    output,
+    as_json,
+):
+    """Lay out a laser array that covers the motion range; report its worst-case bound."""
+    from ..psd.design import DesignSpec
+    from ..psd.design import design as run
+
+    with bad_input_exits():
+        try:
+            counts = tuple(int(v) for v in detectors.split(","))
+        except ValueError:
+            raise InputError(f"--detectors: expected integers, got {detectors!r}") from None
+        spec = DesignSpec(
+            distance_mm=distance_mm,
+            range_mm=range_mm,
+            range_deg=range_deg,
+            noise_um=noise_um,
+            detector_size_mm=detector_mm,
+            n_detectors=counts,
+            mount_radius_mm=mount_radius_mm,
+            max_inclination_deg=max_inclination_deg,
+            target_sigma_mm=target_mm,
+            target_sigma_deg=target_deg,
+        )
+        res = run(spec)
+    if output and res["layout"] is not None:
+        write_toml(
+            output,
+            {
+                "schema_version": 1,
+                "telescope": {"name": "designed-psd-array", "description": "antmet psd design"},
+                "psd": res["layout"].model_dump(exclude_none=True),
+            },
+            header="PSD laser array from antmet psd design",
+        )
+    doc = {
+        "met": res["met"],
+        "chosen": res["chosen"],
+        "tried": res["tried"],
+        "output": str(output) if output else None,
+    }
+    if as_json:
+        emit_json(doc)
+        return
+    c = res["chosen"]
+    if c is None:
+        click.echo("no layout covers the range with the given hardware")
+        return
+    click.echo(
+        f"{'meets' if res['met'] else 'does NOT meet'} the target: {c['n_detectors']} "
+        f"detectors, {c['beams']} beams, inclination {c['inclination_deg']} deg, "
+        f">= {c['min_spots_per_detector']} spots per detector over the range"
+    )
+    click.echo("  worst sigma: " + ", ".join(f"{k}={v:.2e}" for k, v in c["worst_sigma"].items()))
+
+
+@psd.command()
+@click.option("--repeats", type=click.IntRange(1), default=20, show_default=True)
+@click.option("--json", "as_json", is_flag=True)
+def validate(repeats, as_json):
+    """Reproduce the paper's Table 2 simulation and its 41-position experiment."""
+    from ..psd.validation import experiment_protocol, table2_case
+
+    doc = {"table2": table2_case(), "experiment": experiment_protocol(repeats=repeats)}
+    if as_json:
+        emit_json(doc)
+        return
+    t = doc["table2"]
+    click.echo("Table 2 (exact spots):")
+    for m in ("paper", "rigid", "ml"):
+        e = t[m]["error"]
+        click.echo(
+            f"  {m:6s} {t[m]['status']:10s} max error "
+            f"{max(abs(e[k]) for k in ('x_mm', 'y_mm', 'z_mm')):.2e} mm, "
+            f"{max(abs(e[k]) for k in ('rx_deg', 'ry_deg', 'rz_deg')):.2e} deg, "
+            f"{len(t[m]['alternatives'])} other solutions"
+        )
+    click.echo(f"Experiment ({repeats} repeats, 1 um noise), RMS over the last 10 positions:")
+    for k, v in doc["experiment"].items():
+        if isinstance(v, dict) and "rms" in v:
+            r = v["rms"]
+            click.echo(f"  {k:26s} " + " ".join(f"{n}={r[n]:.2e}" for n in r))
