@@ -127,7 +127,7 @@ def evaluate_layout(psd: PsdSection, spec: DesignSpec) -> dict[str, Any]:
         "worst_sigma": {k: float(v) for k, v in zip(POSE_FIELDS, worst, strict=True)},
         "worst_condition": float(bound.condition.max()),
         "meets_target": bool(per_det.min() >= spec.min_beams and np.all(worst <= target)),
-        "samples": int(len(deltas)),
+        "samples": len(deltas),
     }
 
 

@@ -197,20 +197,22 @@ class Layout:
         sd = np.asarray(slot_det, dtype=np.int64)
         sb = np.asarray(slot_beam, dtype=np.int64)
         r_m, t_m = self._mount_rt()
-        r_d = r_body[:, None] @ r_m[sd][None]  # (N, S, 3, 3)
-        c_d = t_body_mm[:, None, :] + np.einsum("nij,sj->nsi", r_body, t_m[sd])
-        o = self.origins_mm[sb][None]
+        r_ms, t_ms = r_m[sd], t_m[sd]  # (S, 3, 3), (S, 3)
+        o = self.origins_mm[sb]
         d = self.directions[sb]
-        rel = o - c_d
-        a = np.einsum("nsji,nsj->nsi", r_d, rel)
-        b = np.einsum("nsji,sj->nsi", r_d, d)
+        # body frame first (row vectors: v^T R = (R^T v)^T), then each detector:
+        # a = R_m^T (R_b^T (o - t_b) - t_m), b = R_m^T R_b^T d
+        q = (o[None] - t_body_mm[:, None, :]) @ r_body  # (N, S, 3)
+        e = d[None] @ r_body  # (N, S, 3)
+        a = np.einsum("nsj,sji->nsi", q - t_ms[None], r_ms)
+        b = np.einsum("nsj,sji->nsi", e, r_ms)
         bz = b[..., 2]
         hit = np.abs(bz) > _GRAZING
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = np.where(hit, a[..., 2] / np.where(hit, bz, 1.0), np.nan)
         hit &= ratio < 0  # the plane lies ahead of the beam origin: s = -a_z/b_z > 0
         uv = a[..., :2] - ratio[..., None] * b[..., :2]
-        uv = np.where(hit[..., None], uv, np.nan)
+        uv[~hit] = np.nan
         # the beam must arrive on the detector's front face (against its +z normal)
         facing = bz < 0
         with np.errstate(invalid="ignore"):
@@ -218,28 +220,31 @@ class Layout:
         jac = None
         if jacobian:
             inv_bz = 1.0 / np.where(hit, bz, 1.0)
-            gx, gy = b[..., 0] * inv_bz, b[..., 1] * inv_bz  # d uv / d a_z = -(gx, gy)
-            # d uv / d a = [[1, 0, -gx], [0, 1, -gy]];
-            # d uv / d b = [[-ratio, 0, ratio*gx], [0, -ratio, ratio*gy]]
-            # da = -R_D^T dt + R_D^T [o - t]x dtheta = -R_D^T dt + [a_t]x R_D^T dtheta,
-            # db = [b]x R_D^T dtheta, with a_t = R_D^T (o - t).
-            rdt = np.swapaxes(r_d, -1, -2)  # R_D^T, rows are the detector axes
-            a_t = np.einsum("nsji,nsj->nsi", r_d, o - t_body_mm[:, None, :])
-            w_a = np.stack([np.ones_like(gx), np.zeros_like(gx), -gx], -1)
-            w_b = np.stack([np.zeros_like(gx), np.ones_like(gx), -gy], -1)
+            gx, gy = b[..., 0] * inv_bz, b[..., 1] * inv_bz
+            # d uv / d a = [[1, 0, -gx], [0, 1, -gy]],
+            # d uv / d b = [[-ratio, 0, ratio gx], [0, -ratio, ratio gy]];
+            # da = -R_D^T dt + [a_t]x R_D^T dtheta, db = [b]x R_D^T dtheta with
+            # a_t = R_D^T (o - t_b) = R_m^T q and R_D = R_b R_m. A row w^T of
+            # d uv/d(a, b) then gives  d/dt = -(R_D w_a)^T  and
+            # d/dtheta = (R_D (w_a x a_t + w_b x b))^T.
+            a_t = np.einsum("nsj,sji->nsi", q, r_ms)
             jac = np.empty((*uv.shape[:-1], 2, 6))
-            for row, (wa, wbx, wby) in enumerate(
-                ((w_a, -ratio, ratio * gx), (w_b, -ratio, ratio * gy))
+            zero = np.zeros_like(gx)
+            one = np.ones_like(gx)
+            mr = -ratio
+            for row, (wa, wb) in enumerate(
+                (
+                    (np.stack([one, zero, -gx], -1), np.stack([mr, zero, ratio * gx], -1)),
+                    (np.stack([zero, one, -gy], -1), np.stack([zero, mr, ratio * gy], -1)),
+                )
             ):
-                # d uv_row / d b: (wbx, 0, wby) for u, (0, wbx, wby) for v
-                wb = np.zeros_like(wa)
-                wb[..., row] = wbx
-                wb[..., 2] = wby
-                jac[..., row, :3] = -np.einsum("nsi,nsij->nsj", wa, rdt)
-                # row vector times a cross matrix: w^T [v]x = (w x v)^T
                 g = np.cross(wa, a_t) + np.cross(wb, b)
-                jac[..., row, 3:] = np.einsum("nsi,nsij->nsj", g, rdt)
-            jac = np.where(hit[..., None, None], jac, np.nan)
+                # R_D v = R_b (R_m v): detector to body, then body to antenna
+                both = np.einsum("sij,nskj->nski", r_ms, np.stack([wa, g], axis=2))
+                out = np.einsum("nij,nskj->nski", r_body, both)
+                jac[..., row, :3] = -out[:, :, 0]
+                jac[..., row, 3:] = out[:, :, 1]
+            jac[~hit] = np.nan
         return uv, hit, inside, jac
 
     def _mount_rt(self) -> tuple[FloatArray, FloatArray]:

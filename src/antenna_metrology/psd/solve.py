@@ -345,7 +345,8 @@ def _lm(layout, sd, sb, uv, w_mask, sigma, start, free, prior_mean, prior_isig, 
             new[:, 3:] = np.where(fixed[3:], pose[rows, 3:], new[:, 3:])
             r_new = rotation_from_euler_deg(new[:, 3:])
         r2, j2, chi2_new = evaluate(rows, new, r_new)
-        better = chi2_new <= chi2[rows]
+        chi2_old = chi2[rows].copy()
+        better = chi2_new <= chi2_old
         acc = rows[better]
         pose[acc], r_mat[acc] = new[better], r_new[better]
         r[acc], j[acc] = r2[better], j2[better]
@@ -354,12 +355,17 @@ def _lm(layout, sd, sb, uv, w_mask, sigma, start, free, prior_mean, prior_isig, 
         chi2[acc] = chi2_new[better]
         lam[rows] = np.where(better, np.maximum(lam[rows] / 3.0, 1e-9), lam[rows] * 4.0)
         iters[rows] += 1
-        small = (np.abs(step[better, :3]).max(-1) < 1e-10) & (
-            np.abs(step[better, 3:]).max(-1) < 1e-12
-        )
-        done = small | (dchi <= 1e-14 * (1.0 + chi2[acc]))
-        active[acc[done]] = False
+        # Converged when the step no longer matters statistically: its Newton
+        # decrement step^T (J^T J) step (the chi^2 it can still gain, in units of
+        # the whitened noise) is below 1e-14, or chi^2 changed by less than
+        # 1e-10 (taken or not: a rejected step that small is round-off).
+        decrement = np.einsum("ni,nij,nj->n", step, jtj, step)
+        small = decrement < 1e-14
+        with np.errstate(invalid="ignore"):
+            flat = np.abs(chi2_new - chi2_old) <= 1e-10 + 1e-12 * chi2_old
+        active[rows[small | flat]] = False
         active[rows[~better & (lam[rows] >= 1e12)]] = False
+        del dchi
     pose[~ok0] = np.nan
     chi2[~ok0] = np.inf
     return pose, chi2, j, iters
