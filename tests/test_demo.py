@@ -30,15 +30,14 @@ def test_paper_fit_reproduces_table3_rotations(demo):
     )
 
 
-def test_monte_carlo_translation_noise_is_sigma_over_sqrt_n(demo):
-    # three points, 1 um isotropic noise: the centroid, hence the translation
-    # (the body origin sits in the spots' plane near their centroid), carries
-    # about 1/sqrt(3) um per axis; rotations scale as 1 um / (triangle ~ 5 mm).
-    m = demo["montecarlo"]["rms"]
-    for k in ("x_mm", "y_mm", "z_mm"):
-        assert 0.4e-3 < m[k] < 1.0e-3
-    for k in ("rx_deg", "ry_deg", "rz_deg"):
-        assert 0.005 < m[k] < 0.05
+def test_optical_chain_end_to_end_at_the_bound(demo):
+    # ML on simulated 2D spots: RMS within 15 % of the Cramer-Rao bound (4000
+    # frames: the RMS itself scatters by ~2 %; the bound is taken at the
+    # nominal pose, the frames spread over a 2 mm sag)
+    m = demo["montecarlo"]
+    assert m["statuses"] == {"ok": 4000}
+    for k, v in m["rms"].items():
+        assert v == pytest.approx(m["crlb"][k], rel=0.15), k
 
 
 def test_round_trip(demo):

@@ -9,9 +9,9 @@ end on simulated data and returns real results (nothing here is canned):
    the pose from the spots' 3D positions with the exact rigid fit (Umeyama) and
    with the paper's linearised seven-parameter fit (Eq. 15-17), showing the
    latter's small-angle bias;
-3. a batched Monte Carlo of the rigid fit with 1 um of isotropic noise on the
-   3D spot positions (the spot reconstruction of Eq. 9-11 arrives with the PSD
-   issue, so this is the noise on already reconstructed spots);
+3. the optical chain end to end on the telescope-scale twin: simulated 2D
+   spots of a sagging subreflector, maximum-likelihood poses, errors against
+   the truth beside the Cramer-Rao bound;
 4. writes the poses through the validating writer and reads them back.
 """
 
@@ -37,8 +37,14 @@ from .frames import (
     transform_points,
     umeyama,
 )
+from .frames import POSE_FIELDS
 from .io import POSES, read_table, write_table
+from .psd.crlb import crlb
+from .psd.data import spots_to_frames
 from .psd.geometry import spots_on_detector
+from .psd.model import Layout
+from .psd.simulate import simulate_spots
+from .psd.solve import solve_poses
 
 __all__ = ["TABLE2_TRUTH", "run_demo"]
 
@@ -147,28 +153,45 @@ def _table2(cfg_path: Path) -> dict[str, Any]:
 
 
 def _montecarlo(cfg_path: Path, n: int, seed: int) -> dict[str, Any]:
-    cfg = load_config(cfg_path)
+    """The optical chain end to end on the telescope-scale twin: simulated 2D
+    spots (1 um noise, 1 um quantisation) of a subreflector sagging with
+    elevation, solved by maximum likelihood, compared with the truth and the
+    Cramer-Rao bound."""
+    cfg = load_config(cfg_path.parent / "telescope-110m.toml")
     assert cfg.psd is not None
-    truth = compose(cfg.psd.body_nominal.as_array(), TABLE2_TRUTH)
-    _, _, p_body, p_ant = _spots_3d(cfg_path, truth)
+    lay = Layout.from_config(cfg.psd)
     rng = np.random.default_rng(seed)
-    noisy = p_ant + rng.normal(0.0, 1e-3, size=(n, *p_ant.shape))  # 1 um per coordinate
-    fit = umeyama(p_body, noisy)
-    est = fit.pose
-    d = pose_difference(np.broadcast_to(truth, est.shape), est)
+    el = rng.uniform(5.0, 90.0, n)
+    # a gravity-like sag: lateral droop ~ cos(el), axial ~ sin(el), a tilt with it,
+    # plus 0.1 mm / 0.002 deg of random motion
+    sag = np.column_stack(
+        [
+            np.zeros(n),
+            -2.0 * np.cos(np.deg2rad(el)),
+            -0.5 * np.sin(np.deg2rad(el)),
+            0.02 * np.cos(np.deg2rad(el)),
+            np.zeros(n),
+            np.zeros(n),
+        ]
+    )
+    sag += np.column_stack([rng.normal(0, 0.1, (n, 3)), rng.normal(0, 0.002, (n, 3))])
+    truth = compose(lay.body_nominal, sag)
+    cols = simulate_spots(lay, truth, np.arange(n) * 0.1, seed=seed)
+    fd = spots_to_frames(lay, cols)
+    res = solve_poses(lay, fd.slot_det, fd.slot_beam, fd.uv_mm, bad_input=fd.bad, init="start")
+    ok = res.status == "ok"
+    d = pose_difference(truth[ok], res.pose[ok])
     rms = np.sqrt(np.mean(d**2, axis=0))
+    bound = crlb(lay, lay.body_nominal)
     return {
         "frames": n,
-        "noise_um": 1.0,
-        "rms": {
-            k: float(v)
-            for k, v in zip(
-                ("x_mm", "y_mm", "z_mm", "rx_deg", "ry_deg", "rz_deg"), rms, strict=True
-            )
+        "detectors": len(lay.detector_names),
+        "beams": len(lay.beam_names),
+        "statuses": {
+            k: int(v) for k, v in zip(*np.unique(res.status, return_counts=True), strict=True)
         },
-        "spot_triangle_size_mm": float(
-            np.max(np.linalg.norm(p_body[:, None] - p_body[None], axis=-1))
-        ),
+        "rms": {k: float(v) for k, v in zip(POSE_FIELDS, rms, strict=True)},
+        "crlb": {k: float(v) for k, v in zip(POSE_FIELDS, bound.sigma, strict=True)},
     }
 
 

@@ -225,10 +225,15 @@ def _print_demo(res: dict) -> None:
     m = res["montecarlo"]
     echo("")
     echo(
-        f"3. Rigid fit, {m['frames']} frames batched, {m['noise_um']:g} um noise on the 3D spots"
-        f" (spot triangle {m['spot_triangle_size_mm']:.2f} mm):"
+        f"3. Optical chain end to end, telescope-scale twin ({m['detectors']} PSDs, "
+        f"{m['beams']} beams at 6 m), {m['frames']} frames of a sagging subreflector,"
     )
-    echo("   RMS error  " + ", ".join(f"{k}={v:.2e}" for k, v in m["rms"].items()))
+    echo(
+        "   simulated 2D spots (1 um noise, 1 um quantisation) -> ML poses: "
+        + ", ".join(f"{k} {v}" for k, v in m["statuses"].items())
+    )
+    echo("   RMS error   " + "  ".join(f"{k}={v:.2e}" for k, v in m["rms"].items()))
+    echo("   CRLB        " + "  ".join(f"{k}={v:.2e}" for k, v in m["crlb"].items()))
     rt = res["roundtrip"]
     echo("")
     echo(
