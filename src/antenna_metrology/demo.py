@@ -26,6 +26,7 @@ import numpy as np
 
 from .config import EXAMPLES, load_config, write_examples
 from .frames import (
+    POSE_FIELDS,
     compose,
     euler_deg_from_rotation,
     helmert_fit,
@@ -37,7 +38,6 @@ from .frames import (
     transform_points,
     umeyama,
 )
-from .frames import POSE_FIELDS
 from .io import POSES, read_table, write_table
 from .psd.crlb import crlb
 from .psd.data import spots_to_frames

@@ -57,6 +57,8 @@ __all__ = [
     "rotation_from_euler_deg",
     "rt_from_pose",
     "skew",
+    "so3_exp",
+    "so3_log",
     "transform_points",
     "umeyama",
 ]
@@ -165,6 +167,32 @@ def euler_deg_from_rotation(rotation: ArrayLike) -> FloatArray:
         rx = np.where(locked, np.arctan2(-m[..., 1, 2], m[..., 1, 1]), rx)
         rz = np.where(locked, 0.0, rz)
     return np.rad2deg(np.stack([rx, ry, rz], axis=-1))
+
+
+def so3_exp(omega_rad: ArrayLike) -> FloatArray:
+    """Rotation matrix of a rotation vector (Rodrigues), shape (..., 3) -> (..., 3, 3)."""
+    w = _trailing(omega_rad, (3,), "omega_rad")
+    th = np.linalg.norm(w, axis=-1)[..., None, None]
+    k = skew(w)
+    small = th < 1e-8
+    th_s = np.where(small, 1.0, th)
+    a = np.where(small, 1.0 - th**2 / 6.0, np.sin(th_s) / th_s)
+    b = np.where(small, 0.5 - th**2 / 24.0, (1.0 - np.cos(th_s)) / th_s**2)
+    return np.eye(3) + a * k + b * (k @ k)
+
+
+def so3_log(rotation: ArrayLike) -> FloatArray:
+    """Rotation vector (rad) of rotation matrices, (..., 3, 3) -> (..., 3); angles < 180 deg."""
+    r = _trailing(rotation, (3, 3), "rotation")
+    v = 0.5 * np.stack(
+        [r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]],
+        axis=-1,
+    )
+    s = np.linalg.norm(v, axis=-1)
+    c = 0.5 * (np.trace(r, axis1=-2, axis2=-1) - 1.0)
+    ang = np.arctan2(s, c)
+    fac = np.where(s > 1e-15, ang / np.where(s > 1e-15, s, 1.0), 1.0)
+    return v * fac[..., None]
 
 
 def rotation_angle_deg(rotation: ArrayLike) -> FloatArray:

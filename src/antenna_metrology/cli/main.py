@@ -12,6 +12,7 @@ import click
 from .. import __version__
 from ..errors import InputError
 from .common import EXIT_BAD_INPUT, bad_input_exits, emit_json, progress
+from .hexapod import hexapod as hexapod_group
 from .psd import psd as psd_group
 
 log = logging.getLogger("antenna_metrology")
@@ -143,11 +144,6 @@ def fbg() -> None:
 
 
 @cli.group()
-def hexapod() -> None:
-    """Stewart platform: pose -> strut commands (issue 5)."""
-
-
-@cli.group()
 def encoders() -> None:
     """Elevation mechanism: four encoders -> error separation (issue 6)."""
 
@@ -243,6 +239,7 @@ def _print_demo(res: dict) -> None:
 
 
 cli.add_command(psd_group)
+cli.add_command(hexapod_group)
 
 
 def main(argv: list[str] | None = None) -> None:

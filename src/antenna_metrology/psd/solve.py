@@ -38,14 +38,14 @@ from ..frames import (
     euler_deg_from_rotation,
     helmert_fit,
     rotation_from_euler_deg,
-    skew,
+    so3_exp,
     transform_points,
     umeyama,
 )
 from .model import Layout, euler_rate_matrix
 from .reconstruct import reconstruct_three
 
-__all__ = ["METHODS", "PoseResult", "so3_exp", "solve_poses"]
+__all__ = ["METHODS", "PoseResult", "solve_poses"]
 
 log = logging.getLogger(__name__)
 
@@ -61,18 +61,6 @@ _SAME_MM, _SAME_DEG = 1e-6, 1e-6
 _CHI2_ALT = 25.0
 #: Whitened-Fisher condition number above which a frame is rank-deficient.
 _COND_MAX = 1e12
-
-
-def so3_exp(omega: ArrayLike) -> FloatArray:
-    """Rotation matrix of a rotation vector (Rodrigues), shape (..., 3) -> (..., 3, 3)."""
-    w = np.asarray(omega, dtype=float)
-    th = np.linalg.norm(w, axis=-1)[..., None, None]
-    k = skew(w)
-    small = th < 1e-8
-    th_s = np.where(small, 1.0, th)
-    a = np.where(small, 1.0 - th**2 / 6.0, np.sin(th_s) / th_s)
-    b = np.where(small, 0.5 - th**2 / 24.0, (1.0 - np.cos(th_s)) / th_s**2)
-    return np.eye(3) + a * k + b * (k @ k)
 
 
 @dataclass

@@ -1,0 +1,162 @@
+"""``antmet hexapod ...``: inverse and forward kinematics, limits, workspace."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+import numpy as np
+
+from ..errors import InputError
+from .common import bad_input_exits, emit_json
+
+
+def _numbers(text: str, n: int, what: str) -> np.ndarray:
+    try:
+        vals = np.array([float(v) for v in text.split(",")])
+    except ValueError:
+        raise InputError(f"{what}: expected {n} comma-separated numbers, got {text!r}") from None
+    if vals.size != n or not np.isfinite(vals).all():
+        raise InputError(f"{what}: expected {n} finite numbers, got {text!r}")
+    return vals
+
+
+def _hexapod(config: Path):
+    from ..config import load_config
+    from ..errors import ConfigError
+    from ..hexapod import Hexapod
+
+    cfg = load_config(config)
+    if cfg.hexapod is None:
+        raise ConfigError(f"{config}: no [hexapod] section")
+    return Hexapod.from_config(cfg.hexapod)
+
+
+def _pose_dict(p):
+    from ..frames import pose_to_dict
+
+    return pose_to_dict(p)
+
+
+@click.group()
+def hexapod() -> None:
+    """Stewart platform: subreflector pose <-> strut lengths, limits, workspace."""
+
+
+@hexapod.command()
+@click.argument("config", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--pose",
+    "pose_text",
+    required=True,
+    help="X,Y,Z,RX,RY,RZ (mm, deg): subreflector2platform, or a displacement "
+    "about the pivot with --relative.",
+)
+@click.option("--relative", is_flag=True, help="The pose is a displacement from nominal.")
+@click.option("--json", "as_json", is_flag=True)
+def ik(config, pose_text, relative, as_json):
+    """Strut lengths for a subreflector pose; refuses poses beyond the limits."""
+    with bad_input_exits():
+        hx = _hexapod(config)
+        pose = _numbers(pose_text, 6, "--pose")
+    if relative:
+        pose = hx.pose_from_displacement(pose)
+    lengths = hx.lengths(pose)
+    chk = hx.check(pose)
+    doc = {
+        "lengths_mm": lengths.tolist(),
+        "delta_lengths_mm": (lengths - hx.nominal_lengths).tolist(),
+        "status": "ok" if chk.ok else "out-of-range",
+        "violations": chk.violations(),
+        "condition": float(chk.condition),
+        "near_singular": bool(chk.near_singular),
+    }
+    if not chk.ok:
+        near, frac = hx.nearest_reachable(hx.nominal, pose)
+        doc["nearest_reachable"] = {
+            "pose": _pose_dict(near),
+            "fraction": float(frac),
+            "lengths_mm": hx.lengths(near).tolist(),
+        }
+        doc["lengths_mm"] = None  # not to be sent
+        doc["requested_lengths_mm"] = lengths.tolist()
+    if as_json:
+        emit_json(doc)
+        return
+    click.echo(
+        f"status {doc['status']}, condition {doc['condition']:.3g}"
+        + (" (near a singularity)" if doc["near_singular"] else "")
+    )
+    if chk.ok:
+        click.echo("lengths_mm " + ", ".join(f"{v:.6f}" for v in lengths))
+    else:
+        for v in doc["violations"]:
+            click.echo(f"  strut {v['strut']}: {v['limit']} exceeded by {v['excess']:.4g}")
+        click.echo(
+            f"  nearest reachable on the way: fraction {doc['nearest_reachable']['fraction']:.4f}"
+        )
+
+
+@hexapod.command()
+@click.argument("config", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--lengths", "lengths_text", required=True, help="L1,...,L6 in mm.")
+@click.option("--json", "as_json", is_flag=True)
+def fk(config, lengths_text, as_json):
+    """Subreflector pose from six strut lengths (Newton-Raphson from the nominal pose)."""
+    with bad_input_exits():
+        hx = _hexapod(config)
+        lengths = _numbers(lengths_text, 6, "--lengths")
+    res = hx.forward(lengths)
+    chk = hx.check(res.pose)
+    status = (
+        "ok"
+        if res.converged and chk.ok
+        else ("no-convergence" if not res.converged else "out-of-range")
+    )
+    doc = {
+        "pose": _pose_dict(res.pose),
+        "iterations": int(res.iterations),
+        "residual_mm": float(res.residual_mm),
+        "status": status,
+        "violations": chk.violations(),
+        "condition": float(chk.condition),
+    }
+    if as_json:
+        emit_json(doc)
+        return
+    click.echo(
+        f"status {status} after {doc['iterations']} iterations, residual "
+        f"{doc['residual_mm']:.2e} mm"
+    )
+    click.echo("pose " + ", ".join(f"{k}={v:.6f}" for k, v in doc["pose"].items()))
+
+
+@hexapod.command("workspace")
+@click.argument("config", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--plot",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="PNG with the ranges and the x-y reachable region.",
+)
+@click.option("--json", "as_json", is_flag=True)
+def workspace_cmd(config, plot, as_json):
+    """Reachable range of each DOF alone (about the pivot)."""
+    from ..hexapod import workspace
+
+    with bad_input_exits():
+        hx = _hexapod(config)
+    ranges = workspace(hx)
+    if plot:
+        from ..report.hexapod import plot_workspace
+
+        with bad_input_exits():
+            plot_workspace(hx, ranges, plot)
+    doc = {
+        "ranges": {k: {"min": v[0], "max": v[1]} for k, v in ranges.items()},
+        "plot": str(plot) if plot else None,
+    }
+    if as_json:
+        emit_json(doc)
+        return
+    for k, (lo, hi) in ranges.items():
+        click.echo(f"  {k:7s} {lo:+10.3f} .. {hi:+10.3f}")

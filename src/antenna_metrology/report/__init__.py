@@ -1,0 +1,1 @@
+"""Plots and reports (needs the ``report`` extra: matplotlib). Never imported by the core."""
