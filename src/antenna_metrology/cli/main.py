@@ -12,6 +12,7 @@ import click
 from .. import __version__
 from ..errors import InputError
 from .common import EXIT_BAD_INPUT, bad_input_exits, emit_json, progress
+from .fbg import fbg as fbg_group
 from .hexapod import hexapod as hexapod_group
 from .psd import psd as psd_group
 
@@ -109,7 +110,19 @@ def data() -> None:
 @data.command("check")
 @click.argument(
     "kind",
-    type=click.Choice(["spots", "beams", "poses", "wavelengths", "temperatures", "encoders"]),
+    type=click.Choice(
+        [
+            "spots",
+            "beams",
+            "poses",
+            "wavelengths",
+            "temperatures",
+            "encoders",
+            "strains",
+            "elevations",
+            "legs",
+        ]
+    ),
 )
 @click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON document.")
@@ -136,11 +149,6 @@ def data_check(kind: str, file: Path, as_json: bool) -> None:
 
 
 # --------------------------------------------------------------------------- chains
-
-
-@cli.group()
-def fbg() -> None:
-    """Contact chain: FBG strains and iFEM -> fixed-platform pose (issue 4)."""
 
 
 @cli.group()
@@ -239,6 +247,7 @@ def _print_demo(res: dict) -> None:
 
 
 cli.add_command(psd_group)
+cli.add_command(fbg_group)
 cli.add_command(hexapod_group)
 
 

@@ -4,24 +4,30 @@ from __future__ import annotations
 
 from .formats import (
     BEAM_CALIBRATION,
+    ELEVATIONS,
     ENCODER_LOG,
     FBG_WAVELENGTHS,
+    LEG_DISPLACEMENTS,
     POSE_STATUSES,
     POSES,
     SCHEMAS,
     SPOTS,
+    STRAINS,
     TEMPERATURES,
 )
 from .tables import Column, Table, TableSchema, read_table, write_table
 
 __all__ = [
     "BEAM_CALIBRATION",
+    "ELEVATIONS",
     "ENCODER_LOG",
     "FBG_WAVELENGTHS",
+    "LEG_DISPLACEMENTS",
     "POSES",
     "POSE_STATUSES",
     "SCHEMAS",
     "SPOTS",
+    "STRAINS",
     "TEMPERATURES",
     "Column",
     "Table",

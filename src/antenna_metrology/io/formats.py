@@ -16,12 +16,15 @@ from .tables import Column, TableSchema
 
 __all__ = [
     "BEAM_CALIBRATION",
+    "ELEVATIONS",
     "ENCODER_LOG",
     "FBG_WAVELENGTHS",
+    "LEG_DISPLACEMENTS",
     "POSES",
     "POSE_STATUSES",
     "SCHEMAS",
     "SPOTS",
+    "STRAINS",
     "TEMPERATURES",
 ]
 
@@ -139,6 +142,34 @@ ENCODER_LOG = TableSchema(
     ),
 )
 
+STRAINS = TableSchema(
+    "strains",
+    (
+        _T,
+        Column("sensor", "str"),
+        Column("strain", "float", nullable=True, description="dimensionless; NaN unless ok"),
+        Column("status", "str", choices=("ok", "lost", "out-of-band", "jump", "no-temperature")),
+    ),
+    key=("t_s", "sensor"),
+)
+
+ELEVATIONS = TableSchema(
+    "elevations",
+    (_T, Column("elevation_deg", "float")),
+    key=("t_s",),
+)
+
+LEG_DISPLACEMENTS = TableSchema(
+    "leg displacements",
+    (
+        _T,
+        Column("leg", "str"),
+        *(Column(n, "float", nullable=True) for n in POSE_FIELDS),
+        Column("status", "str", choices=("ok", "degraded", "unobservable")),
+    ),
+    key=("t_s", "leg"),
+)
+
 #: Schema by the name used on the command line (``antmet data check KIND``).
 SCHEMAS: dict[str, TableSchema] = {
     "spots": SPOTS,
@@ -147,4 +178,7 @@ SCHEMAS: dict[str, TableSchema] = {
     "wavelengths": FBG_WAVELENGTHS,
     "temperatures": TEMPERATURES,
     "encoders": ENCODER_LOG,
+    "strains": STRAINS,
+    "elevations": ELEVATIONS,
+    "legs": LEG_DISPLACEMENTS,
 }
