@@ -154,23 +154,30 @@ def solve_structure(
             fem.add_node(f"B{j}", *leg.base_mm)
             fem.add_node(f"E{j}", *leg.end_mm)
             fem.def_support(f"B{j}", True, True, True, True, True, True)
-        fem.add_node("C", *centre)
-        fem.add_node("P", *payload_at)
         for j, leg in enumerate(fbg.legs):
             fem.add_member(f"L{j}", f"B{j}", f"E{j}", "leg", f"leg-r{leg.radius_mm}")
-            fem.add_member(f"S{j}", f"E{j}", "C", "rigid", "rigid")
-            fem.add_member(f"R{j}", f"E{j}", f"E{(j + 1) % n_legs}", "rigid", "rigid")
+        # the platform: a stiff ring through the end nodes and spokes to its centre
+        centre_node = "C"
+        if n_legs == 1:
+            centre_node = "E0"
+        else:
+            fem.add_node("C", *centre)
+            for j in range(n_legs):
+                fem.add_member(f"S{j}", f"E{j}", "C", "rigid", "rigid")
+                if n_legs > 2 or j == 0:
+                    fem.add_member(f"R{j}", f"E{j}", f"E{(j + 1) % n_legs}", "rigid", "rigid")
         if np.linalg.norm(payload_at - centre) > 0:
-            fem.add_member("PC", "C", "P", "rigid", "rigid")
+            fem.add_node("P", *payload_at)
+            fem.add_member("PC", centre_node, "P", "rigid", "rigid")
             load_node = "P"
         else:
-            load_node = "C"
+            load_node = centre_node
         grav = gravity_vector(pitch, tw.elevation_axis, tw.gravity_m_s2)  # m/s^2
         weight = tw.payload_mass_kg * grav  # N
         for k, d in enumerate(("FX", "FY", "FZ")):
             fem.add_node_load(load_node, d, float(weight[k]))
             if tw.platform_mass_kg:
-                fem.add_node_load("C", d, float(tw.platform_mass_kg * grav[k]))
+                fem.add_node_load(centre_node, d, float(tw.platform_mass_kg * grav[k]))
         if self_weight:
             for j, leg in enumerate(fbg.legs):
                 w = mat.density_kg_m3 * 1e-9 * np.pi * leg.radius_mm**2 * grav  # N/mm

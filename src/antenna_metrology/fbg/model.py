@@ -247,6 +247,7 @@ class PlatformModel:
     sensor_names: list[str]
     sensor_leg: NDArray[np.int64]
     density_kg_m3: float = 0.0
+    _cache: dict = field(default_factory=dict, repr=False)
 
     @classmethod
     def from_config(cls, fbg: FbgSection, strain_model: str = "end-load") -> PlatformModel:
@@ -277,6 +278,31 @@ class PlatformModel:
             names += [s.name for s in sens]
             leg_of += [i] * len(sens)
         return cls(legs, names, np.array(leg_of, dtype=np.int64), mat.density_kg_m3)
+
+    def linear_operator(self) -> FloatArray:
+        """Platform displacement to first order, (6, m): ``[dU (mm), rotation (deg)]``.
+
+        The least-squares small rigid motion ``delta_j = dU + theta x p_j`` of
+        the end nodes, composed with every leg's end operator: one matrix from
+        all strains to the pose, for the fast path. Its error against the rigid
+        fit is second order (``theta^2 |p| / 2``: 0.01 mm at 0.27 deg over 1 m).
+        """
+        if "lin" not in self._cache:
+            p = self.end_points_mm
+            rows = []
+            for pj in p:
+                # delta = dU + theta x p = dU - [p]x theta
+                px = np.array([[0, -pj[2], pj[1]], [pj[2], 0, -pj[0]], [-pj[1], pj[0], 0]])
+                rows.append(np.hstack([np.eye(3), -px]))
+            a = np.vstack(rows)  # (3J, 6)
+            end = np.zeros((3 * len(self.legs), len(self.sensor_names)))
+            for j, leg in enumerate(self.legs):
+                cols = np.flatnonzero(self.sensor_leg == j)
+                end[3 * j : 3 * j + 3, cols] = leg.end_operator()[:3]
+            g = np.linalg.pinv(a) @ end
+            g[3:] = np.rad2deg(g[3:])
+            self._cache["lin"] = g
+        return self._cache["lin"]
 
     @property
     def end_points_mm(self) -> FloatArray:

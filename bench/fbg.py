@@ -1,0 +1,65 @@
+"""Benchmark: the precomputed iFEM map against assembling and solving per frame.
+
+Seed lab model, 24 sensors -> platform. Prints frames/s of the linear fast path
+(one precomputed 6 x 24 matrix), of ``solve_platform`` (per-leg operators and a
+batched rigid fit of the end nodes), and of the naive per-frame solve that
+re-assembles each leg's inverse elements and solves them for every frame, all in
+this run, plus the single-frame latency.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from antenna_metrology.fbg.model import PlatformModel
+from antenna_metrology.fbg.solve import solve_platform
+from antenna_metrology.fbg.validation import seed_fbg
+from antenna_metrology.frames import umeyama
+
+
+def best_of(fn, repeat=3):
+    t = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        t = min(t, time.perf_counter() - t0)
+    return t
+
+
+def main(n: int = 1_000_000, n_base: int = 100) -> None:
+    fbg = seed_fbg()
+    model = PlatformModel.from_config(fbg)
+    rng = np.random.default_rng(0)
+    eps = rng.normal(scale=100e-6, size=(n, len(model.sensor_names)))
+    g = model.linear_operator()
+    t_lin = best_of(lambda: eps @ g.T)
+    n_r = n // 10
+    t_rigid = best_of(lambda: solve_platform(model, eps[:n_r]), repeat=2)
+    t_one = best_of(lambda: solve_platform(model, eps[:1]), repeat=20)
+    p0 = model.end_points_mm
+
+    def baseline():
+        for f in range(n_base):
+            fresh = [replace(leg, _ops={}) for leg in model.legs]
+            for leg in fresh:
+                leg.__post_init__()  # re-assemble the inverse elements
+            end = np.stack(
+                [leg.end_operator() @ eps[f, model.sensor_leg == j] for j, leg in enumerate(fresh)]
+            )
+            umeyama(p0, p0 + end[:, :3])
+
+    t_base = best_of(baseline, repeat=1)
+    r_lin, r_rigid, r_base = n / t_lin, n_r / t_rigid, n_base / t_base
+    print(f"linear map (6 x 24)        : {r_lin:14,.0f} frames/s")
+    print(f"solve_platform (rigid fit) : {r_rigid:14,.0f} frames/s")
+    print(f"single frame latency       : {t_one * 1e6:14,.0f} us")
+    print(f"assemble + solve per frame : {r_base:14,.0f} frames/s (baseline)")
+    print(f"ratio linear / baseline    : {r_lin / r_base:14,.0f} x")
+    print(f"ratio rigid / baseline     : {r_rigid / r_base:14,.0f} x")
+
+
+if __name__ == "__main__":
+    main()
