@@ -9,11 +9,11 @@ from antenna_metrology.fbg.ifem import b_matrix, leg_operator
 
 # A cantilever clamped at x = 0, length L, solid circle of radius R, loaded at
 # its tip. Closed forms (Timoshenko beam): tip force P_z gives
-# w(L) = P L / (k^2 G A) + P L^3 / (3 E I); torque T gives tx(L) = T L / (G J);
-# tip moment M_y gives ty(L) = M L / (E I), w(L) = -M L^2 / (2 E I).
+# w(L) = P L / (k^2 G A) + P L^3 / (3 E I_MM4); torque T gives tx(L) = T L / (G J);
+# tip moment M_y gives ty(L) = M L / (E I_MM4), w(L) = -M L^2 / (2 E I_MM4).
 L, E, NU, R, K2 = 1000.0, 73000.0, 0.3, 10.0, 0.887
 G = E / (2 * (1 + NU))
-A, I, J = np.pi * R**2, np.pi * R**4 / 4, np.pi * R**4 / 2
+A, I_MM4, J = np.pi * R**2, np.pi * R**4 / 4, np.pi * R**4 / 2
 
 
 def _solve(kind, n_el, fields):
@@ -29,20 +29,20 @@ def test_higher_order_exact_for_tip_force():
     u = _solve(
         "higher-order",
         1,
-        {1: lambda x: -(L - x) * p / (E * I), 3: lambda x: p / (K2 * G * A) + 0 * x},
+        {1: lambda x: -(L - x) * p / (E * I_MM4), 3: lambda x: p / (K2 * G * A) + 0 * x},
     )
-    w_exact = p * L / (K2 * G * A) + p * L**3 / (3 * E * I)
+    w_exact = p * L / (K2 * G * A) + p * L**3 / (3 * E * I_MM4)
     assert u[-4] == pytest.approx(w_exact, rel=1e-12)  # round-off
 
 
 def test_higher_order_exact_for_torque_and_moment():
     t, m = 5e3, 2e4
     u = _solve(
-        "higher-order", 1, {5: lambda x: t / (G * J) + 0 * x, 1: lambda x: m / (E * I) + 0 * x}
+        "higher-order", 1, {5: lambda x: t / (G * J) + 0 * x, 1: lambda x: m / (E * I_MM4) + 0 * x}
     )
     assert u[-3] == pytest.approx(t * L / (G * J), rel=1e-12)
-    assert u[-2] == pytest.approx(m * L / (E * I), rel=1e-12)
-    assert u[-4] == pytest.approx(-m * L**2 / (2 * E * I), rel=1e-12)
+    assert u[-2] == pytest.approx(m * L / (E * I_MM4), rel=1e-12)
+    assert u[-4] == pytest.approx(-m * L**2 / (2 * E * I_MM4), rel=1e-12)
 
 
 @pytest.mark.parametrize("n_el, error", [(1, 0.25), (2, 0.0625), (4, 0.015625), (8, 0.00390625)])
@@ -50,8 +50,8 @@ def test_linear_element_converges_quadratically(n_el, error):
     # the 12-DOF element with constant section strains: tip deflection error
     # (1/4)/n^2 of the bending part under a tip force (the note's 25 / 6.2 / 1.56 / 0.39 %)
     p = 100.0
-    u = _solve("linear", n_el, {1: lambda x: -(L - x) * p / (E * I)})
-    w_bend = p * L**3 / (3 * E * I)
+    u = _solve("linear", n_el, {1: lambda x: -(L - x) * p / (E * I_MM4)})
+    w_bend = p * L**3 / (3 * E * I_MM4)
     assert (w_bend - u[-4]) / w_bend == pytest.approx(error, rel=1e-9)
 
 
