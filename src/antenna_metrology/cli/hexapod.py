@@ -160,3 +160,58 @@ def workspace_cmd(config, plot, as_json):
         return
     for k, (lo, hi) in ranges.items():
         click.echo(f"  {k:7s} {lo:+10.3f} .. {hi:+10.3f}")
+
+
+@hexapod.command()
+@click.argument("config", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--pitch-deg", "pitch", default="0:90:5", show_default=True, help="A,B,... or START:STOP:STEP."
+)
+@click.option(
+    "--repeats",
+    type=click.IntRange(1),
+    default=20,
+    show_default=True,
+    help="Noisy samples per elevation (the noisy run).",
+)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--json", "as_json", is_flag=True)
+def compensate(config, pitch, repeats, seed, as_json):
+    """Closed loop in the twin: sag with elevation, measure, correct, report the residual.
+
+    Runs noise-free and with 1 pm / 0.1 K FBG noise (and the PSDs' configured
+    noise when the configuration has [psd]).
+    """
+    from ..config import load_config
+    from ..hexapod.closed_loop import closed_loop
+    from .fbg import _angles
+
+    with bad_input_exits():
+        cfg = load_config(config)
+        angles = _angles(pitch)
+        runs = {
+            "noise-free": closed_loop(cfg, angles, noise=False, seed=seed),
+            "noisy": closed_loop(cfg, angles, noise=True, repeats=repeats, seed=seed),
+        }
+    if as_json:
+        emit_json(runs)
+        return
+    chains = [k for k in runs["noise-free"]["rows"][0] if k not in ("pitch_deg", "uncorrected")]
+    for label, run in runs.items():
+        click.echo(
+            f"{label}: residual subreflector error after correction "
+            "(translation mm / rotation arcsec)"
+        )
+        click.echo("  pitch   uncorrected        " + "".join(f"{c:>22s}" for c in chains))
+        for row in run["rows"]:
+            u = row["uncorrected"]
+            line = f"  {row['pitch_deg']:5.1f}  {u['translation_mm']:8.4f} / {u['rotation_arcsec']:7.1f}"
+            for c in chains:
+                r = row[c]
+                line += (
+                    "        not measured  "
+                    if r["translation_mm"] is None
+                    else f"   {r['translation_mm']:8.4f} / {r['rotation_arcsec']:7.2f}"
+                    + ("" if r["in_range"] else " !")
+                )
+            click.echo(line)

@@ -273,16 +273,25 @@ class Hexapod:
             "base_joint_deg": np.maximum(base_deg - self.base_joint_max_deg, z),
             "platform_joint_deg": np.maximum(plat_deg - self.platform_joint_max_deg, z),
         }
-        ok = np.all(np.stack([e <= 0 for e in excess.values()]), axis=(0, -1))
+        # a pose with NaN (not measured) is never within limits
+        ok = np.all(np.stack([e <= 0 for e in excess.values()]), axis=(0, -1)) & np.isfinite(
+            ln
+        ).all(-1)
         cond = self.condition(pose)
-        return LimitCheck(ok, excess, cond, cond > self.singular_condition)
+        with np.errstate(invalid="ignore"):
+            near = np.asarray(cond) > self.singular_condition
+        return LimitCheck(ok, excess, cond, near)
 
     def condition(self, pose: ArrayLike) -> FloatArray:
         """Jacobian condition number, rotation columns scaled by the platform radius."""
         jac = self.jacobian(pose)
         radius = float(np.linalg.norm(self.platform_mm[:, :2], axis=-1).mean())
         jac = jac * np.concatenate([np.ones(3), np.full(3, 1.0 / radius)])
-        return np.linalg.cond(jac)
+        finite = np.isfinite(jac).all((-1, -2))
+        out = np.full(jac.shape[:-2], np.nan)
+        if np.any(finite):
+            out[finite] = np.linalg.cond(jac[finite])
+        return out if out.ndim else float(out)
 
     def nearest_reachable(
         self, pose_from: ArrayLike, pose_to: ArrayLike, iterations: int = 40

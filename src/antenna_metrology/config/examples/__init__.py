@@ -14,6 +14,7 @@ EXAMPLES: dict[str, str] = {
     "seed-fbg-lab": "Four-leg FBG lab model of Zhao et al. 2019 (Table 1 placement)",
     "seed-hexapod-lab": "A lab-scale Stewart platform for the seed's Appendix A",
     "seed-elevation-lab": "Elevation test platform of Xu et al. 2023 (198:38 gears)",
+    "seed-lab-compensation": "The FBG lab model with the lab hexapod (closed-loop twin)",
     "telescope-110m": "A telescope-scale set-up (110 m class): all four sections",
 }
 

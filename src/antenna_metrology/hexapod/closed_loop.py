@@ -1,0 +1,146 @@
+"""Closed loop in the twin: the structure sags with elevation, a chain measures,
+the hexapod corrects, and the subreflector's residual error is reported.
+
+* truth: the FBG forward model (PyNite) gives the fixed platform's rigid motion
+  ``(dU, R1)`` at each elevation; the subreflector rides on the hexapod, so
+  uncorrected it moves with the platform;
+* ``fbg`` chain: simulated wavelengths (noise optional) -> strains -> iFEM ->
+  platform displacement -> :func:`compensation_command` (Eq. A1-A2);
+* ``psd`` chain (when the configuration has ``[psd]``): simulated spots of the
+  subreflector's displacement -> ML pose -> :func:`command_from_measured_subreflector`;
+* the corrected pose is the true platform motion composed with the command; the
+  residual against the nominal subreflector pose is what is left.
+
+The platform frame sits at the centre of the legs' end nodes with the antenna
+frame's axes (``platform2antenna_nominal``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ..config.models import MetrologyConfig
+from ..errors import ConfigError
+from ..frames import compose, pose_difference, rotation_angle_deg, rotation_from_euler_deg
+from .kinematics import Hexapod, command_from_measured_subreflector, compensation_command
+
+__all__ = ["closed_loop"]
+
+
+def _error(s2a0: np.ndarray, s2a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Translation error (mm, norm) and rotation error (arcsec) of each pose."""
+    d = pose_difference(s2a0, s2a)
+    return (
+        np.linalg.norm(d[..., :3], axis=-1),
+        rotation_angle_deg(rotation_from_euler_deg(d[..., 3:])) * 3600.0,
+    )
+
+
+def closed_loop(
+    cfg: MetrologyConfig, pitch_deg, *, noise: bool = False, repeats: int = 20, seed: int = 0
+) -> dict[str, Any]:
+    """Residual subreflector error per elevation, per measuring chain."""
+    from ..fbg.model import PlatformModel
+    from ..fbg.sensors import strains_from_wavelengths
+    from ..fbg.simulate import simulate_readings
+    from ..fbg.solve import solve_platform
+    from ..fbg.validation import pivot_strains
+
+    if cfg.fbg is None or cfg.hexapod is None:
+        raise ConfigError(
+            "compensate needs a configuration with [fbg] and [hexapod] "
+            "(e.g. seed-lab-compensation.toml or telescope-110m.toml)"
+        )
+    hx = Hexapod.from_config(cfg.hexapod)
+    fbg = cfg.fbg
+    angles = np.atleast_1d(np.asarray(pitch_deg, dtype=float))
+    model = PlatformModel.from_config(fbg)
+    f2a0 = np.concatenate([model.end_points_mm.mean(0), np.zeros(3)])
+    s2a0 = compose(f2a0, hx.nominal)
+    reps = repeats if noise else 1
+    sim = simulate_readings(
+        fbg,
+        angles,
+        wavelength_noise_pm=1.0 if noise else 0.0,
+        temperature_noise_k=0.1 if noise else 0.0,
+        repeats=reps,
+        seed=seed,
+    )
+    true_disp = np.repeat(sim.truth.platform_pose, reps, axis=0)  # (A*reps, 6)
+    s2a_uncorrected = compose(compose(true_disp, f2a0), hx.nominal)
+    t = sim.temperatures
+    temps = (
+        {
+            n: (t["t_s"][t["sensor"] == n], t["temperature_c"][t["sensor"] == n])
+            for n in np.unique(t["sensor"])
+        }
+        if len(t["t_s"])
+        else None
+    )
+    w = sim.wavelengths
+    ss = strains_from_wavelengths(
+        fbg, w["t_s"], w["sensor"], w["wavelength_nm"], temperatures=temps
+    )
+    _, eps = pivot_strains(model, ss.t_s, ss.sensor, ss.strain)
+    meas = solve_platform(model, eps, sim.gravity_change_m_s2)
+    cmd_fbg = compensation_command(hx, f2a0, meas.pose)
+    chk = hx.check(cmd_fbg)
+    s2a_fbg = compose(compose(true_disp, f2a0), cmd_fbg)
+    chains = {"fbg": (s2a_fbg, chk, cmd_fbg)}
+    if cfg.psd is not None:
+        from ..psd.data import spots_to_frames
+        from ..psd.model import Layout
+        from ..psd.simulate import simulate_spots
+        from ..psd.solve import solve_poses
+
+        lay = Layout.from_config(cfg.psd)
+        # the PSD body is the subreflector: its displacement from nominal
+        delta = pose_difference(s2a0, s2a_uncorrected)
+        body = compose(lay.body_nominal, delta)
+        cols = simulate_spots(
+            lay, body, np.arange(len(body)) * 0.1, noise_um=None if noise else 0.0, seed=seed + 1
+        )
+        fd = spots_to_frames(lay, cols)
+        res = solve_poses(lay, fd.slot_det, fd.slot_beam, fd.uv_mm, bad_input=fd.bad, init="start")
+        # frames whose beams all missed have no rows: they stay NaN, never guessed
+        body_est = np.full((len(body), 6), np.nan)
+        body_est[fd.frame] = np.where((res.status == "ok")[:, None], res.pose, np.nan)
+        measured = compose(s2a0, pose_difference(lay.body_nominal, body_est))
+        cmd_psd = command_from_measured_subreflector(hx, f2a0, measured, hx.nominal)
+        chains["psd"] = (compose(compose(true_disp, f2a0), cmd_psd), hx.check(cmd_psd), cmd_psd)
+    out: dict[str, Any] = {"noise": noise, "repeats": reps, "rows": []}
+    e_t0, e_r0 = _error(s2a0, s2a_uncorrected)
+    for a, pitch in enumerate(angles):
+        sl = slice(a * reps, (a + 1) * reps)
+        row = {
+            "pitch_deg": float(pitch),
+            "uncorrected": {
+                "translation_mm": float(e_t0[sl].mean()),
+                "rotation_arcsec": float(e_r0[sl].mean()),
+            },
+        }
+        for name, (s2a, chk_c, cmd) in chains.items():
+            e_t, e_r = _error(s2a0, s2a[sl])
+            measured_ok = np.isfinite(e_t)
+            if not measured_ok.any():
+                row[name] = {
+                    "status": "not measured",
+                    "translation_mm": None,
+                    "rotation_arcsec": None,
+                    "in_range": None,
+                    "max_strut_change_mm": None,
+                }
+                continue
+            row[name] = {
+                "status": "ok" if measured_ok.all() else "partly measured",
+                "translation_mm": float(np.sqrt(np.mean(e_t[measured_ok] ** 2))),
+                "rotation_arcsec": float(np.sqrt(np.mean(e_r[measured_ok] ** 2))),
+                "in_range": bool(chk_c.ok[sl][measured_ok].all()),
+                "max_strut_change_mm": float(
+                    np.nanmax(np.abs(hx.lengths(cmd[sl][measured_ok]) - hx.nominal_lengths))
+                ),
+            }
+        out["rows"].append(row)
+    return out
