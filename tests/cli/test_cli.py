@@ -38,7 +38,7 @@ def test_twin_init_then_config_check(run, tmp_path):
     r = run("twin", "init", str(tmp_path), "--json")
     assert r.exit_code == 0
     written = json.loads(r.output)["written"]
-    assert len(written) == 6
+    assert len(written) == 7
     for path in written:
         r = run("config", "check", path, "--json")
         assert r.exit_code == 0, r.output
