@@ -13,7 +13,7 @@ $(BIN)/python:
 
 # Re-install whenever the project's metadata changes.
 $(VENV)/.installed-demo: pyproject.toml | $(BIN)/python
-	$(PIP) install -e .
+	$(PIP) install -e '.[fem]'  # the demo runs the FBG forward model (PyNiteFEA)
 	touch $@
 
 $(VENV)/.installed-dev: pyproject.toml | $(BIN)/python

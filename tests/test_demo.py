@@ -42,3 +42,8 @@ def test_optical_chain_end_to_end_at_the_bound(demo):
 
 def test_round_trip(demo):
     assert demo["roundtrip"] == {**demo["roundtrip"], "rows": 3, "identical": True}
+
+
+def test_compensation_step(demo):
+    rows = {r["pitch_deg"]: r for r in demo["compensation"]["rows"]}
+    assert rows[90.0]["fbg"]["translation_mm"] < 0.2 * rows[90.0]["uncorrected"]["translation_mm"]

@@ -12,7 +12,10 @@ end on simulated data and returns real results (nothing here is canned):
 3. the optical chain end to end on the telescope-scale twin: simulated 2D
    spots of a sagging subreflector, maximum-likelihood poses, errors against
    the truth beside the Cramer-Rao bound;
-4. writes the poses through the validating writer and reads them back.
+4. contact chain and hexapod: the lab structure sags with elevation (PyNite
+   forward model), noisy FBG readings -> iFEM -> platform pose -> hexapod
+   command; the subreflector's residual error against the uncorrected one;
+5. writes the poses through the validating writer and reads them back.
 """
 
 from __future__ import annotations
@@ -84,7 +87,7 @@ def run_demo(
         ``progress(iterable, label)`` wrapping the steps (a CLI progress bar).
     """
     wd = Path(workdir)
-    steps = ["configs", "table2", "montecarlo", "roundtrip"]
+    steps = ["configs", "table2", "montecarlo", "compensation", "roundtrip"]
     it = progress(steps, "demo") if progress else steps
     out: dict[str, Any] = {}
     for step in it:
@@ -96,6 +99,8 @@ def run_demo(
             out["table2"] = _table2(wd / "configs" / "seed-psd-table2.toml")
         elif step == "montecarlo":
             out["montecarlo"] = _montecarlo(wd / "configs" / "seed-psd-table2.toml", n_frames, seed)
+        elif step == "compensation":
+            out["compensation"] = _compensation(wd / "configs" / "seed-lab-compensation.toml", seed)
         elif step == "roundtrip":
             out["roundtrip"] = _roundtrip(wd / "poses.csv", out["table2"])
     return out
@@ -193,6 +198,16 @@ def _montecarlo(cfg_path: Path, n: int, seed: int) -> dict[str, Any]:
         "rms": {k: float(v) for k, v in zip(POSE_FIELDS, rms, strict=True)},
         "crlb": {k: float(v) for k, v in zip(POSE_FIELDS, bound.sigma, strict=True)},
     }
+
+
+def _compensation(cfg_path: Path, seed: int) -> dict[str, Any]:
+    """Contact chain and hexapod end to end: the lab structure sags with
+    elevation (PyNite forward model), FBG readings with 1 pm / 0.1 K noise,
+    iFEM, platform pose, hexapod command, residual subreflector error."""
+    from .hexapod.closed_loop import closed_loop
+
+    cfg = load_config(cfg_path)
+    return closed_loop(cfg, [0.0, 30.0, 60.0, 90.0], noise=True, repeats=20, seed=seed)
 
 
 def _roundtrip(path: Path, table2: dict[str, Any]) -> dict[str, Any]:

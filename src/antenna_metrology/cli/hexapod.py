@@ -205,8 +205,10 @@ def compensate(config, pitch, repeats, seed, as_json):
         click.echo("  pitch   uncorrected        " + "".join(f"{c:>22s}" for c in chains))
         for row in run["rows"]:
             u = row["uncorrected"]
-            line = (f"  {row['pitch_deg']:5.1f}  {u['translation_mm']:8.4f} / "
-                    f"{u['rotation_arcsec']:7.1f}")
+            line = (
+                f"  {row['pitch_deg']:5.1f}  {u['translation_mm']:8.4f} / "
+                f"{u['rotation_arcsec']:7.1f}"
+            )
             for c in chains:
                 r = row[c]
                 line += (

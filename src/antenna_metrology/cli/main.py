@@ -238,10 +238,26 @@ def _print_demo(res: dict) -> None:
     )
     echo("   RMS error   " + "  ".join(f"{k}={v:.2e}" for k, v in m["rms"].items()))
     echo("   CRLB        " + "  ".join(f"{k}={v:.2e}" for k, v in m["crlb"].items()))
+    c = res["compensation"]
+    echo("")
+    echo("4. Contact chain + hexapod, seed lab model (four 1 m legs, 37.5 kg subreflector):")
+    echo("   sag from the PyNite forward model, FBG readings with 1 pm / 0.1 K noise -> iFEM ->")
+    echo(
+        "   platform pose -> hexapod command (Eq. A1-A2); subreflector error, RMS of "
+        f"{c['repeats']} samples:"
+    )
+    echo("   pitch   uncorrected (mm / arcsec)   after correction (mm / arcsec)")
+    for row in c["rows"]:
+        u, f = row["uncorrected"], row["fbg"]
+        echo(
+            f"   {row['pitch_deg']:5.1f}   {u['translation_mm']:8.4f} / "
+            f"{u['rotation_arcsec']:7.1f}        {f['translation_mm']:8.4f} / "
+            f"{f['rotation_arcsec']:6.1f}"
+        )
     rt = res["roundtrip"]
     echo("")
     echo(
-        f"4. Poses written and read back through the validating formats: {rt['rows']} rows, "
+        f"5. Poses written and read back through the validating formats: {rt['rows']} rows, "
         f"identical={rt['identical']}"
     )
 
