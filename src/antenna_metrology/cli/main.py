@@ -12,6 +12,7 @@ import click
 from .. import __version__
 from ..errors import InputError
 from .common import EXIT_BAD_INPUT, bad_input_exits, emit_json, progress
+from .encoders import encoders as encoders_group
 from .fbg import fbg as fbg_group
 from .hexapod import hexapod as hexapod_group
 from .psd import psd as psd_group
@@ -152,11 +153,6 @@ def data_check(kind: str, file: Path, as_json: bool) -> None:
 
 
 @cli.group()
-def encoders() -> None:
-    """Elevation mechanism: four encoders -> error separation (issue 6)."""
-
-
-@cli.group()
 def monitor() -> None:
     """Live monitoring service (a later issue)."""
 
@@ -265,6 +261,7 @@ def _print_demo(res: dict) -> None:
 cli.add_command(psd_group)
 cli.add_command(fbg_group)
 cli.add_command(hexapod_group)
+cli.add_command(encoders_group)
 
 
 def main(argv: list[str] | None = None) -> None:

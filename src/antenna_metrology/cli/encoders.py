@@ -1,0 +1,196 @@
+"""``antmet encoders ...``: the elevation mechanism on the command line."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import click
+import numpy as np
+
+from .common import bad_input_exits, emit_json, write_toml
+
+
+def _enc(config: Path | None, preset: str | None = None):
+    from ..config import example_text, load_config, parse_config
+    from ..errors import ConfigError
+
+    if config is None:
+        if preset != "seed-lab":
+            raise ConfigError("give --config CONFIG or --preset seed-lab")
+        return parse_config(tomllib.loads(example_text("seed-elevation-lab"))).encoders
+    cfg = load_config(config)
+    if cfg.encoders is None:
+        raise ConfigError(f"{config}: no [encoders] section")
+    return cfg.encoders
+
+
+def _read_log(log: Path):
+    from ..io import ENCODER_LOG, read_table
+
+    return read_table(log, ENCODER_LOG)
+
+
+@click.group()
+def encoders() -> None:
+    """Elevation mechanism: four encoders -> backlash and bearing errors -> correction."""
+
+
+@encoders.command()
+@click.option("--preset", type=click.Choice(["seed-lab"]), default="seed-lab", show_default=True)
+@click.option(
+    "--config",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Encoder configuration instead of the preset's.",
+)
+@click.option("--drive", type=click.Choice(["single", "dual"]), default="single", show_default=True)
+@click.option("--y1-mm", type=float, default=0.0, show_default=True, help="Bearing deviation.")
+@click.option(
+    "--y2-mm", type=float, default=0.0, show_default=True, help="Motor base shift (backlash)."
+)
+@click.option(
+    "--speed-deg-s", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True
+)
+@click.option("--cycles", type=click.IntRange(1), default=1, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True)
+@click.option("--json", "as_json", is_flag=True)
+def simulate(preset, config, drive, y1_mm, y2_mm, speed_deg_s, cycles, seed, output, as_json):
+    """The twin's four count streams (5 -> 90 deg at 1 deg/s, 1 s pause, back)."""
+    from ..encoders.twin import MechanismTwin, simulate_log
+    from ..io import ENCODER_LOG, write_table
+
+    with bad_input_exits():
+        enc = _enc(config, preset)
+        twin = MechanismTwin(drive=drive, y1_mm=y1_mm, y2_mm=y2_mm, speed_deg_s=speed_deg_s)
+        cols, _ = simulate_log(enc, twin, cycles=cycles, seed=seed)
+        write_table(output, ENCODER_LOG, cols)
+    doc = {
+        "output": str(output),
+        "samples": int(cols["t_s"].size),
+        "channels": [k[0] for k in cols if k.endswith("_counts")],
+        "backlash_jmin_mm": twin.backlash_mm(enc),
+    }
+    if as_json:
+        emit_json(doc)
+    else:
+        click.echo(f"{output}: {doc['samples']} samples, channels {', '.join(doc['channels'])}")
+
+
+@encoders.command()
+@click.argument("log", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--config", type=click.Path(dir_okay=False, path_type=Path), required=True)
+@click.option("--report", type=click.Path(dir_okay=False, path_type=Path), help="HTML report.")
+@click.option("--json", "as_json", is_flag=True)
+def analyze(log, config, report, as_json):
+    """Separate backlash (D-A), bearing (D-C) and second-motor (D-B) errors."""
+    from ..encoders.analysis import analyze_log
+
+    with bad_input_exits():
+        enc = _enc(config)
+        table = _read_log(log)
+        an = analyze_log(table.columns, enc, source=str(log))
+    if report:
+        from ..report.encoders import write_report
+
+        with bad_input_exits():
+            write_report(an, report, title=f"Elevation mechanism errors: {log.name}")
+    doc = an.as_dict()
+    for k in list(doc):
+        if isinstance(doc[k], dict) and "cycles" in doc[k] and len(doc[k]["cycles"]) <= 1:
+            doc[k].pop("cycles")
+    if as_json:
+        emit_json(doc)
+        return
+    for name in ("backlash", "bearing", "motor_b"):
+        if name in doc:
+            c = doc[name]["cycle"]
+            click.echo(
+                f"{name:9s} mean {c['mean_deg']:+.4f}  std {c['std_deg']:.4f}  max "
+                f"{c['max_deg']:.4f} deg"
+            )
+    click.echo(
+        f"{doc['samples']} samples, {doc['excluded_samples']} excluded, {len(doc['issues'])} issues"
+    )
+    for i in doc["issues"][:10]:
+        click.echo(
+            f"  {i['kind']} on {i['channel']}: samples {i['first_sample']}-"
+            f"{i['last_sample']} ({i['samples']})"
+        )
+
+
+@encoders.command("model")
+@click.argument("log", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--config", type=click.Path(dir_okay=False, path_type=Path), required=True)
+@click.option(
+    "--error",
+    "which",
+    type=click.Choice(["bearing", "backlash", "motor_b"]),
+    default="bearing",
+    show_default=True,
+    help="Which error to model (bearing: the shaft encoder C the control system reads).",
+)
+@click.option("--harmonics", type=click.IntRange(1, 8), default=3, show_default=True)
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True)
+@click.option("--json", "as_json", is_flag=True)
+def model(log, config, which, harmonics, output, as_json):
+    """Correction model: table and harmonic fit per direction, TPOINT IE/ECEC/ECES."""
+    from ..encoders.analysis import analyze_log
+    from ..encoders.correction import fit_correction
+    from ..errors import InputError
+
+    with bad_input_exits():
+        enc = _enc(config)
+        an = analyze_log(_read_log(log).columns, enc, source=str(log))
+        if which not in an.errors_deg:
+            raise InputError(f"{log}: the log has no {which} error (channel missing)")
+        cm = fit_correction(
+            which, an.elevation_deg, an.errors_deg[which], an.segment, harmonics=harmonics
+        )
+        write_toml(
+            output,
+            {"correction": cm.as_dict()},
+            header=f"Elevation correction from {log} ({which}); degrees unless the "
+            "key says arcsec.\nTPOINT terms: el_encoder = el - IE - ECEC cos(el) "
+            "- ECES sin(el).",
+        )
+    doc = {"output": str(output), **{k: v for k, v in cm.as_dict().items() if k != "table"}}
+    if as_json:
+        emit_json(doc)
+    else:
+        tp = cm.tpoint_arcsec
+        click.echo(
+            f'{output}: IE {tp["IE"]:+.1f}"  ECEC {tp["ECEC"]:+.1f}"  ECES '
+            f'{tp["ECES"]:+.1f}"; residual RMS after the harmonic model '
+            f'{cm.residual_rms_deg["harmonic_up"] * 3600:.2f}" up, '
+            f'{cm.residual_rms_deg["harmonic_down"] * 3600:.2f}" down'
+        )
+
+
+@encoders.command()
+@click.argument("logs", nargs=-1, required=True, type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--config", type=click.Path(dir_okay=False, path_type=Path), required=True)
+@click.option(
+    "--baseline",
+    type=int,
+    default=0,
+    show_default=True,
+    help="Index of the run the changes are relative to.",
+)
+@click.option("--json", "as_json", is_flag=True)
+def compare(logs, config, baseline, as_json):
+    """One table over runs: cycle mean and max of each error, change in percent."""
+    from ..encoders.analysis import analyze_log, compare_runs
+
+    with bad_input_exits():
+        enc = _enc(config)
+        runs = {
+            str(p): analyze_log(_read_log(p).columns, enc, source=str(p)).statistics() for p in logs
+        }
+    rows = compare_runs(runs, str(logs[baseline]) if len(logs) > baseline else None)
+    if as_json:
+        emit_json({"rows": rows})
+        return
+    for r in rows:
+        click.echo(f"{r['run']}: " + ", ".join(f"{k}={v:.4g}" for k, v in r.items() if k != "run"))
+    _ = np
