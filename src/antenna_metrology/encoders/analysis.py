@@ -188,7 +188,7 @@ def analyze_log(
                 "kind": "gap",
                 "first_sample": int(i),
                 "last_sample": int(i + 1),
-                "samples": int(round(dt[i] / period)) - 1,
+                "samples": round(float(dt[i]) / period) - 1,
             }
         )
     # channels

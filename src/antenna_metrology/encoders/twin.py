@@ -59,7 +59,7 @@ def motion_profile(
     ramp = (high_deg - low_deg) / speed_deg_s
     period = rest_s + ramp + pause_s + ramp
     total = cycles * period + rest_s
-    t = np.arange(int(round(total * rate_hz)) + 1) / rate_hz
+    t = np.arange(round(total * rate_hz) + 1) / rate_hz
     tc = np.mod(t, period)
     e = np.where(
         tc < rest_s,
