@@ -31,7 +31,15 @@ from numpy.typing import NDArray
 from ..config.models import ElevationEncoder, EncodersSection
 from ..errors import InputError
 
-__all__ = ["ERRORS", "Analysis", "analyze_log", "channel_degrees", "compare_runs", "unwrap_counts"]
+__all__ = [
+    "ERRORS",
+    "Analysis",
+    "analyze_log",
+    "analyze_stream",
+    "channel_degrees",
+    "compare_runs",
+    "unwrap_counts",
+]
 
 #: error name -> (channel compared with D, description)
 ERRORS = {"backlash": ("a", "D - A"), "bearing": ("c", "D - C"), "motor_b": ("b", "D - B")}
@@ -100,6 +108,7 @@ class Analysis:
     cycles: list[tuple[int, int]]
     issues: list[dict] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    reference_deg: dict[str, float] = field(default_factory=dict)
 
     def statistics(self) -> dict[str, Any]:
         out: dict[str, Any] = {}
@@ -244,8 +253,14 @@ def analyze_log(
         flat = np.concatenate([[False], np.diff(x) == 0])
         moving = np.concatenate([[False], np.abs(np.diff(ref)) > 0.2 * period * 0.05])
         stuck = np.zeros(n, dtype=bool)
-        for a, b in _ranges(flat):
-            if b - a + 1 >= win and moving[a : b + 1].mean() > 0.8:
+        # only runs long enough to matter reach the Python loop (a fine
+        # encoder at 1 kHz repeats its count on many single samples)
+        m = np.concatenate([[0], flat.astype(np.int8), [0]])
+        starts = np.flatnonzero(np.diff(m) == 1)
+        ends = np.flatnonzero(np.diff(m) == -1) - 1
+        long_runs = (ends - starts + 1) >= win
+        for a, b in zip(starts[long_runs].tolist(), ends[long_runs].tolist(), strict=True):
+            if moving[a : b + 1].mean() > 0.8:
                 stuck[a - 1 if a > 0 else a : b + 1] = True
                 issues.append(
                     {
@@ -300,6 +315,7 @@ def analyze_log(
             if s2["kind"] == "up":
                 break
     errors: dict[str, FloatArray] = {}
+    reference: dict[str, float] = {}
     for name, (ch, _) in ERRORS.items():
         if ch not in deg:
             continue
@@ -309,13 +325,76 @@ def analyze_log(
             continue
         e = d - deg[ch]
         first = np.flatnonzero(ok)[0]
+        reference[name] = float(e[first])
         e = e - e[first]
         e[~ok] = np.nan
         errors[name] = e
     for name, (ch, _) in ERRORS.items():
         if ch not in deg and getattr(enc, ch) is not None:
             notes.append(f"{name}: {ch}_counts not in the log")
-    return Analysis(t, d, errors, valid, seg, segments, cycles, issues, notes)
+    return Analysis(t, d, errors, valid, seg, segments, cycles, issues, notes, reference)
+
+
+def analyze_stream(chunks, enc: EncodersSection, *, source: str = "log") -> dict[str, Any]:
+    """Analyse a log in chunks (bounded memory): statistics per error and direction.
+
+    Each chunk is analysed by :func:`analyze_log`; errors are re-referenced to
+    the stream's first good sample, and running sums give mean, standard
+    deviation and maximum over the whole stream (``up``, ``down`` and ``all``
+    moving or resting samples). Issues carry stream sample indices. Motion
+    segments are classified per chunk (a chunk boundary can shift a segment
+    edge by the 0.1 s velocity window); cycles are not formed across chunks.
+    """
+    acc: dict[str, dict[str, list[float]]] = {}
+    ref0: dict[str, float] = {}
+    issues: list[dict] = []
+    offset = 0
+    n_total = n_excluded = 0
+    for cols in chunks:
+        an = analyze_log(cols, enc, source=source)
+        for i in an.issues:
+            issues.append(
+                {
+                    **i,
+                    "first_sample": i["first_sample"] + offset,
+                    "last_sample": i["last_sample"] + offset,
+                }
+            )
+        for name, err in an.errors_deg.items():
+            ref0.setdefault(name, an.reference_deg[name])
+            e = err + (an.reference_deg[name] - ref0[name])
+            a = acc.setdefault(name, {k: [0.0, 0.0, 0.0, 0.0] for k in ("up", "down", "all")})
+            ok = an.valid & np.isfinite(e)
+            for kind, sel in (
+                ("up", ok & (an.segment == 1)),
+                ("down", ok & (an.segment == -1)),
+                ("all", ok),
+            ):
+                x = e[sel]
+                if x.size:
+                    a[kind][0] += x.size
+                    a[kind][1] += float(x.sum())
+                    a[kind][2] += float((x * x).sum())
+                    a[kind][3] = max(a[kind][3], float(np.abs(x).max()))
+        n = an.t_s.size
+        n_total += n
+        n_excluded += int((~an.valid).sum())
+        offset += n
+    out: dict[str, Any] = {"samples": n_total, "excluded_samples": n_excluded, "issues": issues}
+    for name, a in acc.items():
+        out[name] = {}
+        for kind, (cnt, s, ss, mx) in a.items():
+            if cnt == 0:
+                out[name][kind] = {"mean_deg": None, "std_deg": None, "max_deg": None, "samples": 0}
+                continue
+            mean = s / cnt
+            out[name][kind] = {
+                "mean_deg": mean,
+                "std_deg": float(np.sqrt(max(ss / cnt - mean**2, 0))),
+                "max_deg": mx,
+                "samples": int(cnt),
+            }
+    return out
 
 
 def compare_runs(runs: dict[str, dict[str, Any]], baseline: str | None = None) -> list[dict]:
