@@ -248,3 +248,24 @@ def test_twin_is_reproducible(enc):
     a = simulate_log(enc, MechanismTwin(), seed=3)[0]
     b = simulate_log(enc, dataclasses.replace(MechanismTwin()), seed=3)[0]
     assert all(np.array_equal(a[k], b[k]) for k in a)
+
+
+def test_streaming_matches_whole_log(enc):
+    from antenna_metrology.encoders.analysis import analyze_stream
+
+    cols, _ = simulate_log(enc, MechanismTwin(), cycles=3)
+    whole = analyze_log(cols, enc).statistics()
+    n = cols["t_s"].size
+    cuts = [0, n // 3, 2 * n // 3 + 17, n]
+    chunks = ({k: v[a:b] for k, v in cols.items()} for a, b in zip(cuts[:-1], cuts[1:],
+                                                                      strict=True))
+    st = analyze_stream(chunks, enc)
+    assert st["samples"] == n
+    for err in ("backlash", "bearing"):
+        for kind in ("up", "down"):
+            # chunk edges move a segment boundary by at most the 0.1 s velocity
+            # window: a few samples of 17000 at the segments' ends
+            assert st[err][kind]["mean_deg"] == pytest.approx(whole[err][kind]["mean_deg"],
+                                                              rel=0.01)
+            assert st[err][kind]["max_deg"] == pytest.approx(whole[err][kind]["max_deg"],
+                                                             rel=0.01)
