@@ -47,3 +47,9 @@ def test_round_trip(demo):
 def test_compensation_step(demo):
     rows = {r["pitch_deg"]: r for r in demo["compensation"]["rows"]}
     assert rows[90.0]["fbg"]["translation_mm"] < 0.2 * rows[90.0]["uncorrected"]["translation_mm"]
+
+
+def test_encoders_step(demo):
+    dual = demo["encoders"]["runs"][1]
+    assert dual["run"] == "dual" and dual["backlash_mean_change_pct"] < -60
+    assert demo["encoders"]["residual_rms_arcsec"]["harmonic_up"] < 5.0

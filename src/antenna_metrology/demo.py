@@ -15,7 +15,9 @@ end on simulated data and returns real results (nothing here is canned):
 4. contact chain and hexapod: the lab structure sags with elevation (PyNite
    forward model), noisy FBG readings -> iFEM -> platform pose -> hexapod
    command; the subreflector's residual error against the uncorrected one;
-5. writes the poses through the validating writer and reads them back.
+5. elevation mechanism: the twin's four count streams, single and dual drive,
+   backlash and bearing errors separated, the shaft encoder's correction;
+6. writes the poses through the validating writer and reads them back.
 """
 
 from __future__ import annotations
@@ -87,7 +89,7 @@ def run_demo(
         ``progress(iterable, label)`` wrapping the steps (a CLI progress bar).
     """
     wd = Path(workdir)
-    steps = ["configs", "table2", "montecarlo", "compensation", "roundtrip"]
+    steps = ["configs", "table2", "montecarlo", "compensation", "encoders", "roundtrip"]
     it = progress(steps, "demo") if progress else steps
     out: dict[str, Any] = {}
     for step in it:
@@ -101,6 +103,8 @@ def run_demo(
             out["montecarlo"] = _montecarlo(wd / "configs" / "seed-psd-table2.toml", n_frames, seed)
         elif step == "compensation":
             out["compensation"] = _compensation(wd / "configs" / "seed-lab-compensation.toml", seed)
+        elif step == "encoders":
+            out["encoders"] = _encoders(wd / "configs" / "seed-elevation-lab.toml", seed)
         elif step == "roundtrip":
             out["roundtrip"] = _roundtrip(wd / "poses.csv", out["table2"])
     return out
@@ -208,6 +212,29 @@ def _compensation(cfg_path: Path, seed: int) -> dict[str, Any]:
 
     cfg = load_config(cfg_path)
     return closed_loop(cfg, [0.0, 30.0, 60.0, 90.0], noise=True, repeats=20, seed=seed)
+
+
+def _encoders(cfg_path: Path, seed: int) -> dict[str, Any]:
+    """Elevation mechanism: twin count streams, single and dual drive, error
+    separation, and the correction model of the shaft encoder."""
+    from .encoders import MechanismTwin, analyze_log, compare_runs, fit_correction, simulate_log
+
+    enc = load_config(cfg_path).encoders
+    assert enc is not None
+    runs, an_single = {}, None
+    for drive in ("single", "dual"):
+        cols, _ = simulate_log(enc, MechanismTwin(drive=drive), seed=seed)
+        an = analyze_log(cols, enc)
+        runs[drive] = an.statistics()
+        an_single = an if drive == "single" else an_single
+    cm = fit_correction(
+        "bearing", an_single.elevation_deg, an_single.errors_deg["bearing"], an_single.segment
+    )
+    return {
+        "runs": compare_runs(runs, "single"),
+        "tpoint_arcsec": cm.tpoint_arcsec,
+        "residual_rms_arcsec": {k: v * 3600 for k, v in cm.residual_rms_deg.items()},
+    }
 
 
 def _roundtrip(path: Path, table2: dict[str, Any]) -> dict[str, Any]:

@@ -257,15 +257,16 @@ def test_streaming_matches_whole_log(enc):
     whole = analyze_log(cols, enc).statistics()
     n = cols["t_s"].size
     cuts = [0, n // 3, 2 * n // 3 + 17, n]
-    chunks = ({k: v[a:b] for k, v in cols.items()} for a, b in zip(cuts[:-1], cuts[1:],
-                                                                      strict=True))
+    chunks = (
+        {k: v[a:b] for k, v in cols.items()} for a, b in zip(cuts[:-1], cuts[1:], strict=True)
+    )
     st = analyze_stream(chunks, enc)
     assert st["samples"] == n
     for err in ("backlash", "bearing"):
         for kind in ("up", "down"):
             # chunk edges move a segment boundary by at most the 0.1 s velocity
             # window: a few samples of 17000 at the segments' ends
-            assert st[err][kind]["mean_deg"] == pytest.approx(whole[err][kind]["mean_deg"],
-                                                              rel=0.01)
-            assert st[err][kind]["max_deg"] == pytest.approx(whole[err][kind]["max_deg"],
-                                                             rel=0.01)
+            assert st[err][kind]["mean_deg"] == pytest.approx(
+                whole[err][kind]["mean_deg"], rel=0.01
+            )
+            assert st[err][kind]["max_deg"] == pytest.approx(whole[err][kind]["max_deg"], rel=0.01)

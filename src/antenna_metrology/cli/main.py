@@ -250,10 +250,30 @@ def _print_demo(res: dict) -> None:
             f"{u['rotation_arcsec']:7.1f}        {f['translation_mm']:8.4f} / "
             f"{f['rotation_arcsec']:6.1f}"
         )
+    e = res["encoders"]
+    echo("")
+    echo(
+        "5. Elevation mechanism, seed lab twin (5 -> 90 -> 5 deg at 1 deg/s), encoders A, B, C, D:"
+    )
+    for row in e["runs"]:
+        line = (
+            f"   {row['run']:6s} drive: backlash D-A mean {row['backlash_mean_deg']:.3f} max "
+            f"{row['backlash_max_deg']:.3f} deg; bearing D-C mean "
+            f"{row['bearing_mean_deg']:.3f} deg"
+        )
+        if row["run"] != "single":
+            line += f" (backlash mean {row['backlash_mean_change_pct']:+.1f} %)"
+        echo(line)
+    tp, rr = e["tpoint_arcsec"], e["residual_rms_arcsec"]
+    echo(
+        f'   shaft encoder correction: IE {tp["IE"]:+.1f}", ECEC {tp["ECEC"]:+.1f}", ECES '
+        f'{tp["ECES"]:+.1f}"; RMS {rr["uncorrected_up"]:.1f}" -> {rr["harmonic_up"]:.1f}" '
+        "(harmonic model, pitch-up)"
+    )
     rt = res["roundtrip"]
     echo("")
     echo(
-        f"5. Poses written and read back through the validating formats: {rt['rows']} rows, "
+        f"6. Poses written and read back through the validating formats: {rt['rows']} rows, "
         f"identical={rt['identical']}"
     )
 
