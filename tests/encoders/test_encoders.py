@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import tomllib
 
 import numpy as np
@@ -257,9 +258,7 @@ def test_streaming_matches_whole_log(enc):
     whole = analyze_log(cols, enc).statistics()
     n = cols["t_s"].size
     cuts = [0, n // 3, 2 * n // 3 + 17, n]
-    chunks = (
-        {k: v[a:b] for k, v in cols.items()} for a, b in zip(cuts[:-1], cuts[1:], strict=True)
-    )
+    chunks = ({k: v[a:b] for k, v in cols.items()} for a, b in itertools.pairwise(cuts))
     st = analyze_stream(chunks, enc)
     assert st["samples"] == n
     for err in ("backlash", "bearing"):
