@@ -9,24 +9,15 @@ this run, plus the single-frame latency.
 
 from __future__ import annotations
 
-import time
 from dataclasses import replace
 
 import numpy as np
 
+from _timing import best_of
 from antenna_metrology.fbg.model import PlatformModel
 from antenna_metrology.fbg.solve import solve_platform
 from antenna_metrology.fbg.validation import seed_fbg
 from antenna_metrology.frames import umeyama
-
-
-def best_of(fn, repeat=3):
-    t = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        t = min(t, time.perf_counter() - t0)
-    return t
 
 
 def main(n: int = 1_000_000, n_base: int = 100) -> None:

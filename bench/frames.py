@@ -7,21 +7,11 @@ ratio (the machine is shared: quote the ratio, not the absolute figure).
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from _timing import best_of
 from antenna_metrology.frames import umeyama
-
-
-def _best(fn, repeat=3):
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def main(n_batch: int = 200_000, n_base: int = 5_000, n_points: int = 4) -> None:
@@ -30,14 +20,14 @@ def main(n_batch: int = 200_000, n_base: int = 5_000, n_points: int = 4) -> None
     rot = Rotation.random(n_batch, random_state=1).as_matrix()
     dst = np.einsum("fij,nj->fni", rot, src) + rng.normal(size=(n_batch, 1, 3))
 
-    t_batch = _best(lambda: umeyama(src, dst))
+    t_batch = best_of(lambda: umeyama(src, dst))
 
     def baseline():
         for f in range(n_base):
             c_s, c_d = src.mean(0), dst[f].mean(0)
             Rotation.align_vectors(dst[f] - c_d, src - c_s)
 
-    t_base = _best(baseline, repeat=1)
+    t_base = best_of(baseline, repeat=1)
     rate_batch, rate_base = n_batch / t_batch, n_base / t_base
     print(f"umeyama batched ({n_points} points): {rate_batch:12,.0f} frames/s")
     print(f"scipy align_vectors per frame : {rate_base:12,.0f} frames/s (baseline)")

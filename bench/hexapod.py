@@ -8,23 +8,14 @@ all measured in this run, and their ratio.
 
 from __future__ import annotations
 
-import time
 import tomllib
 
 import numpy as np
 from scipy.optimize import fsolve
 
+from _timing import best_of
 from antenna_metrology.config import example_text, parse_config
 from antenna_metrology.hexapod import Hexapod
-
-
-def best_of(fn, repeat=3):
-    t = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        t = min(t, time.perf_counter() - t0)
-    return t
 
 
 def main(n: int = 200_000, n_base: int = 300) -> None:

@@ -9,11 +9,10 @@ start), the single-frame latency, and a naive per-frame
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 from scipy.optimize import least_squares
 
+from _timing import best_of
 from antenna_metrology.config.models import PsdSection
 from antenna_metrology.frames import compose
 from antenna_metrology.psd.data import spots_to_frames
@@ -39,15 +38,6 @@ def layout() -> Layout:
         }
     )
     return Layout.from_config(psd)
-
-
-def best_of(fn, repeat=3):
-    t = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        t = min(t, time.perf_counter() - t0)
-    return t
 
 
 def main(n_batch: int = 50_000, n_base: int = 300) -> None:

@@ -89,6 +89,19 @@ def _points(x: ArrayLike, name: str) -> FloatArray:
     return a
 
 
+def _point_pairs(src_mm: ArrayLike, dst_mm: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """Corresponding point sets ``(..., N, 3)``, broadcast against each other."""
+    src = _points(src_mm, "src_mm")
+    dst = _points(dst_mm, "dst_mm")
+    if src.shape[-2] != dst.shape[-2]:
+        raise ShapeError(
+            f"src_mm and dst_mm must hold the same number of points, got "
+            f"{src.shape[-2]} and {dst.shape[-2]}"
+        )
+    src, dst = np.broadcast_arrays(src, dst)
+    return src, dst
+
+
 # --------------------------------------------------------------------------- rotations
 
 
@@ -420,17 +433,10 @@ def umeyama(
     -------
     SimilarityFit
     """
-    src = _points(src_mm, "src_mm")
-    dst = _points(dst_mm, "dst_mm")
-    if src.shape[-2] != dst.shape[-2]:
-        raise ShapeError(
-            f"src_mm and dst_mm must hold the same number of points, got "
-            f"{src.shape[-2]} and {dst.shape[-2]}"
-        )
+    src, dst = _point_pairs(src_mm, dst_mm)
     n = src.shape[-2]
     if n < 1:
         raise ShapeError("umeyama: need at least one point pair")
-    src, dst = np.broadcast_arrays(src, dst)
     if weights is None:
         w = np.full(src.shape[:-1], 1.0 / n)
     else:
@@ -599,17 +605,10 @@ def helmert_fit(
     -------
     HelmertFit
     """
-    src = _points(src_mm, "src_mm")
-    dst = _points(dst_mm, "dst_mm")
-    if src.shape[-2] != dst.shape[-2]:
-        raise ShapeError(
-            f"src_mm and dst_mm must hold the same number of points, got "
-            f"{src.shape[-2]} and {dst.shape[-2]}"
-        )
+    src, dst = _point_pairs(src_mm, dst_mm)
     n = src.shape[-2]
     if n < 3:
         raise ShapeError(f"helmert_fit: need at least 3 points, got {n}")
-    src, dst = np.broadcast_arrays(src, dst)
     m = helmert_design_matrix(src, convention)
     a = (dst - src).reshape(*src.shape[:-2], 3 * n)
     mtm = np.swapaxes(m, -1, -2) @ m

@@ -6,21 +6,7 @@ import json
 import subprocess
 import sys
 
-import pytest
-from click.testing import CliRunner
-
 from antenna_metrology import __version__
-from antenna_metrology.cli.main import cli
-
-
-@pytest.fixture
-def run():
-    runner = CliRunner()
-
-    def _run(*args):
-        return runner.invoke(cli, list(args), catch_exceptions=False)
-
-    return _run
 
 
 def test_version(run):

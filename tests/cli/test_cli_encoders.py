@@ -5,17 +5,6 @@ from __future__ import annotations
 import json
 import tomllib
 
-import pytest
-from click.testing import CliRunner
-
-from antenna_metrology.cli.main import cli
-
-
-@pytest.fixture
-def run():
-    runner = CliRunner()
-    return lambda *a: runner.invoke(cli, [str(x) for x in a], catch_exceptions=False)
-
 
 def test_chain(run, tmp_path):
     run("twin", "init", tmp_path)

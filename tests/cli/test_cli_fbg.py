@@ -6,15 +6,6 @@ import json
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
-
-from antenna_metrology.cli.main import cli
-
-
-@pytest.fixture
-def run():
-    runner = CliRunner()
-    return lambda *a: runner.invoke(cli, [str(x) for x in a], catch_exceptions=False)
 
 
 def test_chain(run, tmp_path):

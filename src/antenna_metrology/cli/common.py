@@ -55,6 +55,31 @@ def progress(enabled: bool):
     return wrap
 
 
+def parse_numbers(text: str, n: int, what: str) -> np.ndarray:
+    """``"1,2,3"`` -> array of exactly ``n`` finite numbers, else an InputError naming ``what``."""
+    from ..errors import InputError
+
+    try:
+        vals = np.array([float(v) for v in text.split(",")])
+    except ValueError:
+        raise InputError(f"{what}: expected {n} comma-separated numbers, got {text!r}") from None
+    if vals.size != n or not np.isfinite(vals).all():
+        raise InputError(f"{what}: expected {n} finite numbers, got {text!r}")
+    return vals
+
+
+def config_section(path, section: str):
+    """Load a configuration file and return one of its sections, or a ConfigError."""
+    from ..config import load_config
+    from ..errors import ConfigError
+
+    cfg = load_config(path)
+    value = getattr(cfg, section)
+    if value is None:
+        raise ConfigError(f"{path}: no [{section}] section")
+    return value
+
+
 def write_toml(path, data: dict, header: str = "") -> None:
     """Write a TOML document atomically (temporary file, then rename)."""
     import os

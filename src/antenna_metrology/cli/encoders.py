@@ -8,21 +8,18 @@ from pathlib import Path
 import click
 import numpy as np
 
-from .common import bad_input_exits, emit_json, write_toml
+from .common import bad_input_exits, config_section, emit_json, write_toml
 
 
 def _enc(config: Path | None, preset: str | None = None):
-    from ..config import example_text, load_config, parse_config
+    from ..config import example_text, parse_config
     from ..errors import ConfigError
 
     if config is None:
         if preset != "seed-lab":
             raise ConfigError("give --config CONFIG or --preset seed-lab")
         return parse_config(tomllib.loads(example_text("seed-elevation-lab"))).encoders
-    cfg = load_config(config)
-    if cfg.encoders is None:
-        raise ConfigError(f"{config}: no [encoders] section")
-    return cfg.encoders
+    return config_section(config, "encoders")
 
 
 def _read_log(log: Path):

@@ -8,17 +8,11 @@ import click
 import numpy as np
 
 from ..errors import InputError
-from .common import bad_input_exits, emit_json
+from .common import bad_input_exits, config_section, emit_json
 
 
 def _fbg(config: Path):
-    from ..config import load_config
-    from ..errors import ConfigError
-
-    cfg = load_config(config)
-    if cfg.fbg is None:
-        raise ConfigError(f"{config}: no [fbg] section")
-    return cfg.fbg
+    return config_section(config, "fbg")
 
 
 def _angles(text: str) -> np.ndarray:

@@ -7,29 +7,17 @@ from pathlib import Path
 import click
 import numpy as np
 
-from ..errors import InputError
-from .common import bad_input_exits, emit_json
+from .common import bad_input_exits, config_section, emit_json, parse_numbers
 
 
 def _numbers(text: str, n: int, what: str) -> np.ndarray:
-    try:
-        vals = np.array([float(v) for v in text.split(",")])
-    except ValueError:
-        raise InputError(f"{what}: expected {n} comma-separated numbers, got {text!r}") from None
-    if vals.size != n or not np.isfinite(vals).all():
-        raise InputError(f"{what}: expected {n} finite numbers, got {text!r}")
-    return vals
+    return parse_numbers(text, n, what)
 
 
 def _hexapod(config: Path):
-    from ..config import load_config
-    from ..errors import ConfigError
     from ..hexapod import Hexapod
 
-    cfg = load_config(config)
-    if cfg.hexapod is None:
-        raise ConfigError(f"{config}: no [hexapod] section")
-    return Hexapod.from_config(cfg.hexapod)
+    return Hexapod.from_config(config_section(config, "hexapod"))
 
 
 def _pose_dict(p):

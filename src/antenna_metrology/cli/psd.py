@@ -8,30 +8,19 @@ import click
 import numpy as np
 
 from ..errors import InputError
-from .common import bad_input_exits, emit_json, progress, write_toml
+from .common import bad_input_exits, config_section, emit_json, parse_numbers, progress, write_toml
 
 POSE_HELP = "X,Y,Z,RX,RY,RZ in mm and deg (body2antenna)"
 
 
 def _parse_pose(text: str) -> np.ndarray:
-    try:
-        vals = [float(v) for v in text.split(",")]
-    except ValueError:
-        raise InputError(f"--pose: expected 6 numbers {POSE_HELP}, got {text!r}") from None
-    if len(vals) != 6 or not np.isfinite(vals).all():
-        raise InputError(f"--pose: expected 6 finite numbers {POSE_HELP}, got {text!r}")
-    return np.array(vals)
+    return parse_numbers(text, 6, f"--pose ({POSE_HELP})")
 
 
 def _layout(config: Path):
-    from ..config import load_config
-    from ..errors import ConfigError
     from ..psd.model import Layout
 
-    cfg = load_config(config)
-    if cfg.psd is None:
-        raise ConfigError(f"{config}: no [psd] section")
-    return cfg, Layout.from_config(cfg.psd)
+    return None, Layout.from_config(config_section(config, "psd"))
 
 
 @click.group()
@@ -70,11 +59,7 @@ def fit_beams(calibration, method, towards, upstream_mm, outlier_sigma, output, 
 
     with bad_input_exits():
         table = read_table(calibration, BEAM_CALIBRATION)
-        try:
-            ref = [float(v) for v in towards.split(",")]
-            assert len(ref) == 3
-        except (ValueError, AssertionError):
-            raise InputError(f"--towards: expected 3 numbers, got {towards!r}") from None
+        ref = parse_numbers(towards, 3, "--towards")
         pts = np.column_stack([table["x_mm"], table["y_mm"], table["z_mm"]])
         fits = fit(
             table["beam"], pts, method=method, reference_direction=ref, outlier_sigma=outlier_sigma
@@ -155,14 +140,17 @@ def simulate(config, poses_file, relative, noise_um, dropout, seed, output, as_j
     from ..psd.simulate import simulate_spots
 
     with bad_input_exits():
-        cfg, lay = _layout(config)
+        psd_cfg = config_section(config, "psd")
+        from ..psd.model import Layout
+
+        lay = Layout.from_config(psd_cfg)
         table = read_table(poses_file, POSES)
         poses = np.column_stack([table[k] for k in POSE_FIELDS])
         if not np.isfinite(poses).all():
             raise InputError(f"{poses_file}: every pose to simulate needs six numbers")
         if relative:
             poses = compose(lay.body_nominal, poses)
-        p = cfg.psd.dropout_probability if dropout is None else dropout
+        p = psd_cfg.dropout_probability if dropout is None else dropout
         cols = simulate_spots(
             lay, poses, table["t_s"], noise_um=noise_um, dropout_probability=p, seed=seed
         )
