@@ -93,11 +93,33 @@ def test_noise_free_within_one_percent(fbg):
 
 
 def test_station_form_agrees_without_self_weight(fbg):
-    truth = solve_structure(fbg, [45.0], self_weight=False)
-    for form in ("end-load",):
-        r = solve_platform(PlatformModel.from_config(fbg, form), truth.strain)
+    # Eq. 8 alone at each station needs six independent sensors there: three
+    # axial (theta 0, 120, 240) and three at 45 deg (theta 60, 180, 300) at L/5
+    # and 4L/5 on every leg; no load assumption, end-loaded legs
+    sensors = []
+    for leg in fbg.legs:
+        for xf in (0.2, 0.8):
+            for k, th in enumerate((0, 60, 120, 180, 240, 300)):
+                sensors.append(
+                    fbg.sensors[0].model_copy(
+                        update={
+                            "name": f"{leg.name}-{xf}-{th}",
+                            "leg": leg.name,
+                            "x_frac": xf,
+                            "theta_deg": float(th),
+                            "beta_deg": 45.0 if k % 2 else 0.0,
+                        }
+                    )
+                )
+    f2 = fbg.model_copy(update={"sensors": sensors})
+    truth = solve_structure(f2, [45.0], self_weight=False)
+    largest = np.abs(truth.end_displacement[..., :3]).max()
+    for form in ("station", "end-load"):
+        model = PlatformModel.from_config(f2, form)
+        assert all(leg.condition() < 100 for leg in model.legs)
+        r = solve_platform(model, truth.strain)
         err = np.abs(r.end_displacement[..., :3] - truth.end_displacement[..., :3]).max()
-        assert err / np.abs(truth.end_displacement[..., :3]).max() < 0.005
+        assert err / largest < 0.005, form
 
 
 def test_broken_sensor_resolved_or_unobservable(model):
