@@ -304,7 +304,7 @@ def _lm(layout, sd, sb, uv, w_mask, sigma, start, free, prior_mean, prior_isig, 
 
     all_rows = np.arange(n)
     r, j, chi2 = evaluate(all_rows, pose, r_mat)
-    lam = np.full(n, 1e-3)
+    lam = np.full(n, 1e-9)  # Gauss-Newton first; damping only when a step fails
     iters = np.zeros(n, dtype=np.int64)
     active = ok0 & np.isfinite(chi2)
     for _ in range(max_iter):
@@ -344,13 +344,14 @@ def _lm(layout, sd, sb, uv, w_mask, sigma, start, free, prior_mean, prior_isig, 
         lam[rows] = np.where(better, np.maximum(lam[rows] / 3.0, 1e-9), lam[rows] * 4.0)
         iters[rows] += 1
         # Converged when the step no longer matters statistically: its Newton
-        # decrement step^T (J^T J) step (the chi^2 it can still gain, in units of
-        # the whitened noise) is below 1e-14, or chi^2 changed by less than
-        # 1e-10 (taken or not: a rejected step that small is round-off).
+        # decrement step^T (J^T J) step (the chi^2 it could still gain, in units
+        # of the whitened noise) is below 1e-8, i.e. it moves the pose by 1e-4
+        # of its own sigma, or chi^2 changed by less than 1e-8 (taken or not: a
+        # rejected step that small is round-off or a flat valley).
         decrement = np.einsum("ni,nij,nj->n", step, jtj, step)
-        small = decrement < 1e-14
+        small = decrement < 1e-8
         with np.errstate(invalid="ignore"):
-            flat = np.abs(chi2_new - chi2_old) <= 1e-10 + 1e-12 * chi2_old
+            flat = np.abs(chi2_new - chi2_old) <= 1e-8 * (1.0 + chi2_old)
         active[rows[small | flat]] = False
         active[rows[~better & (lam[rows] >= 1e12)]] = False
         del dchi
