@@ -132,3 +132,23 @@ def test_bad_arguments(telescope):
         solve_poses(telescope, sd, sb, np.zeros((1, sd.size, 2)), fixed=["w_mm"])
     with pytest.raises(InputError, match="given twice"):
         solve_poses(telescope, [0, 0], [0, 0], np.zeros((1, 2, 2)))
+
+
+@pytest.mark.parametrize("options", [{}, {"fixed": ["rz_deg"]},
+                                     {"prior_mean": np.zeros(6) + [0, 0, 6000, 0, 0, 0],
+                                      "prior_sigma": [np.inf, np.inf, 1.0, 0.01, 0.01, np.inf]}])
+def test_compiled_kernel_matches_numpy_path(telescope, rng, monkeypatch, options):
+    from antenna_metrology.psd import _kernel
+
+    if not _kernel.available():
+        pytest.skip("numba not installed (the 'fast' extra)")
+    delta = np.column_stack([rng.uniform(-1, 1, (200, 3)), rng.uniform(-0.02, 0.02, (200, 3))])
+    truth = compose(telescope.body_nominal, delta)
+    fd = spots_to_frames(telescope, simulate_spots(telescope, truth, np.arange(200.0), seed=4))
+    fast = solve_poses(telescope, fd.slot_det, fd.slot_beam, fd.uv_mm, init="start", **options)
+    monkeypatch.setattr(_kernel, "_HAVE", False)
+    slow = solve_poses(telescope, fd.slot_det, fd.slot_beam, fd.uv_mm, init="start", **options)
+    assert (fast.status == slow.status).all()
+    # both stop when a step is below 1e-4 sigma: they agree to a small part of sigma
+    np.testing.assert_array_less(np.abs(fast.pose - slow.pose), 1e-3 * slow.sigma + 1e-12)
+    np.testing.assert_allclose(fast.sigma, slow.sigma, rtol=1e-6)

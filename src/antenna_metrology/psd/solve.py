@@ -273,8 +273,16 @@ def _lm(layout, sd, sb, uv, w_mask, sigma, start, free, prior_mean, prior_isig, 
     SO(3): ``R <- exp([E de]x) R``; fixed components are re-imposed exactly.
     Only the problems still iterating are evaluated.
 
-    Returns pose (N, 6), chi2 (N,), whitened Jacobian (N, K, 6), iterations (N,).
+    Returns pose (N, 6), chi2 (N,), whitened normal matrix ``J^T J`` (N, 6, 6)
+    at the solution (prior rows included), iterations (N,). Uses the compiled
+    kernel of :mod:`._kernel` when numba is installed (the ``fast`` extra).
     """
+    from . import _kernel
+
+    if _kernel.available():
+        return _kernel.lm(
+            layout, sd, sb, uv, w_mask, sigma, start, free, prior_mean, prior_isig, max_iter
+        )
     n = start.shape[0]
     s_n = sd.size
     pose = start.copy()
@@ -357,7 +365,7 @@ def _lm(layout, sd, sb, uv, w_mask, sigma, start, free, prior_mean, prior_isig, 
         del dchi
     pose[~ok0] = np.nan
     chi2[~ok0] = np.inf
-    return pose, chi2, j, iters
+    return pose, chi2, np.einsum("nki,nkj->nij", j, j), iters
 
 
 # --------------------------------------------------------------------------- public
@@ -523,7 +531,7 @@ def solve_poses(
             message[f] = f"{has[f].sum()} solutions of Eq. 9-11 fit the spots"
         # covariance from the ML Fisher information at the solution (no iteration)
         at = np.where(got[:, None], pose, layout.body_nominal)
-        _, chi2_at, jac_all, _ = run_lm(np.arange(n_frames), at, 0)
+        _, chi2_at, jtj, _ = run_lm(np.arange(n_frames), at, 0)
         chi2[got] = chi2_at[got]
     else:
         # ML from every consistent candidate, or from the start pose
@@ -535,8 +543,7 @@ def solve_poses(
         p_all = np.full((n_frames, c, 6), np.nan)
         chi_all = np.full((n_frames, c), np.inf)
         it_all = np.zeros((n_frames, c), dtype=np.int64)
-        k_rows = 2 * sd.size + 6
-        j_best = np.zeros((n_frames, k_rows, 6))
+        jtj = np.zeros((n_frames, 6, 6))
         if pf.size:
             p_r, chi_r, j_r, it_r = run_lm(pf, starts[pf, pc], max_iter)
             p_all[pf, pc], chi_all[pf, pc], it_all[pf, pc] = p_r, chi_r, it_r
@@ -558,8 +565,7 @@ def solve_poses(
         iters[ok_f] = it_all[fr, best][ok_f]
         if pf.size:
             sel = (pc == best[pf]) & ok_f[pf]
-            j_best[pf[sel]] = j_r[sel]
-        jac_all = j_best
+            jtj[pf[sel]] = j_r[sel]
         failed = solvable & ~ok_f
         status[failed] = "outside"
         message[failed] = "no start pose puts every measured beam on its detector"
@@ -582,20 +588,33 @@ def solve_poses(
 
     # covariance (inverse Fisher information) and rank check
     have = np.isfinite(pose).all(-1)
-    jtj = np.einsum("nki,nkj->nij", jac_all, jac_all)
     jtj_free = jtj[:, free][:, :, free]
     scale = np.sqrt(np.maximum(np.einsum("nii->ni", jtj_free), 1e-300))
     normed = jtj_free / scale[:, :, None] / scale[:, None, :]
-    cond = np.where(
-        have, np.linalg.cond(np.where(have[:, None, None], normed, np.eye(free.sum()))), np.inf
-    )
+    # Invert the normalised (unit-diagonal) Fisher matrix, better conditioned
+    # than the raw one, and take its Frobenius condition number
+    # ||N|| ||N^-1|| (between the 2-norm condition and sqrt(6) times it: the
+    # rank test below needs no more, and it costs no eigenvalue solve).
+    k_free = int(free.sum())
+    n_inv = np.full_like(normed, np.nan)
+    if have.any():
+        sub = np.where(have[:, None, None], normed, np.eye(k_free))
+        try:
+            n_inv[:] = np.linalg.inv(sub)
+        except np.linalg.LinAlgError:
+            for f in range(n_frames):
+                try:
+                    n_inv[f] = np.linalg.inv(sub[f])
+                except np.linalg.LinAlgError:
+                    n_inv[f] = np.inf
+    with np.errstate(invalid="ignore", over="ignore"):
+        cond = np.linalg.norm(normed, axis=(1, 2)) * np.linalg.norm(n_inv, axis=(1, 2))
+    cond = np.where(have & np.isfinite(cond), cond, np.inf)
     deficient = have & (cond > _COND_MAX) & (status != "bad-input")
     status[deficient] = "underdetermined"
     message[deficient] = "rank-deficient: some pose component is not observed"
-    inv = np.full_like(jtj_free, np.nan)
     good_rank = have & ~deficient
-    if good_rank.any():
-        inv[good_rank] = np.linalg.inv(jtj_free[good_rank])
+    inv = np.where(good_rank[:, None, None], n_inv / scale[:, :, None] / scale[:, None, :], np.nan)
     units = np.where(np.arange(6) < 3, 1.0, 1.0 / _DEG)[free]
     inv = inv * units[None, :, None] * units[None, None, :]
     cov_full = np.zeros((n_frames, 6, 6))

@@ -1,0 +1,405 @@
+"""Compiled Levenberg-Marquardt kernel of the ML pose solver (numba, ``fast`` extra).
+
+The same algorithm as :func:`.solve._lm` (and tested against it to 1e-9), one
+frame at a time in compiled code instead of numpy's whole-batch array passes:
+the small 3x3 and 6x6 algebra of a frame then costs microseconds, not the
+fixed overhead of some 150 numpy calls per iteration. Used automatically when
+numba imports; ``ANTMET_NO_NUMBA=1`` turns it off (the tests run both paths).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+__all__ = ["available", "lm"]
+
+_DEG = math.pi / 180.0
+_GRAZING = math.cos(math.radians(89.9))
+
+try:  # pragma: no cover - depends on the environment
+    if os.environ.get("ANTMET_NO_NUMBA"):
+        raise ImportError
+    import numba
+
+    _jit = numba.njit(cache=True, fastmath=False)
+    _HAVE = True
+except ImportError:  # pragma: no cover - depends on the environment
+    _HAVE = False
+
+    def _jit(f):
+        return f
+
+
+def available() -> bool:
+    """True when the compiled kernel is in use."""
+    return _HAVE and not os.environ.get("ANTMET_NO_NUMBA")
+
+
+@_jit
+def _rot_from_euler(rx, ry, rz, out):
+    cx, cy, cz = math.cos(rx), math.cos(ry), math.cos(rz)
+    sx, sy, sz = math.sin(rx), math.sin(ry), math.sin(rz)
+    out[0, 0] = cz * cy
+    out[0, 1] = cz * sy * sx - sz * cx
+    out[0, 2] = cz * sy * cx + sz * sx
+    out[1, 0] = sz * cy
+    out[1, 1] = sz * sy * sx + cz * cx
+    out[1, 2] = sz * sy * cx - cz * sx
+    out[2, 0] = -sy
+    out[2, 1] = cy * sx
+    out[2, 2] = cy * cx
+
+
+@_jit
+def _euler_from_rot(m, out):
+    cy = math.hypot(m[0, 0], m[1, 0])
+    out[1] = math.atan2(-m[2, 0], cy)
+    if cy < 1e-12:
+        out[0] = math.atan2(-m[1, 2], m[1, 1])
+        out[2] = 0.0
+    else:
+        out[0] = math.atan2(m[2, 1], m[2, 2])
+        out[2] = math.atan2(m[1, 0], m[0, 0])
+
+
+@_jit
+def _euler_rate(ry, rz, e):
+    cy, sy = math.cos(ry), math.sin(ry)
+    cz, sz = math.cos(rz), math.sin(rz)
+    e[:, :] = 0.0
+    e[0, 0], e[1, 0], e[2, 0] = cz * cy, sz * cy, -sy
+    e[0, 1], e[1, 1] = -sz, cz
+    e[2, 2] = 1.0
+
+
+@_jit
+def _so3_exp(w0, w1, w2, out):
+    th = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+    if th < 1e-8:
+        a = 1.0 - th * th / 6.0
+        b = 0.5 - th * th / 24.0
+    else:
+        a = math.sin(th) / th
+        b = (1.0 - math.cos(th)) / (th * th)
+    # R = I + a K + b K^2 with K = [w]x; K^2 = w w^T - |w|^2 I
+    n2 = w0 * w0 + w1 * w1 + w2 * w2
+    w = (w0, w1, w2)
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = b * w[i] * w[j]
+        out[i, i] += 1.0 - b * n2
+    out[0, 1] -= a * w2
+    out[0, 2] += a * w1
+    out[1, 0] += a * w2
+    out[1, 2] -= a * w0
+    out[2, 0] -= a * w1
+    out[2, 1] += a * w0
+
+
+@_jit
+def _mat3(a, b, out):
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
+
+
+@_jit
+def _evaluate(pose, rb, r_m, t_m, o, d, uv, mask, inv_sig, prior_mean, prior_isig, r, jac, e, rd):
+    """Whitened residuals and Jacobian (Euler columns) of one frame; chi2 (inf if a miss).
+
+    Scalar loops only: no allocation inside (``e``, ``rd`` are scratch).
+    """
+    s_n = o.shape[0]
+    for i in range(r.shape[0]):
+        r[i] = 0.0
+        for k in range(6):
+            jac[i, k] = 0.0
+    _euler_rate(pose[4] * _DEG, pose[5] * _DEG, e)
+    bad = False
+    t0, t1, t2 = pose[0], pose[1], pose[2]
+    for s in range(s_n):
+        if not mask[s]:
+            continue
+        _mat3(rb, r_m[s], rd)  # R_D = R_b R_m
+        c0 = rb[0, 0] * t_m[s, 0] + rb[0, 1] * t_m[s, 1] + rb[0, 2] * t_m[s, 2] + t0
+        c1 = rb[1, 0] * t_m[s, 0] + rb[1, 1] * t_m[s, 1] + rb[1, 2] * t_m[s, 2] + t1
+        c2 = rb[2, 0] * t_m[s, 0] + rb[2, 1] * t_m[s, 1] + rb[2, 2] * t_m[s, 2] + t2
+        rel0, rel1, rel2 = o[s, 0] - c0, o[s, 1] - c1, o[s, 2] - c2
+        a0 = rd[0, 0] * rel0 + rd[1, 0] * rel1 + rd[2, 0] * rel2
+        a1 = rd[0, 1] * rel0 + rd[1, 1] * rel1 + rd[2, 1] * rel2
+        a2 = rd[0, 2] * rel0 + rd[1, 2] * rel1 + rd[2, 2] * rel2
+        b0 = rd[0, 0] * d[s, 0] + rd[1, 0] * d[s, 1] + rd[2, 0] * d[s, 2]
+        b1 = rd[0, 1] * d[s, 0] + rd[1, 1] * d[s, 1] + rd[2, 1] * d[s, 2]
+        b2 = rd[0, 2] * d[s, 0] + rd[1, 2] * d[s, 1] + rd[2, 2] * d[s, 2]
+        bz = b2
+        if abs(bz) <= _GRAZING:
+            bad = True
+            break
+        ratio = a2 / bz
+        if ratio >= 0.0:
+            bad = True
+            break
+        isg = inv_sig[s]
+        r[2 * s] = (a0 - ratio * b0 - uv[s, 0]) * isg
+        r[2 * s + 1] = (a1 - ratio * b1 - uv[s, 1]) * isg
+        gx, gy = b0 / bz, b1 / bz
+        # a_t = R_D^T (o - t)
+        q0, q1, q2 = o[s, 0] - t0, o[s, 1] - t1, o[s, 2] - t2
+        at0 = rd[0, 0] * q0 + rd[1, 0] * q1 + rd[2, 0] * q2
+        at1 = rd[0, 1] * q0 + rd[1, 1] * q1 + rd[2, 1] * q2
+        at2 = rd[0, 2] * q0 + rd[1, 2] * q1 + rd[2, 2] * q2
+        for row in range(2):
+            if row == 0:
+                wa0, wa1, wa2 = 1.0, 0.0, -gx
+                wb0, wb1, wb2 = -ratio, 0.0, ratio * gx
+            else:
+                wa0, wa1, wa2 = 0.0, 1.0, -gy
+                wb0, wb1, wb2 = 0.0, -ratio, ratio * gy
+            # g = wa x a_t + wb x b
+            g0 = wa1 * at2 - wa2 * at1 + wb1 * b2 - wb2 * b1
+            g1 = wa2 * at0 - wa0 * at2 + wb2 * b0 - wb0 * b2
+            g2 = wa0 * at1 - wa1 * at0 + wb0 * b1 - wb1 * b0
+            k_row = 2 * s + row
+            for k in range(3):
+                jt = -(rd[k, 0] * wa0 + rd[k, 1] * wa1 + rd[k, 2] * wa2)
+                jac[k_row, k] = jt * isg
+            jth0 = rd[0, 0] * g0 + rd[0, 1] * g1 + rd[0, 2] * g2
+            jth1 = rd[1, 0] * g0 + rd[1, 1] * g1 + rd[1, 2] * g2
+            jth2 = rd[2, 0] * g0 + rd[2, 1] * g1 + rd[2, 2] * g2
+            for k in range(3):  # Euler columns: jth @ E
+                jac[k_row, 3 + k] = (jth0 * e[0, k] + jth1 * e[1, k] + jth2 * e[2, k]) * isg
+    off = 2 * s_n
+    for k in range(6):
+        r[off + k] = (pose[k] - prior_mean[k]) * prior_isig[k]
+        jac[off + k, k] = prior_isig[k] * (1.0 if k < 3 else 1.0 / _DEG)
+    if bad:
+        return np.inf
+    chi2 = 0.0
+    for i in range(r.shape[0]):
+        chi2 += r[i] * r[i]
+    return chi2
+
+
+@_jit
+def _normal(jac, r, jtj, jtr):
+    for i in range(6):
+        jtr[i] = 0.0
+        for j in range(6):
+            jtj[i, j] = 0.0
+    for k in range(jac.shape[0]):
+        for i in range(6):
+            ji = jac[k, i]
+            if ji == 0.0:
+                continue
+            jtr[i] += ji * r[k]
+            for j in range(6):
+                jtj[i, j] += ji * jac[k, j]
+
+
+@_jit
+def _solve6(a, y, x):
+    """Gaussian elimination with partial pivoting; a and y are overwritten."""
+    n = 6
+    for c in range(n):
+        p = c
+        for i in range(c + 1, n):
+            if abs(a[i, c]) > abs(a[p, c]):
+                p = i
+        if p != c:
+            for j in range(n):
+                a[c, j], a[p, j] = a[p, j], a[c, j]
+            y[c], y[p] = y[p], y[c]
+        piv = a[c, c]
+        if piv == 0.0:
+            piv = 1e-300
+        for i in range(c + 1, n):
+            f = a[i, c] / piv
+            if f != 0.0:
+                for j in range(c, n):
+                    a[i, j] -= f * a[c, j]
+                y[i] -= f * y[c]
+    for i in range(n - 1, -1, -1):
+        acc = y[i]
+        for j in range(i + 1, n):
+            acc -= a[i, j] * x[j]
+        x[i] = acc / (a[i, i] if a[i, i] != 0.0 else 1e-300)
+
+
+@_jit
+def _lm_frames(
+    r_m,
+    t_m,
+    o,
+    d,
+    uv,
+    mask,
+    inv_sig,
+    start,
+    free,
+    prior_mean,
+    prior_isig,
+    max_iter,
+    nominal,
+    pose_out,
+    chi2_out,
+    jtj_out,
+    iters_out,
+):
+    n = start.shape[0]
+    s_n = o.shape[0]
+    k_rows = 2 * s_n + 6
+    r = np.zeros(k_rows)
+    jac = np.zeros((k_rows, 6))
+    r2 = np.zeros(k_rows)
+    jac2 = np.zeros((k_rows, 6))
+    rb = np.zeros((3, 3))
+    rnew = np.zeros((3, 3))
+    rexp = np.zeros((3, 3))
+    rn = np.zeros((3, 3))
+    e = np.zeros((3, 3))
+    rd = np.zeros((3, 3))
+    eul = np.zeros(3)
+    jtj = np.zeros((6, 6))
+    jtr = np.zeros(6)
+    a = np.zeros((6, 6))
+    y = np.zeros(6)
+    step = np.zeros(6)
+    pose = np.zeros(6)
+    new = np.zeros(6)
+    for f in range(n):
+        ok0 = True
+        for k in range(6):
+            pose[k] = start[f, k]
+            if not math.isfinite(pose[k]):
+                ok0 = False
+        if not ok0:
+            for k in range(6):
+                pose[k] = nominal[k]
+        _rot_from_euler(pose[3] * _DEG, pose[4] * _DEG, pose[5] * _DEG, rb)
+        chi2 = _evaluate(
+            pose, rb, r_m, t_m, o, d, uv[f], mask[f], inv_sig, prior_mean, prior_isig, r, jac, e, rd
+        )
+        lam = 1e-9
+        it = 0
+        active = ok0 and math.isfinite(chi2)
+        while active and it < max_iter:
+            _normal(jac, r, jtj, jtr)
+            for k in range(6):
+                if not free[k]:
+                    for j in range(6):
+                        jtj[k, j] = 0.0
+                        jtj[j, k] = 0.0
+                    jtj[k, k] = 1.0
+                    jtr[k] = 0.0
+            for i in range(6):
+                for j in range(6):
+                    a[i, j] = jtj[i, j]
+                a[i, i] += lam * max(jtj[i, i], 1e-30)
+                y[i] = -jtr[i]
+            _solve6(a, y, step)
+            for k in range(3):
+                new[k] = pose[k] + step[k]
+            _euler_rate(pose[4] * _DEG, pose[5] * _DEG, e)
+            w0 = e[0, 0] * step[3] + e[0, 1] * step[4] + e[0, 2] * step[5]
+            w1 = e[1, 0] * step[3] + e[1, 1] * step[4] + e[1, 2] * step[5]
+            w2 = e[2, 0] * step[3] + e[2, 1] * step[4] + e[2, 2] * step[5]
+            _so3_exp(w0, w1, w2, rexp)
+            _mat3(rexp, rb, rn)
+            _euler_from_rot(rn, eul)
+            for k in range(3):
+                new[3 + k] = eul[k] / _DEG
+            refix = False
+            for k in range(3, 6):
+                if not free[k]:
+                    new[k] = pose[k]
+                    refix = True
+            if refix:
+                _rot_from_euler(new[3] * _DEG, new[4] * _DEG, new[5] * _DEG, rnew)
+            else:
+                for i in range(3):
+                    for j in range(3):
+                        rnew[i, j] = rn[i, j]
+            chi2_new = _evaluate(
+                new,
+                rnew,
+                r_m,
+                t_m,
+                o,
+                d,
+                uv[f],
+                mask[f],
+                inv_sig,
+                prior_mean,
+                prior_isig,
+                r2,
+                jac2,
+                e,
+                rd,
+            )
+            chi2_old = chi2
+            decrement = 0.0
+            for i in range(6):
+                for j in range(6):
+                    decrement += step[i] * jtj[i, j] * step[j]
+            if chi2_new <= chi2:
+                for k in range(6):
+                    pose[k] = new[k]
+                for i in range(3):
+                    for j in range(3):
+                        rb[i, j] = rnew[i, j]
+                for i in range(k_rows):
+                    r[i] = r2[i]
+                    for j in range(6):
+                        jac[i, j] = jac2[i, j]
+                chi2 = chi2_new
+                lam = max(lam / 3.0, 1e-9)
+                better = True
+            else:
+                lam *= 4.0
+                better = False
+            it += 1
+            small = decrement < 1e-8
+            flat = abs(chi2_new - chi2_old) <= 1e-8 * (1.0 + chi2_old)
+            if small or flat or ((not better) and lam >= 1e12):
+                active = False
+        for k in range(6):
+            pose_out[f, k] = pose[k] if ok0 else np.nan
+        chi2_out[f] = chi2 if ok0 else np.inf
+        _normal(jac, r, jtj, jtr)
+        for i in range(6):
+            for j in range(6):
+                jtj_out[f, i, j] = jtj[i, j]
+        iters_out[f] = it
+
+
+def lm(layout, sd, sb, uv, w_mask, sigma, start, free, prior_mean, prior_isig, max_iter):
+    """Drop-in for :func:`.solve._lm` (same inputs and outputs)."""
+    r_m, t_m = layout._mount_rt()
+    n = start.shape[0]
+    pose = np.empty((n, 6))
+    chi2 = np.empty(n)
+    jtj = np.empty((n, 6, 6))
+    iters = np.zeros(n, dtype=np.int64)
+    _lm_frames(
+        np.ascontiguousarray(r_m[sd]),
+        np.ascontiguousarray(t_m[sd]),
+        np.ascontiguousarray(layout.origins_mm[sb]),
+        np.ascontiguousarray(layout.directions[sb]),
+        np.ascontiguousarray(np.nan_to_num(uv)),
+        np.ascontiguousarray(w_mask),
+        np.ascontiguousarray(1.0 / sigma),
+        np.ascontiguousarray(start, dtype=float),
+        np.ascontiguousarray(free),
+        np.ascontiguousarray(prior_mean, dtype=float),
+        np.ascontiguousarray(prior_isig, dtype=float),
+        int(max_iter),
+        np.ascontiguousarray(layout.body_nominal),
+        pose,
+        chi2,
+        jtj,
+        iters,
+    )
+    return pose, chi2, jtj, iters
