@@ -134,9 +134,17 @@ def test_bad_arguments(telescope):
         solve_poses(telescope, [0, 0], [0, 0], np.zeros((1, 2, 2)))
 
 
-@pytest.mark.parametrize("options", [{}, {"fixed": ["rz_deg"]},
-                                     {"prior_mean": np.zeros(6) + [0, 0, 6000, 0, 0, 0],
-                                      "prior_sigma": [np.inf, np.inf, 1.0, 0.01, 0.01, np.inf]}])
+@pytest.mark.parametrize(
+    "options",
+    [
+        {},
+        {"fixed": ["rz_deg"]},
+        {
+            "prior_mean": np.zeros(6) + [0, 0, 6000, 0, 0, 0],
+            "prior_sigma": [np.inf, np.inf, 1.0, 0.01, 0.01, np.inf],
+        },
+    ],
+)
 def test_compiled_kernel_matches_numpy_path(telescope, rng, monkeypatch, options):
     from antenna_metrology.psd import _kernel
 
@@ -152,3 +160,17 @@ def test_compiled_kernel_matches_numpy_path(telescope, rng, monkeypatch, options
     # both stop when a step is below 1e-4 sigma: they agree to a small part of sigma
     np.testing.assert_array_less(np.abs(fast.pose - slow.pose), 1e-3 * slow.sigma + 1e-12)
     np.testing.assert_allclose(fast.sigma, slow.sigma, rtol=1e-6)
+
+
+@pytest.mark.parametrize("numba_off", [False, True])
+def test_back_face_solution_is_outside(table2, monkeypatch, numba_off):
+    # spots that only a detector turned 180 deg (beams on its back) explains
+    from antenna_metrology.psd import _kernel
+
+    if numba_off:
+        monkeypatch.setattr(_kernel, "_HAVE", False)
+    sd, sb = table2.all_slots()
+    flipped = compose(table2.body_nominal, [0.0, 0.0, 0.0, 180.0, 0.0, 0.0])
+    uv = table2.predict(flipped, sd, sb)[0][None]
+    res = solve_poses(table2, sd, sb, uv, start=flipped, init="start", search_range=(50.0, 360.0))
+    assert res.status[0] == "outside"

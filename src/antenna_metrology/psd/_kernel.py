@@ -107,7 +107,9 @@ def _mat3(a, b, out):
 
 
 @_jit
-def _evaluate(pose, rb, r_m, t_m, o, d, uv, mask, inv_sig, prior_mean, prior_isig, r, jac, e, rd):
+def _evaluate(
+    pose, rb, r_m, t_m, o, d, uv, mask, inv_sig, prior_mean, prior_isig, r, jac, e, rd, back
+):
     """Whitened residuals and Jacobian (Euler columns) of one frame; chi2 (inf if a miss).
 
     Scalar loops only: no allocation inside (``e``, ``rd`` are scratch).
@@ -135,6 +137,7 @@ def _evaluate(pose, rb, r_m, t_m, o, d, uv, mask, inv_sig, prior_mean, prior_isi
         b1 = rd[0, 1] * d[s, 0] + rd[1, 1] * d[s, 1] + rd[2, 1] * d[s, 2]
         b2 = rd[0, 2] * d[s, 0] + rd[1, 2] * d[s, 1] + rd[2, 2] * d[s, 2]
         bz = b2
+        back[s] = bz >= 0.0  # arrives on the back face: not observable there
         if abs(bz) <= _GRAZING:
             bad = True
             break
@@ -247,6 +250,9 @@ def _lm_frames(
     chi2_out,
     jtj_out,
     iters_out,
+    uv_out,
+    half,
+    inside_out,
 ):
     n = start.shape[0]
     s_n = o.shape[0]
@@ -262,6 +268,8 @@ def _lm_frames(
     e = np.zeros((3, 3))
     rd = np.zeros((3, 3))
     eul = np.zeros(3)
+    back = np.zeros(s_n, dtype=np.bool_)
+    back2 = np.zeros(s_n, dtype=np.bool_)
     jtj = np.zeros((6, 6))
     jtr = np.zeros(6)
     a = np.zeros((6, 6))
@@ -280,7 +288,22 @@ def _lm_frames(
                 pose[k] = nominal[k]
         _rot_from_euler(pose[3] * _DEG, pose[4] * _DEG, pose[5] * _DEG, rb)
         chi2 = _evaluate(
-            pose, rb, r_m, t_m, o, d, uv[f], mask[f], inv_sig, prior_mean, prior_isig, r, jac, e, rd
+            pose,
+            rb,
+            r_m,
+            t_m,
+            o,
+            d,
+            uv[f],
+            mask[f],
+            inv_sig,
+            prior_mean,
+            prior_isig,
+            r,
+            jac,
+            e,
+            rd,
+            back,
         )
         lam = 1e-9
         it = 0
@@ -338,6 +361,7 @@ def _lm_frames(
                 jac2,
                 e,
                 rd,
+                back2,
             )
             chi2_old = chi2
             decrement = 0.0
@@ -354,6 +378,8 @@ def _lm_frames(
                     r[i] = r2[i]
                     for j in range(6):
                         jac[i, j] = jac2[i, j]
+                for i in range(s_n):
+                    back[i] = back2[i]
                 chi2 = chi2_new
                 lam = max(lam / 3.0, 1e-9)
                 better = True
@@ -373,9 +399,34 @@ def _lm_frames(
             for j in range(6):
                 jtj_out[f, i, j] = jtj[i, j]
         iters_out[f] = it
+        # predicted spots at the solution, from the whitened residuals
+        for s in range(s_n):
+            if mask[f, s] and ok0 and math.isfinite(chi2):
+                pu = uv[f, s, 0] + r[2 * s] / inv_sig[s]
+                pv = uv[f, s, 1] + r[2 * s + 1] / inv_sig[s]
+                uv_out[f, s, 0] = pu
+                uv_out[f, s, 1] = pv
+                inside_out[f, s] = (not back[s]) and abs(pu) <= half[s, 0] and abs(pv) <= half[s, 1]
+            else:
+                uv_out[f, s, 0] = np.nan
+                uv_out[f, s, 1] = np.nan
+                inside_out[f, s] = False
 
 
-def lm(layout, sd, sb, uv, w_mask, sigma, start, free, prior_mean, prior_isig, max_iter):
+def lm(
+    layout,
+    sd,
+    sb,
+    uv,
+    w_mask,
+    sigma,
+    start,
+    free,
+    prior_mean,
+    prior_isig,
+    max_iter,
+    want_pred=False,
+):
     """Drop-in for :func:`.solve._lm` (same inputs and outputs)."""
     r_m, t_m = layout._mount_rt()
     n = start.shape[0]
@@ -383,6 +434,8 @@ def lm(layout, sd, sb, uv, w_mask, sigma, start, free, prior_mean, prior_isig, m
     chi2 = np.empty(n)
     jtj = np.empty((n, 6, 6))
     iters = np.zeros(n, dtype=np.int64)
+    pred = np.empty((n, sd.size, 2))
+    inside = np.zeros((n, sd.size), dtype=bool)
     _lm_frames(
         np.ascontiguousarray(r_m[sd]),
         np.ascontiguousarray(t_m[sd]),
@@ -401,5 +454,10 @@ def lm(layout, sd, sb, uv, w_mask, sigma, start, free, prior_mean, prior_isig, m
         chi2,
         jtj,
         iters,
+        pred,
+        np.ascontiguousarray(layout.half_size_mm[sd]),
+        inside,
     )
+    if want_pred:
+        return pose, chi2, jtj, iters, (pred, inside)
     return pose, chi2, jtj, iters

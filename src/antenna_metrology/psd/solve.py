@@ -266,7 +266,20 @@ def _joint_rigid(layout, sd, uv, recon, pose0, frames_mask):
     return out
 
 
-def _lm(layout, sd, sb, uv, w_mask, sigma, start, free, prior_mean, prior_isig, max_iter):
+def _lm(
+    layout,
+    sd,
+    sb,
+    uv,
+    w_mask,
+    sigma,
+    start,
+    free,
+    prior_mean,
+    prior_isig,
+    max_iter,
+    want_pred=False,
+):
     """Batched Levenberg-Marquardt over N problems (frames x starts).
 
     Linearised in the pose vector's components (mm and Euler rad), updated on
@@ -281,7 +294,18 @@ def _lm(layout, sd, sb, uv, w_mask, sigma, start, free, prior_mean, prior_isig, 
 
     if _kernel.available():
         return _kernel.lm(
-            layout, sd, sb, uv, w_mask, sigma, start, free, prior_mean, prior_isig, max_iter
+            layout,
+            sd,
+            sb,
+            uv,
+            w_mask,
+            sigma,
+            start,
+            free,
+            prior_mean,
+            prior_isig,
+            max_iter,
+            want_pred,
         )
     n = start.shape[0]
     s_n = sd.size
@@ -365,7 +389,12 @@ def _lm(layout, sd, sb, uv, w_mask, sigma, start, free, prior_mean, prior_isig, 
         del dchi
     pose[~ok0] = np.nan
     chi2[~ok0] = np.inf
-    return pose, chi2, np.einsum("nki,nkj->nij", j, j), iters
+    jtj_out = np.einsum("nki,nkj->nij", j, j)
+    if want_pred:
+        pred, _, ins, _ = layout.predict_rt(r_mat, pose[:, :3], sd, sb)
+        use = w_mask & ok0[:, None]
+        return pose, chi2, jtj_out, iters, (np.where(use[..., None], pred, np.nan), ins & use)
+    return pose, chi2, jtj_out, iters
 
 
 # --------------------------------------------------------------------------- public
@@ -471,7 +500,7 @@ def solve_poses(
     alternatives: dict[int, FloatArray] = {}
     uv_f = np.where(valid[..., None], uv, np.nan)
 
-    def run_lm(frame_idx, starts, n_iter):
+    def run_lm(frame_idx, starts, n_iter, want_pred=False):
         """LM on chosen (frame, start) pairs; results scattered by pair."""
         return _lm(
             layout,
@@ -485,9 +514,11 @@ def solve_poses(
             pm,
             prior_isig,
             n_iter,
+            want_pred,
         )
 
     n_c = 1
+    predicted = None
     if method in ("rigid", "paper") or init == "rigid":
         recon = _reconstruct_candidates(layout, sd, sb, uv_f, valid & solvable[:, None], start_pose)
         cand, has = _rigid_from_candidates(
@@ -533,6 +564,24 @@ def solve_poses(
         at = np.where(got[:, None], pose, layout.body_nominal)
         _, chi2_at, jtj, _ = run_lm(np.arange(n_frames), at, 0)
         chi2[got] = chi2_at[got]
+    elif init == "start":
+        # the monitoring path: one start per frame (the previous pose), no
+        # candidate bookkeeping
+        rows = np.flatnonzero(solvable)
+        jtj = np.zeros((n_frames, 6, 6))
+        predicted = np.full((n_frames, sd.size, 2), np.nan)
+        pred_inside = np.zeros((n_frames, sd.size), dtype=bool)
+        if rows.size:
+            p_r, chi_r, jtj_r, it_r, pred_r = run_lm(rows, start_pose[rows], max_iter, True)
+            fine = np.isfinite(chi_r) & _within(p_r, start_pose[rows], search_range)
+            keep = rows[fine]
+            pose[keep], chi2[keep], iters[keep] = p_r[fine], chi_r[fine], it_r[fine]
+            jtj[keep] = jtj_r[fine]
+            predicted[keep] = pred_r[0][fine]
+            pred_inside[keep] = pred_r[1][fine]
+            lost = rows[~fine]
+            status[lost] = "outside"
+            message[lost] = "no pose near the start puts every measured beam on its detector"
     else:
         # ML from every consistent candidate, or from the start pose
         no_cand = ~has.any(1)
@@ -617,12 +666,20 @@ def solve_poses(
     inv = np.where(good_rank[:, None, None], n_inv / scale[:, :, None] / scale[:, None, :], np.nan)
     units = np.where(np.arange(6) < 3, 1.0, 1.0 / _DEG)[free]
     inv = inv * units[None, :, None] * units[None, None, :]
-    cov_full = np.zeros((n_frames, 6, 6))
-    cov_full[np.ix_(np.arange(n_frames), np.flatnonzero(free), np.flatnonzero(free))] = inv
+    if free.all():
+        cov_full = inv
+    else:
+        cov_full = np.zeros((n_frames, 6, 6))
+        cov_full[np.ix_(np.arange(n_frames), np.flatnonzero(free), np.flatnonzero(free))] = inv
     cov = np.where(have[:, None, None], cov_full, np.nan)
 
     # residual RMS and the outside check at the solution
-    pred, _, inside, _ = layout.predict(np.where(have[:, None], pose, layout.body_nominal), sd, sb)
+    if predicted is not None:  # from the solver itself (the start path)
+        pred, inside = predicted, pred_inside
+    else:
+        pred, _, inside, _ = layout.predict(
+            np.where(have[:, None], pose, layout.body_nominal), sd, sb
+        )
     res = np.where(valid[..., None], pred - uv_f, np.nan)
     sq = np.where(valid[..., None], res, 0.0) ** 2
     n_used = valid.sum(1)
