@@ -140,7 +140,7 @@ def test_bad_arguments(telescope):
         {},
         {"fixed": ["rz_deg"]},
         {
-            "prior_mean": np.zeros(6) + [0, 0, 6000, 0, 0, 0],
+            "prior_mean": np.array([0, 0, 6000.0, 0, 0, 0]),
             "prior_sigma": [np.inf, np.inf, 1.0, 0.01, 0.01, np.inf],
         },
     ],
