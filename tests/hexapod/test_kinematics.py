@@ -166,3 +166,18 @@ def test_shape_errors():
         LAB.lengths(np.zeros(5))
     with pytest.raises(ShapeError, match="lengths_mm"):
         LAB.forward(np.zeros(4))
+
+
+def test_compiled_fk_matches_numpy_path(rng, monkeypatch):
+    from antenna_metrology import _compiled
+
+    if not _compiled.available():
+        pytest.skip("numba not installed (the 'fast' extra)")
+    d = np.column_stack([rng.uniform(-50, 50, (300, 3)), rng.uniform(-3, 3, (300, 3))])
+    lengths = TEL.lengths(TEL.pose_from_displacement(d))
+    fast = TEL.forward(lengths)
+    monkeypatch.setattr(_compiled, "_HAVE", False)
+    slow = TEL.forward(lengths)
+    assert fast.converged.all() and slow.converged.all()
+    _close(fast.pose, slow.pose, 1e-9, 1e-9)
+    np.testing.assert_array_equal(fast.iterations, slow.iterations)

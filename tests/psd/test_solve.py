@@ -146,15 +146,15 @@ def test_bad_arguments(telescope):
     ],
 )
 def test_compiled_kernel_matches_numpy_path(telescope, rng, monkeypatch, options):
-    from antenna_metrology.psd import _kernel
+    from antenna_metrology import _compiled
 
-    if not _kernel.available():
+    if not _compiled.available():
         pytest.skip("numba not installed (the 'fast' extra)")
     delta = np.column_stack([rng.uniform(-1, 1, (200, 3)), rng.uniform(-0.02, 0.02, (200, 3))])
     truth = compose(telescope.body_nominal, delta)
     fd = spots_to_frames(telescope, simulate_spots(telescope, truth, np.arange(200.0), seed=4))
     fast = solve_poses(telescope, fd.slot_det, fd.slot_beam, fd.uv_mm, init="start", **options)
-    monkeypatch.setattr(_kernel, "_HAVE", False)
+    monkeypatch.setattr(_compiled, "_HAVE", False)
     slow = solve_poses(telescope, fd.slot_det, fd.slot_beam, fd.uv_mm, init="start", **options)
     assert (fast.status == slow.status).all()
     # both stop when a step is below 1e-4 sigma: they agree to a small part of sigma
@@ -165,10 +165,10 @@ def test_compiled_kernel_matches_numpy_path(telescope, rng, monkeypatch, options
 @pytest.mark.parametrize("numba_off", [False, True])
 def test_back_face_solution_is_outside(table2, monkeypatch, numba_off):
     # spots that only a detector turned 180 deg (beams on its back) explains
-    from antenna_metrology.psd import _kernel
+    from antenna_metrology import _compiled
 
     if numba_off:
-        monkeypatch.setattr(_kernel, "_HAVE", False)
+        monkeypatch.setattr(_compiled, "_HAVE", False)
     sd, sb = table2.all_slots()
     flipped = compose(table2.body_nominal, [0.0, 0.0, 0.0, 180.0, 0.0, 0.0])
     uv = table2.predict(flipped, sd, sb)[0][None]

@@ -199,6 +199,18 @@ class Hexapod:
         n = target.shape[0]
         p0 = self.nominal if start is None else np.asarray(start, dtype=float)
         pose = np.broadcast_to(p0, (*batch, 6)).reshape(-1, 6).copy()
+        from . import _kernel
+
+        if _kernel.available():
+            pose, iters, final = _kernel.forward(
+                self.base_mm, self.platform_mm, target, pose, tol_mm, max_iter
+            )
+            return FKResult(
+                pose.reshape(*batch, 6),
+                iters.reshape(batch),
+                final.reshape(batch),
+                (final <= max(tol_mm, 1e-9)).reshape(batch),
+            )
         r, t = rt_from_pose(pose)
         iters = np.zeros(n, dtype=np.int64)
         active = np.ones(n, dtype=bool)

@@ -10,59 +10,16 @@ numba imports; ``ANTMET_NO_NUMBA=1`` turns it off (the tests run both paths).
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 
-__all__ = ["available", "lm"]
+from .._compiled import available, euler_from_rot, mat3, rot_from_euler, so3_exp, solve6
+from .._compiled import jit as _jit
 
 _DEG = math.pi / 180.0
 _GRAZING = math.cos(math.radians(89.9))
 
-try:  # pragma: no cover - depends on the environment
-    if os.environ.get("ANTMET_NO_NUMBA"):
-        raise ImportError
-    import numba
-
-    _jit = numba.njit(cache=True, fastmath=False)
-    _HAVE = True
-except ImportError:  # pragma: no cover - depends on the environment
-    _HAVE = False
-
-    def _jit(f):
-        return f
-
-
-def available() -> bool:
-    """True when the compiled kernel is in use."""
-    return _HAVE and not os.environ.get("ANTMET_NO_NUMBA")
-
-
-@_jit
-def _rot_from_euler(rx, ry, rz, out):
-    cx, cy, cz = math.cos(rx), math.cos(ry), math.cos(rz)
-    sx, sy, sz = math.sin(rx), math.sin(ry), math.sin(rz)
-    out[0, 0] = cz * cy
-    out[0, 1] = cz * sy * sx - sz * cx
-    out[0, 2] = cz * sy * cx + sz * sx
-    out[1, 0] = sz * cy
-    out[1, 1] = sz * sy * sx + cz * cx
-    out[1, 2] = sz * sy * cx - cz * sx
-    out[2, 0] = -sy
-    out[2, 1] = cy * sx
-    out[2, 2] = cy * cx
-
-
-@_jit
-def _euler_from_rot(m, out):
-    cy = math.hypot(m[0, 0], m[1, 0])
-    out[1] = math.atan2(-m[2, 0], cy)
-    if cy < 1e-12:
-        out[0] = math.atan2(-m[1, 2], m[1, 1])
-        out[2] = 0.0
-    else:
-        out[0] = math.atan2(m[2, 1], m[2, 2])
-        out[2] = math.atan2(m[1, 0], m[0, 0])
+__all__ = ["available", "lm"]
 
 
 @_jit
@@ -73,37 +30,6 @@ def _euler_rate(ry, rz, e):
     e[0, 0], e[1, 0], e[2, 0] = cz * cy, sz * cy, -sy
     e[0, 1], e[1, 1] = -sz, cz
     e[2, 2] = 1.0
-
-
-@_jit
-def _so3_exp(w0, w1, w2, out):
-    th = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
-    if th < 1e-8:
-        a = 1.0 - th * th / 6.0
-        b = 0.5 - th * th / 24.0
-    else:
-        a = math.sin(th) / th
-        b = (1.0 - math.cos(th)) / (th * th)
-    # R = I + a K + b K^2 with K = [w]x; K^2 = w w^T - |w|^2 I
-    n2 = w0 * w0 + w1 * w1 + w2 * w2
-    w = (w0, w1, w2)
-    for i in range(3):
-        for j in range(3):
-            out[i, j] = b * w[i] * w[j]
-        out[i, i] += 1.0 - b * n2
-    out[0, 1] -= a * w2
-    out[0, 2] += a * w1
-    out[1, 0] += a * w2
-    out[1, 2] -= a * w0
-    out[2, 0] -= a * w1
-    out[2, 1] += a * w0
-
-
-@_jit
-def _mat3(a, b, out):
-    for i in range(3):
-        for j in range(3):
-            out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
 
 
 @_jit
@@ -125,7 +51,7 @@ def _evaluate(
     for s in range(s_n):
         if not mask[s]:
             continue
-        _mat3(rb, r_m[s], rd)  # R_D = R_b R_m
+        mat3(rb, r_m[s], rd)  # R_D = R_b R_m
         c0 = rb[0, 0] * t_m[s, 0] + rb[0, 1] * t_m[s, 1] + rb[0, 2] * t_m[s, 2] + t0
         c1 = rb[1, 0] * t_m[s, 0] + rb[1, 1] * t_m[s, 1] + rb[1, 2] * t_m[s, 2] + t1
         c2 = rb[2, 0] * t_m[s, 0] + rb[2, 1] * t_m[s, 1] + rb[2, 2] * t_m[s, 2] + t2
@@ -203,35 +129,6 @@ def _normal(jac, r, jtj, jtr):
 
 
 @_jit
-def _solve6(a, y, x):
-    """Gaussian elimination with partial pivoting; a and y are overwritten."""
-    n = 6
-    for c in range(n):
-        p = c
-        for i in range(c + 1, n):
-            if abs(a[i, c]) > abs(a[p, c]):
-                p = i
-        if p != c:
-            for j in range(n):
-                a[c, j], a[p, j] = a[p, j], a[c, j]
-            y[c], y[p] = y[p], y[c]
-        piv = a[c, c]
-        if piv == 0.0:
-            piv = 1e-300
-        for i in range(c + 1, n):
-            f = a[i, c] / piv
-            if f != 0.0:
-                for j in range(c, n):
-                    a[i, j] -= f * a[c, j]
-                y[i] -= f * y[c]
-    for i in range(n - 1, -1, -1):
-        acc = y[i]
-        for j in range(i + 1, n):
-            acc -= a[i, j] * x[j]
-        x[i] = acc / (a[i, i] if a[i, i] != 0.0 else 1e-300)
-
-
-@_jit
 def _lm_frames(
     r_m,
     t_m,
@@ -286,7 +183,7 @@ def _lm_frames(
         if not ok0:
             for k in range(6):
                 pose[k] = nominal[k]
-        _rot_from_euler(pose[3] * _DEG, pose[4] * _DEG, pose[5] * _DEG, rb)
+        rot_from_euler(pose[3] * _DEG, pose[4] * _DEG, pose[5] * _DEG, rb)
         chi2 = _evaluate(
             pose,
             rb,
@@ -322,16 +219,16 @@ def _lm_frames(
                     a[i, j] = jtj[i, j]
                 a[i, i] += lam * max(jtj[i, i], 1e-30)
                 y[i] = -jtr[i]
-            _solve6(a, y, step)
+            solve6(a, y, step)
             for k in range(3):
                 new[k] = pose[k] + step[k]
             _euler_rate(pose[4] * _DEG, pose[5] * _DEG, e)
             w0 = e[0, 0] * step[3] + e[0, 1] * step[4] + e[0, 2] * step[5]
             w1 = e[1, 0] * step[3] + e[1, 1] * step[4] + e[1, 2] * step[5]
             w2 = e[2, 0] * step[3] + e[2, 1] * step[4] + e[2, 2] * step[5]
-            _so3_exp(w0, w1, w2, rexp)
-            _mat3(rexp, rb, rn)
-            _euler_from_rot(rn, eul)
+            so3_exp(w0, w1, w2, rexp)
+            mat3(rexp, rb, rn)
+            euler_from_rot(rn, eul)
             for k in range(3):
                 new[3 + k] = eul[k] / _DEG
             refix = False
@@ -340,7 +237,7 @@ def _lm_frames(
                     new[k] = pose[k]
                     refix = True
             if refix:
-                _rot_from_euler(new[3] * _DEG, new[4] * _DEG, new[5] * _DEG, rnew)
+                rot_from_euler(new[3] * _DEG, new[4] * _DEG, new[5] * _DEG, rnew)
             else:
                 for i in range(3):
                     for j in range(3):

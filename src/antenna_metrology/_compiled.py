@@ -1,0 +1,117 @@
+"""Shared compiled helpers (numba, the ``fast`` extra); plain Python without it.
+
+``available()`` says whether the compiled kernels are in use;
+``ANTMET_NO_NUMBA=1`` turns them off (the tests run both paths).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+__all__ = ["available", "euler_from_rot", "jit", "mat3", "rot_from_euler", "so3_exp", "solve6"]
+
+try:  # pragma: no cover - depends on the environment
+    if os.environ.get("ANTMET_NO_NUMBA"):
+        raise ImportError
+    import numba
+
+    jit = numba.njit(cache=True, fastmath=False)
+    _HAVE = True
+except ImportError:  # pragma: no cover - depends on the environment
+    _HAVE = False
+
+    def jit(f):
+        return f
+
+
+def available() -> bool:
+    """True when the compiled kernels are in use."""
+    return _HAVE and not os.environ.get("ANTMET_NO_NUMBA")
+
+
+@jit
+def rot_from_euler(rx, ry, rz, out):
+    cx, cy, cz = math.cos(rx), math.cos(ry), math.cos(rz)
+    sx, sy, sz = math.sin(rx), math.sin(ry), math.sin(rz)
+    out[0, 0] = cz * cy
+    out[0, 1] = cz * sy * sx - sz * cx
+    out[0, 2] = cz * sy * cx + sz * sx
+    out[1, 0] = sz * cy
+    out[1, 1] = sz * sy * sx + cz * cx
+    out[1, 2] = sz * sy * cx - cz * sx
+    out[2, 0] = -sy
+    out[2, 1] = cy * sx
+    out[2, 2] = cy * cx
+
+
+@jit
+def euler_from_rot(m, out):
+    cy = math.hypot(m[0, 0], m[1, 0])
+    out[1] = math.atan2(-m[2, 0], cy)
+    if cy < 1e-12:
+        out[0] = math.atan2(-m[1, 2], m[1, 1])
+        out[2] = 0.0
+    else:
+        out[0] = math.atan2(m[2, 1], m[2, 2])
+        out[2] = math.atan2(m[1, 0], m[0, 0])
+
+
+@jit
+def so3_exp(w0, w1, w2, out):
+    th = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+    if th < 1e-8:
+        a = 1.0 - th * th / 6.0
+        b = 0.5 - th * th / 24.0
+    else:
+        a = math.sin(th) / th
+        b = (1.0 - math.cos(th)) / (th * th)
+    # R = I + a K + b K^2 with K = [w]x; K^2 = w w^T - |w|^2 I
+    n2 = w0 * w0 + w1 * w1 + w2 * w2
+    w = (w0, w1, w2)
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = b * w[i] * w[j]
+        out[i, i] += 1.0 - b * n2
+    out[0, 1] -= a * w2
+    out[0, 2] += a * w1
+    out[1, 0] += a * w2
+    out[1, 2] -= a * w0
+    out[2, 0] -= a * w1
+    out[2, 1] += a * w0
+
+
+@jit
+def mat3(a, b, out):
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
+
+
+@jit
+def solve6(a, y, x):
+    """Gaussian elimination with partial pivoting; a and y are overwritten."""
+    n = 6
+    for c in range(n):
+        p = c
+        for i in range(c + 1, n):
+            if abs(a[i, c]) > abs(a[p, c]):
+                p = i
+        if p != c:
+            for j in range(n):
+                a[c, j], a[p, j] = a[p, j], a[c, j]
+            y[c], y[p] = y[p], y[c]
+        piv = a[c, c]
+        if piv == 0.0:
+            piv = 1e-300
+        for i in range(c + 1, n):
+            f = a[i, c] / piv
+            if f != 0.0:
+                for j in range(c, n):
+                    a[i, j] -= f * a[c, j]
+                y[i] -= f * y[c]
+    for i in range(n - 1, -1, -1):
+        acc = y[i]
+        for j in range(i + 1, n):
+            acc -= a[i, j] * x[j]
+        x[i] = acc / (a[i, i] if a[i, i] != 0.0 else 1e-300)

@@ -1,0 +1,108 @@
+"""Compiled Newton forward kinematics (numba, ``fast`` extra): the algorithm of
+:meth:`.kinematics.Hexapod.forward`, one pose at a time, tested against it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .._compiled import available, euler_from_rot, jit, rot_from_euler, so3_exp, solve6
+
+__all__ = ["available", "forward"]
+
+_DEG = math.pi / 180.0
+
+
+@jit
+def _forward(base, plat, target, start, tol, max_iter, pose_out, iters_out, resid_out):
+    n = target.shape[0]
+    r = np.zeros((3, 3))
+    rexp = np.zeros((3, 3))
+    rn = np.zeros((3, 3))
+    jac = np.zeros((6, 6))
+    f = np.zeros(6)
+    y = np.zeros(6)
+    step = np.zeros(6)
+    eul = np.zeros(3)
+    rp = np.zeros((6, 3))
+    for k in range(n):
+        rot_from_euler(start[k, 3] * _DEG, start[k, 4] * _DEG, start[k, 5] * _DEG, r)
+        t0, t1, t2 = start[k, 0], start[k, 1], start[k, 2]
+        it = 0
+        while it < max_iter:
+            worst = 0.0
+            for i in range(6):
+                for a in range(3):
+                    rp[i, a] = r[a, 0] * plat[i, 0] + r[a, 1] * plat[i, 1] + r[a, 2] * plat[i, 2]
+                v0 = rp[i, 0] + t0 - base[i, 0]
+                v1 = rp[i, 1] + t1 - base[i, 1]
+                v2 = rp[i, 2] + t2 - base[i, 2]
+                ln = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+                f[i] = ln - target[k, i]
+                worst = max(worst, abs(f[i]))
+                u0, u1, u2 = v0 / ln, v1 / ln, v2 / ln
+                jac[i, 0], jac[i, 1], jac[i, 2] = u0, u1, u2
+                jac[i, 3] = rp[i, 1] * u2 - rp[i, 2] * u1
+                jac[i, 4] = rp[i, 2] * u0 - rp[i, 0] * u2
+                jac[i, 5] = rp[i, 0] * u1 - rp[i, 1] * u0
+            if worst <= tol:
+                break
+            for i in range(6):
+                y[i] = -f[i]
+            solve6(jac, y, step)
+            mt = max(abs(step[0]), abs(step[1]), abs(step[2]))
+            mr = max(abs(step[3]), abs(step[4]), abs(step[5]))
+            scale = min(1.0, min(10.0 / (mt + 1e-300), 0.1 / (mr + 1e-300)))
+            t0 += step[0] * scale
+            t1 += step[1] * scale
+            t2 += step[2] * scale
+            so3_exp(step[3] * scale, step[4] * scale, step[5] * scale, rexp)
+            for a in range(3):
+                for b in range(3):
+                    rn[a, b] = rexp[a, 0] * r[0, b] + rexp[a, 1] * r[1, b] + rexp[a, 2] * r[2, b]
+            for a in range(3):
+                for b in range(3):
+                    r[a, b] = rn[a, b]
+            it += 1
+        euler_from_rot(r, eul)
+        pose_out[k, 0], pose_out[k, 1], pose_out[k, 2] = t0, t1, t2
+        for a in range(3):
+            pose_out[k, 3 + a] = eul[a] / _DEG
+        # residual of the returned pose (its Euler angles, as the numpy path)
+        rot_from_euler(eul[0], eul[1], eul[2], r)
+        worst = 0.0
+        for i in range(6):
+            v = np.zeros(3)
+            for a in range(3):
+                v[a] = (
+                    r[a, 0] * plat[i, 0]
+                    + r[a, 1] * plat[i, 1]
+                    + r[a, 2] * plat[i, 2]
+                    + pose_out[k, a]
+                    - base[i, a]
+                )
+            ln = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+            worst = max(worst, abs(ln - target[k, i]))
+        resid_out[k] = worst
+        iters_out[k] = it
+
+
+def forward(base, plat, target, start, tol_mm, max_iter):
+    """Batched FK: pose (N, 6), iterations (N,), residual (N,)."""
+    n = target.shape[0]
+    pose = np.empty((n, 6))
+    iters = np.zeros(n, dtype=np.int64)
+    resid = np.empty(n)
+    _forward(
+        np.ascontiguousarray(base),
+        np.ascontiguousarray(plat),
+        np.ascontiguousarray(target),
+        np.ascontiguousarray(start),
+        float(tol_mm),
+        int(max_iter),
+        pose,
+        iters,
+        resid,
+    )
+    return pose, iters, resid
