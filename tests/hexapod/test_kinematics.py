@@ -180,4 +180,5 @@ def test_compiled_fk_matches_numpy_path(rng, monkeypatch):
     slow = TEL.forward(lengths)
     assert fast.converged.all() and slow.converged.all()
     _close(fast.pose, slow.pose, 1e-9, 1e-9)
-    np.testing.assert_array_equal(fast.iterations, slow.iterations)
+    # the 1e-12 mm stop can fall one iteration apart by round-off
+    assert np.abs(fast.iterations - slow.iterations).max() <= 1
