@@ -59,9 +59,11 @@ def unwrap_counts(
         return c.copy()
     full = np.int64(1) << np.int64(bits)
     half = full >> np.int64(1)
-    d = np.diff(c)
-    d = np.mod(d + half, full) - half
     first = zero_offset + np.mod(c[0] - zero_offset + half, full) - half
+    d = np.diff(c)
+    if d.size == 0 or np.abs(d).max() < half:
+        return c + (first - c[0])  # no wrap in the record: one shift, no cumsum
+    d = np.mod(d + half, full) - half
     return np.concatenate([[first], first + np.cumsum(d)])
 
 
@@ -70,7 +72,8 @@ def channel_degrees(
 ) -> FloatArray:
     """Counts -> angle of the elevation axis (deg): ``sign (u - zero) 360 / cpr / ratio``."""
     u = unwrap_counts(counts, enc.counter_bits, enc.zero_offset_counts)
-    return enc.sign * (u - enc.zero_offset_counts) * 360.0 / enc.counts_per_revolution() / ratio
+    factor = enc.sign * 360.0 / enc.counts_per_revolution() / ratio
+    return (u - enc.zero_offset_counts) * factor
 
 
 def _ranges(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
@@ -229,12 +232,14 @@ def analyze_log(
         )
         d1 = np.diff(x)
         g = np.zeros(n, dtype=bool)
-        g[1:-1] = (
-            (np.abs(d1[:-1]) > thr)
-            & (np.abs(d1[1:]) > thr)
-            & (np.sign(d1[:-1]) != np.sign(d1[1:]))
-            & (np.abs(x[2:] - x[:-2]) < thr)
-        )
+        # candidates first (two large steps in a row are rare), then the test
+        big = np.abs(d1) > thr
+        cand = np.flatnonzero(big[:-1] & big[1:])
+        if cand.size:
+            ok_c = (np.sign(d1[cand]) != np.sign(d1[cand + 1])) & (
+                np.abs(x[cand + 2] - x[cand]) < thr
+            )
+            g[cand[ok_c] + 1] = True
         for a, b in _ranges(g):
             issues.append(
                 {
@@ -248,10 +253,15 @@ def analyze_log(
         bad[ch] = g
     # stuck: constant for >= 0.5 s while D (or, for D, C) moves
     win = max(int(0.5 * enc.sample_rate_hz), 2)
+    moving_of: dict[str, NDArray[np.bool_]] = {}
     for ch, x in deg.items():
-        ref = deg["c"] if ch == "d" and "c" in deg else deg["d"]
+        ref_ch = "c" if ch == "d" and "c" in deg else "d"
+        if ref_ch not in moving_of:
+            moving_of[ref_ch] = np.concatenate(
+                [[False], np.abs(np.diff(deg[ref_ch])) > 0.2 * period * 0.05]
+            )
+        moving = moving_of[ref_ch]
         flat = np.concatenate([[False], np.diff(x) == 0])
-        moving = np.concatenate([[False], np.abs(np.diff(ref)) > 0.2 * period * 0.05])
         stuck = np.zeros(n, dtype=bool)
         # only runs long enough to matter reach the Python loop (a fine
         # encoder at 1 kHz repeats its count on many single samples)
@@ -275,12 +285,16 @@ def analyze_log(
     d = deg["d"]
     valid &= ~bad["d"]
     # motion segments from D's velocity (glitches bridged by interpolation)
-    d_clean = np.interp(t, t[valid], d[valid]) if valid.sum() > 1 else d
+    if valid.all() or valid.sum() <= 1:
+        d_clean = d
+    else:
+        d_clean = np.interp(t, t[valid], d[valid])
     w = max(int(0.1 * enc.sample_rate_hz), 1)
     v = np.zeros(n)
     v[w:-w] = (d_clean[2 * w :] - d_clean[: -2 * w]) / np.maximum(t[2 * w :] - t[: -2 * w], 1e-12)
     v[:w], v[-w:] = v[w], v[-w - 1]
-    fast = np.percentile(np.abs(v), 95)
+    # a robust top speed from every 10th sample (a threshold needs no more)
+    fast = np.percentile(np.abs(v[::10]), 95)
     thr_v = max(0.1 * fast, 1e-6)
     seg = np.where(v > thr_v, 1, np.where(v < -thr_v, -1, 0)).astype(np.int8)
     # merge runs shorter than 0.5 s into the preceding one
