@@ -16,6 +16,7 @@ import tomllib
 
 import numpy as np
 
+from _timing import best_of
 from antenna_metrology.config import example_text, parse_config
 from antenna_metrology.encoders.analysis import analyze_log, analyze_stream
 from antenna_metrology.encoders.twin import MechanismTwin, simulate_log
@@ -51,9 +52,7 @@ def main(n_stream: int = 86_400_000, chunk: int = 2_000_000) -> None:
     enc = _enc()
     cols, _ = simulate_log(enc, MechanismTwin(), cycles=10)
     n = cols["t_s"].size
-    t0 = time.perf_counter()
-    analyze_log(cols, enc)
-    t_vec = time.perf_counter() - t0
+    t_vec = best_of(lambda: analyze_log(cols, enc))
     n_b = 200_000
     t0 = time.perf_counter()
     python_baseline(cols, enc, n_b)
