@@ -144,7 +144,7 @@ def _body_points(layout: Layout, sd, uv):
     return transform_points(layout.mounts[sd], uv0[..., None, :])[..., 0, :]
 
 
-def _reconstruct_candidates(layout, sd, sb, uv, valid, prior_pose):
+def _reconstruct_candidates(layout, sd, sb, uv, valid):
     """Per frame, candidate 3D spot sets from Eq. 6-11, one detector at a time.
 
     Returns a list over detectors of (frames_idx, slots_idx (n,3), points (n,C,3,3),
@@ -520,7 +520,7 @@ def solve_poses(
     n_c = 1
     predicted = None
     if method in ("rigid", "paper") or init == "rigid":
-        recon = _reconstruct_candidates(layout, sd, sb, uv_f, valid & solvable[:, None], start_pose)
+        recon = _reconstruct_candidates(layout, sd, sb, uv_f, valid & solvable[:, None])
         cand, has = _rigid_from_candidates(
             layout,
             sd,
