@@ -310,6 +310,31 @@ def _lm_frames(
                 inside_out[f, s] = False
 
 
+_GEOMETRY: dict = {}
+
+
+def _slot_geometry(layout, sd, sb):
+    """Contiguous per-slot arrays of a layout, cached (the monitoring loop calls
+    the solver with the same slots frame after frame)."""
+    key = (id(layout), sd.tobytes(), sb.tobytes())
+    geo = _GEOMETRY.get(key)
+    if geo is None or geo[6] is not layout:
+        r_m, t_m = layout._mount_rt()
+        geo = (
+            np.ascontiguousarray(r_m[sd]),
+            np.ascontiguousarray(t_m[sd]),
+            np.ascontiguousarray(layout.origins_mm[sb]),
+            np.ascontiguousarray(layout.directions[sb]),
+            np.ascontiguousarray(layout.half_size_mm[sd]),
+            np.ascontiguousarray(layout.body_nominal),
+            layout,
+        )
+        if len(_GEOMETRY) > 64:
+            _GEOMETRY.clear()
+        _GEOMETRY[key] = geo
+    return geo
+
+
 def lm(
     layout,
     sd,
@@ -325,7 +350,7 @@ def lm(
     want_pred=False,
 ):
     """Drop-in for :func:`.solve._lm` (same inputs and outputs)."""
-    r_m, t_m = layout._mount_rt()
+    geo = _slot_geometry(layout, sd, sb)
     n = start.shape[0]
     pose = np.empty((n, 6))
     chi2 = np.empty(n)
@@ -334,25 +359,25 @@ def lm(
     pred = np.empty((n, sd.size, 2))
     inside = np.zeros((n, sd.size), dtype=bool)
     _lm_frames(
-        np.ascontiguousarray(r_m[sd]),
-        np.ascontiguousarray(t_m[sd]),
-        np.ascontiguousarray(layout.origins_mm[sb]),
-        np.ascontiguousarray(layout.directions[sb]),
-        np.ascontiguousarray(np.nan_to_num(uv)),
+        geo[0],
+        geo[1],
+        geo[2],
+        geo[3],
+        np.nan_to_num(uv),
         np.ascontiguousarray(w_mask),
-        np.ascontiguousarray(1.0 / sigma),
+        1.0 / sigma,
         np.ascontiguousarray(start, dtype=float),
         np.ascontiguousarray(free),
-        np.ascontiguousarray(prior_mean, dtype=float),
-        np.ascontiguousarray(prior_isig, dtype=float),
+        np.asarray(prior_mean, dtype=float),
+        np.asarray(prior_isig, dtype=float),
         int(max_iter),
-        np.ascontiguousarray(layout.body_nominal),
+        geo[5],
         pose,
         chi2,
         jtj,
         iters,
         pred,
-        np.ascontiguousarray(layout.half_size_mm[sd]),
+        geo[4],
         inside,
     )
     if want_pred:

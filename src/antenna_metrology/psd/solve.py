@@ -657,7 +657,7 @@ def solve_poses(
                 except np.linalg.LinAlgError:
                     n_inv[f] = np.inf
     with np.errstate(invalid="ignore", over="ignore"):
-        cond = np.linalg.norm(normed, axis=(1, 2)) * np.linalg.norm(n_inv, axis=(1, 2))
+        cond = np.sqrt((normed * normed).sum((1, 2)) * (n_inv * n_inv).sum((1, 2)))
     cond = np.where(have & np.isfinite(cond), cond, np.inf)
     deficient = have & (cond > _COND_MAX) & (status != "bad-input")
     status[deficient] = "underdetermined"
