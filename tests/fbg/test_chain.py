@@ -216,3 +216,18 @@ def test_linear_operator_matches_rigid_fit_to_second_order(fbg, model):
     bound = theta**2 * np.linalg.norm(model.end_points_mm, axis=1).max()  # theta^2 |p|
     assert np.all(np.abs(lin[:, :3] - r.pose[:, :3]).max(1) <= bound)
     np.testing.assert_allclose(lin[:, 3:], r.pose[:, 3:], atol=1e-3)
+
+
+def test_station_form_with_three_sensors_per_station_is_unobservable(fbg):
+    # Table 1 has three sensors per station: Eq. 8 alone cannot give six section
+    # strains there, so the station form must refuse, not return a guess
+    model = PlatformModel.from_config(fbg, "station")
+    r = solve_platform(model, np.full((1, 24), 1e-5))
+    assert r.status.tolist() == ["unobservable"]
+    assert (r.leg_status == "unobservable").all()
+    axial = PlatformModel.from_config(
+        fbg.model_copy(
+            update={"sensors": [s.model_copy(update={"beta_deg": 0.0}) for s in fbg.sensors]}
+        )
+    )
+    assert solve_platform(axial, np.full((1, 24), 1e-5)).status.tolist() == ["unobservable"]

@@ -82,7 +82,10 @@ def solve_platform(
             rows = np.flatnonzero(inv.ravel() == k)
             full = bool(pat.all())
             mask = None if full else pat
-            if not full and (pat.sum() < 6 or leg.condition(mask) > COND_UNOBSERVABLE):
+            # every pattern, the full one too: a layout that cannot give the six
+            # section strains (the station form with < 6 sensors at a station,
+            # all sensors axial, ...) is unobservable, never a least-norm guess
+            if pat.sum() < 6 or leg.condition(mask) > COND_UNOBSERVABLE:
                 leg_status[rows, j] = "unobservable"
                 continue
             op = leg.end_operator(mask)
@@ -100,8 +103,8 @@ def solve_platform(
                 leg_status[rows, j] = "degraded"
     good = (leg_status != "unobservable").all(1)
     status = np.where(good, "ok", "unobservable").astype(object)
-    shift = np.nanmean(end[..., :3], axis=1) if n else np.zeros((0, 3))
-    shift[~good] = np.nan
+    shift = np.full((n, 3), np.nan)
+    shift[good] = end[good, :, :3].mean(axis=1)  # Eq. 18, frames with every leg
     p0 = model.end_points_mm
     pose = np.full((n, 6), np.nan)
     if good.any():
