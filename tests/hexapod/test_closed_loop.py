@@ -41,3 +41,16 @@ def test_needs_both_sections():
     psd_only = parse_config(tomllib.loads(example_text("seed-psd-table2")))
     with pytest.raises(ConfigError, match=r"\[fbg\] and \[hexapod\]"):
         closed_loop(psd_only, [0.0])
+
+
+def test_fbg_then_psd_reaches_the_psd_accuracy():
+    # telescope scale: a 40 mm sag at 90 deg is far outside the PSDs' +-5 mm, the
+    # FBG correction leaves a few tenths of a mm, the PSDs then see that and the
+    # hexapod trims it to the PSD's own noise (CRLB: 0.3 / 0.3 / 4.5 um, 2.2")
+    cfg = parse_config(tomllib.loads(example_text("telescope-110m")))
+    res = closed_loop(cfg, [90.0], noise=True, repeats=10)
+    row = res["rows"][0]
+    assert row["psd"]["translation_mm"] is None  # PSD alone cannot see the sag
+    assert row["fbg"]["translation_mm"] > 0.1
+    assert row["fbg+psd"]["translation_mm"] < 0.015
+    assert row["fbg+psd"]["rotation_arcsec"] < 8.0

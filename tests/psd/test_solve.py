@@ -174,3 +174,8 @@ def test_back_face_solution_is_outside(table2, monkeypatch, numba_off):
     uv = table2.predict(flipped, sd, sb)[0][None]
     res = solve_poses(table2, sd, sb, uv, start=flipped, init="start", search_range=(50.0, 360.0))
     assert res.status[0] == "outside"
+
+
+def test_no_frames_gives_an_empty_result(telescope):
+    res = solve_poses(telescope, np.zeros(0, int), np.zeros(0, int), np.zeros((0, 0, 2)))
+    assert res.pose.shape == (0, 6) and res.status.size == 0

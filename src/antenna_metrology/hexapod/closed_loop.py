@@ -8,6 +8,8 @@ the hexapod corrects, and the subreflector's residual error is reported.
   platform displacement -> :func:`compensation_command` (Eq. A1-A2);
 * ``psd`` chain (when the configuration has ``[psd]``): simulated spots of the
   subreflector's displacement -> ML pose -> :func:`command_from_measured_subreflector`;
+* ``fbg+psd``: the FBG correction first (it works at any sag), then the PSD
+  measures what is left (now inside its small range) and the hexapod trims it;
 * the corrected pose is the true platform motion composed with the command; the
   residual against the nominal subreflector pose is what is left.
 
@@ -96,20 +98,35 @@ def closed_loop(
         from ..psd.solve import solve_poses
 
         lay = Layout.from_config(cfg.psd)
-        # the PSD body is the subreflector: its displacement from nominal
-        delta = pose_difference(s2a0, s2a_uncorrected)
-        body = compose(lay.body_nominal, delta)
-        cols = simulate_spots(
-            lay, body, np.arange(len(body)) * 0.1, noise_um=None if noise else 0.0, seed=seed + 1
+
+        def psd_measure(s2a_true: np.ndarray, seed_k: int) -> np.ndarray:
+            """The PSD's estimate of the subreflector pose (its body is the
+            subreflector: it sees the displacement from nominal); NaN where the
+            beams miss the detectors."""
+            body = compose(lay.body_nominal, pose_difference(s2a0, s2a_true))
+            cols = simulate_spots(
+                lay, body, np.arange(len(body)) * 0.1, noise_um=None if noise else 0.0, seed=seed_k
+            )
+            fd = spots_to_frames(lay, cols)
+            res = solve_poses(
+                lay, fd.slot_det, fd.slot_beam, fd.uv_mm, bad_input=fd.bad, init="start"
+            )
+            est = np.full((len(body), 6), np.nan)  # frames without rows stay NaN
+            est[fd.frame] = np.where((res.status == "ok")[:, None], res.pose, np.nan)
+            return compose(s2a0, pose_difference(lay.body_nominal, est))
+
+        f2a_true = compose(true_disp, f2a0)
+        # PSD alone, on the uncorrected subreflector
+        cmd_psd = command_from_measured_subreflector(
+            hx, f2a0, psd_measure(s2a_uncorrected, seed + 1), hx.nominal
         )
-        fd = spots_to_frames(lay, cols)
-        res = solve_poses(lay, fd.slot_det, fd.slot_beam, fd.uv_mm, bad_input=fd.bad, init="start")
-        # frames whose beams all missed have no rows: they stay NaN, never guessed
-        body_est = np.full((len(body), 6), np.nan)
-        body_est[fd.frame] = np.where((res.status == "ok")[:, None], res.pose, np.nan)
-        measured = compose(s2a0, pose_difference(lay.body_nominal, body_est))
-        cmd_psd = command_from_measured_subreflector(hx, f2a0, measured, hx.nominal)
-        chains["psd"] = (compose(compose(true_disp, f2a0), cmd_psd), hx.check(cmd_psd), cmd_psd)
+        chains["psd"] = (compose(f2a_true, cmd_psd), hx.check(cmd_psd), cmd_psd)
+        # FBG first (coarse, any sag), then the PSD trims what is left: the
+        # corrected subreflector is back inside the PSD's small measuring range
+        cmd_both = command_from_measured_subreflector(
+            hx, f2a0, psd_measure(s2a_fbg, seed + 2), cmd_fbg
+        )
+        chains["fbg+psd"] = (compose(f2a_true, cmd_both), hx.check(cmd_both), cmd_both)
     out: dict[str, Any] = {"noise": noise, "repeats": reps, "rows": []}
     e_t0, e_r0 = _error(s2a0, s2a_uncorrected)
     for a, pitch in enumerate(angles):

@@ -456,6 +456,19 @@ def solve_poses(
         raise InputError(f"init: expected 'rigid' or 'start', got {init!r}")
     sd, sb, uv = _validate_inputs(layout, slot_det, slot_beam, uv_mm)
     n_frames = uv.shape[0]
+    if n_frames == 0:  # nothing observed at all (every beam missed): an empty result
+        empty = np.zeros((0, 6))
+        return PoseResult(
+            empty,
+            np.zeros((0, 6, 6)),
+            np.zeros(0),
+            np.zeros(0),
+            np.zeros(0, np.int64),
+            np.zeros(0, object),
+            np.zeros(0, np.int64),
+            {},
+            np.zeros(0, object),
+        )
     unknown = [f for f in fixed if f not in POSE_FIELDS]
     if unknown:
         raise InputError(
