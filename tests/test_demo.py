@@ -53,3 +53,8 @@ def test_encoders_step(demo):
     dual = demo["encoders"]["runs"][1]
     assert dual["run"] == "dual" and dual["backlash_mean_change_pct"] < -60
     assert demo["encoders"]["residual_rms_arcsec"]["harmonic_up"] < 5.0
+
+
+def test_telescope_two_stage_correction(demo):
+    tel = demo["compensation"]["telescope"]
+    assert tel["fbg+psd"]["translation_mm"] < 0.1 * tel["fbg"]["translation_mm"]

@@ -250,6 +250,14 @@ def _print_demo(res: dict) -> None:
             f"{u['rotation_arcsec']:7.1f}        {f['translation_mm']:8.4f} / "
             f"{f['rotation_arcsec']:6.1f}"
         )
+    tr = c["telescope"]
+    echo("   telescope-110m at 90 deg (25 m legs, PSDs at 6 m), with noise:")
+    echo(
+        f"     uncorrected {tr['uncorrected']['translation_mm']:.1f} mm / "
+        f'{tr["uncorrected"]["rotation_arcsec"]:.0f}", FBG {tr["fbg"]["translation_mm"]:.3f} mm / '
+        f'{tr["fbg"]["rotation_arcsec"]:.0f}", FBG then PSD '
+        f'{tr["fbg+psd"]["translation_mm"] * 1e3:.1f} um / {tr["fbg+psd"]["rotation_arcsec"]:.1f}"'
+    )
     e = res["encoders"]
     echo("")
     echo(
