@@ -61,7 +61,7 @@ def fbg() -> None:
 @click.option("--json", "as_json", is_flag=True)
 def strain(config, wavelengths, temperatures, reference, model, output, as_json):
     """Bragg wavelengths -> strains with temperature compensation (Eq. 16, 19)."""
-    from ..fbg.sensors import strains_from_wavelengths
+    from ..fbg.sensors import strains_from_wavelengths, temperature_histories
     from ..io import FBG_WAVELENGTHS, STRAINS, TEMPERATURES, read_table, write_table
 
     with bad_input_exits():
@@ -70,10 +70,7 @@ def strain(config, wavelengths, temperatures, reference, model, output, as_json)
         temps = None
         if temperatures:
             t = read_table(temperatures, TEMPERATURES)
-            temps = {
-                n: (t["t_s"][t["sensor"] == n], t["temperature_c"][t["sensor"] == n])
-                for n in dict.fromkeys(t["sensor"].tolist())
-            }
+            temps = temperature_histories(t["t_s"], t["sensor"], t["temperature_c"])
         s = strains_from_wavelengths(
             cfg,
             w["t_s"],
@@ -135,7 +132,7 @@ def strain(config, wavelengths, temperatures, reference, model, output, as_json)
 @click.option("--json", "as_json", is_flag=True)
 def solve(config, strains, output, legs_out, elevations, strain_model, as_json):
     """Strains -> legs' end nodes -> the fixed platform's shift (Eq. 18) and 6-DOF pose."""
-    from ..fbg.forward import gravity_vector
+    from ..fbg.forward import gravity_change
     from ..fbg.model import PlatformModel
     from ..fbg.solve import solve_platform
     from ..fbg.validation import pivot_strains
@@ -161,14 +158,7 @@ def solve(config, strains, output, legs_out, elevations, strain_model, as_json):
             if not match.all():
                 missing = times[~match][0]
                 raise InputError(f"{elevations}: no elevation at t_s = {missing}")
-            tw = cfg.twin
-            g0 = gravity_vector(0.0, tw.elevation_axis, tw.gravity_m_s2)
-            dg = np.array(
-                [
-                    gravity_vector(a, tw.elevation_axis, tw.gravity_m_s2) - g0
-                    for a in el["elevation_deg"][idx]
-                ]
-            )
+            dg = gravity_change(cfg.twin, el["elevation_deg"][idx])
         res = solve_platform(model, eps, dg)
         if output:
             cols = {"frame": np.arange(times.size), "t_s": times}

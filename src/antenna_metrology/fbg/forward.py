@@ -34,7 +34,7 @@ from ..config.models import FbgSection
 from ..errors import InputError
 from .model import PlatformModel
 
-__all__ = ["ForwardResult", "gravity_vector", "solve_structure"]
+__all__ = ["ForwardResult", "gravity_change", "gravity_vector", "solve_structure"]
 
 
 def _pynite():
@@ -54,6 +54,18 @@ def gravity_vector(pitch_deg: float, axis: ArrayLike, g_m_s2: float) -> NDArray[
     a = np.asarray(axis, dtype=float)
     a = a / np.linalg.norm(a)
     return -g_m_s2 * Rotation.from_rotvec(-np.deg2rad(pitch_deg) * a).apply([0.0, 0.0, 1.0])
+
+
+def gravity_change(twin, pitch_deg: ArrayLike) -> NDArray[np.float64]:
+    """Change of the gravity vector since pitch 0 (the reference state), (A, 3) in m/s^2:
+    what the legs' self-weight term of :func:`.solve.solve_platform` needs."""
+    g0 = gravity_vector(0.0, twin.elevation_axis, twin.gravity_m_s2)
+    return np.array(
+        [
+            gravity_vector(a, twin.elevation_axis, twin.gravity_m_s2) - g0
+            for a in np.atleast_1d(np.asarray(pitch_deg, dtype=float))
+        ]
+    ).reshape(-1, 3)
 
 
 @dataclass

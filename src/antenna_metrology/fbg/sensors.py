@@ -33,7 +33,13 @@ from numpy.typing import ArrayLike, NDArray
 from ..config.models import FbgSection
 from ..errors import InputError
 
-__all__ = ["STRAIN_STATUSES", "StrainSamples", "strains_from_wavelengths", "temperature_of"]
+__all__ = [
+    "STRAIN_STATUSES",
+    "StrainSamples",
+    "strains_from_wavelengths",
+    "temperature_histories",
+    "temperature_of",
+]
 
 STRAIN_STATUSES = ("ok", "lost", "out-of-band", "jump", "no-temperature")
 
@@ -47,6 +53,16 @@ class StrainSamples:
     strain: NDArray[np.float64]
     delta_t_k: NDArray[np.float64]
     status: NDArray[np.object_]
+
+
+def temperature_histories(
+    t_s: ArrayLike, sensor: ArrayLike, temperature_c: ArrayLike
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Rows of a temperatures table -> ``{sensor: (t_s, temperature_c)}`` (first-seen order)."""
+    t = np.asarray(t_s, dtype=float)
+    names = np.asarray(sensor, dtype=object)
+    temp = np.asarray(temperature_c, dtype=float)
+    return {n: (t[names == n], temp[names == n]) for n in dict.fromkeys(names.tolist())}
 
 
 def temperature_of(

@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..config.models import FbgSection
-from .forward import ForwardResult, gravity_vector, solve_structure
+from .forward import ForwardResult, gravity_change, solve_structure
 from .model import PlatformModel
 
 __all__ = ["FbgSimulation", "simulate_readings"]
@@ -87,10 +87,7 @@ def simulate_readings(
             el_t.append(float(sample))
             el_v.append(float(angles[a]))
             sample += 1
-    g0 = gravity_vector(0.0, fbg.twin.elevation_axis, fbg.twin.gravity_m_s2)
-    dg = np.array(
-        [gravity_vector(a, fbg.twin.elevation_axis, fbg.twin.gravity_m_s2) - g0 for a in el_v]
-    )
+    dg = gravity_change(fbg.twin, el_v)
     return FbgSimulation(
         truth,
         {

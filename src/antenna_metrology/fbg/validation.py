@@ -10,9 +10,9 @@ import numpy as np
 from ..config import example_text, parse_config
 from ..config.models import FbgSection
 from ..frames import POSE_FIELDS
-from .forward import gravity_vector, solve_structure
+from .forward import gravity_change, solve_structure
 from .model import PlatformModel
-from .sensors import strains_from_wavelengths
+from .sensors import strains_from_wavelengths, temperature_histories
 from .simulate import simulate_readings
 from .solve import solve_platform
 
@@ -44,17 +44,6 @@ def seed_fbg() -> FbgSection:
     return parse_config(tomllib.loads(example_text("seed-fbg-lab"))).fbg
 
 
-def _gravity_change(fbg: FbgSection, pitch_deg) -> np.ndarray:
-    tw = fbg.twin
-    g0 = gravity_vector(0.0, tw.elevation_axis, tw.gravity_m_s2)
-    return np.array(
-        [
-            gravity_vector(a, tw.elevation_axis, tw.gravity_m_s2) - g0
-            for a in np.atleast_1d(pitch_deg)
-        ]
-    )
-
-
 def pivot_strains(model: PlatformModel, t_s, sensor, strain) -> tuple[np.ndarray, np.ndarray]:
     """Long strain rows -> (times (F,), strains (F, m)) in the model's sensor order;
     a missing sample is NaN."""
@@ -78,7 +67,7 @@ def noise_free(fbg: FbgSection | None = None, pitch_deg=(15, 30, 45, 60, 75, 90)
     out["largest_end_shift_mm"] = largest
     for label, g in (
         ("end-load model", None),
-        ("with self-weight term", _gravity_change(fbg, pitch_deg)),
+        ("with self-weight term", gravity_change(fbg.twin, pitch_deg)),
     ):
         r = solve_platform(model, truth.strain, g)
         err = np.abs(r.end_displacement[..., :3] - truth.end_displacement[..., :3]).max()
@@ -115,10 +104,7 @@ def monte_carlo(
         seed=seed,
     )
     t = sim.temperatures
-    temps = {
-        n: (t["t_s"][t["sensor"] == n], t["temperature_c"][t["sensor"] == n])
-        for n in np.unique(t["sensor"])
-    }
+    temps = temperature_histories(t["t_s"], t["sensor"], t["temperature_c"])
     w = sim.wavelengths
     ss = strains_from_wavelengths(
         fbg, w["t_s"], w["sensor"], w["wavelength_nm"], temperatures=temps

@@ -45,7 +45,7 @@ def closed_loop(
 ) -> dict[str, Any]:
     """Residual subreflector error per elevation, per measuring chain."""
     from ..fbg.model import PlatformModel
-    from ..fbg.sensors import strains_from_wavelengths
+    from ..fbg.sensors import strains_from_wavelengths, temperature_histories
     from ..fbg.simulate import simulate_readings
     from ..fbg.solve import solve_platform
     from ..fbg.validation import pivot_strains
@@ -74,12 +74,7 @@ def closed_loop(
     s2a_uncorrected = compose(compose(true_disp, f2a0), hx.nominal)
     t = sim.temperatures
     temps = (
-        {
-            n: (t["t_s"][t["sensor"] == n], t["temperature_c"][t["sensor"] == n])
-            for n in np.unique(t["sensor"])
-        }
-        if len(t["t_s"])
-        else None
+        temperature_histories(t["t_s"], t["sensor"], t["temperature_c"]) if len(t["t_s"]) else None
     )
     w = sim.wavelengths
     ss = strains_from_wavelengths(
