@@ -110,11 +110,8 @@ def run_demo(
     return out
 
 
-def _spots_3d(cfg_path: Path, body2antenna: np.ndarray):
+def _spots_3d(psd, body2antenna: np.ndarray):
     """Exact spots on the Table 2 detector: 3D in body and antenna frames."""
-    cfg = load_config(cfg_path)
-    psd = cfg.psd
-    assert psd is not None
     det = psd.detectors[0]
     names, uv, inside = spots_on_detector(psd, det.name, body2antenna)
     if not np.all(inside):
@@ -131,7 +128,7 @@ def _table2(cfg_path: Path) -> dict[str, Any]:
     nominal = cfg.psd.body_nominal.as_array()
     # The paper's displacement, in the body's axes about the PSD centre.
     truth = compose(nominal, TABLE2_TRUTH)
-    names, uv, p_body, p_ant = _spots_3d(cfg_path, truth)
+    names, uv, p_body, p_ant = _spots_3d(cfg.psd, truth)
     rigid = umeyama(p_body, p_ant)
     rigid_pose = rigid.pose
     # The paper's fit: P_T = dP + (1 + k) M(e) P with its Eq. 13 matrix, the

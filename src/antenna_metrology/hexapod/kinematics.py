@@ -26,6 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..config.models import HexapodSection
 from ..errors import ShapeError
 from ..frames import compose, euler_deg_from_rotation, invert, rt_from_pose, so3_exp, so3_log
+from . import _kernel
 
 __all__ = [
     "FKResult",
@@ -199,8 +200,6 @@ class Hexapod:
         n = target.shape[0]
         p0 = self.nominal if start is None else np.asarray(start, dtype=float)
         pose = np.broadcast_to(p0, (*batch, 6)).reshape(-1, 6).copy()
-        from . import _kernel
-
         if _kernel.available():
             pose, iters, final = _kernel.forward(
                 self.base_mm, self.platform_mm, target, pose, tol_mm, max_iter

@@ -42,6 +42,7 @@ from ..frames import (
     transform_points,
     umeyama,
 )
+from . import _kernel
 from .model import Layout, euler_rate_matrix
 from .reconstruct import reconstruct_three
 
@@ -189,10 +190,15 @@ def _reconstruct_candidates(layout, sd, sb, uv, valid):
     return out
 
 
+def _wrap_deg(a):
+    """Angle differences into [-180, 180) deg."""
+    return (a + 180.0) % 360.0 - 180.0
+
+
 def _within(poses, ref, search_range):
     """Candidates within (mm, deg) of the reference pose (angle differences wrapped)."""
     dmm = np.abs(poses[..., :3] - ref[..., :3]).max(-1)
-    ddeg = np.abs((poses[..., 3:] - ref[..., 3:] + 180.0) % 360.0 - 180.0).max(-1)
+    ddeg = np.abs(_wrap_deg(poses[..., 3:] - ref[..., 3:])).max(-1)
     with np.errstate(invalid="ignore"):
         return (dmm <= search_range[0]) & (ddeg <= search_range[1])
 
@@ -290,8 +296,6 @@ def _lm(
     at the solution (prior rows included), iterations (N,). Uses the compiled
     kernel of :mod:`._kernel` when numba is installed (the ``fast`` extra).
     """
-    from . import _kernel
-
     if _kernel.available():
         return _kernel.lm(
             layout,
@@ -618,7 +622,7 @@ def solve_poses(
             low = chi_all.min(1, initial=np.inf)[:, None]
             tie = chi_all <= low + 1e-6 * (1.0 + low)
         near = np.abs(p_all[..., :3] - start_pose[:, None, :3]).sum(-1) + np.abs(
-            (p_all[..., 3:] - start_pose[:, None, 3:] + 180.0) % 360.0 - 180.0
+            _wrap_deg(p_all[..., 3:] - start_pose[:, None, 3:])
         ).sum(-1)
         best = np.argmin(np.where(tie, near, np.inf), axis=1)
         ok_f = solvable & np.isfinite(chi_all[fr, best])
@@ -639,7 +643,7 @@ def solve_poses(
             for k in np.flatnonzero(close[f]):
                 p = p_all[f, k]
                 dist_mm = np.abs(p[:3] - pose[f, :3]).max()
-                dist_deg = np.abs(((p[3:] - pose[f, 3:]) + 180) % 360 - 180).max()
+                dist_deg = np.abs(_wrap_deg(p[3:] - pose[f, 3:])).max()
                 distinct = dist_mm > _SAME_MM * 1e3 or dist_deg > _SAME_DEG * 1e3
                 if distinct and all(np.abs(p - a).max() > 1e-3 for a in alts):
                     alts.append(p)
