@@ -16,8 +16,8 @@ import numpy as np
 from _timing import best_of
 from antenna_metrology.fbg.model import PlatformModel
 from antenna_metrology.fbg.solve import solve_platform
-from antenna_metrology.fbg.validation import seed_fbg
 from antenna_metrology.frames import umeyama
+from antenna_metrology.twin.fbg_validation import seed_fbg
 
 
 def main(n: int = 1_000_000, n_base: int = 100) -> None:

@@ -13,7 +13,7 @@ from antenna_metrology.fbg.model import PlatformModel, surface_row
 from antenna_metrology.fbg.placement import propose, report
 from antenna_metrology.fbg.sensors import strains_from_wavelengths
 from antenna_metrology.fbg.solve import solve_platform
-from antenna_metrology.fbg.validation import (
+from antenna_metrology.twin.fbg_validation import (
     monte_carlo,
     noise_free,
     paper_table2,

@@ -134,8 +134,7 @@ def solve(config, strains, output, legs_out, elevations, strain_model, as_json):
     """Strains -> legs' end nodes -> the fixed platform's shift (Eq. 18) and 6-DOF pose."""
     from ..fbg.forward import gravity_change
     from ..fbg.model import PlatformModel
-    from ..fbg.solve import solve_platform
-    from ..fbg.validation import pivot_strains
+    from ..fbg.solve import pivot_strains, solve_platform
     from ..frames import POSE_FIELDS
     from ..io import ELEVATIONS, LEG_DISPLACEMENTS, POSES, STRAINS, read_table, write_table
 
@@ -322,7 +321,7 @@ def placement(config, do_propose, as_json):
 @click.option("--json", "as_json", is_flag=True)
 def validate(repeats, as_json):
     """iFEM against the forward model, Monte Carlo, wrong temperature, the paper's Table 2."""
-    from ..fbg.validation import monte_carlo, noise_free, paper_table2, wrong_temperature
+    from ..twin.fbg_validation import monte_carlo, noise_free, paper_table2, wrong_temperature
 
     doc = {
         "noise_free": noise_free(),

@@ -171,7 +171,7 @@ def compensate(config, pitch, repeats, seed, as_json):
     noise when the configuration has [psd]).
     """
     from ..config import load_config
-    from ..hexapod.closed_loop import closed_loop
+    from ..twin.closed_loop import closed_loop
     from .fbg import _angles
 
     with bad_input_exits():

@@ -178,7 +178,7 @@ def monitor() -> None:
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON document.")
 def demo(workdir: Path | None, frames: int, seed: int, as_json: bool) -> None:
     """Run what exists end to end on the built-in digital twin."""
-    from ..demo import run_demo
+    from ..twin.demo import run_demo
 
     with bad_input_exits():
         if workdir is None:

@@ -383,7 +383,7 @@ def design(
 @click.option("--json", "as_json", is_flag=True)
 def validate(repeats, as_json):
     """Reproduce the paper's Table 2 simulation and its 41-position experiment."""
-    from ..psd.validation import experiment_protocol, table2_case
+    from ..twin.psd_validation import experiment_protocol, table2_case
 
     doc = {"table2": table2_case(), "experiment": experiment_protocol(repeats=repeats)}
     if as_json:

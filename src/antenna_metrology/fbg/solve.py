@@ -23,7 +23,7 @@ from ..errors import InputError
 from ..frames import pose_from_rt, umeyama
 from .model import COND_UNOBSERVABLE, PlatformModel
 
-__all__ = ["PlatformResult", "solve_platform"]
+__all__ = ["PlatformResult", "pivot_strains", "solve_platform"]
 
 
 @dataclass
@@ -112,3 +112,16 @@ def solve_platform(
         pose[good] = pose_from_rt(fit.rotation, fit.translation_mm)
     used = np.isfinite(eps).sum(1)
     return PlatformResult(end, leg_status, shift, pose, status, used)
+
+
+def pivot_strains(model: PlatformModel, t_s, sensor, strain) -> tuple[np.ndarray, np.ndarray]:
+    """Long strain rows -> (times (F,), strains (F, m)) in the model's sensor order;
+    a missing sample is NaN."""
+    t = np.asarray(t_s, dtype=float)
+    times, ti = np.unique(t, return_inverse=True)
+    col = {n: i for i, n in enumerate(model.sensor_names)}
+    out = np.full((times.size, len(col)), np.nan)
+    names = np.asarray(sensor, dtype=object)
+    known = np.array([n in col for n in names], dtype=bool)
+    out[ti[known], [col[n] for n in names[known]]] = np.asarray(strain, dtype=float)[known]
+    return times, out

@@ -8,7 +8,7 @@ import pytest
 
 from antenna_metrology.config import example_text, parse_config
 from antenna_metrology.errors import ConfigError
-from antenna_metrology.hexapod.closed_loop import closed_loop
+from antenna_metrology.twin.closed_loop import closed_loop
 
 
 @pytest.fixture(scope="module")

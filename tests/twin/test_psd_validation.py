@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from antenna_metrology.psd.design import DesignSpec, build_layout, design, evaluate_layout
-from antenna_metrology.psd.validation import experiment_protocol, table2_case
+from antenna_metrology.twin.psd_validation import experiment_protocol, table2_case
 
 
 def test_table2_case():

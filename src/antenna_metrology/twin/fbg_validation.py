@@ -9,19 +9,18 @@ import numpy as np
 
 from ..config import example_text, parse_config
 from ..config.models import FbgSection
+from ..fbg.forward import gravity_change, solve_structure
+from ..fbg.model import PlatformModel
+from ..fbg.sensors import strains_from_wavelengths, temperature_histories
+from ..fbg.simulate import simulate_readings
+from ..fbg.solve import pivot_strains, solve_platform
 from ..frames import POSE_FIELDS
-from .forward import gravity_change, solve_structure
-from .model import PlatformModel
-from .sensors import strains_from_wavelengths, temperature_histories
-from .simulate import simulate_readings
-from .solve import solve_platform
 
 __all__ = [
     "PAPER_TABLE2",
     "monte_carlo",
     "noise_free",
     "paper_table2",
-    "pivot_strains",
     "seed_fbg",
     "wrong_temperature",
 ]
@@ -42,19 +41,6 @@ PAPER_TABLE2 = np.array(
 
 def seed_fbg() -> FbgSection:
     return parse_config(tomllib.loads(example_text("seed-fbg-lab"))).fbg
-
-
-def pivot_strains(model: PlatformModel, t_s, sensor, strain) -> tuple[np.ndarray, np.ndarray]:
-    """Long strain rows -> (times (F,), strains (F, m)) in the model's sensor order;
-    a missing sample is NaN."""
-    t = np.asarray(t_s, dtype=float)
-    times, ti = np.unique(t, return_inverse=True)
-    col = {n: i for i, n in enumerate(model.sensor_names)}
-    out = np.full((times.size, len(col)), np.nan)
-    names = np.asarray(sensor, dtype=object)
-    known = np.array([n in col for n in names], dtype=bool)
-    out[ti[known], [col[n] for n in names[known]]] = np.asarray(strain, dtype=float)[known]
-    return times, out
 
 
 def noise_free(fbg: FbgSection | None = None, pitch_deg=(15, 30, 45, 60, 75, 90)) -> dict:

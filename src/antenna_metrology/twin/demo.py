@@ -29,8 +29,8 @@ from typing import Any
 
 import numpy as np
 
-from .config import EXAMPLES, load_config, write_examples
-from .frames import (
+from ..config import EXAMPLES, load_config, write_examples
+from ..frames import (
     POSE_FIELDS,
     compose,
     euler_deg_from_rotation,
@@ -43,13 +43,13 @@ from .frames import (
     transform_points,
     umeyama,
 )
-from .io import POSES, read_table, write_table
-from .psd.crlb import crlb
-from .psd.data import spots_to_frames
-from .psd.geometry import spots_on_detector
-from .psd.model import Layout
-from .psd.simulate import simulate_spots
-from .psd.solve import solve_poses
+from ..io import POSES, read_table, write_table
+from ..psd.crlb import crlb
+from ..psd.data import spots_to_frames
+from ..psd.geometry import spots_on_detector
+from ..psd.model import Layout
+from ..psd.simulate import simulate_spots
+from ..psd.solve import solve_poses
 
 __all__ = ["TABLE2_TRUTH", "run_demo"]
 
@@ -205,7 +205,7 @@ def _compensation(cfg_path: Path, seed: int) -> dict[str, Any]:
     """Contact chain and hexapod end to end: the lab structure sags with
     elevation (PyNite forward model), FBG readings with 1 pm / 0.1 K noise,
     iFEM, platform pose, hexapod command, residual subreflector error."""
-    from .hexapod.closed_loop import closed_loop
+    from .closed_loop import closed_loop
 
     cfg = load_config(cfg_path)
     out = closed_loop(cfg, [0.0, 30.0, 60.0, 90.0], noise=True, repeats=20, seed=seed)
@@ -218,7 +218,7 @@ def _compensation(cfg_path: Path, seed: int) -> dict[str, Any]:
 def _encoders(cfg_path: Path, seed: int) -> dict[str, Any]:
     """Elevation mechanism: twin count streams, single and dual drive, error
     separation, and the correction model of the shaft encoder."""
-    from .encoders import MechanismTwin, analyze_log, compare_runs, fit_correction, simulate_log
+    from ..encoders import MechanismTwin, analyze_log, compare_runs, fit_correction, simulate_log
 
     enc = load_config(cfg_path).encoders
     assert enc is not None

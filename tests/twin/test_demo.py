@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from antenna_metrology.demo import run_demo
+from antenna_metrology.twin.demo import run_demo
 
 
 @pytest.fixture(scope="module")

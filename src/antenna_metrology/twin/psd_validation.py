@@ -18,12 +18,12 @@ import numpy as np
 
 from ..config import example_text, parse_config
 from ..frames import POSE_FIELDS, compose, pose_difference, transform_points
-from .calibration import fit_beams
-from .crlb import crlb
-from .data import spots_to_frames
-from .model import Layout
-from .simulate import simulate_spots
-from .solve import solve_poses
+from ..psd.calibration import fit_beams
+from ..psd.crlb import crlb
+from ..psd.data import spots_to_frames
+from ..psd.model import Layout
+from ..psd.simulate import simulate_spots
+from ..psd.solve import solve_poses
 
 __all__ = ["STAGE_PATH_NOTE", "experiment_protocol", "stage_path", "table2_case"]
 

@@ -26,7 +26,7 @@ import numpy as np
 from ..config.models import MetrologyConfig
 from ..errors import ConfigError
 from ..frames import compose, pose_difference, rotation_angle_deg, rotation_from_euler_deg
-from .kinematics import Hexapod, command_from_measured_subreflector, compensation_command
+from ..hexapod.kinematics import Hexapod, command_from_measured_subreflector, compensation_command
 
 __all__ = ["closed_loop"]
 
@@ -47,8 +47,7 @@ def closed_loop(
     from ..fbg.model import PlatformModel
     from ..fbg.sensors import strains_from_wavelengths, temperature_histories
     from ..fbg.simulate import simulate_readings
-    from ..fbg.solve import solve_platform
-    from ..fbg.validation import pivot_strains
+    from ..fbg.solve import pivot_strains, solve_platform
 
     if cfg.fbg is None or cfg.hexapod is None:
         raise ConfigError(
