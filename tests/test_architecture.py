@@ -13,7 +13,7 @@ import pytest
 
 PKG = Path(__file__).resolve().parents[1] / "src" / "antenna_metrology"
 CHAINS = ["psd", "fbg", "hexapod", "encoders"]
-CORE = ["frames.py", "errors.py", *CHAINS]
+CORE = ["frames.py", "errors.py", "results.py", *CHAINS]
 FORBIDDEN = (
     "antenna_metrology.cli",
     "antenna_metrology.service",

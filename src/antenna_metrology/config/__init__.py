@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from .examples import EXAMPLES, example_text, write_examples
-from .loader import load_config, parse_config
+from .loader import load_config, load_example, parse_config
 from .models import MetrologyConfig
 
 __all__ = [
@@ -11,6 +11,7 @@ __all__ = [
     "MetrologyConfig",
     "example_text",
     "load_config",
+    "load_example",
     "parse_config",
     "write_examples",
 ]

@@ -11,7 +11,12 @@ from pydantic import ValidationError
 from ..errors import ConfigError
 from .models import MetrologyConfig
 
-__all__ = ["format_location", "load_config", "parse_config"]
+__all__ = [
+    "format_location",
+    "load_config",
+    "load_example",
+    "parse_config",
+]
 
 
 def format_location(loc: tuple[Any, ...]) -> str:
@@ -105,3 +110,21 @@ def load_config(path: str | Path) -> MetrologyConfig:
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: TOML syntax error: {exc}") from None
     return parse_config(data, str(p))
+
+
+def load_example(name: str) -> MetrologyConfig:
+    """One of the bundled example configurations (``antmet twin init`` writes them all).
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`antenna_metrology.config.EXAMPLES`, e.g. ``"telescope-110m"``.
+
+    Raises
+    ------
+    InputError
+        ``name`` is not a bundled example (the message lists them).
+    """
+    from .examples import example_text
+
+    return parse_config(tomllib.loads(example_text(name)), f"<example {name}>")

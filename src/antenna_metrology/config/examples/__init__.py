@@ -5,6 +5,8 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
+from ...errors import InputError
+
 __all__ = ["EXAMPLES", "example_text", "write_examples"]
 
 #: name -> one-line description; the file is ``<name>.toml`` in this package.
@@ -22,7 +24,7 @@ EXAMPLES: dict[str, str] = {
 def example_text(name: str) -> str:
     """The TOML text of one example."""
     if name not in EXAMPLES:
-        raise KeyError(f"unknown example {name!r}; expected one of {sorted(EXAMPLES)}")
+        raise InputError(f"unknown example {name!r}; expected one of {sorted(EXAMPLES)}")
     return resources.files(__name__).joinpath(f"{name}.toml").read_text(encoding="utf-8")
 
 

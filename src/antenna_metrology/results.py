@@ -1,0 +1,53 @@
+"""Typed results: frozen-free dataclasses with a JSON-ready ``as_dict()``.
+
+Every public function of a chain that returns more than one array returns a
+dataclass deriving from :class:`Result`. ``as_dict()`` turns it into plain JSON
+types: arrays become (nested) lists, numpy scalars Python numbers, NaN and
+infinities ``None`` (JSON has neither), nested results dictionaries, and fields
+whose name starts with ``_`` are left out.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import numpy as np
+
+__all__ = ["Result", "jsonable"]
+
+
+def jsonable(value: Any) -> Any:
+    """``value`` with numpy types, NaN/inf, tuples and results made JSON-ready."""
+    if isinstance(value, Result):
+        return value.as_dict()  # a result may override as_dict
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return _fields(value)
+    if isinstance(value, np.ndarray):
+        return jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        return jsonable(value.item())
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [jsonable(v) for v in value]
+    return value
+
+
+def _fields(obj: Any) -> dict[str, Any]:
+    return {
+        f.name: jsonable(getattr(obj, f.name))
+        for f in dataclasses.fields(obj)
+        if not f.name.startswith("_")
+    }
+
+
+class Result:
+    """Mixin for result dataclasses: ``as_dict()`` gives plain JSON types."""
+
+    def as_dict(self) -> dict[str, Any]:
+        """The result as JSON-ready types (see the module docstring)."""
+        return _fields(self)

@@ -1,0 +1,36 @@
+"""The package's top level: lazy names, load_config / load_example."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+import antenna_metrology as am
+from antenna_metrology.config import EXAMPLES
+from antenna_metrology.errors import InputError
+
+
+@pytest.mark.parametrize("name", sorted(EXAMPLES))
+def test_load_example_gives_the_same_config_as_the_written_file(name, tmp_path):
+    from antenna_metrology.config import write_examples
+
+    write_examples(tmp_path)
+    assert am.load_example(name) == am.load_config(tmp_path / f"{name}.toml")
+
+
+def test_unknown_example_is_an_input_error_listing_the_choices():
+    with pytest.raises(InputError, match="unknown example 'nope'; expected one of"):
+        am.load_example("nope")
+
+
+def test_top_level_import_is_lazy():
+    code = "import sys, antenna_metrology as am; print('pydantic' in sys.modules, am.psd.__name__)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "antenna_metrology.psd"]
+
+
+def test_unknown_attribute_raises_attribute_error():
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        am.nope  # noqa: B018
