@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 from antenna_metrology import __version__
 
@@ -30,15 +31,14 @@ def test_twin_init_then_config_check(run, tmp_path):
         assert r.exit_code == 0, r.output
         doc = json.loads(r.output)
         assert doc["valid"] is True and doc["sections"]
-    r = run("twin", "init", str(tmp_path))
-    assert r.exit_code == 2 and "exists already" in r.stderr
+    r = run("twin", "init", str(tmp_path), code=2)
+    assert "exists already" in r.stderr
 
 
 def test_config_check_bad_file_exit_2_one_line_each(run, tmp_path):
     p = tmp_path / "bad.toml"
     p.write_text('[telescope]\nname = "x"\n[psd]\nfiring = "sometimes"\n')
-    r = run("config", "check", str(p))
-    assert r.exit_code == 2
+    r = run("config", "check", str(p), code=2)
     assert r.stdout == ""
     lines = r.stderr.strip().splitlines()
     assert all(line.startswith(f"antmet: error: {p}: [psd") for line in lines)
@@ -52,8 +52,7 @@ def test_data_check(run, tmp_path):
     r = run("data", "check", "beams", str(p), "--json")
     assert r.exit_code == 0 and json.loads(r.output)["rows"] == 1
     p.write_text("beam,x_mm,y_mm,z_mm\nl1,1,2,oops\n")
-    r = run("data", "check", "beams", str(p))
-    assert r.exit_code == 2
+    r = run("data", "check", "beams", str(p), code=2)
     assert r.stderr.count("\n") == 1
     assert "line 2 (row 1), column 'z_mm': expected a number, got 'oops'" in r.stderr
 
@@ -66,12 +65,14 @@ def test_demo_json(run, tmp_path):
     assert doc["roundtrip"]["identical"] is True
 
 
-def test_console_script_installed():
-    # the installed entry point, as a user runs it
-    r = subprocess.run(
-        [sys.executable, "-m", "antenna_metrology.cli.main", "--version"],
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    assert r.returncode == 0 and __version__ in r.stdout
+def test_console_script_installed(tmp_path):
+    # the installed entry point, as a user runs it: beside this interpreter (the venv's bin)
+    antmet = Path(sys.executable).with_name("antmet")
+    assert antmet.exists(), f"{antmet}: the console script is not installed"
+    r = subprocess.run([antmet, "--version"], capture_output=True, text=True, check=False)
+    assert (r.returncode, r.stdout.strip()) == (0, f"antmet, version {__version__}")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[psd]\nnoise_um = -1\n")
+    r = subprocess.run([antmet, "config", "check", bad], capture_output=True, text=True)
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr.startswith(f"antmet: error: {bad}: [psd") and "Traceback" not in r.stderr

@@ -31,5 +31,5 @@ def test_bad_log_exit_2(run, tmp_path):
     run("twin", "init", tmp_path)
     log = tmp_path / "bad.csv"
     log.write_text("t_s,d_counts\n0,1\n0.01,1.5\n")
-    r = run("encoders", "analyze", log, "--config", tmp_path / "seed-elevation-lab.toml")
-    assert r.exit_code == 2 and "expected an integer" in r.stderr
+    r = run("encoders", "analyze", log, "--config", tmp_path / "seed-elevation-lab.toml", code=2)
+    assert "expected an integer" in r.stderr

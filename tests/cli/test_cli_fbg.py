@@ -48,10 +48,10 @@ def test_chain(run, tmp_path):
 def test_bad_inputs(run, tmp_path):
     run("twin", "init", tmp_path)
     cfg = tmp_path / "seed-fbg-lab.toml"
-    r = run("fbg", "simulate", cfg, "--pitch-deg", "a:b", "-o", tmp_path / "x.csv")
-    assert r.exit_code == 2 and "START:STOP:STEP" in r.stderr
+    r = run("fbg", "simulate", cfg, "--pitch-deg", "a:b", "-o", tmp_path / "x.csv", code=2)
+    assert "START:STOP:STEP" in r.stderr
     bad = tmp_path / "s.csv"
     bad.write_text("t_s,sensor,strain,status\n0,legX-a,0.0,ok\n")
-    r = run("fbg", "solve", cfg, bad)
-    assert r.exit_code == 2 and "legX-a" in r.stderr
+    r = run("fbg", "solve", cfg, bad, code=2)
+    assert "legX-a" in r.stderr
     _ = np  # keep numpy import for the fixtures' style

@@ -44,5 +44,5 @@ def test_workspace_plot(run, lab, tmp_path):
 
 
 def test_bad_lengths(run, lab):
-    r = run("hexapod", "fk", lab, "--lengths", "1,2,3")
-    assert r.exit_code == 2 and "expected 6 finite numbers" in r.stderr
+    r = run("hexapod", "fk", lab, "--lengths", "1,2,3", code=2)
+    assert "expected 6 finite numbers" in r.stderr

@@ -61,14 +61,14 @@ def test_crlb_json_shape(run, cfg):
 
 
 def test_bad_input_exit_2(run, cfg, tmp_path):
-    r = run("psd", "crlb", cfg / "telescope-110m.toml", "--pose", "0,0,6000")
-    assert r.exit_code == 2 and "expected 6 finite numbers" in r.stderr
-    r = run("psd", "solve", cfg / "seed-fbg-lab.toml", tmp_path / "nope.csv")
-    assert r.exit_code == 2 and "no [psd] section" in r.stderr
+    r = run("psd", "crlb", cfg / "telescope-110m.toml", "--pose", "0,0,6000", code=2)
+    assert "expected 6 finite numbers" in r.stderr
+    r = run("psd", "solve", cfg / "seed-fbg-lab.toml", tmp_path / "nope.csv", code=2)
+    assert "no [psd] section" in r.stderr
     spots = tmp_path / "s.csv"
     spots.write_text("frame,t_s,detector,beam,u_mm,v_mm\n0,0,psdX,b11,0,0\n")
-    r = run("psd", "solve", cfg / "telescope-110m.toml", spots)
-    assert r.exit_code == 2 and "detector 'psdX' is not in the configuration" in r.stderr
+    r = run("psd", "solve", cfg / "telescope-110m.toml", spots, code=2)
+    assert "detector 'psdX' is not in the configuration" in r.stderr
 
 
 def test_fit_beams_writes_loadable_fragment(run, tmp_path):
