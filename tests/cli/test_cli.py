@@ -75,4 +75,5 @@ def test_console_script_installed(tmp_path):
     bad.write_text("[psd]\nnoise_um = -1\n")
     r = subprocess.run([antmet, "config", "check", bad], capture_output=True, text=True)
     assert r.returncode == 2 and r.stdout == ""
-    assert r.stderr.startswith(f"antmet: error: {bad}: [psd") and "Traceback" not in r.stderr
+    assert f"antmet: error: {bad}: [psd.noise_um] unknown key" in r.stderr
+    assert "Traceback" not in r.stderr
