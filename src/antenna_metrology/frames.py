@@ -183,7 +183,18 @@ def euler_deg_from_rotation(rotation: ArrayLike) -> FloatArray:
 
 
 def so3_exp(omega_rad: ArrayLike) -> FloatArray:
-    """Rotation matrix of a rotation vector (Rodrigues), shape (..., 3) -> (..., 3, 3)."""
+    """Rotation matrix of a rotation vector (Rodrigues' formula).
+
+    Parameters
+    ----------
+    omega_rad : array_like, shape (..., 3)
+        Rotation vectors: axis times angle (rad).
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+        ``exp([omega]x)``; a series expansion below 1e-8 rad keeps full precision.
+    """
     w = _trailing(omega_rad, (3,), "omega_rad")
     th = np.linalg.norm(w, axis=-1)[..., None, None]
     k = skew(w)
@@ -195,7 +206,18 @@ def so3_exp(omega_rad: ArrayLike) -> FloatArray:
 
 
 def so3_log(rotation: ArrayLike) -> FloatArray:
-    """Rotation vector (rad) of rotation matrices, (..., 3, 3) -> (..., 3); angles < 180 deg."""
+    """Rotation vector of rotation matrices, the inverse of :func:`so3_exp`.
+
+    Parameters
+    ----------
+    rotation : array_like, shape (..., 3, 3)
+        Proper rotation matrices.
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        Axis times angle (rad), for angles below 180 deg (at 180 deg the axis is ambiguous).
+    """
     r = _trailing(rotation, (3, 3), "rotation")
     v = 0.5 * np.stack(
         [r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]],
@@ -251,7 +273,20 @@ def rt_from_pose(pose: ArrayLike) -> tuple[FloatArray, FloatArray]:
 
 
 def pose_from_rt(rotation: ArrayLike, translation_mm: ArrayLike) -> FloatArray:
-    """Pose vector ``(..., 6)`` from a rotation ``(..., 3, 3)`` and translation ``(..., 3)``."""
+    """Pose vector from a rotation matrix and a translation.
+
+    Parameters
+    ----------
+    rotation : array_like, shape (..., 3, 3)
+        Proper rotation ``R`` of the child frame in the parent (``p_parent = t + R p_child``).
+    translation_mm : array_like, shape (..., 3)
+        Translation ``t`` (mm); broadcast against ``rotation``.
+
+    Returns
+    -------
+    ndarray, shape (..., 6)
+        ``(x_mm, y_mm, z_mm, rx_deg, ry_deg, rz_deg)`` (docs/conventions.md).
+    """
     r = _trailing(rotation, (3, 3), "rotation")
     t = _trailing(translation_mm, (3,), "translation_mm")
     e = euler_deg_from_rotation(r)
@@ -279,7 +314,18 @@ def matrix_from_pose(pose: ArrayLike) -> FloatArray:
 
 
 def pose_from_matrix(matrix: ArrayLike) -> FloatArray:
-    """Pose ``(..., 6)`` from a homogeneous matrix ``(..., 4, 4)`` with a proper rotation."""
+    """Pose vector from a homogeneous transform, the inverse of :func:`matrix_from_pose`.
+
+    Parameters
+    ----------
+    matrix : array_like, shape (..., 4, 4)
+        Homogeneous transforms with a proper rotation block; translation in mm.
+
+    Returns
+    -------
+    ndarray, shape (..., 6)
+        ``(x_mm, y_mm, z_mm, rx_deg, ry_deg, rz_deg)``.
+    """
     m = _trailing(matrix, (4, 4), "matrix")
     return pose_from_rt(m[..., :3, :3], m[..., :3, 3])
 
@@ -356,7 +402,18 @@ def transform_points(child2parent: ArrayLike, points_child_mm: ArrayLike) -> Flo
 
 
 def pose_to_dict(pose: ArrayLike) -> dict[str, float]:
-    """One pose ``(6,)`` as ``{"x_mm": .., ..., "rz_deg": ..}`` (for JSON output)."""
+    """One pose as a dictionary keyed by the pose fields (for JSON output).
+
+    Parameters
+    ----------
+    pose : array_like, shape (6,)
+        ``(x_mm, y_mm, z_mm, rx_deg, ry_deg, rz_deg)``.
+
+    Returns
+    -------
+    dict of str to float
+        ``{"x_mm": .., "y_mm": .., "z_mm": .., "rx_deg": .., "ry_deg": .., "rz_deg": ..}``.
+    """
     p = _trailing(pose, (6,), "pose")
     if p.ndim != 1:
         raise ShapeError(f"pose: expected shape (6,), got {p.shape}")
@@ -364,7 +421,22 @@ def pose_to_dict(pose: ArrayLike) -> dict[str, float]:
 
 
 def pose_from_dict(d: dict[str, float]) -> FloatArray:
-    """Inverse of :func:`pose_to_dict`; a missing key is an error, not a zero."""
+    """Inverse of :func:`pose_to_dict`; a missing key is an error, not a zero.
+
+    Parameters
+    ----------
+    d : dict of str to float
+        Exactly the keys ``x_mm, y_mm, z_mm, rx_deg, ry_deg, rz_deg``.
+
+    Returns
+    -------
+    ndarray, shape (6,)
+
+    Raises
+    ------
+    InputError
+        A key is missing or unknown (the message lists the expected keys).
+    """
     missing = [k for k in POSE_FIELDS if k not in d]
     if missing:
         raise InputError(f"pose: missing key(s) {missing}; expected {list(POSE_FIELDS)}")

@@ -19,7 +19,19 @@ __all__ = ["Result", "jsonable"]
 
 
 def jsonable(value: Any) -> Any:
-    """``value`` with numpy types, NaN/inf, tuples and results made JSON-ready."""
+    """``value`` made JSON-ready.
+
+    Parameters
+    ----------
+    value : object
+        A result, dataclass, array, numpy scalar, float, dict, list or tuple (nested freely).
+
+    Returns
+    -------
+    object
+        The same data as dict / list / int / float / str / bool / None: arrays become nested
+        lists, numpy scalars Python numbers, NaN and infinities ``None``, tuples lists.
+    """
     if isinstance(value, Result):
         return value.as_dict()  # a result may override as_dict
     if dataclasses.is_dataclass(value) and not isinstance(value, type):

@@ -91,6 +91,11 @@ def load_config(path: str | Path) -> MetrologyConfig:
     path : str or Path
         A TOML file (docs/config.md).
 
+    Returns
+    -------
+    MetrologyConfig
+        The validated configuration; each chain compiles its section with ``from_config``.
+
     Raises
     ------
     ConfigError
@@ -119,6 +124,11 @@ def load_example(name: str) -> MetrologyConfig:
     ----------
     name : str
         A key of :data:`antenna_metrology.config.EXAMPLES`, e.g. ``"telescope-110m"``.
+
+    Returns
+    -------
+    MetrologyConfig
+        The validated configuration, the same as :func:`load_config` on the written file.
 
     Raises
     ------
