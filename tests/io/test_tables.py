@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from antenna_metrology.errors import DataFormatError
 from antenna_metrology.io import (
@@ -258,3 +260,194 @@ def test_large_counts_exact(tmp_path):
     assert back["d_counts"].tolist() == [big, -big]
     with pytest.raises(DataFormatError, match="does not fit in 64 bits"):
         read_table(_w(tmp_path, f"t_s,d_counts\n0,{2**64}\n"), ENCODER_LOG)
+
+
+# --------------------------------------------------------------------------- strict numbers
+
+
+@pytest.mark.parametrize(
+    ("cell", "column"),
+    [
+        ("1_000", "a_counts"),  # Python's int() takes digit separators
+        ("1_0.5", "t_s"),  # ... and float() too
+        ("\u0661\u0662", "a_counts"),  # Arabic-Indic digits
+        ("\uff11.5", "t_s"),  # a fullwidth digit
+        ("0x10", "a_counts"),
+        ("1.5e", "t_s"),
+    ],
+)
+def test_numbers_are_plain_ascii(tmp_path, cell, column):
+    other = "t_s" if column == "a_counts" else "a_counts"
+    text = f"{column},{other}\n{cell},0\n"
+    with pytest.raises(
+        DataFormatError,
+        match=rf"line 2 \(row 1\), column '{column}': expected an? (integer|number), got",
+    ):
+        read_table(_w(tmp_path, text), ENCODER_LOG)
+
+
+def test_integer_of_thousands_of_digits_is_a_clean_error(tmp_path):
+    # int() refuses more than 4300 digits with a ValueError of its own
+    digits = "9" * 5000
+    with pytest.raises(DataFormatError, match=r"column 'd_counts': integer '9999.*64 bits"):
+        read_table(_w(tmp_path, f"t_s,d_counts\n0,{digits}\n"), ENCODER_LOG)
+    # leading zeros are not magnitude: this one fits
+    assert (
+        read_table(_w(tmp_path, f"t_s,d_counts\n0,{'0' * 30}42\n"), ENCODER_LOG)["d_counts"][0]
+        == 42
+    )
+
+
+def test_parquet_unsigned_counts_beyond_int64_are_refused(tmp_path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    p = tmp_path / "u.parquet"
+    ok = np.array([0, 2**63 - 1], dtype=np.uint64)
+    pq.write_table(pa.table({"t_s": [0.0, 1.0], "d_counts": pa.array(ok)}), p)
+    assert read_table(p, ENCODER_LOG)["d_counts"].tolist() == [0, 2**63 - 1]
+    bad = np.array([0, 2**64 - 1], dtype=np.uint64)  # would read as -1
+    pq.write_table(pa.table({"t_s": [0.0, 1.0], "d_counts": pa.array(bad)}), p)
+    with pytest.raises(
+        DataFormatError, match=r"row 2, column 'd_counts': integer 18446744073709551615"
+    ):
+        read_table(p, ENCODER_LOG)
+
+
+def test_parquet_with_a_non_utf8_column_name(tmp_path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    p = tmp_path / "n.parquet"
+    pq.write_table(pa.table({"t_s": [0.0], "zq_counts": [1]}), p)
+    raw = p.read_bytes()
+    assert raw.count(b"zq_counts") >= 1
+    p.write_bytes(raw.replace(b"zq_counts", b"z\xff_counts"))  # same length: footer stays valid
+    with pytest.raises(DataFormatError, match=r"n\.parquet: "):
+        read_table(p, ENCODER_LOG)
+
+
+# --------------------------------------------------------------------------- fast path
+
+
+def test_fast_path_reads_plain_files_and_defers_the_rest(tmp_path):
+    from antenna_metrology.io.tables import _read_csv_arrow
+
+    assert _read_csv_arrow(SPOTS_OK.encode(), SPOTS, "s") is not None
+    quoted = SPOTS_OK.replace("psd1,l1,-2.5", '"psd1",l1,-2.5')
+    assert _read_csv_arrow(quoted.encode(), SPOTS, "s") is None
+    t = read_table(_w(tmp_path, quoted), SPOTS)  # the reference reader takes it
+    assert list(t["detector"]) == ["psd1"] * 5
+
+
+_CELL = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True).map(repr),
+    st.integers(-(2**64), 2**64).map(str),
+    st.text(alphabet="0123456789+-.eE_ nafiNItyx()p\u0661\uff11", max_size=8),
+)
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(
+    t_cells=st.lists(_CELL, min_size=1, max_size=4), counts=st.lists(_CELL, min_size=1, max_size=4)
+)
+def test_fast_path_accepts_only_what_the_reference_accepts_with_equal_values(t_cells, counts):
+    from antenna_metrology.io.tables import _read_csv_arrow, read_csv_text
+
+    n = min(len(t_cells), len(counts))
+    text = "t_s,a_counts\n" + "".join(
+        f"{a},{b}\n" for a, b in zip(t_cells[:n], counts[:n], strict=True)
+    )
+    fast = _read_csv_arrow(text.encode(), ENCODER_LOG, "f")
+    if fast is None:
+        return  # deferred: read_table then gives the reference reader's answer
+    ref = read_csv_text(text, ENCODER_LOG, "f")
+    np.testing.assert_array_equal(fast["t_s"], ref["t_s"])
+    assert fast["a_counts"].tolist() == ref["a_counts"].tolist()
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(
+    keys=st.lists(
+        st.tuples(
+            st.integers(0, 3),
+            st.sampled_from(["a", "b", "", " "]),
+            st.sampled_from([0.0, -0.0, 1.5]),
+        ),
+        max_size=12,
+    )
+)
+def test_duplicate_keys_found_as_a_row_by_row_scan_would(keys):
+    from antenna_metrology.io.tables import TableSchema, _first_duplicate
+
+    schema = TableSchema(
+        "k", SPOTS.columns, key=("frame", "beam", "t_s"), key_requires_nonempty="beam"
+    )
+    cols = {
+        "frame": np.array([k[0] for k in keys], dtype=np.int64),
+        "beam": np.array([k[1] for k in keys], dtype=object),
+        "t_s": np.array([k[2] for k in keys], dtype=float),
+    }
+    seen: dict = {}
+    expected = None
+    for i, k in enumerate(keys):
+        if k[1].strip() == "":
+            continue
+        if k in seen:  # Python: 0.0 == -0.0
+            expected = (i, seen[k])
+            break
+        seen[k] = i
+    assert _first_duplicate(schema, cols) == expected
+
+
+# --------------------------------------------------------------------------- durable writes
+
+
+def test_atomic_write_syncs_and_removes_stale_temporaries(tmp_path, rng, monkeypatch):
+    import os
+
+    target = tmp_path / "poses.csv"
+    stale = tmp_path / ".poses.csv.antmet-abc123.tmp"  # left by a write killed with -9
+    stale.write_text("half a file")
+    other = tmp_path / ".other.csv.antmet-x.tmp"  # another target's: not ours to remove
+    other.write_text("x")
+    synced = []
+    real = os.fsync
+    monkeypatch.setattr(os, "fsync", lambda fd: (synced.append(fd), real(fd))[1])
+    write_table(target, POSES, _pose_columns(3, rng))
+    assert len(synced) == 2  # the file's data, then the folder's entry for the rename
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([target.name, other.name])
+    assert len(read_table(target, POSES)) == 3
+
+
+def test_atomic_write_failure_leaves_target_and_no_temporary(tmp_path):
+    from antenna_metrology.io import atomic_write
+
+    target = tmp_path / "x.txt"
+    target.write_text("old")
+
+    def boom(tmp):
+        tmp.write_text("partial")
+        raise RuntimeError("disk full")
+
+    with pytest.raises(RuntimeError, match="disk full"):
+        atomic_write(target, boom)
+    assert [p.name for p in tmp_path.iterdir()] == ["x.txt"] and target.read_text() == "old"
+
+
+def test_fast_path_takes_ordinary_numbers_exactly(rng):
+    from antenna_metrology.io.tables import Column, TableSchema, _read_csv_arrow, read_csv_text
+
+    schema = TableSchema(
+        "numbers", (Column("t_s", "float", nullable=True, finite=False), Column("a_counts", "int"))
+    )
+    x = rng.normal(size=500) * 10.0 ** rng.integers(-300, 300, 500)
+    n = rng.integers(-(2**63), 2**63 - 1, 500, dtype=np.int64)
+    cells = [repr(float(v)) for v in x]
+    cells[:4] = ["nan", "-inf", " 1.5 ", "1e-5"]
+    text = "t_s,a_counts\n" + "".join(f"{a},{b}\n" for a, b in zip(cells, n, strict=True))
+    fast = _read_csv_arrow(text.encode(), schema, "f")
+    assert fast is not None
+    ref = read_csv_text(text, schema, "f")
+    np.testing.assert_array_equal(fast["t_s"], ref["t_s"])  # bit-exact, NaN included
+    assert fast["a_counts"].tolist() == ref["a_counts"].tolist() == n.tolist()

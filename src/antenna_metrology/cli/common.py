@@ -81,20 +81,13 @@ def config_section(path, section: str):
 
 
 def write_toml(path, data: dict, header: str = "") -> None:
-    """Write a TOML document atomically (temporary file, then rename)."""
-    import os
-    import tempfile
-    from pathlib import Path
-
+    """Write a TOML document atomically and durably (``io.atomic_write``)."""
     import tomli_w
 
-    p = Path(path)
+    from ..io import atomic_write
+
     text = "".join(f"# {line}\n" for line in header.splitlines()) + tomli_w.dumps(_plain(data))
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
-    with os.fdopen(fd, "w", encoding="utf-8") as fh:
-        fh.write(text)
-    os.replace(tmp, p)
+    atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 
 @contextmanager

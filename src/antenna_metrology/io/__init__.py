@@ -15,7 +15,7 @@ from .formats import (
     STRAINS,
     TEMPERATURES,
 )
-from .tables import Column, Table, TableSchema, read_table, write_table
+from .tables import Column, Table, TableSchema, atomic_write, read_table, write_table
 
 __all__ = [
     "BEAM_CALIBRATION",
@@ -32,6 +32,7 @@ __all__ = [
     "Column",
     "Table",
     "TableSchema",
+    "atomic_write",
     "read_table",
     "write_table",
 ]
