@@ -61,18 +61,18 @@ def fbg() -> None:
 @click.option("--json", "as_json", is_flag=True)
 def strain(config, wavelengths, temperatures, reference, model, output, as_json):
     """Bragg wavelengths -> strains with temperature compensation (Eq. 16, 19)."""
-    from ..fbg.sensors import strains_from_wavelengths, temperature_histories
+    from ..fbg import SensorModel, strains_from_wavelengths, temperature_histories
     from ..io import FBG_WAVELENGTHS, STRAINS, TEMPERATURES, read_table, write_table
 
     with bad_input_exits():
-        cfg = _fbg(config)
+        sensors = SensorModel.from_config(_fbg(config))
         w = read_table(wavelengths, FBG_WAVELENGTHS)
         temps = None
         if temperatures:
             t = read_table(temperatures, TEMPERATURES)
             temps = temperature_histories(t["t_s"], t["sensor"], t["temperature_c"])
         s = strains_from_wavelengths(
-            cfg,
+            sensors,
             w["t_s"],
             w["sensor"],
             w["wavelength_nm"],
@@ -81,25 +81,14 @@ def strain(config, wavelengths, temperatures, reference, model, output, as_json)
             model=model,
             source=str(wavelengths),
         )
-        strain_names = {x.name for x in cfg.sensors}
-        keep = np.array([n in strain_names for n in s.sensor], dtype=bool)
-        write_table(
-            output,
-            STRAINS,
-            {
-                "t_s": s.t_s[keep],
-                "sensor": s.sensor[keep],
-                "strain": s.strain[keep],
-                "status": s.status[keep],
-            },
-        )
-    counts = {k: int((s.status[keep] == k).sum()) for k in sorted(set(s.status[keep]))}
+        write_table(output, STRAINS, s.strain_table())
+    counts = s.status_counts()
+    n = int(s.is_strain_sensor.sum())
     if as_json:
-        emit_json({"output": str(output), "samples": int(keep.sum()), "statuses": counts})
+        emit_json({"output": str(output), "samples": n, "statuses": counts})
     else:
         click.echo(
-            f"{output}: {int(keep.sum())} strain samples: "
-            + ", ".join(f"{k} {v}" for k, v in counts.items())
+            f"{output}: {n} strain samples: " + ", ".join(f"{k} {v}" for k, v in counts.items())
         )
 
 
@@ -129,82 +118,62 @@ def strain(config, wavelengths, temperatures, reference, model, output, as_json)
     default="end-load",
     show_default=True,
 )
+@click.option(
+    "--plot",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="PNG: strains per leg, leg deflection and platform displacement (docs/fbg.md).",
+)
 @click.option("--json", "as_json", is_flag=True)
-def solve(config, strains, output, legs_out, elevations, strain_model, as_json):
+def solve(config, strains, output, legs_out, elevations, strain_model, plot, as_json):
     """Strains -> legs' end nodes -> the fixed platform's shift (Eq. 18) and 6-DOF pose."""
-    from ..fbg.forward import gravity_change
-    from ..fbg.model import PlatformModel
-    from ..fbg.solve import pivot_strains, solve_platform
-    from ..frames import POSE_FIELDS
+    from ..fbg import PlatformModel, solve_strain_table
     from ..io import ELEVATIONS, LEG_DISPLACEMENTS, POSES, STRAINS, read_table, write_table
 
     with bad_input_exits():
-        cfg = _fbg(config)
+        model = PlatformModel.from_config(_fbg(config), strain_model)
         tab = read_table(strains, STRAINS)
-        unknown = sorted(set(tab["sensor"].tolist()) - {s.name for s in cfg.sensors})
-        if unknown:
-            raise InputError(
-                f"{strains}: sensor(s) {unknown} are not strain sensors of the configuration"
-            )
-        model = PlatformModel.from_config(cfg, strain_model)
-        eps_vals = np.where(tab["status"] == "ok", tab["strain"], np.nan)
-        times, eps = pivot_strains(model, tab["t_s"], tab["sensor"], eps_vals)
-        dg = None
-        if elevations:
-            el = read_table(elevations, ELEVATIONS)
-            idx = np.searchsorted(el["t_s"], times)
-            match = (idx < len(el)) & (el["t_s"][np.minimum(idx, len(el) - 1)] == times)
-            if not match.all():
-                missing = times[~match][0]
-                raise InputError(f"{elevations}: no elevation at t_s = {missing}")
-            dg = gravity_change(cfg.twin, el["elevation_deg"][idx])
-        res = solve_platform(model, eps, dg)
+        el = read_table(elevations, ELEVATIONS) if elevations else None
+        res = solve_strain_table(
+            model,
+            tab["t_s"],
+            tab["sensor"],
+            tab["strain"],
+            tab["status"],
+            elevation_t_s=None if el is None else el["t_s"],
+            elevation_deg=None if el is None else el["elevation_deg"],
+            source=str(strains),
+            elevation_source=str(elevations),
+        )
         if output:
-            cols = {"frame": np.arange(times.size), "t_s": times}
-            for i, k in enumerate(POSE_FIELDS):
-                cols[k] = res.pose[:, i]
-            cols["status"] = res.status
-            write_table(output, POSES, cols)
+            write_table(output, POSES, res.poses_table())
         if legs_out:
-            n_l = len(model.legs)
-            ed = res.end_displacement.copy()
-            ed[..., 3:] = np.rad2deg(ed[..., 3:])
-            cols = {
-                "t_s": np.repeat(times, n_l),
-                "leg": np.tile(
-                    np.array([leg.name for leg in model.legs], dtype=object), times.size
-                ),
-            }
-            for i, k in enumerate(POSE_FIELDS):
-                cols[k] = ed[:, :, i].ravel()
-            cols["status"] = res.leg_status.ravel()
-            write_table(legs_out, LEG_DISPLACEMENTS, cols)
-    counts = {k: int((res.status == k).sum()) for k in sorted(set(res.status.tolist()))}
+            write_table(legs_out, LEG_DISPLACEMENTS, res.legs_table())
+        if plot:
+            from ..report.fbg import plot_solution
+
+            plot_solution(model, res, path=plot)
+    counts = res.status_counts()
     doc = {
-        "frames": int(times.size),
+        "frames": res.n_frames,
         "statuses": counts,
         "legs": {leg.name: {"condition": leg.condition()} for leg in model.legs},
     }
-    if times.size <= 100:
-        doc["platform"] = [
-            {
-                "t_s": float(times[i]),
-                "status": str(res.status[i]),
-                "mean_shift_mm": res.mean_shift_mm[i].tolist(),
-                **{k: float(res.pose[i, j]) for j, k in enumerate(POSE_FIELDS)},
-            }
-            for i in range(times.size)
-        ]
+    if res.n_frames <= 100:
+        doc["platform"] = [res.frame_summary(i) for i in range(res.n_frames)]
+    if plot:
+        doc["plot"] = str(plot)
     if as_json:
         emit_json(doc)
     else:
-        click.echo(f"{times.size} frames: " + ", ".join(f"{k} {v}" for k, v in counts.items()))
+        click.echo(f"{res.n_frames} frames: " + ", ".join(f"{k} {v}" for k, v in counts.items()))
         for row in doc.get("platform", [])[:10]:
             click.echo(
-                f"  t={row['t_s']:g}: shift "
-                + ", ".join(f"{v:+.4f}" for v in row["mean_shift_mm"])
+                f"  t={row['t_s']:g}: mean end shift "
+                + ", ".join(f"{v:+.4f}" for v in row["mean_end_shift_mm"])
                 + f" mm, rx={row['rx_deg']:+.4f} deg ({row['status']})"
             )
+        if plot:
+            click.echo(f"plot: {plot}")
 
 
 @fbg.command()
@@ -239,7 +208,7 @@ def simulate(
     as_json,
 ):
     """Wavelengths from the forward model (PyNite) at the given pitch angles."""
-    from ..fbg.simulate import simulate_readings
+    from ..fbg import SensorModel, StructureModel, simulate_readings
     from ..frames import POSE_FIELDS
     from ..io import ELEVATIONS, FBG_WAVELENGTHS, POSES, TEMPERATURES, write_table
 
@@ -247,7 +216,8 @@ def simulate(
         cfg = _fbg(config)
         angles = _angles(pitch)
         sim = simulate_readings(
-            cfg,
+            StructureModel.from_config(cfg),
+            SensorModel.from_config(cfg),
             angles,
             wavelength_noise_pm=noise_pm,
             temperature_noise_k=temperature_noise_k,
@@ -262,14 +232,14 @@ def simulate(
         if truth_out:
             cols = {"frame": np.arange(angles.size), "t_s": sim.elevations["t_s"]}
             for i, k in enumerate(POSE_FIELDS):
-                cols[k] = sim.truth.platform_pose[:, i]
+                cols[k] = sim.truth.platform_displacement[:, i]
             cols["status"] = ["ok"] * angles.size
             write_table(truth_out, POSES, cols)
     doc = {
         "output": str(output),
         "pitch_deg": angles.tolist(),
         "peak_strain_microstrain": float(np.abs(sim.truth.strain).max() * 1e6),
-        "mean_shift_mm": sim.truth.end_displacement[..., :3].mean(1).tolist(),
+        "mean_end_shift_mm": sim.truth.mean_end_shift_mm.tolist(),
     }
     if as_json:
         emit_json(doc)
@@ -287,32 +257,19 @@ def simulate(
 @click.option("--json", "as_json", is_flag=True)
 def placement(config, do_propose, as_json):
     """Per-leg conditioning of the sensor layout; optionally a proposed layout."""
-    from ..fbg.model import PlatformModel
-    from ..fbg.placement import propose, report
+    from ..fbg import PlatformModel, placement
 
     with bad_input_exits():
         model = PlatformModel.from_config(_fbg(config))
-    doc = {"legs": {}}
-    for leg in model.legs:
-        rep = report(leg)
-        entry = {
-            "condition": rep.condition,
-            "smallest_singular_value": rep.smallest_singular_value,
-            "singular": rep.singular,
-            "layout": rep.layout,
-        }
-        if do_propose:
-            best = propose(leg)
-            entry["proposed"] = {"condition": best.condition, "layout": best.layout}
-        doc["legs"][leg.name] = entry
+    summary = placement(model, propose_layout=do_propose)
     if as_json:
-        emit_json(doc)
+        emit_json(summary.as_dict())
         return
-    for name, e in doc["legs"].items():
-        flag = "SINGULAR" if e["singular"] else "ok"
+    for name, e in summary.legs.items():
+        flag = "SINGULAR" if e.singular else "ok"
         click.echo(
-            f"{name}: condition {e['condition']:.3g} ({flag})"
-            + (f"; proposed {e['proposed']['condition']:.3g}" if do_propose else "")
+            f"{name}: condition {e.condition:.3g} ({flag})"
+            + (f"; proposed {e.proposed.condition:.3g}" if e.proposed is not None else "")
         )
 
 
@@ -323,39 +280,42 @@ def validate(repeats, as_json):
     """iFEM against the forward model, Monte Carlo, wrong temperature, the paper's Table 2."""
     from ..twin.fbg_validation import monte_carlo, noise_free, paper_table2, wrong_temperature
 
-    doc = {
-        "noise_free": noise_free(),
-        "monte_carlo": monte_carlo(repeats=repeats),
-        "wrong_temperature": wrong_temperature(),
-        "paper_table2": paper_table2(),
-    }
+    nf, mc = noise_free(), monte_carlo(repeats=repeats)
+    wt, t2 = wrong_temperature(), paper_table2()
     if as_json:
-        emit_json(doc)
-        return
-    nf = doc["noise_free"]
-    click.echo(f"noise-free, largest end shift {nf['largest_end_shift_mm']:.3f} mm:")
-    for k in ("end-load model", "with self-weight term"):
-        click.echo(
-            f"  {k:22s} max end-node error {nf[k]['max_end_error_mm']:.4f} mm "
-            f"({100 * nf[k]['relative_to_largest']:.2f} % of the largest)"
+        emit_json(
+            {
+                "noise_free": nf.as_dict(),
+                "monte_carlo": mc.as_dict(),
+                "wrong_temperature": wt.as_dict(),
+                "paper_table2": t2.as_dict(),
+            }
         )
-    mc = doc["monte_carlo"]
-    click.echo(
-        f"Monte Carlo, {mc['wavelength_noise_pm']} pm and {mc['temperature_noise_k']} K, "
-        f"{mc['repeats']} repeats, peak strain {mc['peak_strain_microstrain']:.0f} ue:"
-    )
-    for p, v in mc["per_pitch"].items():
+        return
+    click.echo(f"noise-free, largest end shift {nf.largest_end_shift_mm:.3f} mm:")
+    for label, case in (
+        ("end-load model", nf.end_load_model),
+        ("with self-weight term", nf.with_self_weight),
+    ):
         click.echo(
-            f"  {p:4.0f} deg: shift sigma "
-            + ", ".join(f"{s * 1e3:.1f}" for s in v["shift_error_std_mm"])
+            f"  {label:22s} max end-node error {case.max_end_error_mm:.4f} mm "
+            f"({100 * case.relative_to_largest:.2f} % of the largest)"
+        )
+    click.echo(
+        f"Monte Carlo, {mc.wavelength_noise_pm} pm and {mc.temperature_noise_k} K, "
+        f"{mc.repeats} repeats, peak strain {mc.peak_strain_microstrain:.0f} ue:"
+    )
+    for v in mc.per_pitch:
+        click.echo(
+            f"  {v.pitch_deg:4.0f} deg: mean end shift sigma "
+            + ", ".join(f"{s * 1e3:.1f}" for s in v.mean_end_shift_error_std_mm)
             + " um; rotation sigma "
             + ", ".join(
-                f"{v['pose_error_std'][k] * 3600:.1f}" for k in ("rx_deg", "ry_deg", "rz_deg")
+                f"{v.displacement_error_std[k] * 3600:.1f}" for k in ("rx_deg", "ry_deg", "rz_deg")
             )
             + " arcsec"
         )
-    wt = doc["wrong_temperature"]
     click.echo(
-        f"temperature 1 K wrong on all legs: z shift error "
-        f"{wt['all legs']['mean_shift_mm'][2] * 1e3:.1f} um"
+        f"temperature {wt.error_k:g} K wrong on all legs: z shift error "
+        f"{wt.all_legs.mean_end_shift_mm[2] * 1e3:.1f} um"
     )

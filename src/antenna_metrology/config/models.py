@@ -196,7 +196,8 @@ class Leg(_Model):
     """A support leg: a straight circular member from ``base_mm`` to ``end_mm``.
 
     Local x runs from base to end; ``y_axis`` (any length, perpendicular to x)
-    fixes local y, and z = x cross y. The base is clamped.
+    fixes local y, and z = x cross y. The base is clamped. The compiled form
+    (length, ``leg2global`` frame) is ``antenna_metrology.fbg.LegGeometry``.
     """
 
     name: Name
@@ -223,19 +224,6 @@ class Leg(_Model):
                 f"|cos(angle)| = {cos:.3g}, expected < 1e-6"
             )
         return self
-
-    @property
-    def length_mm(self) -> float:
-        """Length from base to end node."""
-        return float(np.linalg.norm(np.subtract(self.end_mm, self.base_mm, dtype=float)))
-
-    def local2global(self) -> np.ndarray:
-        """Rotation whose columns are the local x, y, z axes in global coordinates, (3, 3)."""
-        x = np.subtract(self.end_mm, self.base_mm, dtype=float)
-        x /= np.linalg.norm(x)
-        y = np.asarray(self.y_axis, dtype=float)
-        y /= np.linalg.norm(y)
-        return np.column_stack([x, y, np.cross(x, y)])
 
 
 class StrainSensor(_Model):
@@ -335,7 +323,8 @@ class FbgSection(_Model):
                 raise ValueError(
                     f"sensors[{i}] ({s.name!r}): leg {s.leg!r} is not one of {sorted(legs)}"
                 )
-            length = legs[s.leg].length_mm
+            leg = legs[s.leg]
+            length = float(np.linalg.norm(np.subtract(leg.end_mm, leg.base_mm, dtype=float)))
             if s.x_mm is not None and not 0 <= s.x_mm <= length:
                 raise ValueError(
                     f"sensors[{i}] ({s.name!r}): x_mm = {s.x_mm} lies outside the "

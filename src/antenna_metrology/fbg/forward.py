@@ -25,16 +25,31 @@ bending deflection for these legs, L/d = 50).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..config.models import FbgSection
 from ..errors import InputError
+from ..frames import pose_from_rt, umeyama
+from ..results import Result
+from .gravity import STANDARD_GRAVITY_M_S2, gravity_change, gravity_vector
 from .model import PlatformModel
 
-__all__ = ["ForwardResult", "gravity_change", "gravity_vector", "solve_structure"]
+if TYPE_CHECKING:
+    from ..config.models import FbgSection
+
+__all__ = [
+    "ForwardResult",
+    "StructureModel",
+    "gravity_change",
+    "gravity_vector",
+    "solve_structure",
+    "surface_strain_exact",
+]
+
+FloatArray = NDArray[np.float64]
 
 
 def _pynite():
@@ -47,35 +62,90 @@ def _pynite():
     return FEModel3D
 
 
-def gravity_vector(pitch_deg: float, axis: ArrayLike, g_m_s2: float) -> NDArray[np.float64]:
-    """Gravity acceleration in the global frame (m/s^2) at a pitch angle."""
-    from scipy.spatial.transform import Rotation
+@dataclass(frozen=True, eq=False)
+class StructureModel:
+    """The lab structure for the forward model, compiled from ``[fbg]`` (with ``[fbg.twin]``).
 
-    a = np.asarray(axis, dtype=float)
-    a = a / np.linalg.norm(a)
-    return -g_m_s2 * Rotation.from_rotvec(-np.deg2rad(pitch_deg) * a).apply([0.0, 0.0, 1.0])
+    Attributes
+    ----------
+    platform : PlatformModel
+        Legs, sensors and their frames (the sensors' positions are where the
+        forward model gives its truth strains).
+    youngs_modulus_mpa, poisson_ratio, density_kg_m3 : float
+        Leg material (MPa, -, kg/m^3).
+    payload_mass_kg, platform_mass_kg : float
+        Subreflector payload on its node and the platform's own mass on the centre.
+    payload_offset_mm : ndarray, shape (3,)
+        Payload node relative to the centroid of the end nodes, global (mm).
+    gravity_m_s2 : float
+    elevation_axis : ndarray, shape (3,)
+        Axis gravity turns about as the structure pitches (global).
+    platform_stiffness_factor : float
+        Platform members' stiffness relative to a leg's material.
+    """
 
+    platform: PlatformModel
+    youngs_modulus_mpa: float
+    poisson_ratio: float
+    density_kg_m3: float
+    payload_mass_kg: float = 37.5
+    platform_mass_kg: float = 0.0
+    payload_offset_mm: FloatArray = field(default_factory=lambda: np.zeros(3))
+    gravity_m_s2: float = STANDARD_GRAVITY_M_S2
+    elevation_axis: FloatArray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0]))
+    platform_stiffness_factor: float = 1000.0
 
-def gravity_change(twin, pitch_deg: ArrayLike) -> NDArray[np.float64]:
-    """Change of the gravity vector since pitch 0 (the reference state), (A, 3) in m/s^2:
-    what the legs' self-weight term of :func:`.solve.solve_platform` needs."""
-    g0 = gravity_vector(0.0, twin.elevation_axis, twin.gravity_m_s2)
-    return np.array(
-        [
-            gravity_vector(a, twin.elevation_axis, twin.gravity_m_s2) - g0
-            for a in np.atleast_1d(np.asarray(pitch_deg, dtype=float))
-        ]
-    ).reshape(-1, 3)
+    @classmethod
+    def from_config(cls, fbg: FbgSection) -> StructureModel:
+        """Compile the ``[fbg]`` section (material, legs, sensors, ``[fbg.twin]`` loads)."""
+        mat, tw = fbg.material, fbg.twin
+        return cls(
+            PlatformModel.from_config(fbg),
+            float(mat.youngs_modulus_mpa),
+            float(mat.poisson_ratio),
+            float(mat.density_kg_m3),
+            float(tw.payload_mass_kg),
+            float(tw.platform_mass_kg),
+            np.asarray(tw.payload_offset_mm, dtype=float),
+            float(tw.gravity_m_s2),
+            np.asarray(tw.elevation_axis, dtype=float),
+            float(tw.platform_stiffness_factor),
+        )
+
+    def gravity_change(self, pitch_deg: ArrayLike) -> FloatArray:
+        """Gravity change since pitch 0, (A, 3) in m/s^2 (:func:`.gravity.gravity_change`)."""
+        return gravity_change(pitch_deg, self.elevation_axis, self.gravity_m_s2)
 
 
 @dataclass
-class ForwardResult:
-    """Truth of the forward model at each pitch angle (A angles, J legs, m sensors)."""
+class ForwardResult(Result):
+    """Truth of the forward model at each pitch angle (A angles, J legs, m sensors),
+    relative to the reference pitch.
 
-    pitch_deg: NDArray[np.float64]
-    end_displacement: NDArray[np.float64]  # (A, J, 6): mm and rad, global
-    strain: NDArray[np.float64]  # (A, m), sensor order of PlatformModel
-    platform_pose: NDArray[np.float64]  # (A, 6): rigid fit of the end nodes (mm, deg)
+    Attributes
+    ----------
+    pitch_deg : ndarray, shape (A,)
+    end_shift_mm : ndarray, shape (A, J, 3)
+        End-node displacements, global (mm).
+    end_rotation_deg : ndarray, shape (A, J, 3)
+        End-node rotations, small-rotation vector components about global x, y, z (deg).
+    strain : ndarray, shape (A, m)
+        Surface strains at the sensors (dimensionless), ``PlatformModel.sensor_names`` order.
+    platform_displacement : ndarray, shape (A, 6)
+        Rigid fit ``(dU, R1)`` of the end nodes, global (mm, deg), as
+        :attr:`~.solve.PlatformResult.platform_displacement`.
+    """
+
+    pitch_deg: FloatArray
+    end_shift_mm: FloatArray
+    end_rotation_deg: FloatArray
+    strain: FloatArray
+    platform_displacement: FloatArray
+
+    @property
+    def mean_end_shift_mm(self) -> FloatArray:
+        """Eq. 18 on the truth: the mean end-node shift, (A, 3) (mm)."""
+        return self.end_shift_mm.mean(axis=1)
 
 
 def _section_forces(f_local: NDArray, q_local: NDArray, x: NDArray):
@@ -97,7 +167,21 @@ def _section_forces(f_local: NDArray, q_local: NDArray, x: NDArray):
 
 
 def surface_strain_exact(forces, x_theta_beta, radius_mm, e_mpa, nu):
-    """Surface strain from stress resultants by beam elasticity (see module docstring)."""
+    """Surface strain from stress resultants by beam elasticity (see module docstring).
+
+    Parameters
+    ----------
+    forces : tuple of 6 ndarray, each shape (m,)
+        ``N, Vy, Vz, T, My, Mz`` on the +x face at the sensors (N, N mm).
+    x_theta_beta : ndarray, shape (m, 3)
+        Sensor ``x_mm, theta_deg, beta_deg``.
+    radius_mm, e_mpa, nu : float
+
+    Returns
+    -------
+    ndarray, shape (m,)
+        Surface strain along each sensor (dimensionless).
+    """
     n, vy, vz, t, my, mz = forces
     th = np.deg2rad(x_theta_beta[:, 1])
     be = np.deg2rad(x_theta_beta[:, 2])
@@ -114,39 +198,54 @@ def surface_strain_exact(forces, x_theta_beta, radius_mm, e_mpa, nu):
 
 
 def solve_structure(
-    fbg: FbgSection,
+    structure: StructureModel,
     pitch_deg: ArrayLike,
     *,
     reference_pitch_deg: float = 0.0,
     self_weight: bool = True,
 ) -> ForwardResult:
-    """Run the forward model at each pitch; results relative to ``reference_pitch_deg``.
+    """Run the forward model (PyNite) at each pitch; results relative to the reference.
 
-    Units inside PyNite: N, mm, MPa.
+    Parameters
+    ----------
+    structure : StructureModel
+        Compiled with :meth:`StructureModel.from_config`.
+    pitch_deg : array_like, shape (A,) or scalar
+        Pitch angles (deg).
+    reference_pitch_deg : float
+        The state the displacements and strains are relative to (deg).
+    self_weight : bool
+        Load the legs with their own weight (distributed).
+
+    Returns
+    -------
+    ForwardResult
+        Units inside PyNite: N, mm, MPa.
     """
     fem_cls = _pynite()
-    model_p = PlatformModel.from_config(fbg)
-    mat = fbg.material
-    tw = fbg.twin
-    e = mat.youngs_modulus_mpa
-    nu = mat.poisson_ratio
+    model_p = structure.platform
+    tw = structure
+    e = structure.youngs_modulus_mpa
+    nu = structure.poisson_ratio
+    rho = structure.density_kg_m3
     gmod = e / (2 * (1 + nu))
-    angles = np.atleast_1d(np.asarray(pitch_deg, dtype=float))
+    angles = np.atleast_1d(np.asarray(pitch_deg, dtype=float)).reshape(-1)
     all_angles = np.concatenate([[reference_pitch_deg], angles])
-    n_legs = len(fbg.legs)
-    ends = np.array([leg.end_mm for leg in fbg.legs], dtype=float)
+    legs = model_p.legs
+    n_legs = len(legs)
+    ends = model_p.end_points_mm
     centre = ends.mean(0)
     payload_at = centre + np.asarray(tw.payload_offset_mm)
     disp = np.zeros((len(all_angles), n_legs, 6))
     strain = np.zeros((len(all_angles), len(model_p.sensor_names)))
     for a_i, pitch in enumerate(all_angles):
         fem = fem_cls()
-        fem.add_material("leg", e, gmod, nu, mat.density_kg_m3 * 1e-9)
+        fem.add_material("leg", e, gmod, nu, rho * 1e-9)
         fem.add_material(
             "rigid", e * tw.platform_stiffness_factor, gmod * tw.platform_stiffness_factor, nu, 0.0
         )
         secs = {}
-        for leg in fbg.legs:
+        for leg in legs:
             r = leg.radius_mm
             key = f"leg-r{r}"
             if key not in secs:
@@ -154,7 +253,7 @@ def solve_structure(
                     key, np.pi * r**2, np.pi * r**4 / 4, np.pi * r**4 / 4, np.pi * r**4 / 2
                 )
                 secs[key] = r
-        r_max = max(leg.radius_mm for leg in fbg.legs)
+        r_max = max(leg.radius_mm for leg in legs)
         fem.add_section(
             "rigid",
             4 * np.pi * r_max**2,
@@ -162,24 +261,24 @@ def solve_structure(
             16 * np.pi * r_max**4 / 4,
             16 * np.pi * r_max**4 / 2,
         )
-        for j, leg in enumerate(fbg.legs):
-            fem.add_node(f"B{j}", *leg.base_mm)
-            fem.add_node(f"E{j}", *leg.end_mm)
+        for j, leg in enumerate(legs):
+            fem.add_node(f"B{j}", *map(float, leg.base_mm))
+            fem.add_node(f"E{j}", *map(float, leg.end_mm))
             fem.def_support(f"B{j}", True, True, True, True, True, True)
-        for j, leg in enumerate(fbg.legs):
+        for j, leg in enumerate(legs):
             fem.add_member(f"L{j}", f"B{j}", f"E{j}", "leg", f"leg-r{leg.radius_mm}")
         # the platform: a stiff ring through the end nodes and spokes to its centre
         centre_node = "C"
         if n_legs == 1:
             centre_node = "E0"
         else:
-            fem.add_node("C", *centre)
+            fem.add_node("C", *map(float, centre))
             for j in range(n_legs):
                 fem.add_member(f"S{j}", f"E{j}", "C", "rigid", "rigid")
                 if n_legs > 2 or j == 0:
                     fem.add_member(f"R{j}", f"E{j}", f"E{(j + 1) % n_legs}", "rigid", "rigid")
         if np.linalg.norm(payload_at - centre) > 0:
-            fem.add_node("P", *payload_at)
+            fem.add_node("P", *map(float, payload_at))
             fem.add_member("PC", centre_node, "P", "rigid", "rigid")
             load_node = "P"
         else:
@@ -191,8 +290,8 @@ def solve_structure(
             if tw.platform_mass_kg:
                 fem.add_node_load(centre_node, d, float(tw.platform_mass_kg * grav[k]))
         if self_weight:
-            for j, leg in enumerate(fbg.legs):
-                w = mat.density_kg_m3 * 1e-9 * np.pi * leg.radius_mm**2 * grav  # N/mm
+            for j, leg in enumerate(legs):
+                w = rho * 1e-9 * np.pi * leg.radius_mm**2 * grav  # N/mm
                 for k, d in enumerate(("FX", "FY", "FZ")):
                     if w[k] != 0:
                         fem.add_member_dist_load(f"L{j}", d, float(w[k]), float(w[k]))
@@ -209,20 +308,17 @@ def solve_structure(
             to_ours = leg_m.local2global.T @ t_pyn.T
             f1 = np.concatenate([to_ours @ f_loc[:3], to_ours @ f_loc[3:6]])
             q = (
-                leg_m.local2global.T
-                @ (mat.density_kg_m3 * 1e-9 * np.pi * leg_m.leg.radius_mm**2 * grav)
+                leg_m.local2global.T @ (rho * 1e-9 * np.pi * leg_m.radius_mm**2 * grav)
                 if self_weight
                 else np.zeros(3)
             )
             forces = _section_forces(f1, q, leg_m.x_mm)
             cols = np.flatnonzero(model_p.sensor_leg == j)
             xtb = np.column_stack([leg_m.x_mm, leg_m.theta_deg, leg_m.beta_deg])
-            strain[a_i, cols] = surface_strain_exact(forces, xtb, leg_m.leg.radius_mm, e, nu)
+            strain[a_i, cols] = surface_strain_exact(forces, xtb, leg_m.radius_mm, e, nu)
     disp_rel = disp[1:] - disp[0]
     strain_rel = strain[1:] - strain[0]
-    from ..frames import pose_from_rt, umeyama
-
     p0 = ends
     fit = umeyama(np.broadcast_to(p0, (len(angles), *p0.shape)), p0 + disp_rel[..., :3])
     pose = pose_from_rt(fit.rotation, fit.translation_mm)
-    return ForwardResult(angles, disp_rel, strain_rel, pose)
+    return ForwardResult(angles, disp_rel[..., :3], np.rad2deg(disp_rel[..., 3:]), strain_rel, pose)

@@ -1,10 +1,10 @@
 """Sensor placement (Zhao et al. Sec. 2.3): conditioning of the strain map, and a search.
 
-The strain-to-parameter map of a leg (``LegModel.sensor_matrix``) must have
-full rank 6; with all sensors parallel to the axis (every beta equal to 0)
-torsion is invisible and the map is singular, the paper's own example. The
-figure of merit is the condition number of the map with unit-norm columns
-(scale-free: the six parameters have different units), and its smallest
+The strain-to-parameter map of a leg (``LegModel.sensor_matrix``, Eq. 8 with
+Eq. 12) must have full rank 6; with all sensors parallel to the axis (every beta
+equal to 0) torsion is invisible and the map is singular, the paper's own
+example. The figure of merit is the condition number of the map with unit-norm
+columns (scale-free: the six parameters have different units), and its smallest
 singular value. :func:`propose` searches a discrete set of (station, theta,
 beta) for the layout with the smallest condition number, by coordinate descent
 started from the given layout.
@@ -17,18 +17,45 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .model import LegModel
+from ..results import Result
+from .model import LegModel, PlatformModel
 
-__all__ = ["PlacementReport", "propose", "report"]
+__all__ = [
+    "SINGULAR_CONDITION",
+    "LegPlacement",
+    "PlacementReport",
+    "PlacementSummary",
+    "placement",
+    "propose",
+    "report",
+]
+
+#: A layout whose condition number exceeds this is reported ``singular``.
+SINGULAR_CONDITION = 1e8
 
 
 @dataclass(frozen=True)
-class PlacementReport:
+class PlacementReport(Result):
+    """Conditioning of one leg's layout.
+
+    Attributes
+    ----------
+    leg : str
+    condition : float
+        Condition number of the unit-column strain map (inf when singular).
+    smallest_singular_value : float
+        Its smallest singular value (0 when singular).
+    singular : bool
+        ``condition`` not finite or above :data:`SINGULAR_CONDITION`.
+    layout : list of tuple
+        ``(x_frac, theta_deg, beta_deg)`` per sensor.
+    """
+
     leg: str
     condition: float
     smallest_singular_value: float
     singular: bool
-    layout: list[tuple[float, float, float]]  # (x_frac, theta_deg, beta_deg)
+    layout: list[tuple[float, float, float]]
 
 
 def _metrics(leg: LegModel) -> tuple[float, float]:
@@ -41,13 +68,25 @@ def _metrics(leg: LegModel) -> tuple[float, float]:
 
 
 def report(leg: LegModel) -> PlacementReport:
-    """Conditioning of a leg's layout; ``singular`` when it cannot give all six parameters."""
+    """Conditioning of a leg's layout (Sec. 2.3).
+
+    Parameters
+    ----------
+    leg : LegModel
+
+    Returns
+    -------
+    PlacementReport
+        ``singular`` when the layout cannot give all six parameters.
+    """
     cond, smin = _metrics(leg)
     layout = [
-        (float(x / leg.leg.length_mm), float(t), float(b))
+        (float(x / leg.length_mm), float(t), float(b))
         for x, t, b in zip(leg.x_mm, leg.theta_deg, leg.beta_deg, strict=True)
     ]
-    return PlacementReport(leg.name, cond, smin, not np.isfinite(cond) or cond > 1e8, layout)
+    return PlacementReport(
+        leg.name, cond, smin, not np.isfinite(cond) or cond > SINGULAR_CONDITION, layout
+    )
 
 
 def propose(
@@ -58,7 +97,29 @@ def propose(
     betas_deg: tuple[float, ...] = (0.0, 30.0, 45.0, 60.0, -30.0, -45.0, -60.0),
     rounds: int = 4,
 ) -> PlacementReport:
-    """Coordinate-descent search for the best-conditioned layout of the same sensor count."""
+    """Coordinate-descent search for the best-conditioned layout of the same sensor count.
+
+    Each round tries, sensor by sensor, every option of
+    ``stations x thetas_deg x betas_deg`` and keeps any move that lowers the
+    condition number, until a round improves nothing or ``rounds`` are done.
+    The result is never worse than the start and, when the search stopped
+    before ``rounds``, a local optimum against single-sensor moves.
+
+    Parameters
+    ----------
+    leg : LegModel
+        The starting layout.
+    stations : tuple of float
+        Candidate positions as fractions of the leg length.
+    thetas_deg, betas_deg : tuple of float
+        Candidate angles around the leg and to its axis (deg).
+    rounds : int
+
+    Returns
+    -------
+    PlacementReport
+        Of the proposed layout.
+    """
     best = replace(leg, _ops={})
     best_cond, _ = _metrics(best)
     options = list(itertools.product(stations, thetas_deg, betas_deg))
@@ -67,7 +128,7 @@ def propose(
         for i in range(len(best.x_mm)):
             for xf, th, be in options:
                 x, t, b = best.x_mm.copy(), best.theta_deg.copy(), best.beta_deg.copy()
-                x[i], t[i], b[i] = xf * leg.leg.length_mm, th, be
+                x[i], t[i], b[i] = xf * leg.length_mm, th, be
                 cand = replace(best, x_mm=x, theta_deg=t, beta_deg=b, _ops={})
                 c, _ = _metrics(cand)
                 if c < best_cond * (1 - 1e-9):
@@ -75,3 +136,72 @@ def propose(
         if not improved:
             break
     return report(best)
+
+
+@dataclass(frozen=True)
+class LegPlacement(Result):
+    """One leg's entry of :func:`placement`.
+
+    Attributes
+    ----------
+    condition, smallest_singular_value, singular, layout
+        As :class:`PlacementReport`.
+    proposed : PlacementReport or None
+        The :func:`propose` result, when asked for.
+    """
+
+    condition: float
+    smallest_singular_value: float
+    singular: bool
+    layout: list[tuple[float, float, float]]
+    proposed: PlacementReport | None = None
+
+    def as_dict(self) -> dict:
+        """JSON-ready; ``proposed`` as ``{condition, layout}`` and left out when absent."""
+        out = super().as_dict()
+        if self.proposed is None:
+            out.pop("proposed")
+        else:
+            out["proposed"] = {
+                "condition": out["proposed"]["condition"],
+                "layout": out["proposed"]["layout"],
+            }
+        return out
+
+
+@dataclass(frozen=True)
+class PlacementSummary(Result):
+    """Every leg's placement report (what ``antmet fbg placement`` prints).
+
+    Attributes
+    ----------
+    legs : dict of str to LegPlacement
+    """
+
+    legs: dict[str, LegPlacement]
+
+
+def placement(model: PlatformModel, *, propose_layout: bool = False) -> PlacementSummary:
+    """Conditioning of every leg's layout, optionally with a proposed layout each.
+
+    Parameters
+    ----------
+    model : PlatformModel
+    propose_layout : bool
+        Run :func:`propose` on every leg.
+
+    Returns
+    -------
+    PlacementSummary
+    """
+    legs = {}
+    for leg in model.legs:
+        rep = report(leg)
+        legs[leg.name] = LegPlacement(
+            rep.condition,
+            rep.smallest_singular_value,
+            rep.singular,
+            rep.layout,
+            propose(leg) if propose_layout else None,
+        )
+    return PlacementSummary(legs)

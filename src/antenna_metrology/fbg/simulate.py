@@ -11,26 +11,45 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
-from ..config.models import FbgSection
-from .forward import ForwardResult, gravity_change, solve_structure
-from .model import PlatformModel
+from ..errors import InputError, ShapeError
+from ..results import Result
+from .forward import ForwardResult, StructureModel, solve_structure
+from .sensors import SensorModel
 
 __all__ = ["FbgSimulation", "simulate_readings"]
 
 
 @dataclass
-class FbgSimulation:
+class FbgSimulation(Result):
+    """The twin's readings and their truth (A pitch angles, ``repeats`` samples each).
+
+    Attributes
+    ----------
+    truth : ForwardResult
+        The forward model at each pitch angle, shape (A, ...).
+    wavelengths : dict of ndarray
+        The ``wavelengths`` table (docs/formats.md): ``t_s``, ``sensor``,
+        ``wavelength_nm``; strain sensors then FBG temperature sensors per sample.
+    temperatures : dict of ndarray
+        The ``temperatures`` table: ``t_s``, ``sensor``, ``temperature_c`` (thermometers).
+    elevations : dict of ndarray
+        The ``elevations`` table: ``t_s``, ``elevation_deg`` (one row per sample).
+    gravity_change_m_s2 : ndarray, shape (A * repeats, 3)
+        Gravity change since pitch 0 at each sample (m/s^2).
+    """
+
     truth: ForwardResult
-    wavelengths: dict[str, np.ndarray]  # t_s, sensor, wavelength_nm
-    temperatures: dict[str, np.ndarray]  # t_s, sensor, temperature_c
-    elevations: dict[str, np.ndarray]  # t_s, elevation_deg
-    gravity_change_m_s2: np.ndarray  # (A, 3)
+    wavelengths: dict[str, np.ndarray]
+    temperatures: dict[str, np.ndarray]
+    elevations: dict[str, np.ndarray]
+    gravity_change_m_s2: NDArray[np.float64]
 
 
 def simulate_readings(
-    fbg: FbgSection,
+    structure: StructureModel,
+    sensors: SensorModel,
     pitch_deg: ArrayLike,
     *,
     temperature_c: ArrayLike | None = None,
@@ -40,38 +59,68 @@ def simulate_readings(
     seed: int | None = 0,
     truth: ForwardResult | None = None,
 ) -> FbgSimulation:
-    """Readings at each pitch angle (``repeats`` noisy samples each; t_s = sample index).
+    """Readings at each pitch angle; ``t_s`` is the sample index.
 
-    ``temperature_c``: true leg temperature per pitch (default the reference).
+    Parameters
+    ----------
+    structure : StructureModel
+        The forward model (:meth:`StructureModel.from_config`).
+    sensors : SensorModel
+        Reference wavelengths and fibre constants (:meth:`SensorModel.from_config`).
+    pitch_deg : array_like, shape (A,) or scalar
+        Pitch angles (deg).
+    temperature_c : array_like, shape (A,) or scalar, optional
+        True leg temperature per pitch (deg C; default the reference).
+    wavelength_noise_pm : float
+        Standard deviation of the Gaussian noise on every wavelength (pm).
+    temperature_noise_k : float
+        Standard deviation of the thermometers' noise (K).
+    repeats : int
+        Noisy samples per pitch angle.
+    seed : int or None
+    truth : ForwardResult, optional
+        A forward solution at ``pitch_deg`` to reuse (skips PyNite).
+
+    Returns
+    -------
+    FbgSimulation
     """
-    angles = np.atleast_1d(np.asarray(pitch_deg, dtype=float))
-    truth = solve_structure(fbg, angles) if truth is None else truth
-    model = PlatformModel.from_config(fbg)
+    angles = np.atleast_1d(np.asarray(pitch_deg, dtype=float)).reshape(-1)
+    if repeats < 1:
+        raise InputError(f"repeats: expected >= 1, got {repeats}")
+    names = structure.platform.sensor_names
+    missing = sorted(set(names) - set(sensors.strain_names))
+    if missing:
+        raise InputError(f"sensor(s) {missing} of the structure have no read-out constants")
+    truth = solve_structure(structure, angles) if truth is None else truth
+    if truth.strain.shape != (angles.size, len(names)):
+        raise ShapeError(
+            f"truth.strain: expected shape ({angles.size}, {len(names)}), got {truth.strain.shape}"
+        )
+    t_ref = sensors.reference_temperature_c
     temp = (
-        np.full(angles.size, fbg.reference_temperature_c)
+        np.full(angles.size, t_ref)
         if temperature_c is None
         else np.broadcast_to(np.asarray(temperature_c, float), angles.shape)
     )
     rng = np.random.default_rng(seed)
-    cfg = {s.name: s for s in fbg.sensors}
-    fib = fbg.fibre
-    n_s = len(model.sensor_names)
+    cfg = {s.name: s for s in sensors.strain}
+    lam0 = np.array([cfg[n].wavelength_ref_nm for n in names])
+    k = 1 - sensors.photoelastic_pe
+    n_s = len(names)
     t_rows, s_rows, w_rows = [], [], []
     tt_rows, ts_rows, tv_rows = [], [], []
     el_t, el_v = [], []
     sample = 0
     for a in range(angles.size):
-        d_t = temp[a] - fbg.reference_temperature_c
+        d_t = temp[a] - t_ref
         for _ in range(repeats):
-            lam0 = np.array([cfg[n].wavelength_ref_nm for n in model.sensor_names])
-            lam = lam0 * (
-                1 + (1 - fib.photoelastic_pe) * truth.strain[a] + fib.thermo_optic_per_k * d_t
-            )
+            lam = lam0 * (1 + k * truth.strain[a] + sensors.thermo_optic_per_k * d_t)
             lam = lam + rng.normal(scale=wavelength_noise_pm * 1e-3, size=n_s)
             t_rows += [float(sample)] * n_s
-            s_rows += model.sensor_names
+            s_rows += list(names)
             w_rows += lam.tolist()
-            for ts in fbg.temperature_sensors:
+            for ts in sensors.temperature:
                 if ts.kind == "fbg":
                     t_rows.append(float(sample))
                     s_rows.append(ts.name)
@@ -87,7 +136,7 @@ def simulate_readings(
             el_t.append(float(sample))
             el_v.append(float(angles[a]))
             sample += 1
-    dg = gravity_change(fbg.twin, el_v)
+    dg = structure.gravity_change(el_v)
     return FbgSimulation(
         truth,
         {

@@ -44,10 +44,7 @@ def closed_loop(
     cfg: MetrologyConfig, pitch_deg, *, noise: bool = False, repeats: int = 20, seed: int = 0
 ) -> dict[str, Any]:
     """Residual subreflector error per elevation, per measuring chain."""
-    from ..fbg.model import PlatformModel
-    from ..fbg.sensors import strains_from_wavelengths, temperature_histories
-    from ..fbg.simulate import simulate_readings
-    from ..fbg.solve import pivot_strains, solve_platform
+    from ..fbg import SensorModel, StructureModel, simulate_readings, solve_readings
 
     if cfg.fbg is None or cfg.hexapod is None:
         raise ConfigError(
@@ -57,31 +54,24 @@ def closed_loop(
     hx = Hexapod.from_config(cfg.hexapod)
     fbg = cfg.fbg
     angles = np.atleast_1d(np.asarray(pitch_deg, dtype=float))
-    model = PlatformModel.from_config(fbg)
-    f2a0 = np.concatenate([model.end_points_mm.mean(0), np.zeros(3)])
+    structure, sensors = StructureModel.from_config(fbg), SensorModel.from_config(fbg)
+    model = structure.platform
+    f2a0 = model.platform2antenna_nominal
     s2a0 = compose(f2a0, hx.nominal)
     reps = repeats if noise else 1
     sim = simulate_readings(
-        fbg,
+        structure,
+        sensors,
         angles,
         wavelength_noise_pm=1.0 if noise else 0.0,
         temperature_noise_k=0.1 if noise else 0.0,
         repeats=reps,
         seed=seed,
     )
-    true_disp = np.repeat(sim.truth.platform_pose, reps, axis=0)  # (A*reps, 6)
+    true_disp = np.repeat(sim.truth.platform_displacement, reps, axis=0)  # (A*reps, 6)
     s2a_uncorrected = compose(compose(true_disp, f2a0), hx.nominal)
-    t = sim.temperatures
-    temps = (
-        temperature_histories(t["t_s"], t["sensor"], t["temperature_c"]) if len(t["t_s"]) else None
-    )
-    w = sim.wavelengths
-    ss = strains_from_wavelengths(
-        fbg, w["t_s"], w["sensor"], w["wavelength_nm"], temperatures=temps
-    )
-    _, eps = pivot_strains(model, ss.t_s, ss.sensor, ss.strain)
-    meas = solve_platform(model, eps, sim.gravity_change_m_s2)
-    cmd_fbg = compensation_command(hx, f2a0, meas.pose)
+    meas = solve_readings(sensors, model, sim.wavelengths, sim.temperatures, sim.elevations)
+    cmd_fbg = compensation_command(hx, f2a0, meas.platform_displacement)
     chk = hx.check(cmd_fbg)
     s2a_fbg = compose(compose(true_disp, f2a0), cmd_fbg)
     chains = {"fbg": (s2a_fbg, chk, cmd_fbg)}

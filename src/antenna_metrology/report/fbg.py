@@ -1,0 +1,303 @@
+"""Plots of the contact chain (FBG): strains per leg, leg deflection, platform displacement.
+
+Each ``plot_*`` function returns a :class:`matplotlib.figure.Figure` (no pyplot
+state; safe with the Agg backend) and writes a PNG when ``path`` is given.
+:func:`plot_solution` puts all three in one figure: what ``antmet fbg solve
+--plot FILE`` writes. The horizontal axis is the result's ``t_s`` unless ``x``
+and ``x_label`` say otherwise (e.g. the pitch angle of a twin run).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ..errors import InputError, ShapeError
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+    from ..fbg import LegDeflection, PlatformModel, PlatformResult
+
+__all__ = ["plot_leg_deflection", "plot_platform", "plot_solution", "plot_strains"]
+
+#: Frames drawn at most in a deflection panel (evenly chosen).
+MAX_DEFLECTION_FRAMES = 6
+
+
+def _figure(**kw) -> Figure:
+    try:
+        from matplotlib.figure import Figure
+    except ImportError:  # pragma: no cover - depends on the environment
+        raise InputError("plots need matplotlib: pip install 'antenna-metrology[report]'") from None
+    return Figure(**kw)
+
+
+def _save(fig: Figure, path: str | Path | None) -> Figure:
+    if path is not None:
+        fig.savefig(Path(path), dpi=100)
+    return fig
+
+
+def _x(result: PlatformResult, x: ArrayLike | None, x_label: str | None) -> tuple[np.ndarray, str]:
+    if x is None:
+        return np.asarray(result.t_s, float), x_label or "time (s)"
+    xv = np.asarray(x, dtype=float)
+    if xv.shape != (result.n_frames,):
+        raise ShapeError(f"x: expected shape ({result.n_frames},), got {xv.shape}")
+    if not x_label:
+        raise InputError("x_label: give the axis label with its unit, e.g. 'pitch (deg)'")
+    return xv, x_label
+
+
+def _frames(n: int) -> np.ndarray:
+    if n <= MAX_DEFLECTION_FRAMES:
+        return np.arange(n)
+    return np.unique(np.linspace(0, n - 1, MAX_DEFLECTION_FRAMES).round().astype(int))
+
+
+def _draw_strains(
+    ax: Axes, result: PlatformResult, sensor_leg: np.ndarray, j: int, xv: np.ndarray, xl: str
+) -> None:
+    leg = result.leg_names[j]
+    names = result.sensor_names
+    for i in np.flatnonzero(sensor_leg == j):
+        ax.plot(xv, result.strain[:, i] * 1e6, ".-", lw=0.8, ms=3, label=str(names[i]))
+    ax.set_title(f"{leg}: strains")
+    ax.set_xlabel(xl)
+    ax.set_ylabel("strain (microstrain)")
+    ax.legend(fontsize=6)
+    ax.grid(alpha=0.3)
+
+
+def _draw_deflection(
+    ax: Axes, defl: LegDeflection, j: int, xv: np.ndarray, xl: str, frames: np.ndarray
+) -> None:
+    unit = xl[xl.rfind("(") + 1 : xl.rfind(")")] if "(" in xl else ""
+    name = xl[: xl.rfind("(")].strip() if "(" in xl else xl
+    colors = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown"]
+    for c, f in zip(colors, frames, strict=False):
+        v = defl.shift_mm[f, j, :, 1]
+        w = defl.shift_mm[f, j, :, 2]
+        lab = f"{name} {xv[f]:g} {unit}".strip()
+        ax.plot(defl.x_mm[j], v, "-", color=c, lw=1, label=f"v, {lab}")
+        ax.plot(defl.x_mm[j], w, "--", color=c, lw=1, label=f"w, {lab}")
+    ax.set_title(f"{defl.leg_names[j]}: deflection (v solid, w dashed)")
+    ax.set_xlabel("position along the leg (mm)")
+    ax.set_ylabel("lateral displacement, leg axes (mm)")
+    ax.legend(fontsize=5, ncol=2)
+    ax.grid(alpha=0.3)
+
+
+def _draw_translation(ax: Axes, result: PlatformResult, xv: np.ndarray, xl: str) -> None:
+    for i, k in enumerate(("x", "y", "z")):
+        ax.plot(xv, result.platform_displacement[:, i], ".-", label=f"d{k} (rigid fit)")
+        ax.plot(
+            xv,
+            result.mean_end_shift_mm[:, i],
+            ":",
+            color=ax.lines[-1].get_color(),
+            label=f"d{k} (Eq. 18 mean end shift)",
+        )
+    ax.set_title("platform displacement: translation (antenna frame)")
+    ax.set_xlabel(xl)
+    ax.set_ylabel("translation (mm)")
+    ax.legend(fontsize=6, ncol=2)
+    ax.grid(alpha=0.3)
+
+
+def _draw_rotation(ax: Axes, result: PlatformResult, xv: np.ndarray, xl: str) -> None:
+    for i, k in enumerate(("rx", "ry", "rz")):
+        ax.plot(xv, result.platform_displacement[:, 3 + i] * 3600.0, ".-", label=k)
+    ax.set_title("platform displacement: rotation (antenna frame)")
+    ax.set_xlabel(xl)
+    ax.set_ylabel("rotation (arcsec)")
+    ax.legend(fontsize=6)
+    ax.grid(alpha=0.3)
+
+
+def _sensor_leg(model: PlatformModel, result: PlatformResult) -> np.ndarray:
+    if tuple(result.sensor_names) != tuple(model.sensor_names):
+        raise InputError("plot: the result was not produced by this model")
+    return np.asarray(model.sensor_leg)
+
+
+def plot_strains(
+    model: PlatformModel,
+    result: PlatformResult,
+    *,
+    x: ArrayLike | None = None,
+    x_label: str | None = None,
+    path: str | Path | None = None,
+) -> Figure:
+    """Strains per leg: one panel per leg, one line per sensor.
+
+    Parameters
+    ----------
+    model : PlatformModel
+    result : PlatformResult
+        Its ``strain`` (F, m) is drawn (microstrain).
+    x : array_like, shape (F,), optional
+        Horizontal axis (default ``result.t_s``), with ``x_label`` naming it and its unit.
+    x_label : str, optional
+    path : str or Path, optional
+        Write a PNG.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    sensor_leg = _sensor_leg(model, result)
+    xv, xl = _x(result, x, x_label)
+    n = len(result.leg_names)
+    fig = _figure(figsize=(4 * n, 3.5), layout="constrained")
+    for j in range(n):
+        _draw_strains(fig.add_subplot(1, n, j + 1), result, sensor_leg, j, xv, xl)
+    fig.suptitle("FBG strains per leg")
+    return _save(fig, path)
+
+
+def plot_leg_deflection(
+    deflection: LegDeflection,
+    *,
+    x: ArrayLike | None = None,
+    x_label: str | None = None,
+    path: str | Path | None = None,
+) -> Figure:
+    """Lateral deflection along each leg from the iFEM displacement field.
+
+    Local ``v`` (along the leg's y axis, solid) and ``w`` (z, dashed) against
+    the position along the leg, for up to :data:`MAX_DEFLECTION_FRAMES` frames.
+
+    Parameters
+    ----------
+    deflection : LegDeflection
+        From :func:`antenna_metrology.fbg.leg_deflection`.
+    x : array_like, shape (F,), optional
+        A value per frame to label the curves with (default ``t_s``).
+    x_label : str, optional
+        Its name and unit, e.g. ``"pitch (deg)"``.
+    path : str or Path, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    n_f = deflection.t_s.size
+    if x is None:
+        xv, xl = np.asarray(deflection.t_s, float), x_label or "time (s)"
+    else:
+        xv = np.asarray(x, dtype=float)
+        if xv.shape != (n_f,):
+            raise ShapeError(f"x: expected shape ({n_f},), got {xv.shape}")
+        xl = x_label or "frame (index)"
+    n = len(deflection.leg_names)
+    fig = _figure(figsize=(4 * n, 3.5), layout="constrained")
+    for j in range(n):
+        _draw_deflection(fig.add_subplot(1, n, j + 1), deflection, j, xv, xl, _frames(n_f))
+    fig.suptitle("leg deflection (iFEM displacement field)")
+    return _save(fig, path)
+
+
+def plot_platform(
+    result: PlatformResult,
+    *,
+    x: ArrayLike | None = None,
+    x_label: str | None = None,
+    truth: ArrayLike | None = None,
+    path: str | Path | None = None,
+) -> Figure:
+    """The fixed platform's 6-DOF displacement: translation and rotation panels.
+
+    Parameters
+    ----------
+    result : PlatformResult
+        ``platform_displacement`` (mm, deg; drawn in mm and arcsec) and the
+        Eq. 18 ``mean_end_shift_mm`` (dotted).
+    x : array_like, shape (F,), optional
+    x_label : str, optional
+    truth : array_like, shape (F, 6), optional
+        A reference displacement (e.g. the forward model's), drawn as crosses.
+    path : str or Path, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    xv, xl = _x(result, x, x_label)
+    fig = _figure(figsize=(11, 4), layout="constrained")
+    a1, a2 = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
+    _draw_translation(a1, result, xv, xl)
+    _draw_rotation(a2, result, xv, xl)
+    if truth is not None:
+        _draw_truth(a1, a2, result, xv, truth)
+    fig.suptitle("fixed platform displacement (dU, R1)")
+    return _save(fig, path)
+
+
+def _draw_truth(a1: Axes, a2: Axes, result: PlatformResult, xv: np.ndarray, truth) -> None:
+    t = np.asarray(truth, dtype=float)
+    if t.shape != (result.n_frames, 6):
+        raise ShapeError(f"truth: expected shape ({result.n_frames}, 6), got {t.shape}")
+    for i in range(3):
+        a1.plot(xv, t[:, i], "kx", ms=5, label="truth" if i == 0 else None)
+        a2.plot(xv, t[:, 3 + i] * 3600.0, "kx", ms=5, label="truth" if i == 0 else None)
+    a1.legend(fontsize=6, ncol=2)
+    a2.legend(fontsize=6)
+
+
+def plot_solution(
+    model: PlatformModel,
+    result: PlatformResult,
+    *,
+    x: ArrayLike | None = None,
+    x_label: str | None = None,
+    truth: ArrayLike | None = None,
+    n_elements: int = 20,
+    path: str | Path | None = None,
+) -> Figure:
+    """All three in one figure: strains per leg (top row), leg deflection
+    (middle row), platform translation and rotation (bottom row).
+
+    Parameters
+    ----------
+    model : PlatformModel
+        The model that produced ``result``.
+    result : PlatformResult
+    x, x_label : optional
+        Horizontal axis of the strain and platform panels (default ``t_s``).
+    truth : array_like, shape (F, 6), optional
+        Reference platform displacement (mm, deg).
+    n_elements : int
+        Elements per leg for the deflection field.
+    path : str or Path, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from ..fbg import leg_deflection
+
+    sensor_leg = _sensor_leg(model, result)
+    xv, xl = _x(result, x, x_label)
+    defl = leg_deflection(model, result, n_elements=n_elements)
+    n = len(result.leg_names)
+    fig = _figure(figsize=(4 * max(n, 2), 11), layout="constrained")
+    grid = fig.add_gridspec(3, 2 * n)
+    for j in range(n):
+        _draw_strains(fig.add_subplot(grid[0, 2 * j : 2 * j + 2]), result, sensor_leg, j, xv, xl)
+        _draw_deflection(
+            fig.add_subplot(grid[1, 2 * j : 2 * j + 2]), defl, j, xv, xl, _frames(result.n_frames)
+        )
+    a1 = fig.add_subplot(grid[2, :n])
+    a2 = fig.add_subplot(grid[2, n:])
+    _draw_translation(a1, result, xv, xl)
+    _draw_rotation(a2, result, xv, xl)
+    if truth is not None:
+        _draw_truth(a1, a2, result, xv, truth)
+    fig.suptitle("FBG chain: strains, leg deflection, fixed-platform displacement")
+    return _save(fig, path)
