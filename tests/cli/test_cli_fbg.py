@@ -1,11 +1,20 @@
-"""antmet fbg: simulate -> strain -> solve on the command line."""
+"""antmet fbg: simulate -> strain -> solve on the command line, values checked."""
 
 from __future__ import annotations
 
+import csv
 import json
 
 import numpy as np
 import pytest
+
+from antenna_metrology import fbg as F
+from antenna_metrology.twin.fbg_validation import seed_fbg
+
+
+def _rows(path):
+    with path.open() as fh:
+        return list(csv.DictReader(fh))
 
 
 def test_chain(run, tmp_path):
@@ -13,36 +22,72 @@ def test_chain(run, tmp_path):
     cfg = tmp_path / "seed-fbg-lab.toml"
     w, t, e, truth = (tmp_path / n for n in ("w.csv", "t.csv", "e.csv", "truth.csv"))
     r = run(
-        "fbg",
-        "simulate",
-        cfg,
-        "--pitch-deg",
-        "0:60:30",
-        "-o",
-        w,
-        "--temperatures-out",
-        t,
-        "--elevations-out",
-        e,
-        "--truth-out",
-        truth,
-        "--temperature-c",
-        "23",
-    )
-    assert r.exit_code == 0, r.output
+        "fbg", "simulate", cfg, "--pitch-deg", "0:60:30", "-o", w,
+        "--temperatures-out", t, "--elevations-out", e, "--truth-out", truth,
+        "--temperature-c", "23", "--json",
+    )  # fmt: skip
+    sim = json.loads(r.output)
+    section = seed_fbg()
+    want = F.solve_structure(F.StructureModel.from_config(section), [0.0, 30.0, 60.0])
+    assert sim["pitch_deg"] == [0.0, 30.0, 60.0]
+    np.testing.assert_allclose(sim["mean_end_shift_mm"], want.mean_end_shift_mm, rtol=1e-9)
+    assert sim["peak_strain_microstrain"] == pytest.approx(np.abs(want.strain).max() * 1e6)
     s = tmp_path / "s.csv"
-    assert run("fbg", "strain", cfg, w, "--temperatures", t, "-o", s).exit_code == 0
-    r = run("fbg", "solve", cfg, s, "--elevations", e, "--json")
+    r = run("fbg", "strain", cfg, w, "--temperatures", t, "-o", s, "--json")
+    assert json.loads(r.output) == {"output": str(s), "samples": 72, "statuses": {"ok": 72}}
+    # noise-free and temperature-compensated: the strains are the forward model's
+    strains = _rows(s)
+    got = np.array([float(x["strain"]) for x in strains]).reshape(3, 24)
+    np.testing.assert_allclose(got, want.strain, atol=1e-12)
+    p, legs = tmp_path / "p.csv", tmp_path / "legs.csv"
+    r = run("fbg", "solve", cfg, s, "--elevations", e, "-o", p, "--legs", legs, "--json")
     doc = json.loads(r.output)
-    assert doc["statuses"] == {"ok": 3}
-    import csv
-
-    with truth.open() as fh:
-        rows = list(csv.DictReader(fh))
-    for got, want in zip(doc["platform"], rows, strict=True):
-        assert got["y_mm"] == pytest.approx(float(want["y_mm"]), abs=0.02)
+    assert doc["frames"] == 3 and doc["statuses"] == {"ok": 3}
+    model = F.PlatformModel.from_config(section)
+    for name, entry in doc["legs"].items():
+        assert entry["condition"] == pytest.approx(model.legs[model.leg_index(name)].condition())
+    # against the truth the simulator wrote: end nodes within 0.5 % of the largest
+    # shift (0.24 % documented modelling error, docs/fbg.md), rotations within
+    # rot_tol; the rigid motion is about the global origin, so its translation
+    # also carries the rotation error times the platform's height (observed
+    # 0.012 mm at 60 deg against a bound of 0.022 mm)
+    rows = _rows(truth)
+    largest = np.abs(want.end_shift_mm).max()
+    rot_tol = 1e-3  # deg; observed 7e-4
+    height = model.platform2antenna_nominal[2]
+    t_tol = 0.005 * largest + np.deg2rad(rot_tol) * height
+    for got_row, want_row, file_row in zip(doc["platform"], rows, _rows(p), strict=True):
+        for k in ("x_mm", "y_mm", "z_mm"):
+            assert got_row[k] == pytest.approx(float(want_row[k]), abs=t_tol)
+            assert float(file_row[k]) == pytest.approx(got_row[k], rel=1e-12, abs=1e-15)
+        for k in ("rx_deg", "ry_deg", "rz_deg"):
+            assert got_row[k] == pytest.approx(float(want_row[k]), abs=rot_tol)
+        assert got_row["status"] == "ok" == file_row["status"]
+    np.testing.assert_allclose(
+        [row["mean_end_shift_mm"] for row in doc["platform"]],
+        want.mean_end_shift_mm,
+        atol=0.005 * largest,
+    )
+    leg_rows = _rows(legs)
+    assert len(leg_rows) == 12 and [x["leg"] for x in leg_rows[:4]] == list(model.leg_names)
+    np.testing.assert_allclose(
+        [float(x["y_mm"]) for x in leg_rows], want.end_shift_mm[..., 1].ravel(), atol=0.005 * largest
+    )
     r = run("fbg", "placement", cfg, "--json")
-    assert all(not v["singular"] for v in json.loads(r.output)["legs"].values())
+    pl = json.loads(r.output)["legs"]
+    assert all(not v["singular"] for v in pl.values())
+    assert [round(v["condition"], 2) for v in pl.values()] == [4.32] * 4  # docs/fbg.md
+
+
+def test_solve_plot(run, tmp_path):
+    run("twin", "init", tmp_path)
+    cfg = tmp_path / "seed-fbg-lab.toml"
+    w, t, s, png = (tmp_path / n for n in ("w.csv", "t.csv", "s.csv", "solve.png"))
+    run("fbg", "simulate", cfg, "--pitch-deg", "0,45", "-o", w, "--temperatures-out", t)
+    run("fbg", "strain", cfg, w, "--temperatures", t, "-o", s)
+    r = run("fbg", "solve", cfg, s, "--plot", png)
+    assert f"plot: {png}" in r.output
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_bad_inputs(run, tmp_path):
@@ -54,4 +99,9 @@ def test_bad_inputs(run, tmp_path):
     bad.write_text("t_s,sensor,strain,status\n0,legX-a,0.0,ok\n")
     r = run("fbg", "solve", cfg, bad, code=2)
     assert "legX-a" in r.stderr
-    _ = np  # keep numpy import for the fixtures' style
+    good = tmp_path / "g.csv"
+    good.write_text("t_s,sensor,strain,status\n5,leg1-a,0.0,ok\n")
+    el = tmp_path / "e.csv"
+    el.write_text("t_s,elevation_deg\n0,10\n")
+    r = run("fbg", "solve", cfg, good, "--elevations", el, code=2)
+    assert "no elevation at t_s = 5" in r.stderr

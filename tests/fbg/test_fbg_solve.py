@@ -1,0 +1,200 @@
+"""The platform solve (Zhao et al. Eq. 8-15, 18, A1): faults, batch entry points, typed result."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from antenna_metrology import fbg as F
+from antenna_metrology.errors import InputError, ShapeError
+from antenna_metrology.frames import POSE_FIELDS, compose
+
+
+@pytest.fixture(scope="module")
+def truth(structure):
+    # pitch 0 is the reference (zero), 45 and 90 deg with the legs' self-weight
+    return F.solve_structure(structure, [0.0, 45.0, 90.0])
+
+
+def test_solve_with_self_weight_matches_the_forward_model(model, truth):
+    r = F.solve_platform(model, truth.strain, model.gravity_change(truth.pitch_deg))
+    largest = np.abs(truth.end_shift_mm).max()
+    # 0.24 % of the largest shift is the documented surface-shear modelling error
+    # (docs/fbg.md; observed 0.236 % here); 0.5 % is twice that, never a factor of ten
+    assert np.abs(r.end_shift_mm - truth.end_shift_mm).max() < 0.005 * largest
+    # end-node rotations: observed 0.41 % of the largest (the same shear modelling)
+    rot_largest = np.abs(truth.end_rotation_deg).max()
+    assert np.abs(r.end_rotation_deg - truth.end_rotation_deg).max() < 0.01 * rot_largest
+    np.testing.assert_allclose(r.end_shift_mm[0], 0.0, atol=1e-12)  # the reference state
+    assert r.status.tolist() == ["ok"] * 3 and r.sensors_used.tolist() == [24] * 3
+
+
+def test_rigid_pose_and_eq18_mean_are_distinct_but_related(model, truth):
+    r = F.solve_platform(model, truth.strain, model.gravity_change(truth.pitch_deg))
+    np.testing.assert_allclose(r.mean_end_shift_mm, r.end_shift_mm.mean(1), atol=1e-15)
+    # Umeyama's translation is mean(dst) - R mean(src): the displaced platform
+    # origin (the end nodes' centroid at rest) moves by exactly the Eq. 18 mean
+    np.testing.assert_allclose(
+        r.platform2antenna[:, :3] - r.platform2antenna_nominal[:3], r.mean_end_shift_mm, atol=1e-9
+    )
+    np.testing.assert_allclose(
+        r.platform2antenna, compose(r.platform_displacement, model.platform2antenna_nominal)
+    )
+    # the rigid motion about the global origin is not the mean shift: at 90 deg
+    # the tilt rx times the platform height adds to y
+    height = model.platform2antenna_nominal[2]
+    dy = r.platform_displacement[2, 1] - r.mean_end_shift_mm[2, 1]
+    assert dy == pytest.approx(np.deg2rad(r.platform_displacement[2, 3]) * height, rel=0.01)
+
+
+def test_station_form_agrees_without_self_weight(section):
+    # Eq. 8 alone at each station needs six independent sensors there: three
+    # axial (theta 0, 120, 240) and three at 45 deg (theta 60, 180, 300) at L/5
+    # and 4L/5 on every leg; no load assumption, end-loaded legs
+    sensors = []
+    for leg in section.legs:
+        for xf in (0.2, 0.8):
+            for k, th in enumerate((0, 60, 120, 180, 240, 300)):
+                sensors.append(
+                    section.sensors[0].model_copy(
+                        update={
+                            "name": f"{leg.name}-{xf}-{th}",
+                            "leg": leg.name,
+                            "x_frac": xf,
+                            "theta_deg": float(th),
+                            "beta_deg": 45.0 if k % 2 else 0.0,
+                        }
+                    )
+                )
+    f2 = section.model_copy(update={"sensors": sensors})
+    truth = F.solve_structure(F.StructureModel.from_config(f2), [45.0], self_weight=False)
+    largest = np.abs(truth.end_shift_mm).max()
+    for form in ("station", "end-load"):
+        model = F.PlatformModel.from_config(f2, form)
+        assert all(leg.condition() < 100 for leg in model.legs)
+        r = F.solve_platform(model, truth.strain)
+        err = np.abs(r.end_shift_mm - truth.end_shift_mm).max()
+        assert err / largest < 0.005, form
+
+
+def test_broken_sensor_resolved_or_unobservable(model):
+    eps = np.random.default_rng(0).normal(size=(3, 24)) * 1e-5
+    eps[1, 0] = np.nan  # one sensor of leg 1 lost: 5 left < 6 parameters
+    eps[2, 6:8] = np.nan
+    r = F.solve_platform(model, eps)
+    assert r.status.tolist() == ["ok", "unobservable", "unobservable"]
+    assert r.leg_status[1].tolist() == ["unobservable", "ok", "ok", "ok"]
+    assert np.isnan(r.platform_displacement[1]).all() and np.isnan(r.mean_end_shift_mm[1]).all()
+    assert np.isnan(r.end_shift_mm[1, 0]).all() and np.isfinite(r.end_shift_mm[1, 1:]).all()
+    assert r.sensors_used.tolist() == [24, 23, 22]
+
+
+def test_redundant_leg_survives_a_broken_sensor(section):
+    # seven sensors on leg 1: losing one keeps it observable ("degraded")
+    extra = section.sensors[0].model_copy(
+        update={"name": "leg1-g", "theta_deg": 60.0, "beta_deg": -45.0, "x_frac": 0.5}
+    )
+    f2 = section.model_copy(update={"sensors": [*section.sensors, extra]})
+    model = F.PlatformModel.from_config(f2)
+    truth = F.solve_structure(F.StructureModel.from_config(f2), [60.0], self_weight=False)
+    eps = np.repeat(truth.strain, 2, axis=0)
+    eps[1, model.sensor_index("leg1-d")] = np.nan
+    r = F.solve_platform(model, eps)
+    assert r.status.tolist() == ["ok", "ok"] and r.leg_status[1, 0] == "degraded"
+    # the end-load model is exact without self-weight up to the 0.24 % surface-shear
+    # modelling error; losing one of seven sensors must stay within 1 %
+    np.testing.assert_allclose(
+        r.end_shift_mm[1, 0], truth.end_shift_mm[0, 0], atol=0.01 * np.abs(truth.end_shift_mm).max()
+    )
+
+
+def test_station_form_with_three_sensors_per_station_is_unobservable(section):
+    # Table 1 has three sensors per station: Eq. 8 alone cannot give six section
+    # strains there, so the station form must refuse, not return a guess
+    model = F.PlatformModel.from_config(section, "station")
+    r = F.solve_platform(model, np.full((1, 24), 1e-5))
+    assert r.status.tolist() == ["unobservable"]
+    assert (r.leg_status == "unobservable").all()
+    axial = F.PlatformModel.from_config(
+        section.model_copy(
+            update={"sensors": [s.model_copy(update={"beta_deg": 0.0}) for s in section.sensors]}
+        )
+    )
+    assert F.solve_platform(axial, np.full((1, 24), 1e-5)).status.tolist() == ["unobservable"]
+
+
+def test_shapes_are_checked(model):
+    with pytest.raises(ShapeError, match=r"expected shape \(frames, 24\), got \(2, 5\)"):
+        F.solve_platform(model, np.zeros((2, 5)))
+    with pytest.raises(ShapeError, match="gravity_change_m_s2"):
+        F.solve_platform(model, np.zeros((2, 24)), np.zeros((3, 3)))
+    with pytest.raises(ShapeError, match="t_s"):
+        F.solve_platform(model, np.zeros((2, 24)), t_s=[0.0])
+    assert F.solve_platform(model, np.zeros(24)).n_frames == 1
+
+
+def test_strain_table_equals_the_matrix_solve(model, truth):
+    # long rows in shuffled order, one row flagged: the same as the matrix form
+    f, m = truth.strain.shape
+    t = np.repeat([10.0, 20.0, 30.0], m)
+    names = np.tile(np.array(model.sensor_names, dtype=object), f)
+    vals = truth.strain.ravel()
+    status = np.full(t.size, "ok", dtype=object)
+    status[m + 3] = "jump"
+    order = np.random.default_rng(1).permutation(t.size)
+    r = F.solve_strain_table(
+        model,
+        t[order],
+        names[order],
+        vals[order],
+        status[order],
+        elevation_t_s=[30.0, 10.0, 20.0],
+        elevation_deg=[90.0, 0.0, 45.0],
+    )
+    eps = truth.strain.copy()
+    eps[1, 3] = np.nan
+    want = F.solve_platform(model, eps, model.gravity_change([0.0, 45.0, 90.0]))
+    np.testing.assert_array_equal(r.t_s, [10.0, 20.0, 30.0])
+    np.testing.assert_allclose(r.platform_displacement, want.platform_displacement, atol=1e-12)
+    assert r.status.tolist() == ["ok", "unobservable", "ok"]  # leg 1 lost a sensor at t = 20
+    with pytest.raises(InputError, match=r"legX-a"):
+        F.solve_strain_table(model, [0.0], ["legX-a"], [0.0])
+    with pytest.raises(InputError, match="no elevation at t_s = 20"):
+        F.solve_strain_table(model, t, names, vals, elevation_t_s=[10.0, 30.0], elevation_deg=[0, 0])
+
+
+def test_tables_and_json(model, truth):
+    r = F.solve_platform(model, truth.strain, t_s=[0.0, 1.0, 2.0])
+    poses = r.poses_table()
+    assert list(poses) == ["frame", "t_s", *POSE_FIELDS, "status"]
+    np.testing.assert_array_equal(poses["ry_deg"], r.platform_displacement[:, 4])
+    legs = r.legs_table()
+    assert legs["leg"].tolist()[:5] == ["leg1", "leg2", "leg3", "leg4", "leg1"]
+    np.testing.assert_array_equal(legs["y_mm"], r.end_shift_mm[..., 1].ravel())
+    np.testing.assert_array_equal(legs["rz_deg"], r.end_rotation_deg[..., 2].ravel())
+    row = r.frame_summary(2)
+    assert row["t_s"] == 2.0 and row["mean_end_shift_mm"] == r.mean_end_shift_mm[2].tolist()
+    assert row["x_mm"] == r.platform_displacement[2, 0]
+    with pytest.raises(InputError, match="frame 3"):
+        r.frame_summary(3)
+    doc = json.loads(json.dumps(r.as_dict(), allow_nan=False))
+    assert doc["end_shift_mm"][2][0] == r.end_shift_mm[2, 0].tolist()
+    assert doc["status"] == ["ok"] * 3
+
+
+def test_leg_deflection_ends_at_the_end_node(model, truth):
+    r = F.solve_platform(model, truth.strain, model.gravity_change(truth.pitch_deg))
+    d = F.leg_deflection(model, r, n_elements=10)
+    assert d.shift_mm.shape == (3, 4, 11, 3) and d.x_mm.shape == (4, 11)
+    np.testing.assert_allclose(d.shift_global_mm[:, :, 0], 0.0, atol=1e-15)  # clamped base
+    # the higher-order element is exact for end loads: the fine mesh ends where the
+    # one-element solve ends (round-off), the self-weight term included
+    np.testing.assert_allclose(d.shift_global_mm[:, :, -1], r.end_shift_mm, atol=1e-9)
+    np.testing.assert_allclose(d.x_mm[:, -1], [leg.length_mm for leg in model.legs])
+    # local and global agree through each leg's frame
+    for j, leg in enumerate(model.legs):
+        np.testing.assert_allclose(
+            d.shift_global_mm[:, j], d.shift_mm[:, j] @ leg.local2global.T, atol=1e-12
+        )
