@@ -14,8 +14,7 @@ from dataclasses import replace
 import numpy as np
 
 from _timing import best_of
-from antenna_metrology.fbg.model import PlatformModel
-from antenna_metrology.fbg.solve import solve_platform
+from antenna_metrology.fbg import PlatformModel, solve_platform
 from antenna_metrology.frames import umeyama
 from antenna_metrology.twin.fbg_validation import seed_fbg
 
@@ -34,9 +33,8 @@ def main(n: int = 1_000_000, n_base: int = 100) -> None:
 
     def baseline():
         for f in range(n_base):
+            # replace() runs __post_init__: the inverse elements are re-assembled
             fresh = [replace(leg, _ops={}) for leg in model.legs]
-            for leg in fresh:
-                leg.__post_init__()  # re-assemble the inverse elements
             end = np.stack(
                 [leg.end_operator() @ eps[f, model.sensor_leg == j] for j, leg in enumerate(fresh)]
             )

@@ -71,7 +71,9 @@ def test_chain(run, tmp_path):
     leg_rows = _rows(legs)
     assert len(leg_rows) == 12 and [x["leg"] for x in leg_rows[:4]] == list(model.leg_names)
     np.testing.assert_allclose(
-        [float(x["y_mm"]) for x in leg_rows], want.end_shift_mm[..., 1].ravel(), atol=0.005 * largest
+        [float(x["y_mm"]) for x in leg_rows],
+        want.end_shift_mm[..., 1].ravel(),
+        atol=0.005 * largest,
     )
     r = run("fbg", "placement", cfg, "--json")
     pl = json.loads(r.output)["legs"]

@@ -18,9 +18,7 @@ FBG_DIR = Path(F.__file__).parent
 
 def test_surface_row_special_cases():
     # axial sensor on top (theta 90 deg): axial strain plus R * e2 (bending about y)
-    np.testing.assert_allclose(
-        F.surface_row(90.0, 0.0, 10.0, 0.3), [1, 10, 0, 0, 0, 0], atol=1e-12
-    )
+    np.testing.assert_allclose(F.surface_row(90.0, 0.0, 10.0, 0.3), [1, 10, 0, 0, 0, 0], atol=1e-12)
     # a 45 deg sensor at theta 0: (1 - nu)/2 of the axial terms, half the shear and torsion
     nu, r = 0.3, 10.0
     np.testing.assert_allclose(

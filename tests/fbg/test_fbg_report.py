@@ -11,7 +11,7 @@ from antenna_metrology import fbg as F
 from antenna_metrology.errors import InputError, ShapeError
 
 pytest.importorskip("matplotlib")
-from antenna_metrology.report.fbg import (  # noqa: E402
+from antenna_metrology.report.fbg import (
     plot_leg_deflection,
     plot_platform,
     plot_solution,
@@ -60,7 +60,9 @@ def test_plot_strains_draws_every_sensor(model, solved):
     fig = plot_strains(model, res)
     for j, ax in enumerate(fig.get_axes()):
         cols = np.flatnonzero(model.sensor_leg == j)
-        assert [line.get_label() for line in ax.get_lines()] == [model.sensor_names[i] for i in cols]
+        assert [line.get_label() for line in ax.get_lines()] == [
+            model.sensor_names[i] for i in cols
+        ]
         np.testing.assert_allclose(ax.get_lines()[0].get_ydata(), res.strain[:, cols[0]] * 1e6)
 
 

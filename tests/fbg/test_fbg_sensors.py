@@ -43,7 +43,13 @@ def test_wavelength_conversion_round_trip_and_statuses(sensors):
     assert res.status.tolist() == ["ok", "lost", "out-of-band", "jump", "no-temperature"]
     assert res.strain[0] == pytest.approx(eps_true, rel=1e-9)
     assert np.isnan(res.strain[1:]).all()
-    assert res.status_counts() == {"jump": 1, "lost": 1, "no-temperature": 1, "ok": 1, "out-of-band": 1}
+    assert res.status_counts() == {
+        "jump": 1,
+        "lost": 1,
+        "no-temperature": 1,
+        "ok": 1,
+        "out-of-band": 1,
+    }
     tab = res.strain_table()
     assert tab["sensor"].tolist() == [s.name] * 5 and tab["status"][0] == "ok"
     # the paper's compensation removes the fibre's expansion too (Eq. 16):

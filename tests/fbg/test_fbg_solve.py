@@ -162,7 +162,9 @@ def test_strain_table_equals_the_matrix_solve(model, truth):
     with pytest.raises(InputError, match=r"legX-a"):
         F.solve_strain_table(model, [0.0], ["legX-a"], [0.0])
     with pytest.raises(InputError, match="no elevation at t_s = 20"):
-        F.solve_strain_table(model, t, names, vals, elevation_t_s=[10.0, 30.0], elevation_deg=[0, 0])
+        F.solve_strain_table(
+            model, t, names, vals, elevation_t_s=[10.0, 30.0], elevation_deg=[0, 0]
+        )
 
 
 def test_tables_and_json(model, truth):

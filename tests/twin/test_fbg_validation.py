@@ -76,7 +76,8 @@ def test_monte_carlo_spread_is_the_linear_noise_propagation(fbg):
     nf = F.solve_platform(model, truth.strain, model.gravity_change([pitch]))
     bias = nf.mean_end_shift_mm[0] - truth.mean_end_shift_mm[0]
     assert np.all(
-        np.abs(row.mean_end_shift_error_mean_mm - bias) <= z * pred.mean_end_shift_sigma_mm / np.sqrt(n)
+        np.abs(row.mean_end_shift_error_mean_mm - bias)
+        <= z * pred.mean_end_shift_sigma_mm / np.sqrt(n)
     )
     # 1 pm on a 1530-1560 nm grating is 1e-3 / (1550 * 0.78) = 0.83 microstrain
     lam0 = np.array([s.wavelength_ref_nm for s in sensors.strain])
@@ -95,7 +96,9 @@ def test_wrong_temperature(fbg):
     # on all legs the legs seem shorter: the platform sinks, by the axial strain
     # times the legs' height (the end-load axial mode), with no tilt
     assert wt.all_legs.mean_end_shift_mm[2] < 0
-    height = np.mean([leg.end_mm[2] - leg.base_mm[2] for leg in F.PlatformModel.from_config(fbg).legs])
+    height = np.mean(
+        [leg.end_mm[2] - leg.base_mm[2] for leg in F.PlatformModel.from_config(fbg).legs]
+    )
     assert wt.all_legs.mean_end_shift_mm[2] == pytest.approx(-per_k * height, rel=0.01)
     assert max(abs(wt.all_legs.platform_displacement[k]) for k in ("rx_deg", "ry_deg")) < 1e-9
     # one leg only: a tilt
@@ -108,7 +111,9 @@ def test_paper_table2_layout_labels_are_singular(fbg):
     assert max(t2.table1_placement.condition) < 10
     assert min(t2.table2_labels.condition) > 1e10  # (0, 45) at both stations: singular
     # the Table 2 strains through Table 1's layout: the documented mean shift
-    np.testing.assert_allclose(t2.table1_placement.mean_end_shift_mm, [-0.75, -1.59, -0.07], atol=0.01)
+    np.testing.assert_allclose(
+        t2.table1_placement.mean_end_shift_mm, [-0.75, -1.59, -0.07], atol=0.01
+    )
     assert PAPER_TABLE2.shape == (6, 4)
     doc = t2.as_dict()
     assert doc["paper_table3_ifem_30deg_mm"] == [0.03, -0.59, 0.0]
