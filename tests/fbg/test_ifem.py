@@ -45,10 +45,11 @@ def test_higher_order_exact_for_torque_and_moment():
     assert u[-4] == pytest.approx(-m * L**2 / (2 * E * I_MM4), rel=1e-12)
 
 
-@pytest.mark.parametrize("n_el, error", [(1, 0.25), (2, 0.0625), (4, 0.015625), (8, 0.00390625)])
-def test_linear_element_converges_quadratically(n_el, error):
+@pytest.mark.parametrize("n_el", [1, 2, 4, 8])
+def test_linear_element_converges_quadratically(n_el):
     # the 12-DOF element with constant section strains: tip deflection error
-    # (1/4)/n^2 of the bending part under a tip force (the note's 25 / 6.2 / 1.56 / 0.39 %)
+    # 1 / (4 n^2) of the bending part under a tip force (the note's 25 / 6.2 / 1.56 / 0.39 %)
+    error = 1 / (4 * n_el**2)
     p = 100.0
     u = _solve("linear", n_el, {1: lambda x: -(L - x) * p / (E * I_MM4)})
     w_bend = p * L**3 / (3 * E * I_MM4)

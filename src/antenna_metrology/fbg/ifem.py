@@ -31,10 +31,26 @@ FloatArray = NDArray[np.float64]
 
 
 def b_matrix(xi: float, length_mm: float, kind: ElementKind) -> FloatArray:
-    """Section strains per element DOF at ``xi = 2x/L - 1``: (6, 12) or (6, 16).
+    """Section strains per element DOF (Zhao et al. Eq. 2-3, the element's ``B``).
 
-    Columns: node 1 ``[u, v, w, tx, ty, tz]``, node 2 the same, then (higher
-    order) the interior ``[du, dtx, dty, dtz]``.
+    Parameters
+    ----------
+    xi : float
+        Position in the element, ``xi = 2 x / L - 1`` in [-1, 1].
+    length_mm : float
+        Element length ``L`` (mm).
+    kind : {"linear", "higher-order"}
+
+    Returns
+    -------
+    ndarray, shape (6, 12) or (6, 16)
+        ``(e1..e6) = B @ q``. Columns: node 1 ``[u, v, w (mm), tx, ty, tz (rad)]``,
+        node 2 the same, then (higher order) the interior ``[du, dtx, dty, dtz]``.
+
+    Raises
+    ------
+    ValueError
+        An unknown ``kind``.
     """
     el = length_mm
     n = 12 if kind == "linear" else 16
@@ -93,11 +109,23 @@ def leg_operator(
     points_per_element: int = 2,
     radius_mm: float = 1.0,
 ) -> tuple[FloatArray, FloatArray]:
-    """The leg's iFEM as linear maps, clamped at x = 0.
+    """The leg's iFEM as linear maps, clamped at x = 0 (Zhao et al. Eq. 4-7).
 
     Section strains are given at ``points_per_element`` Gauss points of each
     element (positions returned). Curvature rows (e2, e3, e6 are 1/length) are
     weighted by ``radius_mm^2`` so that all six compare as strains.
+
+    Parameters
+    ----------
+    length_mm : float
+        Leg length (mm).
+    n_elements : int
+        Elements along the leg.
+    kind : {"linear", "higher-order"}
+    points_per_element : int
+        Gauss points per element where the section strains are sampled.
+    radius_mm : float
+        Leg radius (mm), for the curvature weights.
 
     Returns
     -------
