@@ -107,3 +107,20 @@ def test_bad_inputs(run, tmp_path):
     el.write_text("t_s,elevation_deg\n0,10\n")
     r = run("fbg", "solve", cfg, good, "--elevations", el, code=2)
     assert "no elevation at t_s = 5" in r.stderr
+
+
+def test_elevations_in_any_order(run, tmp_path):
+    # the elevation is looked up by t_s: a file not sorted by time solves the
+    # same (it was refused with "no elevation at t_s = ..." before)
+    run("twin", "init", tmp_path)
+    cfg = tmp_path / "seed-fbg-lab.toml"
+    w, t, e, s = (tmp_path / n for n in ("w.csv", "t.csv", "e.csv", "s.csv"))
+    run("fbg", "simulate", cfg, "--pitch-deg", "0,45,90", "-o", w, "--temperatures-out", t,
+        "--elevations-out", e)  # fmt: skip
+    run("fbg", "strain", cfg, w, "--temperatures", t, "-o", s)
+    lines = e.read_text().splitlines()
+    shuffled = tmp_path / "e2.csv"
+    shuffled.write_text("\n".join([lines[0], *reversed(lines[1:])]) + "\n")
+    a = json.loads(run("fbg", "solve", cfg, s, "--elevations", e, "--json").output)
+    b = json.loads(run("fbg", "solve", cfg, s, "--elevations", shuffled, "--json").output)
+    assert a["platform"] == b["platform"] and b["statuses"] == {"ok": 3}
