@@ -18,9 +18,9 @@ def _parse_pose(text: str) -> np.ndarray:
 
 
 def _layout(config: Path):
-    from ..psd.model import Layout
+    from ..psd import Layout
 
-    return None, Layout.from_config(config_section(config, "psd"))
+    return Layout.from_config(config_section(config, "psd"))
 
 
 @click.group()
@@ -55,7 +55,7 @@ def psd() -> None:
 def fit_beams(calibration, method, towards, upstream_mm, outlier_sigma, output, as_json):
     """Fit a 3D line to each beam's calibration points (beam, x_mm, y_mm, z_mm)."""
     from ..io import BEAM_CALIBRATION, read_table
-    from ..psd.calibration import fit_beams as fit
+    from ..psd import fit_beams as fit
 
     with bad_input_exits():
         table = read_table(calibration, BEAM_CALIBRATION)
@@ -64,22 +64,7 @@ def fit_beams(calibration, method, towards, upstream_mm, outlier_sigma, output, 
         fits = fit(
             table["beam"], pts, method=method, reference_direction=ref, outlier_sigma=outlier_sigma
         )
-    doc = {
-        "method": method,
-        "beams": {
-            name: {
-                "origin_mm": f.origin_mm.tolist(),
-                "direction": f.direction.tolist(),
-                "rms_mm": f.rms_mm,
-                "sigma_mm": f.sigma_mm,
-                "points": f.n_points,
-                "outliers": int(f.outliers.sum()),
-                "sigma_direction": np.sqrt(np.diag(f.cov_direction)).tolist(),
-                "sigma_origin_mm": np.sqrt(np.diag(f.cov_origin)).tolist(),
-            }
-            for name, f in fits.items()
-        },
-    }
+    doc = {"method": method, "beams": {name: f.as_dict() for name, f in fits.items()}}
     if output:
         write_toml(
             output,
@@ -132,17 +117,20 @@ def fit_beams(calibration, method, towards, upstream_mm, outlier_sigma, output, 
 )
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True)
+@click.option(
+    "--plot",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Write a figure of the spots on each detector (PNG).",
+)
 @click.option("--json", "as_json", is_flag=True)
-def simulate(config, poses_file, relative, noise_um, dropout, seed, output, as_json):
+def simulate(config, poses_file, relative, noise_um, dropout, seed, output, plot, as_json):
     """Simulate spot readings for the poses in POSES (docs/formats.md)."""
     from ..frames import POSE_FIELDS, compose
     from ..io import POSES, SPOTS, read_table, write_table
-    from ..psd.simulate import simulate_spots
+    from ..psd import Layout, SpotFrames, simulate_spots
 
     with bad_input_exits():
         psd_cfg = config_section(config, "psd")
-        from ..psd.model import Layout
-
         lay = Layout.from_config(psd_cfg)
         table = read_table(poses_file, POSES)
         poses = np.column_stack([table[k] for k in POSE_FIELDS])
@@ -154,6 +142,11 @@ def simulate(config, poses_file, relative, noise_um, dropout, seed, output, as_j
         cols = simulate_spots(
             lay, poses, table["t_s"], noise_um=noise_um, dropout_probability=p, seed=seed
         )
+        if plot:
+            from ..report.psd import plot_spots
+
+            frames = SpotFrames.from_columns(lay, cols)  # frame = row of the poses table
+            plot_spots(lay, frames, poses[frames.frame], path=plot)
         cols["frame"] = table["frame"][cols["frame"]]
         write_table(output, SPOTS, cols)
     doc = {
@@ -161,6 +154,7 @@ def simulate(config, poses_file, relative, noise_um, dropout, seed, output, as_j
         "frames": len(table),
         "readings": len(cols["frame"]),
         "lost": int(np.isnan(cols["u_mm"]).sum()),
+        "plot": str(plot) if plot else None,
     }
     if as_json:
         emit_json(doc)
@@ -187,81 +181,74 @@ def simulate(config, poses_file, relative, noise_um, dropout, seed, output, as_j
     "--fix", default="", help="Pose components held at the nominal value, e.g. rx_deg,ry_deg."
 )
 @click.option("--chunk", type=click.IntRange(1), default=5000, show_default=True)
+@click.option(
+    "--plot",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Write a figure of the pose against time with its one-sigma band (PNG).",
+)
+@click.option(
+    "--truth",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Poses table of the true poses (same frames): --plot then shows the errors.",
+)
 @click.option("--json", "as_json", is_flag=True)
-def solve(config, spots, output, method, init, fix, chunk, as_json):
+def solve(config, spots, output, method, init, fix, chunk, plot, truth, as_json):
     """Solve the subreflector pose of every frame in SPOTS."""
     from ..io import POSES, SPOTS, read_table, write_table
-    from ..psd.data import spots_to_frames
-    from ..psd.solve import solve_poses
+    from ..psd import SpotFrames, solve_chunked
 
     with bad_input_exits():
-        _, lay = _layout(config)
+        lay = _layout(config)
         table = read_table(spots, SPOTS)
-        fd = spots_to_frames(lay, table.columns, source=str(spots))
-        fixed = [f for f in fix.split(",") if f]
-        n = len(fd.frame)
-        parts = []
-        for start in progress(not as_json)(range(0, max(n, 1), chunk), "solving"):
-            sl = slice(start, start + chunk)
-            parts.append(
-                solve_poses(
-                    lay,
-                    fd.slot_det,
-                    fd.slot_beam,
-                    fd.uv_mm[sl],
-                    method=method,
-                    init=init,
-                    fixed=fixed,
-                    bad_input=fd.bad[sl],
-                )
-            )
-    pose = np.concatenate([p.pose for p in parts]) if n else np.zeros((0, 6))
-    status = np.concatenate([p.status for p in parts]) if n else np.zeros(0, object)
-    message = np.concatenate([p.message for p in parts]) if n else np.zeros(0, object)
-    message = np.where(fd.bad, fd.message, message) if n else message
-    cols = {"frame": fd.frame, "t_s": fd.t_s}
-    for p_cols in [p.columns() for p in parts] if n else []:
-        for k, v in p_cols.items():
-            cols.setdefault(k, []).append(v)
-    cols = {k: (np.concatenate(v) if isinstance(v, list) else v) for k, v in cols.items()}
-    cols["status"] = status
-    alternatives = {}
-    offset = 0
-    for p in parts:
-        for f, alts in p.alternatives.items():
-            alternatives[int(fd.frame[offset + f])] = alts.tolist()
-        offset += len(p.pose)
+        frames = SpotFrames.from_columns(lay, table.columns, source=str(spots))
+        true_poses = _truth_poses(truth, frames.frame) if truth else None
+        res = solve_chunked(
+            lay,
+            frames,
+            chunk_frames=chunk,
+            progress=progress(not as_json),
+            method=method,
+            init=init,
+            fixed=[f for f in fix.split(",") if f],
+        )
     if output:
         with bad_input_exits():
-            write_table(output, POSES, cols)
-    counts = {s: int((status == s).sum()) for s in sorted(set(status.tolist()))}
-    doc = {
-        "frames": n,
-        "method": method,
-        "statuses": counts,
-        "output": str(output) if output else None,
-        "alternatives": alternatives,
-        "problems": {int(f): str(m) for f, m in zip(fd.frame, message, strict=True) if m},
-    }
-    if n <= 100:
-        from ..frames import POSE_FIELDS
+            write_table(output, POSES, res.columns())
+    if plot:
+        from ..report.psd import plot_pose_errors
 
-        doc["poses"] = [
-            {
-                "frame": int(fd.frame[i]),
-                "status": str(status[i]),
-                **{k: float(pose[i, j]) for j, k in enumerate(POSE_FIELDS)},
-            }
-            for i in range(n)
-        ]
+        with bad_input_exits():
+            plot_pose_errors(res, true_poses, path=plot)
+    summary = res.as_dict()
+    doc = {
+        **{k: summary.pop(k) for k in ("frames", "method", "statuses")},
+        "output": str(output) if output else None,
+        "plot": str(plot) if plot else None,
+        **summary,
+    }
     if as_json:
         emit_json(doc)
     else:
         click.echo(
-            f"{n} frames solved ({method}): " + ", ".join(f"{k} {v}" for k, v in counts.items())
+            f"{doc['frames']} frames solved ({method}): "
+            + ", ".join(f"{k} {v}" for k, v in doc["statuses"].items())
         )
         for f, m in list(doc["problems"].items())[:10]:
             click.echo(f"  frame {f}: {m}")
+
+
+def _truth_poses(path: Path, frame: np.ndarray) -> np.ndarray:
+    """The poses of a poses table for the given frame numbers (InputError if missing)."""
+    from ..frames import POSE_FIELDS
+    from ..io import POSES, read_table
+
+    table = read_table(path, POSES)
+    row = {int(f): i for i, f in enumerate(np.asarray(table["frame"]).tolist())}
+    missing = [int(f) for f in frame if int(f) not in row]
+    if missing:
+        raise InputError(f"{path}: no truth for frame(s) {missing[:10]}")
+    poses = np.column_stack([np.asarray(table[k], dtype=float) for k in POSE_FIELDS])
+    return poses[[row[int(f)] for f in frame]]
 
 
 @psd.command()
@@ -277,10 +264,10 @@ def solve(config, spots, output, method, init, fix, chunk, as_json):
 @click.option("--json", "as_json", is_flag=True)
 def crlb(config, pose_text, noise_um, fix, as_json):
     """Cramer-Rao lower bound of each pose DOF at POSE."""
-    from ..psd.crlb import crlb as bound
+    from ..psd import crlb as bound
 
     with bad_input_exits():
-        _, lay = _layout(config)
+        lay = _layout(config)
         b = bound(
             lay, _parse_pose(pose_text), noise_um=noise_um, fixed=[f for f in fix.split(",") if f]
         )
@@ -326,8 +313,7 @@ def design(
     as_json,
 ):
     """Lay out a laser array that covers the motion range; report its worst-case bound."""
-    from ..psd.design import DesignSpec
-    from ..psd.design import design as run
+    from ..psd import DesignSpec, design_array
 
     with bad_input_exits():
         try:
@@ -346,32 +332,27 @@ def design(
             target_sigma_mm=target_mm,
             target_sigma_deg=target_deg,
         )
-        res = run(spec)
-    if output and res["layout"] is not None:
+        res = design_array(spec)
+    if output and res.layout is not None:
         write_toml(
             output,
             {
                 "schema_version": 1,
                 "telescope": {"name": "designed-psd-array", "description": "antmet psd design"},
-                "psd": res["layout"].model_dump(exclude_none=True),
+                "psd": res.layout.to_config(),
             },
             header="PSD laser array from antmet psd design",
         )
-    doc = {
-        "met": res["met"],
-        "chosen": res["chosen"],
-        "tried": res["tried"],
-        "output": str(output) if output else None,
-    }
+    doc = {**res.as_dict(), "output": str(output) if output else None}
     if as_json:
         emit_json(doc)
         return
-    c = res["chosen"]
+    c = doc["chosen"]
     if c is None:
         click.echo("no layout covers the range with the given hardware")
         return
     click.echo(
-        f"{'meets' if res['met'] else 'does NOT meet'} the target: {c['n_detectors']} "
+        f"{'meets' if doc['met'] else 'does NOT meet'} the target: {c['n_detectors']} "
         f"detectors, {c['beams']} beams, inclination {c['inclination_deg']} deg, "
         f">= {c['min_spots_per_detector']} spots per detector over the range"
     )
@@ -385,7 +366,10 @@ def validate(repeats, as_json):
     """Reproduce the paper's Table 2 simulation and its 41-position experiment."""
     from ..twin.psd_validation import experiment_protocol, table2_case
 
-    doc = {"table2": table2_case(), "experiment": experiment_protocol(repeats=repeats)}
+    doc = {
+        "table2": table2_case().as_dict(),
+        "experiment": experiment_protocol(repeats=repeats).as_dict(),
+    }
     if as_json:
         emit_json(doc)
         return

@@ -119,7 +119,8 @@ class Beam(_Model):
     """A calibrated laser beam: a 3D line in the antenna frame.
 
     Give ``origin_mm`` and exactly one of ``direction`` (any length, towards the
-    detectors) or ``through_mm`` (a second point on the beam).
+    detectors) or ``through_mm`` (a second point on the beam). The unit
+    direction is computed by ``antenna_metrology.psd.Layout.from_config``.
     """
 
     name: Name
@@ -137,14 +138,6 @@ class Beam(_Model):
         if self.through_mm is not None and self.through_mm == self.origin_mm:
             raise ValueError("'through_mm' must differ from 'origin_mm'")
         return self
-
-    def unit_direction(self) -> np.ndarray:
-        """Unit vector along the beam, shape (3,)."""
-        if self.direction is not None:
-            d = np.asarray(self.direction, dtype=float)
-        else:
-            d = np.asarray(self.through_mm, dtype=float) - np.asarray(self.origin_mm, dtype=float)
-        return d / np.linalg.norm(d)
 
 
 class PsdSection(_Model):

@@ -1,6 +1,6 @@
 """Compiled Levenberg-Marquardt kernel of the ML pose solver (numba, ``fast`` extra).
 
-The same algorithm as :func:`.solve._lm` (and tested against it to 1e-9), one
+The same algorithm as :func:`.lm.lm_numpy` (and tested against it to 1e-9), one
 frame at a time in compiled code instead of numpy's whole-batch array passes:
 the small 3x3 and 6x6 algebra of a frame then costs microseconds, not the
 fixed overhead of some 150 numpy calls per iteration. Used automatically when
@@ -335,21 +335,11 @@ def _slot_geometry(layout, sd, sb):
     return geo
 
 
-def lm(
-    layout,
-    sd,
-    sb,
-    uv,
-    w_mask,
-    sigma,
-    start,
-    free,
-    prior_mean,
-    prior_isig,
-    max_iter,
-    want_pred=False,
-):
-    """Drop-in for :func:`.solve._lm` (same inputs and outputs)."""
+def lm(problem, *, want_pred: bool = False):
+    """:func:`.lm.lm_numpy` compiled: the same :class:`.lm.LmProblem` in, the
+    fields of :class:`.lm.LmSolution` out (a tuple, ``uv_mm``/``inside`` None
+    unless ``want_pred``)."""
+    layout, sd, sb, uv, w_mask, sigma, start, free, prior_mean, prior_isig, max_iter = problem
     geo = _slot_geometry(layout, sd, sb)
     n = start.shape[0]
     pose = np.empty((n, 6))
@@ -381,5 +371,5 @@ def lm(
         inside,
     )
     if want_pred:
-        return pose, chi2, jtj, iters, (pred, inside)
-    return pose, chi2, jtj, iters
+        return pose, chi2, jtj, iters, pred, inside
+    return pose, chi2, jtj, iters, None, None

@@ -20,7 +20,8 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..errors import InputError
+from ..errors import InputError, ShapeError
+from ..results import Result
 
 __all__ = ["BeamFit", "fit_beam", "fit_beams"]
 
@@ -30,7 +31,7 @@ _RAYLEIGH_MEDIAN = np.sqrt(2.0 * np.log(2.0))
 
 
 @dataclass(frozen=True)
-class BeamFit:
+class BeamFit(Result):
     """A fitted beam.
 
     Attributes
@@ -40,14 +41,16 @@ class BeamFit:
     origin_mm : ndarray, shape (3,)
         A point on the line (TLS: the centroid of the inliers; paper: z = 0).
     direction : ndarray, shape (3,)
-        Unit direction, oriented along ``reference_direction``.
+        Unit direction, oriented along ``reference_direction`` (dimensionless).
     rms_mm : float
         RMS perpendicular distance of the inliers to the line.
     sigma_mm : float
         Estimated one-sigma per coordinate of the points (TLS: perpendicular
         residuals over 2 (N - 2) degrees of freedom; paper: x and y residuals).
     cov_origin : ndarray, shape (3, 3)
+        Covariance of ``origin_mm`` (mm^2).
     cov_direction : ndarray, shape (3, 3)
+        Covariance of ``direction`` (dimensionless).
     outliers : ndarray of bool, shape (N,)
     paper_coefficients : ndarray, shape (4,) or None
         ``(a1, a2, b1, b2)`` of Eq. 1 (paper method).
@@ -66,7 +69,21 @@ class BeamFit:
 
     @property
     def n_points(self) -> int:
+        """Inlier points used in the final fit."""
         return int((~self.outliers).sum())
+
+    def as_dict(self) -> dict:
+        """Summary for JSON (``antmet psd fit-beams --json``): line, RMS, sigmas, counts."""
+        return {
+            "origin_mm": self.origin_mm.tolist(),
+            "direction": self.direction.tolist(),
+            "rms_mm": self.rms_mm,
+            "sigma_mm": self.sigma_mm,
+            "points": self.n_points,
+            "outliers": int(self.outliers.sum()),
+            "sigma_direction": np.sqrt(np.diag(self.cov_direction)).tolist(),
+            "sigma_origin_mm": np.sqrt(np.diag(self.cov_origin)).tolist(),
+        }
 
     def emitter_point(self, upstream_mm: float) -> FloatArray:
         """A point ``upstream_mm`` before ``origin_mm`` against the light.
@@ -74,6 +91,16 @@ class BeamFit:
         The measurement model treats a beam's origin as where the light starts
         (spots count only ahead of it); a fitted line's origin lies among the
         calibration points, so give the model a point towards the emitter.
+
+        Parameters
+        ----------
+        upstream_mm : float
+            Distance back along the beam (mm).
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            The point (mm, antenna frame).
         """
         return self.origin_mm - upstream_mm * self.direction
 
@@ -154,15 +181,21 @@ def fit_beam(
         Flag points beyond this many robust sigmas; ``inf`` disables flagging.
     max_rounds : int
 
+    Returns
+    -------
+    BeamFit
+
     Raises
     ------
+    ShapeError
+        Points not of shape (N, 3).
     InputError
         Fewer than 3 points, non-finite points, or points that are not a line.
     """
     p = np.asarray(points_mm, dtype=float)
     what = f"beam {name!r}" if name else "beam"
     if p.ndim != 2 or p.shape[1] != 3:
-        raise InputError(f"{what}: expected points of shape (N, 3), got {p.shape}")
+        raise ShapeError(f"{what}: expected points of shape (N, 3), got {p.shape}")
     if p.shape[0] < 3:
         raise InputError(f"{what}: need at least 3 calibration points, got {p.shape[0]}")
     if not np.isfinite(p).all():
@@ -198,9 +231,31 @@ def fit_beams(
     reference_direction: ArrayLike = (0.0, 0.0, 1.0),
     outlier_sigma: float = 4.0,
 ) -> dict[str, BeamFit]:
-    """Fit every beam of a calibration table (rows grouped by beam name, order kept)."""
+    """Fit every beam of a calibration table (Lin et al. 2022, Eq. 1-5, or TLS).
+
+    Parameters
+    ----------
+    names : array_like of str, shape (N,)
+        The beam of each point; rows are grouped by name, first-seen order kept.
+    points_mm : array_like, shape (N, 3)
+        Calibration points (mm, antenna frame).
+    method : {"tls", "paper"}
+    reference_direction : array_like, shape (3,)
+        The direction the light travels, roughly (orients the lines).
+    outlier_sigma : float
+
+    Returns
+    -------
+    dict of str -> BeamFit
+        By beam name. Put the fitted lines into a layout with
+        ``dataclasses.replace(layout, origins_mm=..., directions=...)``.
+    """
     n = np.asarray(names, dtype=object)
     p = np.asarray(points_mm, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 3 or n.shape != (p.shape[0],):
+        raise ShapeError(
+            f"fit_beams: expected names (N,) and points (N, 3), got {n.shape} and {p.shape}"
+        )
     out: dict[str, BeamFit] = {}
     for beam in dict.fromkeys(n.tolist()):
         out[beam] = fit_beam(

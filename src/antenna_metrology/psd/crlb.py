@@ -1,5 +1,8 @@
 """Observability: the Cramer-Rao lower bound of the pose for a layout.
 
+Lin et al. 2022 give no bound; this is the standard Gaussian-noise Fisher
+information of their measurement model (Eq. 6-8).
+
 For Gaussian spot noise the Fisher information of the pose is ``J^T W J`` with
 ``J`` the Jacobian of :meth:`.model.Layout.predict` (exact for the pose vector
 of docs/conventions.md) and ``W`` the inverse spot variances (noise plus the
@@ -16,8 +19,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..errors import InputError
+from ..errors import InputError, ShapeError
 from ..frames import POSE_FIELDS
+from ..results import Result
 from .model import Layout
 
 __all__ = ["Bound", "crlb"]
@@ -26,14 +30,16 @@ _DEG = np.pi / 180.0
 
 
 @dataclass(frozen=True)
-class Bound:
+class Bound(Result):
     """Cramer-Rao bound at one pose (or a batch of poses, leading dims ``...``).
 
     Attributes
     ----------
     sigma : ndarray, shape (..., 6)
-        One-sigma lower bound per pose component (mm, deg); inf if unobservable.
+        One-sigma lower bound per pose component (mm, mm, mm, deg, deg, deg);
+        inf if unobservable. Also as :attr:`sigma_mm` and :attr:`sigma_deg`.
     covariance : ndarray, shape (..., 6, 6)
+        In (mm, deg) of the pose vector.
     condition : ndarray, shape (...)
         Condition number of the Fisher matrix after scaling it to unit
         diagonal: independent of units, it measures how nearly some DOFs are
@@ -46,8 +52,18 @@ class Bound:
     condition: NDArray[np.float64]
     n_spots: NDArray[np.int64]
 
+    @property
+    def sigma_mm(self) -> NDArray[np.float64]:
+        """One-sigma bound of ``x, y, z`` (mm), shape (..., 3)."""
+        return self.sigma[..., :3]
+
+    @property
+    def sigma_deg(self) -> NDArray[np.float64]:
+        """One-sigma bound of ``rx, ry, rz`` (deg), shape (..., 3)."""
+        return self.sigma[..., 3:]
+
     def as_dict(self) -> dict:
-        """JSON form of a single bound."""
+        """JSON form of a single bound: ``sigma`` by pose component, ``condition``, ``n_spots``."""
         return {
             "sigma": {k: float(v) for k, v in zip(POSE_FIELDS, self.sigma, strict=True)},
             "condition": float(self.condition),
@@ -83,8 +99,22 @@ def crlb(
         Pose components known exactly (removed from the information).
     prior_sigma : array_like, shape (6,), optional
         Gaussian prior one-sigma per component (mm, deg), ``inf`` for none.
+
+    Returns
+    -------
+    Bound
+        Leading dims those of ``body2antenna``.
+
+    Raises
+    ------
+    ShapeError
+        ``body2antenna`` not (..., 6), ``prior_sigma`` not (6,).
+    InputError
+        Zero noise, an unknown fixed component.
     """
     pose = np.asarray(body2antenna, dtype=float)
+    if pose.ndim == 0 or pose.shape[-1] != 6:
+        raise ShapeError(f"body2antenna: expected shape (..., 6), got {pose.shape}")
     sd, sb = layout.all_slots() if slots is None else (np.asarray(slots[0]), np.asarray(slots[1]))
     _, _, inside, jac = layout.predict(pose, sd, sb, jacobian=True)
     if slots is not None:
@@ -105,6 +135,8 @@ def crlb(
     fisher = fisher * units[:, None] * units[None, :]
     if prior_sigma is not None:
         ps = np.asarray(prior_sigma, dtype=float)
+        if ps.shape != (6,):
+            raise ShapeError(f"prior_sigma: expected shape (6,), got {ps.shape}")
         fisher = fisher + np.diag(np.where(np.isfinite(ps), 1.0 / ps**2, 0.0))
     free = np.array([k not in fixed for k in POSE_FIELDS])
     unknown = [k for k in fixed if k not in POSE_FIELDS]

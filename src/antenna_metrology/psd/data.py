@@ -19,33 +19,45 @@ does not match the data).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import linear_sum_assignment
 
-from ..errors import InputError
+from ..errors import InputError, ShapeError
 from .model import Layout
 
-__all__ = ["FrameData", "spots_to_frames"]
+__all__ = ["SPOT_COLUMNS", "SpotFrames", "spots_to_frames"]
+
+#: The columns of a spots table (docs/formats.md) that :func:`spots_to_frames` reads.
+SPOT_COLUMNS = ("frame", "t_s", "detector", "beam", "u_mm", "v_mm")
 
 
 @dataclass
-class FrameData:
-    """Frames of spots as arrays for :func:`.solve.solve_poses`.
+class SpotFrames:
+    """Frames of spots as arrays: the input of :func:`.solve.solve_poses`.
+
+    Build it from a spots table's columns with :meth:`from_columns` (or
+    :func:`spots_to_frames`); index it with a slice or an index array to take
+    some frames (``frames[1000:2000]``).
 
     Attributes
     ----------
     frame : ndarray of int, shape (F,)
         Frame numbers, ascending.
     t_s : ndarray, shape (F,)
-        Time of each frame (its first reading).
+        Time of each frame (its first reading, s).
     slot_det, slot_beam : ndarray of int, shape (S,)
+        Detector and beam index (into the layout's names) of each slot.
     uv_mm : ndarray, shape (F, S, 2)
-        NaN where not observed.
+        Measured spots ``(u, v)`` in each detector's frame (mm); NaN where not
+        observed.
     bad : ndarray of bool, shape (F,)
+        Frames whose rows cannot be used (``bad-input``).
     message : ndarray of str, shape (F,)
+        Why a frame is bad (empty otherwise).
     """
 
     frame: NDArray[np.int64]
@@ -56,29 +68,93 @@ class FrameData:
     bad: NDArray[np.bool_]
     message: NDArray[np.object_]
 
+    def __post_init__(self) -> None:
+        n, s = len(self.frame), len(self.slot_det)
+        if self.uv_mm.shape != (n, s, 2):
+            raise ShapeError(
+                f"SpotFrames.uv_mm: expected shape ({n}, {s}, 2), got {self.uv_mm.shape}"
+            )
+        for name in ("t_s", "bad", "message"):
+            if np.shape(getattr(self, name)) != (n,):
+                raise ShapeError(
+                    f"SpotFrames.{name}: expected shape ({n},), got {np.shape(getattr(self, name))}"
+                )
+
+    @classmethod
+    def from_columns(
+        cls,
+        layout: Layout,
+        columns: Mapping[str, ArrayLike],
+        *,
+        prior_pose: ArrayLike | None = None,
+        gate_mm: float = 1.0,
+        source: str = "spots",
+    ) -> SpotFrames:
+        """:func:`spots_to_frames` as a constructor (same parameters)."""
+        return spots_to_frames(
+            layout, columns, prior_pose=prior_pose, gate_mm=gate_mm, source=source
+        )
+
+    def __len__(self) -> int:
+        return len(self.frame)
+
+    def __getitem__(self, index: slice | ArrayLike) -> SpotFrames:
+        """The frames selected by a slice, an index array or a boolean mask."""
+        if not isinstance(index, slice):
+            index = np.asarray(index)
+            if index.ndim != 1:
+                raise ShapeError(f"SpotFrames index: expected 1-D, got shape {index.shape}")
+        return SpotFrames(
+            self.frame[index],
+            self.t_s[index],
+            self.slot_det,
+            self.slot_beam,
+            self.uv_mm[index],
+            self.bad[index],
+            self.message[index],
+        )
+
 
 def spots_to_frames(
     layout: Layout,
-    columns: dict[str, ArrayLike],
+    columns: Mapping[str, ArrayLike],
     *,
     prior_pose: ArrayLike | None = None,
     gate_mm: float = 1.0,
     source: str = "spots",
-) -> FrameData:
+) -> SpotFrames:
     """Group spot rows into frames and slots.
 
     Parameters
     ----------
     layout : Layout
-    columns : dict
-        ``frame, t_s, detector, beam, u_mm, v_mm`` as arrays.
+    columns : mapping of str to array_like, each shape (R,)
+        ``frame, t_s, detector, beam, u_mm, v_mm`` (docs/formats.md, the output
+        of :func:`.simulate.simulate_spots`); ``beam`` empty where unknown.
     prior_pose : array_like, shape (6,), optional
         Pose at which unknown beam ids are predicted (default nominal).
     gate_mm : float
         Largest distance between a spot and its assigned prediction.
     source : str
         Name used in error messages.
+
+    Returns
+    -------
+    SpotFrames
+
+    Raises
+    ------
+    InputError
+        A missing column, or a detector name that is not in the layout.
+    ShapeError
+        Columns of different lengths.
     """
+    missing = [k for k in SPOT_COLUMNS if k not in columns]
+    if missing:
+        raise InputError(f"{source}: missing column(s) {missing}; expected {list(SPOT_COLUMNS)}")
+    lengths = {k: np.shape(columns[k]) for k in SPOT_COLUMNS}
+    if len(set(lengths.values())) != 1 or len(next(iter(lengths.values()))) != 1:
+        raise ShapeError(f"{source}: expected columns of one length (R,), got {lengths}")
     frame = np.asarray(columns["frame"], dtype=np.int64)
     t = np.asarray(columns["t_s"], dtype=float)
     det = np.asarray(columns["detector"], dtype=object)
@@ -157,4 +233,4 @@ def spots_to_frames(
     uv = np.full((n_f, slot_keys.size, 2), np.nan)
     uv[inv[use], slot_of, 0] = u[use]
     uv[inv[use], slot_of, 1] = v[use]
-    return FrameData(frames, t_f, slot_det, slot_beam, uv, bad, message)
+    return SpotFrames(frames, t_f, slot_det, slot_beam, uv, bad, message)

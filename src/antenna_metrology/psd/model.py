@@ -1,6 +1,7 @@
-"""The measurement model of the optical chain: pose -> 2D spots, with its Jacobian.
+"""The one forward model of the optical chain: pose -> 2D spots, with its Jacobian.
 
-A *layout* holds the beams (lines in the antenna frame) and the detectors
+Lin et al. 2022, Sec. 2-3 (Eq. 6-8: a beam is a line, a spot is where it meets
+the detector plane). A *layout* holds the beams (lines in the antenna frame) and the detectors
 (planes on the subreflector body, each with its mount pose ``detector2body``).
 An observation *slot* is a (detector, beam) pair; a frame's data are the spots
 ``(u_mm, v_mm)`` of some slots, NaN where not observed.
@@ -20,15 +21,18 @@ the pose vector is exact for the convention of docs/conventions.md.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..config.models import PsdSection
-from ..errors import InputError
-from ..frames import rotation_from_euler_deg, rt_from_pose
+from ..errors import InputError, ShapeError
+from ..frames import POSE_FIELDS, rotation_from_euler_deg, rt_from_pose, transform_points
 
-__all__ = ["Layout", "euler_rate_matrix"]
+if TYPE_CHECKING:  # the schema is read by duck typing only (no pydantic at run time)
+    from ..config.models import PsdSection
+
+__all__ = ["Layout", "euler_rate_matrix", "unit_direction"]
 
 FloatArray = NDArray[np.float64]
 _GRAZING = np.cos(np.deg2rad(89.9))
@@ -42,10 +46,12 @@ def euler_rate_matrix(r_deg: ArrayLike) -> FloatArray:
     Parameters
     ----------
     r_deg : array_like, shape (..., 3)
+        Euler angles ``(rx, ry, rz)`` (deg) of the convention of docs/conventions.md.
 
     Returns
     -------
     ndarray, shape (..., 3, 3)
+        Columns ``Rz Ry e_x``, ``Rz e_y``, ``e_z`` (dimensionless).
     """
     r = np.deg2rad(np.asarray(r_deg, dtype=float))
     cy, sy = np.cos(r[..., 1]), np.sin(r[..., 1])
@@ -58,6 +64,44 @@ def euler_rate_matrix(r_deg: ArrayLike) -> FloatArray:
     # column rz: e_z
     e[..., 2, 2] = 1.0
     return e
+
+
+def unit_direction(
+    origin_mm: ArrayLike, direction: ArrayLike | None = None, through_mm: ArrayLike | None = None
+) -> FloatArray:
+    """Unit vector of a beam given by a direction or by a second point.
+
+    Parameters
+    ----------
+    origin_mm : array_like, shape (3,)
+        A point on the beam where the light starts (mm, antenna frame).
+    direction : array_like, shape (3,), optional
+        Any non-zero length, towards the detectors.
+    through_mm : array_like, shape (3,), optional
+        A second point on the beam (mm), used when ``direction`` is None.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        The unit direction.
+    """
+    if direction is not None:
+        d = np.asarray(direction, dtype=float)
+    elif through_mm is not None:
+        d = np.asarray(through_mm, dtype=float) - np.asarray(origin_mm, dtype=float)
+    else:
+        raise InputError("a beam needs 'direction' or 'through_mm'")
+    n = np.linalg.norm(d)
+    if d.shape != (3,):
+        raise ShapeError(f"beam direction: expected shape (3,), got {d.shape}")
+    if not n > 0:
+        raise InputError("a beam direction must not be the zero vector")
+    return d / n
+
+
+def _pose_of(spec: Any) -> FloatArray:
+    """A schema pose (attributes ``x_mm`` ... ``rz_deg``) as the vector (6,)."""
+    return np.array([float(getattr(spec, k)) for k in POSE_FIELDS])
 
 
 @dataclass(frozen=True)
@@ -79,6 +123,15 @@ class Layout:
     imaging : ndarray of bool, shape (D,)
         True for imaging detectors (several spots per frame, ids unknown).
     body_nominal : ndarray, shape (6,)
+        ``body2antenna`` at rest (mm, deg).
+    multiplexed : bool
+        Lateral-effect detectors read one beam at a time (``firing = "multiplexed"``);
+        False: all beams at once (one centroid per detector).
+    beam_detectors : tuple of str, length B or 0
+        The detector each beam is aimed at (``""`` if not said); informational.
+
+    Construct it from a configuration with :meth:`from_config`, or directly from
+    arrays (e.g. :func:`.design.build_layout`); the arrays are not copied.
     """
 
     beam_names: tuple[str, ...]
@@ -92,27 +145,85 @@ class Layout:
     imaging: NDArray[np.bool_]
     body_nominal: FloatArray
     multiplexed: bool = True
+    beam_detectors: tuple[str, ...] = ()
 
     @classmethod
     def from_config(cls, psd: PsdSection) -> Layout:
-        """Compile a validated ``[psd]`` section."""
+        """Compile a validated ``[psd]`` section (docs/config.md) into arrays.
+
+        Parameters
+        ----------
+        psd : PsdSection
+            Read by attribute only (``beams``, ``detectors``, ``body_nominal``,
+            ``firing``), so any object with those attributes works.
+
+        Returns
+        -------
+        Layout
+        """
         return cls(
             beam_names=tuple(b.name for b in psd.beams),
             detector_names=tuple(d.name for d in psd.detectors),
             origins_mm=np.array([b.origin_mm for b in psd.beams], dtype=float),
-            directions=np.array([b.unit_direction() for b in psd.beams]),
-            mounts=np.array([d.mount.as_array() for d in psd.detectors]),
+            directions=np.array(
+                [unit_direction(b.origin_mm, b.direction, b.through_mm) for b in psd.beams]
+            ),
+            mounts=np.array([_pose_of(d.mount) for d in psd.detectors]),
             half_size_mm=np.array([d.size_mm for d in psd.detectors], dtype=float) / 2.0,
             noise_mm=np.array([d.noise_um for d in psd.detectors], dtype=float) * 1e-3,
             resolution_mm=np.array([d.resolution_um for d in psd.detectors], dtype=float) * 1e-3,
             imaging=np.array([d.readout == "imaging" for d in psd.detectors]),
-            body_nominal=psd.body_nominal.as_array(),
+            body_nominal=_pose_of(psd.body_nominal),
             multiplexed=psd.firing == "multiplexed",
+            beam_detectors=tuple(b.detector or "" for b in psd.beams),
         )
+
+    def to_config(self) -> dict[str, Any]:
+        """The layout as a plain ``[psd]`` section (TOML-ready, docs/config.md).
+
+        Returns
+        -------
+        dict
+            ``body_nominal``, ``firing``, ``dropout_probability`` (0),
+            ``detectors`` and ``beams`` (``origin_mm`` and unit ``direction``),
+            in the units of the configuration (mm, deg, um).
+        """
+
+        def pose(p: FloatArray) -> dict[str, float]:
+            return {k: float(v) for k, v in zip(POSE_FIELDS, p, strict=True)}
+
+        beams = []
+        for i, name in enumerate(self.beam_names):
+            b: dict[str, Any] = {
+                "name": name,
+                "origin_mm": self.origins_mm[i].tolist(),
+                "direction": self.directions[i].tolist(),
+            }
+            if self.beam_detectors and self.beam_detectors[i]:
+                b["detector"] = self.beam_detectors[i]
+            beams.append(b)
+        return {
+            "body_nominal": pose(self.body_nominal),
+            "firing": "multiplexed" if self.multiplexed else "simultaneous",
+            "dropout_probability": 0.0,
+            "detectors": [
+                {
+                    "name": name,
+                    "mount": pose(self.mounts[i]),
+                    "size_mm": (2.0 * self.half_size_mm[i]).tolist(),
+                    "resolution_um": float(self.resolution_mm[i] * 1e3),
+                    "noise_um": float(self.noise_mm[i] * 1e3),
+                    "readout": "imaging" if self.imaging[i] else "lateral-effect",
+                }
+                for i, name in enumerate(self.detector_names)
+            ],
+            "beams": beams,
+        }
 
     # ------------------------------------------------------------------ names
 
     def beam_index(self, name: str) -> int:
+        """Index of a beam by name; :class:`InputError` if unknown."""
         try:
             return self.beam_names.index(name)
         except ValueError:
@@ -121,6 +232,7 @@ class Layout:
             ) from None
 
     def detector_index(self, name: str) -> int:
+        """Index of a detector by name; :class:`InputError` if unknown."""
         try:
             return self.detector_names.index(name)
         except ValueError:
@@ -129,7 +241,13 @@ class Layout:
             ) from None
 
     def all_slots(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-        """Every (detector, beam) pair: ``(slot_det, slot_beam)``, each shape (D*B,)."""
+        """Every (detector, beam) pair.
+
+        Returns
+        -------
+        slot_det, slot_beam : ndarray of int, shape (D*B,)
+            Detector-major order: slot ``d * B + b``.
+        """
         d, b = np.meshgrid(
             np.arange(len(self.detector_names)), np.arange(len(self.beam_names)), indexing="ij"
         )
@@ -147,10 +265,15 @@ class Layout:
     ) -> tuple[FloatArray, NDArray[np.bool_], NDArray[np.bool_], FloatArray | None]:
         """Spots of the slots for body poses.
 
+        The spot of Eq. 6-8 in the detector frame, ``uv = a_xy - (a_z / b_z) b_xy``
+        with ``a = R_D^T (o - c_D)``, ``b = R_D^T d`` (module docstring).
+
         Parameters
         ----------
         body2antenna : array_like, shape (..., 6)
+            Body poses (mm, deg).
         slot_det, slot_beam : array_like of int, shape (S,)
+            Detector and beam index of each slot.
         jacobian : bool
             Also return d(uv)/d(pose) with the pose in (mm, mm, mm, rad, rad, rad)
             of the pose vector's Euler angles.
@@ -167,6 +290,8 @@ class Layout:
         jac : ndarray, shape (..., S, 2, 6) or None
         """
         pose = np.asarray(body2antenna, dtype=float)
+        if pose.ndim == 0 or pose.shape[-1] != 6:
+            raise ShapeError(f"body2antenna: expected shape (..., 6), got {pose.shape}")
         r_b, t_b = rt_from_pose(pose)
         batch = pose.shape[:-1]
         uv, hit, inside, jac = self.predict_rt(
@@ -193,6 +318,22 @@ class Layout:
 
         The Jacobian columns are (dt_mm, dtheta_rad): translation and the
         rotation vector of a left perturbation ``R <- exp([dtheta]x) R``.
+
+        Parameters
+        ----------
+        r_body : ndarray, shape (N, 3, 3)
+            Body rotations (body to antenna).
+        t_body_mm : ndarray, shape (N, 3)
+            Body origins in the antenna frame (mm).
+        slot_det, slot_beam : array_like of int, shape (S,)
+        jacobian : bool
+
+        Returns
+        -------
+        uv_mm : ndarray, shape (N, S, 2)
+        hit, inside : ndarray of bool, shape (N, S)
+        jac : ndarray, shape (N, S, 2, 6) or None
+            Columns (mm, mm, mm, rad, rad, rad) of ``(dt, dtheta)``.
         """
         sd = np.asarray(slot_det, dtype=np.int64)
         sb = np.asarray(slot_beam, dtype=np.int64)
@@ -247,6 +388,53 @@ class Layout:
             jac[~hit] = np.nan
         return uv, hit, inside, jac
 
+    def spots_on_detector(
+        self, detector: str, body2antenna: ArrayLike
+    ) -> tuple[tuple[str, ...], FloatArray, NDArray[np.bool_]]:
+        """Exact spots of every beam on one detector (the same model as :meth:`predict`).
+
+        Parameters
+        ----------
+        detector : str
+            Detector name; :class:`InputError` if unknown.
+        body2antenna : array_like, shape (..., 6)
+            Body poses (mm, deg).
+
+        Returns
+        -------
+        beams : tuple of str, length B
+        uv_mm : ndarray, shape (..., B, 2)
+            Spots in the detector's ``(u, v)`` (mm); NaN where the beam does not
+            meet the plane ahead of its origin.
+        inside : ndarray of bool, shape (..., B)
+            The spot is on the active area and the beam arrives on the front face.
+        """
+        d = self.detector_index(detector)
+        sb = np.arange(len(self.beam_names))
+        uv, _, inside, _ = self.predict(body2antenna, np.full(sb.size, d), sb)
+        return self.beam_names, uv, inside
+
+    def spot_points_body(self, slot_det: ArrayLike, uv_mm: ArrayLike) -> FloatArray:
+        """Spots ``(u, v)`` on their detectors as 3D points in the body frame.
+
+        Parameters
+        ----------
+        slot_det : array_like of int, shape (S,)
+        uv_mm : array_like, shape (..., S, 2)
+
+        Returns
+        -------
+        ndarray, shape (..., S, 3)
+            ``mount @ (u, v, 0)`` (mm, body frame).
+        """
+
+        uv = np.asarray(uv_mm, dtype=float)
+        if uv.ndim < 2 or uv.shape[-1] != 2:
+            raise ShapeError(f"uv_mm: expected shape (..., S, 2), got {uv.shape}")
+        uv0 = np.concatenate([uv, np.zeros((*uv.shape[:-1], 1))], axis=-1)
+        sd = np.asarray(slot_det, dtype=np.int64)
+        return transform_points(self.mounts[sd], uv0[..., None, :])[..., 0, :]
+
     def _mount_rt(self) -> tuple[FloatArray, FloatArray]:
         cached = self.__dict__.get("_mount_cache")
         if cached is None:
@@ -255,5 +443,5 @@ class Layout:
         return cached
 
     def rotation_nominal(self) -> FloatArray:
-        """Rotation of the nominal body pose, (3, 3)."""
+        """Rotation matrix of the nominal body pose, shape (3, 3)."""
         return rotation_from_euler_deg(self.body_nominal[3:])

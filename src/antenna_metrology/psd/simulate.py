@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..errors import InputError
+from ..errors import InputError, ShapeError
 from .model import Layout
 
 __all__ = ["simulate_spots"]
@@ -39,24 +39,36 @@ def simulate_spots(
 ) -> dict[str, np.ndarray]:
     """Spot table columns (docs/formats.md, ``spots``) for poses ``(F, 6)``.
 
+    The exact spots are those of the one forward model,
+    :meth:`.model.Layout.predict` (Lin et al. 2022, Eq. 6-8).
+
     Parameters
     ----------
     layout : Layout
     body2antenna : array_like, shape (F, 6)
+        True body poses (mm, deg).
     t_s : array_like, shape (F,)
-        Frame times.
+        Frame times (s).
     noise_um : float, optional
-        Override every detector's noise; 0 turns noise and quantisation off.
+        Override every detector's noise (um); 0 turns noise and quantisation off.
     dropout_probability : float
+        Probability in [0, 1) that a reading is lost (kept as a NaN row).
     frame_period_s : float, optional
         Time over which a multiplexed frame's readings are spread (default: the
         median frame spacing, or 0.1 s for a single frame).
     seed : int, optional
+
+    Returns
+    -------
+    dict of str -> ndarray, each shape (R,)
+        ``frame`` (row index into ``body2antenna``), ``t_s``, ``detector``,
+        ``beam`` (empty where unknown), ``u_mm``, ``v_mm``: the input of
+        :meth:`.data.SpotFrames.from_columns` and of :func:`.solve.solve_poses`.
     """
     pose = np.asarray(body2antenna, dtype=float)
     t = np.asarray(t_s, dtype=float)
     if pose.ndim != 2 or pose.shape[1] != 6 or t.shape != (pose.shape[0],):
-        raise InputError(
+        raise ShapeError(
             f"simulate: expected poses (F, 6) and times (F,), got {pose.shape} and {t.shape}"
         )
     if not 0.0 <= dropout_probability < 1.0:

@@ -86,10 +86,7 @@ def closed_loop(
     s2a_fbg = compose(compose(true_disp, f2a0), cmd_fbg)
     chains = {"fbg": (s2a_fbg, chk, cmd_fbg)}
     if cfg.psd is not None:
-        from ..psd.data import spots_to_frames
-        from ..psd.model import Layout
-        from ..psd.simulate import simulate_spots
-        from ..psd.solve import solve_poses
+        from ..psd import Layout, SpotFrames, simulate_spots, solve_poses
 
         lay = Layout.from_config(cfg.psd)
 
@@ -101,12 +98,9 @@ def closed_loop(
             cols = simulate_spots(
                 lay, body, np.arange(len(body)) * 0.1, noise_um=None if noise else 0.0, seed=seed_k
             )
-            fd = spots_to_frames(lay, cols)
-            res = solve_poses(
-                lay, fd.slot_det, fd.slot_beam, fd.uv_mm, bad_input=fd.bad, init="start"
-            )
+            res = solve_poses(lay, SpotFrames.from_columns(lay, cols), init="start")
             est = np.full((len(body), 6), np.nan)  # frames without rows stay NaN
-            est[fd.frame] = np.where((res.status == "ok")[:, None], res.pose, np.nan)
+            est[res.frame] = np.where((res.status == "ok")[:, None], res.body2antenna, np.nan)
             return compose(s2a0, pose_difference(lay.body_nominal, est))
 
         f2a_true = compose(true_disp, f2a0)

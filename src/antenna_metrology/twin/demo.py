@@ -44,12 +44,7 @@ from ..frames import (
     umeyama,
 )
 from ..io import POSES, read_table, write_table
-from ..psd.crlb import crlb
-from ..psd.data import spots_to_frames
-from ..psd.geometry import spots_on_detector
-from ..psd.model import Layout
-from ..psd.simulate import simulate_spots
-from ..psd.solve import solve_poses
+from ..psd import Layout, SpotFrames, crlb, simulate_spots, solve_poses
 
 __all__ = ["TABLE2_TRUTH", "run_demo"]
 
@@ -110,14 +105,12 @@ def run_demo(
     return out
 
 
-def _spots_3d(psd, body2antenna: np.ndarray):
+def _spots_3d(lay: Layout, body2antenna: np.ndarray):
     """Exact spots on the Table 2 detector: 3D in body and antenna frames."""
-    det = psd.detectors[0]
-    names, uv, inside = spots_on_detector(psd, det.name, body2antenna)
+    names, uv, inside = lay.spots_on_detector(lay.detector_names[0], body2antenna)
     if not np.all(inside):
         raise RuntimeError("demo geometry: a beam misses the detector")
-    uv0 = np.concatenate([uv, np.zeros((*uv.shape[:-1], 1))], axis=-1)
-    p_body = transform_points(det.mount.as_array(), uv0)
+    p_body = lay.spot_points_body(np.zeros(len(names), dtype=np.int64), uv)
     p_ant = transform_points(body2antenna, p_body)
     return names, uv, p_body, p_ant
 
@@ -128,7 +121,7 @@ def _table2(cfg_path: Path) -> dict[str, Any]:
     nominal = cfg.psd.body_nominal.as_array()
     # The paper's displacement, in the body's axes about the PSD centre.
     truth = compose(nominal, TABLE2_TRUTH)
-    names, uv, p_body, p_ant = _spots_3d(cfg.psd, truth)
+    names, uv, p_body, p_ant = _spots_3d(Layout.from_config(cfg.psd), truth)
     rigid = umeyama(p_body, p_ant)
     rigid_pose = rigid.pose
     # The paper's fit: P_T = dP + (1 + k) M(e) P with its Eq. 13 matrix, the
@@ -183,10 +176,9 @@ def _montecarlo(cfg_path: Path, n: int, seed: int) -> dict[str, Any]:
     sag += np.column_stack([rng.normal(0, 0.1, (n, 3)), rng.normal(0, 0.002, (n, 3))])
     truth = compose(lay.body_nominal, sag)
     cols = simulate_spots(lay, truth, np.arange(n) * 0.1, seed=seed)
-    fd = spots_to_frames(lay, cols)
-    res = solve_poses(lay, fd.slot_det, fd.slot_beam, fd.uv_mm, bad_input=fd.bad, init="start")
+    res = solve_poses(lay, SpotFrames.from_columns(lay, cols), init="start")
     ok = res.status == "ok"
-    d = pose_difference(truth[ok], res.pose[ok])
+    d = pose_difference(truth[ok], res.body2antenna[ok])
     rms = np.sqrt(np.mean(d**2, axis=0))
     bound = crlb(lay, lay.body_nominal)
     return {

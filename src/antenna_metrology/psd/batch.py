@@ -1,0 +1,170 @@
+"""Batch processing: a long run of frames solved chunk by chunk (CLI, service).
+
+:class:`PoseProcessor` holds the solver options once and solves one chunk of
+:class:`.data.SpotFrames` per :meth:`~PoseProcessor.process` call;
+:meth:`~PoseProcessor.process_all` cuts a whole run into chunks and joins the
+results with :meth:`.solve.PoseResult.concatenate`. Chunking bounds the memory
+(the solver's arrays grow with frames x slots x candidates) and is invisible in
+the result: every frame is solved independently, so the chunked result is
+identical to a whole-run solve (tests/psd/test_batch.py).
+
+With ``carry_start=True`` (monitoring) each chunk starts from the last good
+pose of the previous one instead of the fixed ``start``: the search range then
+follows a subreflector that drifts, as a frame-by-frame tracker would. That
+changes the reference pose, so it is not a whole-run solve (which has one).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ..errors import InputError
+from .data import SpotFrames
+from .model import Layout
+from .solve import METHODS, PoseResult, solve_poses
+
+__all__ = ["PoseProcessor", "solve_chunked"]
+
+#: statuses whose pose can seed the next chunk
+_GOOD = ("ok", "ambiguous")
+
+
+class PoseProcessor:
+    """Solve frames chunk by chunk with fixed options (see :func:`.solve.solve_poses`).
+
+    Parameters
+    ----------
+    layout : Layout
+    method : {"ml", "rigid", "paper"}
+    init : {"rigid", "start"}
+    start : array_like, shape (6,), optional
+        Reference / starting pose ``body2antenna`` (mm, deg); default nominal.
+    fixed : sequence of str
+        Pose components held at the start value.
+    prior_mean, prior_sigma : array_like, shape (6,), optional
+        Gaussian prior (mm, deg).
+    search_range : (float, float)
+        (mm, deg) around the start.
+    max_iter : int
+    carry_start : bool
+        Start each chunk from the last ``ok``/``ambiguous`` pose of the previous
+        chunk (monitoring); default False (every chunk from ``start``).
+
+    Attributes
+    ----------
+    start : ndarray, shape (6,) or None
+        The start the next chunk uses (None: nominal).
+    """
+
+    def __init__(
+        self,
+        layout: Layout,
+        *,
+        method: Literal["ml", "rigid", "paper"] = "ml",
+        init: Literal["rigid", "start"] = "rigid",
+        start: ArrayLike | None = None,
+        fixed: Sequence[str] = (),
+        prior_mean: ArrayLike | None = None,
+        prior_sigma: ArrayLike | None = None,
+        search_range: tuple[float, float] = (50.0, 10.0),
+        max_iter: int = 50,
+        carry_start: bool = False,
+    ) -> None:
+        if method not in METHODS:
+            raise InputError(f"method: expected one of {list(METHODS)}, got {method!r}")
+        self.layout = layout
+        self.start = None if start is None else np.asarray(start, dtype=float)
+        self.carry_start = carry_start
+        self._options: dict[str, Any] = {
+            "method": method,
+            "init": init,
+            "fixed": tuple(fixed),
+            "prior_mean": prior_mean,
+            "prior_sigma": prior_sigma,
+            "search_range": search_range,
+            "max_iter": max_iter,
+        }
+
+    def process(self, frames: SpotFrames) -> PoseResult:
+        """Solve one chunk of frames.
+
+        Parameters
+        ----------
+        frames : SpotFrames
+            F frames.
+
+        Returns
+        -------
+        PoseResult
+            F frames, with the frames' numbers, times and bad-input messages.
+        """
+        res = solve_poses(self.layout, frames, start=self.start, **self._options)
+        if self.carry_start:
+            good = np.flatnonzero(np.isin(res.status, _GOOD))
+            if good.size:
+                self.start = res.body2antenna[good[-1]].copy()
+        return res
+
+    def process_all(
+        self,
+        frames: SpotFrames,
+        chunk_frames: int = 5000,
+        progress: Callable[[Iterable[int], str], Iterable[int]] | None = None,
+    ) -> PoseResult:
+        """Solve a whole run in chunks of ``chunk_frames`` and join the results.
+
+        Parameters
+        ----------
+        frames : SpotFrames
+        chunk_frames : int
+            Frames per :meth:`process` call (>= 1).
+        progress : callable, optional
+            ``progress(iterable, label)`` wrapping the chunk loop (a progress bar).
+
+        Returns
+        -------
+        PoseResult
+            All frames, in order.
+        """
+        if chunk_frames < 1:
+            raise InputError(f"chunk_frames: expected >= 1, got {chunk_frames}")
+        n = len(frames)
+        if n == 0:
+            return self.process(frames)
+        starts: Iterable[int] = range(0, n, chunk_frames)
+        if progress is not None:
+            starts = progress(starts, "solving")
+        parts = [self.process(frames[s : s + chunk_frames]) for s in starts]
+        return PoseResult.concatenate(parts)
+
+
+def solve_chunked(
+    layout: Layout,
+    frames: SpotFrames,
+    *,
+    chunk_frames: int = 5000,
+    progress: Callable[[Iterable[int], str], Iterable[int]] | None = None,
+    **options: Any,
+) -> PoseResult:
+    """:func:`.solve.solve_poses` on a long run, ``chunk_frames`` frames at a time.
+
+    Parameters
+    ----------
+    layout : Layout
+    frames : SpotFrames
+    chunk_frames : int
+    progress : callable, optional
+        ``progress(iterable, label)``.
+    **options
+        :class:`PoseProcessor` options (``method``, ``init``, ``fixed``, ...).
+
+    Returns
+    -------
+    PoseResult
+        Identical to ``solve_poses(layout, frames, **options)``.
+    """
+    return PoseProcessor(layout, **options).process_all(frames, chunk_frames, progress)

@@ -1,0 +1,176 @@
+"""Figures of the optical chain: pose (error) against time, spots on the detectors.
+
+Every function returns a :class:`matplotlib.figure.Figure` (no pyplot state, so
+it is safe in a notebook and under the Agg backend) and writes it when given a
+``path``. Every axis label carries its unit.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ..errors import InputError, ShapeError
+from ..frames import POSE_FIELDS
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+    from ..psd import Layout, PoseResult, SpotFrames
+
+__all__ = ["plot_pose_errors", "plot_spots"]
+
+_ARCSEC_PER_DEG = 3600.0
+
+
+def _figure(**kw) -> Figure:
+    try:
+        from matplotlib.figure import Figure
+    except ImportError:  # pragma: no cover - depends on the environment
+        raise InputError("plots need matplotlib: pip install 'antenna-metrology[report]'") from None
+    return Figure(**kw)
+
+
+def _save(fig: Figure, path: str | Path | None) -> Figure:
+    if path is not None:
+        fig.savefig(Path(path), dpi=100)
+    return fig
+
+
+def _time_axis(result: PoseResult) -> tuple[np.ndarray, str]:
+    t = np.asarray(result.t_s, dtype=float)
+    if t.size and np.isfinite(t).all():
+        return t, "time t (s)"
+    return np.asarray(result.frame, dtype=float), "frame (index)"
+
+
+def plot_pose_errors(
+    result: PoseResult,
+    truth: ArrayLike | None = None,
+    *,
+    path: str | Path | None = None,
+    title: str | None = None,
+) -> Figure:
+    """Pose error against time with the one-sigma band (six panels).
+
+    With ``truth`` each panel shows ``estimate - truth`` of one component
+    (translations in mm, rotations in arcsec, angle differences wrapped) and
+    the band ``+- sigma`` from the result's covariance; without it, the pose
+    itself (mm, deg) with ``pose +- sigma``. Frames without a pose are gaps.
+
+    Parameters
+    ----------
+    result : PoseResult
+        F frames (:func:`antenna_metrology.psd.solve_poses`).
+    truth : array_like, shape (F,) + (6,), optional
+        True ``body2antenna`` of each frame (mm, deg).
+    path : str or Path, optional
+        Write the figure (PNG by the suffix).
+    title : str, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    est = np.asarray(result.body2antenna, dtype=float)
+    sig = np.sqrt(np.clip(np.diagonal(result.covariance_mm_deg, axis1=-2, axis2=-1), 0, None))
+    if truth is not None:
+        tr = np.asarray(truth, dtype=float)
+        if tr.shape != est.shape:
+            raise ShapeError(f"truth: expected shape {est.shape}, got {tr.shape}")
+        val = est - tr
+        val[:, 3:] = (val[:, 3:] + 180.0) % 360.0 - 180.0
+    else:
+        val = est.copy()
+    t, t_label = _time_axis(result)
+    fig = _figure(figsize=(11, 8), layout="constrained")
+    axes = fig.subplots(3, 2, sharex=True)
+    for k, name in enumerate(POSE_FIELDS):
+        ax = axes[k % 3, k // 3]
+        angle = k >= 3
+        scale = _ARCSEC_PER_DEG if (angle and truth is not None) else 1.0
+        unit = ("arcsec" if truth is not None else "deg") if angle else "mm"
+        y, s = val[:, k] * scale, sig[:, k] * scale
+        if truth is not None:
+            ax.fill_between(t, -s, s, color="tab:blue", alpha=0.25, lw=0, label="+-1 sigma")
+            ax.axhline(0.0, color="k", lw=0.5)
+            ax.plot(t, y, ".", ms=3, color="tab:red", label="error")
+            ax.set_ylabel(f"{name.split('_')[0]} error ({unit})")
+        else:
+            ax.fill_between(t, y - s, y + s, color="tab:blue", alpha=0.25, lw=0, label="+-1 sigma")
+            ax.plot(t, y, "-", lw=1, color="tab:blue", label="pose")
+            ax.set_ylabel(f"{name.split('_')[0]} ({unit})")
+        if k % 3 == 2:
+            ax.set_xlabel(t_label)
+        if k == 0:
+            ax.legend(loc="upper right", fontsize="small")
+    what = "error against the truth" if truth is not None else "against time"
+    fig.suptitle(title or f"body2antenna {what}, one-sigma band ({result.method})")
+    return _save(fig, path)
+
+
+def plot_spots(
+    layout: Layout,
+    frames: SpotFrames,
+    body2antenna: ArrayLike | None = None,
+    *,
+    path: str | Path | None = None,
+    title: str | None = None,
+) -> Figure:
+    """The spots on each detector: outline, measured and predicted spots.
+
+    Parameters
+    ----------
+    layout : Layout
+    frames : SpotFrames
+        F frames of measured spots.
+    body2antenna : array_like, shape (F, 6), optional
+        Poses (mm, deg) whose predicted spots are drawn for the same slots: the
+        solution, or the truth of a simulation.
+    path : str or Path, optional
+    title : str, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One panel per detector, in its ``(u, v)`` frame (mm).
+    """
+    pred = None
+    if body2antenna is not None:
+        poses = np.asarray(body2antenna, dtype=float)
+        if poses.shape != (len(frames), 6):
+            raise ShapeError(f"body2antenna: expected shape ({len(frames)}, 6), got {poses.shape}")
+        ok = np.isfinite(poses).all(-1)
+        pred = np.full(frames.uv_mm.shape, np.nan)
+        if ok.any() and frames.slot_det.size:
+            uv, _, _, _ = layout.predict(poses[ok], frames.slot_det, frames.slot_beam)
+            pred[ok] = uv
+        pred = np.where(np.isfinite(frames.uv_mm), pred, np.nan)  # the measured slots
+    n_det = len(layout.detector_names)
+    cols = min(n_det, 3)
+    rows = -(-n_det // cols)
+    fig = _figure(figsize=(4.2 * cols, 4.0 * rows), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False)).ravel()
+    for d, name in enumerate(layout.detector_names):
+        ax = axes[d]
+        hu, hv = layout.half_size_mm[d]
+        ax.plot([-hu, hu, hu, -hu, -hu], [-hv, -hv, hv, hv, -hv], "k-", lw=1, label="active area")
+        sel = frames.slot_det == d
+        m = frames.uv_mm[:, sel].reshape(-1, 2)
+        ax.plot(m[:, 0], m[:, 1], ".", ms=3, color="tab:blue", label="measured")
+        if pred is not None:
+            p = pred[:, sel].reshape(-1, 2)
+            ax.plot(p[:, 0], p[:, 1], "x", ms=4, color="tab:red", label="predicted")
+        ax.set_title(name)
+        ax.set_xlabel("u (mm)")
+        ax.set_ylabel("v (mm)")
+        ax.set_aspect("equal", adjustable="datalim")
+        if d == 0:
+            ax.legend(loc="upper right", fontsize="small")
+    for ax in axes[n_det:]:
+        ax.set_visible(False)
+    fig.suptitle(title or f"spots on the detectors ({len(frames)} frames)")
+    return _save(fig, path)
