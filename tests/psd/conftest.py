@@ -5,7 +5,7 @@ import tomllib
 import pytest
 
 from antenna_metrology.config import example_text, parse_config
-from antenna_metrology.psd.model import Layout
+from antenna_metrology.psd import Layout
 
 
 def layout_of(name: str) -> Layout:

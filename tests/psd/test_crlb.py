@@ -7,7 +7,7 @@ import pytest
 
 from antenna_metrology.config.models import PsdSection
 from antenna_metrology.psd.crlb import crlb
-from antenna_metrology.psd.model import Layout
+from antenna_metrology.psd import Layout
 
 
 def _normal_beams_layout(n_beams=4):

@@ -1,54 +1,80 @@
-"""Beam/detector geometry (antenna_metrology.psd.geometry) against closed forms."""
+"""Beam/detector geometry of the one forward model (Layout) against closed forms."""
 
 from __future__ import annotations
 
-import tomllib
-
 import numpy as np
+import pytest
 
-from antenna_metrology.config import example_text, parse_config
-from antenna_metrology.frames import transform_points
-from antenna_metrology.psd.geometry import intersect_lines_with_plane, spots_on_detector
+from antenna_metrology.errors import InputError, ShapeError
+from antenna_metrology.psd import Layout
 
 
-def test_line_meets_tilted_plane(rng):
-    # plane through c with normal n: the intersection satisfies n.(p - c) = 0
-    # and lies on the line; its local z is 0.
-    poses = np.column_stack(
-        [rng.normal(scale=10, size=(100, 3)), rng.uniform(-20, 20, size=(100, 3))]
+def _one_beam_layout(origin, direction) -> Layout:
+    """A detector at the antenna origin facing +z, one beam."""
+    return Layout(
+        beam_names=("b",),
+        detector_names=("d",),
+        origins_mm=np.array([origin], dtype=float),
+        directions=np.array([direction], dtype=float) / np.linalg.norm(direction),
+        mounts=np.zeros((1, 6)),
+        half_size_mm=np.array([[5.0, 5.0]]),
+        noise_mm=np.array([1e-3]),
+        resolution_mm=np.zeros(1),
+        imaging=np.zeros(1, dtype=bool),
+        body_nominal=np.zeros(6),
     )
-    o = rng.normal(scale=5, size=(100, 3)) + np.array([0, 0, 1000.0])
-    d = np.array([0.0, 0.0, -1.0]) + rng.normal(scale=0.05, size=(100, 3))
-    p, uv, hit = intersect_lines_with_plane(o, d, poses)
-    assert hit.all()
-    back = transform_points(poses, np.concatenate([uv, np.zeros((100, 1))], -1)[:, None])[:, 0]
-    np.testing.assert_allclose(back, p, atol=1e-9)
-    cross = np.cross(p - o, d)
-    np.testing.assert_allclose(cross, 0, atol=1e-9)
 
 
-def test_parallel_and_behind_are_misses():
-    plane = np.zeros(6)
-    _, uv, hit = intersect_lines_with_plane([0, 0, 10.0], [1.0, 0, 0], plane)
-    assert not hit and np.isnan(uv).all()
-    _, _, hit = intersect_lines_with_plane([0, 0, 10.0], [0, 0, 1.0], plane)  # points away
-    assert not hit
-
-
-def test_table2_nominal_spots_closed_form():
+def test_table2_nominal_spots_closed_form(table2):
     # Lin et al. 2022 Table 2: beams from (+-300, -200, 6000) and (0, 200, 6000)
     # through the origin meet z = 50 at 50/6000 of their exit coordinates.
-    psd = parse_config(tomllib.loads(example_text("seed-psd-table2"))).psd
-    names, uv, inside = spots_on_detector(psd, "psd1", psd.body_nominal.as_array())
-    assert names == ["l1", "l2", "l3"] and inside.all()
+    names, uv, inside = table2.spots_on_detector("psd1", table2.body_nominal)
+    assert names == ("l1", "l2", "l3") and inside.all()
     np.testing.assert_allclose(
         uv, np.array([[-300, -200], [300, -200], [0, 200]]) * 50 / 6000, atol=1e-12
     )
 
 
-def test_spot_off_detector_is_not_inside():
-    psd = parse_config(tomllib.loads(example_text("seed-psd-table2"))).psd
-    far = psd.body_nominal.as_array() + np.array([8.0, 0, 0, 0, 0, 0])
-    _, uv, inside = spots_on_detector(psd, "psd1", far)
-    assert not inside[1]  # l2 lands at u = 2.5 - 8 = -5.5 mm, off the 10 mm detector
-    np.testing.assert_allclose(uv[1, 0], 2.5 - 8.0, atol=1e-12)
+def test_spot_off_detector_is_not_inside(table2):
+    far = table2.body_nominal + np.array([8.0, 0, 0, 0, 0, 0])
+    _, uv, inside = table2.spots_on_detector("psd1", far)
+    # u = (-300, 300, 0) * 50 / 6000 - 8 = -10.5, -5.5, -8 mm: all past the
+    # -5 mm edge of the 10 mm detector
+    np.testing.assert_allclose(uv[:, 0], np.array([-300, 300, 0]) * 50 / 6000 - 8.0, atol=1e-12)
+    assert not inside.any()
+    _, _, inside = table2.spots_on_detector("psd1", table2.body_nominal + [6.0, 0, 0, 0, 0, 0])
+    assert inside.tolist() == [False, True, False]  # u = -8.5, -3.5, -6 mm
+
+
+def test_parallel_and_behind_are_misses():
+    sd, sb = np.zeros(1, int), np.zeros(1, int)
+    parallel = _one_beam_layout([0, 0, 10.0], [1.0, 0, 0])
+    uv, hit, inside, _ = parallel.predict(np.zeros(6), sd, sb)
+    assert not hit.any() and not inside.any() and np.isnan(uv).all()
+    away = _one_beam_layout([0, 0, 10.0], [0, 0, 1.0])  # the plane is behind the origin
+    uv, hit, _, _ = away.predict(np.zeros(6), sd, sb)
+    assert not hit.any() and np.isnan(uv).all()
+    towards = _one_beam_layout([1.0, 2.0, 10.0], [0, 0, -1.0])
+    uv, hit, inside, _ = towards.predict(np.zeros(6), sd, sb)
+    assert hit.all() and inside.all()
+    np.testing.assert_allclose(uv[0], [1.0, 2.0], atol=1e-15)
+
+
+def test_bad_names_and_shapes(table2):
+    with pytest.raises(InputError, match="unknown detector 'nope'"):
+        table2.spots_on_detector("nope", table2.body_nominal)
+    with pytest.raises(InputError, match="unknown beam 'zz'"):
+        table2.beam_index("zz")
+    with pytest.raises(ShapeError, match=r"expected shape \(\.\.\., 6\)"):
+        table2.predict(np.zeros(5), *table2.all_slots())
+
+
+def test_to_config_round_trip(telescope):
+    from antenna_metrology.config.models import PsdSection
+
+    back = Layout.from_config(PsdSection.model_validate(telescope.to_config()))
+    assert back.beam_names == telescope.beam_names
+    assert back.beam_detectors == telescope.beam_detectors
+    for name in ("origins_mm", "directions", "mounts", "half_size_mm", "noise_mm"):
+        np.testing.assert_allclose(getattr(back, name), getattr(telescope, name), rtol=1e-15)
+    np.testing.assert_array_equal(back.body_nominal, telescope.body_nominal)

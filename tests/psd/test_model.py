@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from antenna_metrology.frames import compose
-from antenna_metrology.psd.geometry import intersect_lines_with_plane
 
 
 def _fd_jacobian(layout, pose, sd, sb, h=1e-6):
@@ -33,24 +32,6 @@ def test_jacobian_matches_finite_differences(name, request, rng):
         # central differences with h = 1e-6: truncation ~h^2 * curvature, round-off
         # ~eps * |uv| / h; both below 1e-6 relative here
         np.testing.assert_allclose(jac[hit], fd[hit], atol=1e-6 * scale, rtol=0)
-
-
-def test_predict_matches_independent_line_plane_intersection(telescope, rng):
-    sd, sb = telescope.all_slots()
-    pose = compose(telescope.body_nominal, [0.5, -0.3, 2.0, 0.05, -0.02, 0.1])
-    uv, hit, inside, _ = telescope.predict(pose, sd, sb)
-    det2ant = compose(pose, telescope.mounts[sd])
-    _, uv2, hit2 = intersect_lines_with_plane(
-        telescope.origins_mm[sb], telescope.directions[sb], det2ant
-    )
-    np.testing.assert_allclose(uv[hit], uv2[hit], atol=1e-9)
-    assert np.array_equal(hit, hit2)
-    # each detector sees exactly its own three beams at this pose
-    assert inside.sum() == 12
-    assert all(
-        telescope.beam_names[b].startswith("b" + telescope.detector_names[d][-1])
-        for d, b in zip(sd[inside], sb[inside], strict=True)
-    )
 
 
 def test_back_face_is_not_observed(table2):

@@ -9,7 +9,7 @@ from antenna_metrology.config.models import PsdSection
 from antenna_metrology.errors import InputError
 from antenna_metrology.frames import compose
 from antenna_metrology.psd.data import spots_to_frames
-from antenna_metrology.psd.model import Layout
+from antenna_metrology.psd import Layout
 from antenna_metrology.psd.simulate import simulate_spots
 from antenna_metrology.psd.solve import solve_poses
 
@@ -64,7 +64,7 @@ def test_imaging_detectors_ids_assigned(telescope):
     assert not fd.bad.any() and fd.uv_mm.shape[1] == 4
     res = solve_poses(lay, fd.slot_det, fd.slot_beam, fd.uv_mm)
     assert (res.status == "ok").all()
-    np.testing.assert_allclose(res.pose[:, :2], truth[:, :2], atol=0.01)
+    np.testing.assert_allclose(res.body2antenna[:, :2], truth[:, :2], atol=0.01)
 
 
 def test_conversion_flags_bad_frames(telescope):

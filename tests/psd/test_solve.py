@@ -5,14 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from antenna_metrology.errors import InputError
+from antenna_metrology.errors import InputError, ShapeError
 from antenna_metrology.frames import compose, pose_difference
-from antenna_metrology.psd.crlb import crlb
-from antenna_metrology.psd.data import spots_to_frames
-from antenna_metrology.psd.simulate import simulate_spots
-from antenna_metrology.psd.solve import solve_poses
+from antenna_metrology.psd import crlb, simulate_spots, solve_poses, spots_to_frames
 
 TABLE2 = np.array([1.0, 0.5, 1.5, 3.0, 2.0, 4.0])  # Lin et al. 2022, Table 2
+
+
+def _sigma(res):
+    """One-sigma of all six components (mm, deg), shape (F, 6)."""
+    return np.hstack([res.sigma_mm, res.sigma_deg])
 
 
 def _exact(layout, truth):
@@ -28,7 +30,7 @@ def test_table2_exact_recovery(table2, method):
     sd, sb, uv = _exact(table2, truth)
     # started near the truth, the nearest exact solution is the truth
     res = solve_poses(table2, sd, sb, uv, method=method, start=truth)
-    err = pose_difference(truth, res.pose[0])
+    err = pose_difference(truth, res.body2antenna[0])
     assert np.abs(err[:3]).max() < 1e-6 and np.abs(err[3:]).max() < 1e-6
     # and the other exact solutions are reported: 4 solutions face the beams
     assert res.status[0] == "ambiguous"
@@ -40,7 +42,7 @@ def test_table2_paper_method_shows_small_angle_deviation(table2):
     sd, sb, uv = _exact(table2, truth)
     res = solve_poses(table2, sd, sb, uv, method="paper", start=truth)
     # the linearised fit's angles: Table 3 prints 2.9968, 1.9996, 3.9547 deg
-    np.testing.assert_allclose(res.pose[0, 3:], [2.9968, 1.9996, 3.9547], atol=0.5e-4)
+    np.testing.assert_allclose(res.body2antenna[0, 3:], [2.9968, 1.9996, 3.9547], atol=0.5e-4)
 
 
 def test_ml_reaches_cramer_rao_bound(telescope, rng):
@@ -54,13 +56,13 @@ def test_ml_reaches_cramer_rao_bound(telescope, rng):
     fd = spots_to_frames(telescope, cols)
     res = solve_poses(telescope, fd.slot_det, fd.slot_beam, fd.uv_mm, bad_input=fd.bad)
     assert (res.status == "ok").all()
-    err = pose_difference(truth, res.pose)
+    err = pose_difference(truth, res.body2antenna)
     rms = np.sqrt(np.mean(err**2, axis=0))
     bound = crlb(telescope, telescope.body_nominal)
     assert bound.condition < 10
     np.testing.assert_allclose(rms, bound.sigma, rtol=0.10)
     # and the reported per-frame sigma is the bound at each frame
-    np.testing.assert_allclose(res.sigma.mean(0), bound.sigma, rtol=0.05)
+    np.testing.assert_allclose(_sigma(res).mean(0), bound.sigma, rtol=0.05)
 
 
 def test_batched_equals_frame_by_frame(telescope, rng):
@@ -70,7 +72,7 @@ def test_batched_equals_frame_by_frame(telescope, rng):
     batch = solve_poses(telescope, fd.slot_det, fd.slot_beam, fd.uv_mm)
     for f in range(6):
         one = solve_poses(telescope, fd.slot_det, fd.slot_beam, fd.uv_mm[f : f + 1])
-        np.testing.assert_allclose(one.pose[0], batch.pose[f], atol=1e-10)
+        np.testing.assert_allclose(one.body2antenna[0], batch.body2antenna[f], atol=1e-10)
 
 
 def test_statuses(telescope):
@@ -82,7 +84,7 @@ def test_statuses(telescope):
     uv[3, 0] += [3.0, 0.0]  # a wrong spot no pose explains on its detector
     res = solve_poses(telescope, sd, sb, uv)
     assert res.status[0] == "ok"
-    assert res.status[1] == "underdetermined" and np.isnan(res.pose[1]).all()
+    assert res.status[1] == "underdetermined" and np.isnan(res.body2antenna[1]).all()
     assert res.status[2] == "bad-input" and "infinite" in res.message[2]
     assert res.n_spots.tolist() == [12, 2, 11, 12]  # finite spots given
     assert res.rms_mm[3] > 0.1  # the inconsistency shows in the residual
@@ -98,7 +100,7 @@ def test_outside_when_solution_puts_a_spot_off_detector(table2):
     fixed = ["y_mm", "z_mm", "rx_deg", "ry_deg", "rz_deg"]
     res = solve_poses(table2, sd, sb, uv, fixed=fixed, start=table2.body_nominal, init="start")
     assert res.status[0] == "outside"
-    np.testing.assert_allclose(res.pose[0], truth, atol=1e-9)  # the numbers are still given
+    np.testing.assert_allclose(res.body2antenna[0], truth, atol=1e-9)  # the numbers are still given
 
 
 def test_constraints_fix_and_prior(experiment):
@@ -107,9 +109,9 @@ def test_constraints_fix_and_prior(experiment):
     truth = compose(experiment.body_nominal, [1.0, 0.5, 1.5, 0, 0, 0])
     sd, sb, uv = _exact(experiment, truth)
     res = solve_poses(experiment, sd, sb, uv, fixed=["rx_deg", "ry_deg"], start=np.zeros(6))
-    assert res.pose[0, 3] == 0.0 and res.pose[0, 4] == 0.0
-    np.testing.assert_allclose(res.pose[0], truth, atol=1e-7)
-    assert res.sigma[0, 3] == 0.0
+    assert res.body2antenna[0, 3] == 0.0 and res.body2antenna[0, 4] == 0.0
+    np.testing.assert_allclose(res.body2antenna[0], truth, atol=1e-7)
+    assert res.sigma_deg[0, 0] == 0.0
     prior = solve_poses(
         experiment,
         sd,
@@ -119,12 +121,12 @@ def test_constraints_fix_and_prior(experiment):
         prior_sigma=[np.inf, np.inf, np.inf, 0.01, 0.01, np.inf],
         start=np.zeros(6),
     )
-    assert prior.sigma[0, 3] < 0.01 and prior.sigma[0, 4] < 0.01
+    assert prior.sigma_deg[0, 0] < 0.01 and prior.sigma_deg[0, 1] < 0.01
 
 
 def test_bad_arguments(telescope):
     sd, sb = telescope.all_slots()
-    with pytest.raises(InputError, match="expected uv of shape"):
+    with pytest.raises(ShapeError, match="expected uv of shape"):
         solve_poses(telescope, sd, sb, np.zeros((2, 3, 2)))
     with pytest.raises(InputError, match="method"):
         solve_poses(telescope, sd, sb, np.zeros((1, sd.size, 2)), method="magic")
@@ -158,8 +160,8 @@ def test_compiled_kernel_matches_numpy_path(telescope, rng, monkeypatch, options
     slow = solve_poses(telescope, fd.slot_det, fd.slot_beam, fd.uv_mm, init="start", **options)
     assert (fast.status == slow.status).all()
     # both stop when a step is below 1e-4 sigma: they agree to a small part of sigma
-    np.testing.assert_array_less(np.abs(fast.pose - slow.pose), 1e-3 * slow.sigma + 1e-12)
-    np.testing.assert_allclose(fast.sigma, slow.sigma, rtol=1e-6)
+    np.testing.assert_array_less(np.abs(fast.body2antenna - slow.body2antenna), 1e-3 * _sigma(slow) + 1e-12)
+    np.testing.assert_allclose(_sigma(fast), _sigma(slow), rtol=1e-6)
 
 
 @pytest.mark.parametrize("numba_off", [False, True])
@@ -178,4 +180,4 @@ def test_back_face_solution_is_outside(table2, monkeypatch, numba_off):
 
 def test_no_frames_gives_an_empty_result(telescope):
     res = solve_poses(telescope, np.zeros(0, int), np.zeros(0, int), np.zeros((0, 0, 2)))
-    assert res.pose.shape == (0, 6) and res.status.size == 0
+    assert res.body2antenna.shape == (0, 6) and res.status.size == 0
