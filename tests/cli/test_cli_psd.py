@@ -2,9 +2,22 @@
 
 from __future__ import annotations
 
+import csv
 import json
+import tomllib
 
+import numpy as np
 import pytest
+
+from antenna_metrology.config import load_config
+from antenna_metrology.frames import POSE_FIELDS, compose
+from antenna_metrology.psd import Layout, crlb
+
+POSES_CSV = (
+    "frame,t_s,x_mm,y_mm,z_mm,rx_deg,ry_deg,rz_deg,status\n"
+    "10,0,1,0.5,1.5,0.01,0.02,0.03,ok\n11,0.1,0,0,0,0,0,0,ok\n"
+)
+DISPLACEMENTS = np.array([[1, 0.5, 1.5, 0.01, 0.02, 0.03], [0, 0, 0, 0, 0, 0]])
 
 
 @pytest.fixture
@@ -13,51 +26,87 @@ def cfg(run, tmp_path):
     return tmp_path / "cfg"
 
 
-def test_simulate_solve_round_trip(run, cfg, tmp_path):
+@pytest.fixture
+def telescope(cfg):
+    return Layout.from_config(load_config(cfg / "telescope-110m.toml").psd)
+
+
+def _read_csv(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _simulate(run, cfg, tmp_path, *extra):
     poses = tmp_path / "p.csv"
-    poses.write_text(
-        "frame,t_s,x_mm,y_mm,z_mm,rx_deg,ry_deg,rz_deg,status\n"
-        "10,0,1,0.5,1.5,0.01,0.02,0.03,ok\n11,0.1,0,0,0,0,0,0,ok\n"
-    )
+    poses.write_text(POSES_CSV)
     spots = tmp_path / "s.csv"
     r = run(
-        "psd",
-        "simulate",
-        cfg / "telescope-110m.toml",
-        "--poses",
-        poses,
-        "--relative",
-        "--noise-um",
-        "0",
-        "-o",
-        spots,
-    )
-    assert r.exit_code == 0, r.output
+        "psd", "simulate", cfg / "telescope-110m.toml", "--poses", poses, "--relative",
+        "--noise-um", "0", "-o", spots, "--json", *extra,
+    )  # fmt: skip
+    return spots, json.loads(r.output)
+
+
+def test_simulate_solve_round_trip(run, cfg, tmp_path, telescope):
+    spots, sim = _simulate(run, cfg, tmp_path)
+    # telescope-110m: 4 detectors see 3 beams each at these poses, exact spots
+    assert sim == {"output": str(spots), "frames": 2, "readings": 24, "lost": 0, "plot": None}
     out = tmp_path / "out.csv"
     r = run("psd", "solve", cfg / "telescope-110m.toml", spots, "-o", out, "--json")
-    assert r.exit_code == 0, r.output
     doc = json.loads(r.output)
-    assert doc["statuses"] == {"ok": 2}
-    p0 = doc["poses"][0]
-    assert p0["frame"] == 10
-    assert p0["x_mm"] == pytest.approx(1.0, abs=1e-9) and p0["z_mm"] == pytest.approx(6001.5)
-    assert out.read_text().splitlines()[0].endswith("srz_deg")
+    assert doc["frames"] == 2 and doc["method"] == "ml" and doc["statuses"] == {"ok": 2}
+    assert doc["alternatives"] == {} and doc["problems"] == {}
+    truth = compose(telescope.body_nominal, DISPLACEMENTS)
+    # exact spots: the pose to round-off (test_end_to_end.py bounds it at 1e-4 sigma)
+    for row, frame, want in zip(doc["poses"], (10, 11), truth, strict=True):
+        assert row["frame"] == frame and row["status"] == "ok"
+        np.testing.assert_allclose([row[k] for k in POSE_FIELDS], want, atol=1e-8)
+    rows = _read_csv(out)
+    sig_cols = ["s" + k for k in POSE_FIELDS]
+    assert list(rows[0]) == ["frame", "t_s", *POSE_FIELDS, "status", *sig_cols]
+    assert [int(r["frame"]) for r in rows] == [10, 11]
+    # the one-sigma columns are the Cramer-Rao bound at the solution (configured noise)
+    bound = crlb(telescope, truth)
+    got = np.array([[float(r["s" + k]) for k in POSE_FIELDS] for r in rows])
+    np.testing.assert_allclose(got, bound.sigma, rtol=1e-6)
 
 
-def test_crlb_json_shape(run, cfg):
+def test_solve_and_simulate_plots(run, cfg, tmp_path):
+    pytest.importorskip("matplotlib")
+    spots_png = tmp_path / "spots.png"
+    spots, sim = _simulate(run, cfg, tmp_path, "--plot", spots_png)
+    assert sim["plot"] == str(spots_png) and spots_png.read_bytes()[:4] == b"\x89PNG"
+    truth = tmp_path / "truth.csv"
+    lay = Layout.from_config(load_config(cfg / "telescope-110m.toml").psd)
+    poses = compose(lay.body_nominal, DISPLACEMENTS)
+    truth.write_text(
+        "frame,t_s," + ",".join(POSE_FIELDS) + ",status\n"
+        + "".join(
+            f"{f},{t},{','.join(repr(float(v)) for v in p)},ok\n"
+            for f, t, p in zip((10, 11), (0.0, 0.1), poses, strict=True)
+        )
+    )  # fmt: skip
+    png = tmp_path / "err.png"
+    r = run("psd", "solve", cfg / "telescope-110m.toml", spots, "--plot", png, "--truth", truth,
+            "--json")  # fmt: skip
+    assert json.loads(r.output)["plot"] == str(png) and png.read_bytes()[:4] == b"\x89PNG"
+    truth.write_text("frame,t_s," + ",".join(POSE_FIELDS) + ",status\n10,0,0,0,0,0,0,0,ok\n")
+    r = run("psd", "solve", cfg / "telescope-110m.toml", spots, "--plot", png, "--truth", truth,
+            code=2)  # fmt: skip
+    assert "no truth for frame(s) [11]" in r.stderr
+
+
+def test_crlb_json_values(run, cfg, telescope):
     r = run(
-        "psd",
-        "crlb",
-        cfg / "telescope-110m.toml",
-        "--pose",
-        "0,0,6000,0,0,0",
-        "--noise-um",
-        "1",
-        "--json",
-    )
+        "psd", "crlb", cfg / "telescope-110m.toml", "--pose", "0,0,6000,0,0,0",
+        "--noise-um", "1", "--json",
+    )  # fmt: skip
     doc = json.loads(r.output)
-    assert set(doc["sigma"]) == {"x_mm", "y_mm", "z_mm", "rx_deg", "ry_deg", "rz_deg"}
-    assert doc["condition"] > 0
+    want = crlb(telescope, [0, 0, 6000.0, 0, 0, 0], noise_um=1.0)
+    assert list(doc["sigma"]) == list(POSE_FIELDS)
+    np.testing.assert_allclose([doc["sigma"][k] for k in POSE_FIELDS], want.sigma, rtol=1e-12)
+    assert doc["condition"] == pytest.approx(float(want.condition), rel=1e-12)
+    assert doc["n_spots"] == 12
 
 
 def test_bad_input_exit_2(run, cfg, tmp_path):
@@ -79,20 +128,34 @@ def test_fit_beams_writes_loadable_fragment(run, tmp_path):
         rows.append(f"l2,{1 + 0.03 * i},{0.0},{1.0 * i}")
     cal.write_text("\n".join(rows) + "\n")
     frag = tmp_path / "beams.toml"
-    r = run("psd", "fit-beams", cal, "-o", frag, "--json")
-    assert r.exit_code == 0, r.output
+    r = run("psd", "fit-beams", cal, "-o", frag, "--json", "--upstream-mm", "100")
     doc = json.loads(r.output)
-    assert doc["beams"]["l1"]["rms_mm"] < 1e-12
-    import tomllib
-
+    assert doc["method"] == "tls"
+    for name, d in (("l1", [0.01, -0.02, 1.0]), ("l2", [0.03, 0.0, 1.0])):
+        b = doc["beams"][name]
+        # points exactly on the lines: the direction to round-off, no residual
+        np.testing.assert_allclose(b["direction"], np.array(d) / np.linalg.norm(d), atol=1e-12)
+        assert b["rms_mm"] < 1e-12 and b["points"] == 10 and b["outliers"] == 0
+    # TLS origin: the centroid of the points (i = 4.5)
+    np.testing.assert_allclose(doc["beams"]["l2"]["origin_mm"], [1.135, 0.0, 4.5], atol=1e-12)
     beams = tomllib.loads(frag.read_text())["psd"]["beams"]
     assert [b["name"] for b in beams] == ["l1", "l2"]
+    # written origins lie 100 mm upstream of the centroid
+    d2 = np.array([0.03, 0.0, 1.0]) / np.linalg.norm([0.03, 0.0, 1.0])
+    np.testing.assert_allclose(beams[1]["origin_mm"], [1.135, 0.0, 4.5] - 100 * d2, atol=1e-9)
 
 
 def test_design_writes_valid_config(run, tmp_path):
     out = tmp_path / "array.toml"
     r = run("psd", "design", "--detectors", "3", "-o", out, "--json")
-    assert r.exit_code == 0
-    assert json.loads(r.output)["met"] is True
-    r = run("config", "check", out)
-    assert r.exit_code == 0, r.stderr
+    doc = json.loads(r.output)
+    assert doc["met"] is True and doc["output"] == str(out)
+    c = doc["chosen"]
+    # docs/psd.md: 3 detectors, 108 beams at 5 deg; 2 deg was tried first and missed
+    assert (c["n_detectors"], c["beams"], c["inclination_deg"]) == (3, 108, 5.0)
+    assert [t["inclination_deg"] for t in doc["tried"]] == [2.0, 5.0]
+    assert not doc["tried"][0]["meets_target"] and c["min_spots_per_detector"] >= 3
+    assert max(c["worst_sigma"][k] for k in ("x_mm", "y_mm", "z_mm")) <= 0.005
+    run("config", "check", out)
+    lay = Layout.from_config(load_config(out).psd)
+    assert len(lay.beam_names) == 108 and lay.detector_names == ("psd1", "psd2", "psd3")

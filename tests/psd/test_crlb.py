@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from antenna_metrology.config.models import PsdSection
-from antenna_metrology.psd.crlb import crlb
 from antenna_metrology.psd import Layout
+from antenna_metrology.psd.crlb import crlb
 
 
 def _normal_beams_layout(n_beams=4):

@@ -8,8 +8,8 @@ import pytest
 from antenna_metrology.config.models import PsdSection
 from antenna_metrology.errors import InputError
 from antenna_metrology.frames import compose
-from antenna_metrology.psd.data import spots_to_frames
 from antenna_metrology.psd import Layout
+from antenna_metrology.psd.data import spots_to_frames
 from antenna_metrology.psd.simulate import simulate_spots
 from antenna_metrology.psd.solve import solve_poses
 

@@ -160,7 +160,9 @@ def test_compiled_kernel_matches_numpy_path(telescope, rng, monkeypatch, options
     slow = solve_poses(telescope, fd.slot_det, fd.slot_beam, fd.uv_mm, init="start", **options)
     assert (fast.status == slow.status).all()
     # both stop when a step is below 1e-4 sigma: they agree to a small part of sigma
-    np.testing.assert_array_less(np.abs(fast.body2antenna - slow.body2antenna), 1e-3 * _sigma(slow) + 1e-12)
+    np.testing.assert_array_less(
+        np.abs(fast.body2antenna - slow.body2antenna), 1e-3 * _sigma(slow) + 1e-12
+    )
     np.testing.assert_allclose(_sigma(fast), _sigma(slow), rtol=1e-6)
 
 

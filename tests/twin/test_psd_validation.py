@@ -5,8 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from antenna_metrology.psd import DesignResult, DesignSpec, build_layout, design_array
-from antenna_metrology.psd import evaluate_layout
+from antenna_metrology.psd import (
+    DesignResult,
+    DesignSpec,
+    build_layout,
+    design_array,
+    evaluate_layout,
+)
 from antenna_metrology.twin.psd_validation import (
     ExperimentResult,
     Table2Result,
