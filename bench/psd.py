@@ -15,10 +15,7 @@ from scipy.optimize import least_squares
 from _timing import best_of
 from antenna_metrology.config.models import PsdSection
 from antenna_metrology.frames import compose
-from antenna_metrology.psd.data import spots_to_frames
-from antenna_metrology.psd.model import Layout
-from antenna_metrology.psd.simulate import simulate_spots
-from antenna_metrology.psd.solve import solve_poses
+from antenna_metrology.psd import Layout, SpotFrames, simulate_spots, solve_poses
 
 
 def layout() -> Layout:
@@ -47,7 +44,7 @@ def main(n_batch: int = 50_000, n_base: int = 300) -> None:
         [rng.uniform(-1, 1, (n_batch, 3)), rng.uniform(-0.01, 0.01, (n_batch, 3))]
     )
     truth = compose(lay.body_nominal, delta)
-    fd = spots_to_frames(lay, simulate_spots(lay, truth, np.arange(n_batch) * 0.1, seed=1))
+    fd = SpotFrames.from_columns(lay, simulate_spots(lay, truth, np.arange(n_batch) * 0.1, seed=1))
     sd, sb, uv = fd.slot_det, fd.slot_beam, fd.uv_mm
 
     t_start = best_of(lambda: solve_poses(lay, sd, sb, uv, init="start"))

@@ -42,7 +42,9 @@ def test_spot_off_detector_is_not_inside(table2):
     # -5 mm edge of the 10 mm detector
     np.testing.assert_allclose(uv[:, 0], np.array([-300, 300, 0]) * 50 / 6000 - 8.0, atol=1e-12)
     assert not inside.any()
-    _, _, inside = table2.spots_on_detector("psd1", table2.body_nominal + [6.0, 0, 0, 0, 0, 0])
+    _, _, inside = table2.spots_on_detector(
+        "psd1", table2.body_nominal + np.array([6.0, 0, 0, 0, 0, 0])
+    )
     assert inside.tolist() == [False, True, False]  # u = -8.5, -3.5, -6 mm
 
 
