@@ -160,10 +160,10 @@ def plot_spots(
         ax.plot([-hu, hu, hu, -hu, -hu], [-hv, -hv, hv, hv, -hv], "k-", lw=1, label="active area")
         sel = frames.slot_det == d
         m = frames.uv_mm[:, sel].reshape(-1, 2)
-        ax.plot(m[:, 0], m[:, 1], ".", ms=3, color="tab:blue", label="measured")
+        ax.plot(m[:, 0], m[:, 1], "o", ms=6, mfc="none", color="tab:blue", label="measured")
         if pred is not None:
             p = pred[:, sel].reshape(-1, 2)
-            ax.plot(p[:, 0], p[:, 1], "x", ms=4, color="tab:red", label="predicted")
+            ax.plot(p[:, 0], p[:, 1], "+", ms=5, color="tab:red", label="predicted")
         ax.set_title(name)
         ax.set_xlabel("u (mm)")
         ax.set_ylabel("v (mm)")
