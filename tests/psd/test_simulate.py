@@ -29,7 +29,10 @@ def test_noise_quantisation_and_dropouts(telescope):
     cols = simulate_spots(telescope, truth, np.arange(n) * 0.1, dropout_probability=0.2, seed=3)
     u = cols["u_mm"]
     lost = np.isnan(u)
-    assert 0.17 < lost.mean() < 0.23  # 4800 readings: 0.2 +- 0.017 at 3 sigma
+    # binomial: 12 readings x 400 frames, p = 0.2; the fraction is p +- 3 sigma
+    p, m = 0.2, u.size
+    assert m == 12 * n
+    assert abs(lost.mean() - p) < 3 * np.sqrt(p * (1 - p) / m)
     q = u[~lost] / 1e-3
     np.testing.assert_allclose(q, np.round(q), atol=1e-6)  # on the 1 um grid
     sd, sb = telescope.all_slots()
@@ -37,8 +40,12 @@ def test_noise_quantisation_and_dropouts(telescope):
     # multiplexed: the k-th of a detector's 12 candidate beams fires k/12 period later
     assert np.all(np.diff(cols["t_s"][cols["frame"] == 0]) >= 0)
     fd = spots_to_frames(telescope, cols)
-    resid = fd.uv_mm[:, :, 0] - exact[fd.slot_det * 12 + fd.slot_beam, 0]
-    assert np.nanstd(resid) == pytest.approx(np.sqrt(1e-6 + 1e-6 / 12), rel=0.05)
+    resid = fd.uv_mm[:, :, 0] - exact[fd.slot_det * len(telescope.beam_names) + fd.slot_beam, 0]
+    # noise and the uniform quantisation error add in variance: sigma^2 + q^2/12;
+    # the sample std of m values scatters by 1/sqrt(2m) relative, allow 4 of those
+    want = np.sqrt(telescope.noise_mm[0] ** 2 + telescope.resolution_mm[0] ** 2 / 12.0)
+    m = np.isfinite(resid).sum()
+    assert np.nanstd(resid) == pytest.approx(want, rel=4 / np.sqrt(2 * m))
 
 
 def test_imaging_detectors_ids_assigned(telescope):
@@ -62,9 +69,12 @@ def test_imaging_detectors_ids_assigned(telescope):
     assert (cols["beam"] == "").all()
     fd = spots_to_frames(lay, cols)
     assert not fd.bad.any() and fd.uv_mm.shape[1] == 4
-    res = solve_poses(lay, fd.slot_det, fd.slot_beam, fd.uv_mm)
+    res = solve_poses(lay, fd)
     assert (res.status == "ok").all()
-    np.testing.assert_allclose(res.body2antenna[:, :2], truth[:, :2], atol=0.01)
+    # the solver's sigma assumes the configured 1 um noise + 1 um quantisation, an
+    # upper bound on the 0.5 um simulated: 5 of them (observed: within 0.6 sigma)
+    err = np.abs(res.body2antenna[:, :3] - truth[:, :3])
+    assert np.all(err < 5 * res.sigma_mm), err / res.sigma_mm
 
 
 def test_conversion_flags_bad_frames(telescope):

@@ -47,22 +47,24 @@ def test_table2_paper_method_shows_small_angle_deviation(table2):
 
 def test_ml_reaches_cramer_rao_bound(telescope, rng):
     # well-conditioned layout (normalised Fisher condition ~1): the ML RMS error
-    # equals the bound within the Monte Carlo's own scatter (n = 3000 gives
-    # +-2.6 % on an RMS at 2 sigma) plus the quantisation already in the bound.
+    # equals the bound within the Monte Carlo's own scatter: the RMS of n normal
+    # errors is sigma (1 +- 1/sqrt(2n)), 1.3 % for n = 3000; allow 4 of those
+    # (observed: within 2.2 %). The quantisation is in the bound (q^2/12).
     n = 3000
     delta = np.column_stack([rng.uniform(-1, 1, (n, 3)), rng.uniform(-0.01, 0.01, (n, 3))])
     truth = compose(telescope.body_nominal, delta)
     cols = simulate_spots(telescope, truth, np.arange(n) * 0.1, seed=5)
-    fd = spots_to_frames(telescope, cols)
-    res = solve_poses(telescope, fd.slot_det, fd.slot_beam, fd.uv_mm, bad_input=fd.bad)
+    res = solve_poses(telescope, spots_to_frames(telescope, cols))
     assert (res.status == "ok").all()
     err = pose_difference(truth, res.body2antenna)
     rms = np.sqrt(np.mean(err**2, axis=0))
     bound = crlb(telescope, telescope.body_nominal)
     assert bound.condition < 10
-    np.testing.assert_allclose(rms, bound.sigma, rtol=0.10)
-    # and the reported per-frame sigma is the bound at each frame
-    np.testing.assert_allclose(_sigma(res).mean(0), bound.sigma, rtol=0.05)
+    np.testing.assert_allclose(rms, bound.sigma, rtol=4 / np.sqrt(2 * n))
+    # and the reported per-frame sigma is the bound at each frame: the same
+    # Fisher matrix, whose change over +-1 mm / +-0.01 deg is a few 1e-6 (observed 2e-6)
+    np.testing.assert_allclose(_sigma(res), crlb(telescope, res.body2antenna).sigma, rtol=1e-6)
+    np.testing.assert_allclose(_sigma(res).mean(0), bound.sigma, rtol=1e-5)
 
 
 def test_batched_equals_frame_by_frame(telescope, rng):
