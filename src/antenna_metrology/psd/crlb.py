@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..errors import InputError, ShapeError
 from ..frames import POSE_FIELDS
 from ..results import Result
-from .model import Layout
+from .model import Layout, check_slots
 
 __all__ = ["Bound", "crlb"]
 
@@ -115,7 +115,7 @@ def crlb(
     pose = np.asarray(body2antenna, dtype=float)
     if pose.ndim == 0 or pose.shape[-1] != 6:
         raise ShapeError(f"body2antenna: expected shape (..., 6), got {pose.shape}")
-    sd, sb = layout.all_slots() if slots is None else (np.asarray(slots[0]), np.asarray(slots[1]))
+    sd, sb = layout.all_slots() if slots is None else check_slots(layout, *slots)
     _, _, inside, jac = layout.predict(pose, sd, sb, jacobian=True)
     if slots is not None:
         inside = np.isfinite(jac).all((-1, -2))

@@ -32,7 +32,7 @@ from ..frames import POSE_FIELDS, rotation_from_euler_deg, rt_from_pose, transfo
 if TYPE_CHECKING:  # the schema is read by duck typing only (no pydantic at run time)
     from ..config.models import PsdSection
 
-__all__ = ["Layout", "euler_rate_matrix", "unit_direction"]
+__all__ = ["Layout", "check_slots", "euler_rate_matrix", "unit_direction"]
 
 FloatArray = NDArray[np.float64]
 _GRAZING = np.cos(np.deg2rad(89.9))
@@ -104,7 +104,39 @@ def _pose_of(spec: Any) -> FloatArray:
     return np.array([float(getattr(spec, k)) for k in POSE_FIELDS])
 
 
-@dataclass(frozen=True)
+def check_slots(layout: Layout, slot_det: ArrayLike, slot_beam: ArrayLike):
+    """Slot index arrays as int64, checked against the layout.
+
+    Parameters
+    ----------
+    layout : Layout
+    slot_det, slot_beam : array_like of int, shape (S,)
+
+    Returns
+    -------
+    slot_det, slot_beam : ndarray of int64, shape (S,)
+
+    Raises
+    ------
+    ShapeError
+        Not two 1-D arrays of the same length.
+    InputError
+        An index outside the layout's detectors or beams.
+    """
+    sd = np.asarray(slot_det, dtype=np.int64)
+    sb = np.asarray(slot_beam, dtype=np.int64)
+    if sd.ndim != 1 or sd.shape != sb.shape:
+        raise ShapeError(
+            f"slots: expected slot_det and slot_beam of one shape (S,), got {sd.shape}, {sb.shape}"
+        )
+    if sd.size and (sd.min() < 0 or sd.max() >= len(layout.detector_names)):
+        raise InputError("slot_det: detector index out of range")
+    if sb.size and (sb.min() < 0 or sb.max() >= len(layout.beam_names)):
+        raise InputError("slot_beam: beam index out of range")
+    return sd, sb
+
+
+@dataclass(frozen=True, eq=False)
 class Layout:
     """Beams and detectors as arrays (compiled from a ``[psd]`` section).
 
@@ -132,6 +164,7 @@ class Layout:
 
     Construct it from a configuration with :meth:`from_config`, or directly from
     arrays (e.g. :func:`.design.build_layout`); the arrays are not copied.
+    Layouts compare and hash by identity.
     """
 
     beam_names: tuple[str, ...]
@@ -292,6 +325,7 @@ class Layout:
         pose = np.asarray(body2antenna, dtype=float)
         if pose.ndim == 0 or pose.shape[-1] != 6:
             raise ShapeError(f"body2antenna: expected shape (..., 6), got {pose.shape}")
+        slot_det, slot_beam = check_slots(self, slot_det, slot_beam)
         r_b, t_b = rt_from_pose(pose)
         batch = pose.shape[:-1]
         uv, hit, inside, jac = self.predict_rt(

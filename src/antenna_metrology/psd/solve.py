@@ -39,7 +39,7 @@ from ..results import Result
 from .candidates import candidate_poses, joint_rigid, reconstruct_candidates, within, wrap_deg
 from .data import SpotFrames, spots_to_frames
 from .lm import LmProblem, LmSolution, lm
-from .model import Layout
+from .model import Layout, check_slots
 
 __all__ = ["METHODS", "PoseResult", "solve_poses"]
 
@@ -303,18 +303,13 @@ class _Solved:
 
 
 def _validate_slots(layout: Layout, slot_det, slot_beam, uv):
-    sd = np.asarray(slot_det, dtype=np.int64)
-    sb = np.asarray(slot_beam, dtype=np.int64)
+    sd, sb = check_slots(layout, slot_det, slot_beam)
     uv = np.asarray(uv, dtype=float)
-    if uv.ndim != 3 or uv.shape[1:] != (sd.size, 2) or sb.shape != sd.shape:
+    if uv.ndim != 3 or uv.shape[1:] != (sd.size, 2):
         raise ShapeError(
             f"spots: expected uv of shape (frames, {sd.size}, 2) for {sd.size} slots, "
             f"got {uv.shape}"
         )
-    if sd.size and (sd.min() < 0 or sd.max() >= len(layout.detector_names)):
-        raise InputError("slot_det: detector index out of range")
-    if sb.size and (sb.min() < 0 or sb.max() >= len(layout.beam_names)):
-        raise InputError("slot_beam: beam index out of range")
     pairs = set()
     for d, b in zip(sd.tolist(), sb.tolist(), strict=True):
         if (d, b) in pairs:
