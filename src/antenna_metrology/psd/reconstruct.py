@@ -29,6 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..errors import ShapeError
+
 __all__ = ["SpotSolutions", "reconstruct_three"]
 
 FloatArray = NDArray[np.float64]
@@ -39,7 +41,7 @@ _ACCEPT_REL = 1e-11
 
 @dataclass(frozen=True)
 class SpotSolutions:
-    """All real solutions for each frame.
+    """All real solutions of Lin et al. 2022, Eq. 9-11, for each frame.
 
     Attributes
     ----------
@@ -81,7 +83,18 @@ def reconstruct_three(
     o = np.asarray(origins_mm, dtype=float)
     d = np.asarray(directions, dtype=float)
     dist = np.asarray(distances_mm, dtype=float)
-    batch = np.broadcast_shapes(o.shape[:-2], d.shape[:-2], dist.shape[:-1])
+    if o.shape[-2:] != (3, 3) or d.shape[-2:] != (3, 3) or dist.shape[-1:] != (3,):
+        raise ShapeError(
+            "reconstruct_three: expected origins and directions (..., 3, 3) and distances "
+            f"(..., 3), got {o.shape}, {d.shape}, {dist.shape}"
+        )
+    try:
+        batch = np.broadcast_shapes(o.shape[:-2], d.shape[:-2], dist.shape[:-1])
+    except ValueError:
+        raise ShapeError(
+            f"reconstruct_three: batch shapes {o.shape[:-2]}, {d.shape[:-2]}, "
+            f"{dist.shape[:-1]} do not broadcast"
+        ) from None
     o = np.broadcast_to(o, (*batch, 3, 3)).reshape(-1, 3, 3)
     d = np.broadcast_to(d, (*batch, 3, 3)).reshape(-1, 3, 3)
     d = d / np.linalg.norm(d, axis=-1, keepdims=True)
