@@ -33,8 +33,8 @@ def _public():
         mod = importlib.import_module(modname)
         for name in getattr(mod, "__all__", []):
             obj = getattr(mod, name)
-            if inspect.ismodule(obj) or not (inspect.isclass(obj) or callable(obj)):
-                continue
+            if not (inspect.isclass(obj) or inspect.isfunction(obj)):
+                continue  # modules, constants, typing aliases
             yield f"{modname}.{name}", obj
 
 

@@ -113,7 +113,19 @@ class StructureModel:
         )
 
     def gravity_change(self, pitch_deg: ArrayLike) -> FloatArray:
-        """Gravity change since pitch 0, (A, 3) in m/s^2 (:func:`.gravity.gravity_change`)."""
+        """Gravity change since pitch 0.
+
+        Parameters
+        ----------
+        pitch_deg : array_like, shape (A,)
+            Pitch (elevation) angles, deg.
+
+        Returns
+        -------
+        ndarray, shape (A, 3)
+            Change of the gravity vector in the antenna frame, m/s^2
+            (:func:`~antenna_metrology.fbg.gravity_change`).
+        """
         return gravity_change(pitch_deg, self.elevation_axis, self.gravity_m_s2)
 
 

@@ -509,6 +509,11 @@ class LegModel:
         section strains are removed from the sensors before the end-load fit
         and added back at the iFEM points.
 
+        Parameters
+        ----------
+        mask : ndarray of bool, shape (m,), optional
+            The leg's sensors in use (a lost one False); all by default.
+
         Returns
         -------
         ndarray, shape (6, 3)
@@ -528,6 +533,13 @@ class LegModel:
         The same strain model and element kind as the leg's own iFEM, on a finer
         mesh (for the higher-order element the end node is the same: it is
         exact for end loads).
+
+        Parameters
+        ----------
+        n_elements : int
+            Elements of the finer mesh, >= 1.
+        mask : ndarray of bool, shape (m,), optional
+            The leg's sensors in use (a lost one False); all by default.
 
         Returns
         -------
@@ -632,7 +644,23 @@ class PlatformModel:
         return tuple(leg.name for leg in self.legs)
 
     def sensor_index(self, name: str) -> int:
-        """Column of a sensor in a strain frame; ``InputError`` for an unknown name."""
+        """Column of a strain sensor in a strain frame.
+
+        Parameters
+        ----------
+        name : str
+            A strain sensor's name.
+
+        Returns
+        -------
+        int
+            Its column in ``sensor_names`` (the strain frames' order).
+
+        Raises
+        ------
+        InputError
+            An unknown name.
+        """
         try:
             return self.sensor_names.index(name)
         except ValueError:
@@ -642,7 +670,23 @@ class PlatformModel:
             ) from None
 
     def leg_index(self, name: str) -> int:
-        """Index of a leg; ``InputError`` for an unknown name."""
+        """Index of a leg by name.
+
+        Parameters
+        ----------
+        name : str
+            A leg's name.
+
+        Returns
+        -------
+        int
+            Its index in ``leg_names`` (the legs' axis of the results).
+
+        Raises
+        ------
+        InputError
+            An unknown name.
+        """
         try:
             return self.leg_names.index(name)
         except ValueError:
@@ -663,8 +707,19 @@ class PlatformModel:
         return np.concatenate([self.end_points_mm.mean(0), np.zeros(3)])
 
     def gravity_change(self, elevation_deg: ArrayLike) -> FloatArray:
-        """Gravity change since pitch 0 for the self-weight term, (A, 3) in m/s^2
-        (:func:`~antenna_metrology.fbg.gravity_change` with the model's axis)."""
+        """Gravity change since pitch 0 for the self-weight term.
+
+        Parameters
+        ----------
+        elevation_deg : array_like, shape (A,)
+            Pitch (elevation) angles, deg (docs/conventions.md).
+
+        Returns
+        -------
+        ndarray, shape (A, 3)
+            Change of the gravity vector in the antenna frame, m/s^2
+            (:func:`~antenna_metrology.fbg.gravity_change` with the model's axis).
+        """
         return gravity_change(elevation_deg, self.elevation_axis, self.gravity_m_s2)
 
     # ----------------------------------------------------------- operators

@@ -155,7 +155,22 @@ class SensorModel:
         return tuple(s.name for s in self.strain)
 
     def channel(self, name: str) -> StrainChannel:
-        """A strain sensor by name; ``InputError`` for an unknown name."""
+        """A strain sensor by name.
+
+        Parameters
+        ----------
+        name : str
+            The sensor's name.
+
+        Returns
+        -------
+        StrainChannel
+
+        Raises
+        ------
+        InputError
+            An unknown name.
+        """
         for s in self.strain:
             if s.name == name:
                 return s

@@ -137,8 +137,19 @@ class PlatformResult(Result):
         return cols
 
     def frame_summary(self, i: int) -> dict:
-        """One frame as a JSON-ready dictionary: ``t_s``, ``status``,
-        ``mean_end_shift_mm`` and the displacement's ``x_mm..rz_deg``."""
+        """One frame as a JSON-ready dictionary.
+
+        Parameters
+        ----------
+        i : int
+            Frame index (negative counts from the end).
+
+        Returns
+        -------
+        dict
+            ``t_s``, ``status``, ``mean_end_shift_mm`` and the platform
+            displacement's ``x_mm..rz_deg``.
+        """
         if not -self.n_frames <= i < self.n_frames:
             raise InputError(f"frame {i}: expected 0 <= frame < {self.n_frames}")
         return {

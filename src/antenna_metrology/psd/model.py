@@ -256,7 +256,23 @@ class Layout:
     # ------------------------------------------------------------------ names
 
     def beam_index(self, name: str) -> int:
-        """Index of a beam by name; :class:`InputError` if unknown."""
+        """Index of a beam by name.
+
+        Parameters
+        ----------
+        name : str
+            A beam name of the configuration.
+
+        Returns
+        -------
+        int
+            Its index in ``beam_names``.
+
+        Raises
+        ------
+        InputError
+            An unknown name (the message lists the known ones).
+        """
         try:
             return self.beam_names.index(name)
         except ValueError:
@@ -265,7 +281,23 @@ class Layout:
             ) from None
 
     def detector_index(self, name: str) -> int:
-        """Index of a detector by name; :class:`InputError` if unknown."""
+        """Index of a detector by name.
+
+        Parameters
+        ----------
+        name : str
+            A detector name of the configuration.
+
+        Returns
+        -------
+        int
+            Its index in ``detector_names``.
+
+        Raises
+        ------
+        InputError
+            An unknown name (the message lists the known ones).
+        """
         try:
             return self.detector_names.index(name)
         except ValueError:
