@@ -18,18 +18,23 @@ import numpy as np
 
 from _timing import best_of
 from antenna_metrology.config import example_text, parse_config
-from antenna_metrology.encoders.analysis import analyze_log, analyze_stream
-from antenna_metrology.encoders.twin import MechanismTwin, simulate_log
+from antenna_metrology.encoders import (
+    EncoderSet,
+    MechanismTwin,
+    analyze_log,
+    analyze_stream,
+    simulate_log,
+)
 
 
-def _enc():
-    enc = parse_config(tomllib.loads(example_text("seed-elevation-lab"))).encoders
-    return enc.model_copy(update={"sample_rate_hz": 1000.0})
+def _enc() -> EncoderSet:
+    section = parse_config(tomllib.loads(example_text("seed-elevation-lab"))).encoders
+    return EncoderSet.from_config(section.model_copy(update={"sample_rate_hz": 1000.0}))
 
 
 def python_baseline(cols, enc, n):
     ratio = enc.gears.ratio
-    cpr_a, cpr_d = enc.a.counts_per_revolution(), enc.d.counts_per_revolution()
+    cpr_a, cpr_d = enc.a.counts_per_rev, enc.d.counts_per_rev
     full, half = 1 << 32, 1 << 31
     prev_a = prev_d = None
     ua = ud = 0
@@ -86,11 +91,11 @@ def main(n_stream: int = 86_400_000, chunk: int = 2_000_000) -> None:
     if sys.platform == "darwin":  # pragma: no cover
         rss_mb /= 1024.0
     print(
-        f"24 h at 1 kHz, chunked        : {res['samples'] / t_s:14,.0f} samples/s "
-        f"({res['samples']:,} samples in {t_s:.1f} s)"
+        f"24 h at 1 kHz, chunked        : {res.samples / t_s:14,.0f} samples/s "
+        f"({res.samples:,} samples in {t_s:.1f} s)"
     )
     print(f"peak RSS                      : {rss_mb:14,.0f} MB (chunks of {chunk:,})")
-    print(f"backlash mean over the day    : {res['backlash']['all']['mean_deg']:.4f} deg")
+    print(f"backlash mean over the day    : {res.errors['backlash']['all'].mean_deg:.4f} deg")
 
 
 if __name__ == "__main__":

@@ -6,20 +6,22 @@ import tomllib
 from pathlib import Path
 
 import click
-import numpy as np
 
 from .common import bad_input_exits, config_section, emit_json, write_toml
 
 
 def _enc(config: Path | None, preset: str | None = None):
     from ..config import example_text, parse_config
+    from ..encoders import EncoderSet
     from ..errors import ConfigError
 
     if config is None:
         if preset != "seed-lab":
             raise ConfigError("give --config CONFIG or --preset seed-lab")
-        return parse_config(tomllib.loads(example_text("seed-elevation-lab"))).encoders
-    return config_section(config, "encoders")
+        section = parse_config(tomllib.loads(example_text("seed-elevation-lab"))).encoders
+    else:
+        section = config_section(config, "encoders")
+    return EncoderSet.from_config(section)
 
 
 def _read_log(log: Path):
@@ -54,7 +56,7 @@ def encoders() -> None:
 @click.option("--json", "as_json", is_flag=True)
 def simulate(preset, config, drive, y1_mm, y2_mm, speed_deg_s, cycles, seed, output, as_json):
     """The twin's four count streams (5 -> 90 deg at 1 deg/s, 1 s pause, back)."""
-    from ..encoders.twin import MechanismTwin, simulate_log
+    from ..encoders import MechanismTwin, simulate_log
     from ..io import ENCODER_LOG, write_table
 
     with bad_input_exits():
@@ -78,24 +80,26 @@ def simulate(preset, config, drive, y1_mm, y2_mm, speed_deg_s, cycles, seed, out
 @click.argument("log", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--config", type=click.Path(dir_okay=False, path_type=Path), required=True)
 @click.option("--report", type=click.Path(dir_okay=False, path_type=Path), help="HTML report.")
+@click.option(
+    "--plot", type=click.Path(dir_okay=False, path_type=Path), help="PNG of the hysteresis loops."
+)
 @click.option("--json", "as_json", is_flag=True)
-def analyze(log, config, report, as_json):
+def analyze(log, config, report, plot, as_json):
     """Separate backlash (D-A), bearing (D-C) and second-motor (D-B) errors."""
-    from ..encoders.analysis import analyze_log
+    from ..encoders import analyze_log
 
     with bad_input_exits():
         enc = _enc(config)
-        table = _read_log(log)
-        an = analyze_log(table.columns, enc, source=str(log))
-    if report:
-        from ..report.encoders import write_report
+        an = analyze_log(_read_log(log).columns, enc, source=str(log))
+    if report or plot:
+        from ..report.encoders import plot_hysteresis, write_report
 
         with bad_input_exits():
-            write_report(an, report, title=f"Elevation mechanism errors: {log.name}")
+            if report:
+                write_report(an, report, title=f"Elevation mechanism errors: {log.name}")
+            if plot:
+                plot_hysteresis(an, path=plot)
     doc = an.as_dict()
-    for k in list(doc):
-        if isinstance(doc[k], dict) and "cycles" in doc[k] and len(doc[k]["cycles"]) <= 1:
-            doc[k].pop("cycles")
     if as_json:
         emit_json(doc)
         return
@@ -129,11 +133,13 @@ def analyze(log, config, report, as_json):
 )
 @click.option("--harmonics", type=click.IntRange(1, 8), default=3, show_default=True)
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True)
+@click.option(
+    "--plot", type=click.Path(dir_okay=False, path_type=Path), help="PNG of the correction."
+)
 @click.option("--json", "as_json", is_flag=True)
-def model(log, config, which, harmonics, output, as_json):
+def model(log, config, which, harmonics, output, plot, as_json):
     """Correction model: table and harmonic fit per direction, TPOINT IE/ECEC/ECES."""
-    from ..encoders.analysis import analyze_log
-    from ..encoders.correction import fit_correction
+    from ..encoders import analyze_log, fit_correction
     from ..errors import InputError
 
     with bad_input_exits():
@@ -141,9 +147,11 @@ def model(log, config, which, harmonics, output, as_json):
         an = analyze_log(_read_log(log).columns, enc, source=str(log))
         if which not in an.errors_deg:
             raise InputError(f"{log}: the log has no {which} error (channel missing)")
-        cm = fit_correction(
-            which, an.elevation_deg, an.errors_deg[which], an.segment, harmonics=harmonics
-        )
+        cm = fit_correction(an, which, harmonics=harmonics)
+        if plot:
+            from ..report.encoders import plot_correction
+
+            plot_correction(cm, an, path=plot)
         write_toml(
             output,
             {"correction": cm.as_dict()},
@@ -177,17 +185,16 @@ def model(log, config, which, harmonics, output, as_json):
 @click.option("--json", "as_json", is_flag=True)
 def compare(logs, config, baseline, as_json):
     """One table over runs: cycle mean and max of each error, change in percent."""
-    from ..encoders.analysis import analyze_log, compare_runs
+    from ..encoders import analyze_log, compare_runs
 
     with bad_input_exits():
         enc = _enc(config)
         runs = {
             str(p): analyze_log(_read_log(p).columns, enc, source=str(p)).statistics() for p in logs
         }
-    rows = compare_runs(runs, str(logs[baseline]) if len(logs) > baseline else None)
+        table = compare_runs(runs, str(logs[baseline]) if len(logs) > baseline else None)
     if as_json:
-        emit_json({"rows": rows})
+        emit_json(table.as_dict())
         return
-    for r in rows:
+    for r in table.rows:
         click.echo(f"{r['run']}: " + ", ".join(f"{k}={v:.4g}" for k, v in r.items() if k != "run"))
-    _ = np

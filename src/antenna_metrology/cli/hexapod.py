@@ -20,12 +20,6 @@ def _hexapod(config: Path):
     return Hexapod.from_config(config_section(config, "hexapod"))
 
 
-def _pose_dict(p):
-    from ..frames import pose_to_dict
-
-    return pose_to_dict(p)
-
-
 @click.group()
 def hexapod() -> None:
     """Stewart platform: subreflector pose <-> strut lengths, limits, workspace."""
@@ -46,28 +40,8 @@ def ik(config, pose_text, relative, as_json):
     """Strut lengths for a subreflector pose; refuses poses beyond the limits."""
     with bad_input_exits():
         hx = _hexapod(config)
-        pose = _numbers(pose_text, 6, "--pose")
-    if relative:
-        pose = hx.pose_from_displacement(pose)
-    lengths = hx.lengths(pose)
-    chk = hx.check(pose)
-    doc = {
-        "lengths_mm": lengths.tolist(),
-        "delta_lengths_mm": (lengths - hx.nominal_lengths).tolist(),
-        "status": "ok" if chk.ok else "out-of-range",
-        "violations": chk.violations(),
-        "condition": float(chk.condition),
-        "near_singular": bool(chk.near_singular),
-    }
-    if not chk.ok:
-        near, frac = hx.nearest_reachable(hx.nominal, pose)
-        doc["nearest_reachable"] = {
-            "pose": _pose_dict(near),
-            "fraction": float(frac),
-            "lengths_mm": hx.lengths(near).tolist(),
-        }
-        doc["lengths_mm"] = None  # not to be sent
-        doc["requested_lengths_mm"] = lengths.tolist()
+        cmd = hx.command(_numbers(pose_text, 6, "--pose"), relative=relative)
+    doc = cmd.as_dict()
     if as_json:
         emit_json(doc)
         return
@@ -75,11 +49,11 @@ def ik(config, pose_text, relative, as_json):
         f"status {doc['status']}, condition {doc['condition']:.3g}"
         + (" (near a singularity)" if doc["near_singular"] else "")
     )
-    if chk.ok:
-        click.echo("lengths_mm " + ", ".join(f"{v:.6f}" for v in lengths))
+    if cmd.ok:
+        click.echo("lengths_mm " + ", ".join(f"{v:.6f}" for v in cmd.requested_lengths_mm))
     else:
-        for v in doc["violations"]:
-            click.echo(f"  strut {v['strut']}: {v['limit']} exceeded by {v['excess']:.4g}")
+        for v in cmd.violations:
+            click.echo(f"  strut {v.strut}: {v.limit} exceeded by {v.excess:.4g}")
         click.echo(
             f"  nearest reachable on the way: fraction {doc['nearest_reachable']['fraction']:.4f}"
         )
@@ -93,28 +67,14 @@ def fk(config, lengths_text, as_json):
     """Subreflector pose from six strut lengths (Newton-Raphson from the nominal pose)."""
     with bad_input_exits():
         hx = _hexapod(config)
-        lengths = _numbers(lengths_text, 6, "--lengths")
-    res = hx.forward(lengths)
-    chk = hx.check(res.pose)
-    status = (
-        "ok"
-        if res.converged and chk.ok
-        else ("no-convergence" if not res.converged else "out-of-range")
-    )
-    doc = {
-        "pose": _pose_dict(res.pose),
-        "iterations": int(res.iterations),
-        "residual_mm": float(res.residual_mm),
-        "status": status,
-        "violations": chk.violations(),
-        "condition": float(chk.condition),
-    }
+        sol = hx.solve_pose(_numbers(lengths_text, 6, "--lengths"))
+    doc = sol.as_dict()
     if as_json:
         emit_json(doc)
         return
     click.echo(
-        f"status {status} after {doc['iterations']} iterations, residual "
-        f"{doc['residual_mm']:.2e} mm"
+        f"status {sol.status} after {sol.iterations} iterations, residual "
+        f"{sol.residual_mm:.2e} mm"
     )
     click.echo("pose " + ", ".join(f"{k}={v:.6f}" for k, v in doc["pose"].items()))
 
@@ -133,20 +93,17 @@ def workspace_cmd(config, plot, as_json):
 
     with bad_input_exits():
         hx = _hexapod(config)
-    ranges = workspace(hx)
+    ws = workspace(hx)
     if plot:
         from ..report.hexapod import plot_workspace
 
         with bad_input_exits():
-            plot_workspace(hx, ranges, plot)
-    doc = {
-        "ranges": {k: {"min": v[0], "max": v[1]} for k, v in ranges.items()},
-        "plot": str(plot) if plot else None,
-    }
+            plot_workspace(ws, hx, path=plot)
+    doc = {**ws.as_dict(), "plot": str(plot) if plot else None}
     if as_json:
         emit_json(doc)
         return
-    for k, (lo, hi) in ranges.items():
+    for k, (lo, hi) in ws.ranges.items():
         click.echo(f"  {k:7s} {lo:+10.3f} .. {hi:+10.3f}")
 
 

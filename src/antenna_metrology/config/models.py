@@ -364,8 +364,8 @@ class HexapodLimits(_Model):
     strut_min_mm: PositiveFloat
     strut_max_mm: PositiveFloat
     stroke_mm: PositiveFloat | None = None
-    base_joint_max_deg: Annotated[float, Field(gt=0, le=90)] = 30.0
-    platform_joint_max_deg: Annotated[float, Field(gt=0, le=90)] = 30.0
+    base_joint_max_deg: Annotated[float, Field(gt=0, le=90)]
+    platform_joint_max_deg: Annotated[float, Field(gt=0, le=90)]
 
     @model_validator(mode="after")
     def _order(self) -> HexapodLimits:
@@ -443,25 +443,15 @@ class ElevationEncoder(_Model):
             raise ValueError("a ring scale needs both 'line_pitch_um' and 'scale_radius_mm'")
         return self
 
-    def counts_per_revolution(self) -> float:
-        """Counts per revolution of the shaft the encoder sits on."""
-        if self.counts_per_rev is not None:
-            return float(self.counts_per_rev)
-        assert self.scale_radius_mm is not None and self.line_pitch_um is not None
-        return 2 * math.pi * self.scale_radius_mm * 1e3 / self.line_pitch_um
-
 
 class Gears(_Model):
-    """Elevation gear and driving gear (the seed: 198 and 38 teeth, module 1)."""
+    """Elevation gear and driving gear (all required: the seed's are 198 and 38 teeth,
+    module 1 mm, stated in ``seed-elevation-lab.toml``). The compiled form with the
+    ratio is :class:`antenna_metrology.encoders.GearTrain`."""
 
-    elevation_teeth: PositiveInt = 198
-    driving_teeth: PositiveInt = 38
-    module_mm: PositiveFloat = 1.0
-
-    @property
-    def ratio(self) -> float:
-        """Driving-gear turns per elevation-gear turn."""
-        return self.elevation_teeth / self.driving_teeth
+    elevation_teeth: PositiveInt
+    driving_teeth: PositiveInt
+    module_mm: PositiveFloat
 
 
 class EncodersSection(_Model):
@@ -469,13 +459,15 @@ class EncodersSection(_Model):
 
     A and B sit on the two motors' driving gears, C on the elevation shaft end,
     D is the magnetic-scale readhead on the elevation gear. A channel left out is
-    unconfigured: a log that carries it is refused.
+    unconfigured: a log that carries it is refused. The lab's values (gears, bearing
+    span, sampling rate, elevation range) are required, not defaulted. Compiled by
+    :meth:`antenna_metrology.encoders.EncoderSet.from_config`.
     """
 
-    gears: Gears = Gears()
-    bearing_span_mm: PositiveFloat = 150.0
-    sample_rate_hz: PositiveFloat = 100.0
-    elevation_range_deg: tuple[Finite, Finite] = (5.0, 90.0)
+    gears: Gears
+    bearing_span_mm: PositiveFloat
+    sample_rate_hz: PositiveFloat
+    elevation_range_deg: tuple[Finite, Finite]
     a: ElevationEncoder | None = None
     b: ElevationEncoder | None = None
     c: ElevationEncoder | None = None

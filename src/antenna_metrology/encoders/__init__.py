@@ -1,21 +1,126 @@
-"""Elevation-mechanism errors from four encoders (Xu et al. 2023, ``shared/seeds/003_*``)."""
+"""Elevation-mechanism errors from four encoders (Xu et al. 2023, ``shared/seeds/003_*``).
+
+A notebook session::
+
+    import antenna_metrology as am
+    from antenna_metrology import encoders
+
+    enc = encoders.EncoderSet.from_config(am.load_example("seed-elevation-lab").encoders)
+    columns, truth = encoders.simulate_log(enc, encoders.MechanismTwin(drive="dual"))
+    an = encoders.analyze_log(columns, enc)
+    an.statistics()["backlash"].cycle.mean_deg      # D - A, whole cycles (deg)
+    model = encoders.fit_correction(an, "bearing")  # table, harmonics, TPOINT terms
+
+The steps of :func:`analyze_log` are public on their own (:func:`check_time`,
+:func:`convert_channels`, :func:`check_channels`, :func:`segment_motion`,
+:func:`separate_errors`, :func:`error_statistics`); the plots are in
+:mod:`antenna_metrology.report.encoders`.
+"""
 
 from __future__ import annotations
 
-from .analysis import ERRORS, Analysis, analyze_log, channel_degrees, compare_runs, unwrap_counts
-from .correction import CorrectionModel, fit_correction
-from .twin import MechanismTwin, motion_profile, simulate_log
+from .analysis import (
+    ERRORS,
+    Analysis,
+    ChannelCheck,
+    ErrorStatistics,
+    ErrorSummary,
+    Hysteresis,
+    Issue,
+    RunComparison,
+    Segment,
+    Segmentation,
+    Separation,
+    StreamSummary,
+    TimeCheck,
+    analyze_log,
+    analyze_stream,
+    channel_degrees,
+    check_channels,
+    check_time,
+    chunk_columns,
+    compare_runs,
+    convert_channels,
+    error_statistics,
+    find_glitches,
+    find_stuck,
+    hysteresis_loops,
+    segment_motion,
+    separate_errors,
+    unwrap_counts,
+)
+from .correction import CorrectionModel, fit_correction, fit_correction_arrays
+from .mechanism import (
+    bearing_deviation_angle_deg,
+    center_distance_mm,
+    dynamic_delay_error_deg,
+    eccentricity_error_exact_deg,
+    eccentricity_error_small_deg,
+    jmin_from_y2_mm,
+    minimum_backlash_mm,
+)
+from .model import CHANNELS, EncoderChannel, EncoderSet, GearTrain
+from .selferrors import (
+    DelayFit,
+    EccentricityFit,
+    compensate_delay,
+    estimate_delay,
+    fit_eccentricity,
+    remove_eccentricity,
+)
+from .twin import MechanismTwin, TwinTruth, motion_profile, simulate_log
 
 __all__ = [
+    "CHANNELS",
     "ERRORS",
     "Analysis",
+    "ChannelCheck",
     "CorrectionModel",
+    "DelayFit",
+    "EccentricityFit",
+    "EncoderChannel",
+    "EncoderSet",
+    "ErrorStatistics",
+    "ErrorSummary",
+    "GearTrain",
+    "Hysteresis",
+    "Issue",
     "MechanismTwin",
+    "RunComparison",
+    "Segment",
+    "Segmentation",
+    "Separation",
+    "StreamSummary",
+    "TimeCheck",
+    "TwinTruth",
     "analyze_log",
+    "analyze_stream",
+    "bearing_deviation_angle_deg",
+    "center_distance_mm",
     "channel_degrees",
+    "check_channels",
+    "check_time",
+    "chunk_columns",
     "compare_runs",
+    "compensate_delay",
+    "convert_channels",
+    "dynamic_delay_error_deg",
+    "eccentricity_error_exact_deg",
+    "eccentricity_error_small_deg",
+    "error_statistics",
+    "estimate_delay",
+    "find_glitches",
+    "find_stuck",
     "fit_correction",
+    "fit_correction_arrays",
+    "fit_eccentricity",
+    "hysteresis_loops",
+    "jmin_from_y2_mm",
+    "minimum_backlash_mm",
     "motion_profile",
+    "remove_eccentricity",
+    "segment_motion",
+    "separate_errors",
     "simulate_log",
     "unwrap_counts",
 ]

@@ -21,7 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..errors import InputError
+from ..errors import InputError, ShapeError
+from ..results import Result
 from .mechanism import eccentricity_error_exact_deg
 
 __all__ = [
@@ -35,7 +36,23 @@ __all__ = [
 
 
 @dataclass(frozen=True)
-class EccentricityFit:
+class EccentricityFit(Result):
+    """Fitted scale eccentricity (Xu et al. Eq. 1-3).
+
+    Attributes
+    ----------
+    e_um : float
+        Eccentricity ``e`` (um).
+    phase_deg : float
+        Direction of the offset (deg).
+    sigma_e_um, sigma_phase_deg : float
+        Their standard errors (um, deg) from the least-squares covariance.
+    rms_residual_deg : float
+        RMS of the fit's residual (deg).
+    radius_mm : float
+        Scale radius ``R`` used (mm).
+    """
+
     e_um: float
     phase_deg: float
     sigma_e_um: float
@@ -44,7 +61,7 @@ class EccentricityFit:
     radius_mm: float
 
     def correction_deg(self, beta_deg: ArrayLike) -> NDArray[np.float64]:
-        """The fitted scale error at ``beta`` (exact form, Eq. 2)."""
+        """The fitted scale error (deg) at ``beta_deg`` (deg), any shape (exact form, Eq. 2)."""
         return eccentricity_error_exact_deg(
             beta_deg, self.e_um * 1e-3, self.radius_mm, self.phase_deg
         )
@@ -53,9 +70,29 @@ class EccentricityFit:
 def fit_eccentricity(
     beta_deg: ArrayLike, error_deg: ArrayLike, radius_mm: float, *, poly_degree: int = 0
 ) -> EccentricityFit:
-    """Fit ``error = (e/R) sin(beta - phase) + c0 + c1 beta + ...`` (degrees)."""
+    """Fit ``error = (e/R) sin(beta - phase) + c0 + c1 beta + ...`` (Eq. 3, degrees).
+
+    Parameters
+    ----------
+    beta_deg : array_like, shape (n,)
+        Scale angle (deg).
+    error_deg : array_like, shape (n,)
+        The scale's error against a reference (deg); NaN ignored.
+    radius_mm : float
+        Scale radius ``R`` (mm).
+    poly_degree : int
+        Degree of the polynomial in ``beta`` absorbing smooth mechanism errors.
+
+    Returns
+    -------
+    EccentricityFit
+    """
     b = np.asarray(beta_deg, dtype=float)
     y = np.asarray(error_deg, dtype=float)
+    if b.ndim != 1 or y.shape != b.shape:
+        raise ShapeError(
+            f"beta_deg, error_deg: expected equal shapes (n,), got {b.shape}, {y.shape}"
+        )
     ok = np.isfinite(b) & np.isfinite(y)
     b, y = b[ok], y[ok]
     if b.size < 4 + poly_degree:
@@ -88,13 +125,27 @@ def fit_eccentricity(
 
 
 def remove_eccentricity(beta_deg: ArrayLike, fit: EccentricityFit) -> NDArray[np.float64]:
-    """Scale readings with the fitted eccentricity removed."""
+    """Scale readings (deg), shape (n,), with the fitted eccentricity removed (Eq. 2)."""
     b = np.asarray(beta_deg, dtype=float)
     return b - fit.correction_deg(b)
 
 
 @dataclass(frozen=True)
-class DelayFit:
+class DelayFit(Result):
+    """Fitted relative delay of a channel (Xu et al. Eq. 4).
+
+    Attributes
+    ----------
+    delay_s : float
+        ``dt_X - dt_ref`` (s) for an error ``ref - X``.
+    sigma_s : float
+        Its standard error (s).
+    speeds_deg_s : list of float
+        Median speed of each run (deg/s).
+    cells : int
+        (Elevation bin, direction) cells seen at two or more speeds.
+    """
+
     delay_s: float
     sigma_s: float
     speeds_deg_s: list[float]
@@ -111,6 +162,18 @@ def estimate_delay(
     ``D - X`` (the reference minus channel X), with each reading lagging by its
     own ``dt`` (``X = E - dt_X omega``), the slope is ``dt_X - dt_D``: channel
     X's delay relative to D.
+
+    Parameters
+    ----------
+    runs : list of (elevation_deg, velocity_deg_s, error_deg)
+        Each a triple of arrays of shape (n_run,): elevation (deg), velocity (deg/s),
+        error (deg).
+    bin_deg : float
+        Elevation bin (deg).
+
+    Returns
+    -------
+    DelayFit
     """
     if len(runs) < 2:
         raise InputError("delay estimation needs runs at two or more speeds")
@@ -153,7 +216,22 @@ def estimate_delay(
 
 def compensate_delay(t_s: ArrayLike, angle_deg: ArrayLike, delay_s: float) -> NDArray[np.float64]:
     """The channel as it was ``delay_s`` later: ``angle(t + delay)`` by interpolation
-    (the last ``delay_s`` of the record, without a later sample, is NaN)."""
+    (Eq. 4; the last ``delay_s`` of the record, without a later sample, is NaN).
+
+    Parameters
+    ----------
+    t_s : array_like, shape (n,)
+        Time (s), increasing.
+    angle_deg : array_like, shape (n,)
+        The channel (deg).
+    delay_s : float
+        Its delay (s).
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        Angle (deg).
+    """
     t = np.asarray(t_s, dtype=float)
     a = np.asarray(angle_deg, dtype=float)
     out = np.interp(t + delay_s, t, a)

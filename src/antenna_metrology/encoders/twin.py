@@ -38,11 +38,15 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from numpy.typing import NDArray
 
-from ..config.models import ElevationEncoder, EncodersSection
+from ..results import Result
 from .mechanism import eccentricity_error_exact_deg, jmin_from_y2_mm, minimum_backlash_mm
+from .model import EncoderChannel, EncoderSet
 
-__all__ = ["MechanismTwin", "motion_profile", "simulate_log"]
+__all__ = ["MechanismTwin", "TwinTruth", "motion_profile", "simulate_log"]
+
+FloatArray = NDArray[np.float64]
 
 
 def motion_profile(
@@ -54,8 +58,28 @@ def motion_profile(
     pause_s: float = 1.0,
     rest_s: float = 1.0,
     cycles: int = 1,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Times (s) and true elevations (deg) of the seed's up-pause-down cycle(s)."""
+) -> tuple[FloatArray, FloatArray]:
+    """The seed's up-pause-down cycle(s) (Xu et al. Sec. 3).
+
+    Parameters
+    ----------
+    rate_hz : float
+        Sampling rate (Hz).
+    low_deg, high_deg : float
+        Elevation range (deg).
+    speed_deg_s : float
+        Slew speed (deg/s).
+    pause_s, rest_s : float
+        Pause at the top, rest at the bottom (s).
+    cycles : int
+
+    Returns
+    -------
+    t_s : ndarray, shape (n,)
+        Times (s).
+    elevation_deg : ndarray, shape (n,)
+        True elevations (deg).
+    """
     ramp = (high_deg - low_deg) / speed_deg_s
     period = rest_s + ramp + pause_s + ramp
     total = cycles * period + rest_s
@@ -80,7 +104,28 @@ def motion_profile(
 
 @dataclass(frozen=True)
 class MechanismTwin:
-    """Parameters of the twin (the ``seed-lab`` preset by default)."""
+    """Parameters of the twin (the ``seed-lab`` preset by default).
+
+    Attributes
+    ----------
+    drive : {"single", "dual"}
+        One motor, or two with anti-backlash preload (Xu et al. Sec. 4.1).
+    y1_mm : float
+        Bearing deviation (mm; Eq. 5, Table 1).
+    y2_mm : float
+        Motor base shift (mm; Eq. 7, Table 3), sets the backlash ``J_min``.
+    eccentricity_um, eccentricity_phase_deg : float
+        The scale's eccentricity ``e`` (um) and its direction (deg; Eq. 1-2).
+    noise_counts : float
+        Gaussian count noise (counts, one sigma) on every channel.
+    hysteresis : float
+        Relative extra error on the way down (dimensionless).
+    speed_deg_s : float
+        Slew speed (deg/s).
+    amp_single_deg, p_single, backlash_gain_per_mm, amp_dual_deg, p_dual, amp_bearing_deg, \
+amp_bearing_per_mm, q_bearing, q_bearing_per_mm : float
+        The calibrated law parameters (module docstring; docs/encoders.md).
+    """
 
     drive: Literal["single", "dual"] = "single"
     y1_mm: float = 0.0
@@ -104,21 +149,41 @@ class MechanismTwin:
     q_bearing: float = 1.13422
     q_bearing_per_mm: float = -0.25833
 
-    def backlash_mm(self, enc: EncodersSection) -> float:
-        """J_min at this y2 (Eq. 6 at y2 = 0, Eq. 7 above)."""
-        g = enc.gears
-        a = g.module_mm * (g.elevation_teeth + g.driving_teeth) / 2.0
-        if self.y2_mm == 0:
-            return minimum_backlash_mm(a, g.module_mm)
-        return float(jmin_from_y2_mm(self.y2_mm, a, g.module_mm * g.elevation_teeth))
+    def backlash_mm(self, encoders: EncoderSet) -> float:
+        """Minimum backlash ``J_min`` at this ``y2_mm`` (mm): Eq. 6 at y2 = 0, Eq. 7 above.
 
-    def errors(self, enc: EncodersSection, e_deg: np.ndarray, going_down: np.ndarray):
-        """Transmission errors (deg): D - A, D - B, D - C at true elevations."""
-        lo, hi = enc.elevation_range_deg
+        Parameters
+        ----------
+        encoders : EncoderSet
+            For the gear train (module, teeth, centre distance).
+        """
+        g = encoders.gears
+        if self.y2_mm == 0:
+            return minimum_backlash_mm(g.center_distance_mm, g.module_mm)
+        return float(jmin_from_y2_mm(self.y2_mm, g.center_distance_mm, g.reference_diameter_mm))
+
+    def errors(
+        self, encoders: EncoderSet, e_deg: FloatArray, going_down: NDArray[np.bool_]
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Transmission errors at true elevations.
+
+        Parameters
+        ----------
+        encoders : EncoderSet
+        e_deg : ndarray, shape (n,)
+            True elevations (deg).
+        going_down : ndarray of bool, shape (n,)
+
+        Returns
+        -------
+        d_minus_a, d_minus_b, d_minus_c : ndarray, shape (n,)
+            Backlash, second motor and bearing errors (deg).
+        """
+        lo, hi = encoders.elevation_range_deg
         s = np.clip((e_deg - lo) / (hi - lo), 0.0, 1.0)
         hyst = 1.0 + self.hysteresis * going_down * (1.0 - s) * 4 * s
         if self.drive == "single":
-            j = self.backlash_mm(enc)
+            j = self.backlash_mm(encoders)
             amp = self.amp_single_deg * (1.0 + self.backlash_gain_per_mm * (j - 0.1))
             p = self.p_single
         else:
@@ -131,57 +196,110 @@ class MechanismTwin:
         return e_a, e_b, e_c
 
 
-def _counts(angle_shaft_deg: np.ndarray, enc: ElevationEncoder, rng, noise: float):
-    c = enc.sign * angle_shaft_deg / 360.0 * enc.counts_per_revolution()
+@dataclass
+class TwinTruth(Result):
+    """What :func:`simulate_log` used to make a log (arrays of shape (n,)).
+
+    Attributes
+    ----------
+    t_s : ndarray
+        Times (s).
+    elevation_deg : ndarray
+        True elevation (deg).
+    backlash_deg, bearing_deg, motor_b_deg : ndarray or None
+        The transmission errors D - A, D - C, D - B (deg) at each channel's delayed
+        elevation; None where the channel is absent (``motor_b_deg`` with one motor).
+    eccentricity_deg : ndarray or None
+        D's scale error (deg, Eq. 2), None without D.
+    """
+
+    t_s: FloatArray
+    elevation_deg: FloatArray
+    backlash_deg: FloatArray | None = None
+    bearing_deg: FloatArray | None = None
+    motor_b_deg: FloatArray | None = None
+    eccentricity_deg: FloatArray | None = None
+
+    def error_deg(self, name: str) -> FloatArray:
+        """The truth the analysis' error ``name`` estimates (deg), referenced like it.
+
+        ``D - X`` carries D's own eccentricity too: the truth of ``backlash``
+        is ``backlash_deg + eccentricity - eccentricity[0]`` (and so on).
+        """
+        from ..errors import InputError
+
+        law = getattr(self, f"{name}_deg", None) if name in ("backlash", "bearing", "motor_b") else None
+        if law is None:
+            raise InputError(f"the twin has no truth for error {name!r}")
+        ecc = self.eccentricity_deg if self.eccentricity_deg is not None else np.zeros_like(law)
+        return law + ecc - ecc[0] - law[0]
+
+
+def _counts(angle_shaft_deg: FloatArray, ch: EncoderChannel, rng, noise: float):
+    c = ch.sign * angle_shaft_deg / 360.0 * ch.counts_per_rev
     c = np.round(c + rng.normal(scale=noise, size=c.shape)).astype(np.int64)
-    c = c + enc.zero_offset_counts
-    if enc.counter_bits is not None:
-        c = np.mod(c, np.int64(1) << np.int64(enc.counter_bits))
+    c = c + ch.zero_offset_counts
+    if ch.counter_bits is not None:
+        c = np.mod(c, np.int64(1) << np.int64(ch.counter_bits))
     return c
 
 
 def simulate_log(
-    enc: EncodersSection, twin: MechanismTwin | None = None, *, cycles: int = 1, seed: int = 0
-) -> tuple[dict[str, np.ndarray], dict]:
-    """Encoder log columns (docs/formats.md) and the truth used to make them."""
+    encoders: EncoderSet, twin: MechanismTwin | None = None, *, cycles: int = 1, seed: int = 0
+) -> tuple[dict[str, np.ndarray], TwinTruth]:
+    """The twin's encoder log and the truth used to make it.
+
+    Parameters
+    ----------
+    encoders : EncoderSet
+        Channels, gear ratio, sampling rate and elevation range.
+    twin : MechanismTwin, optional
+        Default: the seed-lab preset, single drive.
+    cycles : int
+        Up-pause-down cycles (:func:`motion_profile`).
+    seed : int
+        Of the count noise.
+
+    Returns
+    -------
+    columns : dict of str -> ndarray, shape (n,)
+        ``t_s`` (s) and ``<ch>_counts`` (int64) per channel: docs/formats.md, ``encoders``.
+    truth : TwinTruth
+    """
     twin = MechanismTwin() if twin is None else twin
     rng = np.random.default_rng(seed)
-    lo, hi = enc.elevation_range_deg
+    lo, hi = encoders.elevation_range_deg
     t, e = motion_profile(
-        enc.sample_rate_hz, low_deg=lo, high_deg=hi, speed_deg_s=twin.speed_deg_s, cycles=cycles
+        encoders.sample_rate_hz,
+        low_deg=lo,
+        high_deg=hi,
+        speed_deg_s=twin.speed_deg_s,
+        cycles=cycles,
     )
-    ratio = enc.gears.ratio
-
-    def at_delay(enc_x: ElevationEncoder | None, base_t):
-        d = 0.0 if enc_x is None else enc_x.delay_s
-        return np.interp(base_t - d, t, e)
-
+    ratio = encoders.gears.ratio
     out: dict[str, np.ndarray] = {"t_s": t}
-    truth = {"t_s": t, "elevation_deg": e}
-    for ch in "abcd":
-        x = getattr(enc, ch)
-        if x is None:
-            continue
-        e_seen = at_delay(x, t)
+    truth = TwinTruth(t, e)
+    for ch, x in encoders.channels.items():
+        e_seen = np.interp(t - x.delay_s, t, e)
         going_down = np.gradient(e_seen, t) < -1e-6
-        e_a, e_b, e_c = twin.errors(enc, e_seen, going_down)
+        e_a, e_b, e_c = twin.errors(encoders, e_seen, going_down)
         if ch == "d":
             r = x.scale_radius_mm if x.scale_radius_mm is not None else 71.5
             ecc = eccentricity_error_exact_deg(
                 e_seen, twin.eccentricity_um * 1e-3, r, twin.eccentricity_phase_deg
             )
             angle = e_seen + ecc
-            truth["eccentricity_deg"] = ecc
+            truth.eccentricity_deg = ecc
         elif ch == "a":
             angle = (e_seen - e_a) * ratio
-            truth["backlash_deg"] = e_a
+            truth.backlash_deg = e_a
         elif ch == "b":
             if twin.drive == "single":
                 continue  # no second motor installed
             angle = (e_seen - e_b) * ratio
-            truth["motor_b_deg"] = e_b
+            truth.motor_b_deg = e_b
         else:
             angle = e_seen - e_c
-            truth["bearing_deg"] = e_c
+            truth.bearing_deg = e_c
         out[f"{ch}_counts"] = _counts(angle, x, rng, twin.noise_counts)
     return out, truth

@@ -19,23 +19,47 @@ platform: in S). Commanded displacements turn about the pivot
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..config.models import HexapodSection
-from ..errors import ShapeError
-from ..frames import compose, euler_deg_from_rotation, invert, rt_from_pose, so3_exp, so3_log
+from ..errors import InputError, ShapeError
+from ..frames import (
+    POSE_FIELDS,
+    compose,
+    euler_deg_from_rotation,
+    invert,
+    pose_to_dict,
+    rt_from_pose,
+    so3_exp,
+    so3_log,
+)
+from ..results import Result, jsonable
 from . import _kernel
 
+if TYPE_CHECKING:  # the schema is read by duck typing, never imported at run time
+    from ..config.models import HexapodSection
+
 __all__ = [
+    "LIMITS",
     "FKResult",
     "Hexapod",
     "LimitCheck",
+    "NearestReachable",
+    "PoseSolution",
+    "StrutCommand",
+    "Violation",
+    "Workspace",
     "command_from_measured_subreflector",
+    "compensate",
+    "compensate_measured",
     "compensation_command",
     "workspace",
 ]
+
+#: the limits checked, with their units in the names (excess in mm or deg)
+LIMITS = ("strut_min_mm", "strut_max_mm", "stroke_mm", "base_joint_deg", "platform_joint_deg")
 
 FloatArray = NDArray[np.float64]
 
@@ -55,17 +79,48 @@ def _angle_deg(a: FloatArray, b: FloatArray) -> FloatArray:
 
 
 @dataclass(frozen=True)
-class FKResult:
-    """Forward kinematics outcome per pose (leading dims ``...``)."""
+class FKResult(Result):
+    """Forward kinematics outcome per pose (leading dims ``...``).
 
-    pose: FloatArray
+    Attributes
+    ----------
+    subreflector2platform : ndarray, shape (..., 6)
+        The pose (mm, deg).
+    iterations : ndarray of int, shape (...)
+        Newton iterations used.
+    residual_mm : ndarray, shape (...)
+        Largest strut-length mismatch at the solution (mm).
+    converged : ndarray of bool, shape (...)
+        ``residual_mm`` within the tolerance (at least 1e-9 mm).
+    """
+
+    subreflector2platform: FloatArray
     iterations: NDArray[np.int64]
     residual_mm: FloatArray
     converged: NDArray[np.bool_]
 
 
 @dataclass(frozen=True)
-class LimitCheck:
+class Violation(Result):
+    """One violated limit at one pose.
+
+    Attributes
+    ----------
+    limit : str
+        One of :data:`LIMITS` (the unit of ``excess`` is in its name).
+    strut : int
+        Strut index 0-5.
+    excess : float
+        By how much the limit is exceeded (mm or deg, > 0).
+    """
+
+    limit: str
+    strut: int
+    excess: float
+
+
+@dataclass(frozen=True)
+class LimitCheck(Result):
     """Limits at poses ``(...)``.
 
     Attributes
@@ -86,24 +141,206 @@ class LimitCheck:
     condition: FloatArray
     near_singular: NDArray[np.bool_]
 
-    def violations(self, index: int | tuple[int, ...] = ()) -> list[dict]:
-        """Violated limits at one pose: ``[{"limit", "strut", "excess"}]``."""
+    def violations(self, index: int | tuple[int, ...] = ()) -> list[Violation]:
+        """Violated limits at one pose (``index`` into the batch; ``()`` for a single pose).
+
+        Raises
+        ------
+        InputError
+            ``index`` is not a pose of the batch.
+        """
         out = []
         for name, ex in self.excess.items():
-            e = ex[index]
+            try:
+                e = ex[index]
+            except IndexError:
+                raise InputError(
+                    f"violations: index {index} is outside the batch {ex.shape[:-1]}"
+                ) from None
+            if e.shape != (6,):
+                raise ShapeError(f"violations: index {index} selects shape {e.shape}, not (6,)")
             for i in np.flatnonzero(e > 0):
-                out.append({"limit": name, "strut": int(i), "excess": float(e[i])})
+                out.append(Violation(name, int(i), float(e[i])))
         return out
 
 
 @dataclass(frozen=True)
-class Hexapod:
-    """A hexapod's geometry and limits (compiled from ``[hexapod]``)."""
+class NearestReachable(Result):
+    """The farthest pose within limits on the straight way to a refused one.
 
-    base_mm: FloatArray
-    platform_mm: FloatArray
+    Attributes
+    ----------
+    subreflector2platform : ndarray, shape (6,)
+        The pose (mm, deg).
+    fraction : float
+        How far along the way (0: the start, 1: the requested pose).
+    lengths_mm : ndarray, shape (6,)
+        Its strut lengths (mm).
+    """
+
+    subreflector2platform: FloatArray
+    fraction: float
+    lengths_mm: FloatArray
+
+    def as_dict(self) -> dict[str, Any]:
+        """``{"pose": {x_mm, ...}, "fraction", "lengths_mm"}``."""
+        return {
+            "pose": pose_to_dict(self.subreflector2platform),
+            "fraction": float(self.fraction),
+            "lengths_mm": self.lengths_mm.tolist(),
+        }
+
+
+@dataclass(frozen=True)
+class StrutCommand(Result):
+    """Strut lengths for one subreflector pose, checked against the limits (IK, Eq. A2).
+
+    A pose beyond a limit is refused: ``status`` is ``out-of-range``, ``lengths_mm``
+    is None (not to be sent) and ``nearest_reachable`` offers the farthest pose
+    within limits on the straight way from the nominal pose.
+
+    Attributes
+    ----------
+    subreflector2platform : ndarray, shape (6,)
+        The requested pose (mm, deg).
+    lengths_mm : ndarray, shape (6,), or None
+        Strut lengths to send (mm); None when refused.
+    requested_lengths_mm : ndarray, shape (6,)
+        Strut lengths of the requested pose (mm), sent or not.
+    delta_lengths_mm : ndarray, shape (6,)
+        ``requested_lengths_mm - nominal lengths`` (mm): the strut changes of Eq. A2.
+    status : str
+        ``ok`` or ``out-of-range``.
+    violations : list of Violation
+    condition : float
+        Jacobian condition number (rotation columns scaled by the platform radius).
+    near_singular : bool
+    nearest_reachable : NearestReachable or None
+        Only when refused.
+    """
+
+    subreflector2platform: FloatArray
+    lengths_mm: FloatArray | None
+    requested_lengths_mm: FloatArray
+    delta_lengths_mm: FloatArray
+    status: str
+    violations: list[Violation]
+    condition: float
+    near_singular: bool
+    nearest_reachable: NearestReachable | None = None
+
+    @property
+    def ok(self) -> bool:
+        """True when the command is within every limit (and may be sent)."""
+        return self.status == "ok"
+
+    def as_dict(self) -> dict[str, Any]:
+        """The JSON of ``antmet hexapod ik``: ``lengths_mm`` (null when refused),
+        ``delta_lengths_mm``, ``status``, ``violations``, ``condition``,
+        ``near_singular``, and when refused ``nearest_reachable`` and ``requested_lengths_mm``."""
+        doc: dict[str, Any] = {
+            "lengths_mm": None if self.lengths_mm is None else self.lengths_mm.tolist(),
+            "delta_lengths_mm": self.delta_lengths_mm.tolist(),
+            "status": self.status,
+            "violations": [v.as_dict() for v in self.violations],
+            "condition": float(self.condition),
+            "near_singular": bool(self.near_singular),
+        }
+        if self.nearest_reachable is not None:
+            doc["nearest_reachable"] = self.nearest_reachable.as_dict()
+            doc["requested_lengths_mm"] = self.requested_lengths_mm.tolist()
+        return jsonable(doc)
+
+
+@dataclass(frozen=True)
+class PoseSolution(Result):
+    """Forward kinematics of one set of strut lengths, checked against the limits.
+
+    Attributes
+    ----------
+    subreflector2platform : ndarray, shape (6,)
+        The pose (mm, deg).
+    iterations : int
+    residual_mm : float
+        Largest strut-length mismatch (mm).
+    status : str
+        ``ok``, ``no-convergence`` or ``out-of-range``.
+    violations : list of Violation
+    condition : float
+    """
+
+    subreflector2platform: FloatArray
+    iterations: int
+    residual_mm: float
+    status: str
+    violations: list[Violation]
+    condition: float
+
+    def as_dict(self) -> dict[str, Any]:
+        """The JSON of ``antmet hexapod fk``: ``pose`` as ``{x_mm, ..., rz_deg}``."""
+        return jsonable(
+            {
+                "pose": pose_to_dict(self.subreflector2platform),
+                "iterations": int(self.iterations),
+                "residual_mm": float(self.residual_mm),
+                "status": self.status,
+                "violations": [v.as_dict() for v in self.violations],
+                "condition": float(self.condition),
+            }
+        )
+
+
+@dataclass(frozen=True)
+class Workspace(Result):
+    """Reachable range of each DOF alone (:func:`workspace`).
+
+    Attributes
+    ----------
+    ranges : dict of str -> (float, float)
+        Per pose field (``x_mm`` ... ``rz_deg``, the unit in the name): the
+        ``(min, max)`` displacement about the pivot in the subreflector's axes.
+    """
+
+    ranges: dict[str, tuple[float, float]]
+
+    def __getitem__(self, name: str) -> tuple[float, float]:
+        if name not in self.ranges:
+            raise InputError(f"workspace: {name!r} is not one of {list(self.ranges)}")
+        return self.ranges[name]
+
+    def as_dict(self) -> dict[str, Any]:
+        """``{"ranges": {field: {"min", "max"}}}`` (the JSON of ``antmet hexapod workspace``)."""
+        return {"ranges": {k: {"min": lo, "max": hi} for k, (lo, hi) in self.ranges.items()}}
+
+
+@dataclass(frozen=True)
+class Hexapod:
+    """A hexapod's geometry and limits (compiled from ``[hexapod]``; Zhao et al. App. A).
+
+    Attributes
+    ----------
+    base_joints_mm : ndarray, shape (6, 3)
+        Base joints ``B_i`` in the fixed-platform frame (mm).
+    platform_joints_mm : ndarray, shape (6, 3)
+        Platform joints ``P_i`` in the subreflector frame (mm).
+    pivot_mm : ndarray, shape (3,)
+        Centre of commanded rotations in the subreflector frame (mm).
+    subreflector2platform_nominal : ndarray, shape (6,)
+        The nominal pose (mm, deg).
+    strut_min_mm, strut_max_mm : float
+        Strut length limits (mm).
+    stroke_mm : float or None
+        Limit of ``|L - L_nominal|`` (mm), None for none.
+    base_joint_max_deg, platform_joint_max_deg : float
+        Joint angle limits (deg), from the nominal strut axes.
+    singular_condition : float
+        Condition number above which a pose is flagged near-singular.
+    """
+
+    base_joints_mm: FloatArray
+    platform_joints_mm: FloatArray
     pivot_mm: FloatArray
-    nominal: FloatArray
+    subreflector2platform_nominal: FloatArray
     strut_min_mm: float
     strut_max_mm: float
     stroke_mm: float | None
@@ -114,18 +351,31 @@ class Hexapod:
 
     @classmethod
     def from_config(cls, hx: HexapodSection) -> Hexapod:
+        """Compile a ``[hexapod]`` section (``cfg.hexapod`` of :func:`load_config`)."""
         lim = hx.limits
         return cls(
             np.asarray(hx.base_joints_mm, float),
             np.asarray(hx.platform_joints_mm, float),
             np.asarray(hx.pivot_mm, float),
-            hx.nominal.as_array(),
-            lim.strut_min_mm,
-            lim.strut_max_mm,
-            lim.stroke_mm,
-            lim.base_joint_max_deg,
-            lim.platform_joint_max_deg,
+            np.asarray(hx.nominal.as_array(), float),
+            float(lim.strut_min_mm),
+            float(lim.strut_max_mm),
+            None if lim.stroke_mm is None else float(lim.stroke_mm),
+            float(lim.base_joint_max_deg),
+            float(lim.platform_joint_max_deg),
         )
+
+    def __post_init__(self) -> None:
+        for name, shape in (
+            ("base_joints_mm", (6, 3)),
+            ("platform_joints_mm", (6, 3)),
+            ("pivot_mm", (3,)),
+            ("subreflector2platform_nominal", (6,)),
+        ):
+            if np.shape(getattr(self, name)) != shape:
+                raise ShapeError(
+                    f"{name}: expected shape {shape}, got {np.shape(getattr(self, name))}"
+                )
 
     # ------------------------------------------------------------------ basics
 
@@ -134,32 +384,65 @@ class Hexapod:
         if p.shape[-1:] != (6,):
             raise ShapeError(f"pose: expected shape (..., 6), got {p.shape}")
         r, t = rt_from_pose(p)
-        rp = np.einsum("...ij,kj->...ki", r, self.platform_mm)  # (..., 6, 3)
-        vec = t[..., None, :] + rp - self.base_mm
+        rp = np.einsum("...ij,kj->...ki", r, self.platform_joints_mm)  # (..., 6, 3)
+        vec = t[..., None, :] + rp - self.base_joints_mm
         return r, rp, vec
 
     def lengths(self, pose: ArrayLike) -> FloatArray:
-        """Inverse kinematics: strut lengths ``(..., 6)`` for poses ``(..., 6)``."""
+        """Inverse kinematics, ``L_i = |t + R P_i - B_i|`` (Zhao et al. App. A), batched.
+
+        Parameters
+        ----------
+        pose : array_like, shape (..., 6)
+            subreflector2platform (mm, deg).
+
+        Returns
+        -------
+        ndarray, shape (..., 6)
+            Strut lengths (mm).
+        """
         return np.linalg.norm(self._struts(pose)[2], axis=-1)
 
     @property
     def nominal_lengths(self) -> FloatArray:
+        """Strut lengths at the nominal pose ``L0`` (mm), shape (6,)."""
         if "L0" not in self._cache:
-            self._cache["L0"] = self.lengths(self.nominal)
+            self._cache["L0"] = self.lengths(self.subreflector2platform_nominal)
         return self._cache["L0"]
 
     def jacobian(self, pose: ArrayLike) -> FloatArray:
-        """``dL/d(t_mm, theta_rad)``, shape (..., 6, 6), rows ``[u_i, (R P_i) x u_i]``."""
+        """Strut-length Jacobian ``dL/d(t_mm, theta_rad)``, rows ``[u_i, (R P_i) x u_i]``.
+
+        Parameters
+        ----------
+        pose : array_like, shape (..., 6)
+
+        Returns
+        -------
+        ndarray, shape (..., 6, 6)
+            For a translation ``dt`` (mm) and a left rotation vector (rad).
+        """
         _, rp, vec = self._struts(pose)
         u = vec / np.linalg.norm(vec, axis=-1, keepdims=True)
         return np.concatenate([u, _cross(rp, u)], axis=-1)
 
     def joint_angles(self, pose: ArrayLike) -> tuple[FloatArray, FloatArray]:
-        """Base and platform joint angles (deg), each (..., 6), from the nominal strut axes."""
+        """Base and platform joint angles from the nominal strut axes.
+
+        Parameters
+        ----------
+        pose : array_like, shape (..., 6)
+
+        Returns
+        -------
+        base_deg, platform_deg : ndarray, shape (..., 6)
+            Angle of each strut from its nominal axis, seen from the base (fixed
+            platform frame) and from the platform (subreflector frame) (deg).
+        """
         r, _, vec = self._struts(pose)
         u = vec / np.linalg.norm(vec, axis=-1, keepdims=True)
         if "u0" not in self._cache:
-            r0, _, v0 = self._struts(self.nominal)
+            r0, _, v0 = self._struts(self.subreflector2platform_nominal)
             u0 = v0 / np.linalg.norm(v0, axis=-1, keepdims=True)
             self._cache["u0"] = (u0, u0 @ r0)  # in F, and in S (rows: R0^T u0)
         u0_f, u0_s = self._cache["u0"]
@@ -167,10 +450,22 @@ class Hexapod:
         return _angle_deg(u, u0_f), _angle_deg(u_s, u0_s)
 
     def pose_from_displacement(self, delta: ArrayLike) -> FloatArray:
-        """Pose after a displacement ``(..., 6)`` in the subreflector's axes about the pivot:
-        ``nominal o T(pivot) o delta o T(-pivot)``."""
+        """Pose after a displacement in the subreflector's axes about the pivot.
+
+        ``nominal o T(pivot) o delta o T(-pivot)``.
+
+        Parameters
+        ----------
+        delta : array_like, shape (..., 6)
+            Displacement (mm, deg).
+
+        Returns
+        -------
+        ndarray, shape (..., 6)
+            subreflector2platform (mm, deg).
+        """
         piv = np.concatenate([self.pivot_mm, np.zeros(3)])
-        return compose(compose(self.nominal, piv), compose(delta, -piv))
+        return compose(compose(self.subreflector2platform_nominal, piv), compose(delta, -piv))
 
     # ------------------------------------------------------------------ FK
 
@@ -187,10 +482,17 @@ class Hexapod:
         Parameters
         ----------
         lengths_mm : array_like, shape (..., 6)
+            Strut lengths (mm).
         start : array_like, shape (..., 6), optional
             Starting pose (previous solution); default the nominal pose.
         tol_mm : float
-            Stop when every strut matches to this.
+            Stop when every strut matches to this (mm).
+        max_iter : int
+
+        Returns
+        -------
+        FKResult
+            Batched like ``lengths_mm``.
         """
         target = np.asarray(lengths_mm, dtype=float)
         if target.shape[-1:] != (6,):
@@ -198,11 +500,11 @@ class Hexapod:
         batch = target.shape[:-1]
         target = target.reshape(-1, 6)
         n = target.shape[0]
-        p0 = self.nominal if start is None else np.asarray(start, dtype=float)
+        p0 = self.subreflector2platform_nominal if start is None else np.asarray(start, dtype=float)
         pose = np.broadcast_to(p0, (*batch, 6)).reshape(-1, 6).copy()
         if _kernel.available():
             pose, iters, final = _kernel.forward(
-                self.base_mm, self.platform_mm, target, pose, tol_mm, max_iter
+                self.base_joints_mm, self.platform_joints_mm, target, pose, tol_mm, max_iter
             )
             return FKResult(
                 pose.reshape(*batch, 6),
@@ -214,14 +516,14 @@ class Hexapod:
         iters = np.zeros(n, dtype=np.int64)
         active = np.ones(n, dtype=bool)
         resid = np.full(n, np.inf)
-        p_t = self.platform_mm.T  # (3, 6)
+        p_t = self.platform_joints_mm.T  # (3, 6)
         for _ in range(max_iter):
             # all rows while most still iterate (cheaper than gathering), then
             # only the stragglers
             rows = slice(None) if active.mean() > 0.5 else np.flatnonzero(active)
             rr, tt = r[rows], t[rows]
             rp = np.swapaxes(rr @ p_t, -1, -2)  # (m, 6, 3): R P_i
-            vec = rp + (tt[:, None, :] - self.base_mm)
+            vec = rp + (tt[:, None, :] - self.base_joints_mm)
             ln = np.sqrt(np.einsum("mki,mki->mk", vec, vec))
             f = ln - target[rows]
             res = np.abs(f).max(-1)
@@ -269,7 +571,16 @@ class Hexapod:
     # ------------------------------------------------------------------ limits
 
     def check(self, pose: ArrayLike) -> LimitCheck:
-        """Strut, stroke and joint-angle limits, and the singularity measure, at poses."""
+        """Strut, stroke and joint-angle limits, and the singularity measure.
+
+        Parameters
+        ----------
+        pose : array_like, shape (..., 6)
+
+        Returns
+        -------
+        LimitCheck
+        """
         ln = self.lengths(pose)
         base_deg, plat_deg = self.joint_angles(pose)
         z = np.zeros_like(ln)
@@ -294,9 +605,19 @@ class Hexapod:
         return LimitCheck(ok, excess, cond, near)
 
     def condition(self, pose: ArrayLike) -> FloatArray:
-        """Jacobian condition number, rotation columns scaled by the platform radius."""
+        """Jacobian condition number, rotation columns scaled by the platform radius.
+
+        Parameters
+        ----------
+        pose : array_like, shape (..., 6)
+
+        Returns
+        -------
+        ndarray, shape (...), or float
+            Dimensionless; NaN where the pose is not finite.
+        """
         jac = self.jacobian(pose)
-        radius = float(np.linalg.norm(self.platform_mm[:, :2], axis=-1).mean())
+        radius = float(np.linalg.norm(self.platform_joints_mm[:, :2], axis=-1).mean())
         jac = jac * np.concatenate([np.ones(3), np.full(3, 1.0 / radius)])
         finite = np.isfinite(jac).all((-1, -2))
         out = np.full(jac.shape[:-2], np.nan)
@@ -311,8 +632,18 @@ class Hexapod:
 
         The path is the straight one in translation and in the rotation vector
         (``t = t0 + s dt``, ``R = exp(s [w]x) R0``); bisection on ``s`` in [0, 1].
-        Returns the pose and ``s`` (1: ``pose_to`` itself is reachable; 0 with
-        the start returned when the start itself is out of range).
+        Parameters
+        ----------
+        pose_from, pose_to : array_like, shape (..., 6)
+        iterations : int
+            Bisection steps.
+
+        Returns
+        -------
+        pose : ndarray, shape (..., 6)
+        fraction : ndarray, shape (...)
+            ``s`` (1: ``pose_to`` itself is reachable; 0 with the start returned
+            when the start itself is out of range).
         """
         p0 = np.asarray(pose_from, dtype=float)
         p1 = np.asarray(pose_to, dtype=float)
@@ -338,6 +669,79 @@ class Hexapod:
         s = np.where(full, 1.0, np.where(start_ok, lo, 0.0))
         return at(s), s
 
+    # ------------------------------------------------------------------ commands
+
+    def command(self, pose: ArrayLike, *, relative: bool = False) -> StrutCommand:
+        """Strut lengths for one pose, refused beyond a limit (``antmet hexapod ik``).
+
+        Parameters
+        ----------
+        pose : array_like, shape (6,)
+            subreflector2platform (mm, deg), or with ``relative`` a displacement
+            about the pivot (:meth:`pose_from_displacement`).
+        relative : bool
+
+        Returns
+        -------
+        StrutCommand
+        """
+        p = np.asarray(pose, dtype=float)
+        if p.shape != (6,):
+            raise ShapeError(f"pose: expected shape (6,), got {p.shape}")
+        if relative:
+            p = self.pose_from_displacement(p)
+        lengths = self.lengths(p)
+        chk = self.check(p)
+        near = None
+        if not chk.ok:
+            q, frac = self.nearest_reachable(self.subreflector2platform_nominal, p)
+            near = NearestReachable(q, float(frac), self.lengths(q))
+        return StrutCommand(
+            subreflector2platform=p,
+            lengths_mm=lengths if chk.ok else None,
+            requested_lengths_mm=lengths,
+            delta_lengths_mm=lengths - self.nominal_lengths,
+            status="ok" if chk.ok else "out-of-range",
+            violations=chk.violations(),
+            condition=float(chk.condition),
+            near_singular=bool(chk.near_singular),
+            nearest_reachable=near,
+        )
+
+    def solve_pose(self, lengths_mm: ArrayLike, start: ArrayLike | None = None) -> PoseSolution:
+        """Forward kinematics of one set of strut lengths, checked (``antmet hexapod fk``).
+
+        Parameters
+        ----------
+        lengths_mm : array_like, shape (6,)
+            Strut lengths (mm).
+        start : array_like, shape (6,), optional
+            Starting pose; default the nominal pose.
+
+        Returns
+        -------
+        PoseSolution
+            ``status`` ``no-convergence`` when Newton did not converge, else
+            ``out-of-range`` when the pose is beyond a limit, else ``ok``.
+        """
+        ln = np.asarray(lengths_mm, dtype=float)
+        if ln.shape != (6,):
+            raise ShapeError(f"lengths_mm: expected shape (6,), got {ln.shape}")
+        res = self.forward(ln, start)
+        chk = self.check(res.subreflector2platform)
+        if not res.converged:
+            status = "no-convergence"
+        else:
+            status = "ok" if chk.ok else "out-of-range"
+        return PoseSolution(
+            res.subreflector2platform,
+            int(res.iterations),
+            float(res.residual_mm),
+            status,
+            chk.violations(),
+            float(chk.condition),
+        )
+
 
 def compensation_command(
     hexapod: Hexapod,
@@ -355,13 +759,20 @@ def compensation_command(
 
     Parameters
     ----------
+    hexapod : Hexapod
     platform2antenna_nominal : array_like, shape (6,)
+        The fixed platform in the antenna frame at rest (mm, deg).
     platform_displacement : array_like, shape (..., 6)
-        ``(dU, R1)`` as a pose vector in the antenna frame.
+        ``(dU, R1)`` as a pose vector in the antenna frame (mm, deg).
+
+    Returns
+    -------
+    ndarray, shape (..., 6)
+        The subreflector2platform command (mm, deg).
     """
-    f2a0 = np.asarray(platform2antenna_nominal, dtype=float)
-    s2a0 = compose(f2a0, hexapod.nominal)
-    f2a = compose(np.asarray(platform_displacement, dtype=float), f2a0)
+    f2a0 = _pose(platform2antenna_nominal, "platform2antenna_nominal", batch=False)
+    s2a0 = compose(f2a0, hexapod.subreflector2platform_nominal)
+    f2a = compose(_pose(platform_displacement, "platform_displacement"), f2a0)
     return compose(invert(f2a), s2a0)
 
 
@@ -371,26 +782,111 @@ def command_from_measured_subreflector(
     subreflector2antenna_measured: ArrayLike,
     current_command: ArrayLike,
 ) -> FloatArray:
-    """Command from a measured subreflector pose (PSD chain): the platform's
-    actual pose is ``S2A_measured o S2F_current^-1``; then as
-    :func:`compensation_command`."""
-    s2a0 = compose(np.asarray(platform2antenna_nominal, float), hexapod.nominal)
+    """Command from a measured subreflector pose (PSD chain; Zhao et al. Eq. A1-A2).
+
+    The platform's actual pose is ``F2A = S2A_measured o S2F_current^-1``; then as
+    :func:`compensation_command`, ``S2F = F2A^-1 o S2A_nominal``.
+
+    Parameters
+    ----------
+    hexapod : Hexapod
+    platform2antenna_nominal : array_like, shape (6,)
+        The fixed platform in the antenna frame at rest (mm, deg).
+    subreflector2antenna_measured : array_like, shape (..., 6)
+        The measured subreflector pose (mm, deg).
+    current_command : array_like, shape (..., 6)
+        The subreflector2platform command in force when it was measured.
+
+    Returns
+    -------
+    ndarray, shape (..., 6)
+        The new subreflector2platform command (mm, deg).
+    """
+    f2a0 = _pose(platform2antenna_nominal, "platform2antenna_nominal", batch=False)
+    s2a0 = compose(f2a0, hexapod.subreflector2platform_nominal)
     f2a = compose(
-        np.asarray(subreflector2antenna_measured, float), invert(np.asarray(current_command, float))
+        _pose(subreflector2antenna_measured, "subreflector2antenna_measured"),
+        invert(_pose(current_command, "current_command")),
     )
     return compose(invert(f2a), s2a0)
 
 
+def compensate(
+    hexapod: Hexapod, platform2antenna_nominal: ArrayLike, platform_displacement: ArrayLike
+) -> StrutCommand:
+    """Eq. A1-A2 as a checked command: :func:`compensation_command`, then
+    :meth:`Hexapod.command` (strut lengths, changes, limits).
+
+    Parameters
+    ----------
+    hexapod : Hexapod
+    platform2antenna_nominal : array_like, shape (6,)
+    platform_displacement : array_like, shape (6,)
+        ``(dU, R1)`` of the fixed platform in the antenna frame (mm, deg).
+
+    Returns
+    -------
+    StrutCommand
+        ``delta_lengths_mm`` are Eq. A2's strut changes.
+    """
+    return hexapod.command(
+        compensation_command(hexapod, platform2antenna_nominal, platform_displacement)
+    )
+
+
+def compensate_measured(
+    hexapod: Hexapod,
+    platform2antenna_nominal: ArrayLike,
+    subreflector2antenna_measured: ArrayLike,
+    current_command: ArrayLike,
+) -> StrutCommand:
+    """:func:`command_from_measured_subreflector` as a checked command (see :func:`compensate`).
+
+    Parameters
+    ----------
+    hexapod : Hexapod
+    platform2antenna_nominal : array_like, shape (6,)
+    subreflector2antenna_measured : array_like, shape (6,)
+    current_command : array_like, shape (6,)
+
+    Returns
+    -------
+    StrutCommand
+    """
+    return hexapod.command(
+        command_from_measured_subreflector(
+            hexapod, platform2antenna_nominal, subreflector2antenna_measured, current_command
+        )
+    )
+
+
+def _pose(x: ArrayLike, name: str, batch: bool = True) -> FloatArray:
+    p = np.asarray(x, dtype=float)
+    if (p.shape != (6,)) if not batch else (p.ndim == 0 or p.shape[-1] != 6):
+        raise ShapeError(f"{name}: expected shape {'(..., 6)' if batch else '(6,)'}, got {p.shape}")
+    return p
+
+
 def workspace(
     hexapod: Hexapod, *, max_mm: float = 1000.0, max_deg: float = 60.0, iterations: int = 50
-) -> dict[str, tuple[float, float]]:
+) -> Workspace:
     """Reachable range of each DOF alone (the others at their nominal values).
 
     Displacements are about the pivot in the subreflector's axes
-    (:meth:`Hexapod.pose_from_displacement`); bisection to 2^-50 of the bound.
-    """
-    from ..frames import POSE_FIELDS
+    (:meth:`Hexapod.pose_from_displacement`); bisection to 2^-iterations of the bound.
 
+    Parameters
+    ----------
+    hexapod : Hexapod
+    max_mm, max_deg : float
+        Largest translation (mm) and rotation (deg) searched.
+    iterations : int
+        Bisection steps per end.
+
+    Returns
+    -------
+    Workspace
+    """
     out = {}
     for k, name in enumerate(POSE_FIELDS):
         bound = max_mm if k < 3 else max_deg
@@ -411,4 +907,4 @@ def workspace(
                     hi = mid
             ends.append(sign * lo)
         out[name] = (float(ends[0]), float(ends[1]))
-    return out
+    return Workspace(out)

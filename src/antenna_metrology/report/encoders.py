@@ -1,4 +1,9 @@
-"""HTML report of an encoder analysis: the plots an engineer looks at."""
+"""Encoder figures and the HTML report of an analysis (Xu et al. 2023, Sec. 4).
+
+Every ``plot_*`` function takes a typed result of :mod:`antenna_metrology.encoders`,
+returns a :class:`matplotlib.figure.Figure` (no pyplot state) and writes a PNG when
+``path`` is given; :func:`write_report` puts them in one HTML page.
+"""
 
 from __future__ import annotations
 
@@ -7,38 +12,87 @@ import html
 import io
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .hexapod import _pyplot
+from ..errors import InputError
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+    from ..encoders import Analysis, CorrectionModel, RunComparison
+
+__all__ = [
+    "plot_comparison",
+    "plot_correction",
+    "plot_errors",
+    "plot_hysteresis",
+    "plot_statistics",
+    "write_report",
+]
+
+_DIRECTIONS = ((1, "pitch-up", "tab:red"), (-1, "pitch-down", "tab:blue"))
 
 
-def _png(fig) -> str:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90)
-    return base64.b64encode(buf.getvalue()).decode("ascii")
+def _figure(**kw) -> Figure:
+    try:
+        from matplotlib.figure import Figure
+    except ImportError:  # pragma: no cover - depends on the environment
+        raise InputError("plots need matplotlib: pip install 'antenna-metrology[report]'") from None
+    return Figure(layout="tight", **kw)
 
 
-def write_report(analysis, path: str | Path, title: str = "Elevation mechanism errors") -> Path:
-    """Errors against time and elevation (hysteresis loops), statistics bars, issues."""
-    plt = _pyplot()
-    imgs = []
-    names = list(analysis.errors_deg)
-    fig, ax = plt.subplots(figsize=(9, 3.5))
-    for n in names:
-        ax.plot(analysis.t_s, analysis.errors_deg[n], label=n, lw=0.8)
-    ax.set_xlabel("t_s")
-    ax.set_ylabel("error (deg)")
+def _save(fig: Figure, path: str | Path | None) -> Figure:
+    if path is not None:
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(p, dpi=100)
+    return fig
+
+
+def plot_errors(analysis: Analysis, *, path: str | Path | None = None) -> Figure:
+    """The separated errors against time.
+
+    Parameters
+    ----------
+    analysis : Analysis
+    path : str or Path, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    fig = _figure(figsize=(9, 3.5))
+    ax = fig.subplots()
+    for n, e in analysis.errors_deg.items():
+        ax.plot(analysis.t_s, e, label=n, lw=0.8)
+    ax.set_xlabel("time t (s)")
+    ax.set_ylabel("error D - X (deg)")
     ax.legend()
-    ax.set_title("errors against time")
-    fig.tight_layout()
-    imgs.append(_png(fig))
-    plt.close(fig)
-    fig, axes = plt.subplots(
-        1, max(len(names), 1), figsize=(4 * max(len(names), 1), 3.5), squeeze=False
-    )
-    for ax, n in zip(axes[0], names, strict=False):
-        for sgn, label, c in ((1, "pitch-up", "tab:red"), (-1, "pitch-down", "tab:blue")):
+    ax.set_title("separated errors against time")
+    return _save(fig, path)
+
+
+def plot_hysteresis(analysis: Analysis, *, path: str | Path | None = None) -> Figure:
+    """Hysteresis loops: each error against elevation, pitch-up and pitch-down.
+
+    Parameters
+    ----------
+    analysis : Analysis
+    path : str or Path, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One axis per error, in the order of ``analysis.errors_deg``.
+    """
+    names = list(analysis.errors_deg)
+    k = max(len(names), 1)
+    fig = _figure(figsize=(4 * k, 3.5))
+    axes = fig.subplots(1, k, squeeze=False)[0]
+    for ax, n in zip(axes, names, strict=False):
+        for sgn, label, c in _DIRECTIONS:
             sel = analysis.valid & (analysis.segment == sgn)
             ax.plot(
                 analysis.elevation_deg[sel],
@@ -52,32 +106,149 @@ def write_report(analysis, path: str | Path, title: str = "Elevation mechanism e
         ax.set_ylabel(f"{n} (deg)")
         ax.legend(markerscale=8)
         ax.set_title(f"hysteresis loop: {n}")
-    fig.tight_layout()
-    imgs.append(_png(fig))
-    plt.close(fig)
+    fig.suptitle("elevation mechanism errors against elevation")
+    return _save(fig, path)
+
+
+def plot_statistics(analysis: Analysis, *, path: str | Path | None = None) -> Figure:
+    """Bars of the whole-cycle mean, standard deviation and maximum of each error.
+
+    Parameters
+    ----------
+    analysis : Analysis
+    path : str or Path, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     st = analysis.statistics()
-    fig, ax = plt.subplots(figsize=(8, 3.5))
+    names = list(st)
+    fig = _figure(figsize=(8, 3.5))
+    ax = fig.subplots()
     width = 0.25
     x = np.arange(len(names))
     for k, (key, c) in enumerate(
         (("mean_deg", "tab:green"), ("std_deg", "tab:orange"), ("max_deg", "tab:purple"))
     ):
-        vals = [st[n]["cycle"][key] or 0.0 for n in names]
+        vals = [getattr(st[n].cycle, key) or 0.0 for n in names]
         ax.bar(x + (k - 1) * width, vals, width, label=key, color=c)
     ax.set_xticks(x, names)
-    ax.set_ylabel("deg (whole cycles)")
+    ax.set_xlabel("error (statistics in deg)")
+    ax.set_ylabel("whole cycles (deg)")
     ax.legend()
-    ax.set_title("statistics")
-    fig.tight_layout()
-    imgs.append(_png(fig))
-    plt.close(fig)
+    ax.set_title("error statistics")
+    return _save(fig, path)
+
+
+def plot_correction(
+    model: CorrectionModel, analysis: Analysis | None = None, *, path: str | Path | None = None
+) -> Figure:
+    """The correction model per direction (table and harmonic model), over the data.
+
+    Parameters
+    ----------
+    model : CorrectionModel
+        From :func:`antenna_metrology.encoders.fit_correction`.
+    analysis : Analysis, optional
+        The analysed log it was fitted to: its samples are drawn too.
+    path : str or Path, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    fig = _figure(figsize=(9, 4))
+    ax = fig.subplots()
+    grid = np.asarray(model.elevation_deg)
+    fine = np.linspace(grid.min(), grid.max(), 400)
+    for sgn, label, c in _DIRECTIONS:
+        if analysis is not None:
+            sel = analysis.valid & (analysis.segment == sgn)
+            ax.plot(
+                analysis.elevation_deg[sel],
+                analysis.error(model.error)[sel],
+                ".",
+                ms=1,
+                color=c,
+                alpha=0.3,
+            )
+        up = np.full(fine.shape, sgn > 0)
+        ax.plot(grid, model.table_deg["up" if sgn > 0 else "down"], "o", ms=2, color=c)
+        ax.plot(fine, model.predict_deg(fine, up), color=c, label=f"{label}, harmonic model")
+    ax.set_xlabel("elevation (deg)")
+    ax.set_ylabel(f"{model.error} error (deg)")
+    tp = model.tpoint_arcsec
+    ax.set_title(
+        f'correction of {model.error}: IE {tp["IE"]:+.1f}", ECEC {tp["ECEC"]:+.1f}", '
+        f'ECES {tp["ECES"]:+.1f}"'
+    )
+    ax.legend()
+    return _save(fig, path)
+
+
+def plot_comparison(comparison: RunComparison, *, path: str | Path | None = None) -> Figure:
+    """Whole-cycle mean and maximum of each error per run (e.g. single against dual drive).
+
+    Parameters
+    ----------
+    comparison : RunComparison
+        From :func:`antenna_metrology.encoders.compare_runs`.
+    path : str or Path, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    rows = comparison.rows
+    errs = [e for e in ("backlash", "bearing", "motor_b") if any(f"{e}_mean_deg" in r for r in rows)]
+    fig = _figure(figsize=(4 * max(len(errs), 1), 3.5))
+    axes = fig.subplots(1, max(len(errs), 1), squeeze=False)[0]
+    x = np.arange(len(rows))
+    for ax, e in zip(axes, errs, strict=False):
+        ax.bar(x - 0.2, [r.get(f"{e}_mean_deg", np.nan) for r in rows], 0.4, label="mean")
+        ax.bar(x + 0.2, [r.get(f"{e}_max_deg", np.nan) for r in rows], 0.4, label="max")
+        ax.set_xticks(x, [str(r["run"]) for r in rows], fontsize=7)
+        ax.set_xlabel("run (statistics in deg)")
+        ax.set_ylabel(f"{e}, whole cycles (deg)")
+        ax.set_title(e)
+        ax.legend()
+    fig.suptitle("runs compared")
+    return _save(fig, path)
+
+
+def _png(fig: Figure) -> str:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    return base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def write_report(
+    analysis: Analysis, path: str | Path, title: str = "Elevation mechanism errors"
+) -> Path:
+    """One HTML page: statistics table, errors against time, hysteresis loops,
+    statistics bars and the data issues.
+
+    Parameters
+    ----------
+    analysis : Analysis
+    path : str or Path
+        The HTML file written.
+    title : str
+
+    Returns
+    -------
+    Path
+    """
+    imgs = [_png(f(analysis)) for f in (plot_errors, plot_hysteresis, plot_statistics)]
     body = "".join(f'<p><img src="data:image/png;base64,{i}"></p>' for i in imgs)
+    st = analysis.statistics()
     doc = analysis.as_dict()
     rows = "".join(
-        f"<tr><td>{html.escape(n)}</td><td>{k}</td><td>{v['mean_deg']}</td>"
-        f"<td>{v['std_deg']}</td><td>{v['max_deg']}</td><td>{v['samples']}</td></tr>"
-        for n in names
-        for k, v in ((k, st[n][k]) for k in ("up", "down", "cycle"))
+        f"<tr><td>{html.escape(n)}</td><td>{k}</td><td>{v.mean_deg}</td>"
+        f"<td>{v.std_deg}</td><td>{v.max_deg}</td><td>{v.samples}</td></tr>"
+        for n in st
+        for k, v in (("up", st[n].up), ("down", st[n].down), ("cycle", st[n].cycle))
     )
     issues = html.escape(json.dumps(doc["issues"], indent=1))
     text = (

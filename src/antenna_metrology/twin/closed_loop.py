@@ -59,7 +59,7 @@ def closed_loop(
     angles = np.atleast_1d(np.asarray(pitch_deg, dtype=float))
     model = PlatformModel.from_config(fbg)
     f2a0 = np.concatenate([model.end_points_mm.mean(0), np.zeros(3)])
-    s2a0 = compose(f2a0, hx.nominal)
+    s2a0 = compose(f2a0, hx.subreflector2platform_nominal)
     reps = repeats if noise else 1
     sim = simulate_readings(
         fbg,
@@ -70,7 +70,7 @@ def closed_loop(
         seed=seed,
     )
     true_disp = np.repeat(sim.truth.platform_pose, reps, axis=0)  # (A*reps, 6)
-    s2a_uncorrected = compose(compose(true_disp, f2a0), hx.nominal)
+    s2a_uncorrected = compose(compose(true_disp, f2a0), hx.subreflector2platform_nominal)
     t = sim.temperatures
     temps = (
         temperature_histories(t["t_s"], t["sensor"], t["temperature_c"]) if len(t["t_s"]) else None
@@ -112,7 +112,7 @@ def closed_loop(
         f2a_true = compose(true_disp, f2a0)
         # PSD alone, on the uncorrected subreflector
         cmd_psd = command_from_measured_subreflector(
-            hx, f2a0, psd_measure(s2a_uncorrected, seed + 1), hx.nominal
+            hx, f2a0, psd_measure(s2a_uncorrected, seed + 1), hx.subreflector2platform_nominal
         )
         chains["psd"] = (compose(f2a_true, cmd_psd), hx.check(cmd_psd), cmd_psd)
         # FBG first (coarse, any sag), then the PSD trims what is left: the

@@ -218,21 +218,19 @@ def _compensation(cfg_path: Path, seed: int) -> dict[str, Any]:
 def _encoders(cfg_path: Path, seed: int) -> dict[str, Any]:
     """Elevation mechanism: twin count streams, single and dual drive, error
     separation, and the correction model of the shaft encoder."""
-    from ..encoders import MechanismTwin, analyze_log, compare_runs, fit_correction, simulate_log
+    from ..encoders import EncoderSet, MechanismTwin, analyze_log, compare_runs, fit_correction
+    from ..encoders import simulate_log
 
-    enc = load_config(cfg_path).encoders
-    assert enc is not None
-    runs, an_single = {}, None
+    section = load_config(cfg_path).encoders
+    assert section is not None
+    enc = EncoderSet.from_config(section)
+    runs = {}
     for drive in ("single", "dual"):
         cols, _ = simulate_log(enc, MechanismTwin(drive=drive), seed=seed)
-        an = analyze_log(cols, enc)
-        runs[drive] = an.statistics()
-        an_single = an if drive == "single" else an_single
-    cm = fit_correction(
-        "bearing", an_single.elevation_deg, an_single.errors_deg["bearing"], an_single.segment
-    )
+        runs[drive] = analyze_log(cols, enc)
+    cm = fit_correction(runs["single"], "bearing")
     return {
-        "runs": compare_runs(runs, "single"),
+        "runs": compare_runs(runs, "single").as_dict()["rows"],
         "tpoint_arcsec": cm.tpoint_arcsec,
         "residual_rms_arcsec": {k: v * 3600 for k, v in cm.residual_rms_deg.items()},
     }
