@@ -1,35 +1,130 @@
-"""antmet encoders: simulate -> analyze JSON -> model TOML."""
+"""antmet encoders: simulate -> analyze JSON -> model TOML -> compare, against the library."""
 
 from __future__ import annotations
 
 import json
 import tomllib
 
+import numpy as np
+import pytest
 
-def test_chain(run, tmp_path):
+import antenna_metrology as am
+from antenna_metrology.encoders import (
+    EncoderSet,
+    MechanismTwin,
+    analyze_log,
+    compare_runs,
+    fit_correction,
+    minimum_backlash_mm,
+)
+from antenna_metrology.io import ENCODER_LOG, read_table
+
+
+@pytest.fixture
+def lab(run, tmp_path):
     run("twin", "init", tmp_path)
     cfg = tmp_path / "seed-elevation-lab.toml"
+    return cfg, EncoderSet.from_config(am.load_config(cfg).encoders)
+
+
+def _analysis(log, enc):
+    return analyze_log(read_table(log, ENCODER_LOG).columns, enc, source=str(log))
+
+
+def test_chain(run, lab, tmp_path):
+    cfg, enc = lab
     log = tmp_path / "log.csv"
-    assert (
-        run("encoders", "simulate", "--preset", "seed-lab", "--drive", "dual", "-o", log).exit_code
-        == 0
+    r = run("encoders", "simulate", "--preset", "seed-lab", "--drive", "dual", "-o", log, "--json")
+    sim = json.loads(r.output)
+    # 1 s rest, 85 s up at 1 deg/s, 1 s pause, 85 s down, 1 s rest, both ends sampled
+    lo, hi = enc.elevation_range_deg
+    assert sim["samples"] == round((1 + (hi - lo) + 1 + (hi - lo) + 1) * enc.sample_rate_hz) + 1
+    assert sim["channels"] == ["a", "b", "c", "d"]
+    g = enc.gears
+    assert sim["backlash_jmin_mm"] == pytest.approx(
+        minimum_backlash_mm(g.center_distance_mm, g.module_mm), rel=1e-12
     )
+    assert sim["backlash_jmin_mm"] == MechanismTwin(drive="dual").backlash_mm(enc)
+
     r = run("encoders", "analyze", log, "--config", cfg, "--json", "--report", tmp_path / "r.html")
     doc = json.loads(r.output)
+    an = _analysis(log, enc)
+    # the JSON is the library's result (through a JSON round trip), value by value
+    assert doc == json.loads(json.dumps(an.as_dict()))
+    st = an.statistics()
     for err in ("backlash", "bearing", "motor_b"):
         for seg in ("up", "down", "cycle"):
-            assert set(doc[err][seg]) >= {"mean_deg", "std_deg", "max_deg"}
+            assert doc[err][seg]["mean_deg"] == pytest.approx(getattr(st[err], seg).mean_deg)
+    # calibration pin (tests/encoders): dual drive backlash 0.060 / 0.130 deg at 1 %
+    assert doc["backlash"]["cycle"]["mean_deg"] == pytest.approx(0.05999912, rel=0.01)
+    assert doc["backlash"]["cycle"]["max_deg"] == pytest.approx(0.12988347, rel=0.01)
+    assert doc["samples"] == sim["samples"] and doc["excluded_samples"] == 0
+    assert [s["kind"] for s in doc["segments"]] == ["pause", "up", "pause", "down", "pause"]
     assert (tmp_path / "r.html").read_text().count("data:image/png;base64") == 3
+
     out = tmp_path / "corr.toml"
-    assert run("encoders", "model", log, "--config", cfg, "-o", out).exit_code == 0
+    r = run("encoders", "model", log, "--config", cfg, "-o", out, "--json")
     corr = tomllib.loads(out.read_text())["correction"]
-    assert set(corr["tpoint_arcsec"]) == {"IE", "ECEC", "ECES"}
-    assert len(corr["table"]["up_deg"]) == len(corr["table"]["elevation_deg"])
+    cm = fit_correction(an, "bearing")
+    assert corr["tpoint_arcsec"] == pytest.approx(cm.tpoint_arcsec, rel=1e-12)
+    assert corr["table"]["up_deg"] == pytest.approx(cm.table_deg["up"], rel=1e-12)
+    # one bin per degree over the moving samples' elevations
+    assert len(corr["table"]["elevation_deg"]) == len(cm.elevation_deg)
+    # (D reads the elevation with its eccentricity and noise: the lowest moving
+    # sample lies a little below 5 deg, in the bin 4-5 deg)
+    moving = an.segment != 0
+    first_bin = np.floor(an.elevation_deg[moving].min()) + 0.5
+    assert corr["table"]["elevation_deg"][0] == pytest.approx(first_bin)
+    printed = json.loads(r.output)
+    assert printed["output"] == str(out)
+    assert printed["residual_rms_deg"] == pytest.approx(cm.residual_rms_deg, rel=1e-12)
 
 
-def test_bad_log_exit_2(run, tmp_path):
-    run("twin", "init", tmp_path)
+def test_compare_and_plots(run, lab, tmp_path):
+    cfg, enc = lab
+    logs = []
+    for drive in ("single", "dual"):
+        logs.append(tmp_path / f"{drive}.csv")
+        run("encoders", "simulate", "--drive", drive, "-o", logs[-1])
+    r = run("encoders", "compare", *logs, "--config", cfg, "--json")
+    rows = json.loads(r.output)["rows"]
+    lib = compare_runs({str(p): _analysis(p, enc) for p in logs}, str(logs[0]))
+    assert rows == json.loads(json.dumps(lib.as_dict()["rows"]))
+    dual = rows[1]
+    assert dual["run"] == str(logs[1])
+    assert dual["backlash_mean_change_pct"] == pytest.approx(
+        100 * (dual["backlash_mean_deg"] / rows[0]["backlash_mean_deg"] - 1)
+    )
+    png = tmp_path / "h.png"
+    run("encoders", "analyze", logs[0], "--config", cfg, "--plot", png)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    png2 = tmp_path / "c.png"
+    run("encoders", "model", logs[0], "--config", cfg, "-o", tmp_path / "m.toml", "--plot", png2)
+    assert png2.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_bad_log_exit_2(run, lab, tmp_path):
+    cfg, _ = lab
     log = tmp_path / "bad.csv"
     log.write_text("t_s,d_counts\n0,1\n0.01,1.5\n")
-    r = run("encoders", "analyze", log, "--config", tmp_path / "seed-elevation-lab.toml", code=2)
+    r = run("encoders", "analyze", log, "--config", cfg, code=2)
     assert "expected an integer" in r.stderr
+
+
+def test_model_of_a_missing_error_exit_2(run, lab, tmp_path):
+    cfg, _ = lab
+    log = tmp_path / "single.csv"
+    run("encoders", "simulate", "-o", log)  # one motor: no B, so no motor_b error
+    r = run(
+        "encoders",
+        "model",
+        log,
+        "--config",
+        cfg,
+        "--error",
+        "motor_b",
+        "-o",
+        tmp_path / "m.toml",
+        code=2,
+    )
+    assert "no motor_b error" in r.stderr

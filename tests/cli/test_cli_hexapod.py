@@ -1,48 +1,89 @@
-"""antmet hexapod: ik / fk JSON and limits."""
+"""antmet hexapod: ik / fk / workspace JSON against the library, limits."""
 
 from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
+
+import antenna_metrology as am
+from antenna_metrology.hexapod import Hexapod, workspace
 
 
 @pytest.fixture
 def lab(run, tmp_path):
     run("twin", "init", tmp_path)
-    return tmp_path / "seed-hexapod-lab.toml"
+    cfg = tmp_path / "seed-hexapod-lab.toml"
+    return cfg, Hexapod.from_config(am.load_config(cfg).hexapod)
 
 
 def test_ik_fk_round_trip(run, lab):
-    r = run("hexapod", "ik", lab, "--pose", "1,2,203,0.5,0.2,0.1", "--json")
+    cfg, hx = lab
+    pose = np.array([1.0, 2.0, 203.0, 0.5, 0.2, 0.1])
+    r = run("hexapod", "ik", cfg, "--pose", ",".join(map(str, pose)), "--json")
     doc = json.loads(r.output)
-    assert doc["status"] == "ok" and len(doc["lengths_mm"]) == 6
+    assert doc["status"] == "ok" and doc["violations"] == [] and doc["near_singular"] is False
+    # IK: L_i = |t + R P_i - B_i|, the changes against the nominal lengths
+    np.testing.assert_allclose(doc["lengths_mm"], hx.lengths(pose), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        doc["delta_lengths_mm"], hx.lengths(pose) - hx.nominal_lengths, rtol=0, atol=1e-12
+    )
+    assert doc["condition"] == pytest.approx(float(hx.condition(pose)), rel=1e-12)
+    assert doc == json.loads(json.dumps(hx.command(pose).as_dict()))
     lengths = ",".join(repr(v) for v in doc["lengths_mm"])
-    r = run("hexapod", "fk", lab, "--lengths", lengths, "--json")
+    r = run("hexapod", "fk", cfg, "--lengths", lengths, "--json")
     doc = json.loads(r.output)
-    assert doc["status"] == "ok"
-    assert doc["pose"]["z_mm"] == pytest.approx(203.0, abs=1e-9)
-    assert doc["pose"]["rx_deg"] == pytest.approx(0.5, abs=1e-9)
-    assert set(doc) >= {"pose", "iterations", "status"}
+    assert doc["status"] == "ok" and doc["violations"] == []
+    got = [doc["pose"][k] for k in ("x_mm", "y_mm", "z_mm", "rx_deg", "ry_deg", "rz_deg")]
+    np.testing.assert_allclose(got, pose, rtol=0, atol=1e-9)
+    assert 1 <= doc["iterations"] <= 12 and doc["residual_mm"] <= 1e-9
 
 
 def test_ik_out_of_range_not_sent(run, lab):
-    r = run("hexapod", "ik", lab, "--pose", "0,0,40,0,0,0", "--relative", "--json")
+    cfg, hx = lab
+    r = run("hexapod", "ik", cfg, "--pose", "0,0,40,0,0,0", "--relative", "--json")
     doc = json.loads(r.output)
     assert doc["status"] == "out-of-range"
     assert doc["lengths_mm"] is None
     assert {v["limit"] for v in doc["violations"]} == {"strut_max_mm", "stroke_mm"}
-    assert 0 < doc["nearest_reachable"]["fraction"] < 1
+    requested = hx.lengths(hx.pose_from_displacement([0, 0, 40.0, 0, 0, 0]))
+    np.testing.assert_allclose(doc["requested_lengths_mm"], requested, rtol=0, atol=1e-12)
+    excess = {(v["limit"], v["strut"]): v["excess"] for v in doc["violations"]}
+    for i in range(6):
+        assert excess["strut_max_mm", i] == pytest.approx(requested[i] - hx.strut_max_mm)
+        assert excess["stroke_mm", i] == pytest.approx(
+            abs(requested[i] - hx.nominal_lengths[i]) - hx.stroke_mm
+        )
+    near = doc["nearest_reachable"]
+    assert 0 < near["fraction"] < 1
+    # the stroke binds first: the nearest pose's largest strut change is the stroke
+    assert np.abs(np.array(near["lengths_mm"]) - hx.nominal_lengths).max() == pytest.approx(
+        hx.stroke_mm, abs=1e-6
+    )
 
 
 def test_workspace_plot(run, lab, tmp_path):
+    cfg, hx = lab
     png = tmp_path / "ws.png"
-    r = run("hexapod", "workspace", lab, "--plot", png, "--json")
-    assert r.exit_code == 0
+    r = run("hexapod", "workspace", cfg, "--plot", png, "--json")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert json.loads(r.output)["ranges"]["z_mm"]["max"] > 0
+    doc = json.loads(r.output)
+    assert doc["plot"] == str(png)
+    assert doc["ranges"] == json.loads(json.dumps(workspace(hx).as_dict()["ranges"]))
+    # pure z: the stroke binds first (strut_max is nominal + 25 mm, the stroke 20 mm);
+    # with height h and horizontal chord c, (h + z)^2 + c^2 = (L0 +- stroke)^2
+    # (docs/hexapod.md: -23 / +22 mm); 1e-3 mm covers the joints' 4-decimal asymmetry
+    h = hx.subreflector2platform_nominal[2]
+    c = np.linalg.norm(hx.platform_joints_mm[:, :2] - hx.base_joints_mm[:, :2], axis=1)
+    l0 = hx.nominal_lengths
+    z_max = (np.sqrt((l0 + hx.stroke_mm) ** 2 - c**2) - h).min()
+    z_min = (np.sqrt((l0 - hx.stroke_mm) ** 2 - c**2) - h).max()
+    assert doc["ranges"]["z_mm"]["max"] == pytest.approx(z_max, abs=1e-3)
+    assert doc["ranges"]["z_mm"]["min"] == pytest.approx(z_min, abs=1e-3)
 
 
 def test_bad_lengths(run, lab):
-    r = run("hexapod", "fk", lab, "--lengths", "1,2,3", code=2)
+    cfg, _ = lab
+    r = run("hexapod", "fk", cfg, "--lengths", "1,2,3", code=2)
     assert "expected 6 finite numbers" in r.stderr

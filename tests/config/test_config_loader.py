@@ -64,10 +64,9 @@ def test_examples_carry_their_numbers():
         [(0.2, -120, 0), (0.2, 0, 0), (0.2, 120, 0), (0.8, -120, 0), (0.8, 0, 45), (0.8, 120, 0)]
     )  # Table 1
     enc = load_config_text(example_text("seed-elevation-lab")).encoders
-    assert enc is not None and enc.gears.ratio == pytest.approx(198 / 38)
+    assert enc is not None and (enc.gears.elevation_teeth, enc.gears.driving_teeth) == (198, 38)
     assert enc.d is not None and enc.d.scale_radius_mm == 71.5
-    # a 1 um pitch on a 71.5 mm radius ring: 2 pi 71.5e3 counts per turn
-    assert enc.d.counts_per_revolution() == pytest.approx(2 * np.pi * 71.5e3)
+    assert enc.d.line_pitch_um == 1.0  # 2 pi 71.5e3 counts per turn: tests/encoders
 
 
 def load_config_text(text):

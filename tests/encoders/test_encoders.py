@@ -11,8 +11,11 @@ import pytest
 
 from antenna_metrology.config import example_text, parse_config
 from antenna_metrology.encoders import (
+    EncoderSet,
     MechanismTwin,
     analyze_log,
+    analyze_stream,
+    chunk_columns,
     compare_runs,
     fit_correction,
     simulate_log,
@@ -37,7 +40,9 @@ from antenna_metrology.errors import InputError
 
 @pytest.fixture(scope="module")
 def enc():
-    return parse_config(tomllib.loads(example_text("seed-elevation-lab"))).encoders
+    return EncoderSet.from_config(
+        parse_config(tomllib.loads(example_text("seed-elevation-lab"))).encoders
+    )
 
 
 # ---------------------------------------------------------------- formulas
@@ -84,62 +89,85 @@ def _cycle(enc, **kw):
     return analyze_log(cols, enc), truth
 
 
-@pytest.mark.parametrize(
-    "kw, err, mean, mx",
-    [
-        ({}, "backlash", 0.21, 0.40),  # single motor (Sec. 4.1, Fig. 15)
-        ({"drive": "dual"}, "backlash", 0.06, 0.13),  # dual motor
-        ({}, "bearing", 0.03, 0.063),  # y1 = 0 (Sec. 3.1, 4.2)
-        ({"y1_mm": 1.5}, "bearing", 0.15, 0.257),  # y1 = 1.5 mm (Sec. 3.3, 4.2)
-    ],
-)
-def test_seed_lab_headline_figures(enc, kw, err, mean, mx):
-    an, _ = _cycle(enc, **kw)
-    st = an.statistics()[err]["cycle"]
-    assert st["mean_deg"] == pytest.approx(mean, rel=0.10)
-    assert st["max_deg"] == pytest.approx(mx, rel=0.10)
+# CALIBRATION PINS, not validation. The twin's law parameters (MechanismTwin's
+# amp_* / p_* / q_* fields) were fitted, by six fixed-point rounds of simulate ->
+# analyse, so that this chain returns the seed's reported figures (Xu et al.
+# Sec. 4.1-4.3: backlash 0.21 / 0.40 deg single drive, 0.06 / 0.13 dual; bearing
+# 0.03 / 0.063 deg, 0.15 / 0.257 at y1 = 1.5 mm; backlash mean x 1.9 from
+# J_min 0.1 to 1.26 mm; -71.4 % with two motors). That they come back says the
+# chain (counts, unwrap, referencing, segmentation, statistics) is unchanged,
+# nothing about the physics. Pinned at rel 1 % to what the twin produces today
+# (seed 0), so a change of the chain or of the twin fails here.
+CALIBRATION_PINS = [
+    # (twin parameters, error, cycle mean deg, cycle max deg): produced today
+    ({}, "backlash", 0.20999558, 0.39968071),  # seed: 0.21 / 0.40 (single motor)
+    ({"drive": "dual"}, "backlash", 0.05999912, 0.12988347),  # seed: 0.06 / 0.13
+    ({}, "bearing", 0.03000003, 0.06298903),  # seed: 0.03 / 0.063 (y1 = 0)
+    ({"drive": "dual"}, "bearing", 0.03084658, 0.06353591),  # seed: 0.03 / 0.063
+    ({"y1_mm": 1.5}, "bearing", 0.15000043, 0.25700930),  # seed: 0.15 / 0.257
+]
 
 
-def test_backlash_mean_grows_1_9_times(enc):
-    # Sec. 4.3: J_min 0.1 -> 1.26 mm (y2 = 0 -> 1.5 mm): mean x 1.9
-    a0 = _cycle(enc)[0].statistics()["backlash"]["cycle"]["mean_deg"]
-    a1 = _cycle(enc, y2_mm=1.5)[0].statistics()["backlash"]["cycle"]["mean_deg"]
-    assert a1 / a0 == pytest.approx(1.9, rel=0.10)
+@pytest.mark.parametrize("kw, err, mean, mx", CALIBRATION_PINS)
+def test_calibration_pin_seed_lab_headline_figures(enc, kw, err, mean, mx):
+    st = _cycle(enc, **kw)[0].statistics()[err].cycle
+    assert st.mean_deg == pytest.approx(mean, rel=0.01)
+    assert st.max_deg == pytest.approx(mx, rel=0.01)
+
+
+def test_calibration_pin_backlash_mean_grows_1_9_times(enc):
+    # calibration pin (see CALIBRATION_PINS): Sec. 4.3, J_min 0.1 -> 1.26 mm
+    # (y2 = 0 -> 1.5 mm) makes the mean x 1.9; the twin gives 1.9000 today
+    a0 = _cycle(enc)[0].statistics()["backlash"].cycle.mean_deg
+    a1 = _cycle(enc, y2_mm=1.5)[0].statistics()["backlash"].cycle.mean_deg
+    assert a1 / a0 == pytest.approx(1.9000, rel=0.01)
 
 
 def test_separated_errors_match_the_twins_truth(enc):
     an, truth = _cycle(enc)
     ok = an.valid
     # D - A is the backlash law plus D's own eccentricity (referenced to the start)
-    expect = truth["backlash_deg"] + truth["eccentricity_deg"] - truth["eccentricity_deg"][0]
+    expect = truth.backlash_deg + truth.eccentricity_deg - truth.eccentricity_deg[0]
+    np.testing.assert_allclose(truth.error_deg("backlash"), expect, atol=1e-15)
     # tolerance: 3 counts of D and 3 of A (0.5 count noise, 5 sigma, plus rounding)
     # and D's 0.6 ms delay at 1 deg/s (6e-4 deg), which D - A also carries
-    d_count = 360 / enc.d.counts_per_revolution()
-    a_count = 360 / enc.a.counts_per_revolution() / enc.gears.ratio
+    d_count = 360 / enc.d.counts_per_rev
+    a_count = 360 / enc.a.counts_per_rev / enc.gears.ratio
+    assert (d_count, a_count) == (enc.d.count_deg, enc.a.count_deg)
     tol = 3 * d_count + 3 * a_count + enc.d.delay_s * 1.0
     np.testing.assert_allclose(an.errors_deg["backlash"][ok], expect[ok], atol=tol)
-    kinds = [s["kind"] for s in an.segments]
+    kinds = [s.kind for s in an.segments]
     assert kinds == ["pause", "up", "pause", "down", "pause"]
     assert len(an.cycles) == 1
 
 
 def test_dual_drive_reduction_and_comparison_table(enc):
-    runs = {
-        "single": _cycle(enc)[0].statistics(),
-        "dual": _cycle(enc, drive="dual")[0].statistics(),
-    }
-    rows = compare_runs(runs, "single")
-    dual = rows[1]
-    assert dual["backlash_mean_change_pct"] == pytest.approx(-71.4, abs=5)  # "decreasing by 71.4%"
+    single, dual_an = _cycle(enc)[0], _cycle(enc, drive="dual")[0]
+    table = compare_runs({"single": single, "dual": dual_an.statistics()}, "single")
+    dual = table.row("dual")
+    # the change is its formula on the two runs' statistics
+    s_mean = single.statistics()["backlash"].cycle.mean_deg
+    d_mean = dual_an.statistics()["backlash"].cycle.mean_deg
+    assert dual["backlash_mean_change_pct"] == pytest.approx(100 * (d_mean / s_mean - 1), rel=1e-12)
+    # calibration pin (see CALIBRATION_PINS): the seed's "decreasing by 71.4%";
+    # -71.428 % today
+    assert dual["backlash_mean_change_pct"] == pytest.approx(-71.428, rel=0.01)
     assert abs(dual["bearing_mean_change_pct"]) < 10  # the drive hardly affects the bearing error
+    assert table.row("single")["backlash_mean_change_pct"] == 0.0  # the baseline itself
+    assert table.as_dict()["rows"][1] == dual
+    with pytest.raises(InputError, match="baseline 'triple'"):
+        compare_runs({"single": single}, "triple")
+    with pytest.raises(InputError, match="no run 'x'"):
+        table.row("x")
 
 
 # ---------------------------------------------------------------- bad data
 
 
 def test_counter_wrap_is_unwrapped(enc):
-    d_cfg = enc.d.model_copy(update={"zero_offset_counts": (1 << 32) - 50_000})
-    e2 = enc.model_copy(update={"d": d_cfg})
+    e2 = dataclasses.replace(
+        enc, d=dataclasses.replace(enc.d, zero_offset_counts=(1 << 32) - 50_000)
+    )
     cols, _ = simulate_log(e2, MechanismTwin())
     assert cols["d_counts"].min() < 1000 and cols["d_counts"].max() > (1 << 32) - 60_000
     an = analyze_log(cols, e2)
@@ -162,9 +190,9 @@ def test_bad_data_detected_reported_and_excluded(enc):
     keep[12000:12050] = False  # 50 missing samples
     cols = {k: v[keep] for k, v in cols.items()}
     cols["b_counts"] = np.zeros(keep.sum(), dtype=np.int64)  # present but unconfigured?
-    e2 = enc.model_copy(update={"b": None})
+    e2 = dataclasses.replace(enc, b=None)
     an = analyze_log(cols, e2)
-    kinds = {(i["kind"], i["channel"]) for i in an.issues}
+    kinds = {(i.kind, i.channel) for i in an.issues}
     assert {
         ("glitch", "a"),
         ("stuck", "c"),
@@ -172,14 +200,17 @@ def test_bad_data_detected_reported_and_excluded(enc):
         ("gap", "t_s"),
         ("unconfigured", "b"),
     } <= kinds
-    gap = next(i for i in an.issues if i["kind"] == "gap" and i["first_sample"] > 10000)
-    assert gap["samples"] == 50
-    glitch = next(i for i in an.issues if i["kind"] == "glitch")
-    assert glitch["first_sample"] == 3000
+    gap = next(i for i in an.issues if i.kind == "gap" and i.first_sample > 10000)
+    assert gap.samples == 50
+    glitch = next(i for i in an.issues if i.kind == "glitch")
+    assert glitch.first_sample == 3000
     assert not np.isfinite(an.errors_deg["backlash"][3000])  # excluded, not averaged in
     assert np.isnan(an.errors_deg["bearing"][6050])
-    st = an.statistics()["backlash"]["cycle"]
-    assert st["max_deg"] < 0.45  # the glitch's 5e6 counts never reach the statistics
+    st = an.statistics()["backlash"].cycle
+    # the glitch's 5e6 counts (5e6 * a count = 2.6 deg) never reach the statistics:
+    # the maximum stays the clean run's (calibration pin above) within a count
+    assert 5e6 * enc.a.count_deg > 1.0
+    assert st.max_deg == pytest.approx(CALIBRATION_PINS[0][3], abs=3 * enc.d.count_deg)
     assert "not configured" in " ".join(an.notes)
 
 
@@ -211,7 +242,7 @@ def test_delay_estimated_from_three_speeds_and_compensated(enc):
         cols, _ = simulate_log(enc, MechanismTwin(speed_deg_s=sp), seed=int(sp * 10))
         an = analyze_log(cols, enc)
         v = np.gradient(an.elevation_deg, an.t_s)
-        runs.append((an.elevation_deg, v, an.errors_deg["bearing"]))
+        runs.append((an.elevation_deg, v, an.error("bearing")))
     fit = estimate_delay(runs)
     # D lags 0.6 ms (config delay_s), C none: relative delay of C vs D = -0.6 ms
     assert fit.delay_s == pytest.approx(-enc.d.delay_s, abs=5 * fit.sigma_s + 2e-5)
@@ -229,7 +260,7 @@ def test_delay_estimated_from_three_speeds_and_compensated(enc):
 
 def test_correction_model_residuals_and_tpoint_terms(enc):
     an, _ = _cycle(enc, y1_mm=1.0)
-    cm = fit_correction("bearing", an.elevation_deg, an.errors_deg["bearing"], an.segment)
+    cm = fit_correction(an, "bearing")
     r = cm.residual_rms_deg
     assert r["uncorrected_up"] > 0.05
     assert r["harmonic_up"] < 0.05 * r["uncorrected_up"]
@@ -252,20 +283,29 @@ def test_twin_is_reproducible(enc):
 
 
 def test_streaming_matches_whole_log(enc):
-    from antenna_metrology.encoders.analysis import analyze_stream
-
     cols, _ = simulate_log(enc, MechanismTwin(), cycles=3)
     whole = analyze_log(cols, enc).statistics()
     n = cols["t_s"].size
     cuts = [0, n // 3, 2 * n // 3 + 17, n]
     chunks = ({k: v[a:b] for k, v in cols.items()} for a, b in itertools.pairwise(cuts))
     st = analyze_stream(chunks, enc)
-    assert st["samples"] == n
+    assert st.samples == n
     for err in ("backlash", "bearing"):
         for kind in ("up", "down"):
             # chunk edges move a segment boundary by at most the 0.1 s velocity
             # window: a few samples of 17000 at the segments' ends
-            assert st[err][kind]["mean_deg"] == pytest.approx(
-                whole[err][kind]["mean_deg"], rel=0.01
-            )
-            assert st[err][kind]["max_deg"] == pytest.approx(whole[err][kind]["max_deg"], rel=0.01)
+            got, want = st.errors[err][kind], getattr(whole[err], kind)
+            assert got.mean_deg == pytest.approx(want.mean_deg, rel=0.01)
+            assert got.max_deg == pytest.approx(want.max_deg, rel=0.01)
+    doc = st.as_dict()
+    assert doc["samples"] == n and doc["excluded_samples"] == st.excluded_samples
+    assert doc["bearing"]["down"] == st.errors["bearing"]["down"].as_dict()
+    # chunk_columns cuts consecutive pieces that cover every sample once
+    pieces = list(chunk_columns(cols, n // 2 + 1))
+    assert [p["t_s"].size for p in pieces] == [n // 2 + 1, n - (n // 2 + 1)]
+    np.testing.assert_array_equal(np.concatenate([p["t_s"] for p in pieces]), cols["t_s"])
+    st2 = analyze_stream(pieces, enc)
+    assert st2.samples == n
+    assert st2.errors["backlash"]["up"].mean_deg == pytest.approx(
+        whole["backlash"].up.mean_deg, rel=0.01
+    )

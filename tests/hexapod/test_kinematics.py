@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from antenna_metrology.config import example_text, parse_config
-from antenna_metrology.errors import ShapeError
+from antenna_metrology.errors import InputError, ShapeError
 from antenna_metrology.frames import (
     compose,
     pose_difference,
@@ -42,10 +42,15 @@ def _close(a, b, tol_mm=1e-9, tol_deg=1e-9):
 
 def test_ik_closed_form_at_nominal():
     # the lab preset is symmetric: all six struts equal, and the length is
-    # sqrt(h^2 + |P_i - B_i|^2) with h = 200 mm
-    lengths = LAB.lengths(LAB.nominal)
-    chord = np.linalg.norm(LAB.platform_mm[0, :2] - LAB.base_mm[0, :2])
-    np.testing.assert_allclose(lengths, np.hypot(200.0, chord), atol=1e-4)  # 4-decimal joints
+    # sqrt(h^2 + |P_i - B_i|^2) with h = the nominal z (200 mm), joints in one plane each
+    lengths = LAB.lengths(LAB.subreflector2platform_nominal)
+    h = (
+        LAB.subreflector2platform_nominal[2]
+        + LAB.platform_joints_mm[0, 2]
+        - LAB.base_joints_mm[0, 2]
+    )
+    chord = np.linalg.norm(LAB.platform_joints_mm[0, :2] - LAB.base_joints_mm[0, :2])
+    np.testing.assert_allclose(lengths, np.hypot(h, chord), atol=1e-4)  # 4-decimal joints
 
 
 disp = st.tuples(*[st.floats(-20, 20)] * 3, *[st.floats(-8, 8)] * 3).map(np.array)
@@ -57,7 +62,7 @@ def test_ik_fk_round_trip_over_workspace(delta):
     pose = LAB.pose_from_displacement(delta)
     fk = LAB.forward(LAB.lengths(pose))
     assert fk.converged and fk.iterations <= 12
-    _close(fk.pose, pose)
+    _close(fk.subreflector2platform, pose)
 
 
 def test_fk_batched_and_warm_start(rng):
@@ -65,7 +70,7 @@ def test_fk_batched_and_warm_start(rng):
     poses = TEL.pose_from_displacement(d)
     fk = TEL.forward(TEL.lengths(poses))
     assert fk.converged.all()
-    _close(fk.pose, poses)
+    _close(fk.subreflector2platform, poses)
     warm = TEL.forward(TEL.lengths(poses), start=poses + 1e-3)
     assert warm.iterations.max() <= 3
 
@@ -93,36 +98,58 @@ def test_limits_report_which_and_by_how_much():
     chk = LAB.check(pose)
     assert not chk.ok
     v = chk.violations()
-    excess_max = [x["excess"] for x in v if x["limit"] == "strut_max_mm"]
+    excess_max = [x.excess for x in v if x.limit == "strut_max_mm"]
     assert len(excess_max) == 6
     np.testing.assert_allclose(excess_max, LAB.lengths(pose) - LAB.strut_max_mm)
     # nearest reachable along the same direction lies on the boundary
-    near, frac = LAB.nearest_reachable(LAB.nominal, pose)
+    near, frac = LAB.nearest_reachable(LAB.subreflector2platform_nominal, pose)
     assert 0 < frac < 1 and LAB.check(near).ok
     # the stroke (+-20 mm) binds before strut_max (nominal + 25 mm)
     stroke = np.abs(LAB.lengths(near) - LAB.nominal_lengths).max()
     assert stroke == pytest.approx(LAB.stroke_mm, abs=1e-6)
 
 
+def _angle_deg(a, b):
+    cos = np.sum(a * b, -1) / np.linalg.norm(a, axis=-1) / np.linalg.norm(b, axis=-1)
+    return np.rad2deg(np.arccos(np.clip(cos, -1, 1)))
+
+
 def test_joint_angle_limit():
-    # 60 deg about z tilts the struts 40.4 deg at the platform joints (limit 30)
-    pose = LAB.pose_from_displacement([0, 0, 0, 0, 0, 60.0])
-    chk = LAB.check(pose)
-    assert chk.excess["platform_joint_deg"].max() == pytest.approx(40.41 - 30.0, abs=0.01)
-    assert chk.excess["base_joint_deg"].max() == 0.0  # 26.5 deg, within 30
+    # 60 deg about z (pivot at the platform origin, nominal t = (0, 0, 200) mm): the
+    # strut B_i -> t + Rz P_i. Seen from the base its direction turns from
+    # t + P_i - B_i to t + Rz P_i - B_i; seen from the platform (R^T, and R^T t = t)
+    # to t + P_i - Rz^T B_i. Written out here independently of Hexapod.joint_angles.
+    c, s_ = np.cos(np.deg2rad(60.0)), np.sin(np.deg2rad(60.0))
+    rz = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+    t = LAB.subreflector2platform_nominal[:3]
+    p, b = LAB.platform_joints_mm, LAB.base_joints_mm
+    nominal = t + p - b
+    platform_deg = _angle_deg(t + p - b @ rz, nominal)  # rows: Rz^T B_i
+    base_deg = _angle_deg(t + p @ rz.T - b, nominal)
+    assert platform_deg.max() > LAB.platform_joint_max_deg  # about 40.4 deg, limit 30
+    assert base_deg.max() < LAB.base_joint_max_deg  # about 26.5 deg, within 30
+    chk = LAB.check(LAB.pose_from_displacement([0, 0, 0, 0, 0, 60.0]))
+    np.testing.assert_allclose(
+        chk.excess["platform_joint_deg"], platform_deg - LAB.platform_joint_max_deg, atol=1e-9
+    )
+    assert chk.excess["base_joint_deg"].max() == 0.0
 
 
 def test_singular_pose_flagged():
     # platform pulled down into the base plane: every strut horizontal, no
     # stiffness along z -- the Jacobian loses rank
-    flat = LAB.nominal.copy()
+    flat = LAB.subreflector2platform_nominal.copy()
     flat[2] = 0.0
     assert LAB.check(flat).near_singular
-    assert not LAB.check(LAB.nominal).near_singular
+    assert not LAB.check(LAB.subreflector2platform_nominal).near_singular
 
 
 def test_workspace_bounds_are_limits():
-    ranges = workspace(LAB)
+    ws = workspace(LAB)
+    assert ws.as_dict()["ranges"]["z_mm"] == {"min": ws["z_mm"][0], "max": ws["z_mm"][1]}
+    with pytest.raises(InputError, match="'w_mm' is not one of"):
+        ws["w_mm"]
+    ranges = ws.ranges
     for k, (lo, hi) in ranges.items():
         assert lo < 0 < hi
         i = ["x_mm", "y_mm", "z_mm", "rx_deg", "ry_deg", "rz_deg"].index(k)
@@ -137,15 +164,17 @@ def test_compensation_restores_nominal_pose(rng):
     # Eq. A1: the fixed platform moved rigidly by (dU, R1) in the antenna
     # frame. The command must put the subreflector back where it was.
     f2a0 = np.array([0.0, 0.0, 5000.0, 0.0, 0.0, 0.0])
-    s2a0 = compose(f2a0, TEL.nominal)
+    s2a0 = compose(f2a0, TEL.subreflector2platform_nominal)
     for _ in range(20):
         moved = np.concatenate([rng.normal(scale=2.0, size=3), rng.normal(scale=0.02, size=3)])
         cmd = compensation_command(TEL, f2a0, moved)
         s2a = compose(compose(moved, f2a0), cmd)
         _close(s2a, s2a0, 1e-9, 1e-9)
         # the same command from a PSD measurement of the uncorrected subreflector
-        measured = compose(compose(moved, f2a0), TEL.nominal)
-        cmd2 = command_from_measured_subreflector(TEL, f2a0, measured, TEL.nominal)
+        measured = compose(compose(moved, f2a0), TEL.subreflector2platform_nominal)
+        cmd2 = command_from_measured_subreflector(
+            TEL, f2a0, measured, TEL.subreflector2platform_nominal
+        )
         _close(cmd2, cmd)
 
 
@@ -156,8 +185,11 @@ def test_eq_a2_strut_changes():
     du = np.array([0.5, -1.0, 2.0])
     cmd = compensation_command(LAB, f2a0, np.concatenate([du, np.zeros(3)]))
     d_l = LAB.lengths(cmd) - LAB.nominal_lengths
-    u0 = LAB.nominal[:3]
-    expect = np.linalg.norm(LAB.platform_mm + u0 - du - LAB.base_mm, axis=1) - LAB.nominal_lengths
+    u0 = LAB.subreflector2platform_nominal[:3]
+    expect = (
+        np.linalg.norm(LAB.platform_joints_mm + u0 - du - LAB.base_joints_mm, axis=1)
+        - LAB.nominal_lengths
+    )
     np.testing.assert_allclose(d_l, expect, atol=1e-12)
 
 
@@ -179,6 +211,6 @@ def test_compiled_fk_matches_numpy_path(rng, monkeypatch):
     monkeypatch.setattr(_compiled, "_HAVE", False)
     slow = TEL.forward(lengths)
     assert fast.converged.all() and slow.converged.all()
-    _close(fast.pose, slow.pose, 1e-9, 1e-9)
+    _close(fast.subreflector2platform, slow.subreflector2platform, 1e-9, 1e-9)
     # the 1e-12 mm stop can fall one iteration apart by round-off
     assert np.abs(fast.iterations - slow.iterations).max() <= 1

@@ -73,8 +73,7 @@ def fk(config, lengths_text, as_json):
         emit_json(doc)
         return
     click.echo(
-        f"status {sol.status} after {sol.iterations} iterations, residual "
-        f"{sol.residual_mm:.2e} mm"
+        f"status {sol.status} after {sol.iterations} iterations, residual {sol.residual_mm:.2e} mm"
     )
     click.echo("pose " + ", ".join(f"{k}={v:.6f}" for k, v in doc["pose"].items()))
 

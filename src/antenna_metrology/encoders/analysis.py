@@ -349,9 +349,7 @@ class Analysis(Result):
 # --------------------------------------------------------------------------- counts
 
 
-def unwrap_counts(
-    counts: ArrayLike, bits: int | None, zero_offset: int = 0
-) -> NDArray[np.int64]:
+def unwrap_counts(counts: ArrayLike, bits: int | None, zero_offset: int = 0) -> NDArray[np.int64]:
     """Undo counter wrap-around; the result continues the count past ``2^bits``.
 
     Parameters

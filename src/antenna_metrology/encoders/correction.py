@@ -198,7 +198,9 @@ def fit_correction_arrays(
     ok = np.isfinite(el) & np.isfinite(e) & (seg != 0)
     for sgn, label in ((1, "pitch-up"), (-1, "pitch-down")):
         if int((ok & (seg == sgn)).sum()) < 2 * harmonics + 1:
-            raise InputError(f"correction fit: too few good {label} samples for {harmonics} harmonics")
+            raise InputError(
+                f"correction fit: too few good {label} samples for {harmonics} harmonics"
+            )
     lo, hi = np.floor(el[ok].min()), np.ceil(el[ok].max())
     edges = np.arange(lo, hi + bin_deg, bin_deg)
     centre = 0.5 * (edges[1:] + edges[:-1])

@@ -228,7 +228,11 @@ class TwinTruth(Result):
         """
         from ..errors import InputError
 
-        law = getattr(self, f"{name}_deg", None) if name in ("backlash", "bearing", "motor_b") else None
+        law = (
+            getattr(self, f"{name}_deg", None)
+            if name in ("backlash", "bearing", "motor_b")
+            else None
+        )
         if law is None:
             raise InputError(f"the twin has no truth for error {name!r}")
         ecc = self.eccentricity_deg if self.eccentricity_deg is not None else np.zeros_like(law)

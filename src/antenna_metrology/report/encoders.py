@@ -201,7 +201,9 @@ def plot_comparison(comparison: RunComparison, *, path: str | Path | None = None
     matplotlib.figure.Figure
     """
     rows = comparison.rows
-    errs = [e for e in ("backlash", "bearing", "motor_b") if any(f"{e}_mean_deg" in r for r in rows)]
+    errs = [
+        e for e in ("backlash", "bearing", "motor_b") if any(f"{e}_mean_deg" in r for r in rows)
+    ]
     fig = _figure(figsize=(4 * max(len(errs), 1), 3.5))
     axes = fig.subplots(1, max(len(errs), 1), squeeze=False)[0]
     x = np.arange(len(rows))

@@ -127,7 +127,10 @@ def plot_strut_lengths(
     for i in range(6):
         ax.plot(xs, ln[:, i], lw=1, label=f"strut {i}")
     if hexapod is not None:
-        for v, lab in ((hexapod.strut_min_mm, "strut_min_mm"), (hexapod.strut_max_mm, "strut_max_mm")):
+        for v, lab in (
+            (hexapod.strut_min_mm, "strut_min_mm"),
+            (hexapod.strut_max_mm, "strut_max_mm"),
+        ):
             ax.axhline(v, color="k", ls="--", lw=0.8)
             ax.annotate(lab, (xs[0], v), fontsize=7, va="bottom")
         if hexapod.stroke_mm is not None:

@@ -218,8 +218,14 @@ def _compensation(cfg_path: Path, seed: int) -> dict[str, Any]:
 def _encoders(cfg_path: Path, seed: int) -> dict[str, Any]:
     """Elevation mechanism: twin count streams, single and dual drive, error
     separation, and the correction model of the shaft encoder."""
-    from ..encoders import EncoderSet, MechanismTwin, analyze_log, compare_runs, fit_correction
-    from ..encoders import simulate_log
+    from ..encoders import (
+        EncoderSet,
+        MechanismTwin,
+        analyze_log,
+        compare_runs,
+        fit_correction,
+        simulate_log,
+    )
 
     section = load_config(cfg_path).encoders
     assert section is not None
