@@ -136,7 +136,11 @@ def plot_strut_lengths(
         if hexapod.stroke_mm is not None:
             l0 = hexapod.nominal_lengths
             ax.axhspan(
-                l0.min() - hexapod.stroke_mm, l0.max() + hexapod.stroke_mm, color="0.9", zorder=0
+                l0.min() - hexapod.stroke_mm,
+                l0.max() + hexapod.stroke_mm,
+                color="0.9",
+                zorder=0,
+                label="within stroke_mm",
             )
     ax.set_xlabel(xlabel)
     ax.set_ylabel("strut length L (mm)")
