@@ -122,9 +122,15 @@ class MechanismTwin:
         Relative extra error on the way down (dimensionless).
     speed_deg_s : float
         Slew speed (deg/s).
-    amp_single_deg, p_single, backlash_gain_per_mm, amp_dual_deg, p_dual, amp_bearing_deg, \
-amp_bearing_per_mm, q_bearing, q_bearing_per_mm : float
-        The calibrated law parameters (module docstring; docs/encoders.md).
+    amp_single_deg, p_single, backlash_gain_per_mm : float
+        Single-drive backlash law ``amp (1 + gain (J - 0.1)) s^p`` (deg, -, 1/mm).
+    amp_dual_deg, p_dual : float
+        Dual-drive backlash law ``amp s^p`` (deg, -).
+    amp_bearing_deg, amp_bearing_per_mm, q_bearing, q_bearing_per_mm : float
+        Bearing law ``(amp + k y1) s^(q + k' y1)`` (deg, deg/mm, -, 1/mm).
+
+    The law parameters are calibrated (module docstring; docs/encoders.md): the
+    analysis of the twin's log returns the seed's figures by construction.
     """
 
     drive: Literal["single", "dual"] = "single"
