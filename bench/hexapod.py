@@ -29,7 +29,11 @@ def main(n: int = 200_000, n_base: int = 300) -> None:
 
     def baseline():
         for i in range(n_base):
-            fsolve(lambda p, i=i: hx.lengths(p) - lengths[i], hx.nominal, xtol=1e-12)
+            fsolve(
+                lambda p, i=i: hx.lengths(p) - lengths[i],
+                hx.subreflector2platform_nominal,
+                xtol=1e-12,
+            )
 
     t_base = best_of(baseline, repeat=1)
     r_ik, r_fk, r_base = n / t_ik, n / t_fk, n_base / t_base

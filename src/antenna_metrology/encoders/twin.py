@@ -115,7 +115,8 @@ class MechanismTwin:
     y2_mm : float
         Motor base shift (mm; Eq. 7, Table 3), sets the backlash ``J_min``.
     eccentricity_um, eccentricity_phase_deg : float
-        The scale's eccentricity ``e`` (um) and its direction (deg; Eq. 1-2).
+        The scale's eccentricity ``e`` (um) and its direction (deg; Eq. 1-2), on D's
+        ring scale of radius ``scale_radius_mm`` (none when D is a rotary encoder).
     noise_counts : float
         Gaussian count noise (counts, one sigma) on every channel.
     hysteresis : float
@@ -294,9 +295,17 @@ def simulate_log(
         going_down = np.gradient(e_seen, t) < -1e-6
         e_a, e_b, e_c = twin.errors(encoders, e_seen, going_down)
         if ch == "d":
-            r = x.scale_radius_mm if x.scale_radius_mm is not None else 71.5
-            ecc = eccentricity_error_exact_deg(
-                e_seen, twin.eccentricity_um * 1e-3, r, twin.eccentricity_phase_deg
+            # the eccentricity is the ring scale's (Eq. 1-2, radius R of the scale); a
+            # rotary encoder as D has no configured radius and gets none
+            ecc = (
+                np.zeros_like(e_seen)
+                if x.scale_radius_mm is None
+                else eccentricity_error_exact_deg(
+                    e_seen,
+                    twin.eccentricity_um * 1e-3,
+                    x.scale_radius_mm,
+                    twin.eccentricity_phase_deg,
+                )
             )
             angle = e_seen + ecc
             truth.eccentricity_deg = ecc
