@@ -237,6 +237,22 @@ def test_analyze_log_is_the_composition_of_the_steps(enc, run):
         np.testing.assert_array_equal(an.errors_deg[k], sep.errors_deg[k])
     st = error_statistics(sep.errors_deg, valid, seg.segment, seg.cycles)
     assert an.statistics() == st
+    h = an.hysteresis(bin_deg=5.0)
+    ref = hysteresis_loops(an.elevation_deg, an.errors_deg, an.valid, an.segment, bin_deg=5.0)
+    np.testing.assert_array_equal(h.up_deg["backlash"], ref.up_deg["backlash"])
+    assert np.diff(h.elevation_deg).tolist() == [5.0] * (h.elevation_deg.size - 1)
+
+
+def test_twin_truth(run):
+    _, truth, _ = run
+    with pytest.raises(InputError, match="no truth for error 'tilt'"):
+        truth.error_deg("tilt")
+    # D - B: the second motor's law plus D's eccentricity, zero at the start
+    e = truth.error_deg("motor_b")
+    assert e[0] == 0.0
+    np.testing.assert_allclose(
+        e, truth.motor_b_deg + truth.eccentricity_deg - truth.eccentricity_deg[0], atol=1e-15
+    )
 
 
 def test_as_dict_is_the_cli_json(run):

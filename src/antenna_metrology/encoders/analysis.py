@@ -164,7 +164,17 @@ class ErrorSummary(Result):
 
 @dataclass
 class Segment(Result):
-    """A run of one motion kind (``up``, ``down`` or ``pause``), inclusive sample indices."""
+    """A run of one motion kind.
+
+    Attributes
+    ----------
+    kind : str
+        ``up`` (pitch-up), ``down`` (pitch-down) or ``pause``.
+    first_sample, last_sample : int
+        Inclusive sample indices.
+    start_s, end_s : float
+        Their times (s).
+    """
 
     kind: str
     first_sample: int
@@ -909,7 +919,20 @@ class StreamSummary(Result):
 def chunk_columns(
     columns: Mapping[str, ArrayLike], chunk_samples: int
 ) -> Iterator[dict[str, np.ndarray]]:
-    """Split log columns into consecutive chunks of ``chunk_samples`` rows (views)."""
+    """Split log columns into consecutive chunks (for :func:`analyze_stream`).
+
+    Parameters
+    ----------
+    columns : mapping of str -> array_like, shape (n,)
+        Log columns with ``t_s``.
+    chunk_samples : int
+        Rows per chunk (the last may be shorter), at least 3.
+
+    Yields
+    ------
+    dict of str -> ndarray, shape (chunk_samples,)
+        Views of the columns.
+    """
     if chunk_samples < 3:
         raise InputError(f"chunk_samples: expected at least 3, got {chunk_samples}")
     cols = {k: np.asarray(v) for k, v in columns.items()}

@@ -125,7 +125,19 @@ def fit_eccentricity(
 
 
 def remove_eccentricity(beta_deg: ArrayLike, fit: EccentricityFit) -> NDArray[np.float64]:
-    """Scale readings (deg), shape (n,), with the fitted eccentricity removed (Eq. 2)."""
+    """Scale readings with the fitted eccentricity removed (Eq. 2).
+
+    Parameters
+    ----------
+    beta_deg : array_like, shape (n,)
+        Scale readings (deg).
+    fit : EccentricityFit
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        Corrected readings (deg).
+    """
     b = np.asarray(beta_deg, dtype=float)
     return b - fit.correction_deg(b)
 
