@@ -86,7 +86,8 @@ def test_compare_and_plots(run, lab, tmp_path):
     for drive in ("single", "dual"):
         logs.append(tmp_path / f"{drive}.csv")
         run("encoders", "simulate", "--drive", drive, "-o", logs[-1])
-    r = run("encoders", "compare", *logs, "--config", cfg, "--json")
+    r = run("encoders", "compare", *logs, "--config", cfg, "--json", "--plot", tmp_path / "r.png")
+    assert (tmp_path / "r.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     rows = json.loads(r.output)["rows"]
     lib = compare_runs({str(p): _analysis(p, enc) for p in logs}, str(logs[0]))
     assert rows == json.loads(json.dumps(lib.as_dict()["rows"]))

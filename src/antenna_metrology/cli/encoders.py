@@ -182,8 +182,11 @@ def model(log, config, which, harmonics, output, plot, as_json):
     show_default=True,
     help="Index of the run the changes are relative to.",
 )
+@click.option(
+    "--plot", type=click.Path(dir_okay=False, path_type=Path), help="PNG of the runs compared."
+)
 @click.option("--json", "as_json", is_flag=True)
-def compare(logs, config, baseline, as_json):
+def compare(logs, config, baseline, plot, as_json):
     """One table over runs: cycle mean and max of each error, change in percent."""
     from ..encoders import analyze_log, compare_runs
 
@@ -193,6 +196,10 @@ def compare(logs, config, baseline, as_json):
             str(p): analyze_log(_read_log(p).columns, enc, source=str(p)).statistics() for p in logs
         }
         table = compare_runs(runs, str(logs[baseline]) if len(logs) > baseline else None)
+        if plot:
+            from ..report.encoders import plot_comparison
+
+            plot_comparison(table, path=plot)
     if as_json:
         emit_json(table.as_dict())
         return
