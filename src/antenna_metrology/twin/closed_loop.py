@@ -57,7 +57,7 @@ def closed_loop(
     structure, sensors = StructureModel.from_config(fbg), SensorModel.from_config(fbg)
     model = structure.platform
     f2a0 = model.platform2antenna_nominal
-    s2a0 = compose(f2a0, hx.nominal)
+    s2a0 = compose(f2a0, hx.subreflector2platform_nominal)
     reps = repeats if noise else 1
     sim = simulate_readings(
         structure,
@@ -69,7 +69,7 @@ def closed_loop(
         seed=seed,
     )
     true_disp = np.repeat(sim.truth.platform_displacement, reps, axis=0)  # (A*reps, 6)
-    s2a_uncorrected = compose(compose(true_disp, f2a0), hx.nominal)
+    s2a_uncorrected = compose(compose(true_disp, f2a0), hx.subreflector2platform_nominal)
     meas = solve_readings(sensors, model, sim.wavelengths, sim.temperatures, sim.elevations)
     cmd_fbg = compensation_command(hx, f2a0, meas.platform_displacement)
     chk = hx.check(cmd_fbg)
@@ -96,7 +96,7 @@ def closed_loop(
         f2a_true = compose(true_disp, f2a0)
         # PSD alone, on the uncorrected subreflector
         cmd_psd = command_from_measured_subreflector(
-            hx, f2a0, psd_measure(s2a_uncorrected, seed + 1), hx.nominal
+            hx, f2a0, psd_measure(s2a_uncorrected, seed + 1), hx.subreflector2platform_nominal
         )
         chains["psd"] = (compose(f2a_true, cmd_psd), hx.check(cmd_psd), cmd_psd)
         # FBG first (coarse, any sag), then the PSD trims what is left: the
