@@ -101,7 +101,17 @@ class Issue(Result):
     samples: int
 
     def shifted(self, offset: int) -> Issue:
-        """The same issue with sample indices moved by ``offset`` (stream indices)."""
+        """The same issue with its sample indices moved (chunk -> stream indices).
+
+        Parameters
+        ----------
+        offset : int
+            Added to ``first_sample`` and ``last_sample``.
+
+        Returns
+        -------
+        Issue
+        """
         return Issue(
             self.channel,
             self.kind,
@@ -325,13 +335,40 @@ class Analysis(Result):
         return self._statistics
 
     def hysteresis(self, bin_deg: float = 1.0) -> Hysteresis:
-        """The hysteresis loops, :func:`hysteresis_loops` (``bin_deg`` wide bins, deg)."""
+        """The hysteresis loops of every separated error (:func:`hysteresis_loops`).
+
+        Parameters
+        ----------
+        bin_deg : float
+            Width of the elevation bins (deg).
+
+        Returns
+        -------
+        Hysteresis
+            Mean error per bin, up and down separately.
+        """
         return hysteresis_loops(
             self.elevation_deg, self.errors_deg, self.valid, self.segment, bin_deg=bin_deg
         )
 
     def error(self, name: str) -> FloatArray:
-        """The separated error ``name`` (deg), shape (n,); :class:`InputError` if absent."""
+        """One separated error.
+
+        Parameters
+        ----------
+        name : str
+            A key of :data:`ERRORS` (``"backlash"``, ``"bearing"``, ``"motor_b"``).
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            The error (deg) per sample, NaN where excluded.
+
+        Raises
+        ------
+        InputError
+            The error is not in this analysis (its channel is not in the log).
+        """
         if name not in self.errors_deg:
             raise InputError(
                 f"no {name!r} error in this analysis (have {sorted(self.errors_deg)}; "
@@ -1026,7 +1063,23 @@ class RunComparison(Result):
     baseline: str | None = None
 
     def row(self, run: str) -> dict[str, Any]:
-        """The row of ``run``; :class:`InputError` if there is none."""
+        """One run's row.
+
+        Parameters
+        ----------
+        run : str
+            The run's name.
+
+        Returns
+        -------
+        dict
+            Its statistics and the change against the baseline (per cent).
+
+        Raises
+        ------
+        InputError
+            No run of that name.
+        """
         for r in self.rows:
             if r["run"] == run:
                 return r

@@ -84,6 +84,12 @@ class CorrectionModel(Result):
         going_up : array_like of bool, shape (n,)
             Direction of the motion per sample.
         kind : {"harmonic", "table"}
+            The harmonic fit or the binned table.
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            The modelled error (deg) to subtract from the encoder's reading.
         """
         el = np.asarray(el_deg, dtype=float)
         up = np.asarray(going_up, dtype=bool)

@@ -186,7 +186,22 @@ class EncoderSet:
         return {ch: x for ch in CHANNELS if (x := getattr(self, ch)) is not None}
 
     def channel(self, name: str) -> EncoderChannel:
-        """The channel ``name``; :class:`InputError` if unknown or not configured."""
+        """One configured channel.
+
+        Parameters
+        ----------
+        name : {"a", "b", "c", "d"}
+            The channel (A, B on the motors, C on the shaft, D the ring scale).
+
+        Returns
+        -------
+        EncoderChannel
+
+        Raises
+        ------
+        InputError
+            Not a channel name, or the channel is not configured.
+        """
         if name not in CHANNELS:
             raise InputError(f"encoder channel {name!r} is not one of {sorted(CHANNELS)}")
         x = getattr(self, name)

@@ -61,7 +61,18 @@ class EccentricityFit(Result):
     radius_mm: float
 
     def correction_deg(self, beta_deg: ArrayLike) -> NDArray[np.float64]:
-        """The fitted scale error (deg) at ``beta_deg`` (deg), any shape (exact form, Eq. 2)."""
+        """The fitted scale error, in the exact form (Xu et al. Eq. 2).
+
+        Parameters
+        ----------
+        beta_deg : array_like
+            Scale angles (deg), any shape.
+
+        Returns
+        -------
+        ndarray
+            The error (deg), the shape of ``beta_deg``.
+        """
         return eccentricity_error_exact_deg(
             beta_deg, self.e_um * 1e-3, self.radius_mm, self.phase_deg
         )

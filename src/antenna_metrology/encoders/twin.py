@@ -163,6 +163,11 @@ class MechanismTwin:
         ----------
         encoders : EncoderSet
             For the gear train (module, teeth, centre distance).
+
+        Returns
+        -------
+        float
+            ``J_min`` (mm).
         """
         g = encoders.gears
         if self.y2_mm == 0:
@@ -232,6 +237,16 @@ class TwinTruth(Result):
 
         ``D - X`` carries D's own eccentricity too: the truth of ``backlash``
         is ``backlash_deg + eccentricity - eccentricity[0]`` (and so on).
+
+        Parameters
+        ----------
+        name : str
+            A key of :data:`ERRORS`.
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            The true error (deg) per sample.
         """
         from ..errors import InputError
 

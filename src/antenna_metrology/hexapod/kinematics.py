@@ -142,7 +142,17 @@ class LimitCheck(Result):
     near_singular: NDArray[np.bool_]
 
     def violations(self, index: int | tuple[int, ...] = ()) -> list[Violation]:
-        """Violated limits at one pose (``index`` into the batch; ``()`` for a single pose).
+        """Violated limits at one pose.
+
+        Parameters
+        ----------
+        index : int or tuple of int
+            The pose's index into the batch; ``()`` for a single pose.
+
+        Returns
+        -------
+        list of Violation
+            Each violated limit with its strut and excess; empty if reachable.
 
         Raises
         ------
