@@ -82,6 +82,30 @@ def test_chains_do_not_import_each_other(chain):
     assert not bad, bad
 
 
+@pytest.mark.parametrize("chain", CHAINS)
+def test_chains_read_the_schema_only_in_annotations(chain):
+    # the schema (pydantic) is compiled by from_config constructors that read it by
+    # attribute: its types may be named under `if TYPE_CHECKING:`, never imported to run
+    bad = [
+        f"{f.relative_to(PKG)}:{line} imports {name} at run time"
+        for f in _files(chain)
+        for name, line, typing_only in _imports(f)
+        if _hits(name, ("pydantic", "antenna_metrology.config")) and not typing_only
+    ]
+    assert not bad, bad
+
+
+def test_importing_the_chains_loads_no_schema():
+    code = (
+        "import sys, antenna_metrology.psd, antenna_metrology.fbg, antenna_metrology.hexapod, "
+        "antenna_metrology.encoders\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] == 'pydantic' "
+        "or m.startswith('antenna_metrology.config')))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
 def test_importing_core_loads_no_forbidden_module():
     code = (
         "import sys, antenna_metrology.frames, antenna_metrology.psd, antenna_metrology.fbg, "

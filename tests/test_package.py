@@ -34,3 +34,10 @@ def test_top_level_import_is_lazy():
 def test_unknown_attribute_raises_attribute_error():
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         am.nope  # noqa: B018
+
+
+def test_report_modules_resolve_from_the_package():
+    assert am.report.psd.plot_pose_errors.__module__ == "antenna_metrology.report.psd"
+    assert callable(am.report.encoders.write_report)
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        am.report.nope  # noqa: B018

@@ -134,8 +134,8 @@ def compensate(config, pitch, repeats, seed, as_json):
         cfg = load_config(config)
         angles = _angles(pitch)
         runs = {
-            "noise-free": closed_loop(cfg, angles, noise=False, seed=seed),
-            "noisy": closed_loop(cfg, angles, noise=True, repeats=repeats, seed=seed),
+            "noise-free": closed_loop(cfg, angles, noise=False, seed=seed).as_dict(),
+            "noisy": closed_loop(cfg, angles, noise=True, repeats=repeats, seed=seed).as_dict(),
         }
     if as_json:
         emit_json(runs)

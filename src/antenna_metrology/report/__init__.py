@@ -1,1 +1,20 @@
-"""Plots and reports (needs the ``report`` extra: matplotlib). Never imported by the core."""
+"""Plots and reports (needs the ``report`` extra: matplotlib). Never imported by the core.
+
+One module per chain, each with ``plot_*(result, ..., path=None) -> Figure``
+functions (matplotlib's object API, no pyplot state): :mod:`.psd`, :mod:`.fbg`,
+:mod:`.hexapod`, :mod:`.encoders` (also the HTML report). The modules load on
+first use: ``am.report.psd.plot_pose_errors(...)``.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+__all__ = ["encoders", "fbg", "hexapod", "psd"]
+
+
+def __getattr__(name: str) -> Any:
+    if name in __all__:
+        return importlib.import_module(f"{__name__}.{name}")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -19,16 +19,117 @@ frame's axes (``platform2antenna_nominal``).
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from ..config.models import MetrologyConfig
-from ..errors import ConfigError
+from ..errors import ConfigError, InputError
 from ..frames import compose, pose_difference, rotation_angle_deg, rotation_from_euler_deg
 from ..hexapod.kinematics import Hexapod, command_from_measured_subreflector, compensation_command
+from ..results import Result
 
-__all__ = ["closed_loop"]
+__all__ = ["ChainResidual", "ClosedLoopResult", "ClosedLoopRow", "closed_loop"]
+
+
+@dataclass
+class ChainResidual(Result):
+    """What is left of the subreflector's error at one elevation after one chain's correction.
+
+    Attributes
+    ----------
+    status : {"ok", "partly measured", "not measured", "uncorrected"}
+        ``not measured``: the chain saw nothing (e.g. the PSD outside its range).
+    translation_mm : float or None
+        RMS over the repeats of the translation error's norm (mm); the mean for
+        ``uncorrected``.
+    rotation_arcsec : float or None
+        The same for the rotation angle (arcsec).
+    in_range : bool or None
+        Every commanded strut length within the hexapod's limits.
+    max_strut_change_mm : float or None
+        Largest commanded change of a strut length from nominal (mm).
+    """
+
+    status: str
+    translation_mm: float | None
+    rotation_arcsec: float | None
+    in_range: bool | None = None
+    max_strut_change_mm: float | None = None
+
+
+@dataclass
+class ClosedLoopRow(Result):
+    """One elevation: the uncorrected error and the residual per correcting chain.
+
+    Attributes
+    ----------
+    pitch_deg : float
+    uncorrected : ChainResidual
+    chains : dict of str to ChainResidual
+        ``"fbg"``, and with a ``[psd]`` section ``"psd"`` and ``"fbg+psd"``.
+    """
+
+    pitch_deg: float
+    uncorrected: ChainResidual
+    chains: dict[str, ChainResidual]
+
+    def as_dict(self) -> dict[str, Any]:
+        """``{"pitch_deg", "uncorrected": {...}, "<chain>": {...}, ...}`` (the CLI's JSON)."""
+        unc = self.uncorrected
+        doc: dict[str, Any] = {
+            "pitch_deg": self.pitch_deg,
+            "uncorrected": {
+                "translation_mm": unc.translation_mm,
+                "rotation_arcsec": unc.rotation_arcsec,
+            },
+        }
+        doc.update({k: v.as_dict() for k, v in self.chains.items()})
+        return doc
+
+
+@dataclass
+class ClosedLoopResult(Result):
+    """The closed loop over a set of elevations (:func:`closed_loop`).
+
+    Attributes
+    ----------
+    noise : bool
+        Whether the sensors were noisy.
+    repeats : int
+        Noisy repeats per elevation (1 without noise).
+    rows : list of ClosedLoopRow
+        One per elevation, in the order asked.
+    """
+
+    noise: bool
+    repeats: int
+    rows: list[ClosedLoopRow] = field(default_factory=list)
+
+    def row(self, pitch_deg: float) -> ClosedLoopRow:
+        """The row of one elevation.
+
+        Parameters
+        ----------
+        pitch_deg : float
+            One of the elevations asked for (deg).
+
+        Returns
+        -------
+        ClosedLoopRow
+
+        Raises
+        ------
+        InputError
+            No row at that elevation.
+        """
+        for r in self.rows:
+            if r.pitch_deg == pitch_deg:
+                return r
+        raise InputError(
+            f"no row at pitch {pitch_deg} deg (have {[r.pitch_deg for r in self.rows]})"
+        )
 
 
 def _error(s2a0: np.ndarray, s2a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -42,8 +143,33 @@ def _error(s2a0: np.ndarray, s2a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def closed_loop(
     cfg: MetrologyConfig, pitch_deg, *, noise: bool = False, repeats: int = 20, seed: int = 0
-) -> dict[str, Any]:
-    """Residual subreflector error per elevation, per measuring chain."""
+) -> ClosedLoopResult:
+    """Residual subreflector error per elevation, per measuring chain.
+
+    Parameters
+    ----------
+    cfg : MetrologyConfig
+        A configuration with ``[fbg]`` and ``[hexapod]`` (and ``[psd]`` for the
+        PSD and the chained FBG + PSD corrections).
+    pitch_deg : array_like, shape (A,)
+        Elevations (deg, docs/conventions.md); the twin's sag is zero at pitch 0.
+    noise : bool
+        Simulate the sensors' noise (1 pm, 0.1 K for the FBG; the configured
+        PSD noise).
+    repeats : int
+        Noisy repeats per elevation; the residuals are RMS over them.
+    seed : int
+        Seed of the simulated noise.
+
+    Returns
+    -------
+    ClosedLoopResult
+
+    Raises
+    ------
+    ConfigError
+        ``[fbg]`` or ``[hexapod]`` is missing.
+    """
     from ..fbg import SensorModel, StructureModel, simulate_readings, solve_readings
 
     if cfg.fbg is None or cfg.hexapod is None:
@@ -105,37 +231,24 @@ def closed_loop(
             hx, f2a0, psd_measure(s2a_fbg, seed + 2), cmd_fbg
         )
         chains["fbg+psd"] = (compose(f2a_true, cmd_both), hx.check(cmd_both), cmd_both)
-    out: dict[str, Any] = {"noise": noise, "repeats": reps, "rows": []}
+    out = ClosedLoopResult(noise=noise, repeats=reps)
     e_t0, e_r0 = _error(s2a0, s2a_uncorrected)
     for a, pitch in enumerate(angles):
         sl = slice(a * reps, (a + 1) * reps)
-        row = {
-            "pitch_deg": float(pitch),
-            "uncorrected": {
-                "translation_mm": float(e_t0[sl].mean()),
-                "rotation_arcsec": float(e_r0[sl].mean()),
-            },
-        }
+        uncorrected = ChainResidual("uncorrected", float(e_t0[sl].mean()), float(e_r0[sl].mean()))
+        residuals: dict[str, ChainResidual] = {}
         for name, (s2a, chk_c, cmd) in chains.items():
             e_t, e_r = _error(s2a0, s2a[sl])
             measured_ok = np.isfinite(e_t)
             if not measured_ok.any():
-                row[name] = {
-                    "status": "not measured",
-                    "translation_mm": None,
-                    "rotation_arcsec": None,
-                    "in_range": None,
-                    "max_strut_change_mm": None,
-                }
+                residuals[name] = ChainResidual("not measured", None, None)
                 continue
-            row[name] = {
-                "status": "ok" if measured_ok.all() else "partly measured",
-                "translation_mm": float(np.sqrt(np.mean(e_t[measured_ok] ** 2))),
-                "rotation_arcsec": float(np.sqrt(np.mean(e_r[measured_ok] ** 2))),
-                "in_range": bool(chk_c.ok[sl][measured_ok].all()),
-                "max_strut_change_mm": float(
-                    np.nanmax(np.abs(hx.lengths(cmd[sl][measured_ok]) - hx.nominal_lengths))
-                ),
-            }
-        out["rows"].append(row)
+            residuals[name] = ChainResidual(
+                "ok" if measured_ok.all() else "partly measured",
+                float(np.sqrt(np.mean(e_t[measured_ok] ** 2))),
+                float(np.sqrt(np.mean(e_r[measured_ok] ** 2))),
+                bool(chk_c.ok[sl][measured_ok].all()),
+                float(np.nanmax(np.abs(hx.lengths(cmd[sl][measured_ok]) - hx.nominal_lengths))),
+            )
+        out.rows.append(ClosedLoopRow(float(pitch), uncorrected, residuals))
     return out

@@ -200,10 +200,10 @@ def _compensation(cfg_path: Path, seed: int) -> dict[str, Any]:
     from .closed_loop import closed_loop
 
     cfg = load_config(cfg_path)
-    out = closed_loop(cfg, [0.0, 30.0, 60.0, 90.0], noise=True, repeats=20, seed=seed)
+    out = closed_loop(cfg, [0.0, 30.0, 60.0, 90.0], noise=True, repeats=20, seed=seed).as_dict()
     # telescope scale: FBG first, then the PSDs trim what is left
     tel = load_config(cfg_path.parent / "telescope-110m.toml")
-    out["telescope"] = closed_loop(tel, [90.0], noise=True, repeats=10, seed=seed)["rows"][0]
+    out["telescope"] = closed_loop(tel, [90.0], noise=True, repeats=10, seed=seed).rows[0].as_dict()
     return out
 
 
