@@ -11,8 +11,7 @@ from antenna_metrology import __version__
 
 
 def test_version(run):
-    r = run("--version")
-    assert r.exit_code == 0 and __version__ in r.output
+    assert run("--version").output.strip() == f"antmet, version {__version__}"
 
 
 def test_groups_exist(run):
@@ -22,15 +21,18 @@ def test_groups_exist(run):
 
 
 def test_twin_init_then_config_check(run, tmp_path):
+    from antenna_metrology import load_example
+    from antenna_metrology.config import EXAMPLES
+
     r = run("twin", "init", str(tmp_path), "--json")
-    assert r.exit_code == 0
     written = json.loads(r.output)["written"]
-    assert len(written) == 7
+    # one file per bundled example, named after it
+    assert sorted(Path(w).name for w in written) == sorted(f"{n}.toml" for n in EXAMPLES)
     for path in written:
-        r = run("config", "check", path, "--json")
-        assert r.exit_code == 0, r.output
-        doc = json.loads(r.output)
-        assert doc["valid"] is True and doc["sections"]
+        doc = json.loads(run("config", "check", path, "--json").output)
+        # the sections the check reports are exactly those the example has
+        assert doc["valid"] is True
+        assert doc["sections"] == load_example(Path(path).stem).sections()
     r = run("twin", "init", str(tmp_path), code=2)
     assert "exists already" in r.stderr
 
@@ -50,7 +52,7 @@ def test_data_check(run, tmp_path):
     p = tmp_path / "cal.csv"
     p.write_text("beam,x_mm,y_mm,z_mm\nl1,1,2,3\n")
     r = run("data", "check", "beams", str(p), "--json")
-    assert r.exit_code == 0 and json.loads(r.output)["rows"] == 1
+    assert json.loads(r.output)["rows"] == 1
     p.write_text("beam,x_mm,y_mm,z_mm\nl1,1,2,oops\n")
     r = run("data", "check", "beams", str(p), code=2)
     assert r.stderr.count("\n") == 1
@@ -59,7 +61,6 @@ def test_data_check(run, tmp_path):
 
 def test_demo_json(run, tmp_path):
     r = run("demo", "--json", "--frames", "200", "--workdir", str(tmp_path))
-    assert r.exit_code == 0
     doc = json.loads(r.output)
     assert doc["table2"]["rigid"]["translation_error_mm"] < 1e-9
     assert doc["roundtrip"]["identical"] is True
