@@ -16,6 +16,22 @@ T = TypeVar("T")
 
 #: Exit code for bad input (configuration, data file, argument value).
 EXIT_BAD_INPUT = 2
+#: Exit code for a request that was computed but refused: the answer is "no"
+#: (an unreachable hexapod pose, an FK that did not converge, an infeasible
+#: design). The result is still printed (and written with -o) so it can be read.
+EXIT_REFUSED = 3
+
+
+def exit_refused(reason: str) -> None:
+    """Say why on stderr (``antmet: refused: ...``) and exit with :data:`EXIT_REFUSED`.
+
+    Parameters
+    ----------
+    reason : str
+        One line: what was refused and why.
+    """
+    click.echo(f"antmet: refused: {reason}", err=True)
+    sys.exit(EXIT_REFUSED)
 
 
 def _plain(obj: Any) -> Any:
