@@ -20,6 +20,12 @@ def test_load_example_gives_the_same_config_as_the_written_file(name, tmp_path):
     assert am.load_example(name) == am.load_config(tmp_path / f"{name}.toml")
 
 
+def test_list_examples_names_every_loadable_example():
+    names = am.list_examples()
+    assert names == dict(EXAMPLES) and all(isinstance(v, str) and v for v in names.values())
+    assert "telescope-110m" in names
+
+
 def test_unknown_example_is_an_input_error_listing_the_choices():
     with pytest.raises(InputError, match="unknown example 'nope'; expected one of"):
         am.load_example("nope")

@@ -9,7 +9,7 @@ The chains are subpackages, each exporting what a user needs:
 - :mod:`antenna_metrology.twin`: what runs across chains (closed loop, validations, demo).
 
 A configuration file (docs/config.md) is read with :func:`load_config`, a bundled
-example with :func:`load_example`; each chain compiles its section with a
+example with :func:`load_example` (:func:`list_examples` names them); each chain compiles its section with a
 ``from_config`` constructor::
 
     import antenna_metrology as am
@@ -36,6 +36,7 @@ except PackageNotFoundError:  # pragma: no cover - running from a bare source tr
 _LAZY = {
     "load_config": ("antenna_metrology.config.loader", "load_config"),
     "load_example": ("antenna_metrology.config.loader", "load_example"),
+    "list_examples": ("antenna_metrology.config.loader", "list_examples"),
     "InputError": ("antenna_metrology.errors", "InputError"),
     "ShapeError": ("antenna_metrology.errors", "ShapeError"),
     "ConfigError": ("antenna_metrology.errors", "ConfigError"),

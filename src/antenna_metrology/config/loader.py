@@ -13,6 +13,7 @@ from .models import MetrologyConfig
 
 __all__ = [
     "format_location",
+    "list_examples",
     "load_config",
     "load_example",
     "parse_config",
@@ -115,6 +116,19 @@ def load_config(path: str | Path) -> MetrologyConfig:
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: TOML syntax error: {exc}") from None
     return parse_config(data, str(p))
+
+
+def list_examples() -> dict[str, str]:
+    """The bundled example configurations.
+
+    Returns
+    -------
+    dict of str to str
+        Name (for :func:`load_example`) -> one-line description.
+    """
+    from .examples import EXAMPLES
+
+    return dict(EXAMPLES)
 
 
 def load_example(name: str) -> MetrologyConfig:
