@@ -9,8 +9,8 @@ The chains are subpackages, each exporting what a user needs:
 - :mod:`antenna_metrology.twin`: what runs across chains (closed loop, validations, demo).
 
 A configuration file (docs/config.md) is read with :func:`load_config`, a bundled
-example with :func:`load_example` (:func:`list_examples` names them); each chain compiles its section with a
-``from_config`` constructor::
+example with :func:`load_example` (:func:`list_examples` names them); each chain
+compiles its section with a ``from_config`` constructor::
 
     import antenna_metrology as am
     cfg = am.load_example("seed-psd-table2")
