@@ -228,3 +228,37 @@ def test_several_problems_reported_together(tmp_path):
         load_config(_write(tmp_path, text))
     lines = str(exc.value).splitlines()
     assert len(lines) == 2 and all(line.startswith(str(tmp_path)) for line in lines)
+
+
+def test_deeply_nested_file_is_a_clean_error(tmp_path):
+    # tomllib recurses per level: 1000 levels used to end in a RecursionError traceback
+    p = tmp_path / "deep.toml"
+    p.write_text("[telescope]\nname = 'x'\n\nweird = " + "[" * 1000 + "]" * 1000 + "\n")
+    with pytest.raises(
+        ConfigError, match=r"deep\.toml: line 4: arrays or inline tables nested 1000 deep"
+    ):
+        load_config(p)
+
+
+def test_brackets_in_strings_and_comments_do_not_count(tmp_path):
+    from antenna_metrology.config.loader import _nesting
+
+    text = (
+        'a = "[[[[[[[[[[[[[[[[[[[["\n'
+        "b = '''{{{{{{{{{{{{{{{{{{{\n''' # [[[[[[[[[[[[[[[[[[[[\n"
+        "c = [[1, 2], [3]]\n"
+    )
+    assert _nesting(text) == (2, 4)
+    assert _nesting('s = "a\\"[[[[" \nt = [1]\n') == (1, 2)
+
+
+def test_oversized_file_is_refused_before_parsing(tmp_path, monkeypatch):
+    from antenna_metrology.config import loader
+
+    monkeypatch.setattr(loader, "MAX_CONFIG_BYTES", 100)
+    p = tmp_path / "big.toml"
+    p.write_text("# " + "x" * 200 + "\n")
+    with pytest.raises(
+        ConfigError, match=r"big\.toml: 203 bytes; a configuration is at most 100 bytes"
+    ):
+        load_config(p)

@@ -12,6 +12,8 @@ from ..errors import ConfigError
 from .models import MetrologyConfig
 
 __all__ = [
+    "MAX_CONFIG_BYTES",
+    "MAX_CONFIG_NESTING",
     "format_location",
     "list_examples",
     "load_config",
@@ -109,13 +111,70 @@ def load_config(path: str | Path) -> MetrologyConfig:
         raise ConfigError(f"{p}: no such configuration file") from None
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read ({exc.strerror})") from None
+    if len(raw) > MAX_CONFIG_BYTES:
+        raise ConfigError(
+            f"{p}: {len(raw)} bytes; a configuration is at most {MAX_CONFIG_BYTES} bytes "
+            "(is this a data file?)"
+        )
     try:
-        data = tomllib.loads(raw.decode("utf-8"))
+        text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ConfigError(f"{p}: not UTF-8 text (byte {exc.start})") from None
+    depth, line = _nesting(text)
+    if depth > MAX_CONFIG_NESTING:
+        raise ConfigError(
+            f"{p}: line {line}: arrays or inline tables nested {depth} deep; "
+            f"at most {MAX_CONFIG_NESTING} are expected"
+        )
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: TOML syntax error: {exc}") from None
     return parse_config(data, str(p))
+
+
+#: Largest configuration file read (a real one is a few kB; a data file given by mistake is not).
+MAX_CONFIG_BYTES = 4 * 1024 * 1024
+#: Deepest nesting of arrays / inline tables (the schema needs 2: a list of points); a far deeper
+#: file would exhaust the TOML parser's recursion before any message could name the problem.
+MAX_CONFIG_NESTING = 16
+
+
+def _nesting(text: str) -> tuple[int, int]:
+    """Deepest nesting of ``[`` / ``{`` in TOML values, and the line where it is reached.
+
+    Brackets in strings and comments do not count; a table header (``[a]``, ``[[a]]``)
+    counts as its brackets, which stays far below the limit.
+    """
+    depth = best = 0
+    best_line = line = 1
+    i, n = 0, len(text)
+    while i < n:
+        c = text[i]
+        if c == "\n":
+            line += 1
+        elif c == "#":
+            j = text.find("\n", i)
+            i = n if j < 0 else j
+            continue
+        elif c in "\"'":
+            quote = c * 3 if text.startswith(c * 3, i) else c
+            j = i + len(quote)
+            while j < n and not text.startswith(quote, j):
+                if c == '"' and text[j] == "\\":
+                    j += 1  # an escaped character
+                j += 1
+            line += text.count("\n", i, j)
+            i = j + len(quote)
+            continue
+        elif c in "[{":
+            depth += 1
+            if depth > best:
+                best, best_line = depth, line
+        elif c in "]}":
+            depth = max(depth - 1, 0)
+        i += 1
+    return best, best_line
 
 
 def list_examples() -> dict[str, str]:
