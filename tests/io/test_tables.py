@@ -451,3 +451,20 @@ def test_fast_path_takes_ordinary_numbers_exactly(rng):
     ref = read_csv_text(text, schema, "f")
     np.testing.assert_array_equal(fast["t_s"], ref["t_s"])  # bit-exact, NaN included
     assert fast["a_counts"].tolist() == ref["a_counts"].tolist() == n.tolist()
+
+
+def test_parquet_string_cell_that_is_not_utf8(tmp_path):
+    # found by bench/fuzz.py: a damaged string page crashed pyarrow's conversion
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    p = tmp_path / "b.parquet"
+    t = pa.table(
+        {"beam": ["l1", "zzzz"], "x_mm": [0.0, 1.0], "y_mm": [0.0, 1.0], "z_mm": [0.0, 1.0]}
+    )
+    pq.write_table(t, p, compression="none", use_dictionary=False, write_statistics=False)
+    raw = p.read_bytes()
+    assert raw.count(b"zzzz") >= 1
+    p.write_bytes(raw.replace(b"zzzz", b"z\xffzz"))
+    with pytest.raises(DataFormatError, match=r"row 2, column 'beam': expected UTF-8 text"):
+        read_table(p, BEAM_CALIBRATION)

@@ -557,6 +557,15 @@ def _arrow_compute():
     return pa, pc
 
 
+def _first_non_utf8(values: list[bytes]) -> int | None:
+    for i, v in enumerate(values):
+        try:
+            v.decode("utf-8")
+        except UnicodeDecodeError:
+            return i
+    return None
+
+
 def _read_parquet(p: Path, schema: TableSchema) -> Table:
     pa, _ = _arrow_compute()
     import pyarrow.parquet as pq
@@ -596,6 +605,11 @@ def _read_parquet(p: Path, schema: TableSchema) -> Table:
             if not (pa.types.is_string(typ) or pa.types.is_large_string(typ)):
                 raise where.fail(None, name, f"expected a string column, got type {typ}")
             arr = arr.fill_null("")
+            try:
+                arr.validate(full=True)  # a damaged file can hold bytes that are not UTF-8
+            except pa.ArrowInvalid:
+                i = _first_non_utf8(arr.cast(pa.binary()).to_pylist())
+                raise where.fail(i, name, "expected UTF-8 text, got invalid bytes") from None
             cols[name] = arr.to_numpy(zero_copy_only=False).astype(object, copy=False)
     _validate(schema, cols, where, header)
     order = _order(schema, header)
