@@ -262,3 +262,90 @@ def test_oversized_file_is_refused_before_parsing(tmp_path, monkeypatch):
         ConfigError, match=r"big\.toml: 203 bytes; a configuration is at most 100 bytes"
     ):
         load_config(p)
+
+
+# --------------------------------------------------------------------------- strict values
+
+
+def _replace(name: str, old: str, new: str) -> str:
+    text = example_text(name)
+    assert old in text, old
+    return text.replace(old, new, 1)
+
+
+@pytest.mark.parametrize(
+    ("name", "old", "new", "key", "words"),
+    [
+        # a string is not a number, whatever it spells
+        (
+            "seed-psd-table2",
+            "noise_um = 1.0",
+            'noise_um = "1.5"',
+            "psd.detectors[0].noise_um",
+            "valid number",
+        ),
+        # a boolean is not an integer
+        (
+            "seed-elevation-lab",
+            "sign = 1",
+            "sign = true",
+            "encoders.a.sign",
+            "expected an integer, got bool",
+        ),
+        # a float is not an integer, even a whole one, and 1e30 is no count
+        (
+            "seed-elevation-lab",
+            "sign = 1",
+            "sign = 1.0",
+            "encoders.a.sign",
+            "expected an integer, got float",
+        ),
+        # infinity is not a physical size, noise or radius
+        (
+            "seed-psd-table2",
+            "noise_um = 1.0",
+            "noise_um = inf",
+            "psd.detectors[0].noise_um",
+            "finite",
+        ),
+        (
+            "seed-elevation-lab",
+            "scale_radius_mm = 71.5",
+            "scale_radius_mm = inf",
+            "encoders.d.scale_radius_mm",
+            "finite",
+        ),
+        (
+            "seed-psd-table2",
+            "noise_um = 1.0",
+            "noise_um = nan",
+            "psd.detectors[0].noise_um",
+            "finite",
+        ),
+    ],
+)
+def test_no_coercion_and_no_infinity(tmp_path, name, old, new, key, words):
+    p = _write(tmp_path, _replace(name, old, new))
+    with pytest.raises(ConfigError) as exc:
+        load_config(p)
+    lines = [line for line in str(exc.value).splitlines() if f"[{key}]" in line]
+    assert lines, str(exc.value)
+    assert any(words in line for line in lines), lines
+
+
+def test_big_integer_is_not_taken_for_a_count(tmp_path):
+    text = _replace("seed-elevation-lab", "sign = 1\n", "sign = 1\nzero_offset_counts = 1e30\n")
+    with pytest.raises(
+        ConfigError, match=r"\[encoders\.a\.zero_offset_counts\] expected a valid integer"
+    ):
+        load_config(_write(tmp_path, text))
+
+
+def test_toml_dates_are_refused_with_their_key(tmp_path):
+    text = MINIMAL_PSD.replace('name = "t"', "name = 1979-05-27")
+    with pytest.raises(
+        ConfigError,
+        match=r"\[telescope\.name\] expected a number, string or list; "
+        r"got the TOML date/time 1979-05-27",
+    ):
+        load_config(_write(tmp_path, text))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import datetime
+import json
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -80,10 +82,35 @@ def parse_config(data: dict[str, Any], source: str = "<config>") -> MetrologyCon
         One line per problem, each naming ``source``, the table/key and what was
         expected.
     """
+    dates = list(_dates(data, ()))
+    if dates:
+        raise ConfigError(
+            "\n".join(
+                f"{source}: [{format_location(loc)}] expected a number, string or list; got the "
+                f"TOML date/time {value}"
+                for loc, value in dates
+            )
+        )
+    # Strict validation in JSON mode: TOML arrays may fill tuples and integers floats,
+    # but no string becomes a number, no boolean an integer, no float an integer, and
+    # NaN / infinity are refused wherever a physical quantity is expected.
+    text = json.dumps(data, allow_nan=True)
     try:
-        return MetrologyConfig.model_validate(data)
+        return MetrologyConfig.model_validate_json(text, strict=True)
     except ValidationError as exc:
         raise ConfigError("\n".join(_messages(source, exc))) from None
+
+
+def _dates(value: Any, loc: tuple[Any, ...]):
+    """Every TOML date/time in the document, with its location (none is meaningful here)."""
+    if isinstance(value, dict):
+        for k, v in value.items():
+            yield from _dates(v, (*loc, k))
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            yield from _dates(v, (*loc, i))
+    elif isinstance(value, datetime.date | datetime.time):
+        yield loc, value.isoformat()
 
 
 def load_config(path: str | Path) -> MetrologyConfig:

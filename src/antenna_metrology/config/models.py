@@ -16,6 +16,7 @@ import numpy as np
 from pydantic import (
     AfterValidator,
     BaseModel,
+    BeforeValidator,
     ConfigDict,
     Field,
     PositiveFloat,
@@ -54,12 +55,24 @@ def _finite(v: float) -> float:
 
 
 Finite = Annotated[float, AfterValidator(_finite)]
+
+
+def _exactly_int(v: object) -> object:
+    # a Literal of integers also matches True and 1.0 (they compare equal): not here
+    if type(v) is not int:
+        raise ValueError(f"expected an integer, got {type(v).__name__} {v!r}")
+    return v
+
+
+Sign = Annotated[Literal[1, -1], BeforeValidator(_exactly_int)]
 Vec3 = tuple[Finite, Finite, Finite]
 Name = Annotated[str, Field(pattern=r"^[A-Za-z0-9_.\-]+$", min_length=1, max_length=64)]
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+    # no NaN / infinity in any float; files are validated strictly (no str -> number,
+    # bool -> int, float -> int) in JSON mode by loader.parse_config
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 def _unique(names: list[str], what: str) -> None:
@@ -407,7 +420,7 @@ class ElevationEncoder(_Model):
     counts_per_rev: PositiveInt | None = None
     line_pitch_um: PositiveFloat | None = None
     scale_radius_mm: PositiveFloat | None = None
-    sign: Literal[1, -1] = 1
+    sign: Sign = 1
     zero_offset_counts: int = 0
     counter_bits: Annotated[int, Field(ge=8, le=63)] | None = None
     delay_s: Annotated[float, Field(ge=0, lt=1)] = 0.0
