@@ -63,7 +63,11 @@ def test_simulate_solve_round_trip(run, cfg, tmp_path, telescope):
         np.testing.assert_allclose([row[k] for k in POSE_FIELDS], want, atol=1e-8)
     rows = _read_csv(out)
     sig_cols = ["s" + k for k in POSE_FIELDS]
-    assert list(rows[0]) == ["frame", "t_s", *POSE_FIELDS, "status", *sig_cols]
+    fit_cols = ["chi2", "dof", "p_value", "rejected"]
+    assert list(rows[0]) == ["frame", "t_s", *POSE_FIELDS, "status", *fit_cols, *sig_cols]
+    # exact spots: chi2 ~ 0 on 2 x 12 - 6 degrees of freedom, p = 1
+    assert [int(r["dof"]) for r in rows] == [18, 18]
+    assert all(float(r["chi2"]) < 1e-9 and float(r["p_value"]) == 1.0 for r in rows)
     assert [int(r["frame"]) for r in rows] == [10, 11]
     # the one-sigma columns are the Cramer-Rao bound at the solution (configured noise)
     bound = crlb(telescope, truth)

@@ -61,10 +61,17 @@ def test_ml_reaches_cramer_rao_bound(telescope, rng):
     bound = crlb(telescope, telescope.body_nominal)
     assert bound.condition < 10
     np.testing.assert_allclose(rms, bound.sigma, rtol=4 / np.sqrt(2 * n))
+    # the fit test flags p < 1e-3 on clean data about 1e-3 of the time (3 of 3000
+    # expected, binomial: more than 12 has probability ~1e-4; observed 1); the
+    # robust re-solve then drops a spot and the frame stays ok with fewer spots
+    kept = res.rejected == ""
+    assert (~kept).sum() <= 12
     # and the reported per-frame sigma is the bound at each frame: the same
     # Fisher matrix, whose change over +-1 mm / +-0.01 deg is a few 1e-6 (observed 2e-6)
-    np.testing.assert_allclose(_sigma(res), crlb(telescope, res.body2antenna).sigma, rtol=1e-6)
-    np.testing.assert_allclose(_sigma(res).mean(0), bound.sigma, rtol=1e-5)
+    np.testing.assert_allclose(
+        _sigma(res)[kept], crlb(telescope, res.body2antenna[kept]).sigma, rtol=1e-6
+    )
+    np.testing.assert_allclose(_sigma(res)[kept].mean(0), bound.sigma, rtol=1e-5)
 
 
 def test_batched_equals_frame_by_frame(telescope, rng):
@@ -89,7 +96,13 @@ def test_statuses(telescope):
     assert res.status[1] == "underdetermined" and np.isnan(res.body2antenna[1]).all()
     assert res.status[2] == "bad-input" and "infinite" in res.message[2]
     assert res.n_spots.tolist() == [12, 2, 11, 12]  # finite spots given
-    assert res.rms_mm[3] > 0.1  # the inconsistency shows in the residual
+    # the wrong spot spoils the fit (chi2 ~ 1e7) and is the one the robust
+    # re-solve drops: the rest fit exactly, the frame is ok with the rejection listed
+    assert res.status[3] == "ok" and res.rejected[3] == (
+        f"{telescope.detector_names[sd[0]]}/{telescope.beam_names[sb[0]]}"
+    )
+    assert res.rms_mm[3] < 1e-9 and res.dof[3] == 2 * 11 - 6
+    np.testing.assert_allclose(res.body2antenna[3], truth, atol=1e-8)
 
 
 def test_outside_when_solution_puts_a_spot_off_detector(table2):
@@ -101,8 +114,10 @@ def test_outside_when_solution_puts_a_spot_off_detector(table2):
     assert (uv[0, :, 0] < -5.0).sum() == 2
     fixed = ["y_mm", "z_mm", "rx_deg", "ry_deg", "rz_deg"]
     res = solve_poses(table2, sd, sb, uv, fixed=fixed, start=table2.body_nominal, init="start")
-    assert res.status[0] == "outside"
-    np.testing.assert_allclose(res.body2antenna[0], truth, atol=1e-9)  # the numbers are still given
+    # a detector cannot report a spot outside its active area: the plausibility
+    # check refuses the frame before any solve (issue 10, item 1)
+    assert res.status[0] == "bad-input" and "outside its active area" in res.message[0]
+    assert np.isnan(res.body2antenna[0]).all()
 
 
 def test_constraints_fix_and_prior(experiment):

@@ -146,6 +146,8 @@ class PsdSection(_Model):
     body_nominal: PoseSpec = PoseSpec()
     firing: Literal["multiplexed", "simultaneous"] = "multiplexed"
     dropout_probability: Annotated[float, Field(ge=0, lt=1)] = 0.0
+    #: Fit test of the pose solvers: a frame whose chi^2 p-value is below this is ``poor-fit``.
+    poor_fit_p_value: Annotated[float, Field(ge=0, lt=1)] = 1e-3
     detectors: Annotated[list[Detector], Field(min_length=1)]
     beams: Annotated[list[Beam], Field(min_length=1)]
 

@@ -22,6 +22,7 @@ from .reconstruct import reconstruct_three
 __all__ = [
     "Reconstruction",
     "candidate_poses",
+    "joint_fit",
     "joint_rigid",
     "reconstruct_candidates",
     "within",
@@ -195,8 +196,16 @@ def candidate_poses(layout: Layout, sd, uv, recon, n_frames, prior_pose, method,
 
 
 def joint_rigid(layout: Layout, sd, uv, recon, pose0, frames_mask):
-    """Rigid fit over every detector's reconstruction, each detector's solution
+    """:func:`joint_fit` with ``kind="rigid"`` (same parameters)."""
+    return joint_fit(layout, sd, uv, recon, pose0, frames_mask, "rigid")
+
+
+def joint_fit(layout: Layout, sd, uv, recon, pose0, frames_mask, kind: str = "rigid"):
+    """One fit over every detector's reconstruction, each detector's solution
     chosen nearest to the points that ``pose0`` predicts.
+
+    ``kind="rigid"``: exact rigid fit (Umeyama); ``"paper"``: the paper's
+    linearised seven-parameter fit of Eq. 15-17 on all the points at once.
 
     Parameters
     ----------
@@ -208,6 +217,7 @@ def joint_rigid(layout: Layout, sd, uv, recon, pose0, frames_mask):
         Reference poses (mm, deg).
     frames_mask : ndarray of bool, shape (F,)
         Frames to fit.
+    kind : {"rigid", "paper"}
 
     Returns
     -------
@@ -236,6 +246,15 @@ def joint_rigid(layout: Layout, sd, uv, recon, pose0, frames_mask):
         w[frames[good], cols] = 1.0
     out = np.full((n_frames, 6), np.nan)
     some = w.sum(1) >= 3
-    if some.any():
-        out[some] = umeyama(src[some], dst[some], weights=w[some]).pose
+    if kind == "rigid":
+        if some.any():
+            out[some] = umeyama(src[some], dst[some], weights=w[some]).pose
+        return out
+    # paper: Eq. 15-17 has no weights; frames are grouped by which detectors took part
+    keys = np.packbits(w > 0, axis=1)
+    for key in np.unique(keys[some], axis=0):
+        rows = np.flatnonzero(some & (keys == key).all(1))
+        cols = np.flatnonzero(w[rows[0]] > 0)
+        hf = helmert_fit(src[rows][:, cols], dst[rows][:, cols], "coordinate_frame")
+        out[rows] = np.concatenate([hf.params[:, :3], np.rad2deg(-hf.params[:, 4:])], axis=-1)
     return out

@@ -161,6 +161,9 @@ class Layout:
         False: all beams at once (one centroid per detector).
     beam_detectors : tuple of str, length B or 0
         The detector each beam is aimed at (``""`` if not said); informational.
+    poor_fit_p_value : float
+        Fit-test threshold of the solvers: a frame whose chi^2 p-value is
+        below it is ``poor-fit`` (configured ``poor_fit_p_value``, default 1e-3).
 
     Construct it from a configuration with :meth:`from_config`, or directly from
     arrays (e.g. :func:`.design.build_layout`); the arrays are not copied.
@@ -179,6 +182,7 @@ class Layout:
     body_nominal: FloatArray
     multiplexed: bool = True
     beam_detectors: tuple[str, ...] = ()
+    poor_fit_p_value: float = 1e-3
 
     @classmethod
     def from_config(cls, psd: PsdSection) -> Layout:
@@ -193,7 +197,14 @@ class Layout:
         Returns
         -------
         Layout
+
+        Raises
+        ------
+        InputError
+            ``psd`` is None (the configuration has no ``[psd]`` section).
         """
+        if psd is None:
+            raise InputError("the configuration has no [psd] section")
         return cls(
             beam_names=tuple(b.name for b in psd.beams),
             detector_names=tuple(d.name for d in psd.detectors),
@@ -209,6 +220,7 @@ class Layout:
             body_nominal=_pose_of(psd.body_nominal),
             multiplexed=psd.firing == "multiplexed",
             beam_detectors=tuple(b.detector or "" for b in psd.beams),
+            poor_fit_p_value=float(getattr(psd, "poor_fit_p_value", 1e-3)),
         )
 
     def to_config(self) -> dict[str, Any]:
@@ -239,6 +251,7 @@ class Layout:
             "body_nominal": pose(self.body_nominal),
             "firing": "multiplexed" if self.multiplexed else "simultaneous",
             "dropout_probability": 0.0,
+            "poor_fit_p_value": float(self.poor_fit_p_value),
             "detectors": [
                 {
                     "name": name,
@@ -492,13 +505,30 @@ class Layout:
         -------
         ndarray, shape (..., S, 3)
             ``mount @ (u, v, 0)`` (mm, body frame).
+
+        Raises
+        ------
+        InputError
+            A detector index outside the layout.
+        ShapeError
+            ``uv_mm`` not (..., S, 2) for the S slots.
         """
 
         uv = np.asarray(uv_mm, dtype=float)
         if uv.ndim < 2 or uv.shape[-1] != 2:
             raise ShapeError(f"uv_mm: expected shape (..., S, 2), got {uv.shape}")
-        uv0 = np.concatenate([uv, np.zeros((*uv.shape[:-1], 1))], axis=-1)
         sd = np.asarray(slot_det, dtype=np.int64)
+        if sd.ndim != 1 or sd.size != uv.shape[-2]:
+            raise ShapeError(
+                f"slot_det: expected shape ({uv.shape[-2]},) for uv_mm {uv.shape}, got {sd.shape}"
+            )
+        n_det = len(self.detector_names)
+        if sd.size and (sd.min() < 0 or sd.max() >= n_det):
+            raise InputError(
+                f"slot_det: detector index out of range 0..{n_det - 1}: "
+                f"{sd[(sd < 0) | (sd >= n_det)][:10].tolist()}"
+            )
+        uv0 = np.concatenate([uv, np.zeros((*uv.shape[:-1], 1))], axis=-1)
         return transform_points(self.mounts[sd], uv0[..., None, :])[..., 0, :]
 
     def _mount_rt(self) -> tuple[FloatArray, FloatArray]:

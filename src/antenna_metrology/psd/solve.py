@@ -32,11 +32,12 @@ from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.special import chdtrc
 
 from ..errors import InputError, ShapeError
 from ..frames import POSE_FIELDS
 from ..results import Result
-from .candidates import candidate_poses, joint_rigid, reconstruct_candidates, within, wrap_deg
+from .candidates import candidate_poses, joint_fit, reconstruct_candidates, within, wrap_deg
 from .data import SpotFrames, spots_to_frames
 from .lm import LmProblem, LmSolution, lm
 from .model import Layout, check_slots
@@ -75,7 +76,8 @@ class PoseResult(Result):
     rms_mm : ndarray, shape (F,)
         RMS of the 2D spot residuals (per coordinate, mm).
     chi2 : ndarray, shape (F,)
-        Sum of squared whitened residuals (spots and prior).
+        Sum of squared whitened residuals (spots and prior) at the reported
+        pose (for ``rigid`` / ``paper`` at their own pose, not minimised).
     n_spots : ndarray of int, shape (F,)
         Finite spots given.
     status : ndarray of str, shape (F,)
@@ -91,6 +93,21 @@ class PoseResult(Result):
         Frame times (s); NaN when solved from bare arrays.
     method : str
         The method used.
+    dof : ndarray of int, shape (F,)
+        Degrees of freedom of ``chi2``: 2 x spots used + prior rows - free
+        pose components (0: exactly determined, no fit test possible).
+    p_value : ndarray, shape (F,)
+        ``P(chi2_dof >= chi2)``: the probability of a fit at least this poor
+        from the configured noise alone; NaN where ``dof`` is 0 or the frame
+        was not solved. Below the threshold: status ``poor-fit``.
+    rejected : ndarray of str, shape (F,)
+        Spots dropped by the robust re-solve, ``"detector/beam"`` joined by
+        ``";"`` (empty if none).
+    sigma_source : str
+        Where the covariance comes from: ``"fisher"`` (``ml``: inverse Fisher
+        information, its own estimator's covariance to first order) or
+        ``"propagated"`` (``rigid`` / ``paper``: the spot noise propagated
+        through that method by its numerical Jacobian).
     """
 
     body2antenna: FloatArray
@@ -105,6 +122,10 @@ class PoseResult(Result):
     frame: NDArray[np.int64] | None = None
     t_s: FloatArray | None = None
     method: str = "ml"
+    dof: NDArray[np.int64] | None = None
+    p_value: FloatArray | None = None
+    rejected: NDArray[np.object_] | None = None
+    sigma_source: str = "fisher"
 
     def __post_init__(self) -> None:
         n = len(self.body2antenna)
@@ -114,9 +135,45 @@ class PoseResult(Result):
             self.frame = np.arange(n, dtype=np.int64)
         if self.t_s is None:
             self.t_s = np.full(n, np.nan)
+        if self.dof is None:
+            self.dof = np.zeros(n, dtype=np.int64)
+        if self.p_value is None:
+            self.p_value = np.full(n, np.nan)
+        if self.rejected is None:
+            self.rejected = np.full(n, "", dtype=object)
 
     def __len__(self) -> int:
         return len(self.body2antenna)
+
+    def __getitem__(self, index: int | slice | ArrayLike) -> PoseResult:
+        """The frames selected by an integer (a 1-frame result), a slice, an
+        index array or a boolean mask (alternatives re-indexed)."""
+        n = len(self)
+        if isinstance(index, int | np.integer):
+            i = int(index)
+            if not -n <= i < n:
+                raise InputError(f"PoseResult index {i} out of range for {n} frames")
+            rows = np.array([i % n])
+        elif isinstance(index, slice):
+            rows = np.arange(n)[index]
+        else:
+            idx = np.asarray(index)
+            if idx.ndim != 1:
+                raise ShapeError(f"PoseResult index: expected 1-D, got shape {idx.shape}")
+            rows = np.flatnonzero(idx) if idx.dtype == bool else idx.astype(np.int64)
+            if idx.dtype == bool and idx.size != n:
+                raise ShapeError(f"PoseResult mask: expected {n} values, got {idx.size}")
+        alternatives = {
+            int(j): self.alternatives[int(r)]
+            for j, r in enumerate(rows.tolist())
+            if int(r) in self.alternatives
+        }
+        return PoseResult(
+            **{name: getattr(self, name)[rows] for name in _PER_FRAME},
+            alternatives=alternatives,
+            method=self.method,
+            sigma_source=self.sigma_source,
+        )
 
     @property
     def sigma_mm(self) -> FloatArray:
@@ -133,7 +190,8 @@ class PoseResult(Result):
 
     def columns(self) -> dict[str, np.ndarray]:
         """The poses table's columns (docs/formats.md): ``frame, t_s``, the pose,
-        its one-sigma columns (``s<name>``) and ``status``."""
+        its one-sigma columns (``s<name>``), ``status`` and the fit quality
+        ``chi2, dof, p_value, rejected``."""
         out: dict[str, np.ndarray] = {"frame": self.frame, "t_s": self.t_s}
         for i, k in enumerate(POSE_FIELDS):
             out[k] = self.body2antenna[:, i]
@@ -141,6 +199,10 @@ class PoseResult(Result):
         for i, k in enumerate(POSE_FIELDS):
             out["s" + k] = np.where(np.isfinite(self.body2antenna[:, i]), sig[:, i], np.nan)
         out["status"] = self.status
+        out["chi2"] = self.chi2
+        out["dof"] = self.dof
+        out["p_value"] = self.p_value
+        out["rejected"] = self.rejected
         return out
 
     def status_counts(self) -> dict[str, int]:
@@ -159,14 +221,18 @@ class PoseResult(Result):
         Returns
         -------
         dict
-            ``frames``, ``method``, ``statuses`` (counts), ``alternatives`` (by
-            frame number), ``problems`` (messages by frame number), and
-            ``poses`` (frame, status, pose) for short results.
+            ``frames``, ``method``, ``sigma_source``, ``statuses`` (counts),
+            ``alternatives`` (by frame number), ``problems`` (messages by frame
+            number), ``rejected`` (dropped spots by frame number), and
+            ``poses`` (frame, t_s, status, pose, one-sigma ``s<name>``, chi2,
+            dof, p_value, rejected) for short results.
         """
         n = len(self)
+        sig = self._sigma()
         doc: dict[str, Any] = {
             "frames": n,
             "method": self.method,
+            "sigma_source": self.sigma_source,
             "statuses": self.status_counts(),
             "alternatives": {
                 int(self.frame[f]): np.asarray(a).tolist() for f, a in self.alternatives.items()
@@ -174,16 +240,27 @@ class PoseResult(Result):
             "problems": {
                 int(f): str(m) for f, m in zip(self.frame, self.message, strict=True) if m
             },
+            "rejected": {
+                int(f): str(m) for f, m in zip(self.frame, self.rejected, strict=True) if m
+            },
         }
         if n <= max_poses:
             doc["poses"] = [
                 {
                     "frame": int(self.frame[i]),
+                    "t_s": _num(self.t_s[i]),
                     "status": str(self.status[i]),
                     **{
-                        k: (float(v) if np.isfinite(v) else None)
-                        for k, v in zip(POSE_FIELDS, self.body2antenna[i], strict=True)
+                        k: _num(v) for k, v in zip(POSE_FIELDS, self.body2antenna[i], strict=True)
                     },
+                    **{
+                        "s" + k: _num(v) if np.isfinite(self.body2antenna[i, j]) else None
+                        for j, (k, v) in enumerate(zip(POSE_FIELDS, sig[i], strict=True))
+                    },
+                    "chi2": _num(self.chi2[i]),
+                    "dof": int(self.dof[i]),
+                    "p_value": _num(self.p_value[i]),
+                    "rejected": str(self.rejected[i]),
                 }
                 for i in range(n)
             ]
@@ -196,14 +273,29 @@ class PoseResult(Result):
         Parameters
         ----------
         results : sequence of PoseResult
-            At least one; the method is taken from the first.
+            At least one, all of one method, no frame number twice.
 
         Returns
         -------
         PoseResult
+
+        Raises
+        ------
+        InputError
+            No results, mixed methods, or a frame number in more than one result.
         """
         if not results:
             raise InputError("PoseResult.concatenate: no results to join")
+        methods = sorted({r.method for r in results})
+        if len(methods) > 1:
+            raise InputError(f"PoseResult.concatenate: mixed methods {methods}")
+        frames_all = np.concatenate([np.asarray(r.frame) for r in results])
+        uniq, counts = np.unique(frames_all, return_counts=True)
+        if np.any(counts > 1):
+            raise InputError(
+                "PoseResult.concatenate: frame(s) "
+                f"{uniq[counts > 1][:10].tolist()} appear in more than one result"
+            )
         alternatives: dict[int, FloatArray] = {}
         offset = 0
         for r in results:
@@ -215,19 +307,34 @@ class PoseResult(Result):
             return np.concatenate([getattr(r, name) for r in results])
 
         return cls(
-            body2antenna=cat("body2antenna"),
-            covariance_mm_deg=cat("covariance_mm_deg"),
-            rms_mm=cat("rms_mm"),
-            chi2=cat("chi2"),
-            n_spots=cat("n_spots"),
-            status=cat("status"),
-            iterations=cat("iterations"),
+            **{name: cat(name) for name in _PER_FRAME},
             alternatives=alternatives,
-            message=cat("message"),
-            frame=cat("frame"),
-            t_s=cat("t_s"),
             method=results[0].method,
+            sigma_source=results[0].sigma_source,
         )
+
+
+#: The per-frame arrays of a PoseResult (indexed and joined together).
+_PER_FRAME = (
+    "body2antenna",
+    "covariance_mm_deg",
+    "rms_mm",
+    "chi2",
+    "n_spots",
+    "status",
+    "iterations",
+    "message",
+    "frame",
+    "t_s",
+    "dof",
+    "p_value",
+    "rejected",
+)
+
+
+def _num(v) -> float | None:
+    v = float(v)
+    return v if np.isfinite(v) else None
 
 
 def _empty_result(method: str) -> PoseResult:
@@ -300,6 +407,7 @@ class _Solved:
     jtj: FloatArray
     alternatives: dict[int, FloatArray]
     predicted: tuple[FloatArray, NDArray[np.bool_]] | None = None
+    covariance: FloatArray | None = None  # the method's own (rigid, paper)
 
 
 def _validate_slots(layout: Layout, slot_det, slot_beam, uv):
@@ -320,48 +428,120 @@ def _validate_slots(layout: Layout, slot_det, slot_beam, uv):
     return sd, sb, uv
 
 
+def free_mask(fixed) -> NDArray[np.bool_]:
+    """The free pose components for ``fixed`` given as names or a boolean mask of 6.
+
+    Parameters
+    ----------
+    fixed : sequence of str, or array_like of bool, shape (6,)
+        Component names (``"z_mm"``, ``"rx_deg"``) or a mask (True = fixed).
+
+    Returns
+    -------
+    ndarray of bool, shape (6,)
+        True where the component is estimated.
+
+    Raises
+    ------
+    InputError
+        An unknown name, or a mask that is not 6 booleans.
+    """
+    items = list(fixed) if not isinstance(fixed, str) else [fixed]
+    if items and all(isinstance(f, bool | np.bool_) for f in items):
+        if len(items) != 6:
+            raise InputError(f"fixed: a boolean mask needs 6 values, got {len(items)}")
+        return ~np.array(items, dtype=bool)
+    unknown = [f for f in items if not isinstance(f, str) or f not in POSE_FIELDS]
+    if unknown:
+        raise InputError(
+            f"fixed: unknown pose component(s) {unknown}; expected names from "
+            f"{list(POSE_FIELDS)} or a boolean mask of 6"
+        )
+    return np.array([k not in items for k in POSE_FIELDS])
+
+
+def _implausible(layout: Layout, sd, uv, sigma) -> NDArray[np.object_]:
+    """Per frame, why its spots cannot be readings of these detectors (empty: plausible).
+
+    A spot outside its detector's active area (by more than 5 sigma of its
+    noise) is not a reading; the hint names the likely unit slip (um for mm:
+    1000x too large; m for mm: every spot within a thousandth of the detector).
+    """
+    n_frames = uv.shape[0]
+    out = np.full(n_frames, "", dtype=object)
+    if uv.size == 0:
+        return out
+    half = layout.half_size_mm[sd]  # (S, 2)
+    tol = 5.0 * sigma[:, None]
+    with np.errstate(invalid="ignore"):
+        mag = np.abs(uv)
+        off = (mag > half[None] + tol[None]).any(-1)  # (F, S)
+        tiny = (mag <= half[None] * 1e-3).all(-1)
+    finite = np.isfinite(uv).all(-1)
+    for f in np.flatnonzero(off.any(1)):
+        k = int(np.flatnonzero(off[f])[0])
+        d = int(sd[k])
+        u, v = uv[f, k]
+        all_scaled = np.where(finite[f][:, None], mag[f] * 1e-3 <= half, True).all()
+        hint = " (1000x too large: micrometres written as mm?)" if all_scaled else ""
+        out[f] = (
+            f"spot ({u:.6g}, {v:.6g}) mm on {layout.detector_names[d]} lies outside its active "
+            f"area (+-{half[k, 0]:g} x +-{half[k, 1]:g} mm){hint}"
+        )
+    n_fin = finite.sum(1)
+    metres = (n_fin >= 2) & (tiny | ~finite).all(1) & (out == "")
+    for f in np.flatnonzero(metres):
+        out[f] = (
+            f"all {n_fin[f]} spots lie within {1e-3 * half.max():g} mm of their detector "
+            "centres (1000x too small: metres written as mm?)"
+        )
+    return out
+
+
 def _prepare(
     layout, sd, sb, uv, *, start, fixed, prior_mean, prior_sigma, bad_input, search_range, max_iter
 ) -> tuple[_Frames, NDArray[np.int64]]:
     n_frames = uv.shape[0]
-    unknown = [f for f in fixed if f not in POSE_FIELDS]
-    if unknown:
-        raise InputError(
-            f"fixed: unknown pose component(s) {unknown}; expected {list(POSE_FIELDS)}"
-        )
-    free = np.array([k not in fixed for k in POSE_FIELDS])
+    free = free_mask(fixed)
     start_arr = np.asarray(layout.body_nominal if start is None else start, dtype=float)
     if start_arr.shape not in ((6,), (n_frames, 6)):
         raise ShapeError(f"start: expected shape (6,) or ({n_frames}, 6), got {start_arr.shape}")
     start_pose = np.broadcast_to(start_arr, (n_frames, 6)).copy()
+    nonfinite = ~np.isfinite(start_pose).all(-1)
+    if nonfinite.any():
+        raise InputError(
+            f"start: expected finite poses, got NaN/inf in row(s) "
+            f"{np.flatnonzero(nonfinite)[:10].tolist()}"
+        )
     pm = np.zeros(6) if prior_mean is None else np.asarray(prior_mean, dtype=float)
     ps = np.full(6, np.inf) if prior_sigma is None else np.asarray(prior_sigma, dtype=float)
     if pm.shape != (6,) or ps.shape != (6,):
         raise ShapeError(
             f"prior_mean and prior_sigma: expected shape (6,) each, got {pm.shape}, {ps.shape}"
         )
-    if np.any(ps <= 0):
+    if np.any(ps <= 0) or np.any(np.isnan(ps)):
         raise InputError("prior_sigma: expected 6 values > 0 (inf for no prior)")
     prior_isig = np.where(np.isfinite(ps), 1.0 / ps, 0.0)
     has_prior = prior_isig > 0
+    sigma = np.sqrt(layout.noise_mm[sd] ** 2 + layout.resolution_mm[sd] ** 2 / 12.0)
+    sigma = np.where(sigma > 0, sigma, 1e-6)  # noise-free config: weights stay finite
 
     infinite = np.isinf(uv).any(axis=(1, 2))
     given_bad = np.zeros(n_frames, bool) if bad_input is None else np.asarray(bad_input, bool)
     if given_bad.shape != (n_frames,):
         raise ShapeError(f"bad_input: expected shape ({n_frames},), got {given_bad.shape}")
-    bad = infinite | given_bad
+    implausible = _implausible(layout, sd, np.where(np.isinf(uv), np.nan, uv), sigma)
+    bad = infinite | given_bad | (implausible != "")
     finite = np.isfinite(uv).all(-1)
     valid = finite & ~bad[:, None]
     n_spots = finite.sum(1)  # reported as given, also for bad frames
-    sigma = np.sqrt(layout.noise_mm[sd] ** 2 + layout.resolution_mm[sd] ** 2 / 12.0)
-    sigma = np.where(sigma > 0, sigma, 1e-6)  # noise-free config: weights stay finite
-
     status = np.full(n_frames, "ok", dtype=object)
     message = np.full(n_frames, "", dtype=object)
     n_info = 2 * valid.sum(1) + has_prior.sum() + (~free).sum()
     no_constraints = int((~free).sum() + has_prior.sum()) == 0
     under = ~bad & ((n_info < 6) | ((valid.sum(1) < 3) & no_constraints))
     status[bad] = "bad-input"
+    message[implausible != ""] = implausible[implausible != ""]
     message[infinite] = "infinite spot coordinate"
     status[under] = "underdetermined"
     message[under] = "fewer than 3 spots (and too few constraints)"
@@ -403,18 +583,67 @@ def _consistent_candidates(p: _Frames, kind: str):
     return recon, cand, has
 
 
+def _closed_form_pose(p: _Frames, kind: str, uv: FloatArray, ref: FloatArray, rows):
+    """The ``rigid`` / ``paper`` estimate of frames ``rows`` from spots ``uv``
+    (F', S, 2), on the branch of Eq. 9-11 nearest ``ref`` (F', 6): the estimator
+    as a function of the spots, for its Jacobian."""
+    valid = p.valid[rows] & np.isfinite(uv).all(-1)
+    recon = reconstruct_candidates(p.layout, p.sd, p.sb, uv, valid)
+    n = uv.shape[0]
+    cand, has = candidate_poses(p.layout, p.sd, uv, recon, n, ref, kind, p.search_range)
+    pose = np.where(has[:, :1], cand[:, 0], np.nan)
+    got = has[:, 0]
+    if len(recon) > 1:
+        joint = joint_fit(p.layout, p.sd, uv, recon, pose, got, kind)
+        pose = np.where(np.isfinite(joint).all(-1)[:, None], joint, pose)
+    return pose
+
+
+#: Step of the numerical Jacobian of the closed-form methods (mm): 1e-4 of a
+#: 1 um noise, far inside the linear regime, far above the round-off of Eq. 9-11.
+_JAC_STEP_MM = 1e-4
+
+
+def _propagated_covariance(p: _Frames, kind: str, pose: FloatArray, got) -> FloatArray:
+    """Covariance (mm, deg) of the ``rigid`` / ``paper`` estimate: the spot noise
+    propagated through the method itself, ``C = G diag(sigma^2) G^T`` with
+    ``G = d pose / d uv`` by central differences of the whole method."""
+    cov = np.full((p.n, 6, 6), np.nan)
+    rows = np.flatnonzero(got)
+    if rows.size == 0:
+        return cov
+    uv = p.uv[rows]
+    ref = pose[rows]
+    acc = np.zeros((rows.size, 6, 6))
+    h = _JAC_STEP_MM
+    for k in np.flatnonzero(p.valid[rows].any(0)):
+        for c in (0, 1):
+            plus, minus = uv.copy(), uv.copy()
+            plus[:, k, c] += h
+            minus[:, k, c] -= h
+            dp = _closed_form_pose(p, kind, plus, ref, rows)
+            dm = _closed_form_pose(p, kind, minus, ref, rows)
+            diff = dp - dm
+            diff[:, 3:] = wrap_deg(diff[:, 3:])
+            g = np.where(p.valid[rows, k][:, None], diff / (2 * h), 0.0)  # (n, 6)
+            acc += p.sigma[k] ** 2 * g[:, :, None] * g[:, None, :]
+    cov[rows] = acc
+    return cov
+
+
 def _solve_closed_form(p: _Frames, kind: str) -> _Solved:
     """``rigid`` and ``paper``: the first consistent candidate (the nearest the
-    start); ``rigid`` then refits jointly over all detectors. The covariance is
-    the ML Fisher information at that pose (no iteration)."""
+    start), then one fit over every detector's reconstructed points (``rigid``:
+    Umeyama; ``paper``: Eq. 15-17). The covariance is that of the method itself
+    (:func:`_propagated_covariance`), not the ML Fisher bound."""
     recon, cand, has = _consistent_candidates(p, kind)
     pose = np.full((p.n, 6), np.nan)
     alternatives: dict[int, FloatArray] = {}
     first = np.argmax(has, axis=1)
     got = p.solvable & has.any(1)
     pose[got] = cand[got, first[got]]
-    if kind == "rigid" and len(recon) > 1:
-        joint = joint_rigid(p.layout, p.sd, p.uv, recon, pose, got)
+    if len(recon) > 1:
+        joint = joint_fit(p.layout, p.sd, p.uv, recon, pose, got, kind)
         pose = np.where(np.isfinite(joint).all(-1)[:, None], joint, pose)
     nocand = p.solvable & ~got
     p.status[nocand] = "underdetermined"
@@ -428,7 +657,10 @@ def _solve_closed_form(p: _Frames, kind: str) -> _Solved:
     sol = p.lm(np.arange(p.n), at, 0)
     chi2 = np.full(p.n, np.nan)
     chi2[got] = sol.chi2[got]
-    return _Solved(pose, chi2, np.zeros(p.n, dtype=np.int64), sol.jtj, alternatives)
+    cov = _propagated_covariance(p, kind, pose, got)
+    return _Solved(
+        pose, chi2, np.zeros(p.n, dtype=np.int64), sol.jtj, alternatives, covariance=cov
+    )
 
 
 def _solve_rigid(p: _Frames, init: str) -> _Solved:
@@ -573,11 +805,113 @@ def _covariance(p: _Frames, pose: FloatArray, jtj: FloatArray) -> FloatArray:
     return np.where(have[:, None, None], cov_full, np.nan)
 
 
-def _finish(p: _Frames, s: _Solved, n_spots, method: str) -> PoseResult:
-    """Covariance and rank check, residual RMS and the outside check at the solution."""
+def _dof(p: _Frames) -> NDArray[np.int64]:
+    """Degrees of freedom of each frame's chi^2 (spot rows + prior rows - free DOFs)."""
+    n_prior = int((p.prior_isig > 0).sum())
+    return np.maximum(2 * p.valid.sum(1) + n_prior - int(p.free.sum()), 0).astype(np.int64)
+
+
+def _p_value(chi2: FloatArray, dof: NDArray[np.int64]) -> FloatArray:
+    with np.errstate(invalid="ignore"):
+        pv = chdtrc(np.maximum(dof, 1), np.where(np.isfinite(chi2), chi2, np.nan))
+    return np.where((dof > 0) & np.isfinite(chi2), pv, np.nan)
+
+
+def _robust(p: _Frames, s: _Solved, p_min: float, max_rejected: int) -> NDArray[np.object_]:
+    """Drop the spot(s) that spoil a poor fit, where redundancy allows (``ml``).
+
+    For each frame whose p-value is below ``p_min`` and which keeps at least
+    one degree of freedom without a spot, every valid spot is left out in
+    turn (LM from the current pose) and the one whose removal lowers chi^2
+    most is dropped; repeated up to ``max_rejected`` times. The drops are kept
+    only if the reduced fit passes (p >= ``p_min``); then ``p.valid``, the
+    pose, chi^2 and ``J^T J`` are those of the reduced fit. Returns the
+    rejected slots per frame (``"detector/beam"``, ``;``-joined).
+    """
+    rejected = np.full(p.n, "", dtype=object)
+    dof = _dof(p)
+    pv = _p_value(s.chi2, dof)
+    cand = np.isin(p.status, ("ok", "ambiguous")) & (pv < p_min) & (dof >= 3)
+    cand &= np.isfinite(s.pose).all(-1)
+    rows = np.flatnonzero(cand)
+    if rows.size == 0 or max_rejected < 1:
+        return rejected
+    mask = p.valid[rows].copy()
+    pose = s.pose[rows].copy()
+    chi2 = s.chi2[rows].copy()
+    jtj = s.jtj[rows].copy()
+    dropped: list[list[int]] = [[] for _ in rows]
+    active = np.ones(rows.size, dtype=bool)
+    n_prior = int((p.prior_isig > 0).sum())
+    for _ in range(max_rejected):
+        dof_now = 2 * mask.sum(1) + n_prior - int(p.free.sum())
+        active &= dof_now - 2 >= 1
+        fr, sl = np.nonzero(mask & active[:, None])
+        if fr.size == 0:
+            break
+        m = mask[fr].copy()
+        m[np.arange(fr.size), sl] = False
+        problem = LmProblem(
+            p.layout,
+            p.sd,
+            p.sb,
+            p.uv[rows[fr]],
+            m,
+            p.sigma,
+            pose[fr],
+            p.free,
+            p.prior_mean,
+            p.prior_isig,
+            p.max_iter,
+        )
+        sol = lm(problem)
+        loo = np.full(mask.shape, np.inf)
+        fine = np.isfinite(sol.chi2) & within(sol.body2antenna, p.start[rows[fr]], p.search_range)
+        loo[fr[fine], sl[fine]] = sol.chi2[fine]
+        best = np.argmin(loo, axis=1)
+        improved = active & np.isfinite(loo[np.arange(rows.size), best])
+        for i in np.flatnonzero(improved):
+            j = np.flatnonzero((fr == i) & (sl == best[i]))[0]
+            mask[i, best[i]] = False
+            pose[i], chi2[i], jtj[i] = sol.body2antenna[j], sol.chi2[j], sol.jtj[j]
+            dropped[i].append(int(best[i]))
+        active &= improved
+        dof_new = 2 * mask.sum(1) + n_prior - int(p.free.sum())
+        passed = _p_value(chi2, dof_new) >= p_min
+        active &= ~passed
+    dof_new = 2 * mask.sum(1) + n_prior - int(p.free.sum())
+    passed = _p_value(chi2, dof_new) >= p_min
+    for i in np.flatnonzero(passed):
+        f = rows[i]
+        p.valid[f] = mask[i]
+        p.uv[f] = np.where(mask[i][:, None], p.uv[f], np.nan)
+        s.pose[f], s.chi2[f], s.jtj[f] = pose[i], chi2[i], jtj[i]
+        rejected[f] = ";".join(
+            f"{p.layout.detector_names[p.sd[k]]}/{p.layout.beam_names[p.sb[k]]}"
+            for k in dropped[i]
+        )
+    return rejected
+
+
+def _finish(
+    p: _Frames, s: _Solved, n_spots, method: str, p_min: float, max_rejected: int
+) -> PoseResult:
+    """Robust re-solve (``ml``), covariance and rank check, residual RMS, the
+    outside check at the solution and the fit test (``poor-fit``)."""
+    rejected = np.full(p.n, "", dtype=object)
+    if method == "ml":
+        rejected = _robust(p, s, p_min, max_rejected)
+        if (rejected != "").any():
+            s.predicted = None  # some poses moved: predict again
+            for f in np.flatnonzero(rejected != ""):
+                s.alternatives.pop(int(f), None)
+                if p.status[f] == "ambiguous":
+                    p.status[f], p.message[f] = "ok", ""
     pose = s.pose
     have = np.isfinite(pose).all(-1)
     cov = _covariance(p, pose, s.jtj)
+    if s.covariance is not None:
+        cov = np.where(np.isfinite(cov).all((-1, -2))[:, None, None], s.covariance, np.nan)
     if s.predicted is not None:  # from the solver itself (the start path)
         pred, inside = s.predicted
     else:
@@ -593,19 +927,44 @@ def _finish(p: _Frames, s: _Solved, n_spots, method: str) -> PoseResult:
     off = have & (valid & ~inside).any(1)
     p.status[off] = "outside"
     p.message[off] = "a measured beam's spot is predicted off its detector"
+    dof = _dof(p)
+    chi2 = np.where(have, s.chi2, np.nan)
+    pv = _p_value(chi2, dof)
+    poor = np.isin(p.status, ("ok", "ambiguous")) & (pv < p_min)
+    p.status[poor] = "poor-fit"
+    for f in np.flatnonzero(poor):
+        why = (
+            "no spot could be dropped to fit (too little redundancy)"
+            if method == "ml" and dof[f] < 3
+            else "dropping up to {} spot(s) did not fit either".format(max_rejected)
+            if method == "ml"
+            else "robust re-solving is done by method 'ml' only"
+        )
+        p.message[f] = (
+            f"chi2 {chi2[f]:.4g} on {dof[f]} degrees of freedom, p = {pv[f]:.3g} "
+            f"< {p_min:g}: the spots do not fit the model and their noise; {why}"
+        )
+    for f in np.flatnonzero((rejected != "") & (p.status == "ok")):
+        p.message[f] = f"spot(s) {rejected[f]} rejected (robust re-solve: the rest fit)"
     pose[p.status == "underdetermined"] = np.nan
     pose[p.status == "bad-input"] = np.nan
+    chi2 = np.where(np.isfinite(pose).all(-1), chi2, np.nan)
+    pv = np.where(np.isfinite(pose).all(-1), pv, np.nan)
     return PoseResult(
         pose,
         cov,
         rms,
-        s.chi2,
+        chi2,
         n_spots,
         p.status,
         s.iterations,
         s.alternatives,
         p.message,
         method=method,
+        dof=dof,
+        p_value=pv,
+        rejected=rejected,
+        sigma_source="fisher" if s.covariance is None else "propagated",
     )
 
 
@@ -627,6 +986,8 @@ def solve_poses(
     search_range: tuple[float, float] = (50.0, 10.0),
     init: Literal["rigid", "start"] = "rigid",
     max_iter: int = 50,
+    p_value_min: float | None = None,
+    max_rejected: int = 2,
 ) -> PoseResult:
     """Solve the body pose ``body2antenna`` of every frame.
 
@@ -655,8 +1016,10 @@ def solve_poses(
         Starting / reference pose (mm, deg: previous frame, a guess); default
         the nominal body pose. ``ml`` with ``init="rigid"`` also starts from
         every ``rigid`` candidate.
-    fixed : sequence of str
-        Pose components held at their ``start`` value (``"z_mm"``, ``"rz_deg"``).
+    fixed : sequence of str, or array_like of bool, shape (6,)
+        Pose components held exactly at their ``start`` value (default start:
+        the nominal body pose): names (``"z_mm"``, ``"rz_deg"``) or a mask of 6
+        (True = fixed). ``ml`` only; ``rigid`` and ``paper`` estimate all six.
     prior_mean, prior_sigma : array_like, shape (6,), optional
         Gaussian prior on the pose (mm, deg); ``inf`` sigma for none.
     bad_input : array_like of bool, shape (F,), optional
@@ -672,6 +1035,12 @@ def solve_poses(
         start from ``start`` alone (previous frame; fastest, no ambiguity check).
     max_iter : int
         Levenberg-Marquardt iterations at most (3-5 are typical).
+    p_value_min : float, optional
+        Fit test threshold: a frame whose chi^2 p-value is below it is
+        ``poor-fit`` (after the robust re-solve); default the layout's
+        ``poor_fit_p_value`` (configured, 1e-3).
+    max_rejected : int
+        ``ml``: spots the robust re-solve may drop per frame (0: none).
 
     Returns
     -------
@@ -709,6 +1078,11 @@ def solve_poses(
             raise InputError("solve_poses: the array form needs slot_det, slot_beam and uv_mm")
         slot_det = spots
     sd, sb, uv = _validate_slots(layout, slot_det, slot_beam, uv_mm)
+    p_min = layout.poor_fit_p_value if p_value_min is None else float(p_value_min)
+    if not 0.0 <= p_min < 1.0:
+        raise InputError(f"p_value_min: expected a probability in [0, 1), got {p_min}")
+    if isinstance(max_rejected, bool) or not isinstance(max_rejected, int | np.integer):
+        raise InputError(f"max_rejected: expected an integer >= 0, got {max_rejected!r}")
     if uv.shape[0] == 0:  # nothing observed at all (every beam missed): an empty result
         return _empty_result(method)
     p, n_spots = _prepare(
@@ -724,7 +1098,7 @@ def solve_poses(
         search_range=search_range,
         max_iter=max_iter,
     )
-    result = _finish(p, _METHODS[method](p, init), n_spots, method)
+    result = _finish(p, _METHODS[method](p, init), n_spots, method, p_min, int(max_rejected))
     if frames is not None:
         result.frame = frames.frame
         result.t_s = frames.t_s
