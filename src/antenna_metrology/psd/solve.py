@@ -599,35 +599,49 @@ def _closed_form_pose(p: _Frames, kind: str, uv: FloatArray, ref: FloatArray, ro
     return pose
 
 
-#: Step of the numerical Jacobian of the closed-form methods (mm): 1e-4 of a
-#: 1 um noise, far inside the linear regime, far above the round-off of Eq. 9-11.
-_JAC_STEP_MM = 1e-4
+#: Noise draws of the propagation of the closed-form methods' covariance: the
+#: sigma is estimated to 1/sqrt(2 K) = 9 % (K = 64).
+_PROPAGATION_DRAWS = 64
 
 
 def _propagated_covariance(p: _Frames, kind: str, pose: FloatArray, got) -> FloatArray:
     """Covariance (mm, deg) of the ``rigid`` / ``paper`` estimate: the spot noise
-    propagated through the method itself, ``C = G diag(sigma^2) G^T`` with
-    ``G = d pose / d uv`` by central differences of the whole method."""
+    propagated through the method itself.
+
+    The method is not linear at the noise level (Eq. 9-11 on nearly parallel
+    beams sits close to a double root, where the solution moves as the square
+    root of the distances' error), so a Jacobian would understate it: a
+    parametric bootstrap is used instead. The spots predicted at the estimate
+    get ``K`` noise draws (the configured noise with its quantisation
+    variance), the whole method is run on each, and the covariance of the K
+    estimates is reported. The same draws (seed 0) serve every frame, so a
+    frame's sigma does not depend on the other frames (chunking-invariant).
+    """
     cov = np.full((p.n, 6, 6), np.nan)
     rows = np.flatnonzero(got)
     if rows.size == 0:
         return cov
-    uv = p.uv[rows]
-    ref = pose[rows]
-    acc = np.zeros((rows.size, 6, 6))
-    h = _JAC_STEP_MM
-    for k in np.flatnonzero(p.valid[rows].any(0)):
-        for c in (0, 1):
-            plus, minus = uv.copy(), uv.copy()
-            plus[:, k, c] += h
-            minus[:, k, c] -= h
-            dp = _closed_form_pose(p, kind, plus, ref, rows)
-            dm = _closed_form_pose(p, kind, minus, ref, rows)
-            diff = dp - dm
-            diff[:, 3:] = wrap_deg(diff[:, 3:])
-            g = np.where(p.valid[rows, k][:, None], diff / (2 * h), 0.0)  # (n, 6)
-            acc += p.sigma[k] ** 2 * g[:, :, None] * g[:, None, :]
-    cov[rows] = acc
+    k = _PROPAGATION_DRAWS
+    pred, _, _, _ = p.layout.predict(pose[rows], p.sd, p.sb)
+    mask = p.valid[rows]
+    base = np.where(mask[..., None], pred, np.nan)  # (n, S, 2)
+    noise = np.random.default_rng(0).standard_normal((k, p.sd.size, 2)) * p.sigma[None, :, None]
+    draws = (base[:, None] + noise[None]).reshape(rows.size * k, p.sd.size, 2)
+    ref = np.repeat(pose[rows], k, axis=0)
+    est = _closed_form_pose(p, kind, draws, ref, np.repeat(rows, k))
+    d = est - ref
+    d[:, 3:] = wrap_deg(d[:, 3:])
+    d = d.reshape(rows.size, k, 6)
+    fine = np.isfinite(d).all(-1)
+    n_fine = fine.sum(1)
+    d = np.where(fine[..., None], d, 0.0)
+    mean = d.sum(1) / np.maximum(n_fine, 1)[:, None]
+    c = d - mean[:, None]
+    c = np.where(fine[..., None], c, 0.0)
+    acc = np.einsum("nki,nkj->nij", c, c) / np.maximum(n_fine - 1, 1)[:, None, None]
+    # a frame whose draws mostly have no real solution of Eq. 9-11 has no sigma
+    enough = n_fine >= k // 2
+    cov[rows[enough]] = acc[enough]
     return cov
 
 
