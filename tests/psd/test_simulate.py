@@ -37,7 +37,7 @@ def test_noise_quantisation_and_dropouts(telescope):
     np.testing.assert_allclose(q, np.round(q), atol=1e-6)  # on the 1 um grid
     sd, sb = telescope.all_slots()
     exact = telescope.predict(truth[:1], sd, sb)[0][0]
-    # multiplexed: the k-th of a detector's 12 candidate beams fires k/12 period later
+    # multiplexed: the k-th of the frame's n beams that hit fires k/n period later
     assert np.all(np.diff(cols["t_s"][cols["frame"] == 0]) >= 0)
     fd = spots_to_frames(telescope, cols)
     resid = fd.uv_mm[:, :, 0] - exact[fd.slot_det * len(telescope.beam_names) + fd.slot_beam, 0]

@@ -133,6 +133,8 @@ def simulate(config, poses_file, relative, noise_um, dropout, seed, output, plot
         psd_cfg = config_section(config, "psd")
         lay = Layout.from_config(psd_cfg)
         table = read_table(poses_file, POSES)
+        if len(table) == 0:
+            raise InputError(f"no frames in {poses_file}")
         poses = np.column_stack([table[k] for k in POSE_FIELDS])
         if not np.isfinite(poses).all():
             raise InputError(f"{poses_file}: every pose to simulate needs six numbers")
@@ -145,6 +147,7 @@ def simulate(config, poses_file, relative, noise_um, dropout, seed, output, plot
         if plot:
             from ..report.psd import plot_spots
 
+            plot.parent.mkdir(parents=True, exist_ok=True)
             frames = SpotFrames.from_columns(lay, cols)  # frame = row of the poses table
             plot_spots(lay, frames, poses[frames.frame], path=plot)
         cols["frame"] = table["frame"][cols["frame"]]
@@ -178,7 +181,10 @@ def simulate(config, poses_file, relative, noise_um, dropout, seed, output, plot
 )
 @click.option("--init", type=click.Choice(["rigid", "start"]), default="rigid", show_default=True)
 @click.option(
-    "--fix", default="", help="Pose components held at the nominal value, e.g. rx_deg,ry_deg."
+    "--fix",
+    default="",
+    help="Pose components held exactly at the start value, which here is the nominal "
+    "body pose (body_nominal), e.g. rx_deg,ry_deg. Method ml only.",
 )
 @click.option("--chunk", type=click.IntRange(1), default=5000, show_default=True)
 @click.option(
@@ -191,8 +197,13 @@ def simulate(config, poses_file, relative, noise_um, dropout, seed, output, plot
     type=click.Path(dir_okay=False, path_type=Path),
     help="Poses table of the true poses (same frames): --plot then shows the errors.",
 )
+@click.option(
+    "--relative",
+    is_flag=True,
+    help="The --truth poses are displacements from body_nominal (as simulate --relative).",
+)
 @click.option("--json", "as_json", is_flag=True)
-def solve(config, spots, output, method, init, fix, chunk, plot, truth, as_json):
+def solve(config, spots, output, method, init, fix, chunk, plot, truth, relative, as_json):
     """Solve the subreflector pose of every frame in SPOTS."""
     from ..io import POSES, SPOTS, read_table, write_table
     from ..psd import SpotFrames, solve_chunked
@@ -200,8 +211,16 @@ def solve(config, spots, output, method, init, fix, chunk, plot, truth, as_json)
     with bad_input_exits():
         lay = _layout(config)
         table = read_table(spots, SPOTS)
+        if len(table) == 0:
+            raise InputError(f"no frames in {spots}")
+        if relative and not truth:
+            raise InputError("--relative applies to --truth: give --truth POSES.csv")
         frames = SpotFrames.from_columns(lay, table.columns, source=str(spots))
         true_poses = _truth_poses(truth, frames.frame) if truth else None
+        if true_poses is not None and relative:
+            from ..frames import compose
+
+            true_poses = compose(lay.body_nominal, true_poses)
         res = solve_chunked(
             lay,
             frames,
@@ -218,6 +237,7 @@ def solve(config, spots, output, method, init, fix, chunk, plot, truth, as_json)
         from ..report.psd import plot_pose_errors
 
         with bad_input_exits():
+            plot.parent.mkdir(parents=True, exist_ok=True)
             plot_pose_errors(res, true_poses, path=plot)
     summary = res.as_dict()
     doc = {
@@ -230,9 +250,11 @@ def solve(config, spots, output, method, init, fix, chunk, plot, truth, as_json)
         emit_json(doc)
     else:
         click.echo(
-            f"{doc['frames']} frames solved ({method}): "
+            f"{doc['frames']} frames solved ({method}, sigma {doc['sigma_source']}): "
             + ", ".join(f"{k} {v}" for k, v in doc["statuses"].items())
         )
+        if doc["rejected"]:
+            click.echo(f"  {len(doc['rejected'])} frame(s) with rejected spots (robust re-solve)")
         for f, m in list(doc["problems"].items())[:10]:
             click.echo(f"  frame {f}: {m}")
 
@@ -254,30 +276,38 @@ def _truth_poses(path: Path, frame: np.ndarray) -> np.ndarray:
 @psd.command()
 @click.argument("config", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--pose", "pose_text", required=True, help=POSE_HELP)
+@click.option("--relative", is_flag=True, help="--pose is a displacement from body_nominal.")
 @click.option(
     "--noise-um",
     type=click.FloatRange(min=0, min_open=True),
     default=None,
-    help="Spot noise per coordinate (default: the detectors', with quantisation).",
+    help="Spot noise per coordinate, without quantisation (default: the detectors' noise "
+    "with the resolution's q^2/12, as the solvers use).",
 )
 @click.option("--fix", default="", help="Pose components known exactly.")
 @click.option("--json", "as_json", is_flag=True)
-def crlb(config, pose_text, noise_um, fix, as_json):
+def crlb(config, pose_text, relative, noise_um, fix, as_json):
     """Cramer-Rao lower bound of each pose DOF at POSE."""
     from ..psd import crlb as bound
 
     with bad_input_exits():
         lay = _layout(config)
-        b = bound(
-            lay, _parse_pose(pose_text), noise_um=noise_um, fixed=[f for f in fix.split(",") if f]
-        )
+        pose = _parse_pose(pose_text)
+        if relative:
+            from ..frames import compose
+
+            pose = compose(lay.body_nominal, pose)
+        b = bound(lay, pose, noise_um=noise_um, fixed=[f for f in fix.split(",") if f])
     doc = b.as_dict()
     if as_json:
         emit_json(doc)
         return
+    if doc["status"] != "ok":
+        click.echo(f"  unobservable: {doc['reason']}")
     for k, v in doc["sigma"].items():
-        click.echo(f"  sigma {k:7s} {v:.3e}")
-    click.echo(f"  condition {doc['condition']:.3g}, spots {doc['n_spots']}")
+        click.echo(f"  sigma {k:7s} " + ("unobservable" if v is None else f"{v:.3e}"))
+    cond = "inf" if doc["condition"] is None else f"{doc['condition']:.3g}"
+    click.echo(f"  condition {cond}, spots {doc['n_spots']}")
 
 
 @psd.command()

@@ -19,8 +19,6 @@ Cramer-Rao bound (``crlb``), the simulator (``simulate``) and array design
 (``design``).
 """
 
-from __future__ import annotations
-
 from .batch import PoseProcessor, solve_chunked
 from .calibration import BeamFit, fit_beam, fit_beams
 from .crlb import Bound, crlb
@@ -63,3 +61,23 @@ __all__ = [
     "spots_to_frames",
     "unit_direction",
 ]
+
+#: Submodules a user may import (``from antenna_metrology.psd import design``).
+_SUBMODULES = (
+    "batch",
+    "calibration",
+    "candidates",
+    "crlb",
+    "data",
+    "design",
+    "lm",
+    "model",
+    "reconstruct",
+    "simulate",
+    "solve",
+)
+
+
+def __dir__() -> list[str]:
+    """The public names and the submodules (no internals)."""
+    return sorted({*__all__, *_SUBMODULES})

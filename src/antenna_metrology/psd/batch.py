@@ -43,8 +43,8 @@ class PoseProcessor:
     init : {"rigid", "start"}
     start : array_like, shape (6,), optional
         Reference / starting pose ``body2antenna`` (mm, deg); default nominal.
-    fixed : sequence of str
-        Pose components held at the start value.
+    fixed : sequence of str, or array_like of bool, shape (6,)
+        Pose components held exactly at the start value (names or a mask).
     prior_mean, prior_sigma : array_like, shape (6,), optional
         Gaussian prior (mm, deg).
     search_range : (float, float)
@@ -82,7 +82,7 @@ class PoseProcessor:
         self._options: dict[str, Any] = {
             "method": method,
             "init": init,
-            "fixed": tuple(fixed),
+            "fixed": tuple(bool(f) if isinstance(f, bool | np.bool_) else f for f in fixed),
             "prior_mean": prior_mean,
             "prior_sigma": prior_sigma,
             "search_range": search_range,
@@ -130,8 +130,12 @@ class PoseProcessor:
         PoseResult
             All frames, in order.
         """
-        if chunk_frames < 1:
-            raise InputError(f"chunk_frames: expected >= 1, got {chunk_frames}")
+        if (
+            isinstance(chunk_frames, bool)
+            or not isinstance(chunk_frames, int | np.integer)
+            or chunk_frames < 1
+        ):
+            raise InputError(f"chunk_frames: expected an integer >= 1, got {chunk_frames!r}")
         n = len(frames)
         if n == 0:
             return self.process(frames)

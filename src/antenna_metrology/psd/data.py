@@ -98,8 +98,14 @@ class SpotFrames:
     def __len__(self) -> int:
         return len(self.frame)
 
-    def __getitem__(self, index: slice | ArrayLike) -> SpotFrames:
-        """The frames selected by a slice, an index array or a boolean mask."""
+    def __getitem__(self, index: int | slice | ArrayLike) -> SpotFrames:
+        """The frames selected by an integer (a 1-frame SpotFrames), a slice,
+        an index array or a boolean mask."""
+        if isinstance(index, int | np.integer) and not isinstance(index, bool):
+            n = len(self)
+            if not -n <= int(index) < n:
+                raise InputError(f"SpotFrames index {int(index)} out of range for {n} frames")
+            index = slice(int(index) % n, int(index) % n + 1)
         if not isinstance(index, slice):
             index = np.asarray(index)
             if index.ndim != 1:

@@ -27,6 +27,18 @@ from .model import Layout
 __all__ = ["simulate_spots"]
 
 
+def _quantise(x: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """``x`` rounded to a multiple of ``q``, written cleanly: the multiple is
+    rounded to the decimal digits of ``q`` (0.001 mm: 3 digits), so a CSV shows
+    ``-0.102``, not ``-0.10200000000000001``."""
+    out = np.round(x / q) * q
+    digits = np.clip(np.ceil(-np.log10(q)).astype(int) + 3, 0, 15)
+    for dg in np.unique(digits):
+        m = np.broadcast_to(digits == dg, out.shape)
+        out[m] = np.round(out[m], int(dg))
+    return out
+
+
 def simulate_spots(
     layout: Layout,
     body2antenna: ArrayLike,
@@ -45,17 +57,19 @@ def simulate_spots(
     Parameters
     ----------
     layout : Layout
-    body2antenna : array_like, shape (F, 6)
-        True body poses (mm, deg).
+    body2antenna : array_like, shape (F, 6) or (6,)
+        True body poses (mm, deg), finite; a single pose (6,) is one frame.
     t_s : array_like, shape (F,)
-        Frame times (s).
+        Frame times (s), finite, any order (a scalar for a single pose).
     noise_um : float, optional
-        Override every detector's noise (um); 0 turns noise and quantisation off.
+        Override every detector's noise (um, >= 0); 0 turns noise and quantisation off.
     dropout_probability : float
         Probability in [0, 1) that a reading is lost (kept as a NaN row).
     frame_period_s : float, optional
         Time over which a multiplexed frame's readings are spread (default: the
-        median frame spacing, or 0.1 s for a single frame).
+        median spacing of the sorted frame times, or 0.1 s for a single frame).
+        A frame's readings never reach the next frame's time: each frame uses
+        at most its gap to the next frame in time.
     seed : int, optional
 
     Returns
@@ -67,12 +81,30 @@ def simulate_spots(
     """
     pose = np.asarray(body2antenna, dtype=float)
     t = np.asarray(t_s, dtype=float)
+    if pose.shape == (6,):
+        pose = pose[None]
+        t = t.reshape(-1)
     if pose.ndim != 2 or pose.shape[1] != 6 or t.shape != (pose.shape[0],):
         raise ShapeError(
             f"simulate: expected poses (F, 6) and times (F,), got {pose.shape} and {t.shape}"
         )
+    bad_pose = ~np.isfinite(pose).all(-1)
+    if bad_pose.any():
+        raise InputError(
+            f"simulate: pose of frame(s) {np.flatnonzero(bad_pose)[:10].tolist()} is not finite "
+            "(NaN/inf): every pose to simulate needs six numbers"
+        )
+    if not np.isfinite(t).all():
+        raise InputError(
+            f"simulate: t_s of frame(s) {np.flatnonzero(~np.isfinite(t))[:10].tolist()} "
+            "is not finite"
+        )
+    if noise_um is not None and not (np.isfinite(noise_um) and noise_um >= 0):
+        raise InputError(f"simulate: noise_um must be >= 0, got {noise_um}")
     if not 0.0 <= dropout_probability < 1.0:
         raise InputError("dropout_probability must be in [0, 1)")
+    if frame_period_s is not None and not (np.isfinite(frame_period_s) and frame_period_s >= 0):
+        raise InputError(f"simulate: frame_period_s must be >= 0, got {frame_period_s}")
     rng = np.random.default_rng(seed)
     sd, sb = layout.all_slots()
     uv, _, inside, _ = layout.predict(pose, sd, sb)
@@ -82,21 +114,34 @@ def simulate_spots(
         uv = uv + rng.normal(size=uv.shape) * sig[None, :, None]
         q = layout.resolution_mm[sd]
         quant = q > 0
-        uv[:, quant] = np.round(uv[:, quant] / q[quant, None]) * q[quant, None]
+        uv[:, quant] = _quantise(uv[:, quant], q[quant, None])
     lost = rng.random(inside.shape) < dropout_probability
     uv = np.where(lost[..., None], np.nan, uv)
+    ts = np.sort(t)
+    gaps = np.diff(ts)
     if frame_period_s is None:
-        frame_period_s = float(np.median(np.diff(t))) if t.size > 1 else 0.1
+        positive = gaps[gaps > 0]
+        frame_period_s = float(np.median(positive)) if positive.size else 0.1
+    # each frame's readings stay within its own frame: at most its gap to the
+    # next frame in time (the last frame: the period)
+    nxt = np.searchsorted(ts, t, side="right")
+    gap = np.where(nxt < t.size, ts[np.minimum(nxt, t.size - 1)] - t, np.inf)
+    period = np.minimum(frame_period_s, gap)  # (F,)
     rows_f, rows_s = np.nonzero(inside)
     imaging = layout.imaging[sd[rows_s]]
-    # multiplexed readings: the k-th beam of a detector fires k/n of a period later
-    n_per = np.maximum(np.bincount(sd, minlength=len(layout.detector_names)), 1)
-    rank = np.zeros(sd.size)
-    for d in range(len(layout.detector_names)):
-        m = sd == d
-        rank[m] = np.arange(m.sum())
+    # multiplexed firing: one beam at a time, only the n beams that reach a
+    # detector in this frame, in beam order; the k-th fires k/n of the frame's
+    # period after the frame time (the first at the frame time itself)
+    n_b = len(layout.beam_names)
+    fb, fb_inv = np.unique(rows_f * n_b + sb[rows_s], return_inverse=True)
+    frame_of = fb // n_b
+    first = np.searchsorted(frame_of, frame_of, side="left")
+    n_fire = np.bincount(frame_of, minlength=t.size)
+    rank = (np.arange(fb.size) - first)[fb_inv]
     offset = np.where(
-        imaging | (not layout.multiplexed), 0.0, rank[rows_s] / n_per[sd[rows_s]] * frame_period_s
+        imaging | (not layout.multiplexed),
+        0.0,
+        rank / np.maximum(n_fire[rows_f], 1) * period[rows_f],
     )
     order = np.lexsort((rng.random(rows_f.size) * imaging, rows_s * ~imaging, rows_f))
     rows_f, rows_s, offset, imaging = rows_f[order], rows_s[order], offset[order], imaging[order]

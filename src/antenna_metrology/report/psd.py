@@ -82,7 +82,9 @@ def plot_pose_errors(
         if tr.shape != est.shape:
             raise ShapeError(f"truth: expected shape {est.shape}, got {tr.shape}")
         val = est - tr
-        val[:, 3:] = (val[:, 3:] + 180.0) % 360.0 - 180.0
+        ang = val[:, 3:]
+        # wrap only what needs it: (a + 180) % 360 - 180 costs 1e-14 deg of round-off
+        val[:, 3:] = np.where(np.abs(ang) > 180.0, (ang + 180.0) % 360.0 - 180.0, ang)
     else:
         val = est.copy()
     t, t_label = _time_axis(result)
