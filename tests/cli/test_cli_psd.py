@@ -151,15 +151,26 @@ def test_fit_beams_writes_loadable_fragment(run, tmp_path):
 
 def test_design_writes_valid_config(run, tmp_path):
     out = tmp_path / "array.toml"
-    r = run("psd", "design", "--detectors", "3", "-o", out, "--json")
+    # fewer samples than the default 10 064 to keep the test short
+    r = run("psd", "design", "--detectors", "4", "--samples", "2000", "-o", out, "--json")
     doc = json.loads(r.output)
     assert doc["met"] is True and doc["output"] == str(out)
     c = doc["chosen"]
-    # docs/psd.md: 3 detectors, 108 beams at 5 deg; 2 deg was tried first and missed
-    assert (c["n_detectors"], c["beams"], c["inclination_deg"]) == (3, 108, 5.0)
+    # docs/psd.md: 4 detectors, 196 beams at 5 deg; 2 deg was tried first and missed
+    assert (c["n_detectors"], c["beams"], c["inclination_deg"]) == (4, 196, 5.0)
     assert [t["inclination_deg"] for t in doc["tried"]] == [2.0, 5.0]
     assert not doc["tried"][0]["meets_target"] and c["min_spots_per_detector"] >= 3
     assert max(c["worst_sigma"][k] for k in ("x_mm", "y_mm", "z_mm")) <= 0.005
+    assert c["covered_fraction"] == 1.0 and c["samples"] == 2001 and c["spot_radius_mm"] == 1.0
+    assert c["readings_per_psd_per_pose"] == 9 and c["pose_rate_hz"] >= 100.0
     run("config", "check", out)
     lay = Layout.from_config(load_config(out).psd)
-    assert len(lay.beam_names) == 108 and lay.detector_names == ("psd1", "psd2", "psd3")
+    assert len(lay.beam_names) == 196 and lay.detector_names == ("psd1", "psd2", "psd3", "psd4")
+
+
+def test_design_infeasible_pose_rate_exits_3(run):
+    r = run(
+        "psd", "design", "--detectors", "4", "--samples", "300", "--pose-rate-hz", "5000",
+        code=3,
+    )  # fmt: skip
+    assert "refused" in r.stderr and "does NOT meet" in r.stdout

@@ -69,18 +69,42 @@ def test_experiment_translation_with_rotation_held(experiment):
 
 def test_design_meets_issue_target():
     # +-5 mm / +-0.1 deg at 6 m, 1 um spot noise, 10 x 10 mm detectors:
-    # 0.005 mm and 0.0005 deg one sigma on every DOF over the whole range
-    spec = DesignSpec()
+    # 0.005 mm and 0.0005 deg one sigma on every DOF over the whole range,
+    # verified on the 64 corners + 10 000 seeded random poses with a 1 mm spot
+    # radius of edge margin. The full search (antmet psd design) starts at 2 deg;
+    # every 2 deg layout fails (z, tilts), so the search is started at 5 deg here
+    # to keep the test short (docs/psd.md gives the whole table).
+    spec = DesignSpec(inclinations_deg=(5.0,))
+    assert spec.n_samples - 64 >= 10_000 and spec.spot_radius_mm == 1.0
     res = design_array(spec)
     assert isinstance(res, DesignResult) and res.met
     c = res.chosen
+    assert c.samples >= 10_064 and c.covered_fraction == 1.0 and c.plan_misses == 0
     assert c.min_spots_per_detector >= spec.min_beams
     assert max(c.worst_sigma[k] for k in ("x_mm", "y_mm", "z_mm")) <= spec.target_sigma_mm
     assert max(c.worst_sigma[k] for k in ("rx_deg", "ry_deg", "rz_deg")) <= spec.target_sigma_deg
-    # docs/psd.md: 3 detectors, 5 deg, 108 beams
-    assert (c.n_detectors, c.inclination_deg, c.beams) == (3, 5.0, 108)
-    assert res.as_dict()["chosen"]["beams"] == 108
-    assert len(res.layout.beam_names) == 108
+    # 3 detectors at 5 deg leave 0.17 % of the range with a tilt sigma above
+    # 0.0005 deg: the first layout covering all of it has 4 detectors (docs/psd.md)
+    assert res.tried[0].n_detectors == 3 and 0.99 < res.tried[0].covered_fraction < 1.0
+    assert (c.n_detectors, c.inclination_deg, c.beams) == (4, 5.0, 196)
+    assert res.as_dict()["chosen"]["beams"] == 196
+    assert len(res.layout.beam_names) == 196
+    # timing: each PSD fires at most 9 planned beams per pose, 10 kHz readings
+    assert c.readings_per_psd_per_pose == 9
+    assert c.pose_rate_hz == spec.psd_reading_rate_hz / 9 >= spec.pose_rate_hz
+
+
+def test_design_refuses_a_pose_rate_the_psds_cannot_read():
+    # 9 readings per PSD per pose at 1 kHz give 111 poses/s < 200 required
+    spec = DesignSpec(
+        inclinations_deg=(5.0,),
+        n_detectors=(4,),
+        n_samples=500,
+        psd_reading_rate_hz=1000.0,
+        pose_rate_hz=200.0,
+    )
+    res = design_array(spec)
+    assert not res.met and res.chosen.pose_rate_hz < 200.0
 
 
 def test_untilted_array_cannot_see_z():

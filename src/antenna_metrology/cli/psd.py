@@ -322,6 +322,34 @@ def crlb(config, pose_text, relative, noise_um, fix, as_json):
 @click.option("--target-mm", type=float, default=0.005, show_default=True)
 @click.option("--target-deg", type=float, default=0.0005, show_default=True)
 @click.option(
+    "--spot-radius-mm",
+    type=click.FloatRange(min=0),
+    default=1.0,
+    show_default=True,
+    help="Edge margin: spots count only this far inside the active area.",
+)
+@click.option(
+    "--samples",
+    type=click.IntRange(min=65),
+    default=10_064,
+    show_default=True,
+    help="Poses checked: the 64 corners of the range plus random inner poses.",
+)
+@click.option(
+    "--reading-rate-hz",
+    type=click.FloatRange(min=0, min_open=True),
+    default=10_000.0,
+    show_default=True,
+    help="Readings per second of one PSD (one beam per reading).",
+)
+@click.option(
+    "--pose-rate-hz",
+    type=click.FloatRange(min=0, min_open=True),
+    default=100.0,
+    show_default=True,
+    help="Required poses per second.",
+)
+@click.option(
     "-o",
     "--output",
     type=click.Path(dir_okay=False, path_type=Path),
@@ -339,10 +367,19 @@ def design(
     max_inclination_deg,
     target_mm,
     target_deg,
+    spot_radius_mm,
+    samples,
+    reading_rate_hz,
+    pose_rate_hz,
     output,
     as_json,
 ):
-    """Lay out a laser array that covers the motion range; report its worst-case bound."""
+    """Lay out a laser array that covers the motion range; report its worst-case bound.
+
+    The claim is checked on the 64 corners of the range and --samples - 64
+    seeded random poses, with spots a spot radius inside the edge. Exits 3
+    (refused) when no layout meets the targets or the pose rate.
+    """
     from ..psd import DesignSpec, design_array
 
     with bad_input_exits():
@@ -361,7 +398,16 @@ def design(
             max_inclination_deg=max_inclination_deg,
             target_sigma_mm=target_mm,
             target_sigma_deg=target_deg,
+            spot_radius_mm=spot_radius_mm,
+            n_samples=samples,
+            psd_reading_rate_hz=reading_rate_hz,
+            pose_rate_hz=pose_rate_hz,
         )
+        if spot_radius_mm * 2 >= detector_mm:
+            raise InputError(
+                f"--spot-radius-mm {spot_radius_mm}: leaves no usable area on a "
+                f"{detector_mm} mm detector"
+            )
         res = design_array(spec)
     if output and res.layout is not None:
         write_toml(
@@ -374,19 +420,36 @@ def design(
             header="PSD laser array from antmet psd design",
         )
     doc = {**res.as_dict(), "output": str(output) if output else None}
+    c = doc["chosen"]
     if as_json:
         emit_json(doc)
-        return
-    c = doc["chosen"]
-    if c is None:
+    elif c is None:
         click.echo("no layout covers the range with the given hardware")
-        return
-    click.echo(
-        f"{'meets' if doc['met'] else 'does NOT meet'} the target: {c['n_detectors']} "
-        f"detectors, {c['beams']} beams, inclination {c['inclination_deg']} deg, "
-        f">= {c['min_spots_per_detector']} spots per detector over the range"
-    )
-    click.echo("  worst sigma: " + ", ".join(f"{k}={v:.2e}" for k, v in c["worst_sigma"].items()))
+    else:
+        click.echo(
+            f"{'meets' if doc['met'] else 'does NOT meet'} the target: {c['n_detectors']} "
+            f"detectors, {c['beams']} beams, inclination {c['inclination_deg']} deg, "
+            f">= {c['min_spots_per_detector']} spots per detector ({c['spot_radius_mm']} mm "
+            f"inside the edge) at {c['samples']} poses"
+        )
+        click.echo(
+            f"  covered {100 * c['covered_fraction']:.2f} % of the range; worst sigma: "
+            + ", ".join(f"{k}={v:.2e}" for k, v in c["worst_sigma"].items())
+        )
+        click.echo(
+            f"  firing planned from the previous pose: <= {c['readings_per_psd_per_pose']} "
+            f"readings per PSD per pose (mean {c['mean_readings_per_psd_per_pose']:.1f}), "
+            f"{c['plan_misses']} misses; {c['pose_rate_hz']:.0f} poses/s at "
+            f"{c['psd_reading_rate_hz']:.0f} readings/s (required {c['required_pose_rate_hz']:.0f})"
+        )
+    if not doc["met"]:
+        from .common import exit_refused
+
+        exit_refused(
+            "no layout meets the targets over the whole range at the required pose rate"
+            if c is not None
+            else "no layout covers the range with the given hardware"
+        )
 
 
 @psd.command()

@@ -109,6 +109,7 @@ def crlb(
     slots: tuple[ArrayLike, ArrayLike] | None = None,
     fixed: Sequence[str] = (),
     prior_sigma: ArrayLike | None = None,
+    _observed: NDArray[np.bool_] | None = None,
 ) -> Bound:
     """Cramer-Rao lower bound of the pose.
 
@@ -153,6 +154,8 @@ def crlb(
     _, _, inside, jac = layout.predict(pose, sd, sb, jacobian=True)
     if slots is not None:
         inside = np.isfinite(jac).all((-1, -2))
+    if _observed is not None:  # the design's spots a spot radius inside the edge
+        inside = inside & _observed
     if noise_um is None:
         var = layout.noise_mm**2 + (layout.resolution_mm**2 / 12.0 if quantisation else 0.0)
     else:

@@ -15,10 +15,23 @@ evaluates it, then searches the few parameters that matter:
   ``tan(inclination)`` per mm of detector height), three azimuths separate them
   from the lateral shifts.
 
-The evaluation samples the range (all 64 corners of the +-translation /
-+-rotation box and random poses inside it), counts the spots on every
-detector and computes the Cramer-Rao bound (:mod:`.crlb`) at each pose; the
-figure of merit is the worst one-sigma per DOF over the samples.
+The evaluation is dense: all 64 corners of the +-translation / +-rotation box
+plus 10 000 seeded random poses inside it (and the nominal pose). A spot counts
+only if it lies at least a spot radius (default 1 mm; the paper's spots are
+about 2 mm wide) inside the active area. At every pose it counts the spots on
+every detector and computes the Cramer-Rao bound (:mod:`.crlb`) from those
+spots; it reports the fraction of the sampled range that is covered (every
+detector sees ``min_beams`` spots and the bound meets the targets) and the
+worst one-sigma per DOF over the covered poses.
+
+Timing: the beams are multiplexed (one beam at a time per PSD). The firing of
+each pose is planned from the previous pose: each PSD fires only the beams
+predicted to land on it, within a planning margin that covers the largest
+motion between two poses (``max_speed_mm_s``, ``max_speed_deg_s`` at the
+required pose rate). The plan is checked at the next pose (a beam that hits
+but was not fired is a miss). A PSD makes ``psd_reading_rate_hz`` readings per
+second, so the achieved pose rate is that rate over the most readings any PSD
+needs for one pose.
 """
 
 from __future__ import annotations
@@ -70,10 +83,22 @@ class DesignSpec:
     target_sigma_mm, target_sigma_deg : float
         One-sigma targets on every DOF over the range (mm, deg).
     n_samples : int
-        Poses evaluated: the 64 corners of the range box plus random inner ones.
+        Poses evaluated: the 64 corners of the range box, ``n_samples - 64``
+        seeded random inner ones (default 10 000) and the nominal pose.
     seed : int
     inclinations_deg : tuple of float
         Inclinations tried (deg), smallest first.
+    spot_radius_mm : float
+        Edge margin: a spot counts only if its centre lies this far inside
+        the active area (mm; default 1 mm, a 2 mm wide spot).
+    psd_reading_rate_hz : float
+        Readings per second of one PSD (one beam per reading; default 10 000,
+        a lateral-effect PSD read through a 10 kHz modulated-laser channel).
+    pose_rate_hz : float
+        Required poses per second (default 100).
+    max_speed_mm_s, max_speed_deg_s : float
+        Largest speed of the body between poses (default 10 mm/s and
+        0.2 deg/s): the motion the firing plan must allow for.
     """
 
     distance_mm: float = 6000.0
@@ -87,9 +112,14 @@ class DesignSpec:
     min_beams: int = 3
     target_sigma_mm: float = 0.005
     target_sigma_deg: float = 0.0005
-    n_samples: int = 136
+    n_samples: int = 10_064
     seed: int = 0
     inclinations_deg: tuple[float, ...] = field(default=(2.0, 5.0, 10.0, 15.0, 20.0))
+    spot_radius_mm: float = 1.0
+    psd_reading_rate_hz: float = 10_000.0
+    pose_rate_hz: float = 100.0
+    max_speed_mm_s: float = 10.0
+    max_speed_deg_s: float = 0.2
 
 
 @dataclass
@@ -100,15 +130,34 @@ class LayoutEvaluation(Result):
     ----------
     detectors, beams : int
     min_spots_per_detector : int
-        Fewest spots any detector sees at any sampled pose.
+        Fewest spots (a spot radius inside the active area) any detector sees
+        at any sampled pose.
     coverage_ok : bool
-        ``min_spots_per_detector >= spec.min_beams``.
+        ``min_spots_per_detector >= spec.min_beams`` at every sampled pose.
     worst_sigma : dict of str -> float
-        Largest one-sigma per pose component over the samples (mm, deg).
+        Largest one-sigma per pose component over the covered samples (mm,
+        deg); inf where some covered pose does not observe it.
     worst_condition : float
         Largest normalised Fisher condition number over the samples.
     meets_target : bool
+        Covered fraction 1, bound within the targets everywhere, and the
+        achieved pose rate at least the required one.
     samples : int
+    covered_fraction : float
+        Fraction of the sampled poses where every detector sees
+        ``min_beams`` spots and every one-sigma meets its target.
+    spot_radius_mm : float
+        The edge margin used (mm).
+    readings_per_psd_per_pose : int
+        Most beams any PSD must fire for one pose (planned from the previous
+        pose).
+    mean_readings_per_psd_per_pose : float
+    plan_misses : int
+        Beams that hit a detector at the next pose but were not planned
+        (0: the plan is complete over the samples).
+    pose_rate_hz : float
+        Achieved pose rate: ``psd_reading_rate_hz / readings_per_psd_per_pose``.
+    required_pose_rate_hz, psd_reading_rate_hz : float
     inclination_deg : float or None
         Beam inclination of a designed layout (deg).
     n_detectors : int or None
@@ -122,6 +171,14 @@ class LayoutEvaluation(Result):
     worst_condition: float
     meets_target: bool
     samples: int
+    covered_fraction: float = 0.0
+    spot_radius_mm: float = 0.0
+    readings_per_psd_per_pose: int = 0
+    mean_readings_per_psd_per_pose: float = 0.0
+    plan_misses: int = 0
+    pose_rate_hz: float = 0.0
+    required_pose_rate_hz: float = 0.0
+    psd_reading_rate_hz: float = 0.0
     inclination_deg: float | None = None
     n_detectors: int | None = None
 
@@ -157,8 +214,8 @@ class DesignResult(Result):
         }
 
 
-#: Grid pitch as a fraction of half the detector side: just under 1/2 of the side,
-#: so that any detector-sized window holds >= 2 x 2 grid points (>= 4 spots).
+#: Grid pitch as a fraction of half the usable side (the side less two spot
+#: radii): just under, so that any usable window holds >= 2 x 2 grid points.
 _PITCH_FRACTION = 0.98
 
 
@@ -175,7 +232,8 @@ def build_layout(
     inclination_deg : float
         Beam inclination from the body normal (deg).
     pitch_mm : float, optional
-        Beam grid pitch (mm); default just under half the detector side.
+        Beam grid pitch (mm); default just under half the usable side
+        (``detector_size_mm - 2 spot_radius_mm``).
 
     Returns
     -------
@@ -183,7 +241,8 @@ def build_layout(
         Noise ``spec.noise_um``, no quantisation, ``body_nominal`` at
         ``z = spec.distance_mm``.
     """
-    pitch = spec.detector_size_mm / 2.0 * _PITCH_FRACTION if pitch_mm is None else pitch_mm
+    usable = spec.detector_size_mm - 2.0 * spec.spot_radius_mm
+    pitch = usable / 2.0 * _PITCH_FRACTION if pitch_mm is None else pitch_mm
     alpha = np.deg2rad(inclination_deg)
     r = spec.mount_radius_mm
     rot = np.deg2rad(spec.range_deg)
@@ -222,22 +281,35 @@ def build_layout(
     )
 
 
-def _range_samples(spec: DesignSpec) -> np.ndarray:
+def _range_samples(spec: DesignSpec, seed_offset: int = 0) -> np.ndarray:
     corners = np.array(list(itertools.product((-1.0, 1.0), repeat=6)))
-    rng = np.random.default_rng(spec.seed)
+    rng = np.random.default_rng(spec.seed + seed_offset)
     inner = rng.uniform(-1, 1, size=(max(spec.n_samples - 64, 0), 6))
     s = np.concatenate([corners, inner, np.zeros((1, 6))])
     return s * np.array([spec.range_mm] * 3 + [spec.range_deg] * 3)
 
 
+def _own_slots(lay: Layout) -> tuple[np.ndarray, np.ndarray]:
+    """The (detector, beam) pairs that can hit: each beam on the detector it
+    is aimed at, or on every detector when the layout does not say."""
+    if lay.beam_detectors and all(lay.beam_detectors):
+        sb = np.arange(len(lay.beam_names))
+        sd = np.array([lay.detector_index(n) for n in lay.beam_detectors])
+        return sd, sb
+    return lay.all_slots()
+
+
+_CHUNK = 2000
+
+
 def evaluate_layout(lay: Layout, spec: DesignSpec) -> LayoutEvaluation:
-    """Coverage and worst-case bound of a layout over the motion range.
+    """Coverage, worst-case bound and timing of a layout over the motion range.
 
     Parameters
     ----------
     lay : Layout
     spec : DesignSpec
-        The range, noise and targets.
+        The range, noise, edge margin, rates and targets.
 
     Returns
     -------
@@ -245,21 +317,79 @@ def evaluate_layout(lay: Layout, spec: DesignSpec) -> LayoutEvaluation:
     """
     deltas = _range_samples(spec)
     poses = compose(lay.body_nominal, deltas)
-    sd, sb = lay.all_slots()
-    _, _, inside, _ = lay.predict(poses, sd, sb)
-    per_det = np.stack([inside[:, sd == d].sum(1) for d in range(len(lay.detector_names))], 1)
-    bound = crlb(lay, poses, noise_um=spec.noise_um)
-    worst = bound.sigma.max(0)
+    sd, sb = _own_slots(lay)
+    n_det = len(lay.detector_names)
     target = np.array([spec.target_sigma_mm] * 3 + [spec.target_sigma_deg] * 3)
+    margin = np.maximum(lay.half_size_mm - spec.spot_radius_mm, 0.0)[sd]  # (S, 2)
+    # the plan: motion between two poses at the required rate, and the spot
+    # displacement it can cause (translation, plus rotation about the farthest
+    # detector, each with the inclined beams' tan factor), doubled for safety
+    step_mm = spec.max_speed_mm_s / spec.pose_rate_hz
+    step_rad = np.deg2rad(spec.max_speed_deg_s / spec.pose_rate_hz)
+    reach = float(np.abs(lay.mounts[:, :3]).max()) + float(lay.half_size_mm.max())
+    cos_min = float(np.abs(lay.directions[:, 2]).min()) if len(lay.directions) else 1.0
+    tan_max = np.sqrt(max(1.0 - cos_min**2, 0.0)) / max(cos_min, 1e-9)
+    plan_mm = 2.0 * (np.sqrt(3) * step_mm + reach * np.sqrt(3) * step_rad) * (1.0 + tan_max)
+    rng = np.random.default_rng(spec.seed + 1)
+    worst = np.zeros(6)
+    worst_cond = 0.0
+    min_spots = np.inf
+    covered = 0
+    fired_max = 0
+    fired_sum = 0.0
+    misses = 0
+    for lo in range(0, len(poses), _CHUNK):
+        p = poses[lo : lo + _CHUNK]
+        uv, _, inside, _ = lay.predict(p, sd, sb)
+        with np.errstate(invalid="ignore"):
+            usable = inside & np.all(np.abs(uv) <= margin, axis=-1)
+        per_det = np.stack([usable[:, sd == d].sum(1) for d in range(n_det)], 1)
+        min_spots = min(min_spots, int(per_det.min()))
+        bound = crlb(lay, p, noise_um=spec.noise_um, slots=(sd, sb), _observed=usable)
+        sig = bound.sigma
+        ok = (per_det >= spec.min_beams).all(1) & np.all(sig <= target, axis=1)
+        covered += int(ok.sum())
+        cov_rows = (per_det >= spec.min_beams).all(1)
+        if cov_rows.any():
+            worst = np.maximum(worst, sig[cov_rows].max(0))
+        worst_cond = max(worst_cond, float(np.max(bound.condition)))
+        # firing planned from this pose for the next one
+        with np.errstate(invalid="ignore"):
+            plan = (
+                np.isfinite(uv).all(-1)
+                & np.all(np.abs(uv) <= lay.half_size_mm[sd] + plan_mm, axis=-1)
+            )
+        fired = np.stack([plan[:, sd == d].sum(1) for d in range(n_det)], 1)
+        fired_max = max(fired_max, int(fired.max()))
+        fired_sum += float(fired.sum())
+        step = np.concatenate(
+            [
+                rng.uniform(-1, 1, (len(p), 3)) * step_mm,
+                rng.uniform(-1, 1, (len(p), 3)) * np.rad2deg(step_rad),
+            ],
+            axis=1,
+        )
+        _, _, inside_next, _ = lay.predict(compose(p, step), sd, sb)
+        misses += int((inside_next & ~plan).sum())
+    rate = spec.psd_reading_rate_hz / max(fired_max, 1)
+    frac = covered / len(poses)
     return LayoutEvaluation(
-        detectors=len(lay.detector_names),
+        detectors=n_det,
         beams=len(lay.beam_names),
-        min_spots_per_detector=int(per_det.min()),
-        coverage_ok=bool(per_det.min() >= spec.min_beams),
+        min_spots_per_detector=int(min_spots),
+        coverage_ok=bool(min_spots >= spec.min_beams),
         worst_sigma={k: float(v) for k, v in zip(POSE_FIELDS, worst, strict=True)},
-        worst_condition=float(bound.condition.max()),
-        meets_target=bool(per_det.min() >= spec.min_beams and np.all(worst <= target)),
+        worst_condition=worst_cond,
+        meets_target=bool(frac == 1.0 and misses == 0 and rate >= spec.pose_rate_hz),
         samples=len(deltas),
+        covered_fraction=float(frac),
+        spot_radius_mm=float(spec.spot_radius_mm),
+        readings_per_psd_per_pose=int(fired_max),
+        mean_readings_per_psd_per_pose=fired_sum / (len(poses) * n_det),
+        plan_misses=misses,
+        pose_rate_hz=float(rate),
+        required_pose_rate_hz=float(spec.pose_rate_hz),
+        psd_reading_rate_hz=float(spec.psd_reading_rate_hz),
     )
 
 
