@@ -70,7 +70,9 @@ class Bound(Result):
     @property
     def reason(self) -> str:
         """Why the pose is unobservable (empty when it is observable)."""
-        bad = [k for k, v in zip(POSE_FIELDS, np.ravel(self.sigma), strict=False) if not np.isfinite(v)]
+        bad = [
+            k for k, v in zip(POSE_FIELDS, np.ravel(self.sigma), strict=False) if not np.isfinite(v)
+        ]
         if not bad:
             return ""
         return (

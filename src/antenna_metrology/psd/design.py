@@ -355,9 +355,8 @@ def evaluate_layout(lay: Layout, spec: DesignSpec) -> LayoutEvaluation:
         worst_cond = max(worst_cond, float(np.max(bound.condition)))
         # firing planned from this pose for the next one
         with np.errstate(invalid="ignore"):
-            plan = (
-                np.isfinite(uv).all(-1)
-                & np.all(np.abs(uv) <= lay.half_size_mm[sd] + plan_mm, axis=-1)
+            plan = np.isfinite(uv).all(-1) & np.all(
+                np.abs(uv) <= lay.half_size_mm[sd] + plan_mm, axis=-1
             )
         fired = np.stack([plan[:, sd == d].sum(1) for d in range(n_det)], 1)
         fired_max = max(fired_max, int(fired.max()))

@@ -250,9 +250,7 @@ class PoseResult(Result):
                     "frame": int(self.frame[i]),
                     "t_s": _num(self.t_s[i]),
                     "status": str(self.status[i]),
-                    **{
-                        k: _num(v) for k, v in zip(POSE_FIELDS, self.body2antenna[i], strict=True)
-                    },
+                    **{k: _num(v) for k, v in zip(POSE_FIELDS, self.body2antenna[i], strict=True)},
                     **{
                         "s" + k: _num(v) if np.isfinite(self.body2antenna[i, j]) else None
                         for j, (k, v) in enumerate(zip(POSE_FIELDS, sig[i], strict=True))
@@ -614,7 +612,8 @@ def _propagated_covariance(p: _Frames, kind: str, pose: FloatArray, got) -> Floa
     parametric bootstrap is used instead. The spots predicted at the estimate
     get ``K`` noise draws (the configured noise with its quantisation
     variance), the whole method is run on each, and the covariance of the K
-    estimates is reported. The same draws (seed 0) serve every frame, so a
+    estimates (less draws that jumped to another branch, beyond 5 robust
+    sigma) is reported. The same draws (seed 0) serve every frame, so a
     frame's sigma does not depend on the other frames (chunking-invariant).
     """
     cov = np.full((p.n, 6, 6), np.nan)
@@ -633,6 +632,17 @@ def _propagated_covariance(p: _Frames, kind: str, pose: FloatArray, got) -> Floa
     d[:, 3:] = wrap_deg(d[:, 3:])
     d = d.reshape(rows.size, k, 6)
     fine = np.isfinite(d).all(-1)
+    # draws that jump to another branch of Eq. 9-11 (a mirror solution of one
+    # detector: mm and degrees away) are not noise around this estimate; they
+    # are dropped (beyond 5 robust sigma, MAD) so that the sigma describes the
+    # branch the estimate is on. A frame whose own estimate took a wrong branch
+    # fails the fit test instead (poor-fit).
+    with np.errstate(invalid="ignore"):
+        dn = np.where(fine[..., None], d, np.nan)
+        med = np.nanmedian(dn, axis=1)
+        mad = 1.4826 * np.nanmedian(np.abs(dn - med[:, None]), axis=1)
+        core = np.abs(dn - med[:, None]) <= 5.0 * np.maximum(mad, 1e-12)[:, None]
+    fine &= core.all(-1)
     n_fine = fine.sum(1)
     d = np.where(fine[..., None], d, 0.0)
     mean = d.sum(1) / np.maximum(n_fine, 1)[:, None]
@@ -672,9 +682,7 @@ def _solve_closed_form(p: _Frames, kind: str) -> _Solved:
     chi2 = np.full(p.n, np.nan)
     chi2[got] = sol.chi2[got]
     cov = _propagated_covariance(p, kind, pose, got)
-    return _Solved(
-        pose, chi2, np.zeros(p.n, dtype=np.int64), sol.jtj, alternatives, covariance=cov
-    )
+    return _Solved(pose, chi2, np.zeros(p.n, dtype=np.int64), sol.jtj, alternatives, covariance=cov)
 
 
 def _solve_rigid(p: _Frames, init: str) -> _Solved:
@@ -901,8 +909,7 @@ def _robust(p: _Frames, s: _Solved, p_min: float, max_rejected: int) -> NDArray[
         p.uv[f] = np.where(mask[i][:, None], p.uv[f], np.nan)
         s.pose[f], s.chi2[f], s.jtj[f] = pose[i], chi2[i], jtj[i]
         rejected[f] = ";".join(
-            f"{p.layout.detector_names[p.sd[k]]}/{p.layout.beam_names[p.sb[k]]}"
-            for k in dropped[i]
+            f"{p.layout.detector_names[p.sd[k]]}/{p.layout.beam_names[p.sb[k]]}" for k in dropped[i]
         )
     return rejected
 
@@ -950,7 +957,7 @@ def _finish(
         why = (
             "no spot could be dropped to fit (too little redundancy)"
             if method == "ml" and dof[f] < 3
-            else "dropping up to {} spot(s) did not fit either".format(max_rejected)
+            else f"dropping up to {max_rejected} spot(s) did not fit either"
             if method == "ml"
             else "robust re-solving is done by method 'ml' only"
         )
