@@ -174,3 +174,63 @@ def test_design_infeasible_pose_rate_exits_3(run):
         code=3,
     )  # fmt: skip
     assert "refused" in r.stderr and "does NOT meet" in r.stdout
+
+
+def test_plots_create_their_folder_and_truth_relative(run, cfg, tmp_path):
+    pytest.importorskip("matplotlib")
+    spots_png = tmp_path / "new" / "deeper" / "spots.png"
+    spots, _ = _simulate(run, cfg, tmp_path, "--plot", spots_png)
+    assert spots_png.read_bytes()[:4] == b"\x89PNG"
+    truth = tmp_path / "truth_rel.csv"
+    truth.write_text(POSES_CSV)  # displacements from body_nominal
+    png = tmp_path / "other" / "err.png"
+    r = run("psd", "solve", cfg / "telescope-110m.toml", spots, "--plot", png, "--truth", truth,
+            "--relative", "--json")  # fmt: skip
+    assert json.loads(r.output)["plot"] == str(png) and png.read_bytes()[:4] == b"\x89PNG"
+    r = run("psd", "solve", cfg / "telescope-110m.toml", spots, "--relative", code=2)
+    assert "--relative applies to --truth" in r.stderr
+
+
+def test_header_only_files_exit_2(run, cfg, tmp_path):
+    spots = tmp_path / "s.csv"
+    spots.write_text("frame,t_s,detector,beam,u_mm,v_mm\n")
+    r = run("psd", "solve", cfg / "telescope-110m.toml", spots, code=2)
+    assert f"no frames in {spots}" in r.stderr
+    poses = tmp_path / "p.csv"
+    poses.write_text(POSES_CSV.splitlines()[0] + "\n")
+    r = run("psd", "simulate", cfg / "telescope-110m.toml", "--poses", poses, "-o",
+            tmp_path / "o.csv", code=2)  # fmt: skip
+    assert f"no frames in {poses}" in r.stderr and not (tmp_path / "o.csv").exists()
+
+
+def test_solve_reports_poor_fit_and_rejections(run, cfg, tmp_path):
+    spots, _ = _simulate(run, cfg, tmp_path)
+    rows = _read_csv(spots)
+    rows[0]["u_mm"] = repr(float(rows[0]["u_mm"]) + 0.02)  # a 20 um outlier in frame 10
+    bad = tmp_path / "bad.csv"
+    with open(bad, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    out = tmp_path / "poses.csv"
+    doc = json.loads(run("psd", "solve", cfg / "telescope-110m.toml", bad, "-o", out,
+                         "--json").output)  # fmt: skip
+    name = f"{rows[0]['detector']}/{rows[0]['beam']}"
+    assert doc["statuses"] == {"ok": 2} and doc["rejected"] == {"10": name}
+    assert doc["poses"][0]["rejected"] == name and doc["poses"][0]["dof"] == 16
+    assert [r["rejected"] for r in _read_csv(out)] == [name, ""]
+    # rigid has no robust re-solve: the frame is poor-fit, with the p-value
+    doc = json.loads(run("psd", "solve", cfg / "telescope-110m.toml", bad, "--method", "rigid",
+                         "--json").output)  # fmt: skip
+    assert doc["statuses"] == {"ok": 1, "poor-fit": 1} and doc["sigma_source"] == "propagated"
+    assert "p = " in doc["problems"]["10"]
+
+
+def test_crlb_relative_and_unobservable(run, cfg, telescope):
+    a = json.loads(run("psd", "crlb", cfg / "telescope-110m.toml", "--pose", "0,0,0,0,0,0",
+                       "--relative", "--json").output)  # fmt: skip
+    b = json.loads(run("psd", "crlb", cfg / "telescope-110m.toml", "--pose",
+                       ",".join(str(v) for v in telescope.body_nominal), "--json").output)  # fmt: skip
+    assert a == b and a["status"] == "ok"
+    r = run("psd", "crlb", cfg / "telescope-110m.toml", "--pose", "100,0,6000,0,0,0")
+    assert "unobservable" in r.output
