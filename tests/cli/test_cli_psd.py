@@ -229,8 +229,9 @@ def test_solve_reports_poor_fit_and_rejections(run, cfg, tmp_path):
 def test_crlb_relative_and_unobservable(run, cfg, telescope):
     a = json.loads(run("psd", "crlb", cfg / "telescope-110m.toml", "--pose", "0,0,0,0,0,0",
                        "--relative", "--json").output)  # fmt: skip
-    b = json.loads(run("psd", "crlb", cfg / "telescope-110m.toml", "--pose",
-                       ",".join(str(v) for v in telescope.body_nominal), "--json").output)  # fmt: skip
+    nominal = ",".join(str(v) for v in telescope.body_nominal)
+    b = json.loads(run("psd", "crlb", cfg / "telescope-110m.toml", "--pose", nominal,
+                       "--json").output)  # fmt: skip
     assert a == b and a["status"] == "ok"
     r = run("psd", "crlb", cfg / "telescope-110m.toml", "--pose", "100,0,6000,0,0,0")
     assert "unobservable" in r.output
