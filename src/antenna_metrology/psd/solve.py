@@ -475,6 +475,8 @@ def _implausible(layout: Layout, sd, uv, sigma) -> NDArray[np.object_]:
         mag = np.abs(uv)
         off = (mag > half[None] + tol[None]).any(-1)  # (F, S)
         tiny = (mag <= half[None] * 1e-3).all(-1)
+    if not off.any() and not tiny.any():
+        return out
     finite = np.isfinite(uv).all(-1)
     for f in np.flatnonzero(off.any(1)):
         k = int(np.flatnonzero(off[f])[0])
@@ -827,6 +829,10 @@ def _covariance(p: _Frames, pose: FloatArray, jtj: FloatArray) -> FloatArray:
     return np.where(have[:, None, None], cov_full, np.nan)
 
 
+def _good(status) -> NDArray[np.bool_]:
+    return (status == "ok") | (status == "ambiguous")
+
+
 def _dof(p: _Frames) -> NDArray[np.int64]:
     """Degrees of freedom of each frame's chi^2 (spot rows + prior rows - free DOFs)."""
     n_prior = int((p.prior_isig > 0).sum())
@@ -853,7 +859,7 @@ def _robust(p: _Frames, s: _Solved, p_min: float, max_rejected: int) -> NDArray[
     rejected = np.full(p.n, "", dtype=object)
     dof = _dof(p)
     pv = _p_value(s.chi2, dof)
-    cand = np.isin(p.status, ("ok", "ambiguous")) & (pv < p_min) & (dof >= 3)
+    cand = _good(p.status) & (pv < p_min) & (dof >= 3)
     cand &= np.isfinite(s.pose).all(-1)
     rows = np.flatnonzero(cand)
     if rows.size == 0 or max_rejected < 1:
@@ -920,8 +926,13 @@ def _finish(
     """Robust re-solve (``ml``), covariance and rank check, residual RMS, the
     outside check at the solution and the fit test (``poor-fit``)."""
     rejected = np.full(p.n, "", dtype=object)
-    if method == "ml":
+    dof = _dof(p)
+    pv = _p_value(s.chi2, dof)
+    with np.errstate(invalid="ignore"):
+        any_poor = bool(np.any(pv < p_min))
+    if method == "ml" and any_poor and max_rejected > 0:
         rejected = _robust(p, s, p_min, max_rejected)
+        dof = _dof(p)
         if (rejected != "").any():
             s.predicted = None  # some poses moved: predict again
             for f in np.flatnonzero(rejected != ""):
@@ -948,10 +959,10 @@ def _finish(
     off = have & (valid & ~inside).any(1)
     p.status[off] = "outside"
     p.message[off] = "a measured beam's spot is predicted off its detector"
-    dof = _dof(p)
     chi2 = np.where(have, s.chi2, np.nan)
     pv = _p_value(chi2, dof)
-    poor = np.isin(p.status, ("ok", "ambiguous")) & (pv < p_min)
+    with np.errstate(invalid="ignore"):
+        poor = _good(p.status) & (pv < p_min)
     p.status[poor] = "poor-fit"
     for f in np.flatnonzero(poor):
         why = (
