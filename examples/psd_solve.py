@@ -79,6 +79,10 @@ def main(outdir: Path) -> dict:
         "rms_error": dict(zip(POSE_FIELDS, rms_err.tolist(), strict=True)),
         "crlb_sigma": dict(zip(POSE_FIELDS, bound.sigma.mean(0).tolist(), strict=True)),
         "rms_normalised_error": dict(zip(POSE_FIELDS, rms_z.tolist(), strict=True)),
+        # fit test: on clean data the p-value is uniform, about 1e-3 of the
+        # frames fall below the threshold and have one spot rejected (still ok)
+        "median_p_value": float(np.nanmedian(result.p_value)),
+        "frames_with_rejected_spots": int((result.rejected != "").sum()),
         "plot": str(png),
     }
     print(f"psd_solve: {len(result)} frames, {result.status_counts()}")
@@ -88,6 +92,10 @@ def main(outdir: Path) -> dict:
             f"  {k:7s} RMS error {rms_err[i] * unit:8.3f} {name:6s} "
             f"bound {summary['crlb_sigma'][k] * unit:8.3f}  RMS(z) {rms_z[i]:.3f}"
         )
+    print(
+        f"  fit test: median p-value {summary['median_p_value']:.2f}, "
+        f"{summary['frames_with_rejected_spots']} frame(s) with a rejected spot"
+    )
     print(f"  figure: {png}")
     return summary
 

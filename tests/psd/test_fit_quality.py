@@ -257,3 +257,25 @@ def test_namespace_is_clean():
     names = dir(psd)
     assert "annotations" not in names and "_kernel" not in names
     assert set(psd.__all__) <= set(names)
+
+
+def test_lost_spot_is_solved_from_the_rest(telescope):
+    truth, frames = _frames(telescope, 4)
+    uv = frames.uv_mm.copy()
+    uv[:, 5] = np.nan  # beam blocked: the reading is kept as NaN
+    res = solve_poses(telescope, frames.slot_det, frames.slot_beam, uv)
+    full = solve_poses(telescope, frames)
+    assert (res.status == "ok").all() and (res.n_spots == full.n_spots - 1).all()
+    assert (res.dof == full.dof - 2).all() and (res.rejected == "").all()
+    # one spot fewer: the reported sigma can only grow
+    assert (res.sigma_mm >= full.sigma_mm * (1 - 1e-9)).all()
+    err = np.abs(res.body2antenna - truth) / np.concatenate([res.sigma_mm, res.sigma_deg], 1)
+    assert err.max() < 5
+
+
+def test_chunked_with_a_fixed_mask(telescope):
+    _, frames = _frames(telescope, 6)
+    mask = [False, False, False, True, True, False]
+    a = solve_chunked(telescope, frames, chunk_frames=2, fixed=mask)
+    b = solve_poses(telescope, frames, fixed=mask)
+    np.testing.assert_array_equal(a.body2antenna, b.body2antenna)
