@@ -17,10 +17,14 @@ Methods (all batched over frames), one function each behind :func:`solve_poses`:
     given pose (``init="start"``, the monitoring path). Optional constraints:
     fixed DOFs and a Gaussian prior.
 
-Every frame gets a pose, its covariance (the inverse Fisher information at the
-solution, from the spot noise), the residual RMS, the number of spots and a
-status: ``ok``, ``ambiguous`` (alternatives listed), ``underdetermined``,
-``outside`` (a measured beam's spot predicted off its detector), ``bad-input``.
+Every frame gets a pose, its covariance (``ml``: the inverse Fisher information
+at the solution, from the spot noise; ``rigid`` / ``paper``: the spot noise
+propagated through that method), the residual RMS, the number of spots, the
+fit test (chi^2, degrees of freedom, p-value), the spots rejected by the robust
+re-solve and a status: ``ok``, ``ambiguous`` (alternatives listed),
+``underdetermined``, ``outside`` (a measured beam's spot predicted off its
+detector), ``bad-input`` (including implausible spots: outside the detector,
+or in the wrong units), ``poor-fit`` (p-value below the threshold).
 """
 
 from __future__ import annotations
@@ -81,7 +85,8 @@ class PoseResult(Result):
     n_spots : ndarray of int, shape (F,)
         Finite spots given.
     status : ndarray of str, shape (F,)
-        ``ok``, ``ambiguous``, ``underdetermined``, ``outside``, ``bad-input``.
+        ``ok``, ``ambiguous``, ``underdetermined``, ``outside``, ``bad-input``,
+        ``poor-fit``.
     iterations : ndarray of int, shape (F,)
     alternatives : dict of int -> ndarray (k, 6)
         Other ``body2antenna`` solutions of ambiguous frames, by row index.
