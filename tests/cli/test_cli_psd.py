@@ -63,7 +63,11 @@ def test_simulate_solve_round_trip(run, cfg, tmp_path, telescope):
         np.testing.assert_allclose([row[k] for k in POSE_FIELDS], want, atol=1e-8)
     rows = _read_csv(out)
     sig_cols = ["s" + k for k in POSE_FIELDS]
-    assert list(rows[0]) == ["frame", "t_s", *POSE_FIELDS, "status", *sig_cols]
+    fit_cols = ["chi2", "dof", "p_value", "rejected"]
+    assert list(rows[0]) == ["frame", "t_s", *POSE_FIELDS, "status", *fit_cols, *sig_cols]
+    # exact spots: chi2 ~ 0 on 2 x 12 - 6 degrees of freedom, p = 1
+    assert [int(r["dof"]) for r in rows] == [18, 18]
+    assert all(float(r["chi2"]) < 1e-9 and float(r["p_value"]) == 1.0 for r in rows)
     assert [int(r["frame"]) for r in rows] == [10, 11]
     # the one-sigma columns are the Cramer-Rao bound at the solution (configured noise)
     bound = crlb(telescope, truth)
@@ -147,15 +151,87 @@ def test_fit_beams_writes_loadable_fragment(run, tmp_path):
 
 def test_design_writes_valid_config(run, tmp_path):
     out = tmp_path / "array.toml"
-    r = run("psd", "design", "--detectors", "3", "-o", out, "--json")
+    # fewer samples than the default 10 064 to keep the test short
+    r = run("psd", "design", "--detectors", "4", "--samples", "2000", "-o", out, "--json")
     doc = json.loads(r.output)
     assert doc["met"] is True and doc["output"] == str(out)
     c = doc["chosen"]
-    # docs/psd.md: 3 detectors, 108 beams at 5 deg; 2 deg was tried first and missed
-    assert (c["n_detectors"], c["beams"], c["inclination_deg"]) == (3, 108, 5.0)
+    # docs/psd.md: 4 detectors, 196 beams at 5 deg; 2 deg was tried first and missed
+    assert (c["n_detectors"], c["beams"], c["inclination_deg"]) == (4, 196, 5.0)
     assert [t["inclination_deg"] for t in doc["tried"]] == [2.0, 5.0]
     assert not doc["tried"][0]["meets_target"] and c["min_spots_per_detector"] >= 3
     assert max(c["worst_sigma"][k] for k in ("x_mm", "y_mm", "z_mm")) <= 0.005
+    assert c["covered_fraction"] == 1.0 and c["samples"] == 2001 and c["spot_radius_mm"] == 1.0
+    assert c["readings_per_psd_per_pose"] == 9 and c["pose_rate_hz"] >= 100.0
     run("config", "check", out)
     lay = Layout.from_config(load_config(out).psd)
-    assert len(lay.beam_names) == 108 and lay.detector_names == ("psd1", "psd2", "psd3")
+    assert len(lay.beam_names) == 196 and lay.detector_names == ("psd1", "psd2", "psd3", "psd4")
+
+
+def test_design_infeasible_pose_rate_exits_3(run):
+    r = run(
+        "psd", "design", "--detectors", "4", "--samples", "300", "--pose-rate-hz", "5000",
+        code=3,
+    )  # fmt: skip
+    assert "refused" in r.stderr and "does NOT meet" in r.stdout
+
+
+def test_plots_create_their_folder_and_truth_relative(run, cfg, tmp_path):
+    pytest.importorskip("matplotlib")
+    spots_png = tmp_path / "new" / "deeper" / "spots.png"
+    spots, _ = _simulate(run, cfg, tmp_path, "--plot", spots_png)
+    assert spots_png.read_bytes()[:4] == b"\x89PNG"
+    truth = tmp_path / "truth_rel.csv"
+    truth.write_text(POSES_CSV)  # displacements from body_nominal
+    png = tmp_path / "other" / "err.png"
+    r = run("psd", "solve", cfg / "telescope-110m.toml", spots, "--plot", png, "--truth", truth,
+            "--relative", "--json")  # fmt: skip
+    assert json.loads(r.output)["plot"] == str(png) and png.read_bytes()[:4] == b"\x89PNG"
+    r = run("psd", "solve", cfg / "telescope-110m.toml", spots, "--relative", code=2)
+    assert "--relative applies to --truth" in r.stderr
+
+
+def test_header_only_files_exit_2(run, cfg, tmp_path):
+    spots = tmp_path / "s.csv"
+    spots.write_text("frame,t_s,detector,beam,u_mm,v_mm\n")
+    r = run("psd", "solve", cfg / "telescope-110m.toml", spots, code=2)
+    assert f"no frames in {spots}" in r.stderr
+    poses = tmp_path / "p.csv"
+    poses.write_text(POSES_CSV.splitlines()[0] + "\n")
+    r = run("psd", "simulate", cfg / "telescope-110m.toml", "--poses", poses, "-o",
+            tmp_path / "o.csv", code=2)  # fmt: skip
+    assert f"no frames in {poses}" in r.stderr and not (tmp_path / "o.csv").exists()
+
+
+def test_solve_reports_poor_fit_and_rejections(run, cfg, tmp_path):
+    spots, _ = _simulate(run, cfg, tmp_path)
+    rows = _read_csv(spots)
+    rows[0]["u_mm"] = repr(float(rows[0]["u_mm"]) + 0.02)  # a 20 um outlier in frame 10
+    bad = tmp_path / "bad.csv"
+    with open(bad, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    out = tmp_path / "poses.csv"
+    doc = json.loads(run("psd", "solve", cfg / "telescope-110m.toml", bad, "-o", out,
+                         "--json").output)  # fmt: skip
+    name = f"{rows[0]['detector']}/{rows[0]['beam']}"
+    assert doc["statuses"] == {"ok": 2} and doc["rejected"] == {"10": name}
+    assert doc["poses"][0]["rejected"] == name and doc["poses"][0]["dof"] == 16
+    assert [r["rejected"] for r in _read_csv(out)] == [name, ""]
+    # rigid has no robust re-solve: the frame is poor-fit, with the p-value
+    doc = json.loads(run("psd", "solve", cfg / "telescope-110m.toml", bad, "--method", "rigid",
+                         "--json").output)  # fmt: skip
+    assert doc["statuses"] == {"ok": 1, "poor-fit": 1} and doc["sigma_source"] == "propagated"
+    assert "p = " in doc["problems"]["10"]
+
+
+def test_crlb_relative_and_unobservable(run, cfg, telescope):
+    a = json.loads(run("psd", "crlb", cfg / "telescope-110m.toml", "--pose", "0,0,0,0,0,0",
+                       "--relative", "--json").output)  # fmt: skip
+    nominal = ",".join(str(v) for v in telescope.body_nominal)
+    b = json.loads(run("psd", "crlb", cfg / "telescope-110m.toml", "--pose", nominal,
+                       "--json").output)  # fmt: skip
+    assert a == b and a["status"] == "ok"
+    r = run("psd", "crlb", cfg / "telescope-110m.toml", "--pose", "100,0,6000,0,0,0")
+    assert "unobservable" in r.output

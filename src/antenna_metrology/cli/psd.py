@@ -133,6 +133,8 @@ def simulate(config, poses_file, relative, noise_um, dropout, seed, output, plot
         psd_cfg = config_section(config, "psd")
         lay = Layout.from_config(psd_cfg)
         table = read_table(poses_file, POSES)
+        if len(table) == 0:
+            raise InputError(f"no frames in {poses_file}")
         poses = np.column_stack([table[k] for k in POSE_FIELDS])
         if not np.isfinite(poses).all():
             raise InputError(f"{poses_file}: every pose to simulate needs six numbers")
@@ -145,6 +147,7 @@ def simulate(config, poses_file, relative, noise_um, dropout, seed, output, plot
         if plot:
             from ..report.psd import plot_spots
 
+            plot.parent.mkdir(parents=True, exist_ok=True)
             frames = SpotFrames.from_columns(lay, cols)  # frame = row of the poses table
             plot_spots(lay, frames, poses[frames.frame], path=plot)
         cols["frame"] = table["frame"][cols["frame"]]
@@ -178,7 +181,10 @@ def simulate(config, poses_file, relative, noise_um, dropout, seed, output, plot
 )
 @click.option("--init", type=click.Choice(["rigid", "start"]), default="rigid", show_default=True)
 @click.option(
-    "--fix", default="", help="Pose components held at the nominal value, e.g. rx_deg,ry_deg."
+    "--fix",
+    default="",
+    help="Pose components held exactly at the start value, which here is the nominal "
+    "body pose (body_nominal), e.g. rx_deg,ry_deg. Method ml only.",
 )
 @click.option("--chunk", type=click.IntRange(1), default=5000, show_default=True)
 @click.option(
@@ -191,8 +197,13 @@ def simulate(config, poses_file, relative, noise_um, dropout, seed, output, plot
     type=click.Path(dir_okay=False, path_type=Path),
     help="Poses table of the true poses (same frames): --plot then shows the errors.",
 )
+@click.option(
+    "--relative",
+    is_flag=True,
+    help="The --truth poses are displacements from body_nominal (as simulate --relative).",
+)
 @click.option("--json", "as_json", is_flag=True)
-def solve(config, spots, output, method, init, fix, chunk, plot, truth, as_json):
+def solve(config, spots, output, method, init, fix, chunk, plot, truth, relative, as_json):
     """Solve the subreflector pose of every frame in SPOTS."""
     from ..io import POSES, SPOTS, read_table, write_table
     from ..psd import SpotFrames, solve_chunked
@@ -200,8 +211,16 @@ def solve(config, spots, output, method, init, fix, chunk, plot, truth, as_json)
     with bad_input_exits():
         lay = _layout(config)
         table = read_table(spots, SPOTS)
+        if len(table) == 0:
+            raise InputError(f"no frames in {spots}")
+        if relative and not truth:
+            raise InputError("--relative applies to --truth: give --truth POSES.csv")
         frames = SpotFrames.from_columns(lay, table.columns, source=str(spots))
         true_poses = _truth_poses(truth, frames.frame) if truth else None
+        if true_poses is not None and relative:
+            from ..frames import compose
+
+            true_poses = compose(lay.body_nominal, true_poses)
         res = solve_chunked(
             lay,
             frames,
@@ -218,6 +237,7 @@ def solve(config, spots, output, method, init, fix, chunk, plot, truth, as_json)
         from ..report.psd import plot_pose_errors
 
         with bad_input_exits():
+            plot.parent.mkdir(parents=True, exist_ok=True)
             plot_pose_errors(res, true_poses, path=plot)
     summary = res.as_dict()
     doc = {
@@ -230,9 +250,11 @@ def solve(config, spots, output, method, init, fix, chunk, plot, truth, as_json)
         emit_json(doc)
     else:
         click.echo(
-            f"{doc['frames']} frames solved ({method}): "
+            f"{doc['frames']} frames solved ({method}, sigma {doc['sigma_source']}): "
             + ", ".join(f"{k} {v}" for k, v in doc["statuses"].items())
         )
+        if doc["rejected"]:
+            click.echo(f"  {len(doc['rejected'])} frame(s) with rejected spots (robust re-solve)")
         for f, m in list(doc["problems"].items())[:10]:
             click.echo(f"  frame {f}: {m}")
 
@@ -254,30 +276,38 @@ def _truth_poses(path: Path, frame: np.ndarray) -> np.ndarray:
 @psd.command()
 @click.argument("config", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--pose", "pose_text", required=True, help=POSE_HELP)
+@click.option("--relative", is_flag=True, help="--pose is a displacement from body_nominal.")
 @click.option(
     "--noise-um",
     type=click.FloatRange(min=0, min_open=True),
     default=None,
-    help="Spot noise per coordinate (default: the detectors', with quantisation).",
+    help="Spot noise per coordinate, without quantisation (default: the detectors' noise "
+    "with the resolution's q^2/12, as the solvers use).",
 )
 @click.option("--fix", default="", help="Pose components known exactly.")
 @click.option("--json", "as_json", is_flag=True)
-def crlb(config, pose_text, noise_um, fix, as_json):
+def crlb(config, pose_text, relative, noise_um, fix, as_json):
     """Cramer-Rao lower bound of each pose DOF at POSE."""
     from ..psd import crlb as bound
 
     with bad_input_exits():
         lay = _layout(config)
-        b = bound(
-            lay, _parse_pose(pose_text), noise_um=noise_um, fixed=[f for f in fix.split(",") if f]
-        )
+        pose = _parse_pose(pose_text)
+        if relative:
+            from ..frames import compose
+
+            pose = compose(lay.body_nominal, pose)
+        b = bound(lay, pose, noise_um=noise_um, fixed=[f for f in fix.split(",") if f])
     doc = b.as_dict()
     if as_json:
         emit_json(doc)
         return
+    if doc["status"] != "ok":
+        click.echo(f"  unobservable: {doc['reason']}")
     for k, v in doc["sigma"].items():
-        click.echo(f"  sigma {k:7s} {v:.3e}")
-    click.echo(f"  condition {doc['condition']:.3g}, spots {doc['n_spots']}")
+        click.echo(f"  sigma {k:7s} " + ("unobservable" if v is None else f"{v:.3e}"))
+    cond = "inf" if doc["condition"] is None else f"{doc['condition']:.3g}"
+    click.echo(f"  condition {cond}, spots {doc['n_spots']}")
 
 
 @psd.command()
@@ -291,6 +321,34 @@ def crlb(config, pose_text, noise_um, fix, as_json):
 @click.option("--max-inclination-deg", type=float, default=20.0, show_default=True)
 @click.option("--target-mm", type=float, default=0.005, show_default=True)
 @click.option("--target-deg", type=float, default=0.0005, show_default=True)
+@click.option(
+    "--spot-radius-mm",
+    type=click.FloatRange(min=0),
+    default=1.0,
+    show_default=True,
+    help="Edge margin: spots count only this far inside the active area.",
+)
+@click.option(
+    "--samples",
+    type=click.IntRange(min=65),
+    default=10_064,
+    show_default=True,
+    help="Poses checked: the 64 corners of the range plus random inner poses.",
+)
+@click.option(
+    "--reading-rate-hz",
+    type=click.FloatRange(min=0, min_open=True),
+    default=10_000.0,
+    show_default=True,
+    help="Readings per second of one PSD (one beam per reading).",
+)
+@click.option(
+    "--pose-rate-hz",
+    type=click.FloatRange(min=0, min_open=True),
+    default=100.0,
+    show_default=True,
+    help="Required poses per second.",
+)
 @click.option(
     "-o",
     "--output",
@@ -309,10 +367,19 @@ def design(
     max_inclination_deg,
     target_mm,
     target_deg,
+    spot_radius_mm,
+    samples,
+    reading_rate_hz,
+    pose_rate_hz,
     output,
     as_json,
 ):
-    """Lay out a laser array that covers the motion range; report its worst-case bound."""
+    """Lay out a laser array that covers the motion range; report its worst-case bound.
+
+    The claim is checked on the 64 corners of the range and --samples - 64
+    seeded random poses, with spots a spot radius inside the edge. Exits 3
+    (refused) when no layout meets the targets or the pose rate.
+    """
     from ..psd import DesignSpec, design_array
 
     with bad_input_exits():
@@ -331,7 +398,16 @@ def design(
             max_inclination_deg=max_inclination_deg,
             target_sigma_mm=target_mm,
             target_sigma_deg=target_deg,
+            spot_radius_mm=spot_radius_mm,
+            n_samples=samples,
+            psd_reading_rate_hz=reading_rate_hz,
+            pose_rate_hz=pose_rate_hz,
         )
+        if spot_radius_mm * 2 >= detector_mm:
+            raise InputError(
+                f"--spot-radius-mm {spot_radius_mm}: leaves no usable area on a "
+                f"{detector_mm} mm detector"
+            )
         res = design_array(spec)
     if output and res.layout is not None:
         write_toml(
@@ -344,19 +420,36 @@ def design(
             header="PSD laser array from antmet psd design",
         )
     doc = {**res.as_dict(), "output": str(output) if output else None}
+    c = doc["chosen"]
     if as_json:
         emit_json(doc)
-        return
-    c = doc["chosen"]
-    if c is None:
+    elif c is None:
         click.echo("no layout covers the range with the given hardware")
-        return
-    click.echo(
-        f"{'meets' if doc['met'] else 'does NOT meet'} the target: {c['n_detectors']} "
-        f"detectors, {c['beams']} beams, inclination {c['inclination_deg']} deg, "
-        f">= {c['min_spots_per_detector']} spots per detector over the range"
-    )
-    click.echo("  worst sigma: " + ", ".join(f"{k}={v:.2e}" for k, v in c["worst_sigma"].items()))
+    else:
+        click.echo(
+            f"{'meets' if doc['met'] else 'does NOT meet'} the target: {c['n_detectors']} "
+            f"detectors, {c['beams']} beams, inclination {c['inclination_deg']} deg, "
+            f">= {c['min_spots_per_detector']} spots per detector ({c['spot_radius_mm']} mm "
+            f"inside the edge) at {c['samples']} poses"
+        )
+        click.echo(
+            f"  covered {100 * c['covered_fraction']:.2f} % of the range; worst sigma: "
+            + ", ".join(f"{k}={v:.2e}" for k, v in c["worst_sigma"].items())
+        )
+        click.echo(
+            f"  firing planned from the previous pose: <= {c['readings_per_psd_per_pose']} "
+            f"readings per PSD per pose (mean {c['mean_readings_per_psd_per_pose']:.1f}), "
+            f"{c['plan_misses']} misses; {c['pose_rate_hz']:.0f} poses/s at "
+            f"{c['psd_reading_rate_hz']:.0f} readings/s (required {c['required_pose_rate_hz']:.0f})"
+        )
+    if not doc["met"]:
+        from .common import exit_refused
+
+        exit_refused(
+            "no layout meets the targets over the whole range at the required pose rate"
+            if c is not None
+            else "no layout covers the range with the given hardware"
+        )
 
 
 @psd.command()
