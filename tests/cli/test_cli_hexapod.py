@@ -42,8 +42,10 @@ def test_ik_fk_round_trip(run, lab):
 
 def test_ik_out_of_range_not_sent(run, lab):
     cfg, hx = lab
-    r = run("hexapod", "ik", cfg, "--pose", "0,0,40,0,0,0", "--relative", "--json")
-    doc = json.loads(r.output)
+    # computed but refused: exit 3 (not 2, bad input), the result still printed
+    r = run("hexapod", "ik", cfg, "--pose", "0,0,40,0,0,0", "--relative", "--json", code=3)
+    assert "refused: pose out-of-range" in r.stderr
+    doc = json.loads(r.stdout)
     assert doc["status"] == "out-of-range"
     assert doc["lengths_mm"] is None
     assert {v["limit"] for v in doc["violations"]} == {"strut_max_mm", "stroke_mm"}
@@ -68,7 +70,7 @@ def test_workspace_plot(run, lab, tmp_path):
     png = tmp_path / "ws.png"
     r = run("hexapod", "workspace", cfg, "--plot", png, "--json")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    doc = json.loads(r.output)
+    doc = json.loads(r.stdout)
     assert doc["plot"] == str(png)
     assert doc["ranges"] == json.loads(json.dumps(workspace(hx).as_dict()["ranges"]))
     # pure z: the stroke binds first (strut_max is nominal + 25 mm, the stroke 20 mm);
@@ -87,3 +89,39 @@ def test_bad_lengths(run, lab):
     cfg, _ = lab
     r = run("hexapod", "fk", cfg, "--lengths", "1,2,3", code=2)
     assert "expected 6 finite numbers" in r.stderr
+
+
+def test_ik_out_of_range_text_output_exits_refused(run, lab):
+    cfg, _ = lab
+    r = run("hexapod", "ik", cfg, "--pose", "0,0,40,0,0,0", "--relative", code=3)
+    assert "status out-of-range" in r.stdout and "nearest reachable" in r.stdout
+    assert r.stderr.startswith("antmet: refused: pose out-of-range")
+
+
+def test_fk_without_solution_exits_refused(run, lab):
+    cfg, hx = lab
+    # struts far shorter than the joints' distance allow no pose: Newton cannot converge
+    r = run("hexapod", "fk", cfg, "--lengths", "1,1,1,1,1,1", "--json", code=3)
+    doc = json.loads(r.stdout)
+    assert doc["status"] == "no-convergence"
+    assert "did not converge" in r.stderr
+
+
+def test_fk_beyond_limits_exits_refused(run, lab):
+    cfg, hx = lab
+    # reachable geometry, beyond the stroke: FK converges, the pose is out of range
+    pose = hx.pose_from_displacement([0, 0, 40.0, 0, 0, 0])
+    lengths = ",".join(repr(float(v)) for v in hx.lengths(pose))
+    r = run("hexapod", "fk", cfg, "--lengths", lengths, "--json", code=3)
+    doc = json.loads(r.stdout)
+    assert doc["status"] == "out-of-range" and doc["residual_mm"] <= 1e-9
+    got = [doc["pose"][k] for k in ("x_mm", "y_mm", "z_mm", "rx_deg", "ry_deg", "rz_deg")]
+    np.testing.assert_allclose(got, pose, rtol=0, atol=1e-9)
+
+
+def test_workspace_plot_into_a_missing_folder(run, lab, tmp_path, monkeypatch):
+    cfg, _ = lab
+    monkeypatch.chdir(tmp_path)
+    r = run("hexapod", "workspace", cfg, "--plot", "nodir/ws.png", "--json")
+    assert (tmp_path / "nodir" / "ws.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert json.loads(r.stdout)["plot"] == "nodir/ws.png"

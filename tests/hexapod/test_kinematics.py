@@ -214,3 +214,33 @@ def test_compiled_fk_matches_numpy_path(rng, monkeypatch):
     _close(fast.subreflector2platform, slow.subreflector2platform, 1e-9, 1e-9)
     # the 1e-12 mm stop can fall one iteration apart by round-off
     assert np.abs(fast.iterations - slow.iterations).max() <= 1
+
+
+@pytest.mark.parametrize("hx", [LAB, TEL], ids=["seed-hexapod-lab", "telescope-110m"])
+def test_fk_converges_over_the_whole_workspace_from_distant_starts(hx, rng):
+    # every reachable pose (IK round trip) over the workspace box, started from the
+    # nominal pose and from another reachable pose far away: the step limit scales
+    # with the hexapod, so no reachable pose reports no-convergence (issue 10)
+    ws = workspace(hx)
+    span = np.array([max(abs(lo), abs(hi)) for lo, hi in ws.ranges.values()])
+    d = rng.uniform(-1, 1, (4000, 6)) * span
+    poses = hx.pose_from_displacement(d)
+    poses = poses[hx.check(poses).ok]
+    assert poses.shape[0] > 50
+    lengths = hx.lengths(poses)
+    for start in (None, poses[rng.permutation(poses.shape[0])]):
+        fk = hx.forward(lengths, start)
+        assert fk.converged.all()
+        _close(fk.subreflector2platform, poses, 1e-9, 1e-9)
+
+
+def test_fk_converges_for_large_displacements():
+    # reachable geometry far beyond the limits: 600 mm / 800 mm on the 110 m
+    # telescope's hexapod took 50 capped 10 mm steps and reported no-convergence
+    for d in ([600, 0, 0, 0, 0, 0], [0, 0, 800, 0, 0, 0], [300, 300, -300, 10, 10, 30]):
+        pose = TEL.pose_from_displacement(np.array(d, float))
+        fk = TEL.forward(TEL.lengths(pose))
+        assert fk.converged and fk.iterations <= 12
+        _close(fk.subreflector2platform, pose, 1e-9, 1e-9)
+        sol = TEL.solve_pose(TEL.lengths(pose))
+        assert sol.status == "out-of-range"  # converged, beyond the stroke: not no-convergence

@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from .common import bad_input_exits, config_section, emit_json, parse_numbers
+from .common import bad_input_exits, config_section, emit_json, exit_refused, parse_numbers
 
 
 def _numbers(text: str, n: int, what: str) -> np.ndarray:
@@ -37,14 +37,33 @@ def hexapod() -> None:
 @click.option("--relative", is_flag=True, help="The pose is a displacement from nominal.")
 @click.option("--json", "as_json", is_flag=True)
 def ik(config, pose_text, relative, as_json):
-    """Strut lengths for a subreflector pose; refuses poses beyond the limits."""
+    """Strut lengths for a subreflector pose; refuses poses beyond the limits.
+
+    Exit 3 (refused) when the pose is out of range: the result, with the
+    violations and the nearest reachable pose, is still printed.
+    """
     with bad_input_exits():
         hx = _hexapod(config)
         cmd = hx.command(_numbers(pose_text, 6, "--pose"), relative=relative)
     doc = cmd.as_dict()
     if as_json:
         emit_json(doc)
-        return
+    else:
+        _print_ik(cmd, doc)
+    if not cmd.ok:
+        worst = max(cmd.violations, key=lambda v: v.excess, default=None)
+        what = (
+            f"worst: strut {worst.strut} {worst.limit} by {worst.excess:.4g}"
+            if worst is not None
+            else "not finite"
+        )
+        exit_refused(
+            f"pose out-of-range ({len(cmd.violations)} limit violation(s), {what}); "
+            "no lengths commanded"
+        )
+
+
+def _print_ik(cmd, doc) -> None:
     click.echo(
         f"status {doc['status']}, condition {doc['condition']:.3g}"
         + (" (near a singularity)" if doc["near_singular"] else "")
@@ -64,18 +83,32 @@ def ik(config, pose_text, relative, as_json):
 @click.option("--lengths", "lengths_text", required=True, help="L1,...,L6 in mm.")
 @click.option("--json", "as_json", is_flag=True)
 def fk(config, lengths_text, as_json):
-    """Subreflector pose from six strut lengths (Newton-Raphson from the nominal pose)."""
+    """Subreflector pose from six strut lengths (Newton-Raphson from the nominal pose).
+
+    Exit 3 (refused) when Newton does not converge (no pose has these lengths)
+    or the pose is beyond a limit; the result is still printed.
+    """
     with bad_input_exits():
         hx = _hexapod(config)
         sol = hx.solve_pose(_numbers(lengths_text, 6, "--lengths"))
     doc = sol.as_dict()
     if as_json:
         emit_json(doc)
-        return
-    click.echo(
-        f"status {sol.status} after {sol.iterations} iterations, residual {sol.residual_mm:.2e} mm"
-    )
-    click.echo("pose " + ", ".join(f"{k}={v:.6f}" for k, v in doc["pose"].items()))
+    else:
+        click.echo(
+            f"status {sol.status} after {sol.iterations} iterations, "
+            f"residual {sol.residual_mm:.2e} mm"
+        )
+        click.echo("pose " + ", ".join(f"{k}={v:.6f}" for k, v in doc["pose"].items()))
+    if sol.status == "no-convergence":
+        exit_refused(
+            f"forward kinematics did not converge after {sol.iterations} iterations "
+            f"(residual {sol.residual_mm:.3g} mm): no pose has these strut lengths"
+        )
+    if sol.status != "ok":
+        exit_refused(
+            f"the pose of these lengths is {sol.status} ({len(sol.violations)} violation(s))"
+        )
 
 
 @hexapod.command("workspace")

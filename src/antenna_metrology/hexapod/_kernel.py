@@ -15,7 +15,9 @@ _DEG = math.pi / 180.0
 
 
 @jit
-def _forward(base, plat, target, start, tol, max_iter, pose_out, iters_out, resid_out):
+def _forward(
+    base, plat, target, start, tol, max_iter, cap_mm, cap_rad, pose_out, iters_out, resid_out
+):
     n = target.shape[0]
     r = np.zeros((3, 3))
     rexp = np.zeros((3, 3))
@@ -53,7 +55,7 @@ def _forward(base, plat, target, start, tol, max_iter, pose_out, iters_out, resi
             solve6(jac, y, step)
             mt = max(abs(step[0]), abs(step[1]), abs(step[2]))
             mr = max(abs(step[3]), abs(step[4]), abs(step[5]))
-            scale = min(1.0, min(10.0 / (mt + 1e-300), 0.1 / (mr + 1e-300)))
+            scale = min(1.0, min(cap_mm / (mt + 1e-300), cap_rad / (mr + 1e-300)))
             t0 += step[0] * scale
             t1 += step[1] * scale
             t2 += step[2] * scale
@@ -88,7 +90,7 @@ def _forward(base, plat, target, start, tol, max_iter, pose_out, iters_out, resi
         iters_out[k] = it
 
 
-def forward(base, plat, target, start, tol_mm, max_iter):
+def forward(base, plat, target, start, tol_mm, max_iter, cap_mm=10.0, cap_rad=0.1):
     """Batched FK: pose (N, 6), iterations (N,), residual (N,)."""
     n = target.shape[0]
     pose = np.empty((n, 6))
@@ -101,6 +103,8 @@ def forward(base, plat, target, start, tol_mm, max_iter):
         np.ascontiguousarray(start),
         float(tol_mm),
         int(max_iter),
+        float(cap_mm),
+        float(cap_rad),
         pose,
         iters,
         resid,

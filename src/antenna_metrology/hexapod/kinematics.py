@@ -479,13 +479,28 @@ class Hexapod:
 
     # ------------------------------------------------------------------ FK
 
+    @property
+    def fk_step_limits(self) -> tuple[float, float]:
+        """Largest forward-kinematics Newton step: (translation mm, rotation rad).
+
+        A quarter of the mean nominal strut length and 0.25 rad: large enough that
+        every reachable pose is a few steps away, small enough to keep Newton in
+        the basin of the nominal assembly mode.
+
+        Returns
+        -------
+        tuple of float
+            ``(mm, rad)``.
+        """
+        return 0.25 * float(np.mean(self.nominal_lengths)), 0.25
+
     def forward(
         self,
         lengths_mm: ArrayLike,
         start: ArrayLike | None = None,
         *,
         tol_mm: float = 1e-12,
-        max_iter: int = 50,
+        max_iter: int = 100,
     ) -> FKResult:
         """Forward kinematics by Newton-Raphson on the analytic Jacobian, batched.
 
@@ -498,11 +513,20 @@ class Hexapod:
         tol_mm : float
             Stop when every strut matches to this (mm).
         max_iter : int
+            Newton iterations at most.
 
         Returns
         -------
         FKResult
             Batched like ``lengths_mm``.
+
+        Notes
+        -----
+        Each Newton step is limited to a quarter of the mean nominal strut length
+        in translation and 0.25 rad in rotation (:attr:`fk_step_limits`), scaled
+        with the hexapod: a fixed 10 mm cap (before issue 10) made reachable but
+        distant poses of a large hexapod (600 mm on the 110 m telescope's) report
+        ``no-convergence`` after 50 iterations.
         """
         target = np.asarray(lengths_mm, dtype=float)
         if target.shape[-1:] != (6,):
@@ -514,7 +538,13 @@ class Hexapod:
         pose = np.broadcast_to(p0, (*batch, 6)).reshape(-1, 6).copy()
         if _kernel.available():
             pose, iters, final = _kernel.forward(
-                self.base_joints_mm, self.platform_joints_mm, target, pose, tol_mm, max_iter
+                self.base_joints_mm,
+                self.platform_joints_mm,
+                target,
+                pose,
+                tol_mm,
+                max_iter,
+                *self.fk_step_limits,
             )
             return FKResult(
                 pose.reshape(*batch, 6),
@@ -522,6 +552,7 @@ class Hexapod:
                 final.reshape(batch),
                 (final <= max(tol_mm, 1e-9)).reshape(batch),
             )
+        cap_mm, cap_rad = self.fk_step_limits
         r, t = rt_from_pose(pose)
         iters = np.zeros(n, dtype=np.int64)
         active = np.ones(n, dtype=bool)
@@ -557,12 +588,13 @@ class Hexapod:
                 step = -np.linalg.solve(jac, f[..., None])[..., 0]
             except np.linalg.LinAlgError:
                 step = -(np.linalg.pinv(jac) @ f[..., None])[..., 0]
-            # keep Newton inside its basin: at most 10 mm / 0.1 rad per step
+            # keep Newton inside its basin: steps limited in proportion to the
+            # hexapod's size (fk_step_limits)
             scale = np.minimum(
                 1.0,
                 np.minimum(
-                    10.0 / (np.abs(step[:, :3]).max(-1) + 1e-300),
-                    0.1 / (np.abs(step[:, 3:]).max(-1) + 1e-300),
+                    cap_mm / (np.abs(step[:, :3]).max(-1) + 1e-300),
+                    cap_rad / (np.abs(step[:, 3:]).max(-1) + 1e-300),
                 ),
             )
             step *= scale[:, None]
