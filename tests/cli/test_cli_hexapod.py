@@ -99,7 +99,7 @@ def test_ik_out_of_range_text_output_exits_refused(run, lab):
 
 
 def test_fk_without_solution_exits_refused(run, lab):
-    cfg, hx = lab
+    cfg, _ = lab
     # struts far shorter than the joints' distance allow no pose: Newton cannot converge
     r = run("hexapod", "fk", cfg, "--lengths", "1,1,1,1,1,1", "--json", code=3)
     doc = json.loads(r.stdout)
