@@ -56,8 +56,8 @@ def test_chain(run, lab, tmp_path):
         for seg in ("up", "down", "cycle"):
             assert doc[err][seg]["mean_deg"] == pytest.approx(getattr(st[err], seg).mean_deg)
     # calibration pin (tests/encoders): dual drive backlash 0.060 / 0.130 deg at 1 %
-    assert doc["backlash"]["cycle"]["mean_deg"] == pytest.approx(0.05999912, rel=0.01)
-    assert doc["backlash"]["cycle"]["max_deg"] == pytest.approx(0.12988347, rel=0.01)
+    assert doc["backlash"]["cycle"]["mean_deg"] == pytest.approx(0.05953524, rel=0.01)
+    assert doc["backlash"]["cycle"]["max_deg"] == pytest.approx(0.12941238, rel=0.01)
     assert doc["samples"] == sim["samples"] and doc["excluded_samples"] == 0
     assert [s["kind"] for s in doc["segments"]] == ["pause", "up", "pause", "down", "pause"]
     assert (tmp_path / "r.html").read_text().count("data:image/png;base64") == 3

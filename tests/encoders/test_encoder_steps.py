@@ -19,13 +19,17 @@ from antenna_metrology.encoders import (
     channel_degrees,
     check_channels,
     check_time,
+    compensate_channel_delays,
     convert_channels,
+    error_events,
     error_statistics,
     find_glitches,
     find_stuck,
     fit_correction,
     fit_correction_arrays,
     hysteresis_loops,
+    reference_window,
+    screen_counts,
     segment_motion,
     separate_errors,
     simulate_log,
@@ -226,17 +230,30 @@ def test_hysteresis_loops_bin_means():
 def test_analyze_log_is_the_composition_of_the_steps(enc, run):
     cols, _, an = run
     assert isinstance(an, Analysis) and isinstance(an, am.results.Result)
-    time = check_time(cols["t_s"], enc.sample_rate_hz)
-    deg, _, _ = convert_channels(cols, enc)
-    chk = check_channels(deg, enc)
-    valid = time.valid & ~chk.bad["d"]
-    seg = segment_motion(cols["t_s"], deg["d"], valid, enc.sample_rate_hz)
-    sep = separate_errors(deg, valid, chk.bad, enc)
+    t = cols["t_s"]
+    time = check_time(t, enc.sample_rate_hz)
+    scr = screen_counts(cols, enc)
+    chk = check_channels(scr.degrees, enc, glitches=False)
+    bad = {ch: scr.bad[ch] | chk.bad[ch] for ch in scr.degrees}
+    deg, bad, notes = compensate_channel_delays(t, scr.degrees, bad, time.valid, enc)
+    assert notes == [
+        "delay_s compensated (each channel read at t + delay_s, Xu et al. Eq. 4): D 0.6 ms"
+    ]
+    valid = time.valid & ~bad["d"]
+    seg = segment_motion(
+        t, deg["d"], valid, enc.sample_rate_hz, rest_tolerance_deg=4 * enc.d.count_deg
+    )
+    win = reference_window(t, seg, valid, enc.reference_window_s)
+    sep = separate_errors(deg, valid, bad, enc, win)
+    ev = error_events(sep.errors_deg, deg, enc, t)
+    assert ev.issues == [] and an.issues == []  # a clean log
     np.testing.assert_array_equal(an.segment, seg.segment)
     for k in sep.errors_deg:
-        np.testing.assert_array_equal(an.errors_deg[k], sep.errors_deg[k])
-    st = error_statistics(sep.errors_deg, valid, seg.segment, seg.cycles)
+        np.testing.assert_array_equal(an.errors_deg[k], ev.errors_deg[k])
+    st = error_statistics(ev.errors_deg, valid, seg.segment, seg.cycles)
     assert an.statistics() == st
+    # the reference window: the first 1 s of the first rest (samples 0-100 at 100 Hz)
+    assert an.reference_samples == (0, 100)
     h = an.hysteresis(bin_deg=5.0)
     ref = hysteresis_loops(an.elevation_deg, an.errors_deg, an.valid, an.segment, bin_deg=5.0)
     np.testing.assert_array_equal(h.up_deg["backlash"], ref.up_deg["backlash"])
@@ -263,7 +280,11 @@ def test_as_dict_is_the_cli_json(run):
         "issues",
         "segments",
         "notes",
+        "reference",
     }
+    # the reference window: the first 1 s of the first rest, its mean subtracted
+    assert doc["reference"]["first_sample"] == 0 and doc["reference"]["end_s"] == 1.0
+    assert doc["reference"]["reference_deg"] == an.reference_deg
     for name in ("backlash", "bearing", "motor_b"):
         # one cycle: the per-cycle list is left out (it repeats "cycle")
         assert set(doc[name]) == {"up", "down", "cycle"}

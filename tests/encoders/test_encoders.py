@@ -98,13 +98,21 @@ def _cycle(enc, **kw):
 # chain (counts, unwrap, referencing, segmentation, statistics) is unchanged,
 # nothing about the physics. Pinned at rel 1 % to what the twin produces today
 # (seed 0), so a change of the chain or of the twin fails here.
+# Re-derived in issue 10: the errors are referenced to the mean of the first 1 s
+# of rest (101 samples) instead of one noisy sample, the segments end where the
+# rest begins and D's 0.6 ms delay is compensated. The cycle means moved by
+# -0.00046 ... +0.00055 deg (0.6-0.7 count of D: the old single-sample
+# reference's noise), towards the twin's noise-free truth over the same samples
+# (0.210460, 0.059522, 0.030591, 0.030591, 0.150704 deg; now within 4e-5 deg,
+# before within 6e-4); bearing y1 = 0 now reads 0.03055 (+1.8 % on the old pin,
+# the law was fitted through the old reference), the maxima moved by < 0.8 %.
 CALIBRATION_PINS = [
     # (twin parameters, error, cycle mean deg, cycle max deg): produced today
-    ({}, "backlash", 0.20999558, 0.39968071),  # seed: 0.21 / 0.40 (single motor)
-    ({"drive": "dual"}, "backlash", 0.05999912, 0.12988347),  # seed: 0.06 / 0.13
-    ({}, "bearing", 0.03000003, 0.06298903),  # seed: 0.03 / 0.063 (y1 = 0)
-    ({"drive": "dual"}, "bearing", 0.03084658, 0.06353591),  # seed: 0.03 / 0.063
-    ({"y1_mm": 1.5}, "bearing", 0.15000043, 0.25700930),  # seed: 0.15 / 0.257
+    ({}, "backlash", 0.21042314, 0.39960959),  # seed: 0.21 / 0.40 (single motor)
+    ({"drive": "dual"}, "backlash", 0.05953524, 0.12941238),  # seed: 0.06 / 0.13
+    ({}, "bearing", 0.03054919, 0.06299083),  # seed: 0.03 / 0.063 (y1 = 0)
+    ({"drive": "dual"}, "bearing", 0.03060249, 0.06308569),  # seed: 0.03 / 0.063
+    ({"y1_mm": 1.5}, "bearing", 0.15066188, 0.25709693),  # seed: 0.15 / 0.257
 ]
 
 
@@ -117,10 +125,11 @@ def test_calibration_pin_seed_lab_headline_figures(enc, kw, err, mean, mx):
 
 def test_calibration_pin_backlash_mean_grows_1_9_times(enc):
     # calibration pin (see CALIBRATION_PINS): Sec. 4.3, J_min 0.1 -> 1.26 mm
-    # (y2 = 0 -> 1.5 mm) makes the mean x 1.9; the twin gives 1.9000 today
+    # (y2 = 0 -> 1.5 mm) makes the mean x 1.9; the twin gives 1.8990 today (1.9000
+    # with the single-sample reference before issue 10)
     a0 = _cycle(enc)[0].statistics()["backlash"].cycle.mean_deg
     a1 = _cycle(enc, y2_mm=1.5)[0].statistics()["backlash"].cycle.mean_deg
-    assert a1 / a0 == pytest.approx(1.9000, rel=0.01)
+    assert a1 / a0 == pytest.approx(1.8990, rel=0.01)
 
 
 def test_separated_errors_match_the_twins_truth(enc):
@@ -150,8 +159,8 @@ def test_dual_drive_reduction_and_comparison_table(enc):
     d_mean = dual_an.statistics()["backlash"].cycle.mean_deg
     assert dual["backlash_mean_change_pct"] == pytest.approx(100 * (d_mean / s_mean - 1), rel=1e-12)
     # calibration pin (see CALIBRATION_PINS): the seed's "decreasing by 71.4%";
-    # -71.428 % today
-    assert dual["backlash_mean_change_pct"] == pytest.approx(-71.428, rel=0.01)
+    # -71.707 % today (-71.428 % with the single-sample reference before issue 10)
+    assert dual["backlash_mean_change_pct"] == pytest.approx(-71.707, rel=0.01)
     assert abs(dual["bearing_mean_change_pct"]) < 10  # the drive hardly affects the bearing error
     assert table.row("single")["backlash_mean_change_pct"] == 0.0  # the baseline itself
     assert table.as_dict()["rows"][1] == dual
@@ -237,15 +246,20 @@ def test_eccentricity_fit_full_turn_and_partial_arc(rng):
 
 
 def test_delay_estimated_from_three_speeds_and_compensated(enc):
-    runs = []
+    runs, runs_comp = [], []
     for sp in (0.5, 1.0, 2.0):
         cols, _ = simulate_log(enc, MechanismTwin(speed_deg_s=sp), seed=int(sp * 10))
-        an = analyze_log(cols, enc)
-        v = np.gradient(an.elevation_deg, an.t_s)
-        runs.append((an.elevation_deg, v, an.error("bearing")))
+        for comp, out in ((False, runs), (True, runs_comp)):
+            an = analyze_log(cols, enc, compensate_delays=comp)
+            v = np.gradient(an.elevation_deg, an.t_s)
+            out.append((an.elevation_deg, v, an.error("bearing")))
     fit = estimate_delay(runs)
-    # D lags 0.6 ms (config delay_s), C none: relative delay of C vs D = -0.6 ms
+    # as logged: D lags 0.6 ms (config delay_s), C none: relative delay of C vs D = -0.6 ms
     assert fit.delay_s == pytest.approx(-enc.d.delay_s, abs=5 * fit.sigma_s + 2e-5)
+    # analyze_log compensates the configured delay: none is left (5 sigma + 2e-5 s)
+    fit_c = estimate_delay(runs_comp)
+    assert fit_c.delay_s == pytest.approx(0.0, abs=5 * fit_c.sigma_s + 2e-5)
+    assert abs(fit_c.delay_s) < 0.1 * enc.d.delay_s
     t = np.arange(0, 10, 0.01)
     late = np.interp(t - 0.05, t, np.sin(t))
     np.testing.assert_allclose(

@@ -454,6 +454,11 @@ class EncodersSection(_Model):
     b: ElevationEncoder | None = None
     c: ElevationEncoder | None = None
     d: ElevationEncoder | None = None
+    #: largest speed of the elevation axis (deg/s): every channel's physical rate
+    #: limit (counts per sample, through the gear ratio for the motors) follows
+    max_axis_speed_deg_s: PositiveFloat = 5.0
+    #: the errors are referenced to their mean over this window of the first rest (s)
+    reference_window_s: PositiveFloat = 1.0
 
     @model_validator(mode="after")
     def _check(self) -> EncodersSection:

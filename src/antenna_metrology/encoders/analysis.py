@@ -27,6 +27,8 @@ configuration does not describe.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -42,6 +44,8 @@ __all__ = [
     "ERRORS",
     "Analysis",
     "ChannelCheck",
+    "ChannelScreen",
+    "ErrorEvents",
     "ErrorStatistics",
     "ErrorSummary",
     "Hysteresis",
@@ -59,11 +63,17 @@ __all__ = [
     "check_time",
     "chunk_columns",
     "compare_runs",
+    "compensate_channel_delays",
     "convert_channels",
+    "error_events",
     "error_statistics",
+    "find_error_events",
     "find_glitches",
     "find_stuck",
     "hysteresis_loops",
+    "reference_window",
+    "screen_channel",
+    "screen_counts",
     "segment_motion",
     "separate_errors",
     "unwrap_counts",
@@ -85,13 +95,25 @@ class Issue(Result):
     Attributes
     ----------
     channel : str
-        ``"t_s"`` or the channel ``"a"`` ... ``"d"``.
+        ``"t_s"``, the channel ``"a"`` ... ``"d"``, or ``"<x> or d"`` when only one
+        error shows a step and it cannot say which of its two channels moved.
     kind : str
-        ``non-monotonic-time``, ``gap``, ``unconfigured``, ``glitch`` or ``stuck``.
+        ``non-monotonic-time``, ``gap``, ``unconfigured``, ``stuck``, ``glitch`` (an
+        excursion out and back, any length), ``bit-flip`` (a glitch or step of a power
+        of two counts), ``slip`` (a persistent count step) or ``rate-limit`` (too many
+        jumps to tell apart: the channel is excluded).
     first_sample, last_sample : int
-        Inclusive range of sample indices.
+        Inclusive range of sample indices (a slip: the first sample after the step).
     samples : int
         Samples affected (for a gap: the missing samples).
+    start_s, end_s : float or None
+        Times of ``first_sample`` and ``last_sample`` (s).
+    size_counts : float or None
+        Size of the jump in the channel's own counts (a glitch: its first jump;
+        a slip: the step; a bit flip: ``+-2**bit``).
+    action : str
+        ``excluded`` (the samples are left out of every statistic), ``re-referenced``
+        (a slip: the samples after it are corrected by the step) or ``reported``.
     """
 
     channel: str
@@ -99,6 +121,10 @@ class Issue(Result):
     first_sample: int
     last_sample: int
     samples: int
+    start_s: float | None = None
+    end_s: float | None = None
+    size_counts: float | None = None
+    action: str = "excluded"
 
     def shifted(self, offset: int) -> Issue:
         """The same issue with its sample indices moved (chunk -> stream indices).
@@ -112,12 +138,8 @@ class Issue(Result):
         -------
         Issue
         """
-        return Issue(
-            self.channel,
-            self.kind,
-            self.first_sample + offset,
-            self.last_sample + offset,
-            self.samples,
+        return dataclasses.replace(
+            self, first_sample=self.first_sample + offset, last_sample=self.last_sample + offset
         )
 
 
@@ -311,7 +333,11 @@ class Analysis(Result):
     issues : list of Issue
     notes : list of str
     reference_deg : dict of str -> float
-        D - X at the first good sample (deg), subtracted from each error.
+        D - X averaged over the reference window (deg), subtracted from each error.
+    corrections_deg : dict of str -> float
+        Per error: the sum of the slips re-referenced (deg; 0 without slip).
+    reference_samples : (int, int) or None
+        First and last sample of the reference window.
     """
 
     t_s: FloatArray
@@ -324,6 +350,8 @@ class Analysis(Result):
     issues: list[Issue] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     reference_deg: dict[str, float] = field(default_factory=dict)
+    corrections_deg: dict[str, float] = field(default_factory=dict)
+    reference_samples: tuple[int, int] | None = None
     _statistics: dict[str, ErrorSummary] | None = field(default=None, repr=False, compare=False)
 
     def statistics(self) -> dict[str, ErrorSummary]:
@@ -378,7 +406,8 @@ class Analysis(Result):
 
     def as_dict(self) -> dict[str, Any]:
         """Statistics per error (``up``, ``down``, ``cycle``, and ``cycles`` when there
-        are two or more), ``samples``, ``excluded_samples``, ``issues``, ``segments``, ``notes``."""
+        are two or more), ``samples``, ``excluded_samples``, ``issues``, ``segments``,
+        ``notes`` and ``reference`` (the window the errors are referenced to)."""
         doc: dict[str, Any] = {}
         for name, summary in self.statistics().items():
             d = summary.as_dict()
@@ -390,6 +419,15 @@ class Analysis(Result):
         doc["issues"] = [i.as_dict() for i in self.issues]
         doc["segments"] = [s.as_dict() for s in self.segments]
         doc["notes"] = list(self.notes)
+        if self.reference_samples is not None:
+            a, b = self.reference_samples
+            doc["reference"] = {
+                "first_sample": a,
+                "last_sample": b,
+                "start_s": float(self.t_s[a]),
+                "end_s": float(self.t_s[b]),
+                "reference_deg": dict(self.reference_deg),
+            }
         return doc
 
 
@@ -599,7 +637,9 @@ def find_stuck(
     return stuck, runs
 
 
-def check_channels(degrees: Mapping[str, FloatArray], encoders: EncoderSet) -> ChannelCheck:
+def check_channels(
+    degrees: Mapping[str, FloatArray], encoders: EncoderSet, *, glitches: bool = True
+) -> ChannelCheck:
     """Glitches and stuck runs on every channel.
 
     A glitch is a single-sample excursion, out and back, larger than 5 deg/s of
@@ -611,6 +651,9 @@ def check_channels(degrees: Mapping[str, FloatArray], encoders: EncoderSet) -> C
     degrees : mapping of str -> ndarray, shape (n,)
         The channels (deg), from :func:`convert_channels`; must hold ``"d"``.
     encoders : EncoderSet
+    glitches : bool
+        Also look for single-sample glitches (False: stuck runs only, after
+        :func:`screen_counts` found the glitches of any length).
 
     Returns
     -------
@@ -620,9 +663,12 @@ def check_channels(degrees: Mapping[str, FloatArray], encoders: EncoderSet) -> C
     issues: list[Issue] = []
     bad: dict[str, BoolArray] = {}
     for ch, x in degrees.items():
-        thr = 5.0 * period + 50.0 * encoders.channel(ch).count_deg
-        g = find_glitches(x, thr)
-        issues += _issues(g, ch, "glitch")
+        if glitches:
+            thr = 5.0 * period + 50.0 * encoders.channel(ch).count_deg
+            g = find_glitches(x, thr)
+            issues += _issues(g, ch, "glitch")
+        else:
+            g = np.zeros(x.size, dtype=bool)
         bad[ch] = g
     win = max(int(0.5 * encoders.sample_rate_hz), 2)
     moving_of: dict[str, BoolArray] = {}
@@ -638,6 +684,331 @@ def check_channels(degrees: Mapping[str, FloatArray], encoders: EncoderSet) -> C
     return ChannelCheck(bad, issues)
 
 
+# --------------------------------------------------------------------------- fault screen
+
+#: error-based detectors (steps and glitches below a channel's rate limit):
+#: threshold in robust standard deviations of the sample-to-sample noise
+EVENT_SIGMA = 6.0
+#: samples per side of the window-mean step detector
+STEP_WINDOW = 8
+#: samples per side of the local fit that sizes a step
+FIT_WINDOW = 50
+#: more jumps than this on one channel: not a few faults but a broken channel
+MAX_JUMPS = 2000
+
+
+@dataclass
+class ChannelScreen(Result):
+    """Outcome of :func:`screen_counts`: the channels after the rate-limit screen.
+
+    Attributes
+    ----------
+    degrees : dict of str -> ndarray, shape (n,)
+        Per channel: elevation-axis angle (deg) with glitches bridged and slips
+        re-referenced (the counts after a slip corrected by its step).
+    bad : dict of str -> ndarray of bool, shape (n,)
+        Per channel: samples excluded (glitches, bit flips).
+    issues : list of Issue
+        ``glitch``, ``bit-flip``, ``slip`` and ``rate-limit`` findings.
+    """
+
+    degrees: dict[str, FloatArray]
+    bad: dict[str, BoolArray]
+    issues: list[Issue]
+
+
+def _bit_of(size_counts: float, tol_counts: float) -> int | None:
+    """The bit ``b >= 8`` when ``|size|`` is ``2**b`` within ``tol_counts``, else None."""
+    a = abs(size_counts)
+    if a < 2**7:
+        return None
+    b = round(math.log2(a))
+    return b if b >= 8 and abs(a - 2.0**b) <= tol_counts else None
+
+
+def _pair_events(
+    pos: NDArray[np.int64], size: FloatArray, tol: FloatArray, full: float | None, n: int
+) -> list[tuple[str, int, int, float]]:
+    """Group jumps into excursions out and back (glitches) and steps that stay (slips).
+
+    ``pos[k]`` is a jump between samples ``pos[k]`` and ``pos[k] + 1`` of size
+    ``size[k]``. Jumps from ``k`` on that add up to less than ``tol`` (modulo
+    ``full`` for a wrapping counter) return: the samples between are a glitch.
+    A jump that never returns is a step (a slip); one in the first or last 3
+    samples makes those samples a glitch instead.
+
+    Returns
+    -------
+    list of (kind, first, last, size)
+        ``("glitch", a, b, size)`` for bad samples ``a .. b``, ``("slip", j + 1, j + 1,
+        size)`` for a step between ``j`` and ``j + 1``.
+    """
+    out: list[tuple[str, int, int, float]] = []
+    m = pos.size
+    k = 0
+    while k < m:
+        cum = 0.0
+        closed = False
+        for q in range(k, min(m, k + 64)):
+            cum += size[q]
+            c = cum if full is None else (cum + full / 2) % full - full / 2
+            if q > k and abs(c) <= tol[q]:
+                out.append(("glitch", int(pos[k]) + 1, int(pos[q]), float(size[k])))
+                k = q + 1
+                closed = True
+                break
+        if closed:
+            continue
+        j = int(pos[k])
+        if j < 3:
+            out.append(("glitch-start", 0, j, float(size[k])))
+        elif j >= n - 4:
+            out.append(("glitch", j + 1, n - 1, float(size[k])))
+        else:
+            out.append(("slip", j + 1, j + 1, float(size[k])))
+        k += 1
+    return out
+
+
+def _wrap(x: NDArray, full: int | None) -> NDArray:
+    if full is None:
+        return x
+    half = full >> 1
+    return np.mod(x + half, full) - half
+
+
+def screen_channel(
+    counts: ArrayLike, channel: EncoderChannel, limit_counts: FloatArray, t_s: FloatArray
+) -> tuple[FloatArray, BoolArray, list[Issue]]:
+    """One channel against its physical rate limit: glitches, bit flips and slips.
+
+    A change between two samples larger than ``limit_counts`` cannot be motion. The
+    jumps are sized against the local motion (the median change of the
+    neighbouring samples) and grouped by :func:`_pair_events`: an excursion that
+    comes back (of any length) is a ``glitch`` (``bit-flip`` when its size is a
+    power of two counts), excluded and bridged; one that stays is a ``slip``,
+    whose later counts are corrected by its size (re-referenced).
+
+    Parameters
+    ----------
+    counts : array_like of int, shape (n,)
+        The raw counter.
+    channel : EncoderChannel
+    limit_counts : ndarray, shape (n - 1,)
+        Largest plausible change per sample step (counts,
+        :meth:`EncoderSet.rate_limit_counts`).
+    t_s : ndarray, shape (n,)
+        Time (s), for the issues' times.
+
+    Returns
+    -------
+    degrees : ndarray, shape (n,)
+        Elevation-axis angle (deg), corrected.
+    bad : ndarray of bool, shape (n,)
+        Excluded samples.
+    issues : list of Issue
+    """
+    c = np.asarray(counts)
+    n = c.size
+    full = None if channel.counter_bits is None else (1 << channel.counter_bits)
+    dc = _wrap(np.diff(c.astype(np.int64)), full)
+    jumps = np.flatnonzero(np.abs(dc) > limit_counts)
+    bad = np.zeros(n, dtype=bool)
+    if jumps.size == 0:
+        return channel_degrees(c, channel), bad, []
+    name = channel.name
+    if jumps.size > MAX_JUMPS:
+        bad[:] = True
+        issue = Issue(name, "rate-limit", 0, n - 1, n, float(t_s[0]), float(t_s[-1]))
+        return channel_degrees(c, channel), bad, [issue]
+    isj = np.zeros(dc.size, dtype=bool)
+    isj[jumps] = True
+    expected = np.empty(jumps.size)
+    for k, j in enumerate(jumps.tolist()):
+        lo, hi = max(j - 4, 0), min(j + 5, dc.size)
+        near = dc[lo:hi][~isj[lo:hi]]
+        expected[k] = float(np.median(near)) if near.size else 0.0
+    size = dc[jumps].astype(float) - expected
+    events = _pair_events(
+        jumps, size, limit_counts[jumps], None if full is None else float(full), n
+    )
+    dcf = dc.astype(float)
+    shift = 0.0
+    issues: list[Issue] = []
+    for kind, a, b, sz in events:
+        bit = _bit_of(sz, float(limit_counts[max(a - 1, 0)]))
+        label = "bit-flip" if bit is not None else ("slip" if kind == "slip" else "glitch")
+        if kind == "glitch":
+            bad[a : b + 1] = True
+            if b < n - 1:  # bridge: the motion over the excursion spread evenly
+                total = float(_wrap(np.asarray([dc[a - 1 : b + 1].sum()]), full)[0])
+                dcf[a - 1 : b + 1] = total / (b - a + 2)
+            issues.append(Issue(name, label, a, b, b - a + 1, float(t_s[a]), float(t_s[b]), sz))
+        elif kind == "glitch-start":
+            bad[0 : b + 1] = True
+            dcf[b] -= sz
+            shift += sz  # the samples after it are the channel's true level
+            issues.append(Issue(name, label, 0, b, b + 1, float(t_s[0]), float(t_s[b]), sz))
+        else:
+            dcf[a - 1] -= sz
+            issues.append(
+                Issue(name, label, a, a, 1, float(t_s[a]), float(t_s[a]), sz, "re-referenced")
+            )
+    u0 = unwrap_counts(c[:1], channel.counter_bits, channel.zero_offset_counts)[0]
+    u = float(u0) + shift + np.concatenate([[0.0], np.cumsum(dcf)])
+    factor = channel.sign * 360.0 / channel.counts_per_rev / channel.ratio
+    return (u - channel.zero_offset_counts) * factor, bad, issues
+
+
+def screen_counts(
+    columns: Mapping[str, ArrayLike], encoders: EncoderSet, t_s: ArrayLike | None = None
+) -> ChannelScreen:
+    """Every configured channel in the log through its rate limit (:func:`screen_channel`).
+
+    Parameters
+    ----------
+    columns : mapping of str -> array_like, shape (n,)
+        Log columns (docs/formats.md, ``encoders``).
+    encoders : EncoderSet
+        Channels, the sampling rate and ``max_axis_speed_deg_s``.
+    t_s : array_like, shape (n,), optional
+        Time (s); default ``columns["t_s"]``. A step of time that does not increase
+        counts as one sampling period.
+
+    Returns
+    -------
+    ChannelScreen
+    """
+    t = np.asarray(columns["t_s"] if t_s is None else t_s, dtype=float)
+    dt = np.diff(t)
+    dt = np.where(dt > 0, dt, encoders.period_s)
+    deg: dict[str, FloatArray] = {}
+    bad: dict[str, BoolArray] = {}
+    issues: list[Issue] = []
+    for ch, cfg in encoders.channels.items():
+        col = f"{ch}_counts"
+        if col not in columns:
+            continue
+        x = np.asarray(columns[col])
+        if x.shape != t.shape:
+            raise ShapeError(f"{col}: expected shape {t.shape} like t_s, got {x.shape}")
+        deg[ch], bad[ch], found = screen_channel(x, cfg, encoders.rate_limit_counts(ch, dt), t)
+        issues += found
+    return ChannelScreen(deg, bad, issues)
+
+
+def _local_step(e: FloatArray, ok: BoolArray, j: int, w: int = FIT_WINDOW) -> float:
+    """Size of a step of ``e`` between samples ``j - 1`` and ``j``: a line with a
+    step fitted to the good samples within ``w`` on each side (deg)."""
+    lo, hi = max(j - w, 0), min(j + w, e.size)
+    idx = np.arange(lo, hi)
+    sel = ok[lo:hi]
+    idx = idx[sel]
+    y = e[lo:hi][sel]
+    if idx.size < 4 or not (idx < j).any() or not (idx >= j).any():
+        return float("nan")
+    a = np.column_stack([np.ones(idx.size), (idx - j) / w, (idx >= j).astype(float)])
+    coef, *_ = np.linalg.lstsq(a, y, rcond=None)
+    return float(coef[2])
+
+
+def _noise_sigma(d: FloatArray, floor: float) -> float:
+    """Robust standard deviation (MAD) of ``d``, at least ``floor``."""
+    if d.size == 0:
+        return floor
+    med = float(np.median(d))
+    return max(1.4826 * float(np.median(np.abs(d - med))), floor)
+
+
+def find_error_events(
+    e_deg: FloatArray, ok: BoolArray, floor_deg: float, *, sigma: float = EVENT_SIGMA
+) -> list[tuple[str, int, int, float]]:
+    """Steps and glitches of one error below the channels' rate limits.
+
+    Two detectors on the good samples: the sample-to-sample change against
+    ``sigma`` robust standard deviations of its noise (glitches out and back,
+    large steps), then the difference of the means of ``STEP_WINDOW`` samples on
+    either side, with the local slope removed, against ``sigma`` times its own
+    noise (steps of a few counts). Steps are sized by a local fit
+    (``FIT_WINDOW`` samples per side). Differences across excluded samples are
+    not tested (a slow error can change over a long exclusion).
+
+    Parameters
+    ----------
+    e_deg : ndarray, shape (n,)
+        The error (deg; NaN excluded).
+    ok : ndarray of bool, shape (n,)
+        Its good samples.
+    floor_deg : float
+        Smallest noise assumed (deg): the quantisation of the two channels.
+    sigma : float
+        Threshold (robust standard deviations).
+
+    Returns
+    -------
+    list of (kind, first, last, size_deg)
+        ``glitch`` (samples first..last bad) or ``slip`` (a step before ``first``).
+    """
+    idx = np.flatnonzero(ok & np.isfinite(e_deg))
+    if idx.size < 4 * STEP_WINDOW:
+        return []
+    eg = e_deg[idx]
+    contiguous = np.diff(idx) == 1
+    d = np.diff(eg)
+    s_d = _noise_sigma(d[contiguous], floor_deg)
+    d_use = np.where(contiguous, d, 0.0)
+    jumps = np.flatnonzero(np.abs(d_use - np.median(d[contiguous])) > sigma * s_d)
+    events: list[tuple[str, int, int, float]] = []
+    if jumps.size:
+        if jumps.size > MAX_JUMPS:
+            return [("rate-limit", int(idx[0]), int(idx[-1]), float("nan"))]
+        paired = _pair_events(jumps, d_use[jumps], np.full(jumps.size, sigma * s_d), None, idx.size)
+        for kind, a, b, sz in paired:
+            if kind in ("glitch", "glitch-start"):
+                events.append(("glitch", int(idx[a]), int(idx[b]), sz))
+            else:
+                events.append(("slip", int(idx[a]), int(idx[a]), sz))
+    # window means for steps of a few counts, on the glitch-free, slip-free error
+    e2 = e_deg.copy()
+    ok2 = ok & np.isfinite(e_deg)
+    for kind, a, b, sz in events:
+        if kind == "glitch":
+            ok2[a : b + 1] = False
+        else:
+            step = _local_step(e2, ok2, a)
+            step = sz if not np.isfinite(step) else step
+            e2[a:] -= step
+    idx = np.flatnonzero(ok2)
+    eg = e2[idx]
+    w = STEP_WINDOW
+    if idx.size < 4 * w:
+        return events
+    cs = np.concatenate([[0.0], np.cumsum(eg - eg[0])])
+    m = eg.size
+    i = np.arange(2 * w, m - 2 * w)
+    mean_after = (cs[i + 1 + w] - cs[i + 1]) / w
+    mean_before = (cs[i + 1] - cs[i + 1 - w]) / w
+    s = mean_after - mean_before
+    s_prev = (cs[i + 1 - w] - cs[i + 1 - 2 * w]) / w
+    s_prev = mean_before - s_prev
+    s_next = (cs[i + 1 + 2 * w] - cs[i + 1 + w]) / w - mean_after
+    z = s - 0.5 * (s_prev + s_next)
+    # only windows of consecutive samples (no exclusion or gap inside)
+    span_ok = (idx[i + 2 * w] - idx[i - 2 * w + 1]) == 4 * w - 1
+    s_z = np.sqrt(5.0 / w) * s_d / np.sqrt(2.0)
+    hit = span_ok & (np.abs(z) > sigma * s_z)
+    if hit.any():
+        for a, b in _ranges(hit):
+            p = a + int(np.argmax(np.abs(z[a : b + 1])))
+            j = int(idx[i[p] + 1])
+            step = _local_step(e2, ok2, j)
+            if np.isfinite(step) and abs(step) > 0.5 * sigma * s_z:
+                events.append(("slip", j, j, step))
+                e2[j:] -= step
+    events.sort(key=lambda x: x[1])
+    return events
+
+
 # --------------------------------------------------------------------------- segmentation
 
 
@@ -650,6 +1021,7 @@ def segment_motion(
     window_s: float = 0.1,
     threshold: float = 0.1,
     min_run_s: float = 0.5,
+    rest_tolerance_deg: float | None = None,
 ) -> Segmentation:
     """Pitch-up, pause and pitch-down segments from the reference's velocity.
 
@@ -658,6 +1030,11 @@ def segment_motion(
     exceeds ``threshold`` times the 95th-percentile speed; runs shorter than
     ``min_run_s`` join the preceding one. A cycle is an ``up`` segment and the next
     ``down`` (Xu et al. Sec. 3: 5 -> 90 deg, pause, back).
+
+    The central difference smears each edge over ``window_s``: with
+    ``rest_tolerance_deg`` (:func:`analyze_log` passes 4 counts of D) each edge
+    between a pause and a motion is then moved to the last sample within that
+    tolerance of the pause's median position, so rest samples are rest.
 
     Parameters
     ----------
@@ -670,6 +1047,8 @@ def segment_motion(
     sample_rate_hz : float
     window_s, threshold, min_run_s : float
         Velocity window (s), speed threshold (fraction of the top speed), shortest run (s).
+    rest_tolerance_deg : float, optional
+        Position tolerance of a rest sample (deg); None: edges from the velocity alone.
 
     Returns
     -------
@@ -702,6 +1081,8 @@ def segment_motion(
     for a, b in zip(starts, ends, strict=True):
         if a > 0 and (t[b - 1] - t[a]) < min_run_s:
             seg[a:b] = seg[a - 1]
+    if rest_tolerance_deg is not None:
+        _refine_edges(seg, d_clean, w, rest_tolerance_deg)
     bounds = np.flatnonzero(np.diff(seg)) + 1
     starts = np.concatenate([[0], bounds])
     ends = np.concatenate([bounds, [n]]) - 1
@@ -723,6 +1104,31 @@ def segment_motion(
     return Segmentation(seg, segments, cycles, v)
 
 
+def _refine_edges(seg: NDArray[np.int8], d: FloatArray, w: int, tol: float) -> None:
+    """Move each pause/motion edge to the last sample of the rest (in place)."""
+    n = seg.size
+    bounds = np.flatnonzero(np.diff(seg)) + 1
+    starts = np.concatenate([[0], bounds]).tolist()
+    ends = (np.concatenate([bounds, [n]]) - 1).tolist()
+    kinds = seg[starts].tolist()
+    for k, (a, b) in enumerate(zip(starts, ends, strict=True)):
+        if kinds[k] != 0:
+            continue
+        level = float(np.median(d[a : b + 1]))
+        if k > 0:  # the motion before this pause: where does it arrive?
+            lo, hi = max(a - 2 * w, 0), min(a + 2 * w, b + 1)
+            far = np.flatnonzero(np.abs(d[lo:hi] - level) > tol)
+            last_move = lo + int(far[-1]) if far.size else lo - 1
+            seg[last_move + 1 : a] = 0
+            seg[a : last_move + 1] = kinds[k - 1]
+        if k + 1 < len(starts):  # the motion after this pause: where does it leave?
+            lo, hi = max(b + 1 - 2 * w, a), min(b + 1 + 2 * w, n)
+            far = np.flatnonzero(np.abs(d[lo:hi] - level) > tol)
+            first_move = lo + int(far[0]) if far.size else hi
+            seg[b + 1 : first_move] = 0
+            seg[first_move : b + 1] = kinds[k + 1]
+
+
 # --------------------------------------------------------------------------- separation
 
 
@@ -731,11 +1137,15 @@ def separate_errors(
     valid: BoolArray,
     bad: Mapping[str, BoolArray],
     encoders: EncoderSet | None = None,
+    reference_samples: BoolArray | None = None,
 ) -> Separation:
     """Backlash D - A, bearing D - C and second motor D - B (Xu et al. Sec. 2.1, Fig. 3).
 
-    Each error is referenced to its value at its first good sample (the encoders'
-    zeros are arbitrary) and is NaN where the time, D or its channel is bad.
+    Each error is referenced (the encoders' zeros are arbitrary) to its mean over
+    the good samples of ``reference_samples`` (:func:`analyze_log`: the first
+    ``reference_window_s`` of rest), or to its first good sample without a window
+    (or when the window holds no good sample, with a note), and is NaN where the
+    time, D or its channel is bad.
 
     Parameters
     ----------
@@ -747,6 +1157,8 @@ def separate_errors(
         Excluded samples per channel (:class:`ChannelCheck`).
     encoders : EncoderSet, optional
         To note configured channels missing from the log.
+    reference_samples : ndarray of bool, shape (n,), optional
+        The reference window.
 
     Returns
     -------
@@ -764,9 +1176,15 @@ def separate_errors(
             notes.append(f"{name}: no good sample")
             continue
         e = d - degrees[ch]
-        first = np.flatnonzero(ok)[0]
-        reference[name] = float(e[first])
-        e = e - e[first]
+        win = None if reference_samples is None else ok & reference_samples
+        if win is not None and win.any():
+            ref = float(e[win].mean())
+        else:
+            if win is not None:
+                notes.append(f"{name}: no good sample in the reference window; first good sample")
+            ref = float(e[np.flatnonzero(ok)[0]])
+        reference[name] = ref
+        e = e - ref
         e[~ok] = np.nan
         errors[name] = e
     if encoders is not None:
@@ -865,9 +1283,21 @@ def hysteresis_loops(
 
 
 def analyze_log(
-    columns: Mapping[str, ArrayLike], encoders: EncoderSet, *, source: str = "log"
+    columns: Mapping[str, ArrayLike],
+    encoders: EncoderSet,
+    *,
+    source: str = "log",
+    compensate_delays: bool = True,
 ) -> Analysis:
-    """Analyse one encoder log: data checks, segmentation, error separation.
+    """Analyse one encoder log: data checks, fault screen, segmentation, error separation.
+
+    The steps: :func:`check_time`; :func:`screen_counts` (each channel against its
+    physical rate limit: glitches of any length, bit flips, slips re-referenced);
+    :func:`check_channels` (stuck runs); each channel's configured ``delay_s``
+    compensated (read at ``t + delay_s``, Eq. 4); :func:`segment_motion` (edges at
+    the rest position within 4 counts of D); :func:`separate_errors` referenced to
+    the first ``reference_window_s`` of rest (:func:`reference_window`); then
+    :func:`error_events` (steps and glitches below the rate limits).
 
     Parameters
     ----------
@@ -878,6 +1308,9 @@ def analyze_log(
         The compiled ``[encoders]`` section (:meth:`EncoderSet.from_config`).
     source : str
         Named in error messages (e.g. the file).
+    compensate_delays : bool
+        Compensate each channel's configured ``delay_s`` (default); False analyses
+        the channels as logged (e.g. to estimate the delays, :func:`estimate_delay`).
 
     Returns
     -------
@@ -901,23 +1334,303 @@ def analyze_log(
             "reference of every error; configure [encoders.d] and log d_counts"
         )
     time = check_time(t, encoders.sample_rate_hz)
-    deg, conv_issues, notes = convert_channels(columns, encoders)
-    chk = check_channels(deg, encoders)
-    valid = time.valid & ~chk.bad["d"]
-    seg = segment_motion(t, deg["d"], valid, encoders.sample_rate_hz)
-    sep = separate_errors(deg, valid, chk.bad, encoders)
-    return Analysis(
+    _, conv_issues, notes = convert_channels(columns, encoders)
+    scr = screen_counts(columns, encoders, t)
+    deg = scr.degrees
+    chk = check_channels(deg, encoders, glitches=False)
+    bad = {ch: scr.bad[ch] | chk.bad[ch] for ch in deg}
+    issues = time.issues + conv_issues + scr.issues + chk.issues
+    if compensate_delays:
+        deg, bad, dnotes = compensate_channel_delays(t, deg, bad, time.valid, encoders)
+        notes += dnotes
+    valid = time.valid & ~bad["d"]
+    seg = segment_motion(
         t,
         deg["d"],
-        sep.errors_deg,
+        valid,
+        encoders.sample_rate_hz,
+        rest_tolerance_deg=4.0 * encoders.d.count_deg,
+    )
+    ref_win = reference_window(t, seg, valid, encoders.reference_window_s)
+    if not (seg.segment[ref_win] == 0).all():
+        notes.append(
+            "the log does not start at rest: errors referenced to their mean over the "
+            f"first {encoders.reference_window_s:g} s"
+        )
+    sep = separate_errors(deg, valid, bad, encoders, ref_win)
+    errors = sep.errors_deg
+    corrections: dict[str, float] = {}
+    elevation = deg["d"].copy()
+    # the rate screen sized its slips from one sample step: refine each on the errors
+    for iss in scr.issues:
+        if iss.kind in ("slip", "bit-flip") and iss.action == "re-referenced":
+            j = iss.first_sample
+            hit = [n for n, (c, _) in ERRORS.items() if n in errors and iss.channel in (c, "d")]
+            resid = []
+            for name in hit:
+                e = errors[name]
+                r = _local_step(e, np.isfinite(e), j)
+                if np.isfinite(r):
+                    e[j:] -= r
+                    resid.append(r)
+            if iss.channel == "d" and resid:
+                deg["d"][j:] -= float(np.mean(resid))
+    found = error_events(errors, deg, encoders, t)
+    for ev in found.issues:
+        issues.append(ev)
+    for name in errors:
+        corrections[name] = found.corrections_deg.get(name, 0.0)
+        errors[name] = found.errors_deg[name]
+    if found.d_steps:
+        for j, step in found.d_steps:
+            elevation[j:] -= step
+    return Analysis(
+        t,
+        elevation,
+        errors,
         valid,
         seg.segment,
         seg.segments,
         seg.cycles,
-        time.issues + conv_issues + chk.issues,
+        issues,
         notes + sep.notes,
         sep.reference_deg,
+        corrections_deg=corrections,
+        reference_samples=_first_last(ref_win),
     )
+
+
+def compensate_channel_delays(
+    t_s: FloatArray,
+    degrees: Mapping[str, FloatArray],
+    bad: Mapping[str, BoolArray],
+    valid: BoolArray,
+    encoders: EncoderSet,
+) -> tuple[dict[str, FloatArray], dict[str, BoolArray], list[str]]:
+    """Each channel with a configured ``delay_s`` read at ``t + delay_s`` (Xu et al. Eq. 4).
+
+    Interpolated over the channel's good samples; past the last good sample
+    extrapolated along the last two for up to one sampling period, beyond that bad.
+
+    Parameters
+    ----------
+    t_s : ndarray, shape (n,)
+        Time (s).
+    degrees : mapping of str -> ndarray, shape (n,)
+        The channels (deg).
+    bad : mapping of str -> ndarray of bool, shape (n,)
+        Their excluded samples.
+    valid : ndarray of bool, shape (n,)
+        Good time stamps.
+    encoders : EncoderSet
+        For each channel's ``delay_s``.
+
+    Returns
+    -------
+    degrees : dict of str -> ndarray, shape (n,)
+        Compensated (deg).
+    bad : dict of str -> ndarray of bool, shape (n,)
+    notes : list of str
+        Which channels were compensated, by how much.
+    """
+    t = np.asarray(t_s, dtype=float)
+    deg = dict(degrees)
+    out_bad = dict(bad)
+    done = []
+    for ch, x in degrees.items():
+        dly = encoders.channel(ch).delay_s
+        good = valid & ~bad[ch]
+        if dly == 0 or good.sum() < 2:
+            continue
+        tg, xg = t[good], x[good]
+        y = np.interp(t + dly, tg, xg)
+        # past the last good sample: extrapolated by at most one sampling period
+        # (the line through the last two), beyond that bad
+        late = (t + dly) > tg[-1]
+        slope = (xg[-1] - xg[-2]) / (tg[-1] - tg[-2])
+        y[late] = xg[-1] + slope * (t[late] + dly - tg[-1])
+        deg[ch] = y
+        out_bad[ch] = bad[ch] | ((t + dly) > tg[-1] + encoders.period_s)
+        done.append(f"{ch.upper()} {dly * 1e3:g} ms")
+    notes = []
+    if done:
+        notes.append(
+            "delay_s compensated (each channel read at t + delay_s, Xu et al. Eq. 4): "
+            + ", ".join(done)
+        )
+    return deg, out_bad, notes
+
+
+def _first_last(mask: BoolArray) -> tuple[int, int] | None:
+    idx = np.flatnonzero(mask)
+    return (int(idx[0]), int(idx[-1])) if idx.size else None
+
+
+def reference_window(
+    t_s: FloatArray, segmentation: Segmentation, valid: BoolArray, window_s: float
+) -> BoolArray:
+    """The samples the errors are referenced to: the first ``window_s`` of the first
+    rest (the log's first pause), else the log's first ``window_s``.
+
+    Parameters
+    ----------
+    t_s : ndarray, shape (n,)
+        Time (s).
+    segmentation : Segmentation
+    valid : ndarray of bool, shape (n,)
+        Good samples.
+    window_s : float
+        Window length (s).
+
+    Returns
+    -------
+    ndarray of bool, shape (n,)
+        True in the window (good samples only).
+    """
+    t = np.asarray(t_s, dtype=float)
+    first = segmentation.segments[0] if segmentation.segments else None
+    if first is not None and first.kind == "pause":
+        a, b = first.first_sample, first.last_sample
+    else:
+        a, b = 0, t.size - 1
+    win = np.zeros(t.size, dtype=bool)
+    win[a : b + 1] = True
+    win &= t <= t[a] + window_s + 1e-9
+    return win & valid
+
+
+@dataclass
+class ErrorEvents(Result):
+    """Outcome of :func:`error_events`: steps and glitches found in the errors.
+
+    Attributes
+    ----------
+    errors_deg : dict of str -> ndarray, shape (n,)
+        The errors with glitches excluded (NaN) and slips re-referenced (deg).
+    issues : list of Issue
+        One per event, on the channel that moved (D when every error shows it).
+    corrections_deg : dict of str -> float
+        Per error: the sum of the steps removed (deg).
+    d_steps : list of (int, float)
+        Steps attributed to D: (first sample after, size deg).
+    """
+
+    errors_deg: dict[str, FloatArray]
+    issues: list[Issue]
+    corrections_deg: dict[str, float]
+    d_steps: list[tuple[int, float]]
+
+
+def error_events(
+    errors_deg: Mapping[str, FloatArray],
+    degrees: Mapping[str, FloatArray],
+    encoders: EncoderSet,
+    t_s: FloatArray,
+) -> ErrorEvents:
+    """Steps and glitches below the channels' rate limits, from the errors
+    (:func:`find_error_events`), attributed to a channel and corrected.
+
+    An event at the same sample in every error is D's (the reference is in every
+    one); in one error of several, that error's channel; in the only error, either
+    (channel ``"<x> or d"``). Glitches are excluded, slips re-referenced (the
+    error after the step corrected by its fitted size).
+
+    Parameters
+    ----------
+    errors_deg : mapping of str -> ndarray, shape (n,)
+        Separated errors (deg; NaN excluded).
+    degrees : mapping of str -> ndarray, shape (n,)
+        The channels (deg), for the count sizes.
+    encoders : EncoderSet
+    t_s : ndarray, shape (n,)
+        Time (s).
+
+    Returns
+    -------
+    ErrorEvents
+    """
+    found: dict[str, list[tuple[str, int, int, float]]] = {}
+    d_count = encoders.d.count_deg if encoders.d is not None else 0.0
+    for name, e in errors_deg.items():
+        ch = ERRORS[name][0]
+        floor = 0.5 * math.hypot(d_count, encoders.channel(ch).count_deg)
+        found[name] = find_error_events(e, np.isfinite(e), floor)
+    out = {k: v.copy() for k, v in errors_deg.items()}
+    issues: list[Issue] = []
+    corrections = dict.fromkeys(errors_deg, 0.0)
+    d_steps: list[tuple[int, float]] = []
+    names = list(errors_deg)
+    used: set[tuple[str, int]] = set()
+    for name in names:
+        ch = ERRORS[name][0]
+        for kind, a, b, sz in found[name]:
+            if (name, a) in used:
+                continue
+            # the same event in every other error (within a sample, same sign)?
+            partners = []
+            for other in names:
+                if other == name:
+                    continue
+                match = [
+                    ev
+                    for ev in found[other]
+                    if ev[0] == kind and abs(ev[1] - a) <= 1 and np.sign(ev[3]) == np.sign(sz)
+                ]
+                if match:
+                    partners.append((other, match[0]))
+            if len(names) > 1 and len(partners) == len(names) - 1:
+                owner = "d"
+                for other, ev in partners:
+                    used.add((other, ev[1]))
+                targets = [(name, a, b, sz)] + [(o, ev[1], ev[2], ev[3]) for o, ev in partners]
+            else:
+                owner = ch if len(names) > 1 else f"{ch} or d"
+                targets = [(name, a, b, sz)]
+            count = d_count if owner == "d" else encoders.channel(ch).count_deg
+            # D - X: a step of X shows with the opposite sign
+            size_counts = sz / count if owner == "d" else -sz / count
+            if kind == "rate-limit":
+                for tname, *_ in targets:
+                    out[tname][:] = np.nan
+                issues.append(
+                    Issue(owner, "rate-limit", a, b, b - a + 1, float(t_s[a]), float(t_s[b]))
+                )
+                continue
+            if kind == "glitch":
+                for tname, ta, tb, _ in targets:
+                    out[tname][ta : tb + 1] = np.nan
+                issues.append(
+                    Issue(
+                        owner, "glitch", a, b, b - a + 1, float(t_s[a]), float(t_s[b]), size_counts
+                    )
+                )
+                continue
+            steps = []
+            for tname, ta, _, tsz in targets:
+                ok = np.isfinite(out[tname])
+                step = _local_step(out[tname], ok, ta)
+                step = tsz if not np.isfinite(step) else step
+                out[tname][ta:] -= step
+                corrections[tname] += step
+                steps.append(step)
+            if owner == "d":
+                d_steps.append((a, float(np.mean(steps))))
+            size_counts = (steps[0] / count) * (1 if owner == "d" else -1)
+            issues.append(
+                Issue(
+                    owner,
+                    "slip",
+                    a,
+                    a,
+                    1,
+                    float(t_s[a]),
+                    float(t_s[a]),
+                    size_counts,
+                    "re-referenced",
+                )
+            )
+    issues.sort(key=lambda i: i.first_sample)
+    return ErrorEvents(out, issues, corrections, d_steps)
 
 
 # --------------------------------------------------------------------------- batches
@@ -1003,6 +1716,7 @@ def analyze_stream(
     """
     acc: dict[str, dict[str, list[float]]] = {}
     ref0: dict[str, float] = {}
+    carried: dict[str, float] = {}
     issues: list[Issue] = []
     offset = 0
     n_total = n_excluded = 0
@@ -1011,7 +1725,9 @@ def analyze_stream(
         issues += [i.shifted(offset) for i in an.issues]
         for name, err in an.errors_deg.items():
             ref0.setdefault(name, an.reference_deg[name])
-            e = err + (an.reference_deg[name] - ref0[name])
+            # slips of earlier chunks are in this chunk's raw level: take them out
+            e = err + (an.reference_deg[name] - ref0[name]) - carried.get(name, 0.0)
+            carried[name] = carried.get(name, 0.0) + an.corrections_deg.get(name, 0.0)
             a = acc.setdefault(name, {k: [0.0, 0.0, 0.0, 0.0] for k in ("up", "down", "all")})
             ok = an.valid & np.isfinite(e)
             for kind, sel in (

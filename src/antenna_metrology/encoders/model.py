@@ -11,6 +11,9 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
 from ..errors import InputError
 
 if TYPE_CHECKING:  # the schema is read by duck typing, never imported at run time
@@ -143,6 +146,12 @@ class EncoderSet:
         ``(low, high)`` of the motion (deg).
     a, b, c, d : EncoderChannel or None
         The channels; None where not installed.
+    max_axis_speed_deg_s : float
+        Largest speed the elevation axis can reach (deg/s): each channel's physical
+        rate limit (its counts per sample through the gear ratio) follows from it.
+    reference_window_s : float
+        Length of the window the errors are referenced to (s): the first rest of the
+        log, averaged (not one sample).
     """
 
     gears: GearTrain
@@ -153,6 +162,8 @@ class EncoderSet:
     b: EncoderChannel | None = None
     c: EncoderChannel | None = None
     d: EncoderChannel | None = None
+    max_axis_speed_deg_s: float = 5.0
+    reference_window_s: float = 1.0
 
     @classmethod
     def from_config(cls, section: EncodersSection) -> EncoderSet:
@@ -173,7 +184,32 @@ class EncoderSet:
             sample_rate_hz=float(section.sample_rate_hz),
             elevation_range_deg=(float(lo), float(hi)),
             **chans,
+            max_axis_speed_deg_s=float(getattr(section, "max_axis_speed_deg_s", 5.0)),
+            reference_window_s=float(getattr(section, "reference_window_s", 1.0)),
         )
+
+    def rate_limit_counts(self, name: str, dt_s: ArrayLike) -> NDArray[np.float64]:
+        """Largest plausible change of a channel's counter over ``dt_s`` (counts).
+
+        ``1.5 max_axis_speed_deg_s dt / count_deg + 5``: the configured axis speed
+        through the channel's ratio (a motor turns ``ratio`` times faster), with 50 %
+        for timing jitter and acceleration and 5 counts for noise and rounding.
+
+        Parameters
+        ----------
+        name : {"a", "b", "c", "d"}
+            The channel.
+        dt_s : array_like, shape (m,)
+            Time between consecutive samples (s).
+
+        Returns
+        -------
+        ndarray, shape (m,)
+            The limit (counts).
+        """
+        ch = self.channel(name)
+        dt = np.asarray(dt_s, dtype=float)
+        return 1.5 * self.max_axis_speed_deg_s * dt / ch.count_deg + 5.0
 
     @property
     def period_s(self) -> float:
