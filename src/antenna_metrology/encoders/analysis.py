@@ -913,11 +913,18 @@ def _local_step(e: FloatArray, ok: BoolArray, j: int, w: int = FIT_WINDOW) -> fl
 
 
 def _noise_sigma(d: FloatArray, floor: float) -> float:
-    """Robust standard deviation (MAD) of ``d``, at least ``floor``."""
+    """Standard deviation of ``d`` without its outliers (beyond 8 MAD), at least ``floor``.
+
+    The MAD alone reads 20 % low on differences of whole counts (a discrete
+    distribution); the standard deviation of the samples within 8 MAD does not,
+    and ignores the faults themselves.
+    """
     if d.size == 0:
         return floor
     med = float(np.median(d))
-    return max(1.4826 * float(np.median(np.abs(d - med))), floor)
+    mad = 1.4826 * float(np.median(np.abs(d - med)))
+    keep = d[np.abs(d - med) <= 8.0 * max(mad, floor)]
+    return max(float(keep.std()) if keep.size else mad, floor)
 
 
 def find_error_events(
@@ -949,15 +956,22 @@ def find_error_events(
     list of (kind, first, last, size_deg)
         ``glitch`` (samples first..last bad) or ``slip`` (a step before ``first``).
     """
-    idx = np.flatnonzero(ok & np.isfinite(e_deg))
+    good = ok & np.isfinite(e_deg)
+    every = bool(good.all())
+    idx = np.arange(e_deg.size) if every else np.flatnonzero(good)
     if idx.size < 4 * STEP_WINDOW:
         return []
-    eg = e_deg[idx]
-    contiguous = np.diff(idx) == 1
+    eg = e_deg if every else e_deg[idx]
     d = np.diff(eg)
-    s_d = _noise_sigma(d[contiguous], floor_deg)
-    d_use = np.where(contiguous, d, 0.0)
-    jumps = np.flatnonzero(np.abs(d_use - np.median(d[contiguous])) > sigma * s_d)
+    contiguous = None if every else np.diff(idx) == 1
+    d_c = d if contiguous is None else d[contiguous]
+    # the noise from at most 200 000 differences (it is stationary; a median of
+    # millions costs more than the rest of the analysis)
+    step_n = max(d_c.size // 200_000, 1)
+    s_d = _noise_sigma(d_c[::step_n], floor_deg)
+    med_d = float(np.median(d_c[::step_n]))
+    d_use = d if contiguous is None else np.where(contiguous, d, 0.0)
+    jumps = np.flatnonzero(np.abs(d_use - med_d) > sigma * s_d)
     events: list[tuple[str, int, int, float]] = []
     if jumps.size:
         if jumps.size > MAX_JUMPS:
@@ -969,40 +983,49 @@ def find_error_events(
             else:
                 events.append(("slip", int(idx[a]), int(idx[a]), sz))
     # window means for steps of a few counts, on the glitch-free, slip-free error
-    e2 = e_deg.copy()
-    ok2 = ok & np.isfinite(e_deg)
-    for kind, a, b, sz in events:
-        if kind == "glitch":
-            ok2[a : b + 1] = False
-        else:
-            step = _local_step(e2, ok2, a)
-            step = sz if not np.isfinite(step) else step
-            e2[a:] -= step
-    idx = np.flatnonzero(ok2)
-    eg = e2[idx]
+    e2, ok2 = e_deg, good
+    if events:
+        e2, ok2 = e_deg.copy(), good.copy()
+        for kind, a, b, sz in events:
+            if kind == "glitch":
+                ok2[a : b + 1] = False
+            else:
+                step = _local_step(e2, ok2, a)
+                e2[a:] -= sz if not np.isfinite(step) else step
+        every = bool(ok2.all())
+        idx = np.arange(e2.size) if every else np.flatnonzero(ok2)
+        eg = e2 if every else e2[idx]
     w = STEP_WINDOW
-    if idx.size < 4 * w:
-        return events
-    cs = np.concatenate([[0.0], np.cumsum(eg - eg[0])])
     m = eg.size
-    i = np.arange(2 * w, m - 2 * w)
-    mean_after = (cs[i + 1 + w] - cs[i + 1]) / w
-    mean_before = (cs[i + 1] - cs[i + 1 - w]) / w
-    s = mean_after - mean_before
-    s_prev = (cs[i + 1 - w] - cs[i + 1 - 2 * w]) / w
-    s_prev = mean_before - s_prev
-    s_next = (cs[i + 1 + 2 * w] - cs[i + 1 + w]) / w - mean_after
-    z = s - 0.5 * (s_prev + s_next)
-    # only windows of consecutive samples (no exclusion or gap inside)
-    span_ok = (idx[i + 2 * w] - idx[i - 2 * w + 1]) == 4 * w - 1
+    if m < 4 * w + 2:
+        return events
+    # z_i = 1.5 (A - B) + 0.5 (C - D): A the mean of the w samples after i, B of
+    # the w up to i, C of the w before those, D of the w after A; a step of size
+    # s at i gives z = s, a constant slope none; its noise is sqrt(5 / w) of a sample's
+    cs = np.concatenate([[0.0], np.cumsum(eg - eg[0])])
+    wsum = cs[w + 1 :] - cs[1:-w]  # wsum[k]: sum of eg[k + 1 .. k + w], k < m - w
+    i0 = 2 * w  # z[k]: the step between eg[i0 + k] and eg[i0 + k + 1]
+    z = 1.5 * (wsum[2 * w : m - 2 * w] - wsum[w : m - 3 * w])
+    z += 0.5 * (wsum[: m - 4 * w] - wsum[3 * w : m - w])
+    z /= w
+    n_z = z.size
     s_z = np.sqrt(5.0 / w) * s_d / np.sqrt(2.0)
-    hit = span_ok & (np.abs(z) > sigma * s_z)
+    hit = np.abs(z) > sigma * s_z
+    if not every:
+        # only windows of consecutive samples (no exclusion or gap inside)
+        k = np.arange(n_z) + i0
+        hit &= (idx[k + 2 * w] - idx[k - 2 * w + 1]) == 4 * w - 1
     if hit.any():
+        if e2 is e_deg:
+            e2 = e_deg.copy()
+        ok_fit = np.isfinite(e2) & ok2
         for a, b in _ranges(hit):
             p = a + int(np.argmax(np.abs(z[a : b + 1])))
-            j = int(idx[i[p] + 1])
-            step = _local_step(e2, ok2, j)
-            if np.isfinite(step) and abs(step) > 0.5 * sigma * s_z:
+            j = int(idx[i0 + p + 1])
+            step = _local_step(e2, ok_fit, j)
+            # a slip is a whole number of counts: below about one count of the
+            # pair (2 floor) it is noise the window happened to line up
+            if np.isfinite(step) and abs(step) > max(0.5 * sigma * s_z, 2.0 * floor_deg):
                 events.append(("slip", j, j, step))
                 e2[j:] -= step
     events.sort(key=lambda x: x[1])
@@ -1578,6 +1601,17 @@ def error_events(
                 ]
                 if match:
                     partners.append((other, match[0]))
+            if kind == "slip" and len(names) > 1 and len(partners) < len(names) - 1:
+                # a less sensitive error may not have flagged it: D's if the step is
+                # there in every other error too (its local fit within half the size)
+                partners = []
+                for other in names:
+                    if other == name:
+                        continue
+                    e_o = out[other]
+                    st_o = _local_step(e_o, np.isfinite(e_o), a)
+                    if np.isfinite(st_o) and abs(st_o - sz) < 0.5 * abs(sz):
+                        partners.append((other, ("slip", a, a, st_o)))
             if len(names) > 1 and len(partners) == len(names) - 1:
                 owner = "d"
                 for other, ev in partners:
