@@ -75,9 +75,30 @@ def test_chain(run, lab, tmp_path):
     moving = an.segment != 0
     first_bin = np.floor(an.elevation_deg[moving].min()) + 0.5
     assert corr["table"]["elevation_deg"][0] == pytest.approx(first_bin)
-    printed = json.loads(r.output)
+    printed = json.loads(r.stdout)
+    assert "does not separate IE and ECEC" in r.stderr  # the 5-90 deg arc
     assert printed["output"] == str(out)
     assert printed["residual_rms_deg"] == pytest.approx(cm.residual_rms_deg, rel=1e-12)
+    # the round trip: the exported file's own formula (its header) with its own
+    # values, applied to the log, leaves a smaller residual than no correction
+    header = [ln for ln in out.read_text().splitlines() if ln.startswith("#")]
+    assert any("el_encoder = el - IE - ECEC cos(el) - ECES sin(el)" in ln for ln in header)
+    tp = corr["tpoint_arcsec"]
+    ok = np.isfinite(an.error("bearing")) & (an.segment != 0)
+    d = an.elevation_deg[ok]
+    c = d - an.error("bearing")[ok]
+    rad = np.deg2rad(d)
+    pred = d - (tp["IE"] + tp["ECEC"] * np.cos(rad) + tp["ECES"] * np.sin(rad)) / 3600
+    after = np.sqrt(np.mean((c - pred) ** 2))
+    assert after < 0.1 * np.sqrt(np.mean((c - d) ** 2))
+    assert corr["round_trip_rms_arcsec"]["tpoint_applied"] == pytest.approx(after * 3600)
+    # labelled arrays, standard errors and correlation in the file
+    assert corr["tpoint_terms"] == ["IE", "ECEC", "ECES"]
+    assert set(corr["tpoint_sigma_arcsec"]) == {"IE", "ECEC", "ECES"}
+    assert len(corr["tpoint_correlation"]) == 3
+    assert corr["coefficient_terms"][:3] == ["a0", "a1", "b1"]
+    assert {"coefficients_deg", "table.up_deg", "tpoint_arcsec"} <= set(corr["labels"])
+    assert printed["warnings"] == cm.warnings and cm.warnings
 
 
 def test_compare_and_plots(run, lab, tmp_path):
@@ -98,6 +119,26 @@ def test_compare_and_plots(run, lab, tmp_path):
     )
     png = tmp_path / "h.png"
     run("encoders", "analyze", logs[0], "--config", cfg, "--plot", png)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # --plot into folders that do not exist yet: created, like -o and --report
+    png = tmp_path / "new" / "dir" / "h.png"
+    run("encoders", "analyze", logs[0], "--config", cfg, "--plot", png)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    png = tmp_path / "new2" / "r.png"
+    run("encoders", "compare", *logs, "--config", cfg, "--plot", png)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    png = tmp_path / "new3" / "c.png"
+    run(
+        "encoders",
+        "model",
+        logs[0],
+        "--config",
+        cfg,
+        "-o",
+        tmp_path / "n4" / "m.toml",
+        "--plot",
+        png,
+    )
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     png2 = tmp_path / "c.png"
     run("encoders", "model", logs[0], "--config", cfg, "-o", tmp_path / "m.toml", "--plot", png2)

@@ -18,6 +18,7 @@ from antenna_metrology.encoders import (
     chunk_columns,
     compare_runs,
     fit_correction,
+    fit_correction_arrays,
     simulate_log,
     unwrap_counts,
 )
@@ -279,15 +280,63 @@ def test_correction_model_residuals_and_tpoint_terms(enc):
     assert r["uncorrected_up"] > 0.05
     assert r["harmonic_up"] < 0.05 * r["uncorrected_up"]
     assert r["table_down"] < 0.05 * r["uncorrected_down"]
-    # TPOINT form reproduces the direction-averaged curve: e = -IE - ECEC cos - ECES sin
+    # TPOINT form reproduces the direction-averaged curve: the file's formula
+    # el_encoder = el - IE - ECEC cos(el) - ECES sin(el) with C = D - e gives
+    # e = IE + ECEC cos + ECES sin (the sign was flipped before issue 10)
     tp = cm.tpoint_arcsec
     el = np.array([10.0, 50.0, 85.0])
     model = (
-        -(tp["IE"] + tp["ECEC"] * np.cos(np.deg2rad(el)) + tp["ECES"] * np.sin(np.deg2rad(el)))
-        / 3600
-    )
+        tp["IE"] + tp["ECEC"] * np.cos(np.deg2rad(el)) + tp["ECES"] * np.sin(np.deg2rad(el))
+    ) / 3600
     both = 0.5 * (cm.predict_deg(el, np.ones(3, bool)) + cm.predict_deg(el, np.zeros(3, bool)))
     assert np.abs(model - both).max() < 3 * r["tpoint_terms_both"]
+    # the round trip on the log: the formula applied to D predicts C; the residual
+    # drops from 426" to 12" (with the old signs it doubled, to 851")
+    ok = np.isfinite(an.error("bearing")) & (an.segment != 0)
+    d = an.elevation_deg[ok]
+    c = d - an.error("bearing")[ok]
+    rad = np.deg2rad(d)
+
+    def applied(sign):
+        pred = d - sign * (tp["IE"] + tp["ECEC"] * np.cos(rad) + tp["ECES"] * np.sin(rad)) / 3600
+        return np.sqrt(np.mean((c - pred) ** 2)) * 3600
+
+    before = np.sqrt(np.mean((c - d) ** 2)) * 3600
+    assert cm.round_trip_rms_arcsec["uncorrected"] == pytest.approx(before, rel=1e-12)
+    assert cm.round_trip_rms_arcsec["tpoint_applied"] == pytest.approx(applied(1), rel=1e-12)
+    assert applied(1) < 0.05 * before
+    assert applied(-1) == pytest.approx(2 * before, rel=0.05)  # the old sign doubles it
+
+
+def test_tpoint_terms_standard_errors_and_correlation(enc):
+    an, _ = _cycle(enc, y1_mm=1.0)
+    cm = fit_correction(an, "bearing")
+    ok = np.isfinite(an.error("bearing")) & (an.segment != 0)
+    el = np.deg2rad(an.elevation_deg[ok])
+    a = np.column_stack([np.ones(el.size), np.cos(el), np.sin(el)])
+    coef, *_ = np.linalg.lstsq(a, an.error("bearing")[ok], rcond=None)
+    r = an.error("bearing")[ok] - a @ coef
+    cov = (r @ r) / (el.size - 3) * np.linalg.inv(a.T @ a) * 3600**2
+    sig = np.sqrt(np.diag(cov))
+    got = [cm.tpoint_sigma_arcsec[k] for k in ("IE", "ECEC", "ECES")]
+    np.testing.assert_allclose(got, sig, rtol=1e-9)
+    corr = np.array(cm.tpoint_correlation)
+    np.testing.assert_allclose(corr, cov / np.outer(sig, sig), atol=1e-9)
+    np.testing.assert_allclose(np.diag(corr), 1.0, atol=1e-12)
+    # over 5-90 deg, 1 and cos E are nearly collinear: the model says so
+    assert corr[0, 1] < -0.95
+    assert any("does not separate IE and ECEC" in w for w in cm.warnings)
+    # over a full turn the three are uncorrelated and there is no warning
+    e_full = np.linspace(0.0, 360.0, 3601)
+    full = fit_correction_arrays(
+        np.concatenate([e_full, e_full]),
+        np.concatenate([0.01 + 0.002 * np.cos(np.deg2rad(e_full))] * 2),
+        np.repeat([1, -1], e_full.size),
+    )
+    assert np.abs(np.array(full.tpoint_correlation) - np.eye(3)).max() < 0.01
+    assert full.warnings == []
+    assert full.tpoint_arcsec["IE"] == pytest.approx(36.0, abs=1e-6)
+    assert full.tpoint_arcsec["ECEC"] == pytest.approx(7.2, abs=1e-6)
 
 
 def test_twin_is_reproducible(enc):

@@ -155,9 +155,11 @@ def model(log, config, which, harmonics, output, plot, as_json):
         write_toml(
             output,
             {"correction": cm.as_dict()},
-            header=f"Elevation correction from {log} ({which}); degrees unless the "
-            "key says arcsec.\nTPOINT terms: el_encoder = el - IE - ECEC cos(el) "
-            "- ECES sin(el).",
+            header=f"Elevation correction from {log} ({which} = D - X); degrees unless "
+            "the key says arcsec; [correction.labels] says what each array is.\n"
+            "TPOINT terms: el_encoder = el - IE - ECEC cos(el) - ECES sin(el), el the "
+            "true elevation;\ntpoint_sigma_arcsec: their standard errors, "
+            "tpoint_correlation: their correlation (order IE, ECEC, ECES).",
         )
     doc = {"output": str(output), **{k: v for k, v in cm.as_dict().items() if k != "table"}}
     if as_json:
@@ -170,6 +172,15 @@ def model(log, config, which, harmonics, output, plot, as_json):
             f'{cm.residual_rms_deg["harmonic_up"] * 3600:.2f}" up, '
             f'{cm.residual_rms_deg["harmonic_down"] * 3600:.2f}" down'
         )
+        sg = cm.tpoint_sigma_arcsec
+        click.echo(
+            f'  standard errors IE {sg["IE"]:.2f}"  ECEC {sg["ECEC"]:.2f}"  ECES '
+            f'{sg["ECES"]:.2f}"; the formula applied to the log: RMS '
+            f'{cm.round_trip_rms_arcsec["uncorrected"]:.1f}" -> '
+            f'{cm.round_trip_rms_arcsec["tpoint_applied"]:.1f}"'
+        )
+    for w in cm.warnings:
+        click.echo(f"antmet: warning: {w}", err=True)
 
 
 @encoders.command()

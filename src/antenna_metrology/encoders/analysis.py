@@ -1002,7 +1002,7 @@ def find_error_events(
     # z_i = 1.5 (A - B) + 0.5 (C - D): A the mean of the w samples after i, B of
     # the w up to i, C of the w before those, D of the w after A; a step of size
     # s at i gives z = s, a constant slope none; its noise is sqrt(5 / w) of a sample's
-    cs = np.concatenate([[0.0], np.cumsum(eg - eg[0])])
+    cs = np.concatenate([[0.0], np.cumsum(eg)])
     wsum = cs[w + 1 :] - cs[1:-w]  # wsum[k]: sum of eg[k + 1 .. k + w], k < m - w
     i0 = 2 * w  # z[k]: the step between eg[i0 + k] and eg[i0 + k + 1]
     z = 1.5 * (wsum[2 * w : m - 2 * w] - wsum[w : m - 3 * w])
@@ -1357,7 +1357,7 @@ def analyze_log(
             "reference of every error; configure [encoders.d] and log d_counts"
         )
     time = check_time(t, encoders.sample_rate_hz)
-    _, conv_issues, notes = convert_channels(columns, encoders)
+    conv_issues, notes = _unconfigured(columns, encoders, t.size)
     scr = screen_counts(columns, encoders, t)
     deg = scr.degrees
     chk = check_channels(deg, encoders, glitches=False)
@@ -1482,6 +1482,19 @@ def compensate_channel_delays(
             + ", ".join(done)
         )
     return deg, out_bad, notes
+
+
+def _unconfigured(
+    columns: Mapping[str, ArrayLike], encoders: EncoderSet, n: int
+) -> tuple[list[Issue], list[str]]:
+    """The ``unconfigured`` findings of :func:`convert_channels`, without converting."""
+    issues, notes = [], []
+    for ch in CHANNELS:
+        col = f"{ch}_counts"
+        if col in columns and getattr(encoders, ch) is None:
+            issues.append(Issue(ch, "unconfigured", 0, n - 1, n))
+            notes.append(f"{col} is in the log but [encoders.{ch}] is not configured: ignored")
+    return issues, notes
 
 
 def _first_last(mask: BoolArray) -> tuple[int, int] | None:

@@ -7,9 +7,14 @@ is the form of the TPOINT elevation terms ``IE`` (index), ``ECEC`` and ``ECES``
 correction applied as ``el_encoder = el - IE - ECEC cos(el) - ECES sin(el)``
 (TPOINT, as implemented e.g. for the ATA): here the encoder C is the one the
 control system reads and the scale D the truth, ``C = D - e``, so
-``IE = -a0``, ``ECEC = -a1``, ``ECES = -b1`` in arcsec. What these terms do not
-hold (the direction-dependent part: hysteresis; higher harmonics) goes in the
-table.
+``el_encoder = el - e`` and ``IE = a0``, ``ECEC = a1``, ``ECES = b1`` in arcsec
+(before issue 10 the signs were flipped: applying the file's own formula doubled
+the error; :attr:`CorrectionModel.round_trip_rms_arcsec` now checks it on the
+log). The three come with standard errors and their correlation matrix from the
+fit's residuals and design matrix: over the 5-90 deg arc of the seed ``1`` and
+``cos E`` are nearly collinear, and the model says so (``warnings``). What these
+terms do not hold (the direction-dependent part: hysteresis; higher harmonics)
+goes in the table.
 """
 
 from __future__ import annotations
@@ -62,6 +67,19 @@ class CorrectionModel(Result):
         RMS (deg) before (``uncorrected_<dir>``) and after the harmonic model
         (``harmonic_<dir>``), the table (``table_<dir>``) and the TPOINT terms
         (``tpoint_terms_both``).
+    tpoint_sigma_arcsec : dict of str -> float
+        Standard errors of ``IE``, ``ECEC``, ``ECES`` (arcsec): ``s^2 (A^T A)^-1``
+        with ``s`` the fit's residual RMS and ``A`` its design matrix
+        ``[1, cos E, sin E]`` (white residuals assumed; the residual is mostly the
+        direction-dependent part, so read these as a lower bound).
+    tpoint_correlation : list of list of float, shape (3, 3)
+        Their correlation matrix, rows and columns in the order ``IE, ECEC, ECES``.
+    round_trip_rms_arcsec : dict of str -> float
+        The exported formula applied to the log itself: RMS of ``C - D``
+        (``uncorrected``) and of ``C - (D - IE - ECEC cos D - ECES sin D)``
+        (``tpoint_applied``), arcsec; the second must be the smaller.
+    warnings : list of str
+        E.g. terms the arc does not separate (|correlation| > 0.95).
     """
 
     error: str
@@ -72,6 +90,10 @@ class CorrectionModel(Result):
     coefficients_deg: dict[str, list[float]]
     tpoint_arcsec: dict[str, float]
     residual_rms_deg: dict[str, float] = field(default_factory=dict)
+    tpoint_sigma_arcsec: dict[str, float] = field(default_factory=dict)
+    tpoint_correlation: list[list[float]] = field(default_factory=list)
+    round_trip_rms_arcsec: dict[str, float] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
 
     def predict_deg(
         self, el_deg: ArrayLike, going_up: ArrayLike, kind: str = "harmonic"
@@ -111,11 +133,19 @@ class CorrectionModel(Result):
         )
 
     def as_dict(self) -> dict[str, Any]:
-        """The TOML/JSON form written by ``antmet encoders model`` (``table`` nested)."""
+        """The TOML/JSON form written by ``antmet encoders model`` (``table`` nested),
+        with a ``labels`` table saying what each array is and its unit."""
+        terms = ["a0"] + [f"{ab}{k}" for k in range(1, self.harmonics + 1) for ab in "ab"]
         return {
             "error": self.error,
             "harmonics": self.harmonics,
             "tpoint_arcsec": self.tpoint_arcsec,
+            "tpoint_sigma_arcsec": self.tpoint_sigma_arcsec,
+            "tpoint_terms": ["IE", "ECEC", "ECES"],
+            "tpoint_correlation": self.tpoint_correlation,
+            "round_trip_rms_arcsec": self.round_trip_rms_arcsec,
+            "warnings": list(self.warnings),
+            "coefficient_terms": terms,
             "coefficients_deg": self.coefficients_deg,
             "residual_rms_deg": self.residual_rms_deg,
             "table": {
@@ -123,6 +153,24 @@ class CorrectionModel(Result):
                 "elevation_deg": self.elevation_deg,
                 "up_deg": self.table_deg["up"],
                 "down_deg": self.table_deg["down"],
+            },
+            "labels": {
+                "error": f"{self.error} = D - X (deg): the scale D minus the encoder X; "
+                "the encoder reads el - error",
+                "tpoint_arcsec": "IE, ECEC, ECES (arcsec): el_encoder = el - IE - "
+                "ECEC cos(el) - ECES sin(el), el the true elevation (deg)",
+                "tpoint_sigma_arcsec": "one-sigma standard errors of IE, ECEC, ECES "
+                "(arcsec), from the fit's residuals and design matrix",
+                "tpoint_correlation": "3 x 3 correlation matrix, rows and columns in "
+                "the order of tpoint_terms",
+                "round_trip_rms_arcsec": "RMS of C - D (uncorrected) and of C minus the "
+                "formula above applied to D (tpoint_applied), on the fitted log (arcsec)",
+                "coefficients_deg": "per direction (up, down), the coefficients named in "
+                "coefficient_terms of error(E) = a0 + sum_k ak cos(kE) + bk sin(kE) (deg)",
+                "table.elevation_deg": "bin centres, true elevation (deg)",
+                "table.up_deg": "mean error per bin while pitching up (deg)",
+                "table.down_deg": "mean error per bin while pitching down (deg)",
+                "residual_rms_deg": "RMS of the error before and after each model (deg)",
             },
         }
 
@@ -233,6 +281,43 @@ def fit_correction_arrays(
         resid[f"uncorrected_{label}"] = float(np.sqrt(np.mean(e[sel] ** 2)))
     a1 = _design(el[ok], 1)
     c1, *_ = np.linalg.lstsq(a1, e[ok], rcond=None)
-    tp = {"IE": float(-c1[0] * 3600), "ECEC": float(-c1[1] * 3600), "ECES": float(-c1[2] * 3600)}
-    resid["tpoint_terms_both"] = float(np.sqrt(np.mean((e[ok] - a1 @ c1) ** 2)))
-    return CorrectionModel(error, bin_deg, centre.tolist(), table, harmonics, coefs, tp, resid)
+    # C = D - e and el_encoder = el - IE - ECEC cos - ECES sin: IE, ECEC, ECES = +c1
+    names = ("IE", "ECEC", "ECES")
+    tp = {k: float(c1[i] * 3600) for i, k in enumerate(names)}
+    r1 = e[ok] - a1 @ c1
+    resid["tpoint_terms_both"] = float(np.sqrt(np.mean(r1**2)))
+    dof = max(int(ok.sum()) - 3, 1)
+    cov = float(r1 @ r1) / dof * np.linalg.inv(a1.T @ a1) * 3600.0**2
+    sig = np.sqrt(np.diag(cov))
+    corr = cov / np.outer(sig, sig)
+    warnings = []
+    for i, j in ((0, 1), (0, 2), (1, 2)):
+        if abs(corr[i, j]) > 0.95:
+            lo, hi = float(el[ok].min()), float(el[ok].max())
+            warnings.append(
+                f"the arc {lo:.0f}-{hi:.0f} deg does not separate {names[i]} and {names[j]} "
+                f"(correlation {corr[i, j]:+.3f}): only their combination is determined"
+            )
+    # the round trip: the exported formula applied to the log (el = D, C = D - e)
+    d_el = el[ok]
+    c_enc = d_el - e[ok]
+    rad = np.deg2rad(d_el)
+    pred = d_el - (tp["IE"] + tp["ECEC"] * np.cos(rad) + tp["ECES"] * np.sin(rad)) / 3600.0
+    round_trip = {
+        "uncorrected": float(np.sqrt(np.mean((c_enc - d_el) ** 2)) * 3600),
+        "tpoint_applied": float(np.sqrt(np.mean((c_enc - pred) ** 2)) * 3600),
+    }
+    return CorrectionModel(
+        error,
+        bin_deg,
+        centre.tolist(),
+        table,
+        harmonics,
+        coefs,
+        tp,
+        resid,
+        {k: float(sig[i]) for i, k in enumerate(names)},
+        corr.tolist(),
+        round_trip,
+        warnings,
+    )
