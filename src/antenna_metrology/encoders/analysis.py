@@ -850,6 +850,29 @@ def screen_channel(
             shift += sz  # the samples after it are the channel's true level
             issues.append(Issue(name, label, 0, b, b + 1, float(t_s[0]), float(t_s[b]), sz))
         else:
+            # a frozen readout that catches up: flat for r samples while the axis
+            # moves, then one jump of the motion it missed. Not a slip: the held
+            # samples are excluded, the later ones are right.
+            r = 0
+            while a - 2 - r >= 0 and dc[a - 2 - r] == 0:
+                r += 1
+            rate = float(np.median(dc[max(a - 2 - r - 5, 0) : max(a - 2 - r, 1)])) if r else 0.0
+            if r >= 1 and abs(sz - rate * r) <= float(limit_counts[a - 1]) and abs(rate) > 0:
+                first = a - 1 - r
+                bad[first:a] = True
+                issues.append(
+                    Issue(
+                        name,
+                        "stuck",
+                        first,
+                        a - 1,
+                        r + 1,
+                        float(t_s[first]),
+                        float(t_s[a - 1]),
+                        None,
+                    )
+                )
+                continue
             dcf[a - 1] -= sz
             issues.append(
                 Issue(name, label, a, a, 1, float(t_s[a]), float(t_s[a]), sz, "re-referenced")
@@ -928,7 +951,12 @@ def _noise_sigma(d: FloatArray, floor: float) -> float:
 
 
 def find_error_events(
-    e_deg: FloatArray, ok: BoolArray, floor_deg: float, *, sigma: float = EVENT_SIGMA
+    e_deg: FloatArray,
+    ok: BoolArray,
+    floor_deg: float,
+    *,
+    sigma: float = EVENT_SIGMA,
+    edges: ArrayLike | None = None,
 ) -> list[tuple[str, int, int, float]]:
     """Steps and glitches of one error below the channels' rate limits.
 
@@ -950,6 +978,10 @@ def find_error_events(
         Smallest noise assumed (deg): the quantisation of the two channels.
     sigma : float
         Threshold (robust standard deviations).
+    edges : array_like of int, optional
+        Samples where the motion starts or stops: a channel's unconfigured delay
+        steps the error there (:func:`check_delays`), so no step is looked for
+        within ``2 STEP_WINDOW`` samples of them.
 
     Returns
     -------
@@ -971,6 +1003,13 @@ def find_error_events(
     s_d = _noise_sigma(d_c[::step_n], floor_deg)
     med_d = float(np.median(d_c[::step_n]))
     d_use = d if contiguous is None else np.where(contiguous, d, 0.0)
+    near_edge = None
+    if edges is not None and np.size(edges):
+        near = np.zeros(e_deg.size + 1, dtype=bool)
+        for j in np.asarray(edges, dtype=int).tolist():
+            near[max(j - 2 * STEP_WINDOW, 0) : j + 2 * STEP_WINDOW + 1] = True
+        near_edge = near[idx[:-1] + 1]  # per difference d[k]: between idx[k], idx[k + 1]
+        d_use = np.where(near_edge, 0.0, d_use)
     jumps = np.flatnonzero(np.abs(d_use - med_d) > sigma * s_d)
     events: list[tuple[str, int, int, float]] = []
     if jumps.size:
@@ -1011,6 +1050,11 @@ def find_error_events(
     n_z = z.size
     s_z = np.sqrt(5.0 / w) * s_d / np.sqrt(2.0)
     hit = np.abs(z) > sigma * s_z
+    if edges is not None and np.size(edges):
+        near = np.zeros(e_deg.size + 1, dtype=bool)
+        for j in np.asarray(edges, dtype=int).tolist():
+            near[max(j - 2 * STEP_WINDOW, 0) : j + 2 * STEP_WINDOW + 1] = True
+        hit &= ~near[idx[i0 + 1 : i0 + 1 + n_z]]
     if not every:
         # only windows of consecutive samples (no exclusion or gap inside)
         k = np.arange(n_z) + i0
@@ -1362,7 +1406,16 @@ def analyze_log(
     deg = scr.degrees
     chk = check_channels(deg, encoders, glitches=False)
     bad = {ch: scr.bad[ch] | chk.bad[ch] for ch in deg}
-    issues = time.issues + conv_issues + scr.issues + chk.issues
+    seen = [(i.channel, i.first_sample, i.last_sample) for i in scr.issues if i.kind == "stuck"]
+    stuck_new = [
+        i
+        for i in chk.issues
+        if not any(
+            c == i.channel and a <= i.last_sample + 1 and i.first_sample <= b + 1
+            for c, a, b in seen
+        )
+    ]
+    issues = time.issues + conv_issues + scr.issues + stuck_new
     if compensate_delays:
         deg, bad, dnotes = compensate_channel_delays(t, deg, bad, time.valid, encoders)
         notes += dnotes
@@ -1398,7 +1451,7 @@ def analyze_log(
                     resid.append(r)
             if iss.channel == "d" and resid:
                 deg["d"][j:] -= float(np.mean(resid))
-    found = error_events(errors, deg, encoders, t)
+    found = error_events(errors, deg, encoders, t, seg)
     for ev in found.issues:
         issues.append(ev)
     for name in errors:
@@ -1407,6 +1460,9 @@ def analyze_log(
     if found.d_steps:
         for j, step in found.d_steps:
             elevation[j:] -= step
+    delay_issues, delay_notes = check_delays(errors, seg, encoders, t)
+    issues += delay_issues
+    notes += delay_notes
     return Analysis(
         t,
         elevation,
@@ -1482,6 +1538,112 @@ def compensate_channel_delays(
             + ", ".join(done)
         )
     return deg, out_bad, notes
+
+
+def _edge_step(e: FloatArray, ok: BoolArray, j: int, w: int = FIT_WINDOW):
+    """Step of ``e`` at ``j`` with separate slopes before and after: (step, sigma) deg."""
+    lo, hi = max(j - w, 0), min(j + w, e.size)
+    idx = np.arange(lo, hi)[ok[lo:hi]]
+    y = e[idx]
+    after = idx >= j
+    if idx.size < 8 or after.sum() < 3 or (~after).sum() < 3:
+        return float("nan"), float("nan")
+    x = (idx - j) / w
+    a = np.column_stack([np.ones(idx.size), np.where(after, 0, x), np.where(after, x, 0), after])
+    coef, *_ = np.linalg.lstsq(a, y, rcond=None)
+    r = y - a @ coef
+    cov = (r @ r) / max(idx.size - 4, 1) * np.linalg.pinv(a.T @ a)
+    return float(coef[3]), float(np.sqrt(cov[3, 3]))
+
+
+def check_delays(
+    errors_deg: Mapping[str, FloatArray],
+    segmentation: Segmentation,
+    encoders: EncoderSet,
+    t_s: FloatArray,
+    *,
+    sigma: float = 5.0,
+) -> tuple[list[Issue], list[str]]:
+    """A delay beyond the configured ``delay_s``, from the steps of each error where
+    the motion starts and stops (Xu et al. Eq. 4: a channel ``tau`` late errs by
+    ``tau omega``, so its error steps by ``tau dv`` at a change of speed ``dv``).
+
+    Each edge between rest and motion gives a step (a fit with separate slopes on
+    either side, :data:`FIT_WINDOW` samples) and its standard error; their
+    weighted regression on the speed change gives ``tau`` and ``sigma_tau``. A
+    ``delay`` issue is reported when ``|tau| > sigma sigma_tau`` and ``tau`` at the
+    top speed exceeds one count of the pair (nothing is corrected: set
+    ``delay_s``; a positive ``tau`` on ``D - X`` means X lags, or D leads).
+
+    Parameters
+    ----------
+    errors_deg : mapping of str -> ndarray, shape (n,)
+        Separated errors (deg; NaN excluded).
+    segmentation : Segmentation
+    encoders : EncoderSet
+    t_s : ndarray, shape (n,)
+        Time (s).
+    sigma : float
+        Threshold (standard errors).
+
+    Returns
+    -------
+    issues : list of Issue
+        ``delay`` findings (``size_counts``: the step at the top speed, counts of X).
+    notes : list of str
+        The estimated delays.
+    """
+    segs = segmentation.segments
+    v = segmentation.velocity_deg_s
+    edges = []
+    for k in range(1, len(segs)):
+        if (segs[k - 1].kind == "pause") == (segs[k].kind == "pause"):
+            continue  # only rest <-> motion
+        j = segs[k].first_sample
+        moving = segs[k] if segs[k].kind != "pause" else segs[k - 1]
+        mid = (moving.first_sample + moving.last_sample) // 2
+        dv = float(v[mid]) * (1 if segs[k].kind != "pause" else -1)
+        edges.append((j, dv))
+    issues: list[Issue] = []
+    notes: list[str] = []
+    if not edges:
+        return issues, notes
+    d_count = encoders.d.count_deg if encoders.d is not None else 0.0
+    top = max(abs(dv) for _, dv in edges)
+    for name, e in errors_deg.items():
+        ch = ERRORS[name][0]
+        ok = np.isfinite(e)
+        num = den = 0.0
+        for j, dv in edges:
+            st, sg = _edge_step(e, ok, j)
+            if np.isfinite(st) and sg > 0:
+                num += st * dv / sg**2
+                den += dv * dv / sg**2
+        if den <= 0:
+            continue
+        tau, s_tau = num / den, 1.0 / math.sqrt(den)
+        one_count = math.hypot(d_count, encoders.channel(ch).count_deg)
+        if abs(tau) > sigma * s_tau and abs(tau) * top > one_count:
+            a, b = edges[0][0], edges[-1][0]
+            issues.append(
+                Issue(
+                    f"{ch} or d",
+                    "delay",
+                    a,
+                    b,
+                    len(edges),
+                    float(t_s[a]),
+                    float(t_s[b]),
+                    -tau * top / encoders.channel(ch).count_deg,
+                    "reported",
+                )
+            )
+            notes.append(
+                f"{name}: steps at the motion edges say {ch.upper()} lags D by "
+                f"{tau * 1e3:+.2f} +- {s_tau * 1e3:.2f} ms beyond the configured delay_s "
+                f"({tau * top:.2g} deg at {top:.2g} deg/s): configure delay_s"
+            )
+    return issues, notes
 
 
 def _unconfigured(
@@ -1562,6 +1724,7 @@ def error_events(
     degrees: Mapping[str, FloatArray],
     encoders: EncoderSet,
     t_s: FloatArray,
+    segmentation: Segmentation | None = None,
 ) -> ErrorEvents:
     """Steps and glitches below the channels' rate limits, from the errors
     (:func:`find_error_events`), attributed to a channel and corrected.
@@ -1580,17 +1743,22 @@ def error_events(
     encoders : EncoderSet
     t_s : ndarray, shape (n,)
         Time (s).
+    segmentation : Segmentation, optional
+        Its edges between rest and motion are left to :func:`check_delays`.
 
     Returns
     -------
     ErrorEvents
     """
+    edges = (
+        [sg.first_sample for sg in segmentation.segments[1:]] if segmentation is not None else None
+    )
     found: dict[str, list[tuple[str, int, int, float]]] = {}
     d_count = encoders.d.count_deg if encoders.d is not None else 0.0
     for name, e in errors_deg.items():
         ch = ERRORS[name][0]
         floor = 0.5 * math.hypot(d_count, encoders.channel(ch).count_deg)
-        found[name] = find_error_events(e, np.isfinite(e), floor)
+        found[name] = find_error_events(e, np.isfinite(e), floor, edges=edges)
     out = {k: v.copy() for k, v in errors_deg.items()}
     issues: list[Issue] = []
     corrections = dict.fromkeys(errors_deg, 0.0)
