@@ -100,8 +100,9 @@ class Issue(Result):
     kind : str
         ``non-monotonic-time``, ``gap``, ``unconfigured``, ``stuck``, ``glitch`` (an
         excursion out and back, any length), ``bit-flip`` (a glitch or step of a power
-        of two counts), ``slip`` (a persistent count step) or ``rate-limit`` (too many
-        jumps to tell apart: the channel is excluded).
+        of two counts), ``slip`` (a persistent count step), ``delay`` (a delay beyond
+        the configured ``delay_s``) or ``rate-limit`` (too many jumps to tell apart:
+        the channel is excluded).
     first_sample, last_sample : int
         Inclusive range of sample indices (a slip: the first sample after the step).
     samples : int
@@ -113,7 +114,8 @@ class Issue(Result):
         a slip: the step; a bit flip: ``+-2**bit``).
     action : str
         ``excluded`` (the samples are left out of every statistic), ``re-referenced``
-        (a slip: the samples after it are corrected by the step) or ``reported``.
+        (a slip: the samples after it are corrected by the step), ``compensated``
+        (a delay: the channel read at ``t + tau``) or ``reported``.
     """
 
     channel: str
@@ -770,6 +772,58 @@ def _pair_events(
     return out
 
 
+def _stuck_run(dc: NDArray, a: int, sz: float, limit: float) -> int | None:
+    """First held sample when the jump into sample ``a`` ends a frozen run (flat while
+    the axis moved) by the motion it missed, else None."""
+    r = 0
+    while a - 2 - r >= 0 and dc[a - 2 - r] == 0:
+        r += 1
+    if r < 1:
+        return None
+    before = dc[max(a - 2 - r - 10, 0) : max(a - 2 - r, 0)]
+    if before.size == 0:
+        return None
+    rate = float(before.mean())  # the motion per sample before it froze
+    if rate == 0 or abs(sz - rate * r) > limit + 0.1 * abs(rate) * r:
+        return None
+    return a - 1 - r
+
+
+def _motion(dc: NDArray, j: int, w: int = 25) -> float:
+    """The channel's motion per sample around diff ``j``: the median of ``w`` on each side."""
+    near = np.concatenate([dc[max(j - w, 0) : max(j - 1, 0)], dc[j + 2 : j + 2 + w]])
+    return float(np.median(near)) if near.size else 0.0
+
+
+def _sub_limit_return(
+    ev: tuple[str, int, int, float], dc: NDArray, expected_at: float, full: int | None
+) -> tuple[str, int, int, float]:
+    """A ``slip`` whose excursion comes back (or began) within 64 samples through a
+    jump below the rate limit is a glitch: the channel's level, less its motion,
+    returns to within 20 % of the jump (and 10 counts)."""
+    kind, a, _, sz = ev
+    if kind != "slip":
+        return ev
+    j = a - 1  # the jump: between samples j and j + 1
+    tol = max(0.2 * abs(sz), 10.0)
+    n1 = dc.size
+    # forward: samples j + 1 .. q off, back at q + 1
+    fwd = dc[j : min(j + 65, n1)].astype(float) - expected_at
+    cum = np.cumsum(_wrap(fwd, full) if full is not None else fwd)
+    back = np.flatnonzero(np.abs(cum[1:]) <= tol)
+    # backward: the excursion began at p (samples p + 1 .. j off), this jump ends it
+    bwd = dc[max(j - 64, 0) : j + 1].astype(float)[::-1] - expected_at
+    cumb = np.cumsum(_wrap(bwd, full) if full is not None else bwd)
+    began = np.flatnonzero(np.abs(cumb[1:]) <= tol)
+    if back.size and (not began.size or back[0] <= began[0]):
+        q = j + 1 + int(back[0])
+        return ("glitch", j + 1, q, sz)
+    if began.size:
+        p = j - 1 - int(began[0])
+        return ("glitch", p + 1, j, sz)
+    return ev
+
+
 def _wrap(x: NDArray, full: int | None) -> NDArray:
     if full is None:
         return x
@@ -835,8 +889,20 @@ def screen_channel(
     dcf = dc.astype(float)
     shift = 0.0
     issues: list[Issue] = []
-    for kind, a, b, sz in events:
-        bit = _bit_of(sz, float(limit_counts[max(a - 1, 0)]))
+    for ev in events:
+        kind, a, b, sz = ev
+        if kind == "slip":
+            st = _stuck_run(dc, a, sz, float(limit_counts[a - 1]))
+            if st is not None:
+                # a frozen readout that caught up: the held samples are excluded,
+                # the later ones are right (not a slip)
+                bad[st:a] = True
+                issues.append(
+                    Issue(name, "stuck", st, a - 1, a - st, float(t_s[st]), float(t_s[a - 1]))
+                )
+                continue
+            kind, a, b, sz = _sub_limit_return(ev, dc, _motion(dc, a - 1), full)
+        bit = _bit_of(sz, 8.0 + 1e-3 * abs(sz))
         label = "bit-flip" if bit is not None else ("slip" if kind == "slip" else "glitch")
         if kind == "glitch":
             bad[a : b + 1] = True
@@ -850,29 +916,6 @@ def screen_channel(
             shift += sz  # the samples after it are the channel's true level
             issues.append(Issue(name, label, 0, b, b + 1, float(t_s[0]), float(t_s[b]), sz))
         else:
-            # a frozen readout that catches up: flat for r samples while the axis
-            # moves, then one jump of the motion it missed. Not a slip: the held
-            # samples are excluded, the later ones are right.
-            r = 0
-            while a - 2 - r >= 0 and dc[a - 2 - r] == 0:
-                r += 1
-            rate = float(np.median(dc[max(a - 2 - r - 5, 0) : max(a - 2 - r, 1)])) if r else 0.0
-            if r >= 1 and abs(sz - rate * r) <= float(limit_counts[a - 1]) and abs(rate) > 0:
-                first = a - 1 - r
-                bad[first:a] = True
-                issues.append(
-                    Issue(
-                        name,
-                        "stuck",
-                        first,
-                        a - 1,
-                        r + 1,
-                        float(t_s[first]),
-                        float(t_s[a - 1]),
-                        None,
-                    )
-                )
-                continue
             dcf[a - 1] -= sz
             issues.append(
                 Issue(name, label, a, a, 1, float(t_s[a]), float(t_s[a]), sz, "re-referenced")
@@ -933,6 +976,23 @@ def _local_step(e: FloatArray, ok: BoolArray, j: int, w: int = FIT_WINDOW) -> fl
     a = np.column_stack([np.ones(idx.size), (idx - j) / w, (idx >= j).astype(float)])
     coef, *_ = np.linalg.lstsq(a, y, rcond=None)
     return float(coef[2])
+
+
+def _best_position(e: FloatArray, ok: BoolArray, j: int, w: int = FIT_WINDOW) -> int:
+    """The step position within 2 samples of ``j`` whose local fit leaves the least residual."""
+    best, best_rss = j, np.inf
+    for jj in range(max(j - 2, 1), min(j + 3, e.size - 1)):
+        lo, hi = max(jj - w, 0), min(jj + w, e.size)
+        idx = np.arange(lo, hi)[ok[lo:hi]]
+        if idx.size < 4:
+            continue
+        a = np.column_stack([np.ones(idx.size), (idx - jj) / w, (idx >= jj).astype(float)])
+        coef, *_ = np.linalg.lstsq(a, e[idx], rcond=None)
+        r = e[idx] - a @ coef
+        rss = float(r @ r)
+        if rss < best_rss:
+            best, best_rss = jj, rss
+    return best
 
 
 def _noise_sigma(d: FloatArray, floor: float) -> float:
@@ -1376,8 +1436,10 @@ def analyze_log(
     source : str
         Named in error messages (e.g. the file).
     compensate_delays : bool
-        Compensate each channel's configured ``delay_s`` (default); False analyses
-        the channels as logged (e.g. to estimate the delays, :func:`estimate_delay`).
+        Compensate each channel's configured ``delay_s`` and a delay found by
+        :func:`check_delays` (default); False analyses the channels as logged (e.g.
+        to estimate the delays, :func:`estimate_delay`; a ``delay`` issue is still
+        listed).
 
     Returns
     -------
@@ -1460,9 +1522,16 @@ def analyze_log(
     if found.d_steps:
         for j, step in found.d_steps:
             elevation[j:] -= step
-    delay_issues, delay_notes = check_delays(errors, seg, encoders, t)
+    delay_issues, delay_notes, taus = check_delays(errors, seg, encoders, t)
     issues += delay_issues
     notes += delay_notes
+    for name, tau in taus.items() if compensate_delays else ():
+        # X read at t + tau instead: e = D - X changes by X(t) - X(t + tau)
+        ch = ERRORS[name][0]
+        x = deg[ch]
+        good = valid & ~bad[ch] & np.isfinite(x)
+        if good.sum() >= 2:
+            errors[name] = errors[name] + (x - np.interp(t + tau, t[good], x[good]))
     return Analysis(
         t,
         elevation,
@@ -1540,6 +1609,16 @@ def compensate_channel_delays(
     return deg, out_bad, notes
 
 
+def _excursion(e: FloatArray, a: int, b: int, w: int = 5) -> float:
+    """Mean of ``e[a..b]`` less the mean of ``w`` good samples on either side (deg)."""
+    inside = e[a : b + 1]
+    around = np.concatenate([e[max(a - w, 0) : a], e[b + 1 : b + 1 + w]])
+    inside, around = inside[np.isfinite(inside)], around[np.isfinite(around)]
+    if inside.size == 0 or around.size == 0:
+        return float("nan")
+    return float(inside.mean() - around.mean())
+
+
 def _edge_step(e: FloatArray, ok: BoolArray, j: int, w: int = FIT_WINDOW):
     """Step of ``e`` at ``j`` with separate slopes before and after: (step, sigma) deg."""
     lo, hi = max(j - w, 0), min(j + w, e.size)
@@ -1563,7 +1642,7 @@ def check_delays(
     t_s: FloatArray,
     *,
     sigma: float = 5.0,
-) -> tuple[list[Issue], list[str]]:
+) -> tuple[list[Issue], list[str], dict[str, float]]:
     """A delay beyond the configured ``delay_s``, from the steps of each error where
     the motion starts and stops (Xu et al. Eq. 4: a channel ``tau`` late errs by
     ``tau omega``, so its error steps by ``tau dv`` at a change of speed ``dv``).
@@ -1572,8 +1651,9 @@ def check_delays(
     either side, :data:`FIT_WINDOW` samples) and its standard error; their
     weighted regression on the speed change gives ``tau`` and ``sigma_tau``. A
     ``delay`` issue is reported when ``|tau| > sigma sigma_tau`` and ``tau`` at the
-    top speed exceeds one count of the pair (nothing is corrected: set
-    ``delay_s``; a positive ``tau`` on ``D - X`` means X lags, or D leads).
+    top speed exceeds one count of the pair (a positive ``tau`` on ``D - X`` means
+    X lags, or D leads); :func:`analyze_log` then compensates it (X read at
+    ``t + tau``, action ``compensated``) and says to configure ``delay_s``.
 
     Parameters
     ----------
@@ -1592,6 +1672,8 @@ def check_delays(
         ``delay`` findings (``size_counts``: the step at the top speed, counts of X).
     notes : list of str
         The estimated delays.
+    delays_s : dict of str -> float
+        Per flagged error: ``tau`` (s).
     """
     segs = segmentation.segments
     v = segmentation.velocity_deg_s
@@ -1606,8 +1688,9 @@ def check_delays(
         edges.append((j, dv))
     issues: list[Issue] = []
     notes: list[str] = []
+    taus: dict[str, float] = {}
     if not edges:
-        return issues, notes
+        return issues, notes, taus
     d_count = encoders.d.count_deg if encoders.d is not None else 0.0
     top = max(abs(dv) for _, dv in edges)
     for name, e in errors_deg.items():
@@ -1635,15 +1718,17 @@ def check_delays(
                     float(t_s[a]),
                     float(t_s[b]),
                     -tau * top / encoders.channel(ch).count_deg,
-                    "reported",
+                    "compensated",
                 )
             )
+            taus[name] = tau
             notes.append(
                 f"{name}: steps at the motion edges say {ch.upper()} lags D by "
                 f"{tau * 1e3:+.2f} +- {s_tau * 1e3:.2f} ms beyond the configured delay_s "
-                f"({tau * top:.2g} deg at {top:.2g} deg/s): configure delay_s"
+                f"({tau * top:.2g} deg at {top:.2g} deg/s): compensated (X read at t + "
+                "tau); configure delay_s"
             )
-    return issues, notes
+    return issues, notes, taus
 
 
 def _unconfigured(
@@ -1768,8 +1853,9 @@ def error_events(
     for name in names:
         ch = ERRORS[name][0]
         for kind, a, b, sz in found[name]:
-            if (name, a) in used:
+            if any((name, a + k) in used for k in range(-2, 3)):
                 continue
+            used.add((name, a))
             # the same event in every other error (within a sample, same sign)?
             partners = []
             for other in names:
@@ -1793,10 +1879,23 @@ def error_events(
                     st_o = _local_step(e_o, np.isfinite(e_o), a)
                     if np.isfinite(st_o) and abs(st_o - sz) < 0.5 * abs(sz):
                         partners.append((other, ("slip", a, a, st_o)))
+            if kind == "glitch" and len(names) > 1 and len(partners) < len(names) - 1:
+                # D's if every other error is off by about as much over those samples
+                amp = _excursion(out[name], a, b)
+                partners = []
+                for other in names:
+                    if other == name:
+                        continue
+                    amp_o = _excursion(out[other], a, b)
+                    if np.isfinite(amp_o) and abs(amp_o - amp) < 0.5 * abs(amp):
+                        partners.append((other, ("glitch", a, b, amp_o)))
             if len(names) > 1 and len(partners) == len(names) - 1:
                 owner = "d"
                 for other, ev in partners:
                     used.add((other, ev[1]))
+                    for ev2 in found[other]:  # the partner's own detection nearby
+                        if abs(ev2[1] - ev[1]) <= 2:
+                            used.add((other, ev2[1]))
                 targets = [(name, a, b, sz)] + [(o, ev[1], ev[2], ev[3]) for o, ev in partners]
             else:
                 owner = ch if len(names) > 1 else f"{ch} or d"
@@ -1823,6 +1922,7 @@ def error_events(
             steps = []
             for tname, ta, _, tsz in targets:
                 ok = np.isfinite(out[tname])
+                ta = _best_position(out[tname], ok, ta)
                 step = _local_step(out[tname], ok, ta)
                 step = tsz if not np.isfinite(step) else step
                 out[tname][ta:] -= step
