@@ -10,7 +10,9 @@ to whole counts, ``count_X`` = one count in axis degrees), so each sample of
 ``D - X`` scatters by ``sigma = sqrt(s_D^2 + s_X^2)``: the residual's standard
 deviation must be sigma (within 10 %), its largest deviation within
 ``sqrt(2 ln n) + 1.5`` sigma (Gaussian extremes of n samples, about 6 sigma), and
-its mean, the noise of the one sample the error is referenced to, within 4 sigma.
+its mean, the noise of the reference (the mean of the first 1 s of rest, 101
+samples), within 4 sigma / sqrt(101). D's configured 0.6 ms delay is compensated
+by the analysis (D read at t + delay_s), so the truth needs no delay term.
 
 Run: ``python examples/encoders_separation.py [OUTDIR]`` (writes
 ``encoders_separation.png``).
@@ -36,11 +38,11 @@ def main(outdir: Path) -> dict:
     an = encoders.analyze_log(columns, enc)
     stats = an.statistics()
 
-    # the twin's true elevation rate: D's 0.6 ms delay makes D - X lag by delay * omega
-    omega_deg_s = np.gradient(truth.elevation_deg, truth.t_s)
+    assert an.issues == [], an.issues  # a clean log: nothing flagged
     summary: dict = {"samples": int(an.t_s.size)}
+    window = an.reference_samples[1] - an.reference_samples[0] + 1
     for name, ch in (("backlash", enc.a), ("bearing", enc.c)):
-        expected = truth.error_deg(name) - (enc.d.delay_s - ch.delay_s) * omega_deg_s
+        expected = truth.error_deg(name)
         residual = an.error(name) - expected
         residual = residual[np.isfinite(residual)]
         s_d = enc.d.count_deg * np.sqrt(twin.noise_counts**2 + 1 / 12)
@@ -59,11 +61,11 @@ def main(outdir: Path) -> dict:
             "sigma_deg": sigma,
             "bound_deg": bound,
         }
-        if worst > bound or abs(offset) > 4 * sigma:
+        if worst > bound or abs(offset) > 4 * sigma / np.sqrt(window):
             raise SystemExit(
                 f"{name}: separated error differs from the twin's truth by {worst:.3g} deg "
                 f"(offset {offset:.3g} deg), beyond the resolution bound {bound:.3g} deg "
-                f"(offset {4 * sigma:.3g} deg)"
+                f"(offset {4 * sigma / np.sqrt(window):.3g} deg)"
             )
         if not 0.9 * sigma < std < 1.1 * sigma:
             raise SystemExit(f"{name}: residual scatter {std:.3g} deg, expected {sigma:.3g} deg")

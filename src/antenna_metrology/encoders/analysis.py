@@ -1498,26 +1498,39 @@ def analyze_log(
     sep = separate_errors(deg, valid, bad, encoders, ref_win)
     errors = sep.errors_deg
     corrections: dict[str, float] = {}
-    elevation = deg["d"].copy()
-    # the rate screen sized its slips from one sample step: refine each on the errors
+    # the rate screen sized its slips from one sample step: refine each on the
+    # errors, and keep the total per error (analyze_stream carries it across chunks)
+    corr_screen = dict.fromkeys(errors, 0.0)
+    by_id = {id(i): k for k, i in enumerate(issues)}
     for iss in scr.issues:
-        if iss.kind in ("slip", "bit-flip") and iss.action == "re-referenced":
-            j = iss.first_sample
-            hit = [n for n, (c, _) in ERRORS.items() if n in errors and iss.channel in (c, "d")]
-            resid = []
-            for name in hit:
-                e = errors[name]
-                r = _local_step(e, np.isfinite(e), j)
-                if np.isfinite(r):
-                    e[j:] -= r
-                    resid.append(r)
-            if iss.channel == "d" and resid:
-                deg["d"][j:] -= float(np.mean(resid))
-    found = error_events(errors, deg, encoders, t, seg)
+        if iss.kind not in ("slip", "bit-flip") or iss.action != "re-referenced":
+            continue
+        j = iss.first_sample
+        cfg = encoders.channel(iss.channel)
+        f = cfg.sign * 360.0 / cfg.counts_per_rev / cfg.ratio  # deg per count
+        hit = [n for n, (c, _) in ERRORS.items() if n in errors and iss.channel in (c, "d")]
+        resid = []
+        for name in hit:
+            e = errors[name]
+            r = _local_step(e, np.isfinite(e), j)
+            r = r if np.isfinite(r) else 0.0
+            e[j:] -= r
+            resid.append(r)
+            # D - X: a step of X shows with the opposite sign
+            corr_screen[name] += (iss.size_counts * f) * (1 if iss.channel == "d" else -1) + r
+        if resid:
+            r_mean = float(np.mean(resid))
+            if iss.channel == "d":
+                deg["d"][j:] -= r_mean
+            better = iss.size_counts + (r_mean if iss.channel == "d" else -r_mean) / f
+            issues[by_id[id(iss)]] = dataclasses.replace(iss, size_counts=better)
+    elevation = deg["d"].copy()
+    gaps = [i.last_sample for i in time.issues if i.kind == "gap"]
+    found = error_events(errors, deg, encoders, t, seg, breaks=gaps)
     for ev in found.issues:
         issues.append(ev)
     for name in errors:
-        corrections[name] = found.corrections_deg.get(name, 0.0)
+        corrections[name] = corr_screen[name] + found.corrections_deg.get(name, 0.0)
         errors[name] = found.errors_deg[name]
     if found.d_steps:
         for j, step in found.d_steps:
@@ -1810,6 +1823,7 @@ def error_events(
     encoders: EncoderSet,
     t_s: FloatArray,
     segmentation: Segmentation | None = None,
+    breaks: list[int] | None = None,
 ) -> ErrorEvents:
     """Steps and glitches below the channels' rate limits, from the errors
     (:func:`find_error_events`), attributed to a channel and corrected.
@@ -1830,14 +1844,16 @@ def error_events(
         Time (s).
     segmentation : Segmentation, optional
         Its edges between rest and motion are left to :func:`check_delays`.
+    breaks : list of int, optional
+        First samples after time gaps: the error moves on over missing samples,
+        so no step is looked for there either.
 
     Returns
     -------
     ErrorEvents
     """
-    edges = (
-        [sg.first_sample for sg in segmentation.segments[1:]] if segmentation is not None else None
-    )
+    edges = [sg.first_sample for sg in segmentation.segments[1:]] if segmentation else []
+    edges = edges + list(breaks or [])
     found: dict[str, list[tuple[str, int, int, float]]] = {}
     d_count = encoders.d.count_deg if encoders.d is not None else 0.0
     for name, e in errors_deg.items():

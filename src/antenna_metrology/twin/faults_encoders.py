@@ -111,19 +111,19 @@ def _inject(fault: str, ch: str, cols: dict, enc: EncoderSet, rng, moving: np.nd
     if fault == "glitch":
         length = int(rng.integers(1, 6))
         a = int(rng.integers(lo, hi))
-        size = int(round(10 ** rng.uniform(0, 6))) * int(rng.choice([-1, 1]))
+        size = round(10 ** rng.uniform(0, 6)) * int(rng.choice([-1, 1]))
         out[col][a : a + length] = np.mod(out[col][a : a + length] + size, full)
         return out, (a, a + length - 1), size
     if fault == "stuck":
         idx = np.flatnonzero(moving[lo:hi]) + lo
         a = int(rng.choice(idx))
-        length = max(int(round(10 ** rng.uniform(math.log10(3), math.log10(300)))), 2)
+        length = max(round(10 ** rng.uniform(math.log10(3), math.log10(300))), 2)
         b = min(a + length, n - 2)
         out[col][a + 1 : b + 1] = out[col][a]
         return out, (a, b), length
     if fault == "slip":
         a = int(rng.integers(lo, hi))
-        size = int(round(10 ** rng.uniform(0, 5))) * int(rng.choice([-1, 1]))
+        size = round(10 ** rng.uniform(0, 5)) * int(rng.choice([-1, 1]))
         out[col][a:] = np.mod(out[col][a:] + size, full)
         return out, (a, n - 1), size
     if fault == "bit-flip":
@@ -255,10 +255,7 @@ def fault_matrix(*, trials: int = 40, seed: int = 0) -> list[FaultCase]:
                 if fault == "lost":
                     naive_eff = 0.0  # the remaining samples are right
                 else:
-                    if fault == "delay":
-                        naive = _naive_errors(an0, faulty, cols, enc)
-                    else:
-                        naive = _naive_errors(an0, faulty, cols, enc)
+                    naive = _naive_errors(an0, faulty, cols, enc)
                     with np.errstate(invalid="ignore"):
                         st_naive = _stats(naive, an0.valid, an0.segment, an0.cycles)
                     naive_eff = _effect_sigma(st_naive, st0, sigma)
