@@ -1060,16 +1060,21 @@ def find_error_events(
     # the noise from at most 200 000 differences (it is stationary; a median of
     # millions costs more than the rest of the analysis)
     step_n = max(d_c.size // 200_000, 1)
-    s_d = _noise_sigma(d_c[::step_n], floor_deg)
-    med_d = float(np.median(d_c[::step_n]))
+    sub = d_c[::step_n]
+    s_d = _noise_sigma(sub, floor_deg)
+    med_d = float(np.median(sub))
     d_use = d if contiguous is None else np.where(contiguous, d, 0.0)
-    near_edge = None
     if edges is not None and np.size(edges):
-        near = np.zeros(e_deg.size + 1, dtype=bool)
+        # no step looked for within 2 STEP_WINDOW of an edge: per difference d[k]
+        # (between idx[k] and idx[k + 1]), the sample after it
+        d_use = d_use.copy() if d_use is d else d_use
         for j in np.asarray(edges, dtype=int).tolist():
-            near[max(j - 2 * STEP_WINDOW, 0) : j + 2 * STEP_WINDOW + 1] = True
-        near_edge = near[idx[:-1] + 1]  # per difference d[k]: between idx[k], idx[k + 1]
-        d_use = np.where(near_edge, 0.0, d_use)
+            lo_e, hi_e = max(j - 2 * STEP_WINDOW, 0), j + 2 * STEP_WINDOW + 1
+            if every:
+                d_use[max(lo_e - 1, 0) : max(hi_e - 1, 0)] = 0.0
+            else:
+                k0, k1 = np.searchsorted(idx, [lo_e, hi_e])
+                d_use[max(k0 - 1, 0) : max(k1 - 1, 0)] = 0.0
     jumps = np.flatnonzero(np.abs(d_use - med_d) > sigma * s_d)
     events: list[tuple[str, int, int, float]] = []
     if jumps.size:
@@ -1104,17 +1109,21 @@ def find_error_events(
     cs = np.concatenate([[0.0], np.cumsum(eg)])
     wsum = cs[w + 1 :] - cs[1:-w]  # wsum[k]: sum of eg[k + 1 .. k + w], k < m - w
     i0 = 2 * w  # z[k]: the step between eg[i0 + k] and eg[i0 + k + 1]
-    z = 1.5 * (wsum[2 * w : m - 2 * w] - wsum[w : m - 3 * w])
-    z += 0.5 * (wsum[: m - 4 * w] - wsum[3 * w : m - w])
-    z /= w
+    z = wsum[2 * w : m - 2 * w] - wsum[w : m - 3 * w]
+    z *= 1.5 / w
+    tmp = wsum[: m - 4 * w] - wsum[3 * w : m - w]
+    tmp *= 0.5 / w
+    z += tmp
+    del tmp
     n_z = z.size
     s_z = np.sqrt(5.0 / w) * s_d / np.sqrt(2.0)
     hit = np.abs(z) > sigma * s_z
     if edges is not None and np.size(edges):
-        near = np.zeros(e_deg.size + 1, dtype=bool)
         for j in np.asarray(edges, dtype=int).tolist():
-            near[max(j - 2 * STEP_WINDOW, 0) : j + 2 * STEP_WINDOW + 1] = True
-        hit &= ~near[idx[i0 + 1 : i0 + 1 + n_z]]
+            lo_e, hi_e = max(j - 2 * STEP_WINDOW, 0), j + 2 * STEP_WINDOW + 1
+            # z[k] is about the sample idx[i0 + k + 1]
+            k0, k1 = (lo_e, hi_e) if every else np.searchsorted(idx, [lo_e, hi_e])
+            hit[max(k0 - i0 - 1, 0) : max(k1 - i0 - 1, 0)] = False
     if not every:
         # only windows of consecutive samples (no exclusion or gap inside)
         k = np.arange(n_z) + i0
