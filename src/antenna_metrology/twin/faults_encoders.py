@@ -221,7 +221,8 @@ def fault_matrix(*, trials: int = 40, seed: int = 0) -> list[FaultCase]:
         "step detector on the errors (6 sigma, >= 1 count of the pair)",
         "bit-flip": "rate limit: a jump of 2**bit counts (bit-flip, excluded or re-referenced)",
         "lost": "time gap (gap): the missing samples are simply absent",
-        "delay": "steps of the error at the motion edges (delay, reported; not corrected)",
+        "delay": "steps of the error at the motion edges (delay, compensated: X read at "
+        "t + tau; undetected below about 5 sigma_tau = 0.5 ms)",
     }
     for fault in FAULTS:
         for ch in CHANNELS_TESTED if fault != "lost" else ("d",):
