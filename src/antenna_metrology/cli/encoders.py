@@ -114,10 +114,16 @@ def analyze(log, config, report, plot, as_json):
         f"{doc['samples']} samples, {doc['excluded_samples']} excluded, {len(doc['issues'])} issues"
     )
     for i in doc["issues"][:10]:
+        when = f", {i['start_s']:.2f}-{i['end_s']:.2f} s" if i.get("start_s") is not None else ""
+        size = f", {i['size_counts']:+.6g} counts" if i.get("size_counts") is not None else ""
         click.echo(
             f"  {i['kind']} on {i['channel']}: samples {i['first_sample']}-"
-            f"{i['last_sample']} ({i['samples']})"
+            f"{i['last_sample']} ({i['samples']}{when}{size}), {i['action']}"
         )
+    if len(doc["issues"]) > 10:
+        click.echo(f"  ... {len(doc['issues']) - 10} more (--json lists all)")
+    for note in doc["notes"]:
+        click.echo(f"  note: {note}")
 
 
 @encoders.command("model")

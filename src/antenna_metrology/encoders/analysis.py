@@ -865,11 +865,19 @@ def screen_channel(
     c = np.asarray(counts)
     n = c.size
     full = None if channel.counter_bits is None else (1 << channel.counter_bits)
-    dc = _wrap(np.diff(c.astype(np.int64)), full)
+    dc = np.diff(c.astype(np.int64))
+    wrapped = full is not None and dc.size and int(np.abs(dc).max()) >= (full >> 1)
+    if wrapped:
+        dc = _wrap(dc, full)
     jumps = np.flatnonzero(np.abs(dc) > limit_counts)
     bad = np.zeros(n, dtype=bool)
     if jumps.size == 0:
-        return channel_degrees(c, channel), bad, []
+        if wrapped:
+            return channel_degrees(c, channel), bad, []
+        # no wrap, no jump: one shift of the raw counts (unwrap_counts' fast path)
+        u0 = unwrap_counts(c[:1], channel.counter_bits, channel.zero_offset_counts)[0]
+        factor = channel.sign * 360.0 / channel.counts_per_rev / channel.ratio
+        return (c + (u0 - c[0]) - channel.zero_offset_counts) * factor, bad, []
     name = channel.name
     if jumps.size > MAX_JUMPS:
         bad[:] = True
@@ -1057,9 +1065,9 @@ def find_error_events(
     d = np.diff(eg)
     contiguous = None if every else np.diff(idx) == 1
     d_c = d if contiguous is None else d[contiguous]
-    # the noise from at most 200 000 differences (it is stationary; a median of
+    # the noise from about 50 000 differences (it is stationary; a median of
     # millions costs more than the rest of the analysis)
-    step_n = max(d_c.size // 200_000, 1)
+    step_n = max(d_c.size // 50_000, 1)
     sub = d_c[::step_n]
     s_d = _noise_sigma(sub, floor_deg)
     med_d = float(np.median(sub))
