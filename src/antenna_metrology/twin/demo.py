@@ -230,6 +230,10 @@ def _encoders(cfg_path: Path, seed: int) -> dict[str, Any]:
     return {
         "runs": compare_runs(runs, "single").as_dict()["rows"],
         "tpoint_arcsec": cm.tpoint_arcsec,
+        "tpoint_sigma_arcsec": cm.tpoint_sigma_arcsec,
+        "round_trip_rms_arcsec": cm.round_trip_rms_arcsec,
+        "warnings": cm.warnings,
+        "issues": {drive: len(an.issues) for drive, an in runs.items()},
         "residual_rms_arcsec": {k: v * 3600 for k, v in cm.residual_rms_deg.items()},
     }
 
