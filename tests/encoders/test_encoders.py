@@ -18,6 +18,7 @@ from antenna_metrology.encoders import (
     chunk_columns,
     compare_runs,
     fit_correction,
+    fit_correction_arrays,
     simulate_log,
     unwrap_counts,
 )
@@ -98,13 +99,21 @@ def _cycle(enc, **kw):
 # chain (counts, unwrap, referencing, segmentation, statistics) is unchanged,
 # nothing about the physics. Pinned at rel 1 % to what the twin produces today
 # (seed 0), so a change of the chain or of the twin fails here.
+# Re-derived in issue 10: the errors are referenced to the mean of the first 1 s
+# of rest (101 samples) instead of one noisy sample, the segments end where the
+# rest begins and D's 0.6 ms delay is compensated. The cycle means moved by
+# -0.00046 ... +0.00055 deg (0.6-0.7 count of D: the old single-sample
+# reference's noise), towards the twin's noise-free truth over the same samples
+# (0.210460, 0.059522, 0.030591, 0.030591, 0.150704 deg; now within 4e-5 deg,
+# before within 6e-4); bearing y1 = 0 now reads 0.03055 (+1.8 % on the old pin,
+# the law was fitted through the old reference), the maxima moved by < 0.8 %.
 CALIBRATION_PINS = [
     # (twin parameters, error, cycle mean deg, cycle max deg): produced today
-    ({}, "backlash", 0.20999558, 0.39968071),  # seed: 0.21 / 0.40 (single motor)
-    ({"drive": "dual"}, "backlash", 0.05999912, 0.12988347),  # seed: 0.06 / 0.13
-    ({}, "bearing", 0.03000003, 0.06298903),  # seed: 0.03 / 0.063 (y1 = 0)
-    ({"drive": "dual"}, "bearing", 0.03084658, 0.06353591),  # seed: 0.03 / 0.063
-    ({"y1_mm": 1.5}, "bearing", 0.15000043, 0.25700930),  # seed: 0.15 / 0.257
+    ({}, "backlash", 0.21042314, 0.39960959),  # seed: 0.21 / 0.40 (single motor)
+    ({"drive": "dual"}, "backlash", 0.05953524, 0.12941238),  # seed: 0.06 / 0.13
+    ({}, "bearing", 0.03054919, 0.06299083),  # seed: 0.03 / 0.063 (y1 = 0)
+    ({"drive": "dual"}, "bearing", 0.03060249, 0.06308569),  # seed: 0.03 / 0.063
+    ({"y1_mm": 1.5}, "bearing", 0.15066188, 0.25709693),  # seed: 0.15 / 0.257
 ]
 
 
@@ -117,10 +126,11 @@ def test_calibration_pin_seed_lab_headline_figures(enc, kw, err, mean, mx):
 
 def test_calibration_pin_backlash_mean_grows_1_9_times(enc):
     # calibration pin (see CALIBRATION_PINS): Sec. 4.3, J_min 0.1 -> 1.26 mm
-    # (y2 = 0 -> 1.5 mm) makes the mean x 1.9; the twin gives 1.9000 today
+    # (y2 = 0 -> 1.5 mm) makes the mean x 1.9; the twin gives 1.8990 today (1.9000
+    # with the single-sample reference before issue 10)
     a0 = _cycle(enc)[0].statistics()["backlash"].cycle.mean_deg
     a1 = _cycle(enc, y2_mm=1.5)[0].statistics()["backlash"].cycle.mean_deg
-    assert a1 / a0 == pytest.approx(1.9000, rel=0.01)
+    assert a1 / a0 == pytest.approx(1.8990, rel=0.01)
 
 
 def test_separated_errors_match_the_twins_truth(enc):
@@ -150,8 +160,8 @@ def test_dual_drive_reduction_and_comparison_table(enc):
     d_mean = dual_an.statistics()["backlash"].cycle.mean_deg
     assert dual["backlash_mean_change_pct"] == pytest.approx(100 * (d_mean / s_mean - 1), rel=1e-12)
     # calibration pin (see CALIBRATION_PINS): the seed's "decreasing by 71.4%";
-    # -71.428 % today
-    assert dual["backlash_mean_change_pct"] == pytest.approx(-71.428, rel=0.01)
+    # -71.707 % today (-71.428 % with the single-sample reference before issue 10)
+    assert dual["backlash_mean_change_pct"] == pytest.approx(-71.707, rel=0.01)
     assert abs(dual["bearing_mean_change_pct"]) < 10  # the drive hardly affects the bearing error
     assert table.row("single")["backlash_mean_change_pct"] == 0.0  # the baseline itself
     assert table.as_dict()["rows"][1] == dual
@@ -237,15 +247,20 @@ def test_eccentricity_fit_full_turn_and_partial_arc(rng):
 
 
 def test_delay_estimated_from_three_speeds_and_compensated(enc):
-    runs = []
+    runs, runs_comp = [], []
     for sp in (0.5, 1.0, 2.0):
         cols, _ = simulate_log(enc, MechanismTwin(speed_deg_s=sp), seed=int(sp * 10))
-        an = analyze_log(cols, enc)
-        v = np.gradient(an.elevation_deg, an.t_s)
-        runs.append((an.elevation_deg, v, an.error("bearing")))
+        for comp, out in ((False, runs), (True, runs_comp)):
+            an = analyze_log(cols, enc, compensate_delays=comp)
+            v = np.gradient(an.elevation_deg, an.t_s)
+            out.append((an.elevation_deg, v, an.error("bearing")))
     fit = estimate_delay(runs)
-    # D lags 0.6 ms (config delay_s), C none: relative delay of C vs D = -0.6 ms
+    # as logged: D lags 0.6 ms (config delay_s), C none: relative delay of C vs D = -0.6 ms
     assert fit.delay_s == pytest.approx(-enc.d.delay_s, abs=5 * fit.sigma_s + 2e-5)
+    # analyze_log compensates the configured delay: none is left (5 sigma + 2e-5 s)
+    fit_c = estimate_delay(runs_comp)
+    assert fit_c.delay_s == pytest.approx(0.0, abs=5 * fit_c.sigma_s + 2e-5)
+    assert abs(fit_c.delay_s) < 0.1 * enc.d.delay_s
     t = np.arange(0, 10, 0.01)
     late = np.interp(t - 0.05, t, np.sin(t))
     np.testing.assert_allclose(
@@ -265,15 +280,63 @@ def test_correction_model_residuals_and_tpoint_terms(enc):
     assert r["uncorrected_up"] > 0.05
     assert r["harmonic_up"] < 0.05 * r["uncorrected_up"]
     assert r["table_down"] < 0.05 * r["uncorrected_down"]
-    # TPOINT form reproduces the direction-averaged curve: e = -IE - ECEC cos - ECES sin
+    # TPOINT form reproduces the direction-averaged curve: the file's formula
+    # el_encoder = el - IE - ECEC cos(el) - ECES sin(el) with C = D - e gives
+    # e = IE + ECEC cos + ECES sin (the sign was flipped before issue 10)
     tp = cm.tpoint_arcsec
     el = np.array([10.0, 50.0, 85.0])
     model = (
-        -(tp["IE"] + tp["ECEC"] * np.cos(np.deg2rad(el)) + tp["ECES"] * np.sin(np.deg2rad(el)))
-        / 3600
-    )
+        tp["IE"] + tp["ECEC"] * np.cos(np.deg2rad(el)) + tp["ECES"] * np.sin(np.deg2rad(el))
+    ) / 3600
     both = 0.5 * (cm.predict_deg(el, np.ones(3, bool)) + cm.predict_deg(el, np.zeros(3, bool)))
     assert np.abs(model - both).max() < 3 * r["tpoint_terms_both"]
+    # the round trip on the log: the formula applied to D predicts C; the residual
+    # drops from 426" to 12" (with the old signs it doubled, to 851")
+    ok = np.isfinite(an.error("bearing")) & (an.segment != 0)
+    d = an.elevation_deg[ok]
+    c = d - an.error("bearing")[ok]
+    rad = np.deg2rad(d)
+
+    def applied(sign):
+        pred = d - sign * (tp["IE"] + tp["ECEC"] * np.cos(rad) + tp["ECES"] * np.sin(rad)) / 3600
+        return np.sqrt(np.mean((c - pred) ** 2)) * 3600
+
+    before = np.sqrt(np.mean((c - d) ** 2)) * 3600
+    assert cm.round_trip_rms_arcsec["uncorrected"] == pytest.approx(before, rel=1e-12)
+    assert cm.round_trip_rms_arcsec["tpoint_applied"] == pytest.approx(applied(1), rel=1e-12)
+    assert applied(1) < 0.05 * before
+    assert applied(-1) == pytest.approx(2 * before, rel=0.05)  # the old sign doubles it
+
+
+def test_tpoint_terms_standard_errors_and_correlation(enc):
+    an, _ = _cycle(enc, y1_mm=1.0)
+    cm = fit_correction(an, "bearing")
+    ok = np.isfinite(an.error("bearing")) & (an.segment != 0)
+    el = np.deg2rad(an.elevation_deg[ok])
+    a = np.column_stack([np.ones(el.size), np.cos(el), np.sin(el)])
+    coef, *_ = np.linalg.lstsq(a, an.error("bearing")[ok], rcond=None)
+    r = an.error("bearing")[ok] - a @ coef
+    cov = (r @ r) / (el.size - 3) * np.linalg.inv(a.T @ a) * 3600**2
+    sig = np.sqrt(np.diag(cov))
+    got = [cm.tpoint_sigma_arcsec[k] for k in ("IE", "ECEC", "ECES")]
+    np.testing.assert_allclose(got, sig, rtol=1e-9)
+    corr = np.array(cm.tpoint_correlation)
+    np.testing.assert_allclose(corr, cov / np.outer(sig, sig), atol=1e-9)
+    np.testing.assert_allclose(np.diag(corr), 1.0, atol=1e-12)
+    # over 5-90 deg, 1 and cos E are nearly collinear: the model says so
+    assert corr[0, 1] < -0.95
+    assert any("does not separate IE and ECEC" in w for w in cm.warnings)
+    # over a full turn the three are uncorrelated and there is no warning
+    e_full = np.linspace(0.0, 360.0, 3601)
+    full = fit_correction_arrays(
+        np.concatenate([e_full, e_full]),
+        np.concatenate([0.01 + 0.002 * np.cos(np.deg2rad(e_full))] * 2),
+        np.repeat([1, -1], e_full.size),
+    )
+    assert np.abs(np.array(full.tpoint_correlation) - np.eye(3)).max() < 0.01
+    assert full.warnings == []
+    assert full.tpoint_arcsec["IE"] == pytest.approx(36.0, abs=1e-6)
+    assert full.tpoint_arcsec["ECEC"] == pytest.approx(7.2, abs=1e-6)
 
 
 def test_twin_is_reproducible(enc):
