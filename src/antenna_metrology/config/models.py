@@ -30,6 +30,9 @@ __all__ = [
     "Detector",
     "ElevationEncoder",
     "EncodersSection",
+    "FbgNoise",
+    "FbgPlausibility",
+    "FbgScreening",
     "FbgSection",
     "FbgTwin",
     "Fibre",
@@ -240,6 +243,11 @@ class StrainSensor(_Model):
 
     @model_validator(mode="after")
     def _check(self) -> StrainSensor:
+        if self.max_jump_pm is not None:
+            raise ValueError(
+                "'max_jump_pm' is no longer used: samples are screened by the spike "
+                "detector of [fbg.screening] (a load step is not a fault); remove the key"
+            )
         if (self.x_mm is None) == (self.x_frac is None):
             raise ValueError("give exactly one of 'x_mm' or 'x_frac'")
         if self.band_nm is not None:
@@ -292,6 +300,48 @@ class FbgTwin(_Model):
     platform_stiffness_factor: Annotated[float, Field(ge=1)] = 1000.0
 
 
+class FbgNoise(_Model):
+    """Read-out noise the FBG solve reports its one-sigma from (and screens against)."""
+
+    wavelength_pm: Annotated[float, Field(gt=0, lt=1e3)] = 1.0
+    temperature_k: Annotated[float, Field(ge=0, lt=100)] = 0.1
+
+
+class FbgScreening(_Model):
+    """Per-sensor spike detection (a Hampel filter over a short centred window).
+
+    A sample is a ``spike`` when it differs from the median of the
+    ``window_samples`` centred on it by more than ``threshold_sigma`` times the
+    larger of the window's robust scale (1.4826 MAD) and the configured
+    wavelength noise. A persistent change passes the filter; it is flagged
+    ``step`` (kept, a real load change) when the medians before and after differ
+    by more than ``step_pm``.
+    """
+
+    window_samples: Annotated[int, Field(ge=3, le=101)] = 7
+    threshold_sigma: Annotated[float, Field(gt=2, le=100)] = 6.0
+    step_pm: Annotated[float, Field(gt=0)] = 50.0
+    chi2_p_value: Annotated[float, Field(gt=0, lt=0.5)] = 1e-3
+
+
+class FbgPlausibility(_Model):
+    """Physical bounds on every FBG input; a sample outside is ``implausible`` (with a
+    hint at the likely unit mistake)."""
+
+    strain_abs_max: Annotated[float, Field(gt=0, lt=1)] = 5e-3
+    temperature_c: tuple[Finite, Finite] = (-60.0, 80.0)
+    elevation_deg: tuple[Finite, Finite] = (-10.0, 100.0)
+    wavelength_nm: tuple[Finite, Finite] = (800.0, 1700.0)
+
+    @model_validator(mode="after")
+    def _order(self) -> FbgPlausibility:
+        for k in ("temperature_c", "elevation_deg", "wavelength_nm"):
+            lo, hi = getattr(self, k)
+            if not lo < hi:
+                raise ValueError(f"'{k}' must be (low, high) with low < high, got {(lo, hi)}")
+        return self
+
+
 class FbgSection(_Model):
     """The contact chain: legs, strain and temperature sensors, constants."""
 
@@ -299,6 +349,9 @@ class FbgSection(_Model):
     fibre: Fibre = Fibre()
     reference_temperature_c: Finite = 20.0
     twin: FbgTwin = FbgTwin()
+    noise: FbgNoise = FbgNoise()
+    screening: FbgScreening = FbgScreening()
+    plausibility: FbgPlausibility = FbgPlausibility()
     legs: Annotated[list[Leg], Field(min_length=1)]
     sensors: Annotated[list[StrainSensor], Field(min_length=1)]
     temperature_sensors: list[TemperatureSensor] = []
