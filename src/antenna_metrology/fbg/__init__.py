@@ -45,21 +45,27 @@ from .placement import (
 )
 from .sensors import (
     STRAIN_STATUSES,
+    USABLE_STATUSES,
     SensorModel,
     StrainChannel,
     StrainSamples,
     TemperatureChannel,
+    screen_series,
+    strain_unit_hint,
     strains_from_wavelengths,
     temperature_histories,
     temperature_of,
+    temperature_unit_hint,
+    wavelength_unit_hint,
 )
-from .simulate import FbgSimulation, simulate_readings
+from .simulate import FbgSimulation, simulate_readings, thermal_truth
 from .solve import (
     LEG_STATUSES,
     PLATFORM_STATUSES,
     LegDeflection,
     NoisePropagation,
     PlatformResult,
+    elevation_plausibility,
     leg_deflection,
     pivot_strains,
     propagate_noise,
@@ -76,6 +82,7 @@ __all__ = [
     "STANDARD_GRAVITY_M_S2",
     "STRAIN_MODELS",
     "STRAIN_STATUSES",
+    "USABLE_STATUSES",
     "ElementKind",
     "FbgSimulation",
     "ForwardResult",
@@ -95,6 +102,7 @@ __all__ = [
     "StructureModel",
     "TemperatureChannel",
     "b_matrix",
+    "elevation_plausibility",
     "end_load_basis",
     "gravity_change",
     "gravity_vector",
@@ -106,14 +114,36 @@ __all__ = [
     "propagate_noise",
     "propose",
     "report",
+    "screen_series",
     "simulate_readings",
     "solve_platform",
     "solve_readings",
     "solve_strain_table",
     "solve_structure",
+    "strain_unit_hint",
     "strains_from_wavelengths",
     "surface_row",
     "surface_strain_exact",
     "temperature_histories",
     "temperature_of",
+    "temperature_unit_hint",
+    "thermal_truth",
+    "wavelength_unit_hint",
 ]
+
+
+def __dir__() -> list[str]:
+    """The public namespace only (``__all__`` and the submodules)."""
+    return sorted(
+        [
+            *__all__,
+            "forward",
+            "gravity",
+            "ifem",
+            "model",
+            "placement",
+            "sensors",
+            "simulate",
+            "solve",
+        ]
+    )

@@ -82,6 +82,8 @@ class StructureModel:
         Axis gravity turns about as the structure pitches (global).
     platform_stiffness_factor : float
         Platform members' stiffness relative to a leg's material.
+    thermal_expansion_per_k : float
+        The legs' ``alpha_s`` (1/K), for the twin's thermal strain (:mod:`.simulate`).
     """
 
     platform: PlatformModel
@@ -94,10 +96,28 @@ class StructureModel:
     gravity_m_s2: float = STANDARD_GRAVITY_M_S2
     elevation_axis: FloatArray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0]))
     platform_stiffness_factor: float = 1000.0
+    thermal_expansion_per_k: float = 0.0
 
     @classmethod
-    def from_config(cls, fbg: FbgSection) -> StructureModel:
-        """Compile the ``[fbg]`` section (material, legs, sensors, ``[fbg.twin]`` loads)."""
+    def from_config(cls, fbg: FbgSection | None) -> StructureModel:
+        """Compile the ``[fbg]`` section (material, legs, sensors, ``[fbg.twin]`` loads).
+
+        Parameters
+        ----------
+        fbg : FbgSection
+            ``cfg.fbg``.
+
+        Returns
+        -------
+        StructureModel
+
+        Raises
+        ------
+        InputError
+            ``fbg`` is None (no ``[fbg]`` section).
+        """
+        if fbg is None:
+            raise InputError("StructureModel.from_config: the configuration has no [fbg] section")
         mat, tw = fbg.material, fbg.twin
         return cls(
             PlatformModel.from_config(fbg),
@@ -110,6 +130,7 @@ class StructureModel:
             float(tw.gravity_m_s2),
             np.asarray(tw.elevation_axis, dtype=float),
             float(tw.platform_stiffness_factor),
+            float(mat.thermal_expansion_per_k),
         )
 
     def gravity_change(self, pitch_deg: ArrayLike) -> FloatArray:
@@ -233,7 +254,15 @@ def solve_structure(
     -------
     ForwardResult
         Units inside PyNite: N, mm, MPa.
+
+    Raises
+    ------
+    InputError
+        A non-finite angle, or no angle.
     """
+    ang = np.atleast_1d(np.asarray(pitch_deg, dtype=float)).reshape(-1)
+    if ang.size == 0 or not np.isfinite(ang).all() or not np.isfinite(reference_pitch_deg):
+        raise InputError(f"pitch_deg: expected finite angles (deg), got {ang.tolist()}")
     fem_cls = _pynite()
     model_p = structure.platform
     tw = structure

@@ -364,6 +364,24 @@ class LegModel:
         sv = np.linalg.svd(m / norms, compute_uv=False)
         return float(sv[0] / sv[-1]) if sv[-1] > 0 else np.inf
 
+    def redundancy(self, mask: NDArray[np.bool_] | None = None) -> int:
+        """Sensors beyond the six the strain model needs (the residual's degrees of freedom).
+
+        Parameters
+        ----------
+        mask : ndarray of bool, shape (m,), optional
+            The working sensors (default all).
+
+        Returns
+        -------
+        int
+            ``m' - 6`` for the end-load form (0 when fewer); for the ``station``
+            form 0 (each station is solved exactly; no residual is formed).
+        """
+        if self.strain_model == "station":
+            return 0
+        return max(0, int(self._use(mask).sum()) - 6)
+
     def _station_conditions(self, mask):
         use = self._use(mask)
         out = {}
@@ -447,6 +465,22 @@ class LegModel:
         out[:, 3, 2] = -x / ks  # e4 = Vz / (k^2 G A)
         out[:, 4, 1] = -x / ks  # e5 = Vy / (k^2 G A)
         return out
+
+    def particular_sensor_strains(self, mask: NDArray[np.bool_] | None = None) -> FloatArray:
+        """The used sensors' strains per unit uniform load (the part beyond the end-load model).
+
+        Parameters
+        ----------
+        mask : ndarray of bool, shape (m,), optional
+
+        Returns
+        -------
+        ndarray, shape (m', 3)
+            Strain per load ``q`` (N/mm, local axes).
+        """
+        use = self._use(mask)
+        rows = surface_row(self.theta_deg[use], self.beta_deg[use], self.radius_mm, self.poisson)
+        return np.einsum("mk,mkq->mq", rows, self.particular_strains(self.x_mm[use]))
 
     def self_weight_load(self, gravity_change_m_s2: ArrayLike) -> FloatArray:
         """The change of the leg's weight per length, global (N/mm).
@@ -572,6 +606,9 @@ class PlatformModel:
     elevation_axis : ndarray, shape (3,)
         Axis the structure pitches about (global), for the self-weight term.
     gravity_m_s2 : float
+    thermal_expansion_per_k : float
+        The legs' ``alpha_s`` (1/K): their isotropic thermal strain, removed before
+        the mechanical strain map when the temperature is known.
     """
 
     legs: tuple[LegModel, ...]
@@ -580,6 +617,7 @@ class PlatformModel:
     density_kg_m3: float = 0.0
     elevation_axis: FloatArray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0]))
     gravity_m_s2: float = STANDARD_GRAVITY_M_S2
+    thermal_expansion_per_k: float = 0.0
     _cache: dict = field(default_factory=dict, repr=False)
 
     @classmethod
@@ -592,7 +630,22 @@ class PlatformModel:
             The configuration's section (read here only).
         strain_model : {"end-load", "station"}
             Section strains from surface strains (module docstring).
+
+        Returns
+        -------
+        PlatformModel
+
+        Raises
+        ------
+        InputError
+            ``fbg`` is None (the configuration has no ``[fbg]`` section) or an
+            unknown strain model.
         """
+        if fbg is None:
+            raise InputError(
+                "PlatformModel.from_config: the configuration has no [fbg] section "
+                "(expected cfg.fbg of a configuration with one, e.g. seed-fbg-lab)"
+            )
         if strain_model not in STRAIN_MODELS:
             raise InputError(
                 f"strain model: expected one of {list(STRAIN_MODELS)}, got {strain_model!r}"
@@ -634,6 +687,7 @@ class PlatformModel:
             float(mat.density_kg_m3),
             np.asarray(fbg.twin.elevation_axis, dtype=float),
             float(fbg.twin.gravity_m_s2),
+            float(mat.thermal_expansion_per_k),
         )
 
     # ------------------------------------------------------------ lookups

@@ -1,25 +1,37 @@
 """FBG wavelengths to strain, with temperature compensation (Zhao et al. Eq. 16, 19).
 
 A grating bonded to a leg follows the leg's total surface strain
-``eps_total`` (mechanical plus the leg's own thermal expansion, which is real
-deformation and stays in):
+``eps_total = eps_mech + alpha_s dT`` (mechanical plus the leg's own isotropic
+thermal expansion). The free fibre's own expansion ``alpha_f dT`` changes the
+grating period without stress, so the photo-elastic reduction applies only to
+the strain the leg imposes beyond it, ``eps_total - alpha_f dT``:
 
-    dlambda / lambda0 = (1 - p_e) eps_total + xi dT          (model "bonded")
+    dlambda / lambda0 = (1 - p_e) eps_total + (xi + p_e alpha_f) dT      (model "bonded")
 
-so ``eps_total = (dlambda / lambda0 - xi dT) / (1 - p_e)``. The paper instead
-removes the free fibre's response ``(alpha_f + xi) dT lambda0`` (Eq. 16) before
-Eq. 19:
+(the free-fibre relation ``dlambda/lambda0 = (1 - p_e) eps + (alpha_f + xi) dT``
+of Kersey et al. 1997, J. Lightwave Technol. 15, 1442, Eq. 3, with the bonded
+fibre's strain ``eps = eps_total - alpha_f dT``; the ``p_e alpha_f`` term is
+0.15 microstrain per kelvin of apparent strain for silica, 0.22 x 0.55e-6 / 0.78).
+So ``eps_total = (dlambda / lambda0 - (xi + p_e alpha_f) dT) / (1 - p_e)``. The
+paper instead removes the free fibre's whole response ``(alpha_f + xi) dT`` (Eq. 16):
 
     eps_paper = (dlambda / lambda0 - (alpha_f + xi) dT) / (1 - p_e)   (model "paper")
 
-which differs by ``alpha_f dT / (1 - p_e)`` (0.7 microstrain per kelvin for
-silica): selectable, and stated in docs/fbg.md.
+which is ``alpha_f dT`` lower (0.55 microstrain per kelvin): selectable, stated in
+docs/fbg.md. The leg's thermal strain ``alpha_s dT`` stays in ``eps_total``; the
+solve removes it before the mechanical strain map when the temperature is known
+(the ``delta_t_k`` column of the strains table; :func:`~.solve.solve_platform`).
 
-Every sample gets a status: ``ok``; ``lost`` (NaN peak); ``out-of-band``
-(outside the sensor's band); ``jump`` (a change beyond ``max_jump_pm`` from the
-previous good sample of that sensor); ``no-temperature`` (compensation asked
-for and no temperature at that time). Only ``ok`` samples carry a strain;
-the others are NaN.
+Every sample gets a status: ``ok``; ``lost`` (NaN peak); ``implausible`` (a
+wavelength, temperature or strain outside the physical bounds of
+``[fbg.plausibility]``, with a hint at the likely unit mistake in ``notes``);
+``out-of-band`` (outside the sensor's band); ``spike`` (a single sample away
+from the median of its neighbours: the Hampel filter of ``[fbg.screening]``);
+``step`` (the first sample after a persistent change: a real load change, kept
+and used); ``no-temperature`` (compensation asked for and no temperature at that
+time). Only ``ok`` and ``step`` samples carry a strain; the others are NaN. The
+screening never lets one bad sample poison later ones: it compares each sample
+with the median of its neighbours, not with "the previous good sample".
 
 The configuration is compiled once into a :class:`SensorModel`
 (:meth:`SensorModel.from_config`); :func:`strains_from_wavelengths` takes it.
@@ -28,7 +40,7 @@ The configuration is compiled once into a :class:`SensorModel`
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
@@ -42,16 +54,23 @@ if TYPE_CHECKING:
 
 __all__ = [
     "STRAIN_STATUSES",
+    "USABLE_STATUSES",
     "SensorModel",
     "StrainChannel",
     "StrainSamples",
     "TemperatureChannel",
+    "screen_series",
+    "strain_unit_hint",
     "strains_from_wavelengths",
     "temperature_histories",
     "temperature_of",
+    "temperature_unit_hint",
+    "wavelength_unit_hint",
 ]
 
-STRAIN_STATUSES = ("ok", "lost", "out-of-band", "jump", "no-temperature")
+STRAIN_STATUSES = ("ok", "step", "lost", "implausible", "out-of-band", "spike", "no-temperature")
+#: Statuses whose strain is used by the solve.
+USABLE_STATUSES = ("ok", "step")
 
 
 @dataclass(frozen=True)
@@ -65,8 +84,6 @@ class StrainChannel:
         Bragg wavelength at zero strain and the reference temperature (nm).
     band_nm : tuple of float or None
         ``(low, high)`` band (nm); outside it a sample is ``out-of-band``.
-    max_jump_pm : float or None
-        Largest plausible change from the previous good sample (pm).
     temperature_sensor : str or None
         The temperature reading that compensates this sensor (None: the
         reference temperature is assumed).
@@ -75,7 +92,6 @@ class StrainChannel:
     name: str
     wavelength_ref_nm: float
     band_nm: tuple[float, float] | None = None
-    max_jump_pm: float | None = None
     temperature_sensor: str | None = None
 
 
@@ -115,6 +131,15 @@ class SensorModel:
         ``xi`` (1/K).
     reference_temperature_c : float
         Temperature of the reference wavelengths (deg C).
+    wavelength_noise_pm, temperature_noise_k : float
+        Configured read-out noise (pm, K): the reported one-sigma and the
+        spike detector's noise floor.
+    window_samples, threshold_sigma, step_pm : int, float, float
+        The spike detector (``[fbg.screening]``).
+    strain_abs_max : float
+        Largest plausible strain magnitude (dimensionless).
+    temperature_range_c, wavelength_range_nm : tuple of float
+        Plausible temperature (deg C) and wavelength (nm) bounds.
     """
 
     strain: tuple[StrainChannel, ...]
@@ -123,18 +148,45 @@ class SensorModel:
     fibre_expansion_per_k: float = 0.55e-6
     thermo_optic_per_k: float = 6.7e-6
     reference_temperature_c: float = 20.0
+    wavelength_noise_pm: float = 1.0
+    temperature_noise_k: float = 0.1
+    window_samples: int = 7
+    threshold_sigma: float = 6.0
+    step_pm: float = 50.0
+    strain_abs_max: float = 5e-3
+    temperature_range_c: tuple[float, float] = (-60.0, 80.0)
+    wavelength_range_nm: tuple[float, float] = (800.0, 1700.0)
 
     @classmethod
-    def from_config(cls, fbg: FbgSection) -> SensorModel:
-        """Compile the ``[fbg]`` section's sensors and fibre constants."""
-        fib = fbg.fibre
+    def from_config(cls, fbg: FbgSection | None) -> SensorModel:
+        """Compile the ``[fbg]`` section's sensors, fibre constants, noise and screening.
+
+        Parameters
+        ----------
+        fbg : FbgSection
+            ``cfg.fbg``.
+
+        Returns
+        -------
+        SensorModel
+
+        Raises
+        ------
+        InputError
+            ``fbg`` is None (the configuration has no ``[fbg]`` section).
+        """
+        if fbg is None:
+            raise InputError(
+                "SensorModel.from_config: the configuration has no [fbg] section "
+                "(expected cfg.fbg of a configuration with one, e.g. seed-fbg-lab)"
+            )
+        fib, scr, pl = fbg.fibre, fbg.screening, fbg.plausibility
         return cls(
             tuple(
                 StrainChannel(
                     s.name,
                     float(s.wavelength_ref_nm),
                     None if s.band_nm is None else (float(s.band_nm[0]), float(s.band_nm[1])),
-                    None if s.max_jump_pm is None else float(s.max_jump_pm),
                     s.temperature_sensor,
                 )
                 for s in fbg.sensors
@@ -147,6 +199,14 @@ class SensorModel:
             float(fib.thermal_expansion_per_k),
             float(fib.thermo_optic_per_k),
             float(fbg.reference_temperature_c),
+            float(fbg.noise.wavelength_pm),
+            float(fbg.noise.temperature_k),
+            int(scr.window_samples),
+            float(scr.threshold_sigma),
+            float(scr.step_pm),
+            float(pl.strain_abs_max),
+            (float(pl.temperature_c[0]), float(pl.temperature_c[1])),
+            (float(pl.wavelength_nm[0]), float(pl.wavelength_nm[1])),
         )
 
     @property
@@ -177,10 +237,16 @@ class SensorModel:
         raise InputError(f"sensor {name!r} is not a strain sensor of the configuration")
 
     @property
+    def bonded_thermal_per_k(self) -> float:
+        """Relative wavelength change per kelvin of a bonded grating beyond its
+        strain, ``xi + p_e alpha_f`` (1/K; module docstring)."""
+        return self.thermo_optic_per_k + self.photoelastic_pe * self.fibre_expansion_per_k
+
+    @property
     def strain_per_k(self) -> float:
         """Apparent strain of a 1 K temperature error under the ``bonded`` model,
-        ``xi / (1 - p_e)`` (Eq. 19; dimensionless per K)."""
-        return self.thermo_optic_per_k / (1.0 - self.photoelastic_pe)
+        ``(xi + p_e alpha_f) / (1 - p_e)`` (Eq. 19; dimensionless per K)."""
+        return self.bonded_thermal_per_k / (1.0 - self.photoelastic_pe)
 
     def wavelength_nm(self, strain: ArrayLike, delta_t_k: ArrayLike = 0.0) -> NDArray[np.float64]:
         """Bragg wavelengths of the strain sensors (the ``bonded`` model, inverse of Eq. 19).
@@ -195,7 +261,7 @@ class SensorModel:
         Returns
         -------
         ndarray, shape (..., m)
-            ``lambda0 (1 + (1 - p_e) eps + xi dT)`` (nm).
+            ``lambda0 (1 + (1 - p_e) eps + (xi + p_e alpha_f) dT)`` (nm).
         """
         eps = np.asarray(strain, dtype=float)
         m = len(self.strain)
@@ -203,7 +269,7 @@ class SensorModel:
             raise ShapeError(f"strain: expected shape (..., {m}), got {eps.shape}")
         lam0 = np.array([s.wavelength_ref_nm for s in self.strain])
         return lam0 * (
-            1 + (1 - self.photoelastic_pe) * eps + self.thermo_optic_per_k * np.asarray(delta_t_k)
+            1 + (1 - self.photoelastic_pe) * eps + self.bonded_thermal_per_k * np.asarray(delta_t_k)
         )
 
 
@@ -223,6 +289,8 @@ class StrainSamples(Result):
         One of :data:`STRAIN_STATUSES`.
     is_strain_sensor : ndarray of bool, shape (n,)
         False for the rows of FBG temperature sensors.
+    notes : list of str
+        One line per kind of implausible input, with the likely unit mistake.
     """
 
     t_s: NDArray[np.float64]
@@ -231,16 +299,19 @@ class StrainSamples(Result):
     delta_t_k: NDArray[np.float64]
     status: NDArray[np.object_]
     is_strain_sensor: NDArray[np.bool_]
+    notes: list[str] = field(default_factory=list)
 
     def strain_table(self) -> dict[str, np.ndarray]:
         """The strain sensors' rows as columns of the ``strains`` table
-        (docs/formats.md): ``t_s``, ``sensor``, ``strain``, ``status``."""
+        (docs/formats.md): ``t_s``, ``sensor``, ``strain``, ``status``, ``delta_t_k``
+        (the compensating temperature above the reference, K; NaN when unknown)."""
         k = self.is_strain_sensor
         return {
             "t_s": self.t_s[k],
             "sensor": self.sensor[k],
             "strain": self.strain[k],
             "status": self.status[k],
+            "delta_t_k": self.delta_t_k[k],
         }
 
     def status_counts(self) -> dict[str, int]:
@@ -365,28 +436,51 @@ def strains_from_wavelengths(
         raise InputError(f"{source}: sensor(s) {unknown} are not in the configuration")
     k = 1.0 - sensors.photoelastic_pe
     status = np.full(t.size, "ok", dtype=object)
+    notes: list[str] = []
+    lo_w, hi_w = sensors.wavelength_range_nm
 
-    def screen(idx, ref_nm, band, max_jump_pm):
-        """Flag lost / out-of-band / jump samples of one sensor (time order)."""
+    def screen(idx, band):
+        """Flag lost / implausible / out-of-band / spike / step samples of one sensor."""
         lam_s = lam[idx]
         st = np.where(np.isnan(lam_s), "lost", "ok").astype(object)
+        with np.errstate(invalid="ignore"):
+            bad = ~np.isnan(lam_s) & ((lam_s < lo_w) | (lam_s > hi_w))
+        if bad.any():
+            st[bad] = "implausible"
+            notes.append(
+                f"{source}: {int(bad.sum())} wavelength(s) outside {lo_w:g}..{hi_w:g} nm, e.g. "
+                f"{lam_s[bad][0]:g}{wavelength_unit_hint(lam_s[bad][0])}"
+            )
         if band is not None:
             with np.errstate(invalid="ignore"):
                 out = (lam_s < band[0]) | (lam_s > band[1])
             st[out & (st == "ok")] = "out-of-band"
-        if max_jump_pm is not None:
-            prev = np.nan
-            for i in np.argsort(t[idx], kind="stable"):
-                if st[i] != "ok":
-                    continue
-                if np.isfinite(prev) and abs(lam_s[i] - prev) * 1e3 > max_jump_pm:
-                    st[i] = "jump"
-                    continue
-                prev = lam_s[i]
+        good = np.flatnonzero(st == "ok")
+        order = good[np.argsort(t[idx][good], kind="stable")]
+        st[order] = screen_series(
+            lam_s[order] * 1e3,
+            noise=sensors.wavelength_noise_pm,
+            window=sensors.window_samples,
+            threshold_sigma=sensors.threshold_sigma,
+            step=sensors.step_pm,
+        )
         return st
 
     # temperature sensors first: FBG ones give temperature histories
-    temp_hist: dict[str, tuple[np.ndarray, np.ndarray]] = dict(temperatures or {})
+    lo_t, hi_t = sensors.temperature_range_c
+    temp_hist: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    implausible_t: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for name, (th, tv) in dict(temperatures or {}).items():
+        th, tv = np.asarray(th, dtype=float), np.asarray(tv, dtype=float)
+        with np.errstate(invalid="ignore"):
+            bad = np.isfinite(tv) & ((tv < lo_t) | (tv > hi_t))
+        if bad.any():
+            notes.append(
+                f"temperatures: {name}: {int(bad.sum())} reading(s) outside {lo_t:g}..{hi_t:g} "
+                f"deg C, e.g. {tv[bad][0]:g}{temperature_unit_hint(tv[bad][0])}"
+            )
+        temp_hist[name] = (th[~bad], tv[~bad])
+        implausible_t[name] = (th[bad], tv[bad])
     for name, ts in temp_cfg.items():
         idx = np.flatnonzero(names == name)
         if ts.kind == "thermometer":
@@ -396,29 +490,46 @@ def strains_from_wavelengths(
                     "the temperatures table"
                 )
             continue
-        st = screen(idx, ts.wavelength_ref_nm, None, None)
-        status[idx] = st
-        good = st == "ok"
+        st = screen(idx, None)
         d_t = (lam[idx] - ts.wavelength_ref_nm) * 1e3 / ts.sensitivity_pm_per_k
-        temp_hist[name] = (t[idx][good], sensors.reference_temperature_c + d_t[good])
+        temp_c = sensors.reference_temperature_c + d_t
+        with np.errstate(invalid="ignore"):
+            bad = (st == "ok") & ((temp_c < lo_t) | (temp_c > hi_t))
+        if bad.any():
+            st[bad] = "implausible"
+            notes.append(
+                f"{source}: FBG temperature sensor {name}: {int(bad.sum())} reading(s) give "
+                f"temperatures outside {lo_t:g}..{hi_t:g} deg C"
+            )
+        status[idx] = st
+        good = np.isin(st, USABLE_STATUSES)
+        temp_hist[name] = (t[idx][good], temp_c[good])
+        implausible_t[name] = (t[idx][bad], temp_c[bad])
     strain = np.full(t.size, np.nan)
     delta_t = np.full(t.size, np.nan)
     for name, s in strain_cfg.items():
         idx = np.flatnonzero(names == name)
         if idx.size == 0:
             continue
-        st = screen(idx, s.wavelength_ref_nm, s.band_nm, s.max_jump_pm)
+        st = screen(idx, s.band_nm)
+        usable = np.isin(st, USABLE_STATUSES)
         # temperature at each sample
         if s.temperature_sensor is not None:
             hist = temp_hist.get(s.temperature_sensor)
             temp = temperature_of(t[idx], *hist) if hist is not None else np.full(idx.size, np.nan)
-            no_t = ~np.isfinite(temp) & (st == "ok")
+            no_t = ~np.isfinite(temp) & usable
+            bad_t = implausible_t.get(s.temperature_sensor)
+            if bad_t is not None and bad_t[0].size:
+                imp = no_t & np.isin(t[idx], bad_t[0])
+                st[imp] = "implausible"
+                no_t &= ~imp
             st[no_t] = "no-temperature"
         else:
             temp = np.full(idx.size, sensors.reference_temperature_c)
+        usable = np.isin(st, USABLE_STATUSES)
         if reference == "first":
             order = np.argsort(t[idx], kind="stable")
-            first = next((i for i in order if st[i] == "ok"), None)
+            first = next((i for i in order if usable[i]), None)
             if first is None:
                 status[idx] = st
                 continue
@@ -427,13 +538,155 @@ def strains_from_wavelengths(
             ref_nm, ref_t = s.wavelength_ref_nm, sensors.reference_temperature_c
         d_t = temp - ref_t
         rel = (lam[idx] - ref_nm) / ref_nm
-        thermal = sensors.thermo_optic_per_k + (
-            sensors.fibre_expansion_per_k if model == "paper" else 0.0
+        thermal = (
+            sensors.thermo_optic_per_k + sensors.fibre_expansion_per_k
+            if model == "paper"
+            else sensors.bonded_thermal_per_k
         )
         e = (rel - thermal * d_t) / k
-        ok = st == "ok"
-        strain[idx[ok]] = e[ok]
+        with np.errstate(invalid="ignore"):
+            huge = usable & (np.abs(e) > sensors.strain_abs_max)
+        if huge.any():
+            st[huge] = "implausible"
+            notes.append(
+                f"{source}: {name}: {int(huge.sum())} strain(s) beyond "
+                f"{sensors.strain_abs_max:g} (e.g. {e[huge][0]:.3g}): a wrong reference "
+                "wavelength or a wavelength of another grating?"
+            )
+            usable &= ~huge
+        strain[idx[usable]] = e[usable]
         delta_t[idx] = d_t
         status[idx] = st
     is_strain = np.array([n in strain_cfg for n in names.tolist()], dtype=bool)
-    return StrainSamples(t, names, strain, delta_t, status, is_strain)
+    return StrainSamples(t, names, strain, delta_t, status, is_strain, notes)
+
+
+def screen_series(
+    values_pm: ArrayLike,
+    *,
+    noise: float,
+    window: int = 7,
+    threshold_sigma: float = 6.0,
+    step: float = 50.0,
+) -> NDArray[np.object_]:
+    """Spike and step screening of one sensor's good samples in time order (Hampel).
+
+    A sample is a ``spike`` when it differs from the median of the other samples
+    of the ``window`` centred on it (truncated at the ends) by more than
+    ``threshold_sigma`` times the larger of the window's robust scale
+    (1.4826 MAD) and ``noise``, and neither neighbour agrees with it within that
+    threshold (a persistent change is corroborated by the next sample: it is not
+    a spike). A sample is a ``step`` when the medians of the half windows before
+    and from it differ by more than ``step`` and it is the largest change there
+    (kept: a real load change). Medians only: one bad sample, the first one too,
+    never changes the verdict on the others. Fewer than 3 samples: not screened.
+
+    Parameters
+    ----------
+    values_pm : array_like, shape (n,)
+        Finite readings in time order (pm, or any unit of ``noise`` and ``step``).
+    noise : float
+        Read-out noise, one sigma (same unit), > 0.
+    window : int
+        Samples in the window (>= 3).
+    threshold_sigma : float
+    step : float
+        Smallest change flagged ``step`` (same unit).
+
+    Returns
+    -------
+    ndarray of str, shape (n,)
+        ``ok``, ``spike`` or ``step``.
+    """
+    v = np.asarray(values_pm, dtype=float)
+    n = v.size
+    out = np.full(n, "ok", dtype=object)
+    if n < 3:
+        return out
+    h = max(1, window // 2)
+    thr = np.empty(n)
+    dev = np.empty(n)
+    for i in range(n):
+        lo, hi = max(0, i - h), min(n, i + h + 1)
+        win = v[lo:hi]
+        others = np.delete(win, i - lo)
+        med = np.median(others)
+        mad = np.median(np.abs(win - np.median(win)))
+        thr[i] = threshold_sigma * max(1.4826 * mad, noise)
+        dev[i] = abs(v[i] - med)
+    spike = dev > thr
+    for i in np.flatnonzero(spike):
+        nb = [j for j in (i - 1, i + 1) if 0 <= j < n]
+        if not any(abs(v[j] - v[i]) <= thr[i] for j in nb):
+            out[i] = "spike"
+    good = np.flatnonzero(out == "ok")
+    g = v[good]
+    m = g.size
+    if m >= 2:
+        d = np.abs(np.diff(g))
+        for k in range(1, m):
+            before = g[max(0, k - h) : k]
+            after = g[k : min(m, k + h)]
+            if abs(np.median(after) - np.median(before)) <= step:
+                continue
+            if d[k - 1] >= d[max(0, k - h) : min(m - 1, k + h)].max():
+                out[good[k]] = "step"
+    return out
+
+
+def wavelength_unit_hint(value_nm: float) -> str:
+    """A hint at the unit mistake behind an implausible wavelength (nm expected).
+
+    Parameters
+    ----------
+    value_nm : float
+        The reading as given.
+
+    Returns
+    -------
+    str
+        ``" (looks like micrometres: x 1000)"`` etc., or ``""``.
+    """
+    v = abs(float(value_nm))
+    for scale, unit in ((1e-9, "metres"), (1e-3, "micrometres"), (1e3, "picometres")):
+        if 800 <= v / scale <= 1700:
+            return f" (looks like {unit}; wavelength_nm is in nanometres)"
+    return ""
+
+
+def temperature_unit_hint(value_c: float) -> str:
+    """A hint at the unit mistake behind an implausible temperature (deg C expected).
+
+    Parameters
+    ----------
+    value_c : float
+
+    Returns
+    -------
+    str
+        ``" (looks like kelvin: subtract 273.15)"`` or ``""``.
+    """
+    v = float(value_c)
+    if 200 <= v <= 360:
+        return " (looks like kelvin: temperature_c is in deg C, subtract 273.15)"
+    return ""
+
+
+def strain_unit_hint(value: float) -> str:
+    """A hint at the unit mistake behind an implausible strain (dimensionless expected).
+
+    Parameters
+    ----------
+    value : float
+
+    Returns
+    -------
+    str
+        ``" (looks like microstrain: x 1e-6)"``, ``" (looks like percent: x 0.01)"`` or ``""``.
+    """
+    v = abs(float(value))
+    if v >= 1.0:
+        return " (looks like microstrain; the strain column is dimensionless, x 1e-6)"
+    if v > 5e-3:
+        return " (looks like percent; the strain column is dimensionless, x 0.01)"
+    return ""

@@ -1,9 +1,14 @@
 """The twin's FBG readings from the forward model: wavelengths and thermometers.
 
 Bragg wavelength of a bonded grating (the ``bonded`` model of :mod:`.sensors`):
-``lambda = lambda0 (1 + (1 - p_e) eps_total + xi dT)``; an FBG temperature
-sensor reads ``lambda0 + S dT``; a thermometer reads the leg temperature.
-Noise: Gaussian on every wavelength (pm) and thermometer (K), seeded.
+``lambda = lambda0 (1 + (1 - p_e) eps_total + (xi + p_e alpha_f) dT)`` with
+``eps_total = eps_mech + alpha_s dT``: the legs' isotropic thermal strain at a
+leg temperature ``dT`` above the reference. The twin takes that expansion as
+free (the legs lengthen by ``alpha_s dT L`` along their axes, no thermal stress:
+the structure expands uniformly) and adds it to the truth's end-node shifts;
+the truth's platform displacement is the rigid fit of the displaced end nodes.
+An FBG temperature sensor reads ``lambda0 + S dT``; a thermometer reads the leg
+temperature. Noise: Gaussian on every wavelength (pm) and thermometer (K), seeded.
 """
 
 from __future__ import annotations
@@ -14,11 +19,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InputError, ShapeError
+from ..frames import pose_from_rt, umeyama
 from ..results import Result
 from .forward import ForwardResult, StructureModel, solve_structure
 from .sensors import SensorModel
 
-__all__ = ["FbgSimulation", "simulate_readings"]
+__all__ = ["FbgSimulation", "simulate_readings", "thermal_truth"]
 
 
 @dataclass
@@ -85,7 +91,20 @@ def simulate_readings(
     -------
     FbgSimulation
     """
-    angles = np.atleast_1d(np.asarray(pitch_deg, dtype=float)).reshape(-1)
+    try:
+        angles = np.atleast_1d(np.asarray(pitch_deg, dtype=float)).reshape(-1)
+    except (TypeError, ValueError):
+        raise InputError(f"pitch_deg: expected numbers (deg), got {pitch_deg!r}") from None
+    if angles.size == 0:
+        raise InputError("pitch_deg: expected at least one angle, got none")
+    if not np.isfinite(angles).all():
+        raise InputError(f"pitch_deg: expected finite angles (deg), got {angles.tolist()}")
+    for name, v in (
+        ("wavelength_noise_pm", wavelength_noise_pm),
+        ("temperature_noise_k", temperature_noise_k),
+    ):
+        if not (np.isfinite(v) and v >= 0):
+            raise InputError(f"{name}: expected a finite value >= 0, got {v}")
     if repeats < 1:
         raise InputError(f"repeats: expected >= 1, got {repeats}")
     names = structure.platform.sensor_names
@@ -103,6 +122,9 @@ def simulate_readings(
         if temperature_c is None
         else np.broadcast_to(np.asarray(temperature_c, float), angles.shape)
     )
+    if not np.isfinite(temp).all():
+        raise InputError(f"temperature_c: expected finite values (deg C), got {temp.tolist()}")
+    truth = thermal_truth(truth, structure, temp - t_ref)
     rng = np.random.default_rng(seed)
     cfg = {s.name: s for s in sensors.strain}
     lam0 = np.array([cfg[n].wavelength_ref_nm for n in names])
@@ -115,7 +137,7 @@ def simulate_readings(
     for a in range(angles.size):
         d_t = temp[a] - t_ref
         for _ in range(repeats):
-            lam = lam0 * (1 + k * truth.strain[a] + sensors.thermo_optic_per_k * d_t)
+            lam = lam0 * (1 + k * truth.strain[a] + sensors.bonded_thermal_per_k * d_t)
             lam = lam + rng.normal(scale=wavelength_noise_pm * 1e-3, size=n_s)
             t_rows += [float(sample)] * n_s
             s_rows += list(names)
@@ -151,4 +173,44 @@ def simulate_readings(
         },
         {"t_s": np.array(el_t), "elevation_deg": np.array(el_v)},
         dg,
+    )
+
+
+def thermal_truth(
+    truth: ForwardResult, structure: StructureModel, delta_t_k: ArrayLike
+) -> ForwardResult:
+    """The forward truth with the legs' free thermal expansion added.
+
+    Parameters
+    ----------
+    truth : ForwardResult
+        Mechanical truth at A pitch angles (:func:`~.forward.solve_structure`).
+    structure : StructureModel
+        Its ``thermal_expansion_per_k`` (``alpha_s``, 1/K) and the legs.
+    delta_t_k : array_like, shape (A,) or scalar
+        Leg temperature above the reference at each pitch (K), the same on every leg.
+
+    Returns
+    -------
+    ForwardResult
+        ``strain + alpha_s dT`` (isotropic: the same at any grating angle), end
+        shifts ``+ alpha_s dT L`` along each leg's axis, rotations unchanged, the
+        platform displacement refitted (rigid fit of the end nodes). ``truth``
+        itself when every ``dT`` is 0.
+    """
+    d_t = np.broadcast_to(np.asarray(delta_t_k, dtype=float), truth.pitch_deg.shape)
+    alpha = float(structure.thermal_expansion_per_k)
+    if alpha == 0 or not d_t.any():
+        return truth
+    pm = structure.platform
+    axes = np.array([leg.local2global[:, 0] * leg.length_mm for leg in pm.legs])  # (J, 3)
+    shift = truth.end_shift_mm + alpha * d_t[:, None, None] * axes[None]
+    p0 = pm.end_points_mm
+    fit = umeyama(np.broadcast_to(p0, (d_t.size, *p0.shape)), p0 + shift)
+    return ForwardResult(
+        truth.pitch_deg,
+        shift,
+        truth.end_rotation_deg,
+        truth.strain + alpha * d_t[:, None],
+        pose_from_rt(fit.rotation, fit.translation_mm),
     )

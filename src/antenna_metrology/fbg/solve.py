@@ -22,16 +22,22 @@ optional elevations, what ``antmet fbg solve`` runs) and :func:`solve_readings`
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InputError, ShapeError
 from ..frames import POSE_FIELDS, compose, pose_from_rt, umeyama
-from ..results import Result
+from ..results import Result, jsonable
 from .model import COND_UNOBSERVABLE, PlatformModel
-from .sensors import SensorModel, strains_from_wavelengths, temperature_histories
+from .sensors import (
+    USABLE_STATUSES,
+    SensorModel,
+    strain_unit_hint,
+    strains_from_wavelengths,
+    temperature_histories,
+)
 
 __all__ = [
     "LEG_STATUSES",
@@ -39,6 +45,7 @@ __all__ = [
     "LegDeflection",
     "NoisePropagation",
     "PlatformResult",
+    "elevation_plausibility",
     "leg_deflection",
     "pivot_strains",
     "propagate_noise",
@@ -47,8 +54,8 @@ __all__ = [
     "solve_strain_table",
 ]
 
-LEG_STATUSES = ("ok", "degraded", "unobservable")
-PLATFORM_STATUSES = ("ok", "unobservable")
+LEG_STATUSES = ("ok", "degraded", "inconsistent", "unobservable")
+PLATFORM_STATUSES = ("ok", "degraded", "implausible", "unobservable")
 FloatArray = NDArray[np.float64]
 
 
@@ -56,45 +63,81 @@ FloatArray = NDArray[np.float64]
 class PlatformResult(Result):
     """Per-frame results of :func:`solve_platform` (F frames, J legs, m sensors).
 
+    Two distinct platform figures: the **Eq. 18 mean end shift**
+    (``mean_end_shift_mm``, the paper's number: the mean of the end-node
+    shifts) and the **rigid 6-DOF pose** (``platform_displacement``, the rigid
+    motion fitted to the end nodes, Eq. A1). They differ.
+
     Attributes
     ----------
     t_s : ndarray, shape (F,)
         Frame times (s); the frame index when none were given.
     end_shift_mm : ndarray, shape (F, J, 3)
-        Each leg's end-node displacement, global frame (mm) (Eq. 14-15).
+        Each leg's end-node displacement, global frame (mm) (Eq. 14-15), the
+        legs' free thermal elongation included when the temperature is known.
     end_rotation_deg : ndarray, shape (F, J, 3)
         Each leg's end-node rotation, small-rotation vector components about
         the global x, y, z (deg).
     leg_status : ndarray of str, shape (F, J)
-        ``ok``, ``degraded`` (solved without a lost sensor) or ``unobservable``.
+        ``ok``; ``degraded`` (solved without a lost sensor, or without the
+        grating the chi2 test identified: ``excluded_sensor``); ``inconsistent``
+        (the chi2 test failed and no single grating explains it: NaN);
+        ``unobservable`` (too few sensors: NaN).
+    chi2 : ndarray, shape (F, J)
+        Each leg's fit residual chi2 (of the sensors used), NaN without
+        redundancy or without a noise model.
+    chi2_dof : ndarray of int, shape (F, J)
+        Its degrees of freedom (sensors used - 6).
+    excluded_sensor : ndarray of str, shape (F, J)
+        The grating left out by leave-one-out ("" for none).
     mean_end_shift_mm : ndarray, shape (F, 3)
         Eq. 18: the mean of the end-node shifts (mm); NaN unless every leg is solved.
+    mean_end_shift_sigma_mm : ndarray, shape (F, 3)
+        Its one-sigma from the configured read-out noise (mm); NaN without a noise model.
     platform_displacement : ndarray, shape (F, 6)
-        The fixed platform's rigid motion ``(dU, R1)`` in the global (antenna)
-        frame as a pose ``(x_mm, y_mm, z_mm, rx_deg, ry_deg, rz_deg)`` (Eq. A1):
+        The rigid 6-DOF pose: the fixed platform's rigid motion ``(dU, R1)`` in the
+        global (antenna) frame ``(x_mm, y_mm, z_mm, rx_deg, ry_deg, rz_deg)`` (Eq. A1):
         ``platform2antenna = compose(platform_displacement, platform2antenna_nominal)``.
+    platform_displacement_sigma : ndarray, shape (F, 6)
+        Its one-sigma, first order (mm, deg); NaN without a noise model.
     platform2antenna : ndarray, shape (F, 6)
         The displaced platform frame's pose in the antenna frame (mm, deg).
     platform2antenna_nominal : ndarray, shape (6,)
         The platform frame at rest (centroid of the end nodes, antenna axes).
     status : ndarray of str, shape (F,)
-        ``ok`` or ``unobservable`` (then the platform values are NaN).
+        ``ok``; ``degraded`` (the pose fitted from the legs that are solved, when
+        they still fix the 6 DOF; the Eq. 18 mean is then NaN); ``implausible``
+        (an implausible elevation); ``unobservable`` (NaN).
     sensors_used : ndarray of int, shape (F,)
-        Finite strains per frame.
+        Strains used per frame.
     leg_names : tuple of str, length J
     sensor_names : tuple of str, length m
     strain : ndarray, shape (F, m)
         The input strains (dimensionless; NaN where missing).
     gravity_change_m_s2 : ndarray, shape (F, 3), or None
         The self-weight term's input, if given.
+    self_weight : str
+        ``"modelled"`` (elevations given), ``"not modelled"`` (legs with mass and
+        no elevation: their self-weight is model error, up to tens of percent of
+        the shift on a heavy structure) or ``"none"`` (massless legs).
+    thermal : str
+        ``"removed"`` (the legs' ``alpha_s dT`` taken out before the strain map
+        and their free elongation added) or ``"not modelled"`` (no temperatures).
+    notes : list of str
+        Warnings for the user (self-weight not modelled, implausible inputs).
     """
 
     t_s: FloatArray
     end_shift_mm: FloatArray
     end_rotation_deg: FloatArray
     leg_status: NDArray[np.object_]
+    chi2: FloatArray
+    chi2_dof: NDArray[np.int64]
+    excluded_sensor: NDArray[np.object_]
     mean_end_shift_mm: FloatArray
+    mean_end_shift_sigma_mm: FloatArray
     platform_displacement: FloatArray
+    platform_displacement_sigma: FloatArray
     platform2antenna: FloatArray
     platform2antenna_nominal: FloatArray
     status: NDArray[np.object_]
@@ -103,6 +146,9 @@ class PlatformResult(Result):
     sensor_names: tuple[str, ...]
     strain: FloatArray
     gravity_change_m_s2: FloatArray | None = None
+    self_weight: str = "none"
+    thermal: str = "not modelled"
+    notes: list[str] = field(default_factory=list)
 
     @property
     def n_frames(self) -> int:
@@ -114,17 +160,25 @@ class PlatformResult(Result):
         return {k: int((self.status == k).sum()) for k in sorted(set(self.status.tolist()))}
 
     def poses_table(self) -> dict[str, np.ndarray]:
-        """The ``poses`` table (docs/formats.md): ``frame, t_s, x_mm..rz_deg, status``
-        holding :attr:`platform_displacement` (what ``antmet fbg solve -o`` writes)."""
+        """The ``poses`` table (docs/formats.md) of the rigid 6-DOF pose:
+        ``frame, t_s, x_mm..rz_deg, status``, the one-sigma columns ``sx_mm..srz_deg``
+        and the Eq. 18 mean ``mean_end_shift_{x,y,z}_mm`` with ``smean_end_shift_*``
+        (what ``antmet fbg solve -o`` writes)."""
         cols: dict[str, np.ndarray] = {"frame": np.arange(self.n_frames), "t_s": self.t_s}
         for i, k in enumerate(POSE_FIELDS):
             cols[k] = self.platform_displacement[:, i]
         cols["status"] = self.status
+        for i, k in enumerate(POSE_FIELDS):
+            cols["s" + k] = self.platform_displacement_sigma[:, i]
+        for i, c in enumerate("xyz"):
+            cols[f"mean_end_shift_{c}_mm"] = self.mean_end_shift_mm[:, i]
+            cols[f"smean_end_shift_{c}_mm"] = self.mean_end_shift_sigma_mm[:, i]
         return cols
 
     def legs_table(self) -> dict[str, np.ndarray]:
         """The ``legs`` table (docs/formats.md): one row per frame and leg with the
-        end node's shift (mm) and rotation (deg) and the leg status."""
+        end node's shift (mm) and rotation (deg), the leg status, its chi2 and
+        the excluded grating."""
         n_l = len(self.leg_names)
         cols: dict[str, np.ndarray] = {
             "t_s": np.repeat(self.t_s, n_l),
@@ -134,6 +188,9 @@ class PlatformResult(Result):
         for i, k in enumerate(POSE_FIELDS):
             cols[k] = end[:, :, i].ravel()
         cols["status"] = self.leg_status.ravel()
+        cols["chi2"] = self.chi2.ravel()
+        cols["chi2_dof"] = self.chi2_dof.ravel()
+        cols["excluded_sensor"] = self.excluded_sensor.ravel()
         return cols
 
     def frame_summary(self, i: int) -> dict:
@@ -147,16 +204,28 @@ class PlatformResult(Result):
         Returns
         -------
         dict
-            ``t_s``, ``status``, ``mean_end_shift_mm`` and the platform
-            displacement's ``x_mm..rz_deg``.
+            ``t_s``, ``status``, the Eq. 18 ``mean_end_shift_mm`` and its
+            ``mean_end_shift_sigma_mm``, the rigid pose's ``x_mm..rz_deg`` and
+            their one-sigma ``sx_mm..srz_deg``, the leg statuses and excluded gratings.
         """
         if not -self.n_frames <= i < self.n_frames:
             raise InputError(f"frame {i}: expected 0 <= frame < {self.n_frames}")
         return {
             "t_s": float(self.t_s[i]),
             "status": str(self.status[i]),
-            "mean_end_shift_mm": self.mean_end_shift_mm[i].tolist(),
-            **{k: float(self.platform_displacement[i, j]) for j, k in enumerate(POSE_FIELDS)},
+            "mean_end_shift_mm": jsonable(self.mean_end_shift_mm[i]),
+            "mean_end_shift_sigma_mm": jsonable(self.mean_end_shift_sigma_mm[i]),
+            **{k: jsonable(self.platform_displacement[i, j]) for j, k in enumerate(POSE_FIELDS)},
+            **{
+                "s" + k: jsonable(self.platform_displacement_sigma[i, j])
+                for j, k in enumerate(POSE_FIELDS)
+            },
+            "legs": {
+                n: str(self.leg_status[i, j])
+                + (f" without {self.excluded_sensor[i, j]}" if self.excluded_sensor[i, j] else "")
+                for j, n in enumerate(self.leg_names)
+            },
+            "self_weight": self.self_weight,
         }
 
 
@@ -170,7 +239,7 @@ def _strain_matrix(model: PlatformModel, strains: ArrayLike) -> FloatArray:
     return eps
 
 
-def _gravity(gravity_change_m_s2: ArrayLike | None, n: int) -> FloatArray | None:
+def _gravity(gravity_change_m_s2: ArrayLike | None, n: int, times: FloatArray) -> FloatArray | None:
     if gravity_change_m_s2 is None:
         return None
     dg = np.asarray(gravity_change_m_s2, dtype=float)
@@ -178,7 +247,34 @@ def _gravity(gravity_change_m_s2: ArrayLike | None, n: int) -> FloatArray | None
         dg = np.broadcast_to(dg, (n, 3))
     if dg.shape != (n, 3):
         raise ShapeError(f"gravity_change_m_s2: expected shape ({n}, 3), got {dg.shape}")
+    bad = ~np.isfinite(dg).all(axis=1)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise InputError(
+            f"gravity_change_m_s2: expected finite values, got {dg[i].tolist()} at frame {i} "
+            f"(t_s = {times[i]:g}) and {int(bad.sum()) - 1} more"
+        )
     return dg
+
+
+def _rank6(points: FloatArray) -> bool:
+    """Do these end points (k, 3) fix a rigid motion (3 non-collinear points)?"""
+    if points.shape[0] < 3:
+        return False
+    c = points - points.mean(0)
+    sv = np.linalg.svd(c, compute_uv=False)
+    return bool(sv[1] > 1e-6 * max(sv[0], 1e-300))
+
+
+def _pose_operator(points: FloatArray) -> FloatArray:
+    """First-order rigid motion ``[dU (mm), theta (deg)]`` from end shifts (3k,)."""
+    rows = []
+    for pj in points:
+        px = np.array([[0, -pj[2], pj[1]], [pj[2], 0, -pj[0]], [-pj[1], pj[0], 0]])
+        rows.append(np.hstack([np.eye(3), -px]))
+    g = np.linalg.pinv(np.vstack(rows))
+    g[3:] = np.rad2deg(g[3:])
+    return g
 
 
 def solve_platform(
@@ -187,8 +283,20 @@ def solve_platform(
     gravity_change_m_s2: ArrayLike | None = None,
     *,
     t_s: ArrayLike | None = None,
+    delta_t_k: ArrayLike | None = None,
+    noise: NoisePropagation | None = None,
+    chi2_p_value: float = 1e-3,
 ) -> PlatformResult:
     """Solve every frame of sensor strains (Zhao et al. Eq. 8-15, 18, A1).
+
+    Per leg and frame: the working sensors' strains (less the legs' thermal
+    strain ``alpha_s dT`` when ``delta_t_k`` is given, and less the self-weight's
+    particular strains when the gravity change is) are fitted by the strain model.
+    With more than six sensors and a noise model the fit's chi2 is tested at
+    ``chi2_p_value``; a failing leg is re-solved leaving out each grating in turn,
+    and if exactly one removal passes the leg is ``degraded`` without it, else
+    ``inconsistent``. The pose is fitted to the solved legs' end nodes; with a leg
+    missing it is ``degraded`` if the rest fix the 6 DOF, else ``unobservable``.
 
     Parameters
     ----------
@@ -201,9 +309,20 @@ def solve_platform(
         state (:meth:`PlatformModel.gravity_change` of the elevation). The legs'
         own weight is a distributed load, outside the end-load strain model;
         given this, its known particular solution is accounted for
-        (docs/fbg.md). Without it the self-weight shows as model error.
+        (docs/fbg.md). Without it the self-weight is model error, and the result
+        says so (``self_weight = "not modelled"`` and a note).
     t_s : array_like, shape (F,), optional
         Frame times (s) carried into the result (default the frame index).
+    delta_t_k : array_like, shape (F, m), optional
+        Each strain's compensating temperature above the reference (K; NaN:
+        unknown): the isotropic thermal strain ``alpha_s dT`` is removed before
+        the strain map and the leg's free elongation ``alpha_s dT L`` added to
+        its end node along the leg axis.
+    noise : NoisePropagation, optional
+        The read-out noise model (:func:`propagate_noise`): gives the one-sigma
+        columns and the chi2 test.
+    chi2_p_value : float
+        False-alarm probability of the per-leg chi2 test.
 
     Returns
     -------
@@ -212,63 +331,204 @@ def solve_platform(
     Raises
     ------
     ShapeError
-        ``strains``, ``gravity_change_m_s2`` or ``t_s`` of the wrong shape.
+        ``strains``, ``gravity_change_m_s2``, ``delta_t_k`` or ``t_s`` of the wrong shape.
+    InputError
+        A non-finite gravity change (the frame is named).
     """
+    from scipy.stats import chi2 as chi2_dist
+
     eps = _strain_matrix(model, strains)
     n, n_legs = eps.shape[0], len(model.legs)
-    dg = _gravity(gravity_change_m_s2, n)
     times = np.arange(n, dtype=float) if t_s is None else np.asarray(t_s, dtype=float)
     if times.shape != (n,):
         raise ShapeError(f"t_s: expected shape ({n},), got {times.shape}")
+    dg = _gravity(gravity_change_m_s2, n, times)
+    alpha = float(model.thermal_expansion_per_k)
+    d_t = None
+    if delta_t_k is not None:
+        d_t = np.asarray(delta_t_k, dtype=float)
+        if d_t.shape != eps.shape:
+            raise ShapeError(f"delta_t_k: expected shape {eps.shape} like strains, got {d_t.shape}")
+    thermal = d_t is not None and alpha > 0
+    m_all = len(model.sensor_names)
+    if noise is not None:
+        b_src = noise.strain_noise_factor
+        if b_src.shape[0] != m_all:
+            raise ShapeError(f"noise: expected a model of {m_all} sensors, got {b_src.shape[0]}")
+        bt_src = noise.temperature_noise_factor if thermal else np.zeros_like(b_src)
+        n_src = b_src.shape[1]
     end = np.full((n, n_legs, 6), np.nan)
     leg_status = np.full((n, n_legs), "ok", dtype=object)
+    chi2 = np.full((n, n_legs), np.nan)
+    dof = np.zeros((n, n_legs), dtype=np.int64)
+    excluded = np.full((n, n_legs), "", dtype=object)
+    used = np.isfinite(eps)
+    end_noise = np.zeros((n, n_legs, 3, n_src)) if noise is not None else None
     for j, leg in enumerate(model.legs):
         cols = np.flatnonzero(model.sensor_leg == j)
-        e = eps[:, cols]
+        e = eps[:, cols].copy()
+        if thermal:
+            dt_leg = d_t[:, cols]
+            e = e - alpha * np.where(np.isfinite(dt_leg), dt_leg, 0.0)
         finite = np.isfinite(e)
-        # group frames by their pattern of working sensors: one operator each
+
+        def fit(rows, pat, e=e, leg=leg, cols=cols):
+            """End node of these rows from the sensors of ``pat``; (rows, 6)."""
+            mask = None if pat.all() else pat
+            out = e[np.ix_(rows, np.flatnonzero(pat))] @ leg.end_operator(mask).T
+            if dg is not None:
+                out += leg.self_weight_load(dg[rows]) @ leg.load_operator(mask).T
+            return out
+
+        def chi2_of(rows, pat, e=e, leg=leg, cols=cols):
+            """Whitened GLS residual chi2 of these rows (None without a noise model)."""
+            if noise is None or leg.redundancy(pat) == 0:
+                return None
+            idx = np.flatnonzero(pat)
+            fac = (b_src - alpha * bt_src)[cols[idx]]  # (m', n_src)
+            cov = fac @ fac.T
+            w = np.linalg.inv(np.linalg.cholesky(cov))
+            s_w = w @ leg.sensor_matrix(pat)
+            y = e[np.ix_(rows, idx)]
+            if dg is not None:
+                q_loc = leg.self_weight_load(dg[rows]) @ leg.local2global
+                y = y - q_loc @ leg.particular_sensor_strains(pat).T
+            y_w = y @ w.T
+            r = y_w - (y_w @ np.linalg.pinv(s_w).T) @ s_w.T
+            return (r**2).sum(axis=1)
+
         patterns, inv = np.unique(finite, axis=0, return_inverse=True)
         for k, pat in enumerate(patterns):
             rows = np.flatnonzero(inv.ravel() == k)
-            full = bool(pat.all())
-            mask = None if full else pat
             # every pattern, the full one too: a layout that cannot give the six
             # section strains (the station form with < 6 sensors at a station,
             # all sensors axial, ...) is unobservable, never a least-norm guess
-            if pat.sum() < 6 or leg.condition(mask) > COND_UNOBSERVABLE:
+            if pat.sum() < 6 or leg.condition(None if pat.all() else pat) > COND_UNOBSERVABLE:
                 leg_status[rows, j] = "unobservable"
+                used[np.ix_(rows, cols)] = False
                 continue
-            op = leg.end_operator(mask)
-            end[rows, j] = e[np.ix_(rows, np.flatnonzero(pat))] @ op.T
-            if dg is not None:
-                end[rows, j] += leg.self_weight_load(dg[rows]) @ leg.load_operator(mask).T
-            if not full:
+            final_pat = np.broadcast_to(pat, (rows.size, pat.size)).copy()
+            end[rows, j] = fit(rows, pat)
+            if not pat.all():
                 leg_status[rows, j] = "degraded"
-    good = (leg_status != "unobservable").all(1)
-    status = np.where(good, "ok", "unobservable").astype(object)
+            c2 = chi2_of(rows, pat)
+            if c2 is not None:
+                nd = leg.redundancy(pat)
+                chi2[rows, j], dof[rows, j] = c2, nd
+                fail = rows[c2 > chi2_dist.isf(chi2_p_value, nd)]
+                if fail.size:
+                    leg_status[fail, j] = "inconsistent"
+                    end[fail, j] = np.nan
+                    if nd >= 2:
+                        passes = np.zeros((fail.size, pat.size), bool)
+                        c2_loo = np.full((fail.size, pat.size), np.inf)
+                        for i in np.flatnonzero(pat):
+                            p2 = pat.copy()
+                            p2[i] = False
+                            if leg.condition(p2) > COND_UNOBSERVABLE:
+                                continue
+                            c = chi2_of(fail, p2)
+                            c2_loo[:, i] = c
+                            passes[:, i] = c <= chi2_dist.isf(chi2_p_value, nd - 1)
+                        one = passes.sum(axis=1) == 1
+                        for r_i, row in enumerate(fail):
+                            if not one[r_i]:
+                                continue
+                            i = int(np.flatnonzero(passes[r_i])[0])
+                            p2 = pat.copy()
+                            p2[i] = False
+                            end[row, j] = fit(np.array([row]), p2)[0]
+                            leg_status[row, j] = "degraded"
+                            excluded[row, j] = leg.sensor_names[i]
+                            chi2[row, j], dof[row, j] = c2_loo[r_i, i], nd - 1
+                            final_pat[rows == row] = p2
+                            used[row, cols[i]] = False
+                    bad = leg_status[fail, j] == "inconsistent"
+                    used[np.ix_(fail[bad], cols)] = False
+            if thermal:
+                dt_leg = d_t[np.ix_(rows, cols)]
+                with np.errstate(invalid="ignore"):
+                    mean_dt = np.nanmean(np.where(final_pat, dt_leg, np.nan), axis=1)
+                elong = alpha * np.where(np.isfinite(mean_dt), mean_dt, 0.0) * leg.length_mm
+                end[rows, j, :3] += elong[:, None] * leg.local2global[:, 0][None, :]
+            if noise is not None:
+                for u in np.unique(final_pat, axis=0):
+                    sel = rows[(final_pat == u).all(axis=1)]
+                    sel = sel[leg_status[sel, j] != "inconsistent"]
+                    if sel.size == 0:
+                        continue
+                    idx = cols[np.flatnonzero(u)]
+                    op = leg.end_operator(None if u.all() else u)[:3]
+                    fac = op @ (b_src - alpha * bt_src)[idx]
+                    if thermal:
+                        ax = leg.local2global[:, 0] * leg.length_mm
+                        fac = fac + alpha * np.outer(ax, bt_src[idx].mean(axis=0))
+                    end_noise[sel, j] = fac
+    solved = (leg_status == "ok") | (leg_status == "degraded")
+    every = solved.all(1)
+    status = np.full(n, "unobservable", dtype=object)
+    status[every] = "ok"
     shift = np.full((n, 3), np.nan)
-    shift[good] = end[good, :, :3].mean(axis=1)  # Eq. 18, frames with every leg
+    shift[every] = end[every, :, :3].mean(axis=1)  # Eq. 18, frames with every leg
+    shift_sigma = np.full((n, 3), np.nan)
     p0 = model.end_points_mm
     disp = np.full((n, 6), np.nan)
-    if good.any():
-        fit = umeyama(np.broadcast_to(p0, (good.sum(), *p0.shape)), p0 + end[good, :, :3])
-        disp[good] = pose_from_rt(fit.rotation, fit.translation_mm)
+    disp_sigma = np.full((n, 6), np.nan)
+    leg_patterns, linv = np.unique(solved, axis=0, return_inverse=True)
+    for k, lp in enumerate(leg_patterns):
+        rows = np.flatnonzero(linv.ravel() == k)
+        if not _rank6(p0[lp]):
+            continue
+        if not lp.all():
+            status[rows] = "degraded"
+        pts = p0[lp]
+        fit_ = umeyama(
+            np.broadcast_to(pts, (rows.size, *pts.shape)), pts + end[np.ix_(rows, lp)][..., :3]
+        )
+        disp[rows] = pose_from_rt(fit_.rotation, fit_.translation_mm)
+        if end_noise is not None:
+            g = _pose_operator(pts)  # (6, 3k)
+            fac = end_noise[np.ix_(rows, lp)].reshape(rows.size, -1, n_src)  # (r, 3k, src)
+            pf = np.einsum("ak,rks->ras", g, fac)
+            disp_sigma[rows] = np.sqrt((pf**2).sum(-1))
+            if lp.all():
+                mf = end_noise[rows].mean(axis=1)  # (r, 3, src)
+                shift_sigma[rows] = np.sqrt((mf**2).sum(-1))
     nominal = model.platform2antenna_nominal
+    notes: list[str] = []
+    if dg is not None:
+        self_weight = "modelled"
+    elif model.density_kg_m3 > 0:
+        self_weight = "not modelled"
+        notes.append(
+            "self-weight not modelled: no elevations given, so the legs' own weight is "
+            "model error (give the elevations; docs/fbg.md)"
+        )
+    else:
+        self_weight = "none"
     return PlatformResult(
         t_s=times,
         end_shift_mm=end[..., :3],
         end_rotation_deg=np.rad2deg(end[..., 3:]),
         leg_status=leg_status,
+        chi2=chi2,
+        chi2_dof=dof,
+        excluded_sensor=excluded,
         mean_end_shift_mm=shift,
+        mean_end_shift_sigma_mm=shift_sigma,
         platform_displacement=disp,
+        platform_displacement_sigma=disp_sigma,
         platform2antenna=compose(disp, nominal),
         platform2antenna_nominal=nominal,
         status=status,
-        sensors_used=np.isfinite(eps).sum(1),
+        sensors_used=used.sum(1),
         leg_names=model.leg_names,
         sensor_names=model.sensor_names,
         strain=eps,
         gravity_change_m_s2=None if dg is None else np.array(dg),
+        self_weight=self_weight,
+        thermal="removed" if thermal else "not modelled",
+        notes=notes,
     )
 
 
@@ -279,8 +539,9 @@ def pivot_strains(
     strain: ArrayLike,
     status: ArrayLike | None = None,
     *,
-    strict: bool = False,
+    strict: bool = True,
     source: str = "strains",
+    values: ArrayLike | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """Long strain rows -> one strain frame per time, in the model's sensor order.
 
@@ -290,19 +551,27 @@ def pivot_strains(
     t_s, sensor, strain : array_like, shape (n,)
         The ``strains`` table's columns (s, name, dimensionless).
     status : array_like of str, shape (n,), optional
-        Rows whose status is not ``ok`` count as missing.
+        Rows whose status is not usable (``ok``, ``step``) count as missing.
     strict : bool
-        Raise ``InputError`` for a sensor the model does not know (else such
-        rows are ignored, e.g. FBG temperature sensors).
+        Raise ``InputError`` for a sensor the model does not know (default);
+        False ignores such rows.
     source : str
         Named in error messages.
+    values : array_like, shape (n,), optional
+        Pivot this column instead of ``strain`` (e.g. ``delta_t_k``), with the
+        same missing cells.
 
     Returns
     -------
     times : ndarray, shape (F,)
         The distinct times, sorted (s).
     strains : ndarray, shape (F, m)
-        NaN where a sample is missing or not ``ok``.
+        NaN where a sample is missing or not usable.
+
+    Raises
+    ------
+    InputError
+        An unknown sensor (``strict``).
     """
     t = np.asarray(t_s, dtype=float)
     names = np.asarray(sensor, dtype=object)
@@ -314,7 +583,12 @@ def pivot_strains(
         st = np.asarray(status, dtype=object)
         if st.shape != t.shape:
             raise ShapeError(f"status: expected shape {t.shape} like t_s, got {st.shape}")
-        vals = np.where(st == "ok", vals, np.nan)
+        vals = np.where(np.isin(st, USABLE_STATUSES), vals, np.nan)
+    if values is not None:
+        other = np.asarray(values, dtype=float)
+        if other.shape != t.shape:
+            raise ShapeError(f"values: expected shape {t.shape} like t_s, got {other.shape}")
+        vals = np.where(np.isfinite(vals), other, np.nan)
     col = {n: i for i, n in enumerate(model.sensor_names)}
     known = np.array([n in col for n in names.tolist()], dtype=bool)
     if strict and not known.all():
@@ -345,6 +619,50 @@ def _elevation_at(
     return ev[clip]
 
 
+def elevation_plausibility(
+    elevation_deg: ArrayLike, bounds_deg: tuple[float, float] = (-10.0, 100.0)
+) -> tuple[NDArray[np.bool_], list[str]]:
+    """Which elevations are implausible, with a hint at the likely unit mistake.
+
+    Outside ``bounds_deg`` is implausible. Radians pass any degree bound, so a
+    whole table whose values all lie within +-pi/2 while some exceed 0.2 and
+    are not whole degrees is flagged too (every row) with the hint "radians?".
+
+    Parameters
+    ----------
+    elevation_deg : array_like, shape (k,)
+    bounds_deg : tuple of float
+        ``(low, high)`` (deg), ``[fbg.plausibility] elevation_deg``.
+
+    Returns
+    -------
+    bad : ndarray of bool, shape (k,)
+    notes : list of str
+    """
+    ev = np.asarray(elevation_deg, dtype=float)
+    notes: list[str] = []
+    with np.errstate(invalid="ignore"):
+        bad = ~np.isfinite(ev) | (ev < bounds_deg[0]) | (ev > bounds_deg[1])
+    if bad.any():
+        notes.append(
+            f"elevations: {int(bad.sum())} value(s) outside {bounds_deg[0]:g}..{bounds_deg[1]:g}"
+            f" deg (e.g. {ev[bad][0]:g}); elevation_deg is in degrees"
+        )
+    fin = ev[np.isfinite(ev)]
+    if (
+        fin.size >= 2
+        and np.all(np.abs(fin) <= np.pi / 2 + 1e-9)
+        and np.abs(fin).max() > 0.2
+        and np.any(np.abs(fin - np.round(fin)) > 1e-6)
+    ):
+        bad = np.ones(ev.shape, bool)
+        notes.append(
+            f"elevations: every value lies within +-pi/2 (max {np.abs(fin).max():.4g}) and "
+            "they are not whole degrees: radians? elevation_deg is in degrees (x 180/pi)"
+        )
+    return bad, notes
+
+
 def solve_strain_table(
     model: PlatformModel,
     t_s: ArrayLike,
@@ -354,14 +672,22 @@ def solve_strain_table(
     *,
     elevation_t_s: ArrayLike | None = None,
     elevation_deg: ArrayLike | None = None,
+    delta_t_k: ArrayLike | None = None,
+    noise: NoisePropagation | None = None,
+    chi2_p_value: float = 1e-3,
+    strain_abs_max: float = 5e-3,
+    elevation_bounds_deg: tuple[float, float] = (-10.0, 100.0),
     source: str = "strains",
     elevation_source: str = "elevations",
 ) -> PlatformResult:
     """The ``strains`` table (long rows) to the platform, one frame per time.
 
     What ``antmet fbg solve`` runs: rows of unknown sensors are refused, rows
-    whose status is not ``ok`` count as missing, and with elevations the legs'
-    self-weight term is applied (the elevation is looked up at every strain time).
+    whose status is not usable (``ok``, ``step``) count as missing, strains
+    beyond ``strain_abs_max`` are implausible (missing, with a note: microstrain
+    or percent?), and with elevations the legs' self-weight term is applied (the
+    elevation is looked up at every strain time; implausible elevations make the
+    frame ``implausible``).
 
     Parameters
     ----------
@@ -370,6 +696,15 @@ def solve_strain_table(
     status : array_like of str, shape (n,), optional
     elevation_t_s, elevation_deg : array_like, shape (k,), optional
         The ``elevations`` table (s, deg); every strain time must appear in it.
+    delta_t_k : array_like, shape (n,), optional
+        The table's ``delta_t_k`` column: removes the legs' thermal strain.
+    noise : NoisePropagation, optional
+        For the one-sigma columns and the chi2 test (:func:`propagate_noise`).
+    chi2_p_value : float
+    strain_abs_max : float
+        Largest plausible strain magnitude (dimensionless).
+    elevation_bounds_deg : tuple of float
+        Plausible elevations (deg).
     source, elevation_source : str
         Named in error messages.
 
@@ -381,17 +716,54 @@ def solve_strain_table(
     Raises
     ------
     InputError
-        An unknown sensor, or a strain time without an elevation.
+        An unknown sensor, no rows, or a strain time without an elevation.
     """
-    times, eps = pivot_strains(model, t_s, sensor, strain, status, strict=True, source=source)
+    if np.asarray(t_s).size == 0:
+        raise InputError(f"{source}: no strain rows (header only?); nothing to solve")
+    notes: list[str] = []
+    st = None if status is None else np.asarray(status, dtype=object)
+    vals = np.asarray(strain, dtype=float)
+    with np.errstate(invalid="ignore"):
+        huge = np.abs(vals) > strain_abs_max
+    if st is not None:
+        huge &= np.isin(st, USABLE_STATUSES)
+    if huge.any():
+        v = float(vals[huge][0])
+        notes.append(
+            f"{source}: {int(huge.sum())} strain(s) beyond {strain_abs_max:g} treated as "
+            f"implausible (e.g. {v:g}){strain_unit_hint(v)}"
+        )
+        st = np.where(huge, "implausible", st if st is not None else "ok").astype(object)
+    times, eps = pivot_strains(model, t_s, sensor, vals, st, strict=True, source=source)
+    d_t = None
+    if delta_t_k is not None:
+        _, d_t = pivot_strains(
+            model, t_s, sensor, vals, st, strict=True, source=source, values=delta_t_k
+        )
     dg = None
+    bad_el = np.zeros(times.size, bool)
     if elevation_t_s is not None or elevation_deg is not None:
         if elevation_t_s is None or elevation_deg is None:
             raise InputError("elevations: give both elevation_t_s and elevation_deg")
-        dg = model.gravity_change(
-            _elevation_at(times, elevation_t_s, elevation_deg, elevation_source)
-        )
-    return solve_platform(model, eps, dg, t_s=times)
+        el = _elevation_at(times, elevation_t_s, elevation_deg, elevation_source)
+        bad_el, el_notes = elevation_plausibility(el, elevation_bounds_deg)
+        notes += el_notes
+        dg = model.gravity_change(np.where(bad_el, 0.0, el))
+    res = solve_platform(
+        model, eps, dg, t_s=times, delta_t_k=d_t, noise=noise, chi2_p_value=chi2_p_value
+    )
+    if bad_el.any():
+        res.status[bad_el] = "implausible"
+        for a in (
+            res.platform_displacement,
+            res.platform_displacement_sigma,
+            res.mean_end_shift_mm,
+            res.mean_end_shift_sigma_mm,
+            res.platform2antenna,
+        ):
+            a[bad_el] = np.nan
+    res.notes = notes + res.notes
+    return res
 
 
 def solve_readings(
@@ -403,12 +775,16 @@ def solve_readings(
     *,
     reference: str = "config",
     compensation: str = "bonded",
+    noise: NoisePropagation | bool | None = True,
+    chi2_p_value: float = 1e-3,
 ) -> PlatformResult:
     """Wavelengths (and temperatures, elevations) straight to the platform.
 
-    :func:`~.sensors.strains_from_wavelengths` (Eq. 16, 19) then
-    :func:`solve_strain_table`; the tables as column mappings (docs/formats.md,
-    the form :class:`~.simulate.FbgSimulation` holds them in).
+    :func:`~.sensors.strains_from_wavelengths` (Eq. 16, 19, screening) then
+    :func:`solve_strain_table` with the temperatures (thermal strain removed),
+    the configured noise (one-sigma, chi2) and the plausibility bounds; the
+    tables as column mappings (docs/formats.md, the form
+    :class:`~.simulate.FbgSimulation` holds them in).
 
     Parameters
     ----------
@@ -423,6 +799,10 @@ def solve_readings(
     reference : {"config", "first"}
     compensation : {"bonded", "paper"}
         The ``model`` argument of :func:`~.sensors.strains_from_wavelengths`.
+    noise : NoisePropagation, bool or None
+        True (default): the configured noise (:func:`propagate_noise`); a
+        NoisePropagation; None or False: no sigma and no chi2 test.
+    chi2_p_value : float
 
     Returns
     -------
@@ -458,7 +838,22 @@ def solve_readings(
             "elevation_t_s": col(elevations, "t_s", "elevations"),
             "elevation_deg": col(elevations, "elevation_deg", "elevations"),
         }
-    return solve_strain_table(model, tab["t_s"], tab["sensor"], tab["strain"], tab["status"], **kw)
+    if noise is True:
+        noise = propagate_noise(sensors, model)
+    res = solve_strain_table(
+        model,
+        tab["t_s"],
+        tab["sensor"],
+        tab["strain"],
+        tab["status"],
+        delta_t_k=tab["delta_t_k"],
+        noise=noise or None,
+        chi2_p_value=chi2_p_value,
+        strain_abs_max=sensors.strain_abs_max,
+        **kw,
+    )
+    res.notes = ss.notes + res.notes
+    return res
 
 
 @dataclass
@@ -537,7 +932,7 @@ def leg_deflection(
     return LegDeflection(x_all, local, glob, model.leg_names, np.array(result.t_s))
 
 
-@dataclass
+@dataclass(repr=False)
 class NoisePropagation(Result):
     """Read-out noise through the linear chain (wavelength -> strain -> legs -> platform).
 
@@ -546,82 +941,118 @@ class NoisePropagation(Result):
     strain_covariance : ndarray, shape (m, m)
         Covariance of the strains (dimensionless^2), ``model.sensor_names`` order.
     end_shift_sigma_mm : ndarray, shape (J, 3)
-        Standard deviation of each end node's shift, global (mm).
+        Standard deviation of each end node's shift, global (mm), all sensors working.
     mean_end_shift_sigma_mm : ndarray, shape (3,)
         Of the Eq. 18 mean shift (mm); exact, the map is linear.
     platform_displacement_sigma : ndarray, shape (6,)
         Of ``platform_displacement`` (mm, deg), to first order
         (:meth:`PlatformModel.linear_operator`).
+    strain_noise_factor : ndarray, shape (m, s)
+        Strain error per unit independent noise source (the m wavelengths, then
+        the temperature sensors): ``strain_covariance = B B^T``.
+    temperature_noise_factor : ndarray, shape (m, s)
+        Error of each strain's compensating temperature per unit source (K):
+        what the thermal-strain removal sees.
+    sources : tuple of str, length s
+        The noise sources' names.
     """
 
     strain_covariance: FloatArray
     end_shift_sigma_mm: FloatArray
     mean_end_shift_sigma_mm: FloatArray
     platform_displacement_sigma: FloatArray
+    strain_noise_factor: FloatArray
+    temperature_noise_factor: FloatArray
+    sources: tuple[str, ...] = ()
+
+    def __repr__(self) -> str:
+        m = self.strain_covariance.shape[0]
+        return (
+            f"NoisePropagation({m} strains, {len(self.sources)} noise sources, "
+            f"mean_end_shift_sigma_mm={np.round(self.mean_end_shift_sigma_mm, 6).tolist()}, "
+            f"platform_displacement_sigma={np.round(self.platform_displacement_sigma, 6).tolist()})"
+        )
 
 
 def propagate_noise(
     sensors: SensorModel,
     model: PlatformModel,
     *,
-    wavelength_noise_pm: float,
-    temperature_noise_k: float = 0.0,
+    wavelength_noise_pm: float | None = None,
+    temperature_noise_k: float | None = None,
+    thermal: bool = False,
 ) -> NoisePropagation:
     """Predicted scatter of the solve from independent Gaussian read-out noise.
 
     A wavelength error ``d lambda`` is a strain error ``d lambda / (lambda0 (1 - p_e))``
     (Eq. 19); a temperature error ``dT`` of a leg's compensating sensor is
-    ``-xi dT / (1 - p_e)`` on every strain it compensates (correlated). The
-    strain covariance goes through every leg's end operator (Eq. 8-15) and the
-    platform's linear operator. Frames with all sensors working, the
-    ``bonded`` model and the configured reference wavelengths.
+    ``-(xi + p_e alpha_f) dT / (1 - p_e)`` on every strain it compensates
+    (correlated). The strain covariance goes through every leg's end operator
+    (Eq. 8-15) and the platform's linear operator. The summary sigmas are for
+    frames with all sensors working, the ``bonded`` model and the configured
+    reference wavelengths; :func:`solve_platform` gives per-frame sigmas from
+    the factors (lost and excluded sensors accounted for).
 
     Parameters
     ----------
     sensors : SensorModel
     model : PlatformModel
-    wavelength_noise_pm : float
-        Standard deviation of every wavelength (pm), FBG temperature sensors too.
-    temperature_noise_k : float
-        Standard deviation of every thermometer reading (K).
+    wavelength_noise_pm : float, optional
+        Standard deviation of every wavelength (pm), FBG temperature sensors too
+        (default the configured ``[fbg.noise] wavelength_pm``).
+    temperature_noise_k : float, optional
+        Standard deviation of every thermometer reading (K) (default the
+        configured ``temperature_k``).
+    thermal : bool
+        The summary sigmas with the legs' thermal strain removed (what the
+        solve does when the strains carry temperatures).
 
     Returns
     -------
     NoisePropagation
     """
+    wl = sensors.wavelength_noise_pm if wavelength_noise_pm is None else wavelength_noise_pm
+    tk = sensors.temperature_noise_k if temperature_noise_k is None else temperature_noise_k
+    for name, v in (("wavelength_noise_pm", wl), ("temperature_noise_k", tk)):
+        if not (np.isfinite(v) and v >= 0):
+            raise InputError(f"{name}: expected a finite value >= 0, got {v}")
     k = 1.0 - sensors.photoelastic_pe
     chan = {s.name: s for s in sensors.strain}
     temp = {t.name: t for t in sensors.temperature}
     names = model.sensor_names
     m = len(names)
-    cov = np.zeros((m, m))
-    # wavelength noise: independent per sensor
+    t_names = list(
+        dict.fromkeys(chan[n].temperature_sensor for n in names if chan[n].temperature_sensor)
+    )
+    b = np.zeros((m, m + len(t_names)))
+    bt = np.zeros_like(b)
     lam0 = np.array([chan[n].wavelength_ref_nm for n in names])
-    cov[np.diag_indices(m)] = (wavelength_noise_pm * 1e-3 / (lam0 * k)) ** 2
-    # temperature noise: shared by the strains one temperature sensor compensates
-    per_k = sensors.thermo_optic_per_k / k
-    groups: dict[str, list[int]] = {}
-    for i, n in enumerate(names):
-        if chan[n].temperature_sensor is not None:
-            groups.setdefault(chan[n].temperature_sensor, []).append(i)
-    for tname, idx in groups.items():
+    b[np.arange(m), np.arange(m)] = wl * 1e-3 / (lam0 * k)
+    per_k = sensors.strain_per_k
+    for c, tname in enumerate(t_names):
         t = temp[tname]
-        sigma_t = (
-            temperature_noise_k
-            if t.kind == "thermometer"
-            else wavelength_noise_pm / float(t.sensitivity_pm_per_k)
-        )
-        cov[np.ix_(idx, idx)] += (per_k * sigma_t) ** 2
+        sigma_t = tk if t.kind == "thermometer" else wl / float(t.sensitivity_pm_per_k)
+        idx = [i for i, n in enumerate(names) if chan[n].temperature_sensor == tname]
+        b[idx, m + c] = -per_k * sigma_t
+        bt[idx, m + c] = sigma_t
+    cov = b @ b.T
+    alpha = float(model.thermal_expansion_per_k) if thermal else 0.0
     n_legs = len(model.legs)
-    ends = np.zeros((n_legs, 3, m))
+    fac = np.zeros((n_legs, 3, b.shape[1]))
     for j, leg in enumerate(model.legs):
-        ends[j][:, model.sensor_leg == j] = leg.end_operator()[:3]
-    end_var = np.einsum("jam,mn,jan->ja", ends, cov, ends)
-    mean_op = ends.mean(axis=0)  # (3, m): Eq. 18
-    g = model.linear_operator()
+        cols = np.flatnonzero(model.sensor_leg == j)
+        fac[j] = leg.end_operator()[:3] @ (b - alpha * bt)[cols]
+        if alpha:
+            fac[j] += alpha * np.outer(leg.local2global[:, 0] * leg.length_mm, bt[cols].mean(0))
+    mean_f = fac.mean(axis=0)
+    g = _pose_operator(model.end_points_mm)
+    pf = g @ fac.reshape(-1, b.shape[1])
     return NoisePropagation(
         cov,
-        np.sqrt(end_var),
-        np.sqrt(np.diag(mean_op @ cov @ mean_op.T)),
-        np.sqrt(np.diag(g @ cov @ g.T)),
+        np.sqrt((fac**2).sum(-1)),
+        np.sqrt((mean_f**2).sum(-1)),
+        np.sqrt((pf**2).sum(-1)),
+        b,
+        bt,
+        tuple(names) + tuple(t_names),
     )

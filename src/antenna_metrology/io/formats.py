@@ -37,6 +37,8 @@ POSE_STATUSES: tuple[str, ...] = (
     "bad-input",
     "unobservable",
     "out-of-range",
+    "degraded",
+    "implausible",
 )
 
 _T = Column("t_s", "float", description="time, seconds (any epoch, stated by the producer)")
@@ -97,6 +99,15 @@ POSES = TableSchema(
                 description="one-sigma of that pose component",
             ),
         ),
+        (
+            "s?mean_end_shift_(x|y|z)_mm",
+            Column(
+                "mean_end_shift",
+                "float",
+                nullable=True,
+                description="FBG: the Eq. 18 mean end-node shift (mm) or its one-sigma (s...)",
+            ),
+        ),
     ),
     checks=(_pose_values_need_status,),
 )
@@ -142,15 +153,47 @@ ENCODER_LOG = TableSchema(
     ),
 )
 
+
+def _strain_values_need_status(cols: Mapping[str, np.ndarray]):
+    """A strain row with a usable status (``ok``, ``step``) must carry a number."""
+    usable = np.isin(cols["status"], ("ok", "step"))
+    bad = usable & np.isnan(cols["strain"])
+    if bad.any():
+        return bad, "strain", "NaN strain with a usable status (a lost sample must say 'lost')"
+    return None
+
+
 STRAINS = TableSchema(
     "strains",
     (
         _T,
         Column("sensor", "str"),
-        Column("strain", "float", nullable=True, description="dimensionless; NaN unless ok"),
-        Column("status", "str", choices=("ok", "lost", "out-of-band", "jump", "no-temperature")),
+        Column(
+            "strain", "float", nullable=True, description="dimensionless; NaN unless ok or step"
+        ),
+        Column(
+            "status",
+            "str",
+            choices=(
+                "ok",
+                "step",
+                "lost",
+                "implausible",
+                "out-of-band",
+                "spike",
+                "no-temperature",
+            ),
+        ),
+        Column(
+            "delta_t_k",
+            "float",
+            nullable=True,
+            required=False,
+            description="compensating temperature above the reference, K; NaN: unknown",
+        ),
     ),
     key=("t_s", "sensor"),
+    checks=(_strain_values_need_status,),
 )
 
 ELEVATIONS = TableSchema(
@@ -165,7 +208,16 @@ LEG_DISPLACEMENTS = TableSchema(
         _T,
         Column("leg", "str"),
         *(Column(n, "float", nullable=True) for n in POSE_FIELDS),
-        Column("status", "str", choices=("ok", "degraded", "unobservable")),
+        Column("status", "str", choices=("ok", "degraded", "inconsistent", "unobservable")),
+        Column("chi2", "float", nullable=True, required=False, description="leg fit residual chi2"),
+        Column("chi2_dof", "int", required=False, minimum=0, description="its degrees of freedom"),
+        Column(
+            "excluded_sensor",
+            "str",
+            nullable=True,
+            required=False,
+            description="grating identified as faulty and left out; empty: none",
+        ),
     ),
     key=("t_s", "leg"),
 )
