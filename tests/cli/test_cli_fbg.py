@@ -27,17 +27,22 @@ def test_chain(run, tmp_path):
         "--temperature-c", "23", "--json",
     )  # fmt: skip
     sim = json.loads(r.output)
-    section = seed_fbg()
-    want = F.solve_structure(F.StructureModel.from_config(section), [0.0, 30.0, 60.0])
+    section = seed_fbg()  # the bundled example: 8 gratings per leg
+    structure = F.StructureModel.from_config(section)
+    # at 23 deg C, 3 K above the reference: the legs' free thermal expansion is in the truth
+    want = F.thermal_truth(F.solve_structure(structure, [0.0, 30.0, 60.0]), structure, 3.0)
     assert sim["pitch_deg"] == [0.0, 30.0, 60.0]
     np.testing.assert_allclose(sim["mean_end_shift_mm"], want.mean_end_shift_mm, rtol=1e-9)
     assert sim["peak_strain_microstrain"] == pytest.approx(np.abs(want.strain).max() * 1e6)
     s = tmp_path / "s.csv"
     r = run("fbg", "strain", cfg, w, "--temperatures", t, "-o", s, "--json")
-    assert json.loads(r.output) == {"output": str(s), "samples": 72, "statuses": {"ok": 72}}
+    doc = json.loads(r.output)
+    # 0 -> 30 -> 60 deg are load changes: flagged "step" (kept and used), never lost
+    assert doc["samples"] == 96 and set(doc["statuses"]) <= {"ok", "step"}
+    assert sum(doc["statuses"].values()) == 96
     # noise-free and temperature-compensated: the strains are the forward model's
     strains = _rows(s)
-    got = np.array([float(x["strain"]) for x in strains]).reshape(3, 24)
+    got = np.array([float(x["strain"]) for x in strains]).reshape(3, 32)
     np.testing.assert_allclose(got, want.strain, atol=1e-12)
     p, legs = tmp_path / "p.csv", tmp_path / "legs.csv"
     r = run("fbg", "solve", cfg, s, "--elevations", e, "-o", p, "--legs", legs, "--json")
@@ -78,7 +83,8 @@ def test_chain(run, tmp_path):
     r = run("fbg", "placement", cfg, "--json")
     pl = json.loads(r.output)["legs"]
     assert all(not v["singular"] for v in pl.values())
-    assert [round(v["condition"], 2) for v in pl.values()] == [4.32] * 4  # docs/fbg.md
+    # the bundled example has two redundant gratings per leg: 3.85 (Table 1 alone: 4.32)
+    assert [round(v["condition"], 2) for v in pl.values()] == [3.85] * 4
 
 
 def test_solve_plot(run, tmp_path):

@@ -11,7 +11,7 @@ from antenna_metrology.twin.fbg_validation import seed_fbg
 @pytest.fixture(scope="module")
 def section():
     """The seed-fbg-lab ``[fbg]`` section (pydantic; tests may edit copies of it)."""
-    return seed_fbg()
+    return seed_fbg(redundant=False)  # the paper's Table 1 layout (six per leg)
 
 
 @pytest.fixture(scope="module")

@@ -25,39 +25,49 @@ def test_wavelength_conversion_round_trip_and_statuses(sensors):
     s = sensors.strain[0]
     lam0 = s.wavelength_ref_nm
     k = 1 - sensors.photoelastic_pe
-    xi = sensors.thermo_optic_per_k
+    thermal = sensors.bonded_thermal_per_k
     eps_true, d_t = 100e-6, 2.0
-    lam = lam0 * (1 + k * eps_true + xi * d_t)
-    t = np.array([0.0, 1.0, 2.0, 3.0, 4.0])
-    # ok, lost, out of band (5 nm > the 2 nm half band), a jump of 600 pm > max_jump_pm,
-    # and a sample after the last thermometer reading (never extrapolated)
-    assert s.max_jump_pm < 600.0 and s.band_nm[1] < lam0 + 5.0
-    wl = np.array([lam, np.nan, lam0 + 5.0, lam + 0.6, lam])
+    lam = lam0 * (1 + k * eps_true + thermal * d_t)
+    t = np.arange(6.0)
+    # ok, lost, out of band (5 nm > the 2 nm half band), implausible (micrometres),
+    # ok, and a sample after the last thermometer reading (never extrapolated)
+    assert s.band_nm[1] < lam0 + 5.0
+    wl = np.array([lam, np.nan, lam0 + 5.0, lam0 * 1e-3, lam, lam])
     temps = {
         s.temperature_sensor: (
-            np.array([0.0, 1.0, 2.0, 3.0]),
-            np.full(4, sensors.reference_temperature_c + d_t),
+            np.array([0.0, 1.0, 2.0, 3.0, 4.0]),
+            np.full(5, sensors.reference_temperature_c + d_t),
         )
     }
-    res = F.strains_from_wavelengths(sensors, t, [s.name] * 5, wl, temperatures=temps)
-    assert res.status.tolist() == ["ok", "lost", "out-of-band", "jump", "no-temperature"]
+    res = F.strains_from_wavelengths(sensors, t, [s.name] * 6, wl, temperatures=temps)
+    assert res.status.tolist() == [
+        "ok",
+        "lost",
+        "out-of-band",
+        "implausible",
+        "ok",
+        "no-temperature",
+    ]
+    assert any("micrometres" in n for n in res.notes)
     assert res.strain[0] == pytest.approx(eps_true, rel=1e-9)
-    assert np.isnan(res.strain[1:]).all()
+    assert np.isnan(res.strain[1:4]).all() and np.isnan(res.strain[5])
     assert res.status_counts() == {
-        "jump": 1,
+        "implausible": 1,
         "lost": 1,
         "no-temperature": 1,
-        "ok": 1,
+        "ok": 2,
         "out-of-band": 1,
     }
     tab = res.strain_table()
-    assert tab["sensor"].tolist() == [s.name] * 5 and tab["status"][0] == "ok"
-    # the paper's compensation removes the fibre's expansion too (Eq. 16):
+    assert tab["sensor"].tolist() == [s.name] * 6 and tab["status"][0] == "ok"
+    np.testing.assert_allclose(tab["delta_t_k"][0], d_t)
+    # the paper's compensation removes the fibre's whole expansion (Eq. 16), the
+    # bonded grating only p_e alpha_f of it: alpha_f dT lower
     paper = F.strains_from_wavelengths(
         sensors, t[:1], [s.name], wl[:1], temperatures=temps, model="paper"
     )
     diff = eps_true - paper.strain[0]
-    assert diff == pytest.approx(sensors.fibre_expansion_per_k * d_t / k, rel=1e-9)
+    assert diff == pytest.approx(sensors.fibre_expansion_per_k * d_t, rel=1e-9)
 
 
 def test_reference_first_sample(sensors):
@@ -91,11 +101,14 @@ def test_wavelength_nm_inverts_the_conversion(sensors):
         sensors.wavelength_nm(np.zeros(3))
 
 
-def test_strain_per_k_is_the_thermo_optic_ratio(sensors):
-    # Eq. 19 with dlambda/lambda0 = xi dT: a 1 K error reads as xi / (1 - p_e)
-    expected = sensors.thermo_optic_per_k / (1 - sensors.photoelastic_pe)
+def test_strain_per_k_is_the_bonded_thermal_ratio(sensors):
+    # Eq. 19 with dlambda/lambda0 = (xi + p_e alpha_f) dT: a 1 K error reads as
+    # (xi + p_e alpha_f) / (1 - p_e); the p_e alpha_f term is 0.155 microstrain/K
+    pe, af = sensors.photoelastic_pe, sensors.fibre_expansion_per_k
+    expected = (sensors.thermo_optic_per_k + pe * af) / (1 - pe)
     assert sensors.strain_per_k == pytest.approx(expected, rel=1e-15)
-    assert expected * 1e6 == pytest.approx(6.7 / 0.78, rel=1e-12)  # the seed's constants
+    assert expected * 1e6 == pytest.approx((6.7 + 0.22 * 0.55) / 0.78, rel=1e-12)
+    assert pe * af / (1 - pe) * 1e6 == pytest.approx(0.155, abs=1e-3)
 
 
 def test_bad_inputs(sensors):

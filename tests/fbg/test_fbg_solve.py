@@ -83,12 +83,16 @@ def test_broken_sensor_resolved_or_unobservable(model):
     eps = np.random.default_rng(0).normal(size=(3, 24)) * 1e-5
     eps[1, 0] = np.nan  # one sensor of leg 1 lost: 5 left < 6 parameters
     eps[2, 6:8] = np.nan
+    eps[2, 0] = np.nan  # and leg 1 too: two legs left, which cannot fix 6 DOF
     r = F.solve_platform(model, eps)
-    assert r.status.tolist() == ["ok", "unobservable", "unobservable"]
+    # leg 1 unobservable: the pose from the three other legs (they fix the 6 DOF)
+    assert r.status.tolist() == ["ok", "degraded", "unobservable"]
     assert r.leg_status[1].tolist() == ["unobservable", "ok", "ok", "ok"]
-    assert np.isnan(r.platform_displacement[1]).all() and np.isnan(r.mean_end_shift_mm[1]).all()
+    assert np.isfinite(r.platform_displacement[1]).all() and np.isnan(r.mean_end_shift_mm[1]).all()
+    assert np.isnan(r.platform_displacement[2]).all()
     assert np.isnan(r.end_shift_mm[1, 0]).all() and np.isfinite(r.end_shift_mm[1, 1:]).all()
-    assert r.sensors_used.tolist() == [24, 23, 22]
+    # used strains: an unobservable leg's remaining ones are not used
+    assert r.sensors_used.tolist() == [24, 18, 12]
 
 
 def test_redundant_leg_survives_a_broken_sensor(section):
@@ -142,7 +146,7 @@ def test_strain_table_equals_the_matrix_solve(model, truth):
     names = np.tile(np.array(model.sensor_names, dtype=object), f)
     vals = truth.strain.ravel()
     status = np.full(t.size, "ok", dtype=object)
-    status[m + 3] = "jump"
+    status[m + 3] = "spike"
     order = np.random.default_rng(1).permutation(t.size)
     r = F.solve_strain_table(
         model,
@@ -158,7 +162,8 @@ def test_strain_table_equals_the_matrix_solve(model, truth):
     want = F.solve_platform(model, eps, model.gravity_change([0.0, 45.0, 90.0]))
     np.testing.assert_array_equal(r.t_s, [10.0, 20.0, 30.0])
     np.testing.assert_allclose(r.platform_displacement, want.platform_displacement, atol=1e-12)
-    assert r.status.tolist() == ["ok", "unobservable", "ok"]  # leg 1 lost a sensor at t = 20
+    # leg 1 lost a sensor at t = 20: the pose from the other three legs
+    assert r.status.tolist() == ["ok", "degraded", "ok"]
     with pytest.raises(InputError, match=r"legX-a"):
         F.solve_strain_table(model, [0.0], ["legX-a"], [0.0])
     with pytest.raises(InputError, match="no elevation at t_s = 20"):
@@ -170,7 +175,9 @@ def test_strain_table_equals_the_matrix_solve(model, truth):
 def test_tables_and_json(model, truth):
     r = F.solve_platform(model, truth.strain, t_s=[0.0, 1.0, 2.0])
     poses = r.poses_table()
-    assert list(poses) == ["frame", "t_s", *POSE_FIELDS, "status"]
+    assert list(poses)[:9] == ["frame", "t_s", *POSE_FIELDS, "status"]
+    assert list(poses)[9:15] == ["s" + k for k in POSE_FIELDS]  # NaN: no noise model given
+    assert list(poses)[15:] == [f"{p}mean_end_shift_{c}_mm" for c in "xyz" for p in ("", "s")]
     np.testing.assert_array_equal(poses["ry_deg"], r.platform_displacement[:, 4])
     legs = r.legs_table()
     assert legs["leg"].tolist()[:5] == ["leg1", "leg2", "leg3", "leg4", "leg1"]

@@ -22,7 +22,7 @@ from antenna_metrology.twin.fbg_validation import (
 
 @pytest.fixture(scope="module")
 def fbg():
-    return seed_fbg()
+    return seed_fbg(redundant=False)  # the paper's Table 1 layout (six per leg)
 
 
 def test_noise_free_within_one_percent(fbg):
@@ -90,8 +90,12 @@ def test_monte_carlo_spread_is_the_linear_noise_propagation(fbg):
 
 def test_wrong_temperature(fbg):
     wt = wrong_temperature(fbg)
-    # a 1 K error reads as -xi / (1 - p_e) on every strain (Eq. 19): -8.59 microstrain
-    per_k = fbg.fibre.thermo_optic_per_k / (1 - fbg.fibre.photoelastic_pe)
+    # a 1 K error reads as -(xi + p_e alpha_f) / (1 - p_e) on every strain (the bonded
+    # grating, sensors module): -8.74 microstrain
+    fib = fbg.fibre
+    per_k = (fib.thermo_optic_per_k + fib.photoelastic_pe * fib.thermal_expansion_per_k) / (
+        1 - fib.photoelastic_pe
+    )
     assert wt.strain_error_per_k_microstrain == pytest.approx(per_k * 1e6, rel=1e-12)
     # on all legs the legs seem shorter: the platform sinks, by the axial strain
     # times the legs' height (the end-load axial mode), with no tilt

@@ -16,18 +16,34 @@ def _fbg(config: Path):
 
 
 def _angles(text: str) -> np.ndarray:
-    """``30,45,60`` or ``0:90:5`` (start:stop:step, stop included)."""
+    """``30,45,60`` or ``0:90:5`` (start:stop:step, stop included; a descending
+    range ``90:0:15`` runs downwards, the step given positive)."""
     try:
         if ":" in text:
             a, b, s = (float(v) for v in text.split(":"))
-            if s <= 0:
+            if not (np.isfinite([a, b, s]).all() and s > 0):
                 raise ValueError
-            return np.arange(a, b + s / 2, s)
-        return np.array([float(v) for v in text.split(",")])
+            n = int(np.floor(abs(b - a) / s + 1e-9)) + 1
+            out = a + np.sign(b - a) * s * np.arange(n)
+        else:
+            out = np.array([float(v) for v in text.split(",")])
+        if not np.isfinite(out).all():
+            raise ValueError
+        return out
     except ValueError:
         raise InputError(
-            f"--pitch-deg: expected A,B,... or START:STOP:STEP, got {text!r}"
+            f"--pitch-deg: expected finite A,B,... or START:STOP:STEP with STEP > 0, got {text!r}"
         ) from None
+
+
+def _plot_path(path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def _warn(lines) -> None:
+    for line in lines:
+        click.echo(f"warning: {line}", err=True)
 
 
 @click.group()
@@ -67,10 +83,23 @@ def strain(config, wavelengths, temperatures, reference, model, output, as_json)
     with bad_input_exits():
         sensors = SensorModel.from_config(_fbg(config))
         w = read_table(wavelengths, FBG_WAVELENGTHS)
+        if len(w["t_s"]) == 0:
+            raise InputError(f"{wavelengths}: no rows (header only?); nothing to convert")
         temps = None
         if temperatures:
             t = read_table(temperatures, TEMPERATURES)
-            temps = temperature_histories(t["t_s"], t["sensor"], t["temperature_c"])
+            if len(t["t_s"]):
+                temps = temperature_histories(t["t_s"], t["sensor"], t["temperature_c"])
+        needs = sorted(
+            {c.temperature_sensor for c in sensors.strain if c.temperature_sensor}
+            - {c.name for c in sensors.temperature if c.kind == "fbg"}
+        )
+        if needs and not temps:
+            raise InputError(
+                f"the strain sensors are compensated by thermometer(s) {needs} and no "
+                "temperature readings were given: give --temperatures (t_s, sensor, "
+                "temperature_c) or configure FBG temperature sensors"
+            )
         s = strains_from_wavelengths(
             sensors,
             w["t_s"],
@@ -81,7 +110,13 @@ def strain(config, wavelengths, temperatures, reference, model, output, as_json)
             model=model,
             source=str(wavelengths),
         )
+        if not np.isin(s.status[s.is_strain_sensor], ("ok", "step")).any():
+            raise InputError(
+                f"{wavelengths}: no usable strain sample ({s.status_counts()}); "
+                "check --temperatures and the configured temperature sensors"
+            )
         write_table(output, STRAINS, s.strain_table())
+    _warn(s.notes)
     counts = s.status_counts()
     n = int(s.is_strain_sensor.sum())
     if as_json:
@@ -126,12 +161,22 @@ def strain(config, wavelengths, temperatures, reference, model, output, as_json)
 @click.option("--json", "as_json", is_flag=True)
 def solve(config, strains, output, legs_out, elevations, strain_model, plot, as_json):
     """Strains -> legs' end nodes -> the fixed platform's shift (Eq. 18) and 6-DOF pose."""
-    from ..fbg import PlatformModel, solve_strain_table
+    from ..fbg import PlatformModel, SensorModel, propagate_noise, solve_strain_table
     from ..io import ELEVATIONS, LEG_DISPLACEMENTS, POSES, STRAINS, read_table, write_table
 
     with bad_input_exits():
-        model = PlatformModel.from_config(_fbg(config), strain_model)
+        section = _fbg(config)
+        model = PlatformModel.from_config(section, strain_model)
+        sensors = SensorModel.from_config(section)
         tab = read_table(strains, STRAINS)
+        if len(tab["t_s"]) == 0:
+            raise InputError(f"{strains}: no rows (header only?); nothing to solve")
+        if not np.isin(tab["status"], ("ok", "step")).any():
+            raise InputError(
+                f"{strains}: no usable strain (statuses {sorted(set(tab['status'].tolist()))}); "
+                "for no-temperature give --temperatures to 'fbg strain' or configure FBG "
+                "temperature sensors"
+            )
         el = read_table(elevations, ELEVATIONS) if elevations else None
         res = solve_strain_table(
             model,
@@ -141,6 +186,11 @@ def solve(config, strains, output, legs_out, elevations, strain_model, plot, as_
             tab["status"],
             elevation_t_s=None if el is None else el["t_s"],
             elevation_deg=None if el is None else el["elevation_deg"],
+            delta_t_k=tab["delta_t_k"] if "delta_t_k" in tab else None,
+            noise=propagate_noise(sensors, model),
+            chi2_p_value=section.screening.chi2_p_value,
+            strain_abs_max=sensors.strain_abs_max,
+            elevation_bounds_deg=tuple(section.plausibility.elevation_deg),
             source=str(strains),
             elevation_source=str(elevations),
         )
@@ -151,12 +201,25 @@ def solve(config, strains, output, legs_out, elevations, strain_model, plot, as_
         if plot:
             from ..report.fbg import plot_solution
 
-            plot_solution(model, res, path=plot)
+            el_at = None
+            if el is not None:
+                from ..fbg.solve import _elevation_at
+
+                el_at = _elevation_at(res.t_s, el["t_s"], el["elevation_deg"], str(elevations))
+            kw = {} if el_at is None else {"x": el_at, "x_label": "elevation (deg)"}
+            plot_solution(model, res, path=_plot_path(plot), **kw)
+    _warn(res.notes)
     counts = res.status_counts()
     doc = {
         "frames": res.n_frames,
         "statuses": counts,
-        "legs": {leg.name: {"condition": leg.condition()} for leg in model.legs},
+        "self_weight": res.self_weight,
+        "thermal": res.thermal,
+        "notes": res.notes,
+        "legs": {
+            leg.name: {"condition": leg.condition(), "redundancy": leg.redundancy()}
+            for leg in model.legs
+        },
     }
     if res.n_frames <= 100:
         doc["platform"] = [res.frame_summary(i) for i in range(res.n_frames)]
@@ -166,11 +229,15 @@ def solve(config, strains, output, legs_out, elevations, strain_model, plot, as_
         emit_json(doc)
     else:
         click.echo(f"{res.n_frames} frames: " + ", ".join(f"{k} {v}" for k, v in counts.items()))
-        for row in doc.get("platform", [])[:10]:
+        for i in range(min(res.n_frames, 10)):
+            m, sm = res.mean_end_shift_mm[i], res.mean_end_shift_sigma_mm[i]
+            pd, sp = res.platform_displacement[i], res.platform_displacement_sigma[i]
             click.echo(
-                f"  t={row['t_s']:g}: mean end shift "
-                + ", ".join(f"{v:+.4f}" for v in row["mean_end_shift_mm"])
-                + f" mm, rx={row['rx_deg']:+.4f} deg ({row['status']})"
+                f"  t={res.t_s[i]:g}: Eq. 18 mean end shift "
+                + ", ".join(f"{v:+.4f}+-{e:.4f}" for v, e in zip(m, sm, strict=True))
+                + " mm; rigid pose "
+                + ", ".join(f"{v:+.4f}+-{e:.4f}" for v, e in zip(pd[:3], sp[:3], strict=True))
+                + f" mm, rx={pd[3]:+.4f}+-{sp[3]:.4f} deg ({res.status[i]})"
             )
         if plot:
             click.echo(f"plot: {plot}")
@@ -180,6 +247,7 @@ def solve(config, strains, output, legs_out, elevations, strain_model, plot, as_
 @click.argument("config", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--pitch-deg", "pitch", required=True, help="A,B,... or START:STOP:STEP.")
 @click.option("--noise-pm", type=click.FloatRange(min=0), default=0.0, show_default=True)
+@click.option("--repeats", type=click.IntRange(1), default=1, show_default=True)
 @click.option("--temperature-noise-k", type=click.FloatRange(min=0), default=0.0, show_default=True)
 @click.option(
     "--temperature-c", type=float, default=None, help="Leg temperature (default reference)."
@@ -198,6 +266,7 @@ def simulate(
     config,
     pitch,
     noise_pm,
+    repeats,
     temperature_noise_k,
     temperature_c,
     seed,
@@ -222,6 +291,7 @@ def simulate(
             wavelength_noise_pm=noise_pm,
             temperature_noise_k=temperature_noise_k,
             temperature_c=temperature_c,
+            repeats=repeats,
             seed=seed,
         )
         write_table(output, FBG_WAVELENGTHS, sim.wavelengths)
@@ -230,10 +300,11 @@ def simulate(
         if elevations_out:
             write_table(elevations_out, ELEVATIONS, sim.elevations)
         if truth_out:
-            cols = {"frame": np.arange(angles.size), "t_s": sim.elevations["t_s"]}
+            n = sim.elevations["t_s"].size
+            cols = {"frame": np.arange(n), "t_s": sim.elevations["t_s"]}
             for i, k in enumerate(POSE_FIELDS):
-                cols[k] = sim.truth.platform_displacement[:, i]
-            cols["status"] = ["ok"] * angles.size
+                cols[k] = np.repeat(sim.truth.platform_displacement[:, i], repeats)
+            cols["status"] = ["ok"] * n
             write_table(truth_out, POSES, cols)
     doc = {
         "output": str(output),
@@ -267,8 +338,17 @@ def placement(config, do_propose, as_json):
         return
     for name, e in summary.legs.items():
         flag = "SINGULAR" if e.singular else "ok"
+        red = model.legs[model.leg_index(name)].redundancy()
         click.echo(
-            f"{name}: condition {e.condition:.3g} ({flag})"
+            f"{name}: condition {e.condition:.3g} ({flag}); "
+            + (
+                f"{red} redundant grating(s): a faulty grating is detected (chi2) and "
+                "identified (leave-one-out)"
+                if red >= 2
+                else f"{red} redundant grating(s): faults on this leg cannot be identified"
+                if red == 1
+                else "no redundancy: faults on this leg cannot be detected"
+            )
             + (f"; proposed {e.proposed.condition:.3g}" if e.proposed is not None else "")
         )
 

@@ -39,7 +39,9 @@ def _figure(**kw) -> Figure:
 
 def _save(fig: Figure, path: str | Path | None) -> Figure:
     if path is not None:
-        fig.savefig(Path(path), dpi=100)
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(p, dpi=100)
     return fig
 
 

@@ -70,9 +70,25 @@ def _pose_dict(v: ArrayLike) -> dict[str, float]:
     return {k: float(x) for k, x in zip(POSE_FIELDS, np.asarray(v, float), strict=True)}
 
 
-def seed_fbg() -> FbgSection:
-    """The bundled ``seed-fbg-lab`` example's ``[fbg]`` section."""
-    return parse_config(tomllib.loads(example_text("seed-fbg-lab"))).fbg
+def seed_fbg(*, redundant: bool = True) -> FbgSection:
+    """The bundled ``seed-fbg-lab`` example's ``[fbg]`` section.
+
+    Parameters
+    ----------
+    redundant : bool
+        Keep the two redundant gratings per leg (``-g``, ``-h``); False gives the
+        paper's Table 1 layout of six per leg (no redundancy).
+
+    Returns
+    -------
+    FbgSection
+    """
+    fbg = parse_config(tomllib.loads(example_text("seed-fbg-lab"))).fbg
+    if redundant:
+        return fbg
+    return fbg.model_copy(
+        update={"sensors": [s for s in fbg.sensors if s.name[-2:] not in ("-g", "-h")]}
+    )
 
 
 # --------------------------------------------------------------------------- noise-free
@@ -136,7 +152,7 @@ def noise_free(
     -------
     NoiseFreeResult
     """
-    fbg = seed_fbg() if fbg is None else fbg
+    fbg = seed_fbg(redundant=False) if fbg is None else fbg
     structure = StructureModel.from_config(fbg)
     pitch = np.atleast_1d(np.asarray(pitch_deg, dtype=float))
     truth = solve_structure(structure, pitch)
@@ -238,7 +254,7 @@ def monte_carlo(
     -------
     MonteCarloResult
     """
-    fbg = seed_fbg() if fbg is None else fbg
+    fbg = seed_fbg(redundant=False) if fbg is None else fbg
     structure = StructureModel.from_config(fbg)
     sensors = SensorModel.from_config(fbg)
     model = structure.platform
@@ -334,7 +350,7 @@ def wrong_temperature(
     -------
     WrongTemperatureResult
     """
-    fbg = seed_fbg() if fbg is None else fbg
+    fbg = seed_fbg(redundant=False) if fbg is None else fbg
     model = PlatformModel.from_config(fbg)
     per_k = SensorModel.from_config(fbg).strain_per_k
     cases = []
@@ -406,7 +422,7 @@ def paper_table2(fbg: FbgSection | None = None) -> PaperTable2Result:
     -------
     PaperTable2Result
     """
-    fbg = seed_fbg() if fbg is None else fbg
+    fbg = seed_fbg(redundant=False) if fbg is None else fbg
     cases = []
     for beta in (0.0, 45.0):
         sensors = [
