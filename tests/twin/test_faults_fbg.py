@@ -1,0 +1,21 @@
+"""The FBG fault matrix at a small number of trials (targets of issue 10)."""
+
+from __future__ import annotations
+
+from antenna_metrology.twin.faults_fbg import fault_matrix
+
+
+def test_fault_matrix_targets():
+    rows = {c.fault: c for c in fault_matrix(trials=4, seed=1)}
+    # with two redundant gratings per leg every fault class meets the target
+    # (>= 95 % of the trials beyond 5 sigma detected); observed 100 % (drift 100 %)
+    for fault in ("spike", "step", "stuck", "drift", "lost", "temperature"):
+        assert rows[fault].meets_target, rows[fault]
+    # false alarms on clean data: chi2 at p = 1e-3 on 4 legs, Hampel at 6 sigma:
+    # expected 0.4 % of frames; 36 frames here, so at most one
+    assert rows["clean"].detected_fraction <= 1 / 36 + 1e-12
+    assert rows["clean-no-redundancy"].detected_fraction <= 1 / 36 + 1e-12
+    # without redundancy a stuck or drifting grating is undetectable (the fit is exact)
+    assert not rows["stuck-no-redundancy"].meets_target
+    assert rows["stuck-no-redundancy"].worst_undetected_sigma > 5
+    assert rows["lost-no-redundancy"].meets_target
