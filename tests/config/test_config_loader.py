@@ -59,8 +59,10 @@ def test_examples_carry_their_numbers():
     lengths = [np.linalg.norm(np.subtract(leg.end_mm, leg.base_mm)) for leg in fbg.legs]
     assert all(abs(n - 1000.0) < 1e-3 for n in lengths)  # 1000 mm legs
     assert all(leg.radius_mm == 10.0 for leg in fbg.legs)  # 20 mm diameter
-    assert len(fbg.sensors) == 24 and fbg.twin.payload_mass_kg == 37.5
-    placement = sorted({(s.x_frac, s.theta_deg, s.beta_deg) for s in fbg.sensors})
+    # Table 1 (six per leg) plus two redundant gratings per leg (issue 10)
+    assert len(fbg.sensors) == 32 and fbg.twin.payload_mass_kg == 37.5
+    table1 = [s for s in fbg.sensors if s.name[-2:] not in ("-g", "-h")]  # not the redundant
+    placement = sorted({(s.x_frac, s.theta_deg, s.beta_deg) for s in table1})
     assert placement == sorted(
         [(0.2, -120, 0), (0.2, 0, 0), (0.2, 120, 0), (0.8, -120, 0), (0.8, 0, 45), (0.8, 120, 0)]
     )  # Table 1

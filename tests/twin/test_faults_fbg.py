@@ -11,8 +11,8 @@ def test_fault_matrix_targets():
     # (>= 95 % of the trials beyond 5 sigma detected); observed 100 % (drift 100 %)
     for fault in ("spike", "step", "stuck", "drift", "lost", "temperature"):
         assert rows[fault].meets_target, rows[fault]
-    # false alarms on clean data: chi2 at p = 1e-3 on 4 legs, Hampel at 6 sigma:
-    # expected 0.4 % of frames; 36 frames here, so at most one
+    # false alarms on clean data: chi2 at p = 1e-4 on 4 legs, Hampel at 6 sigma:
+    # expected 0.04 % of frames from the chi2; 36 frames here, so at most one
     assert rows["clean"].detected_fraction <= 1 / 36 + 1e-12
     assert rows["clean-no-redundancy"].detected_fraction <= 1 / 36 + 1e-12
     # without redundancy a stuck or drifting grating is undetectable (the fit is exact)

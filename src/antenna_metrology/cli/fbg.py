@@ -325,31 +325,36 @@ def simulate(
 @fbg.command()
 @click.argument("config", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--propose", "do_propose", is_flag=True, help="Search a better-conditioned layout.")
+@click.option(
+    "--add-redundant",
+    type=click.IntRange(0, 8),
+    default=0,
+    show_default=True,
+    help="With --propose: gratings to add per leg (2 make faults identifiable).",
+)
 @click.option("--json", "as_json", is_flag=True)
-def placement(config, do_propose, as_json):
+def placement(config, do_propose, add_redundant, as_json):
     """Per-leg conditioning of the sensor layout; optionally a proposed layout."""
     from ..fbg import PlatformModel, placement
 
     with bad_input_exits():
         model = PlatformModel.from_config(_fbg(config))
-    summary = placement(model, propose_layout=do_propose)
+    if add_redundant and not do_propose:
+        click.echo("error: --add-redundant needs --propose", err=True)
+        raise SystemExit(2)
+    summary = placement(model, propose_layout=do_propose, add_redundant=add_redundant)
     if as_json:
         emit_json(summary.as_dict())
         return
     for name, e in summary.legs.items():
         flag = "SINGULAR" if e.singular else "ok"
-        red = model.legs[model.leg_index(name)].redundancy()
         click.echo(
-            f"{name}: condition {e.condition:.3g} ({flag}); "
+            f"{name}: condition {e.condition:.3g} ({flag}); {e.fault_note}"
             + (
-                f"{red} redundant grating(s): a faulty grating is detected (chi2) and "
-                "identified (leave-one-out)"
-                if red >= 2
-                else f"{red} redundant grating(s): faults on this leg cannot be identified"
-                if red == 1
-                else "no redundancy: faults on this leg cannot be detected"
+                f"; proposed {e.proposed.condition:.3g} with {len(e.proposed.layout)} gratings"
+                if e.proposed is not None
+                else ""
             )
-            + (f"; proposed {e.proposed.condition:.3g}" if e.proposed is not None else "")
         )
 
 

@@ -321,7 +321,7 @@ class FbgScreening(_Model):
     window_samples: Annotated[int, Field(ge=3, le=101)] = 7
     threshold_sigma: Annotated[float, Field(gt=2, le=100)] = 6.0
     step_pm: Annotated[float, Field(gt=0)] = 50.0
-    chi2_p_value: Annotated[float, Field(gt=0, lt=0.5)] = 1e-3
+    chi2_p_value: Annotated[float, Field(gt=0, lt=0.5)] = 1e-4
 
 
 class FbgPlausibility(_Model):

@@ -17,6 +17,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ..errors import InputError
 from ..results import Result
 from .model import LegModel, PlatformModel
 
@@ -96,8 +97,9 @@ def propose(
     thetas_deg: tuple[float, ...] = tuple(range(-165, 181, 15)),
     betas_deg: tuple[float, ...] = (0.0, 30.0, 45.0, 60.0, -30.0, -45.0, -60.0),
     rounds: int = 4,
+    add_redundant: int = 0,
 ) -> PlacementReport:
-    """Coordinate-descent search for the best-conditioned layout of the same sensor count.
+    """Coordinate-descent search for the best-conditioned layout, optionally with more gratings.
 
     Each round tries, sensor by sensor, every option of
     ``stations x thetas_deg x betas_deg`` and keeps any move that lowers the
@@ -114,12 +116,19 @@ def propose(
     thetas_deg, betas_deg : tuple of float
         Candidate angles around the leg and to its axis (deg).
     rounds : int
+    add_redundant : int
+        Gratings to add after the search, one at a time, each at the option that
+        makes the largest leverage of the layout smallest (every grating's fault
+        then shows in the fit residual: detectable), ties broken by condition.
+        Two or more make a faulty grating identifiable by leave-one-out.
 
     Returns
     -------
     PlacementReport
         Of the proposed layout.
     """
+    if add_redundant < 0:
+        raise InputError(f"add_redundant: expected >= 0, got {add_redundant}")
     best = replace(leg, _ops={})
     best_cond, _ = _metrics(best)
     options = list(itertools.product(stations, thetas_deg, betas_deg))
@@ -135,6 +144,25 @@ def propose(
                     best, best_cond, improved = cand, c, True
         if not improved:
             break
+    options = list(itertools.product(stations, thetas_deg, betas_deg))
+
+    for n_add in range(add_redundant):
+        scored = []
+        for xf, th, be in options:
+            cand = replace(
+                best,
+                sensor_names=(*best.sensor_names, f"{leg.name}-new{n_add + 1}"),
+                x_mm=np.r_[best.x_mm, xf * leg.length_mm],
+                theta_deg=np.r_[best.theta_deg, th],
+                beta_deg=np.r_[best.beta_deg, be],
+                _ops={},
+            )
+            s_m = cand.sensor_matrix()
+            s_m = s_m / np.linalg.norm(s_m, axis=0)
+            lev = float(np.diag(s_m @ np.linalg.pinv(s_m)).max())
+            scored.append((round(lev, 9), cand.condition(), cand))
+        scored.sort(key=lambda v: (v[0], v[1]))
+        best = scored[0][2]
     return report(best)
 
 
@@ -148,6 +176,9 @@ class LegPlacement(Result):
         As :class:`PlacementReport`.
     proposed : PlacementReport or None
         The :func:`propose` result, when asked for.
+    redundancy : int
+        Gratings beyond six (:meth:`LegModel.redundancy`): 0 means faults on
+        this leg cannot be detected, 1 detected but not identified.
     """
 
     condition: float
@@ -155,10 +186,24 @@ class LegPlacement(Result):
     singular: bool
     layout: list[tuple[float, float, float]]
     proposed: PlacementReport | None = None
+    redundancy: int = 0
+
+    @property
+    def fault_note(self) -> str:
+        """What the layout can say about a faulty grating (one line)."""
+        if self.redundancy >= 2:
+            return (
+                f"{self.redundancy} redundant gratings: a faulty grating is detected (chi2) "
+                "and identified (leave-one-out)"
+            )
+        if self.redundancy == 1:
+            return "1 redundant grating: faults are detected but cannot be identified"
+        return "no redundancy: faults on this leg cannot be detected"
 
     def as_dict(self) -> dict:
         """JSON-ready; ``proposed`` as ``{condition, layout}`` and left out when absent."""
         out = super().as_dict()
+        out["fault_note"] = self.fault_note
         if self.proposed is None:
             out.pop("proposed")
         else:
@@ -166,6 +211,7 @@ class LegPlacement(Result):
                 "condition": out["proposed"]["condition"],
                 "layout": out["proposed"]["layout"],
             }
+
         return out
 
 
@@ -181,7 +227,9 @@ class PlacementSummary(Result):
     legs: dict[str, LegPlacement]
 
 
-def placement(model: PlatformModel, *, propose_layout: bool = False) -> PlacementSummary:
+def placement(
+    model: PlatformModel, *, propose_layout: bool = False, add_redundant: int = 0
+) -> PlacementSummary:
     """Conditioning of every leg's layout, optionally with a proposed layout each.
 
     Parameters
@@ -189,6 +237,8 @@ def placement(model: PlatformModel, *, propose_layout: bool = False) -> Placemen
     model : PlatformModel
     propose_layout : bool
         Run :func:`propose` on every leg.
+    add_redundant : int
+        Gratings :func:`propose` adds per leg.
 
     Returns
     -------
@@ -202,6 +252,7 @@ def placement(model: PlatformModel, *, propose_layout: bool = False) -> Placemen
             rep.smallest_singular_value,
             rep.singular,
             rep.layout,
-            propose(leg) if propose_layout else None,
+            propose(leg, add_redundant=add_redundant) if propose_layout else None,
+            leg.redundancy(),
         )
     return PlacementSummary(legs)

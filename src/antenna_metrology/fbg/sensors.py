@@ -138,6 +138,8 @@ class SensorModel:
         The spike detector (``[fbg.screening]``).
     strain_abs_max : float
         Largest plausible strain magnitude (dimensionless).
+    chi2_p_value : float
+        False-alarm probability of the per-leg chi2 test (``[fbg.screening]``).
     temperature_range_c, wavelength_range_nm : tuple of float
         Plausible temperature (deg C) and wavelength (nm) bounds.
     """
@@ -154,6 +156,7 @@ class SensorModel:
     threshold_sigma: float = 6.0
     step_pm: float = 50.0
     strain_abs_max: float = 5e-3
+    chi2_p_value: float = 1e-4
     temperature_range_c: tuple[float, float] = (-60.0, 80.0)
     wavelength_range_nm: tuple[float, float] = (800.0, 1700.0)
 
@@ -205,6 +208,7 @@ class SensorModel:
             float(scr.threshold_sigma),
             float(scr.step_pm),
             float(pl.strain_abs_max),
+            float(scr.chi2_p_value),
             (float(pl.temperature_c[0]), float(pl.temperature_c[1])),
             (float(pl.wavelength_nm[0]), float(pl.wavelength_nm[1])),
         )

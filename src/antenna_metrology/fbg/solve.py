@@ -285,7 +285,7 @@ def solve_platform(
     t_s: ArrayLike | None = None,
     delta_t_k: ArrayLike | None = None,
     noise: NoisePropagation | None = None,
-    chi2_p_value: float = 1e-3,
+    chi2_p_value: float = 1e-4,
 ) -> PlatformResult:
     """Solve every frame of sensor strains (Zhao et al. Eq. 8-15, 18, A1).
 
@@ -674,7 +674,7 @@ def solve_strain_table(
     elevation_deg: ArrayLike | None = None,
     delta_t_k: ArrayLike | None = None,
     noise: NoisePropagation | None = None,
-    chi2_p_value: float = 1e-3,
+    chi2_p_value: float = 1e-4,
     strain_abs_max: float = 5e-3,
     elevation_bounds_deg: tuple[float, float] = (-10.0, 100.0),
     source: str = "strains",
@@ -776,7 +776,7 @@ def solve_readings(
     reference: str = "config",
     compensation: str = "bonded",
     noise: NoisePropagation | bool | None = True,
-    chi2_p_value: float = 1e-3,
+    chi2_p_value: float | None = None,
 ) -> PlatformResult:
     """Wavelengths (and temperatures, elevations) straight to the platform.
 
@@ -802,7 +802,8 @@ def solve_readings(
     noise : NoisePropagation, bool or None
         True (default): the configured noise (:func:`propagate_noise`); a
         NoisePropagation; None or False: no sigma and no chi2 test.
-    chi2_p_value : float
+    chi2_p_value : float, optional
+        Default the configured ``sensors.chi2_p_value``.
 
     Returns
     -------
@@ -848,7 +849,7 @@ def solve_readings(
         tab["status"],
         delta_t_k=tab["delta_t_k"],
         noise=noise or None,
-        chi2_p_value=chi2_p_value,
+        chi2_p_value=sensors.chi2_p_value if chi2_p_value is None else chi2_p_value,
         strain_abs_max=sensors.strain_abs_max,
         **kw,
     )

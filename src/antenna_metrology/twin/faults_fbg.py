@@ -173,7 +173,7 @@ def _run(fbg, fault: str, trials: int, seed: int, samples: int) -> FaultCase:
             0,
             None,
             None,
-            "false alarms: frames with a leg not ok (chi2 at p = 1e-3 per leg)",
+            "false alarms: frames with a leg not ok (chi2 at p = 1e-4 per leg)",
         )
     how = {
         "spike": "Hampel filter (status spike); with redundancy also the leg chi2",
