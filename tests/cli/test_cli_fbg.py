@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 
 import numpy as np
 import pytest
@@ -130,3 +131,62 @@ def test_elevations_in_any_order(run, tmp_path):
     a = json.loads(run("fbg", "solve", cfg, s, "--elevations", e, "--json").output)
     b = json.loads(run("fbg", "solve", cfg, s, "--elevations", shuffled, "--json").output)
     assert a["platform"] == b["platform"] and b["statuses"] == {"ok": 3}
+
+
+def test_issue10_cli_outcomes(run, tmp_path):
+    run("twin", "init", tmp_path)
+    cfg = tmp_path / "seed-fbg-lab.toml"
+    w, t, e, s = (tmp_path / n for n in ("w.csv", "t.csv", "e.csv", "s.csv"))
+    for bad in ("nan", "0:nan:5", "0:90:0"):
+        r = run("fbg", "simulate", cfg, "--pitch-deg", bad, "-o", w, code=2)
+        assert "--pitch-deg" in r.stderr and "Traceback" not in r.stderr
+    # a descending range runs downwards
+    r = run("fbg", "simulate", cfg, "--pitch-deg", "90:0:45", "-o", w, "--json",
+            "--temperatures-out", t, "--elevations-out", e, "--noise-pm", "1")  # fmt: skip
+    assert json.loads(r.output)["pitch_deg"] == [90.0, 45.0, 0.0]
+    # no temperatures for thermometer-compensated gratings: exit 2 with the fix
+    r = run("fbg", "strain", cfg, w, "-o", s, code=2)
+    assert "--temperatures" in r.stderr and "FBG temperature sensors" in r.stderr
+    header = tmp_path / "h.csv"
+    header.write_text("t_s,sensor,wavelength_nm\n")
+    r = run("fbg", "strain", cfg, header, "--temperatures", t, "-o", s, code=2)
+    assert "no rows" in r.stderr
+    header.write_text("t_s,sensor,strain,status\n")
+    r = run("fbg", "solve", cfg, header, code=2)
+    assert "no rows" in r.stderr
+    # a NaN strain with status ok is refused by the schema
+    nan_ok = tmp_path / "n.csv"
+    nan_ok.write_text("t_s,sensor,strain,status\n0,leg1-a,nan,ok\n")
+    run("data", "check", "strains", nan_ok, code=2)
+    run("fbg", "solve", cfg, nan_ok, code=2)
+    # the chain: sigma columns and the Eq. 18 mean in the poses file, the
+    # self-weight warning on stderr without elevations, the plot folder created
+    run("fbg", "strain", cfg, w, "--temperatures", t, "-o", s)
+    p = tmp_path / "p.csv"
+    r = run("fbg", "solve", cfg, s, "-o", p, "--plot", tmp_path / "new" / "dir" / "x.png")
+    assert "self-weight not modelled" in r.stderr
+    assert (tmp_path / "new" / "dir" / "x.png").exists()
+    r = run("fbg", "solve", cfg, s, "--elevations", e, "-o", p, "--json")
+    assert "self-weight" not in r.stderr
+    doc = json.loads(r.output)
+    assert doc["self_weight"] == "modelled" and doc["thermal"] == "removed"
+    row = _rows(p)[0]
+    assert float(row["sx_mm"]) > 0 and float(row["smean_end_shift_z_mm"]) > 0
+    assert "mean_end_shift_y_mm" in row and "Eq. 18" in run("fbg", "solve", cfg, s).output
+    r = run("fbg", "placement", cfg)
+    assert "identified (leave-one-out)" in r.output
+
+
+def test_placement_without_redundancy(run, tmp_path):
+    run("twin", "init", tmp_path)
+    src = (tmp_path / "seed-fbg-lab.toml").read_text()
+    # drop the redundant gratings (-g, -h): the paper's six per leg
+    six = re.sub(r'\[\[fbg\.sensors\]\]\nname = "leg\d-[gh]"\n(?:.+\n)*\n?', "", src)
+    assert six.count("[[fbg.sensors]]") == 24
+    cfg = tmp_path / "six.toml"
+    cfg.write_text(six)
+    r = run("fbg", "placement", cfg)
+    assert r.output.count("no redundancy: faults on this leg cannot be detected") == 4
+    r = run("fbg", "placement", cfg, "--propose", "--add-redundant", "2", "--json")
+    legs = json.loads(r.output)["legs"]
+    assert all(len(v["proposed"]["layout"]) == 8 for v in legs.values())
