@@ -125,3 +125,45 @@ def test_input_errors(lab):
         F.pivot_strains(pm, [0.0], ["nope"], [1e-6])
     assert "NoisePropagation(32 strains" in repr(F.propagate_noise(se, pm))
     assert "annotations" not in dir(F) and "solve_platform" in dir(F)
+
+
+def test_drift_and_wrong_thermometer_show_in_the_chi2(lab):
+    _sec, st, se, pm = lab
+    truth = F.solve_structure(st, [45.0])
+    sim = F.simulate_readings(
+        st, se, [45.0], wavelength_noise_pm=1.0, temperature_noise_k=0.1, repeats=12,
+        seed=5, truth=truth,
+    )  # fmt: skip
+    w = {k: np.array(v, copy=True) for k, v in sim.wavelengths.items()}
+    sel = np.flatnonzero((w["sensor"] == "leg2-d") & (w["t_s"] >= 6))
+    w["wavelength_nm"][sel] += 0.03 * (w["t_s"][sel] - 5)  # 30 pm per sample drift
+    r = F.solve_readings(se, pm, w, sim.temperatures, sim.elevations)
+    # before the drift every leg is ok; from 60 pm on the leg is refused: a fault of
+    # a 0.8 L grating has nearly the residual signature of its station neighbours
+    # (|cos| 0.99 for two redundant gratings), so leave-one-out finds several
+    # candidates and the leg is "inconsistent" (not a wrong number), the pose
+    # degraded from the other three legs
+    assert (r.leg_status[:6] == "ok").all()
+    late = r.leg_status[7:, 1]
+    assert np.all((late == "inconsistent") | (r.excluded_sensor[7:, 1] == "leg2-d")), late
+    assert set(r.status[7:].tolist()) <= {"degraded", "ok"}
+    tt = {k: np.array(v, copy=True) for k, v in sim.temperatures.items()}
+    tt["temperature_c"][tt["sensor"] == "leg3-t"] += 8.0  # a wrong thermometer on leg 3
+    r = F.solve_readings(se, pm, sim.wavelengths, tt, sim.elevations)
+    assert (r.leg_status[:, 2] != "ok").all() and (r.leg_status[:, [0, 1, 3]] == "ok").all()
+
+
+def test_telescope_without_elevations_is_not_silent():
+    cfg = am.load_example("telescope-110m")
+    st, se = F.StructureModel.from_config(cfg.fbg), F.SensorModel.from_config(cfg.fbg)
+    pm = F.PlatformModel.from_config(cfg.fbg)
+    sim = F.simulate_readings(st, se, [90.0], wavelength_noise_pm=1.0, seed=0)
+    r = F.solve_readings(se, pm, sim.wavelengths, sim.temperatures)
+    # the legs' self-weight (28 % of the 53 mm shift) is model error: flagged, and
+    # with the redundant gratings the chi2 refuses the legs instead of a wrong number
+    assert r.self_weight == "not modelled" and r.notes
+    assert r.status[0] != "ok" or np.allclose(
+        r.mean_end_shift_mm[0], sim.truth.mean_end_shift_mm[0], atol=1.0
+    )
+    good = F.solve_readings(se, pm, sim.wavelengths, sim.temperatures, sim.elevations)
+    assert good.status[0] == "ok" and good.self_weight == "modelled"

@@ -889,7 +889,9 @@ def leg_deflection(
     The same strain model and element as the solve, on ``n_elements`` elements
     per leg; the end node agrees with ``result.end_shift_mm`` for the
     higher-order element (exact for end loads). Frames where a leg is
-    unobservable are NaN.
+    unobservable or inconsistent are NaN; a grating the solve excluded is left
+    out here too. The legs' thermal elongation is not included (the field is
+    the mechanical deflection).
 
     Parameters
     ----------
@@ -905,7 +907,10 @@ def leg_deflection(
     """
     if tuple(result.sensor_names) != tuple(model.sensor_names):
         raise InputError("leg_deflection: the result was not produced by this model")
-    eps = result.strain
+    eps = result.strain.copy()
+    for j, leg in enumerate(model.legs):  # the gratings the solve left out
+        for name in leg.sensor_names:
+            eps[result.excluded_sensor[:, j] == name, model.sensor_index(name)] = np.nan
     n, n_legs = eps.shape[0], len(model.legs)
     x_all = np.zeros((n_legs, n_elements + 1))
     local = np.full((n, n_legs, n_elements + 1, 3), np.nan)
@@ -916,7 +921,8 @@ def leg_deflection(
         e = eps[:, cols]
         patterns, inv = np.unique(np.isfinite(e), axis=0, return_inverse=True)
         for k, pat in enumerate(patterns):
-            rows = np.flatnonzero((inv.ravel() == k) & (result.leg_status[:, j] != "unobservable"))
+            solved = np.isin(result.leg_status[:, j], ("ok", "degraded"))
+            rows = np.flatnonzero((inv.ravel() == k) & solved)
             if rows.size == 0:
                 continue
             mask = None if pat.all() else pat

@@ -58,7 +58,7 @@ def _run(fbg, fault: str, trials: int, seed: int, samples: int) -> FaultCase:
     k = 1 - sensors.photoelastic_pe
     names = model.sensor_names
     lam0 = {s.name: s.wavelength_ref_nm for s in sensors.strain}
-    faulty_n = detected_n = sig_n = sig_det = 0
+    faulty_n = detected_n = sig_n = sig_det = identified_n = 0
     worst = None
     clean_flags = clean_n = 0
     for _ in range(trials):
@@ -153,7 +153,9 @@ def _run(fbg, fault: str, trials: int, seed: int, samples: int) -> FaultCase:
             if sensor is not None:
                 row = (ss.sensor == sensor) & (ss.t_s == res.t_s[f])
                 flagged |= bool((ss.status[row] != "ok").any())
-                flagged |= sensor in res.excluded_sensor[f].tolist()
+                ident = sensor in res.excluded_sensor[f].tolist()
+                identified_n += ident
+                flagged |= ident
             faulty_n += 1
             detected_n += flagged
             if effect > SIGNIFICANT_SIGMA:
@@ -187,6 +189,8 @@ def _run(fbg, fault: str, trials: int, seed: int, samples: int) -> FaultCase:
         "temperature": "leg chi2 (inconsistent) when the offset exceeds the residual; a "
         "uniform apparent strain on one leg is partly absorbed by the axial mode",
     }[fault]
+    if redundant and fault in ("step", "stuck", "drift", "spike"):
+        how += f"; the faulty grating identified in {100 * identified_n / max(faulty_n, 1):.0f} %"
     return FaultCase(
         "fbg",
         name,
