@@ -189,7 +189,7 @@ def _run(fbg, fault: str, trials: int, seed: int, samples: int) -> FaultCase:
         "temperature": "leg chi2 (inconsistent) when the offset exceeds the residual; a "
         "uniform apparent strain on one leg is partly absorbed by the axial mode",
     }[fault]
-    if redundant and fault in ("step", "stuck", "drift", "spike"):
+    if redundant and fault in ("step", "stuck", "drift"):
         how += f"; the faulty grating identified in {100 * identified_n / max(faulty_n, 1):.0f} %"
     return FaultCase(
         "fbg",
