@@ -60,6 +60,7 @@ from .sensors import (
 )
 from .simulate import FbgSimulation, simulate_readings, thermal_truth
 from .solve import (
+    IDENTIFY_MARGIN_CHI2,
     LEG_STATUSES,
     PLATFORM_STATUSES,
     LegDeflection,
@@ -76,6 +77,7 @@ from .solve import (
 
 __all__ = [
     "COND_UNOBSERVABLE",
+    "IDENTIFY_MARGIN_CHI2",
     "LEG_STATUSES",
     "PLATFORM_STATUSES",
     "SINGULAR_CONDITION",

@@ -40,6 +40,7 @@ from .sensors import (
 )
 
 __all__ = [
+    "IDENTIFY_MARGIN_CHI2",
     "LEG_STATUSES",
     "PLATFORM_STATUSES",
     "LegDeflection",
@@ -57,6 +58,9 @@ __all__ = [
 LEG_STATUSES = ("ok", "degraded", "inconsistent", "unobservable")
 PLATFORM_STATUSES = ("ok", "degraded", "implausible", "unobservable")
 FloatArray = NDArray[np.float64]
+#: Leave-one-out names a grating only when removing it lowers the chi2 by at least
+#: this much more than removing any other (a likelihood ratio of e^4.5, about 90:1).
+IDENTIFY_MARGIN_CHI2 = 9.0
 
 
 @dataclass
@@ -294,9 +298,11 @@ def solve_platform(
     particular strains when the gravity change is) are fitted by the strain model.
     With more than six sensors and a noise model the fit's chi2 is tested at
     ``chi2_p_value``; a failing leg is re-solved leaving out each grating in turn,
-    and if exactly one removal passes the leg is ``degraded`` without it, else
-    ``inconsistent``. The pose is fitted to the solved legs' end nodes; with a leg
-    missing it is ``degraded`` if the rest fix the 6 DOF, else ``unobservable``.
+    and if the best removal passes and beats every other by
+    :data:`IDENTIFY_MARGIN_CHI2` (or is the only one to pass) the leg is
+    ``degraded`` without it, else ``inconsistent``. The pose is fitted to the
+    solved legs' end nodes; with a leg missing it is ``degraded`` if the rest
+    fix the 6 DOF, else ``unobservable``.
 
     Parameters
     ----------
@@ -430,11 +436,17 @@ def solve_platform(
                             c = chi2_of(fail, p2)
                             c2_loo[:, i] = c
                             passes[:, i] = c <= chi2_dist.isf(chi2_p_value, nd - 1)
-                        one = passes.sum(axis=1) == 1
+                        # the best removal must pass and beat the runner-up by
+                        # IDENTIFY_MARGIN_CHI2 (else several gratings explain it)
+                        srt = np.sort(c2_loo, axis=1)
+                        one = passes.any(axis=1) & (
+                            (passes.sum(axis=1) == 1)
+                            | (srt[:, 1] - srt[:, 0] >= IDENTIFY_MARGIN_CHI2)
+                        )
                         for r_i, row in enumerate(fail):
                             if not one[r_i]:
                                 continue
-                            i = int(np.flatnonzero(passes[r_i])[0])
+                            i = int(np.argmin(c2_loo[r_i]))
                             p2 = pat.copy()
                             p2[i] = False
                             end[row, j] = fit(np.array([row]), p2)[0]

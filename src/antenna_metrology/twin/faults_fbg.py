@@ -58,7 +58,7 @@ def _run(fbg, fault: str, trials: int, seed: int, samples: int) -> FaultCase:
     k = 1 - sensors.photoelastic_pe
     names = model.sensor_names
     lam0 = {s.name: s.wavelength_ref_nm for s in sensors.strain}
-    faulty_n = detected_n = sig_n = sig_det = identified_n = 0
+    faulty_n = detected_n = sig_n = sig_det = identified_n = wrong_n = 0
     worst = None
     clean_flags = clean_n = 0
     for _ in range(trials):
@@ -155,6 +155,7 @@ def _run(fbg, fault: str, trials: int, seed: int, samples: int) -> FaultCase:
                 flagged |= bool((ss.status[row] != "ok").any())
                 ident = sensor in res.excluded_sensor[f].tolist()
                 identified_n += ident
+                wrong_n += bool(res.excluded_sensor[f].any()) and not ident
                 flagged |= ident
             faulty_n += 1
             detected_n += flagged
@@ -190,7 +191,10 @@ def _run(fbg, fault: str, trials: int, seed: int, samples: int) -> FaultCase:
         "uniform apparent strain on one leg is partly absorbed by the axial mode",
     }[fault]
     if redundant and fault in ("step", "stuck", "drift"):
-        how += f"; the faulty grating identified in {100 * identified_n / max(faulty_n, 1):.0f} %"
+        how += (
+            f"; the faulty grating identified in {100 * identified_n / max(faulty_n, 1):.0f} %, "
+            f"another excluded in {100 * wrong_n / max(faulty_n, 1):.1f} %"
+        )
     return FaultCase(
         "fbg",
         name,
