@@ -52,7 +52,7 @@ def main(outdir: Path) -> dict:
     # the model error: exact strains through the same solve
     exact = fbg.solve_platform(platform, truth.strain, platform.gravity_change(PITCH_DEG))
     pred = fbg.propagate_noise(
-        sensors, platform, wavelength_noise_pm=NOISE_PM, temperature_noise_k=NOISE_K
+        sensors, platform, wavelength_noise_pm=NOISE_PM, temperature_noise_k=NOISE_K, thermal=True
     )
     est = np.concatenate([res.mean_end_shift_mm, res.platform_displacement], axis=1)
     want = np.concatenate([truth.mean_end_shift_mm, truth.platform_displacement], axis=1)
@@ -66,6 +66,10 @@ def main(outdir: Path) -> dict:
     worst = float(np.abs(err).max())
     mean_err = err.reshape(len(PITCH_DEG), REPEATS, -1).mean(axis=1) * np.sqrt(REPEATS)
     worst_mean = float(np.abs(mean_err).max())
+    # the solve's own per-frame one-sigma agrees with the prediction (all sensors work)
+    per_frame = np.concatenate([res.mean_end_shift_sigma_mm, res.platform_displacement_sigma], 1)
+    if not np.allclose(per_frame, sigma, rtol=1e-9):
+        raise SystemExit("fbg_platform: the per-frame sigma differs from propagate_noise")
     if not (res.status == "ok").all():
         raise SystemExit(f"fbg_platform: {int((res.status != 'ok').sum())} frames not solved")
     if worst > z:
