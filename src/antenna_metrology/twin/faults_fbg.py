@@ -30,6 +30,8 @@ from ..fbg import (
     simulate_readings,
     solve_readings,
     solve_structure,
+    strains_from_wavelengths,
+    temperature_histories,
 )
 from .faults import SIGNIFICANT_SIGMA, FaultCase
 from .fbg_validation import seed_fbg
@@ -77,8 +79,21 @@ def _run(fbg, fault: str, trials: int, seed: int, samples: int) -> FaultCase:
         mid = samples // 2
         if fault == "clean":
             res = solve_readings(sensors, model, w, tt, sim.elevations, noise=noise)
+            ss = strains_from_wavelengths(
+                sensors,
+                w["t_s"],
+                w["sensor"],
+                w["wavelength_nm"],
+                temperatures=temperature_histories(tt["t_s"], tt["sensor"], tt["temperature_c"]),
+            )
+            flagged_t = set(ss.t_s[ss.status != "ok"].tolist())
             clean_n += res.n_frames
-            clean_flags += int((res.leg_status != "ok").any(axis=1).sum())
+            clean_flags += int(
+                sum(
+                    bool((res.leg_status[f] != "ok").any()) or res.t_s[f] in flagged_t
+                    for f in range(res.n_frames)
+                )
+            )
             continue
         if fault == "temperature":
             leg = int(rng.integers(len(model.legs)))
@@ -123,8 +138,6 @@ def _run(fbg, fault: str, trials: int, seed: int, samples: int) -> FaultCase:
             d_eps = np.zeros(len(names))
             d_eps[i] = size * 1e-3 / (lam0[sensor] * k)
         res = solve_readings(sensors, model, w, tt, sim.elevations, noise=noise)
-        from ..fbg import strains_from_wavelengths, temperature_histories
-
         ss = strains_from_wavelengths(
             sensors,
             w["t_s"],
@@ -176,7 +189,7 @@ def _run(fbg, fault: str, trials: int, seed: int, samples: int) -> FaultCase:
             0,
             None,
             None,
-            "false alarms: frames with a leg not ok (chi2 at p = 1e-4 per leg)",
+            "false alarms: frames with a leg not ok (chi2 at p = 1e-4 per leg) or a sample flagged",
         )
     how = {
         "spike": "Hampel filter (status spike); with redundancy also the leg chi2",
