@@ -39,6 +39,7 @@ The configuration is compiled once into a :class:`SensorModel`
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal
@@ -608,34 +609,49 @@ def screen_series(
     if n < 3:
         return out
     h = max(1, window // 2)
-    thr = np.empty(n)
-    dev = np.empty(n)
-    for i in range(n):
-        lo, hi = max(0, i - h), min(n, i + h + 1)
-        win = v[lo:hi]
-        others = np.delete(win, i - lo)
-        med = np.median(others)
-        mad = np.median(np.abs(win - np.median(win)))
-        thr[i] = threshold_sigma * max(1.4826 * mad, noise)
-        dev[i] = abs(v[i] - med)
-    spike = dev > thr
-    for i in np.flatnonzero(spike):
-        nb = [j for j in (i - 1, i + 1) if 0 <= j < n]
-        if not any(abs(v[j] - v[i]) <= thr[i] for j in nb):
-            out[i] = "spike"
+    win = _windows(v, h, h)  # (n, 2h+1), NaN outside the series
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        med_all = np.nanmedian(win, axis=1)
+        mad = np.nanmedian(np.abs(win - med_all[:, None]), axis=1)
+        others = win.copy()
+        others[:, h] = np.nan
+        med = np.nanmedian(others, axis=1)
+    thr = threshold_sigma * np.maximum(1.4826 * mad, noise)
+    dev = np.abs(v - med)
+    left = np.r_[np.inf, np.abs(np.diff(v))]  # |v_i - v_{i-1}|
+    right = np.r_[np.abs(np.diff(v)), np.inf]  # |v_i - v_{i+1}|
+    corroborated = (left <= thr) | (right <= thr)
+    out[(dev > thr) & ~corroborated] = "spike"
     good = np.flatnonzero(out == "ok")
     g = v[good]
     m = g.size
     if m >= 2:
-        d = np.abs(np.diff(g))
-        for k in range(1, m):
-            before = g[max(0, k - h) : k]
-            after = g[k : min(m, k + h)]
-            if abs(np.median(after) - np.median(before)) <= step:
-                continue
-            if d[k - 1] >= d[max(0, k - h) : min(m - 1, k + h)].max():
-                out[good[k]] = "step"
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            before = np.nanmedian(_windows(g, h, -1), axis=1)  # g[k-h : k]
+            after = np.nanmedian(_windows(g, 0, h - 1), axis=1)  # g[k : k+h]
+        d = np.r_[0.0, np.abs(np.diff(g))]  # d[k] = |g_k - g_{k-1}|
+        local = np.nanmax(_windows(d, h - 1, h), axis=1)
+        is_step = np.abs(after - before) > step
+        is_step &= d >= local
+        is_step[0] = False
+        out[good[is_step]] = "step"
     return out
+
+
+def _windows(x: NDArray[np.float64], before: int, after: int) -> NDArray[np.float64]:
+    """Rows ``x[i - before : i + after + 1]`` (NaN beyond the ends), shape (n, before + after + 1).
+
+    ``after`` may be negative (a window ending before ``i``).
+    """
+    n = x.size
+    pad_lo, pad_hi = max(before, 0), max(after, 0)
+    padded = np.concatenate([np.full(pad_lo, np.nan), x, np.full(pad_hi, np.nan)])
+    width = before + after + 1
+    view = np.lib.stride_tricks.sliding_window_view(padded, width)
+    start = pad_lo - before
+    return view[start : start + n]
 
 
 def wavelength_unit_hint(value_nm: float) -> str:
