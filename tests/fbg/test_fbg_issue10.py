@@ -167,3 +167,24 @@ def test_telescope_without_elevations_is_not_silent():
     )
     good = F.solve_readings(se, pm, sim.wavelengths, sim.temperatures, sim.elevations)
     assert good.status[0] == "ok" and good.self_weight == "modelled"
+
+
+def test_load_step_0_to_30_deg_is_a_step_not_a_fault(lab):
+    _sec, st, se, pm = lab
+    truth = F.solve_structure(st, [0.0, 30.0])
+    sim = F.simulate_readings(
+        st, se, [0.0, 30.0], wavelength_noise_pm=1.0, temperature_noise_k=0.1, repeats=10,
+        seed=2, truth=truth,
+    )  # fmt: skip
+    w = sim.wavelengths
+    temps = F.temperature_histories(
+        sim.temperatures["t_s"], sim.temperatures["sensor"], sim.temperatures["temperature_c"]
+    )
+    ss = F.strains_from_wavelengths(
+        se, w["t_s"], w["sensor"], w["wavelength_nm"], temperatures=temps
+    )
+    # the gratings whose change exceeds step_pm (50 pm) are flagged step once, at t = 10
+    assert set(ss.status.tolist()) <= {"ok", "step"}
+    assert set(ss.t_s[ss.status == "step"].tolist()) == {10.0}
+    r = F.solve_readings(se, pm, sim.wavelengths, sim.temperatures, sim.elevations)
+    assert (r.status == "ok").all() and (r.leg_status == "ok").all()
