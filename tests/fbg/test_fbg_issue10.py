@@ -188,3 +188,13 @@ def test_load_step_0_to_30_deg_is_a_step_not_a_fault(lab):
     assert set(ss.t_s[ss.status == "step"].tolist()) == {10.0}
     r = F.solve_readings(se, pm, sim.wavelengths, sim.temperatures, sim.elevations)
     assert (r.status == "ok").all() and (r.leg_status == "ok").all()
+
+
+def test_microstrain_matrix_and_missing_temperatures_say_so(lab):
+    _sec, st, se, pm = lab
+    r = F.solve_platform(pm, np.full((1, 32), 120.0))  # microstrain given as strain
+    assert r.status[0] == "unobservable" and "microstrain" in r.notes[0]
+    sim = F.simulate_readings(st, se, [0.0])
+    r = F.solve_readings(se, pm, sim.wavelengths, None, sim.elevations)
+    assert r.status[0] == "unobservable"
+    assert any("without a temperature" in n for n in r.notes)

@@ -563,6 +563,15 @@ def strains_from_wavelengths(
         delta_t[idx] = d_t
         status[idx] = st
     is_strain = np.array([n in strain_cfg for n in names.tolist()], dtype=bool)
+    n_no_t = int((status == "no-temperature").sum())
+    if n_no_t:
+        missing = sorted(
+            {strain_cfg[n].temperature_sensor for n in names[status == "no-temperature"].tolist()}
+        )
+        notes.append(
+            f"{source}: {n_no_t} sample(s) without a temperature from {missing} (no strain): "
+            "give the temperatures table or configure FBG temperature sensors"
+        )
     return StrainSamples(t, names, strain, delta_t, status, is_strain, notes)
 
 

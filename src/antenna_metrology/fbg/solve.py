@@ -290,6 +290,7 @@ def solve_platform(
     delta_t_k: ArrayLike | None = None,
     noise: NoisePropagation | None = None,
     chi2_p_value: float = 1e-4,
+    strain_abs_max: float = 5e-3,
 ) -> PlatformResult:
     """Solve every frame of sensor strains (Zhao et al. Eq. 8-15, 18, A1).
 
@@ -329,6 +330,9 @@ def solve_platform(
         columns and the chi2 test.
     chi2_p_value : float
         False-alarm probability of the per-leg chi2 test.
+    strain_abs_max : float
+        Strains beyond this magnitude are implausible: treated as missing, with
+        a note (microstrain or percent given for a dimensionless strain?).
 
     Returns
     -------
@@ -344,6 +348,16 @@ def solve_platform(
     from scipy.stats import chi2 as chi2_dist
 
     eps = _strain_matrix(model, strains)
+    pre_notes: list[str] = []
+    with np.errstate(invalid="ignore"):
+        huge = np.isfinite(eps) & (np.abs(eps) > strain_abs_max)
+    if huge.any():
+        v = float(eps[huge][0])
+        pre_notes.append(
+            f"strains: {int(huge.sum())} strain(s) beyond {strain_abs_max:g} treated as "
+            f"implausible (e.g. {v:g}){strain_unit_hint(v)}"
+        )
+        eps = np.where(huge, np.nan, eps)
     n, n_legs = eps.shape[0], len(model.legs)
     times = np.arange(n, dtype=float) if t_s is None else np.asarray(t_s, dtype=float)
     if times.shape != (n,):
@@ -507,7 +521,7 @@ def solve_platform(
                 mf = end_noise[rows].mean(axis=1)  # (r, 3, src)
                 shift_sigma[rows] = np.sqrt((mf**2).sum(-1))
     nominal = model.platform2antenna_nominal
-    notes: list[str] = []
+    notes: list[str] = pre_notes
     if dg is not None:
         self_weight = "modelled"
     elif model.density_kg_m3 > 0:
@@ -762,7 +776,14 @@ def solve_strain_table(
         notes += el_notes
         dg = model.gravity_change(np.where(bad_el, 0.0, el))
     res = solve_platform(
-        model, eps, dg, t_s=times, delta_t_k=d_t, noise=noise, chi2_p_value=chi2_p_value
+        model,
+        eps,
+        dg,
+        t_s=times,
+        delta_t_k=d_t,
+        noise=noise,
+        chi2_p_value=chi2_p_value,
+        strain_abs_max=strain_abs_max,
     )
     if bad_el.any():
         res.status[bad_el] = "implausible"
