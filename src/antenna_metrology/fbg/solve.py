@@ -1020,7 +1020,7 @@ def propagate_noise(
     *,
     wavelength_noise_pm: float | None = None,
     temperature_noise_k: float | None = None,
-    thermal: bool = False,
+    thermal: bool = True,
 ) -> NoisePropagation:
     """Predicted scatter of the solve from independent Gaussian read-out noise.
 
@@ -1044,8 +1044,9 @@ def propagate_noise(
         Standard deviation of every thermometer reading (K) (default the
         configured ``temperature_k``).
     thermal : bool
-        The summary sigmas with the legs' thermal strain removed (what the
-        solve does when the strains carry temperatures).
+        The summary sigmas with the legs' thermal strain removed (default: what
+        the solve does when the strains carry temperatures); False for strains
+        solved without temperatures.
 
     Returns
     -------
