@@ -110,3 +110,12 @@ def test_placement_summary_json(model):
         leg = model.legs[model.leg_index(name)]
         assert entry["condition"] == pytest.approx(_condition(entry["layout"], leg), rel=1e-9)
         assert "proposed" not in entry and entry["singular"] is False
+
+
+def test_redundancy_warnings(model):
+    from antenna_metrology.twin.fbg_validation import seed_fbg
+
+    # the Table 1 layout (six per leg): every leg says so; the bundled one: none
+    lines = F.redundancy_warnings(model)
+    assert len(lines) == 4 and all("cannot be detected" in x for x in lines)
+    assert F.redundancy_warnings(F.PlatformModel.from_config(seed_fbg())) == []

@@ -41,6 +41,7 @@ from .placement import (
     PlacementSummary,
     placement,
     propose,
+    redundancy_warnings,
     report,
 )
 from .sensors import (
@@ -115,6 +116,7 @@ __all__ = [
     "placement",
     "propagate_noise",
     "propose",
+    "redundancy_warnings",
     "report",
     "screen_series",
     "simulate_readings",

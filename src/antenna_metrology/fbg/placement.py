@@ -28,6 +28,7 @@ __all__ = [
     "PlacementSummary",
     "placement",
     "propose",
+    "redundancy_warnings",
     "report",
 ]
 
@@ -256,3 +257,31 @@ def placement(
             leg.redundancy(),
         )
     return PlacementSummary(legs)
+
+
+def redundancy_warnings(model: PlatformModel) -> list[str]:
+    """One line per leg whose gratings cannot reveal a faulty one (for ``config check``).
+
+    Parameters
+    ----------
+    model : PlatformModel
+
+    Returns
+    -------
+    list of str
+        ``"leg1: 6 gratings, no redundancy: faults on this leg cannot be detected"``
+        (or "... detected but cannot be identified" with one spare); empty when
+        every leg has at least two gratings beyond six.
+    """
+    out = []
+    for leg in model.legs:
+        red = leg.redundancy()
+        if red >= 2:
+            continue
+        what = (
+            "no redundancy: faults on this leg cannot be detected"
+            if red == 0
+            else "1 redundant grating: faults are detected but cannot be identified"
+        )
+        out.append(f"{leg.name}: {len(leg.sensor_names)} gratings, {what}")
+    return out
