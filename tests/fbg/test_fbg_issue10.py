@@ -198,3 +198,23 @@ def test_microstrain_matrix_and_missing_temperatures_say_so(lab):
     r = F.solve_readings(se, pm, sim.wavelengths, None, sim.elevations)
     assert r.status[0] == "unobservable"
     assert any("without a temperature" in n for n in r.notes)
+
+
+def test_covariance_per_frame_grows_with_a_lost_grating(lab):
+    _sec, st, se, pm = lab
+    noise = F.propagate_noise(se, pm, thermal=False)
+    eps = np.repeat(F.solve_structure(st, [30.0]).strain, 2, axis=0)
+    eps[1, 0] = np.nan  # frame 1 lost leg1-a
+    r = F.solve_platform(pm, eps, pm.gravity_change([30.0, 30.0]), noise=noise)
+    # frame 0: the all-sensor prediction exactly (linear map)
+    np.testing.assert_allclose(r.platform_displacement_sigma[0], noise.platform_displacement_sigma)
+    np.testing.assert_allclose(
+        np.sqrt(np.diag(r.platform_displacement_covariance[0])), r.platform_displacement_sigma[0]
+    )
+    np.testing.assert_allclose(r.mean_end_shift_sigma_mm[0], noise.mean_end_shift_sigma_mm)
+    # losing leg1-a adds variance (observed on every component; the fit is unweighted
+    # least squares, so this is a property of this layout, not a theorem)
+    assert np.all(
+        r.platform_displacement_sigma[1] >= r.platform_displacement_sigma[0] * (1 - 1e-12)
+    )
+    assert r.platform_displacement_sigma[1].max() > r.platform_displacement_sigma[0].max()

@@ -104,6 +104,11 @@ class PlatformResult(Result):
         ``platform2antenna = compose(platform_displacement, platform2antenna_nominal)``.
     platform_displacement_sigma : ndarray, shape (F, 6)
         Its one-sigma, first order (mm, deg); NaN without a noise model.
+    platform_displacement_covariance : ndarray, shape (F, 6, 6)
+        Its covariance per frame (mm^2, mm deg, deg^2), lost and excluded
+        gratings and missing legs accounted for; NaN without a noise model.
+    mean_end_shift_covariance_mm2 : ndarray, shape (F, 3, 3)
+        The Eq. 18 mean's covariance per frame (mm^2).
     platform2antenna : ndarray, shape (F, 6)
         The displaced platform frame's pose in the antenna frame (mm, deg).
     platform2antenna_nominal : ndarray, shape (6,)
@@ -142,6 +147,8 @@ class PlatformResult(Result):
     mean_end_shift_sigma_mm: FloatArray
     platform_displacement: FloatArray
     platform_displacement_sigma: FloatArray
+    platform_displacement_covariance: FloatArray
+    mean_end_shift_covariance_mm2: FloatArray
     platform2antenna: FloatArray
     platform2antenna_nominal: FloatArray
     status: NDArray[np.object_]
@@ -500,6 +507,8 @@ def solve_platform(
     p0 = model.end_points_mm
     disp = np.full((n, 6), np.nan)
     disp_sigma = np.full((n, 6), np.nan)
+    disp_cov = np.full((n, 6, 6), np.nan)
+    shift_cov = np.full((n, 3, 3), np.nan)
     leg_patterns, linv = np.unique(solved, axis=0, return_inverse=True)
     for k, lp in enumerate(leg_patterns):
         rows = np.flatnonzero(linv.ravel() == k)
@@ -517,9 +526,11 @@ def solve_platform(
             fac = end_noise[np.ix_(rows, lp)].reshape(rows.size, -1, n_src)  # (r, 3k, src)
             pf = np.einsum("ak,rks->ras", g, fac)
             disp_sigma[rows] = np.sqrt((pf**2).sum(-1))
+            disp_cov[rows] = np.einsum("ras,rbs->rab", pf, pf)
             if lp.all():
                 mf = end_noise[rows].mean(axis=1)  # (r, 3, src)
                 shift_sigma[rows] = np.sqrt((mf**2).sum(-1))
+                shift_cov[rows] = np.einsum("ras,rbs->rab", mf, mf)
     nominal = model.platform2antenna_nominal
     notes: list[str] = pre_notes
     if dg is not None:
@@ -544,6 +555,8 @@ def solve_platform(
         mean_end_shift_sigma_mm=shift_sigma,
         platform_displacement=disp,
         platform_displacement_sigma=disp_sigma,
+        platform_displacement_covariance=disp_cov,
+        mean_end_shift_covariance_mm2=shift_cov,
         platform2antenna=compose(disp, nominal),
         platform2antenna_nominal=nominal,
         status=status,
@@ -790,6 +803,8 @@ def solve_strain_table(
         for a in (
             res.platform_displacement,
             res.platform_displacement_sigma,
+            res.platform_displacement_covariance,
+            res.mean_end_shift_covariance_mm2,
             res.mean_end_shift_mm,
             res.mean_end_shift_sigma_mm,
             res.platform2antenna,
