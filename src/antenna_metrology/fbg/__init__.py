@@ -41,25 +41,33 @@ from .placement import (
     PlacementSummary,
     placement,
     propose,
+    redundancy_warnings,
     report,
 )
 from .sensors import (
     STRAIN_STATUSES,
+    USABLE_STATUSES,
     SensorModel,
     StrainChannel,
     StrainSamples,
     TemperatureChannel,
+    screen_series,
+    strain_unit_hint,
     strains_from_wavelengths,
     temperature_histories,
     temperature_of,
+    temperature_unit_hint,
+    wavelength_unit_hint,
 )
-from .simulate import FbgSimulation, simulate_readings
+from .simulate import FbgSimulation, simulate_readings, thermal_truth
 from .solve import (
+    IDENTIFY_MARGIN_CHI2,
     LEG_STATUSES,
     PLATFORM_STATUSES,
     LegDeflection,
     NoisePropagation,
     PlatformResult,
+    elevation_plausibility,
     leg_deflection,
     pivot_strains,
     propagate_noise,
@@ -70,12 +78,14 @@ from .solve import (
 
 __all__ = [
     "COND_UNOBSERVABLE",
+    "IDENTIFY_MARGIN_CHI2",
     "LEG_STATUSES",
     "PLATFORM_STATUSES",
     "SINGULAR_CONDITION",
     "STANDARD_GRAVITY_M_S2",
     "STRAIN_MODELS",
     "STRAIN_STATUSES",
+    "USABLE_STATUSES",
     "ElementKind",
     "FbgSimulation",
     "ForwardResult",
@@ -95,6 +105,7 @@ __all__ = [
     "StructureModel",
     "TemperatureChannel",
     "b_matrix",
+    "elevation_plausibility",
     "end_load_basis",
     "gravity_change",
     "gravity_vector",
@@ -105,15 +116,38 @@ __all__ = [
     "placement",
     "propagate_noise",
     "propose",
+    "redundancy_warnings",
     "report",
+    "screen_series",
     "simulate_readings",
     "solve_platform",
     "solve_readings",
     "solve_strain_table",
     "solve_structure",
+    "strain_unit_hint",
     "strains_from_wavelengths",
     "surface_row",
     "surface_strain_exact",
     "temperature_histories",
     "temperature_of",
+    "temperature_unit_hint",
+    "thermal_truth",
+    "wavelength_unit_hint",
 ]
+
+
+def __dir__() -> list[str]:
+    """The public namespace only (``__all__`` and the submodules)."""
+    return sorted(
+        [
+            *__all__,
+            "forward",
+            "gravity",
+            "ifem",
+            "model",
+            "placement",
+            "sensors",
+            "simulate",
+            "solve",
+        ]
+    )
