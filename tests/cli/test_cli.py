@@ -78,3 +78,44 @@ def test_console_script_installed(tmp_path):
     assert r.returncode == 2 and r.stdout == ""
     assert f"antmet: error: {bad}: [psd.noise_um] unknown key" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_config_check_warns_of_fbg_legs_without_redundancy(run, tmp_path):
+    import re
+
+    from antenna_metrology.config import example_text
+
+    # the bundled lab layout has two spare gratings per leg: no warning
+    good = tmp_path / "lab.toml"
+    good.write_text(example_text("seed-fbg-lab"))
+    assert json.loads(run("config", "check", good, "--json").output)["warnings"] == []
+    # drop the spares of leg1 (-g, -h): six gratings fix the six end-load unknowns exactly
+    text = re.sub(
+        r"\[\[fbg\.sensors\]\]\nname = \"leg1-[gh]\"\n(?:[^\[\n][^\n]*\n)*\n?",
+        "",
+        example_text("seed-fbg-lab"),
+    )
+    bare = tmp_path / "bare.toml"
+    bare.write_text(text)
+    r = run("config", "check", bare)
+    assert "antmet: warning:" in r.stderr
+    assert (
+        "[fbg] leg1: 6 gratings, no redundancy: faults on this leg cannot be detected" in r.stderr
+    )
+    assert "leg2" not in r.stderr and "valid" in r.stdout
+
+
+def test_config_check_compiles_each_section(run, tmp_path, monkeypatch):
+    # a schema-valid section that its chain refuses is bad input, named with file and section
+    from antenna_metrology import hexapod
+    from antenna_metrology.config import example_text
+    from antenna_metrology.errors import InputError
+
+    def refuse(section):
+        raise InputError("platform joints coincide")
+
+    monkeypatch.setattr(hexapod.Hexapod, "from_config", staticmethod(refuse))
+    p = tmp_path / "hx.toml"
+    p.write_text(example_text("seed-hexapod-lab"))
+    r = run("config", "check", p, code=2)
+    assert r.stderr == f"antmet: error: {p}: [hexapod] platform joints coincide\n"

@@ -45,16 +45,24 @@ def config() -> None:
 @click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON document.")
 def config_check(file: Path, as_json: bool) -> None:
-    """Validate FILE; name every problem with its table and key."""
+    """Validate FILE; name every problem with its table and key.
+
+    Each section is also compiled as the chains will use it (a schema-valid file
+    whose geometry a chain cannot use is an error here, not at run time), and
+    what is valid but weak is said as a warning (e.g. an FBG leg whose gratings
+    have no redundancy, so that a faulty one cannot be detected).
+    """
     from ..config import load_config
 
     with bad_input_exits():
         cfg = load_config(file)
+        warnings = _compile_sections(cfg, file)
     summary = {
         "file": str(file),
         "valid": True,
         "telescope": cfg.telescope.name,
         "sections": cfg.sections(),
+        "warnings": warnings,
     }
     if cfg.psd is not None:
         summary["psd"] = {"detectors": len(cfg.psd.detectors), "beams": len(cfg.psd.beams)}
@@ -69,7 +77,41 @@ def config_check(file: Path, as_json: bool) -> None:
     if as_json:
         emit_json(summary)
     else:
+        for w in warnings:
+            click.echo(f"antmet: warning: {file}: {w}", err=True)
         click.echo(f"{file}: valid ({cfg.telescope.name}; sections: {', '.join(cfg.sections())})")
+
+
+def _compile_sections(cfg, file: Path) -> list[str]:
+    """Build every chain's model from its section; return the warnings.
+
+    Raises InputError naming the file and the section when a chain refuses it.
+    """
+    from .. import encoders, fbg, hexapod, psd
+    from ..errors import InputError
+
+    def _fbg(section) -> list[str]:
+        fbg.SensorModel.from_config(section)
+        return fbg.redundancy_warnings(fbg.PlatformModel.from_config(section))
+
+    builders = {
+        "psd": psd.Layout.from_config,
+        "fbg": _fbg,
+        "hexapod": hexapod.Hexapod.from_config,
+        "encoders": encoders.EncoderSet.from_config,
+    }
+    warnings: list[str] = []
+    for name, build in builders.items():
+        section = getattr(cfg, name)
+        if section is None:
+            continue
+        try:
+            out = build(section)
+        except InputError as exc:
+            raise InputError(f"{file}: [{name}] {exc}") from None
+        if isinstance(out, list):
+            warnings += [f"[{name}] {w}" for w in out]
+    return warnings
 
 
 # --------------------------------------------------------------------------- twin
