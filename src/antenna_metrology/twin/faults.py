@@ -52,6 +52,10 @@ class FaultCase(Result):
         the estimate's own sigma (None when every trial was flagged).
     how : str
         What flags it (status, check) or why it cannot be detected.
+    undetectable : str or None
+        Set when the set-up cannot detect this fault by construction (e.g. six
+        gratings on a leg fit any strain exactly): the reason. Such a row does not
+        meet the target, and says why.
     """
 
     chain: str
@@ -63,6 +67,7 @@ class FaultCase(Result):
     detected_significant_fraction: float | None
     worst_undetected_sigma: float | None
     how: str
+    undetectable: str | None = None
 
     @property
     def meets_target(self) -> bool:

@@ -208,6 +208,12 @@ def _run(fbg, fault: str, trials: int, seed: int, samples: int) -> FaultCase:
             f"; the faulty grating identified in {100 * identified_n / max(faulty_n, 1):.0f} %, "
             f"another excluded in {100 * wrong_n / max(faulty_n, 1):.1f} %"
         )
+    undetectable = (
+        "six gratings per leg fit any strain vector exactly (no residual): add redundant "
+        "gratings (fbg placement --propose --add-redundant 2)"
+        if not redundant and fault in ("step", "stuck", "drift")
+        else None
+    )
     return FaultCase(
         "fbg",
         name,
@@ -218,6 +224,7 @@ def _run(fbg, fault: str, trials: int, seed: int, samples: int) -> FaultCase:
         None if sig_n == 0 else sig_det / sig_n,
         worst,
         how,
+        undetectable,
     )
 
 
