@@ -351,3 +351,22 @@ def test_toml_dates_are_refused_with_their_key(tmp_path):
         r"got the TOML date/time 1979-05-27",
     ):
         load_config(_write(tmp_path, text))
+
+
+def test_leg_perpendicularity_check_survives_huge_components(tmp_path):
+    import re
+
+    # [1e200]*3 used to overflow the dot product to inf/inf = nan, and nan > 1e-6 is False
+    text = re.sub(
+        r"y_axis = \[[^\]]*\]",
+        "y_axis = [1e200, 1e200, 1e200]",
+        example_text("seed-fbg-lab"),
+        count=1,
+    )
+    with pytest.raises(ConfigError, match=r"\[fbg\.legs\[0\]\] 'y_axis' must be perpendicular"):
+        load_config(_write(tmp_path, text))
+    # a genuinely perpendicular huge axis is fine: only the direction matters
+    leg0 = tomllib.loads(example_text("seed-fbg-lab"))["fbg"]["legs"][0]
+    y = [1e200 * c for c in leg0["y_axis"]]
+    text = re.sub(r"y_axis = \[[^\]]*\]", f"y_axis = {y}", example_text("seed-fbg-lab"), count=1)
+    assert load_config(_write(tmp_path, text)).fbg.legs[0].y_axis[0] == y[0]

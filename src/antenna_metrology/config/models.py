@@ -87,7 +87,16 @@ def _unique(names: list[str], what: str) -> None:
 
 
 def _norm(v: tuple[float, float, float]) -> float:
-    return float(np.linalg.norm(np.asarray(v, dtype=float)))
+    # hypot scales: no overflow for 1e200 components, where a sum of squares is inf
+    return math.hypot(*(float(c) for c in v))
+
+
+def _unit(v) -> np.ndarray | None:
+    """``v`` scaled to unit length without overflow; None for the zero vector."""
+    n = _norm(v)
+    if n == 0 or not math.isfinite(n):
+        return None
+    return np.asarray(v, dtype=float) / n
 
 
 class PoseSpec(_Model):
@@ -221,15 +230,15 @@ class Leg(_Model):
 
     @model_validator(mode="after")
     def _frame(self) -> Leg:
-        x = np.subtract(self.end_mm, self.base_mm, dtype=float)
-        length = np.linalg.norm(x)
-        if length == 0:
-            raise ValueError("'end_mm' must differ from 'base_mm'")
-        ny = _norm(self.y_axis)
-        if ny == 0:
+        x = _unit(np.subtract(self.end_mm, self.base_mm, dtype=float))
+        if x is None:
+            raise ValueError("'end_mm' must differ from 'base_mm' (by a finite length)")
+        y = _unit(self.y_axis)
+        if y is None:
             raise ValueError("'y_axis' must not be the zero vector")
-        cos = abs(float(np.dot(x, self.y_axis))) / (length * ny)
-        if cos > 1e-6:
+        # on unit vectors: a dot product of raw 1e200 components overflows to inf / inf
+        cos = abs(float(np.dot(x, y)))
+        if not cos <= 1e-6:
             raise ValueError(
                 f"'y_axis' must be perpendicular to the leg axis (base -> end); "
                 f"|cos(angle)| = {cos:.3g}, expected < 1e-6"
