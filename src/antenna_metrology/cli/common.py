@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import sys
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
@@ -20,6 +21,64 @@ EXIT_BAD_INPUT = 2
 #: (an unreachable hexapod pose, an FK that did not converge, an infeasible
 #: design). The result is still printed (and written with -o) so it can be read.
 EXIT_REFUSED = 3
+
+
+class Number(click.ParamType):
+    """A finite number on the command line, optionally within a physical range.
+
+    click's ``float`` and ``FloatRange`` take ``nan``, ``inf`` (and ``1e308``, which
+    then fails deep in a solver); this type takes plain ASCII decimal or scientific
+    notation only, refuses NaN and infinities, and checks the range with the unit
+    in the message.
+
+    Parameters
+    ----------
+    lo, hi : float, optional
+        Bounds (inclusive unless ``lo_open`` / ``hi_open``).
+    unit : str
+        Named in the message ("mm", "deg").
+    """
+
+    name = "number"
+
+    def __init__(
+        self,
+        lo: float | None = None,
+        hi: float | None = None,
+        *,
+        lo_open: bool = False,
+        hi_open: bool = False,
+        unit: str = "",
+    ):
+        self.lo, self.hi, self.lo_open, self.hi_open, self.unit = lo, hi, lo_open, hi_open, unit
+
+    def _range(self) -> str:
+        u = f" {self.unit}" if self.unit else ""
+        parts = []
+        if self.lo is not None:
+            parts.append(f"{'>' if self.lo_open else '>='} {self.lo:g}{u}")
+        if self.hi is not None:
+            parts.append(f"{'<' if self.hi_open else '<='} {self.hi:g}{u}")
+        return " and ".join(parts)
+
+    def convert(self, value: Any, param: Any, ctx: Any) -> float:
+        if isinstance(value, float | int) and not isinstance(value, bool):
+            x = float(value)
+        else:
+            text = str(value).strip()
+            if not _NUMBER.fullmatch(text):
+                self.fail(f"expected a number, got {value!r}", param, ctx)
+            x = float(text)
+        if not math.isfinite(x):
+            self.fail(f"expected a finite number, got {value!r}", param, ctx)
+        low = self.lo is not None and (x <= self.lo if self.lo_open else x < self.lo)
+        high = self.hi is not None and (x >= self.hi if self.hi_open else x > self.hi)
+        if low or high:
+            self.fail(f"expected a number {self._range()}, got {value!r}", param, ctx)
+        return x
+
+
+_NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 
 
 def exit_refused(reason: str) -> None:

@@ -8,7 +8,7 @@ import click
 import numpy as np
 
 from ..errors import InputError
-from .common import bad_input_exits, config_section, emit_json
+from .common import Number, bad_input_exits, config_section, emit_json
 
 
 def _fbg(config: Path):
@@ -246,11 +246,16 @@ def solve(config, strains, output, legs_out, elevations, strain_model, plot, as_
 @fbg.command()
 @click.argument("config", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--pitch-deg", "pitch", required=True, help="A,B,... or START:STOP:STEP.")
-@click.option("--noise-pm", type=click.FloatRange(min=0), default=0.0, show_default=True)
+@click.option("--noise-pm", type=Number(0, 1e6, unit="pm"), default=0.0, show_default=True)
 @click.option("--repeats", type=click.IntRange(1), default=1, show_default=True)
-@click.option("--temperature-noise-k", type=click.FloatRange(min=0), default=0.0, show_default=True)
 @click.option(
-    "--temperature-c", type=float, default=None, help="Leg temperature (default reference)."
+    "--temperature-noise-k", type=Number(0, 1e3, unit="K"), default=0.0, show_default=True
+)
+@click.option(
+    "--temperature-c",
+    type=Number(-273.15, 1e3, unit="deg C"),
+    default=None,
+    help="Leg temperature (default reference).",
 )
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True)

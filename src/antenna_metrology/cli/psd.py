@@ -8,7 +8,15 @@ import click
 import numpy as np
 
 from ..errors import InputError
-from .common import bad_input_exits, config_section, emit_json, parse_numbers, progress, write_toml
+from .common import (
+    Number,
+    bad_input_exits,
+    config_section,
+    emit_json,
+    parse_numbers,
+    progress,
+    write_toml,
+)
 
 POSE_HELP = "X,Y,Z,RX,RY,RZ in mm and deg (body2antenna)"
 
@@ -39,12 +47,12 @@ def psd() -> None:
 )
 @click.option(
     "--upstream-mm",
-    type=float,
+    type=Number(0, 1e7, lo_open=True, unit="mm"),
     default=1000.0,
     show_default=True,
     help="Written origins lie this far before the calibration points.",
 )
-@click.option("--outlier-sigma", type=float, default=4.0, show_default=True)
+@click.option("--outlier-sigma", type=Number(0, 1e3, lo_open=True), default=4.0, show_default=True)
 @click.option(
     "-o",
     "--output",
@@ -105,13 +113,13 @@ def fit_beams(calibration, method, towards, upstream_mm, outlier_sigma, output, 
 @click.option("--relative", is_flag=True, help="Poses are displacements from body_nominal.")
 @click.option(
     "--noise-um",
-    type=click.FloatRange(min=0),
+    type=Number(0, 1e4, unit="um"),
     default=None,
     help="Spot noise; default the detectors'. 0: exact spots.",
 )
 @click.option(
     "--dropout",
-    type=click.FloatRange(0, 1, max_open=True),
+    type=Number(0, 1, hi_open=True),
     default=None,
     help="Probability a reading is lost (default: the config's).",
 )
@@ -279,7 +287,7 @@ def _truth_poses(path: Path, frame: np.ndarray) -> np.ndarray:
 @click.option("--relative", is_flag=True, help="--pose is a displacement from body_nominal.")
 @click.option(
     "--noise-um",
-    type=click.FloatRange(min=0, min_open=True),
+    type=Number(0, 1e4, lo_open=True, unit="um"),
     default=None,
     help="Spot noise per coordinate, without quantisation (default: the detectors' noise "
     "with the resolution's q^2/12, as the solvers use).",
@@ -311,19 +319,43 @@ def crlb(config, pose_text, relative, noise_um, fix, as_json):
 
 
 @psd.command()
-@click.option("--distance-mm", type=float, default=6000.0, show_default=True)
-@click.option("--range-mm", type=float, default=5.0, show_default=True)
-@click.option("--range-deg", type=float, default=0.1, show_default=True)
-@click.option("--noise-um", type=float, default=1.0, show_default=True)
-@click.option("--detector-mm", type=float, default=10.0, show_default=True)
+@click.option(
+    "--distance-mm", type=Number(0, 1e6, lo_open=True, unit="mm"), default=6000.0, show_default=True
+)
+@click.option(
+    "--range-mm", type=Number(0, 1e3, lo_open=True, unit="mm"), default=5.0, show_default=True
+)
+@click.option(
+    "--range-deg", type=Number(0, 10, lo_open=True, unit="deg"), default=0.1, show_default=True
+)
+@click.option(
+    "--noise-um", type=Number(0, 1e4, lo_open=True, unit="um"), default=1.0, show_default=True
+)
+@click.option(
+    "--detector-mm", type=Number(0, 1e3, lo_open=True, unit="mm"), default=10.0, show_default=True
+)
 @click.option("--detectors", default="3,4,6", show_default=True, help="Counts to try.")
-@click.option("--mount-radius-mm", type=float, default=600.0, show_default=True)
-@click.option("--max-inclination-deg", type=float, default=20.0, show_default=True)
-@click.option("--target-mm", type=float, default=0.005, show_default=True)
-@click.option("--target-deg", type=float, default=0.0005, show_default=True)
+@click.option(
+    "--mount-radius-mm",
+    type=Number(0, 1e5, lo_open=True, unit="mm"),
+    default=600.0,
+    show_default=True,
+)
+@click.option(
+    "--max-inclination-deg",
+    type=Number(0, 80, lo_open=True, unit="deg"),
+    default=20.0,
+    show_default=True,
+)
+@click.option(
+    "--target-mm", type=Number(0, 1e3, lo_open=True, unit="mm"), default=0.005, show_default=True
+)
+@click.option(
+    "--target-deg", type=Number(0, 10, lo_open=True, unit="deg"), default=0.0005, show_default=True
+)
 @click.option(
     "--spot-radius-mm",
-    type=click.FloatRange(min=0),
+    type=Number(0, 1e3, unit="mm"),
     default=1.0,
     show_default=True,
     help="Edge margin: spots count only this far inside the active area.",
@@ -337,14 +369,14 @@ def crlb(config, pose_text, relative, noise_um, fix, as_json):
 )
 @click.option(
     "--reading-rate-hz",
-    type=click.FloatRange(min=0, min_open=True),
+    type=Number(0, 1e9, lo_open=True, unit="Hz"),
     default=10_000.0,
     show_default=True,
     help="Readings per second of one PSD (one beam per reading).",
 )
 @click.option(
     "--pose-rate-hz",
-    type=click.FloatRange(min=0, min_open=True),
+    type=Number(0, 1e9, lo_open=True, unit="Hz"),
     default=100.0,
     show_default=True,
     help="Required poses per second.",
@@ -387,6 +419,8 @@ def design(
             counts = tuple(int(v) for v in detectors.split(","))
         except ValueError:
             raise InputError(f"--detectors: expected integers, got {detectors!r}") from None
+        if not counts or any(not 1 <= c <= 64 for c in counts):
+            raise InputError(f"--detectors: expected counts from 1 to 64, got {detectors!r}")
         spec = DesignSpec(
             distance_mm=distance_mm,
             range_mm=range_mm,
