@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..errors import InputError, ShapeError
+from ._figures import new_figure, save_figure
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -27,22 +28,6 @@ __all__ = ["plot_leg_deflection", "plot_platform", "plot_solution", "plot_strain
 
 #: Frames drawn at most in a deflection panel (evenly chosen).
 MAX_DEFLECTION_FRAMES = 6
-
-
-def _figure(**kw) -> Figure:
-    try:
-        from matplotlib.figure import Figure
-    except ImportError:  # pragma: no cover - depends on the environment
-        raise InputError("plots need matplotlib: pip install 'antenna-metrology[report]'") from None
-    return Figure(**kw)
-
-
-def _save(fig: Figure, path: str | Path | None) -> Figure:
-    if path is not None:
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(p, dpi=100)
-    return fig
 
 
 def _x(result: PlatformResult, x: ArrayLike | None, x_label: str | None) -> tuple[np.ndarray, str]:
@@ -156,11 +141,11 @@ def plot_strains(
     sensor_leg = _sensor_leg(model, result)
     xv, xl = _x(result, x, x_label)
     n = len(result.leg_names)
-    fig = _figure(figsize=(4 * n, 3.5), layout="constrained")
+    fig = new_figure(figsize=(4 * n, 3.5), layout="constrained")
     for j in range(n):
         _draw_strains(fig.add_subplot(1, n, j + 1), result, sensor_leg, j, xv, xl)
     fig.suptitle("FBG strains per leg")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_leg_deflection(
@@ -198,11 +183,11 @@ def plot_leg_deflection(
             raise ShapeError(f"x: expected shape ({n_f},), got {xv.shape}")
         xl = x_label or "frame (index)"
     n = len(deflection.leg_names)
-    fig = _figure(figsize=(4 * n, 3.5), layout="constrained")
+    fig = new_figure(figsize=(4 * n, 3.5), layout="constrained")
     for j in range(n):
         _draw_deflection(fig.add_subplot(1, n, j + 1), deflection, j, xv, xl, _frames(n_f))
     fig.suptitle("leg deflection (iFEM displacement field)")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_platform(
@@ -231,14 +216,14 @@ def plot_platform(
     matplotlib.figure.Figure
     """
     xv, xl = _x(result, x, x_label)
-    fig = _figure(figsize=(11, 4), layout="constrained")
+    fig = new_figure(figsize=(11, 4), layout="constrained")
     a1, a2 = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
     _draw_translation(a1, result, xv, xl)
     _draw_rotation(a2, result, xv, xl)
     if truth is not None:
         _draw_truth(a1, a2, result, xv, truth)
     fig.suptitle("fixed platform displacement (dU, R1)")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _draw_truth(a1: Axes, a2: Axes, result: PlatformResult, xv: np.ndarray, truth) -> None:
@@ -288,7 +273,7 @@ def plot_solution(
     xv, xl = _x(result, x, x_label)
     defl = leg_deflection(model, result, n_elements=n_elements)
     n = len(result.leg_names)
-    fig = _figure(figsize=(4 * max(n, 2), 11), layout="constrained")
+    fig = new_figure(figsize=(4 * max(n, 2), 11), layout="constrained")
     grid = fig.add_gridspec(3, 2 * n)
     for j in range(n):
         _draw_strains(fig.add_subplot(grid[0, 2 * j : 2 * j + 2]), result, sensor_leg, j, xv, xl)
@@ -302,4 +287,4 @@ def plot_solution(
     if truth is not None:
         _draw_truth(a1, a2, result, xv, truth)
     fig.suptitle("FBG chain: strains, leg deflection, fixed-platform displacement")
-    return _save(fig, path)
+    return save_figure(fig, path)

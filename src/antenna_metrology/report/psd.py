@@ -13,8 +13,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..errors import InputError, ShapeError
+from ..errors import ShapeError
 from ..frames import POSE_FIELDS
+from ._figures import new_figure, save_figure
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -24,20 +25,6 @@ if TYPE_CHECKING:
 __all__ = ["plot_pose_errors", "plot_spots"]
 
 _ARCSEC_PER_DEG = 3600.0
-
-
-def _figure(**kw) -> Figure:
-    try:
-        from matplotlib.figure import Figure
-    except ImportError:  # pragma: no cover - depends on the environment
-        raise InputError("plots need matplotlib: pip install 'antenna-metrology[report]'") from None
-    return Figure(**kw)
-
-
-def _save(fig: Figure, path: str | Path | None) -> Figure:
-    if path is not None:
-        fig.savefig(Path(path), dpi=100)
-    return fig
 
 
 def _time_axis(result: PoseResult) -> tuple[np.ndarray, str]:
@@ -88,7 +75,7 @@ def plot_pose_errors(
     else:
         val = est.copy()
     t, t_label = _time_axis(result)
-    fig = _figure(figsize=(11, 8), layout="constrained")
+    fig = new_figure(figsize=(11, 8), layout="constrained")
     axes = fig.subplots(3, 2, sharex=True)
     for k, name in enumerate(POSE_FIELDS):
         ax = axes[k % 3, k // 3]
@@ -111,7 +98,7 @@ def plot_pose_errors(
             ax.legend(loc="upper right", fontsize="small")
     what = "error against the truth" if truth is not None else "against time"
     fig.suptitle(title or f"body2antenna {what}, one-sigma band ({result.method})")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_spots(
@@ -154,7 +141,7 @@ def plot_spots(
     n_det = len(layout.detector_names)
     cols = min(n_det, 3)
     rows = -(-n_det // cols)
-    fig = _figure(figsize=(4.2 * cols, 4.0 * rows), layout="constrained")
+    fig = new_figure(figsize=(4.2 * cols, 4.0 * rows), layout="constrained")
     axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False)).ravel()
     for d, name in enumerate(layout.detector_names):
         ax = axes[d]
@@ -175,4 +162,4 @@ def plot_spots(
     for ax in axes[n_det:]:
         ax.set_visible(False)
     fig.suptitle(title or f"spots on the detectors ({len(frames)} frames)")
-    return _save(fig, path)
+    return save_figure(fig, path)
