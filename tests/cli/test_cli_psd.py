@@ -235,3 +235,23 @@ def test_crlb_relative_and_unobservable(run, cfg, telescope):
     assert a == b and a["status"] == "ok"
     r = run("psd", "crlb", cfg / "telescope-110m.toml", "--pose", "100,0,6000,0,0,0")
     assert "unobservable" in r.output
+
+
+def test_every_frame_bad_input_exits_2(run, tmp_path):
+    # spots written in micrometres: no frame is a reading of these detectors
+    from antenna_metrology.config import write_examples
+    from antenna_metrology.io import SPOTS, read_table, write_table
+
+    write_examples(tmp_path / "c")
+    cfg = tmp_path / "c" / "telescope-110m.toml"
+    poses = tmp_path / "p.csv"
+    poses.write_text(
+        "frame,t_s,x_mm,y_mm,z_mm,rx_deg,ry_deg,rz_deg,status\n0,0,0,0,0,0,0,0,ok\n1,0.1,0,0,0,0,0,0,ok\n"
+    )
+    spots = tmp_path / "s.csv"
+    run("psd", "simulate", cfg, "--poses", poses, "--relative", "-o", spots)
+    t = read_table(spots, SPOTS)
+    cols = {**t.columns, "u_mm": t["u_mm"] * 1e3, "v_mm": t["v_mm"] * 1e3}
+    write_table(spots, SPOTS, cols)
+    r = run("psd", "solve", cfg, spots, code=2)
+    assert "every frame is bad input" in r.stderr and "micrometres written as mm?" in r.stderr

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import click
@@ -9,6 +10,7 @@ import numpy as np
 
 from ..errors import InputError
 from .common import (
+    EXIT_BAD_INPUT,
     Number,
     bad_input_exits,
     config_section,
@@ -187,6 +189,12 @@ def simulate(config, poses_file, relative, noise_um, dropout, seed, output, plot
 @click.option(
     "--method", type=click.Choice(["ml", "rigid", "paper"]), default="ml", show_default=True
 )
+@click.option(
+    "--no-sigma",
+    is_flag=True,
+    help="rigid/paper: skip the propagation of the noise through the method (64 runs per "
+    "frame); sigma is then not given (NaN), never the ml bound in its place.",
+)
 @click.option("--init", type=click.Choice(["rigid", "start"]), default="rigid", show_default=True)
 @click.option(
     "--fix",
@@ -211,7 +219,9 @@ def simulate(config, poses_file, relative, noise_um, dropout, seed, output, plot
     help="The --truth poses are displacements from body_nominal (as simulate --relative).",
 )
 @click.option("--json", "as_json", is_flag=True)
-def solve(config, spots, output, method, init, fix, chunk, plot, truth, relative, as_json):
+def solve(
+    config, spots, output, method, no_sigma, init, fix, chunk, plot, truth, relative, as_json
+):
     """Solve the subreflector pose of every frame in SPOTS."""
     from ..io import POSES, SPOTS, read_table, write_table
     from ..psd import SpotFrames, solve_chunked
@@ -237,6 +247,7 @@ def solve(config, spots, output, method, init, fix, chunk, plot, truth, relative
             method=method,
             init=init,
             fixed=[f for f in fix.split(",") if f],
+            propagate_sigma=not no_sigma,
         )
     if output:
         with bad_input_exits():
@@ -263,8 +274,18 @@ def solve(config, spots, output, method, init, fix, chunk, plot, truth, relative
         )
         if doc["rejected"]:
             click.echo(f"  {len(doc['rejected'])} frame(s) with rejected spots (robust re-solve)")
-        for f, m in list(doc["problems"].items())[:10]:
+        problems = list(doc["problems"].items())
+        for f, m in problems[:10]:
             click.echo(f"  frame {f}: {m}")
+        if len(problems) > 10:
+            click.echo(f"  ... {len(problems) - 10} more frames with a message (--json lists all)")
+    for w in doc["warnings"]:
+        click.echo(f"antmet: warning: {w}", err=True)
+    if not (res.status == "ok").any() and (res.status == "bad-input").all():
+        # nothing could be read as a spot: the file is wrong, not the frames
+        first = next(iter(doc["problems"].values()), "")
+        click.echo(f"antmet: error: {spots}: every frame is bad input; first: {first}", err=True)
+        sys.exit(EXIT_BAD_INPUT)
 
 
 def _truth_poses(path: Path, frame: np.ndarray) -> np.ndarray:

@@ -50,6 +50,8 @@ class PoseProcessor:
     search_range : (float, float)
         (mm, deg) around the start.
     max_iter : int
+    propagate_sigma : bool
+        ``rigid`` / ``paper``: their own covariance by propagation (slow), or none.
     carry_start : bool
         Start each chunk from the last ``ok``/``ambiguous`` pose of the previous
         chunk (monitoring); default False (every chunk from ``start``).
@@ -72,6 +74,7 @@ class PoseProcessor:
         prior_sigma: ArrayLike | None = None,
         search_range: tuple[float, float] = (50.0, 10.0),
         max_iter: int = 50,
+        propagate_sigma: bool = True,
         carry_start: bool = False,
     ) -> None:
         if method not in METHODS:
@@ -87,6 +90,7 @@ class PoseProcessor:
             "prior_sigma": prior_sigma,
             "search_range": search_range,
             "max_iter": max_iter,
+            "propagate_sigma": propagate_sigma,
         }
 
     def process(self, frames: SpotFrames) -> PoseResult:

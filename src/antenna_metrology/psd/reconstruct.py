@@ -142,7 +142,8 @@ def reconstruct_three(
     # Q = V diag(lam) V^T; lam = 1 -+ k along (1, 1)/sqrt2 and (1, -1)/sqrt2
     lam = np.stack([1.0 - k12, 1.0 + k12], axis=-1)
     v = np.array([[1.0, 1.0], [1.0, -1.0]]) / np.sqrt(2.0)  # columns
-    radii = np.sqrt(np.where(ok[:, None], -f0[:, None] / lam, 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):  # parallel beams: masked by ok
+        radii = np.sqrt(np.where(ok[:, None], -f0[:, None] / lam, 0.0))
     axes = v[None] * radii[:, None, :]  # (F, 2, 2): s = m + axes @ (cos, sin)
 
     def curve(phi):

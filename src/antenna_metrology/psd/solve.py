@@ -112,7 +112,8 @@ class PoseResult(Result):
         Where the covariance comes from: ``"fisher"`` (``ml``: inverse Fisher
         information, its own estimator's covariance to first order) or
         ``"propagated"`` (``rigid`` / ``paper``: the spot noise propagated
-        through that method by its numerical Jacobian).
+        through that method by a parametric bootstrap) or ``"none"``
+        (``propagate_sigma=False``: no sigma, NaN).
     """
 
     body2antenna: FloatArray
@@ -214,6 +215,57 @@ class PoseResult(Result):
         """Frames per status, statuses sorted by name."""
         return {s: int((self.status == s).sum()) for s in sorted(set(self.status.tolist()))}
 
+    def fit_warnings(self, min_frames: int = 20) -> list[str]:
+        """What the run as a whole says about the noise model (one line each; empty if fine).
+
+        One frame's chi^2 test cannot tell a noise level larger than configured
+        from a slightly bad frame, and the robust re-solve can hide it by dropping
+        a spot; over many frames both show: the median of chi^2 / dof sits near 1
+        under the configured noise (within its sampling scatter,
+        ``1.2533 sqrt(2 / dof) / sqrt(n)``), and spots are rejected in about
+        ``p_value_min`` of the frames. A run beyond either says so, with the factor
+        by which the reported sigma is then understated.
+
+        Parameters
+        ----------
+        min_frames : int
+            Fewer solved frames than this: no verdict (empty list).
+
+        Returns
+        -------
+        list of str
+        """
+        out: list[str] = []
+        use = np.isfinite(self.chi2) & (self.dof > 0)
+        n = int(use.sum())
+        if n < min_frames:
+            return out
+        ratio = self.chi2[use] / self.dof[use]
+        med = float(np.median(ratio))
+        spread = 1.2533 * np.sqrt(2.0 / float(np.median(self.dof[use]))) / np.sqrt(n)
+        if med > max(1.0 + 5.0 * spread, 1.2):
+            out.append(
+                f"the spot residuals are larger than the configured noise: median chi2/dof "
+                f"{med:.2f} over {n} frames, as if the noise were at least {np.sqrt(med):.2f}x "
+                f"the configured one (at least: the robust re-solve lowers chi2); the reported "
+                f"sigma is understated by about that factor (check [psd] noise_um, or a "
+                f"detector's mounting)"
+            )
+        rejected = self.rejected[use] != ""
+        frac = float(rejected.mean())
+        if n >= 50 and frac > 0.01:
+            spots, counts = np.unique(
+                [r for m in self.rejected[use][rejected] for r in str(m).split(";")],
+                return_counts=True,
+            )
+            top = int(np.argmax(counts))
+            out.append(
+                f"{100 * frac:.1f} % of {n} frames needed a spot rejected (about 0.1 % under the "
+                f"configured noise); most often {spots[top]} ({int(counts[top])} frames): a "
+                f"faulty beam or detector, or noise larger than configured"
+            )
+        return out
+
     def as_dict(self, max_poses: int = 100) -> dict[str, Any]:
         """Summary for JSON (``antmet psd solve --json``).
 
@@ -230,7 +282,8 @@ class PoseResult(Result):
             ``alternatives`` (by frame number), ``problems`` (messages by frame
             number), ``rejected`` (dropped spots by frame number), and
             ``poses`` (frame, t_s, status, pose, one-sigma ``s<name>``, chi2,
-            dof, p_value, rejected) for short results.
+            dof, p_value, rejected) for short results, and ``warnings``
+            (:meth:`fit_warnings`).
         """
         n = len(self)
         sig = self._sigma()
@@ -239,6 +292,7 @@ class PoseResult(Result):
             "method": self.method,
             "sigma_source": self.sigma_source,
             "statuses": self.status_counts(),
+            "warnings": self.fit_warnings(),
             "alternatives": {
                 int(self.frame[f]): np.asarray(a).tolist() for f, a in self.alternatives.items()
             },
@@ -411,6 +465,7 @@ class _Solved:
     alternatives: dict[int, FloatArray]
     predicted: tuple[FloatArray, NDArray[np.bool_]] | None = None
     covariance: FloatArray | None = None  # the method's own (rigid, paper)
+    sigma_source: str | None = None  # overrides "fisher" / "propagated" ("none")
 
 
 def _validate_slots(layout: Layout, slot_det, slot_beam, uv):
@@ -487,8 +542,11 @@ def _implausible(layout: Layout, sd, uv, sigma) -> NDArray[np.object_]:
         k = int(np.flatnonzero(off[f])[0])
         d = int(sd[k])
         u, v = uv[f, k]
+        # the unit hint only for spots far beyond the detector that fit it once scaled:
+        # a spot 1 mm past the edge is a bad reading, not micrometres
         all_scaled = np.where(finite[f][:, None], mag[f] * 1e-3 <= half, True).all()
-        hint = " (1000x too large: micrometres written as mm?)" if all_scaled else ""
+        far = np.nanmax(np.where(finite[f][:, None], mag[f] / half, np.nan)) > 30.0
+        hint = " (1000x too large: micrometres written as mm?)" if all_scaled and far else ""
         out[f] = (
             f"spot ({u:.6g}, {v:.6g}) mm on {layout.detector_names[d]} lies outside its active "
             f"area (+-{half[k, 0]:g} x +-{half[k, 1]:g} mm){hint}"
@@ -549,7 +607,14 @@ def _prepare(
     message[implausible != ""] = implausible[implausible != ""]
     message[infinite] = "infinite spot coordinate"
     status[under] = "underdetermined"
-    message[under] = "fewer than 3 spots (and too few constraints)"
+    n_valid = valid.sum(1)
+    for f in np.flatnonzero(under):
+        message[f] = (
+            "no spot on any detector"
+            if n_valid[f] == 0
+            else f"{n_valid[f]} spot(s): too few to fix the 6 pose components"
+            + ("" if no_constraints else " with the given constraints")
+        )
     frames = _Frames(
         layout=layout,
         sd=sd,
@@ -662,7 +727,7 @@ def _propagated_covariance(p: _Frames, kind: str, pose: FloatArray, got) -> Floa
     return cov
 
 
-def _solve_closed_form(p: _Frames, kind: str) -> _Solved:
+def _solve_closed_form(p: _Frames, kind: str, propagate: bool = True) -> _Solved:
     """``rigid`` and ``paper``: the first consistent candidate (the nearest the
     start), then one fit over every detector's reconstructed points (``rigid``:
     Umeyama; ``paper``: Eq. 15-17). The covariance is that of the method itself
@@ -688,6 +753,18 @@ def _solve_closed_form(p: _Frames, kind: str) -> _Solved:
     sol = p.lm(np.arange(p.n), at, 0)
     chi2 = np.full(p.n, np.nan)
     chi2[got] = sol.chi2[got]
+    if not propagate:
+        # no sigma rather than another method's: the propagation costs K = 64 runs
+        cov = np.full((p.n, 6, 6), np.nan)
+        return _Solved(
+            pose,
+            chi2,
+            np.zeros(p.n, dtype=np.int64),
+            sol.jtj,
+            alternatives,
+            covariance=cov,
+            sigma_source="none",
+        )
     cov = _propagated_covariance(p, kind, pose, got)
     return _Solved(pose, chi2, np.zeros(p.n, dtype=np.int64), sol.jtj, alternatives, covariance=cov)
 
@@ -1001,7 +1078,7 @@ def _finish(
         dof=dof,
         p_value=pv,
         rejected=rejected,
-        sigma_source="fisher" if s.covariance is None else "propagated",
+        sigma_source=s.sigma_source or ("fisher" if s.covariance is None else "propagated"),
     )
 
 
@@ -1025,6 +1102,7 @@ def solve_poses(
     max_iter: int = 50,
     p_value_min: float | None = None,
     max_rejected: int = 2,
+    propagate_sigma: bool = True,
 ) -> PoseResult:
     """Solve the body pose ``body2antenna`` of every frame.
 
@@ -1078,6 +1156,11 @@ def solve_poses(
         ``poor_fit_p_value`` (configured, 1e-3).
     max_rejected : int
         ``ml``: spots the robust re-solve may drop per frame (0: none).
+    propagate_sigma : bool
+        ``rigid`` / ``paper``: propagate the spot noise through the method for its
+        own covariance (a parametric bootstrap of 64 runs: about 25 frames/s on the
+        telescope layout, against thousands without it). False: no sigma (NaN,
+        ``sigma_source = "none"``), never the ML bound in its place.
 
     Returns
     -------
@@ -1135,7 +1218,11 @@ def solve_poses(
         search_range=search_range,
         max_iter=max_iter,
     )
-    result = _finish(p, _METHODS[method](p, init), n_spots, method, p_min, int(max_rejected))
+    if method in ("rigid", "paper"):
+        solved = _solve_closed_form(p, method, propagate=bool(propagate_sigma))
+    else:
+        solved = _METHODS[method](p, init)
+    result = _finish(p, solved, n_spots, method, p_min, int(max_rejected))
     if frames is not None:
         result.frame = frames.frame
         result.t_s = frames.t_s
