@@ -1,4 +1,4 @@
-"""``antmet``: command groups config, twin, data, psd, fbg, hexapod, encoders, monitor."""
+"""``antmet``: command groups config, twin, data, psd, fbg, hexapod, encoders, archive, monitor."""
 
 from __future__ import annotations
 
@@ -197,6 +197,106 @@ def data_check(kind: str, file: Path, as_json: bool) -> None:
 @cli.group()
 def monitor() -> None:
     """Live monitoring service (a later issue)."""
+
+
+# --------------------------------------------------------------------------- archive
+
+
+def _duration_s(text: str | None) -> float | None:
+    """``"1s"``, ``"250ms"``, ``"10min"``, ``"1h"``, ``"2d"`` or plain seconds."""
+    import math
+    import re
+
+    from ..errors import InputError
+
+    if text is None:
+        return None
+    m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:[eE][+-]?[0-9]+)?)\s*(ms|s|min|h|d)?\s*", text)
+    if not m:
+        raise InputError(f"--every: expected a duration such as 1s, 250ms, 10min, 1h; got {text!r}")
+    scale = {"ms": 1e-3, "s": 1.0, None: 1.0, "min": 60.0, "h": 3600.0, "d": 86400.0}[m.group(2)]
+    value = float(m.group(1)) * scale
+    if not (math.isfinite(value) and value > 0):
+        raise InputError(f"--every: expected a positive duration, got {text!r}")
+    return value
+
+
+@cli.group()
+def archive() -> None:
+    """The archive: Hive-partitioned Parquet per stream, queried with DuckDB (docs/formats.md)."""
+
+
+@archive.command("import")
+@click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--stream", required=True, help="The files' format: spots, poses, wavelengths, ...")
+@click.option("--to", "to", required=True, type=click.Path(file_okay=False, path_type=Path))
+@click.option(
+    "--epoch",
+    default="0",
+    show_default=True,
+    help="Unix time or ISO 8601 of the files' t_s = 0 (0: t_s are Unix seconds).",
+)
+@click.option("--json", "as_json", is_flag=True)
+def archive_import(files, stream, to, epoch, as_json):
+    """Add FILES (validated) to the archive at --to, split into UTC date/hour partitions."""
+    from ..io.archive import import_files, parse_time
+
+    with bad_input_exits():
+        written = import_files(to, stream, files, epoch_s=parse_time(epoch, "--epoch"))
+    doc = {"archive": str(to), "stream": stream, "files": len(files), "parts": len(written)}
+    doc["written"] = [str(w) for w in written]
+    if as_json:
+        emit_json(doc)
+    else:
+        click.echo(f"{len(files)} file(s) into {len(written)} partition file(s) of {to}")
+
+
+@archive.command("query")
+@click.argument("archive_dir", type=click.Path(file_okay=False, path_type=Path))
+@click.option("--stream", required=True)
+@click.option("--since", help="Unix time or ISO 8601 (UTC if no zone); default: the start.")
+@click.option("--until", help="Unix time or ISO 8601, exclusive; default: the end.")
+@click.option("--every", help="Decimate into time buckets: 1s, 250ms, 10min, 1h.")
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Write the rows (CSV or Parquet by suffix).",
+)
+@click.option("--json", "as_json", is_flag=True)
+def archive_query(archive_dir, stream, since, until, every, output, as_json):
+    """Rows of one stream over a time range, in time order (optionally decimated)."""
+    from ..io.archive import query_archive
+
+    with bad_input_exits():
+        q = query_archive(archive_dir, stream, since=since, until=until, every_s=_duration_s(every))
+        if output:
+            _write_query(output, q.columns)
+    doc = q.as_dict()
+    doc["output"] = str(output) if output else None
+    if as_json:
+        emit_json(doc)
+        return
+    click.echo(
+        f"{doc['rows']} rows of {stream} from {doc['files']} file(s)"
+        + (f", {q.every_s:g} s buckets" if q.every_s else "")
+    )
+    for row in doc["first_rows"][:5]:
+        click.echo("  " + ", ".join(f"{k}={v}" for k, v in row.items()))
+
+
+def _write_query(path: Path, columns: dict) -> None:
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
+    from ..io import atomic_write
+
+    table = pa.table({k: pa.array(list(v) if v.dtype == object else v) for k, v in columns.items()})
+    if path.suffix.lower() in (".parquet", ".pq"):
+        atomic_write(path, lambda tmp: pq.write_table(table, tmp))
+    else:
+        atomic_write(path, lambda tmp: pacsv.write_csv(table, tmp))
 
 
 # --------------------------------------------------------------------------- demo
