@@ -125,3 +125,29 @@ def test_workspace_plot_into_a_missing_folder(run, lab, tmp_path, monkeypatch):
     r = run("hexapod", "workspace", cfg, "--plot", "nodir/ws.png", "--json")
     assert (tmp_path / "nodir" / "ws.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert json.loads(r.stdout)["plot"] == "nodir/ws.png"
+
+
+def test_fk_refuses_zero_and_nan_lengths_exit_2(run, lab):
+    # review 3 and 2: zero / huge lengths ran Newton and exited 0
+    cfg, _ = lab
+    for text in ("0,0,0,0,0,0", "1e308,1e308,1e308,1e308,1e308,1e308"):
+        r = run("hexapod", "fk", cfg, "--lengths", text, "--json", code=2)
+        assert "finite, > 0" in r.stderr
+
+
+def test_ik_text_with_a_degenerate_pose_exits_refused(run, lab):
+    # review 15: the absolute pose 0,0,0,... (platform on the base) crashed the
+    # text output formatting a None condition number
+    cfg, _ = lab
+    r = run("hexapod", "ik", cfg, "--pose", "0,0,0,0,0,0", code=3)
+    assert "condition not finite" in r.stdout
+    # review 30: the refused text gives the nearest pose, not only its fraction
+    assert "nearest reachable on the way: fraction" in r.stdout and "z_mm=" in r.stdout
+
+
+def test_compensate_refuses_absurd_pitch_ranges(run, tmp_path):
+    # review 16: --pitch-deg 0:1e9:1e8 was accepted
+    run("twin", "init", tmp_path)
+    cfg = tmp_path / "seed-lab-compensation.toml"
+    r = run("hexapod", "compensate", cfg, "--pitch-deg", "0:1e9:1e8", code=2)
+    assert "within -90..180 deg" in r.stderr

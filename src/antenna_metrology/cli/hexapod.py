@@ -10,6 +10,10 @@ import numpy as np
 from .common import bad_input_exits, config_section, emit_json, exit_refused, parse_numbers
 
 
+#: most elevations ``antmet hexapod compensate --pitch-deg`` runs
+MAX_PITCHES = 1000
+
+
 def _numbers(text: str, n: int, what: str) -> np.ndarray:
     return parse_numbers(text, n, what)
 
@@ -64,8 +68,10 @@ def ik(config, pose_text, relative, as_json):
 
 
 def _print_ik(cmd, doc) -> None:
+    cond = doc["condition"]
     click.echo(
-        f"status {doc['status']}, condition {doc['condition']:.3g}"
+        f"status {doc['status']}, condition "
+        + (f"{cond:.3g}" if cond is not None else "not finite (degenerate strut)")
         + (" (near a singularity)" if doc["near_singular"] else "")
     )
     if cmd.ok:
@@ -73,8 +79,10 @@ def _print_ik(cmd, doc) -> None:
     else:
         for v in cmd.violations:
             click.echo(f"  strut {v.strut}: {v.limit} exceeded by {v.excess:.4g}")
+        near = doc["nearest_reachable"]
         click.echo(
-            f"  nearest reachable on the way: fraction {doc['nearest_reachable']['fraction']:.4f}"
+            f"  nearest reachable on the way: fraction {near['fraction']:.4f}, pose "
+            + ", ".join(f"{k}={v:.6f}" for k, v in near["pose"].items())
         )
 
 
@@ -160,12 +168,18 @@ def compensate(config, pitch, repeats, seed, as_json):
     noise when the configuration has [psd]).
     """
     from ..config import load_config
+    from ..errors import InputError
     from ..twin.closed_loop import closed_loop
     from .fbg import _angles
 
     with bad_input_exits():
         cfg = load_config(config)
         angles = _angles(pitch)
+        if angles.size > MAX_PITCHES or np.any((angles < -90.0) | (angles > 180.0)):
+            raise InputError(
+                f"--pitch-deg: expected at most {MAX_PITCHES} elevations within -90..180 deg, "
+                f"got {angles.size} from {angles.min():g} to {angles.max():g} deg ({pitch!r})"
+            )
         runs = {
             "noise-free": closed_loop(cfg, angles, noise=False, seed=seed).as_dict(),
             "noisy": closed_loop(cfg, angles, noise=True, repeats=repeats, seed=seed).as_dict(),

@@ -63,6 +63,26 @@ LIMITS = ("strut_min_mm", "strut_max_mm", "stroke_mm", "base_joint_deg", "platfo
 
 FloatArray = NDArray[np.float64]
 
+#: strut lengths above this factor times the longest strut limit are refused (InputError)
+LENGTH_LIMIT_FACTOR = 100.0
+
+#: workspace ends are moved inwards by this fraction of the searched bound, so that
+#: forward kinematics of an end's strut lengths (rounding ~1e-13 mm) is within limits
+WORKSPACE_EDGE_TOL = 1e-9
+
+
+def _floats(x: ArrayLike, name: str) -> FloatArray:
+    """``np.asarray(x, float)`` with a ShapeError/InputError naming ``name``."""
+    try:
+        return np.asarray(x, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name}: expected numbers, got {x!r} ({exc})") from None
+
+
+def _finite_pose(p: FloatArray, name: str) -> None:
+    if not np.isfinite(p).all():
+        raise InputError(f"{name}: the pose must be finite (mm, deg), got {np.asarray(p).tolist()}")
+
 
 def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
     """Cross product along the last axis (np.cross without its axis shuffling)."""
@@ -390,7 +410,7 @@ class Hexapod:
     # ------------------------------------------------------------------ basics
 
     def _struts(self, pose: ArrayLike):
-        p = np.asarray(pose, dtype=float)
+        p = _floats(pose, "pose")
         if p.shape[-1:] != (6,):
             raise ShapeError(f"pose: expected shape (..., 6), got {p.shape}")
         r, t = rt_from_pose(p)
@@ -518,7 +538,13 @@ class Hexapod:
         Returns
         -------
         FKResult
-            Batched like ``lengths_mm``.
+            Batched like ``lengths_mm``; ``converged`` also requires a finite pose.
+
+        Raises
+        ------
+        InputError
+            A length is not finite, not positive, or above :data:`LENGTH_LIMIT_FACTOR`
+            times the longest strut limit; or ``start`` is not finite.
 
         Notes
         -----
@@ -528,14 +554,26 @@ class Hexapod:
         distant poses of a large hexapod (600 mm on the 110 m telescope's) report
         ``no-convergence`` after 50 iterations.
         """
-        target = np.asarray(lengths_mm, dtype=float)
+        target = _floats(lengths_mm, "lengths_mm")
         if target.shape[-1:] != (6,):
             raise ShapeError(f"lengths_mm: expected shape (..., 6), got {target.shape}")
+        self._check_lengths(target)
         batch = target.shape[:-1]
         target = target.reshape(-1, 6)
         n = target.shape[0]
-        p0 = self.subreflector2platform_nominal if start is None else np.asarray(start, dtype=float)
-        pose = np.broadcast_to(p0, (*batch, 6)).reshape(-1, 6).copy()
+        if start is None:
+            p0 = self.subreflector2platform_nominal
+        else:
+            p0 = _floats(start, "start")
+            if p0.shape[-1:] != (6,):
+                raise ShapeError(f"start: expected shape (..., 6) or (6,), got {p0.shape}")
+            _finite_pose(p0, "start")
+        try:
+            pose = np.broadcast_to(p0, (*batch, 6)).reshape(-1, 6).copy()
+        except ValueError:
+            raise ShapeError(
+                f"start: shape {p0.shape} does not broadcast to the lengths' {(*batch, 6)}"
+            ) from None
         if _kernel.available():
             pose, iters, final = _kernel.forward(
                 self.base_joints_mm,
@@ -550,7 +588,7 @@ class Hexapod:
                 pose.reshape(*batch, 6),
                 iters.reshape(batch),
                 final.reshape(batch),
-                (final <= max(tol_mm, 1e-9)).reshape(batch),
+                ((final <= max(tol_mm, 1e-9)) & np.isfinite(pose).all(-1)).reshape(batch),
             )
         cap_mm, cap_rad = self.fk_step_limits
         r, t = rt_from_pose(pose)
@@ -607,8 +645,22 @@ class Hexapod:
             pose.reshape(*batch, 6),
             iters.reshape(batch),
             final.reshape(batch),
-            (final <= max(tol_mm, 1e-9)).reshape(batch),
+            ((final <= max(tol_mm, 1e-9)) & np.isfinite(pose).all(-1)).reshape(batch),
         )
+
+    def _check_lengths(self, target: FloatArray) -> None:
+        """InputError unless every strut length is finite, positive and not absurd."""
+        limit = LENGTH_LIMIT_FACTOR * max(self.strut_max_mm, float(np.max(self.nominal_lengths)))
+        with np.errstate(invalid="ignore"):
+            bad = ~np.isfinite(target) | (target <= 0) | (target > limit)
+        if bad.any():
+            rows = np.argwhere(bad)[:6].tolist()
+            vals = target[bad][:6].tolist()
+            raise InputError(
+                f"lengths_mm: strut lengths must be finite, > 0 and at most {limit:.6g} mm "
+                f"({LENGTH_LIMIT_FACTOR:g} x the longest strut limit); got {vals} at "
+                f"{rows if target.ndim > 1 else [r[0] for r in rows]}"
+            )
 
     # ------------------------------------------------------------------ limits
 
@@ -684,12 +736,31 @@ class Hexapod:
         -------
         pose : ndarray, shape (..., 6)
         fraction : ndarray, shape (...)
-            ``s`` (1: ``pose_to`` itself is reachable; 0 with the start returned
-            when the start itself is out of range).
+            ``s`` (1: ``pose_to`` itself is reachable).
+
+        Raises
+        ------
+        InputError
+            A pose is not finite, or ``pose_from`` is itself beyond a limit.
         """
-        p0 = np.asarray(pose_from, dtype=float)
-        p1 = np.asarray(pose_to, dtype=float)
-        p0, p1 = np.broadcast_arrays(p0, p1)
+        p0 = _floats(pose_from, "pose_from")
+        p1 = _floats(pose_to, "pose_to")
+        for name, p in (("pose_from", p0), ("pose_to", p1)):
+            if p.shape[-1:] != (6,):
+                raise ShapeError(f"{name}: expected shape (..., 6), got {p.shape}")
+            _finite_pose(p, name)
+        try:
+            p0, p1 = np.broadcast_arrays(p0, p1)
+        except ValueError:
+            raise ShapeError(
+                f"pose_from {p0.shape} and pose_to {p1.shape} do not broadcast"
+            ) from None
+        if not np.all(self.check(p0).ok):
+            raise InputError(
+                "nearest_reachable: the start pose_from is itself beyond a limit: "
+                "there is no reachable pose on the way to report (start from a pose "
+                "within limits, e.g. the nominal one)"
+            )
         r0, t0 = rt_from_pose(p0)
         r1, t1 = rt_from_pose(p1)
         rel = r1 @ np.swapaxes(r0, -1, -2)
@@ -702,13 +773,12 @@ class Hexapod:
         lo = np.zeros(p0.shape[:-1])
         hi = np.ones(p0.shape[:-1])
         full = self.check(p1).ok
-        start_ok = self.check(p0).ok
         for _ in range(iterations):
             mid = 0.5 * (lo + hi)
             good = self.check(at(mid)).ok
             lo = np.where(good, mid, lo)
             hi = np.where(good, hi, mid)
-        s = np.where(full, 1.0, np.where(start_ok, lo, 0.0))
+        s = np.where(full, 1.0, lo)
         return at(s), s
 
     # ------------------------------------------------------------------ commands
@@ -726,12 +796,19 @@ class Hexapod:
         Returns
         -------
         StrutCommand
+
+        Raises
+        ------
+        InputError
+            The pose is not finite (a NaN pose is never commanded).
         """
-        p = np.asarray(pose, dtype=float)
+        p = _floats(pose, "pose")
         if p.shape != (6,):
             raise ShapeError(f"pose: expected shape (6,), got {p.shape}")
+        _finite_pose(p, "pose")
         if relative:
             p = self.pose_from_displacement(p)
+        _finite_pose(p, "pose")
         lengths = self.lengths(p)
         chk = self.check(p)
         near = None
@@ -765,8 +842,14 @@ class Hexapod:
         PoseSolution
             ``status`` ``no-convergence`` when Newton did not converge, else
             ``out-of-range`` when the pose is beyond a limit, else ``ok``.
+
+        Raises
+        ------
+        InputError
+            A length is not finite, not positive, or above
+            :data:`LENGTH_LIMIT_FACTOR` times the longest strut limit.
         """
-        ln = np.asarray(lengths_mm, dtype=float)
+        ln = _floats(lengths_mm, "lengths_mm")
         if ln.shape != (6,):
             raise ShapeError(f"lengths_mm: expected shape (6,), got {ln.shape}")
         res = self.forward(ln, start)
@@ -915,7 +998,10 @@ def workspace(
     """Reachable range of each DOF alone (the others at their nominal values).
 
     Displacements are about the pivot in the subreflector's axes
-    (:meth:`Hexapod.pose_from_displacement`); bisection to 2^-iterations of the bound.
+    (:meth:`Hexapod.pose_from_displacement`); bisection to 2^-iterations of the bound,
+    then each end moved inwards by :data:`WORKSPACE_EDGE_TOL` (1e-9) of the bound, so
+    that an end is within limits both as a command (IK) and as the pose forward
+    kinematics finds from its strut lengths (rounding of ~1e-13 mm).
 
     Parameters
     ----------
@@ -928,7 +1014,20 @@ def workspace(
     Returns
     -------
     Workspace
+
+    Raises
+    ------
+    InputError
+        ``max_mm`` or ``max_deg`` not finite and positive, ``iterations`` < 1, or
+        the nominal pose beyond a limit.
     """
+    for name, v in (("max_mm", max_mm), ("max_deg", max_deg)):
+        if not (np.isfinite(v) and v > 0):
+            raise InputError(f"workspace: {name} must be finite and > 0, got {v!r}")
+    if int(iterations) != iterations or iterations < 1:
+        raise InputError(f"workspace: iterations must be an integer >= 1, got {iterations!r}")
+    if not hexapod.check(hexapod.subreflector2platform_nominal).ok:
+        raise InputError("workspace: the nominal pose itself is beyond a limit")
     out = {}
     for k, name in enumerate(POSE_FIELDS):
         bound = max_mm if k < 3 else max_deg
@@ -947,6 +1046,8 @@ def workspace(
                     lo = mid
                 else:
                     hi = mid
-            ends.append(sign * lo)
+            # inwards by WORKSPACE_EDGE_TOL of the bound: the reported end is
+            # then within limits for IK and for FK of its lengths alike
+            ends.append(sign * max(lo - WORKSPACE_EDGE_TOL * bound, 0.0))
         out[name] = (float(ends[0]), float(ends[1]))
     return Workspace(out)
