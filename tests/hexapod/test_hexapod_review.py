@@ -28,7 +28,7 @@ L0 = LAB.nominal_lengths
         [1e308] * 6,  # review 2: was a NaN pose "converged"
         [0.0] * 6,  # review 3: zero and negative lengths ran 50 iterations
         -L0,
-        list(L0[:5]) + [np.nan],
+        [*L0[:5], np.nan],
     ],
 )
 def test_forward_and_solve_pose_refuse_impossible_lengths(lengths):

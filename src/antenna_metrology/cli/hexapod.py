@@ -9,7 +9,6 @@ import numpy as np
 
 from .common import bad_input_exits, config_section, emit_json, exit_refused, parse_numbers
 
-
 #: most elevations ``antmet hexapod compensate --pitch-deg`` runs
 MAX_PITCHES = 1000
 

@@ -18,8 +18,6 @@ The steps of :func:`analyze_log` are public on their own (:func:`check_time`,
 :mod:`antenna_metrology.report.encoders`.
 """
 
-from __future__ import annotations
-
 from .analysis import (
     ERRORS,
     Analysis,

@@ -15,8 +15,6 @@ Plots: :func:`antenna_metrology.report.hexapod.plot_workspace`,
 :func:`antenna_metrology.report.hexapod.plot_strut_lengths`.
 """
 
-from __future__ import annotations
-
 from .kinematics import (
     LIMITS,
     FKResult,
