@@ -170,3 +170,45 @@ def test_model_of_a_missing_error_exit_2(run, lab, tmp_path):
         code=2,
     )
     assert "no motor_b error" in r.stderr
+
+
+def test_simulate_refuses_non_finite_offsets_exit_2(run, tmp_path):
+    # review 10: --y1-mm nan wrote c_counts = 0 and exited 0
+    for opt in (("--y1-mm", "nan"), ("--y2-mm", "1e308")):
+        r = run("encoders", "simulate", *opt, "-o", tmp_path / "x.csv", code=2)
+        assert opt[0][2:].replace("-", "_") in r.stderr
+    assert not (tmp_path / "x.csv").exists()
+
+
+def _write_log(path, cols):
+    from antenna_metrology.io import write_table
+
+    write_table(path, ENCODER_LOG, cols)
+    return path
+
+
+def test_analyze_text_without_a_cycle_and_without_c(run, lab, tmp_path):
+    # review 5 (the 'cycle' headline of a way-up-only log) and 23 (bearing silently
+    # left out when C is not in the log)
+    from antenna_metrology.encoders import simulate_log
+
+    cfg, enc = lab
+    cols, _ = simulate_log(enc, MechanismTwin(drive="dual"), seed=1)
+    up = _write_log(tmp_path / "up.csv", {k: v[:8600] for k, v in cols.items() if k != "c_counts"})
+    r = run("encoders", "analyze", up, "--config", cfg)
+    assert "backlash  no complete cycle: up mean +0.05" in r.stdout
+    assert "bearing   not separated (c_counts not in the log" in r.stdout
+    doc = json.loads(run("encoders", "analyze", up, "--config", cfg, "--json").stdout)
+    assert doc["backlash"]["cycle"]["mean_deg"] is None
+
+
+def test_analyze_stuck_reference_exits_refused(run, lab, tmp_path):
+    # review 22: D stuck over the whole log exited 0 with nothing separated
+    from antenna_metrology.encoders import simulate_log
+
+    cfg, enc = lab
+    cols, _ = simulate_log(enc, MechanismTwin(drive="dual"), seed=1)
+    cols["d_counts"][:] = cols["d_counts"][0]
+    log = _write_log(tmp_path / "stuck.csv", cols)
+    r = run("encoders", "analyze", log, "--config", cfg, code=3)
+    assert "stuck on d" in r.stdout and "no error separated" in r.stderr

@@ -298,7 +298,9 @@ def test_bad_inputs_raise_input_errors(enc, run):
     cols, _, an = run
     with pytest.raises(InputError, match="t_s column"):
         analyze_log({"d_counts": cols["d_counts"]}, enc)
-    with pytest.raises(InputError, match="at least 3 samples"):
+    # twice the 0.1 s velocity window plus one at 100 Hz (was 3, which crashed
+    # segment_motion with an IndexError on 4-11 samples: review 14)
+    with pytest.raises(InputError, match="at least 21 samples"):
         analyze_log({k: v[:2] for k, v in cols.items()}, enc)
     with pytest.raises(InputError, match="no 'tilt' error"):
         an.error("tilt")

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from .common import bad_input_exits, config_section, emit_json, write_toml
+from .common import bad_input_exits, config_section, emit_json, exit_refused, write_toml
 
 
 def _enc(config: Path | None, preset: str | None = None):
@@ -85,7 +85,11 @@ def simulate(preset, config, drive, y1_mm, y2_mm, speed_deg_s, cycles, seed, out
 )
 @click.option("--json", "as_json", is_flag=True)
 def analyze(log, config, report, plot, as_json):
-    """Separate backlash (D-A), bearing (D-C) and second-motor (D-B) errors."""
+    """Separate backlash (D-A), bearing (D-C) and second-motor (D-B) errors.
+
+    Exit 3 (refused) when no error could be separated (no good sample of D with
+    another channel); the result is still printed.
+    """
     from ..encoders import analyze_log
 
     with bad_input_exits():
@@ -102,14 +106,33 @@ def analyze(log, config, report, plot, as_json):
     doc = an.as_dict()
     if as_json:
         emit_json(doc)
+        _refuse_if_empty(an)
         return
-    for name in ("backlash", "bearing", "motor_b"):
-        if name in doc:
-            c = doc[name]["cycle"]
+    from ..encoders import ERRORS
+
+    for name, (ch, _) in ERRORS.items():
+        if name not in doc:
+            if getattr(enc, ch) is not None:
+                click.echo(
+                    f"{name:9s} not separated ({ch}_counts not in the log or no good sample)"
+                )
+            continue
+        c = doc[name]["cycle"]
+        if c["mean_deg"] is None:
+            parts = []
+            for kind in ("up", "down"):
+                k = doc[name][kind]
+                if k["mean_deg"] is not None:
+                    parts.append(f"{kind} mean {k['mean_deg']:+.4f} max {k['max_deg']:.4f}")
             click.echo(
-                f"{name:9s} mean {c['mean_deg']:+.4f}  std {c['std_deg']:.4f}  max "
-                f"{c['max_deg']:.4f} deg"
+                f"{name:9s} no complete cycle"
+                + (": " + ", ".join(parts) + " deg" if parts else ": no moving sample")
             )
+            continue
+        click.echo(
+            f"{name:9s} mean {c['mean_deg']:+.4f}  std {c['std_deg']:.4f}  max "
+            f"{c['max_deg']:.4f} deg"
+        )
     click.echo(
         f"{doc['samples']} samples, {doc['excluded_samples']} excluded, {len(doc['issues'])} issues"
     )
@@ -124,6 +147,16 @@ def analyze(log, config, report, plot, as_json):
         click.echo(f"  ... {len(doc['issues']) - 10} more (--json lists all)")
     for note in doc["notes"]:
         click.echo(f"  note: {note}")
+    _refuse_if_empty(an)
+
+
+def _refuse_if_empty(an) -> None:
+    """Exit 3 when no error could be separated (e.g. D stuck over the whole log)."""
+    if not an.errors_deg:
+        exit_refused(
+            "no error separated: no good sample of the reference D with another channel "
+            "(see the issues)"
+        )
 
 
 @encoders.command("model")

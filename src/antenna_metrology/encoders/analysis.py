@@ -71,6 +71,7 @@ __all__ = [
     "find_glitches",
     "find_stuck",
     "hysteresis_loops",
+    "min_samples",
     "reference_window",
     "screen_channel",
     "screen_counts",
@@ -185,7 +186,8 @@ class ErrorSummary(Result):
     up, down : ErrorStatistics
         Pitch-up and pitch-down samples.
     cycle : ErrorStatistics
-        All samples of the whole cycles pooled (every good sample if no cycle is complete).
+        All samples of the whole cycles pooled (None values and 0 samples when no
+        cycle is complete).
     cycles : list of ErrorStatistics
         One per cycle, in order.
     """
@@ -505,7 +507,14 @@ def _issues(mask: BoolArray, channel: str, kind: str) -> list[Issue]:
 
 
 def check_time(t_s: ArrayLike, sample_rate_hz: float) -> TimeCheck:
-    """Non-monotonic time stamps and gaps (a step over 1.5 sampling periods).
+    """Non-monotonic time stamps and gaps against the configured sampling period.
+
+    A sample is out of order when its time does not increase on the sample
+    before it, or when it is ahead of the samples on both sides (a swapped or
+    jumped stamp: the time after it continues on the sampling grid). A gap is
+    where the time between two consecutive in-order samples exceeds their index
+    difference by more than half a sampling period, and stays ahead after the
+    next in-order sample (so repeated or swapped stamps make no gap).
 
     Parameters
     ----------
@@ -517,18 +526,58 @@ def check_time(t_s: ArrayLike, sample_rate_hz: float) -> TimeCheck:
     Returns
     -------
     TimeCheck
-        ``valid`` False at samples whose time does not increase; a gap's ``samples``
-        is the number of missing samples.
+        ``valid`` False at the out-of-order samples; a gap's ``samples`` is the
+        number of missing samples.
+
+    Raises
+    ------
+    InputError
+        A time stamp is not finite; the time decreases over more than half of the
+        log (reversed?); or the log's median sampling rate differs from
+        ``sample_rate_hz`` by more than 25 % ("log sampled at about 100 Hz,
+        configuration says 1000 Hz").
     """
     t = np.asarray(t_s, dtype=float)
     if t.ndim != 1:
         raise ShapeError(f"t_s: expected shape (n,), got {t.shape}")
+    bad_t = ~np.isfinite(t)
+    if bad_t.any():
+        where = np.flatnonzero(bad_t)
+        raise InputError(
+            f"t_s: {where.size} time stamp(s) not finite, at samples {where[:10].tolist()}"
+            + (" ..." if where.size > 10 else "")
+        )
     dt = np.diff(t)
-    back = np.concatenate([[False], dt <= 0])
-    issues = _issues(back, "t_s", "non-monotonic-time")
+    if dt.size and (dt <= 0).mean() > 0.5:
+        raise InputError(
+            f"t_s: the time does not increase at {int((dt <= 0).sum())} of {dt.size} steps "
+            "(is the log reversed or unsorted?)"
+        )
     period = 1.0 / sample_rate_hz
-    for i in np.flatnonzero(dt > 1.5 * period):
-        issues.append(Issue("t_s", "gap", int(i), int(i + 1), round(float(dt[i]) / period) - 1))
+    pos = dt[dt > 0]
+    if pos.size >= 2:
+        med = float(np.median(pos))
+        if not 0.8 <= med / period <= 1.25:
+            raise InputError(
+                f"t_s: log sampled at about {1.0 / med:.4g} Hz, configuration says "
+                f"{sample_rate_hz:g} Hz (sample_rate_hz)"
+            )
+    back = np.concatenate([[False], dt <= 0])
+    # in-order samples: indices v, times tv; excess = missing grid steps between them
+    v = np.flatnonzero(~back)
+    tv = t[v]
+    ex = (np.diff(tv) / period) - np.diff(v)
+    cand = np.flatnonzero(ex > 0.5)
+    gaps = []
+    for k in cand.tolist():
+        if ex[k] > 0.5 and k + 1 < ex.size and ex[k] + ex[k + 1] <= 0.5:
+            # ahead of the grid and back on it after: the stamp of v[k+1] is wrong
+            back[v[k + 1]] = True
+            ex[k + 1] += ex[k]
+            continue
+        if ex[k] > 0.5:
+            gaps.append(Issue("t_s", "gap", int(v[k]), int(v[k + 1]), round(float(ex[k]))))
+    issues = _issues(back, "t_s", "non-monotonic-time") + gaps
     return TimeCheck(~back, issues)
 
 
@@ -1363,6 +1412,7 @@ def error_statistics(
     Returns
     -------
     dict of str -> ErrorSummary
+        ``cycle`` is empty (None values, 0 samples) without a cycle.
     """
     out: dict[str, ErrorSummary] = {}
     for name, err in errors_deg.items():
@@ -1378,7 +1428,11 @@ def error_statistics(
         out[name] = ErrorSummary(
             up=ErrorStatistics.of(err[ok & (segment == 1)]),
             down=ErrorStatistics.of(err[ok & (segment == -1)]),
-            cycle=ErrorStatistics.of(err[ok & cyc] if cycles else err[ok]),
+            cycle=(
+                ErrorStatistics.of(err[ok & cyc])
+                if cycles
+                else ErrorStatistics(None, None, None, 0)
+            ),
             cycles=per_cycle,
         )
     return out
@@ -1465,21 +1519,37 @@ def analyze_log(
     Raises
     ------
     InputError
-        Fewer than 3 samples, no ``t_s``, or no reference D.
+        Fewer than :func:`min_samples` samples, no ``t_s``, no reference D, a column
+        that is not ``t_s`` or ``a_counts`` ... ``d_counts`` (a misspelt name), counts
+        that are not finite integers, or a time stamp refused by :func:`check_time`
+        (not finite, reversed, or a sampling rate unlike the configuration's).
+
+    Notes
+    -----
+    The ``cycle`` statistics need at least one complete cycle (a pitch-up segment
+    followed by a pitch-down one); without one they are None (``null``), with a note.
     """
     if "t_s" not in columns:
         raise InputError(f"{source}: an encoder log needs a t_s column")
     t = np.asarray(columns["t_s"], dtype=float)
     if t.ndim != 1:
         raise ShapeError(f"{source}: t_s: expected shape (n,), got {t.shape}")
-    if t.size < 3:
-        raise InputError(f"{source}: an encoder log needs at least 3 samples, got {t.size}")
+    _check_log_columns(columns, encoders, source)
     if encoders.d is None or "d_counts" not in columns:
         raise InputError(
             f"{source}: channel D (the scale on the elevation gear) is the "
             "reference of every error; configure [encoders.d] and log d_counts"
         )
-    time = check_time(t, encoders.sample_rate_hz)
+    need = min_samples(encoders.sample_rate_hz)
+    if t.size < need:
+        raise InputError(
+            f"{source}: an encoder log needs at least {need} samples (twice the 0.1 s "
+            f"velocity window of the motion segmentation, plus one), got {t.size}"
+        )
+    try:
+        time = check_time(t, encoders.sample_rate_hz)
+    except InputError as exc:
+        raise InputError(f"{source}: {exc}") from None
     conv_issues, notes = _unconfigured(columns, encoders, t.size)
     scr = screen_counts(columns, encoders, t)
     deg = scr.degrees
@@ -1562,6 +1632,11 @@ def analyze_log(
         good = valid & ~bad[ch] & np.isfinite(x)
         if good.sum() >= 2:
             errors[name] = errors[name] + (x - np.interp(t + tau, t[good], x[good]))
+    if not seg.cycles:
+        notes.append(
+            "no complete cycle (a pitch-up segment followed by a pitch-down one) in the "
+            "log: the cycle statistics are null; up and down are given per direction"
+        )
     return Analysis(
         t,
         elevation,
@@ -1759,6 +1834,54 @@ def check_delays(
                 "tau); configure delay_s"
             )
     return issues, notes, taus
+
+
+def min_samples(sample_rate_hz: float) -> int:
+    """Fewest samples :func:`analyze_log` accepts at a sampling rate.
+
+    Twice the 0.1 s velocity window of :func:`segment_motion`, plus one.
+
+    Parameters
+    ----------
+    sample_rate_hz : float
+        The configured logging rate (Hz).
+
+    Returns
+    -------
+    int
+        21 at 100 Hz, 201 at 1 kHz.
+    """
+    return max(2 * max(int(0.1 * sample_rate_hz), 1) + 1, 3)
+
+
+#: the columns of an encoder log (docs/formats.md)
+LOG_COLUMNS = ("t_s", *(f"{ch}_counts" for ch in CHANNELS))
+
+
+def _check_log_columns(columns: Mapping[str, ArrayLike], encoders: EncoderSet, source: str) -> None:
+    """InputError for unknown columns and for counts that are not finite integers."""
+    unknown = [k for k in columns if k not in LOG_COLUMNS]
+    if unknown:
+        raise InputError(
+            f"{source}: unknown column(s) {unknown} in an encoder log; expected t_s and "
+            "a_counts, b_counts, c_counts, d_counts (the counters that were logged)"
+        )
+    for ch in CHANNELS:
+        col = f"{ch}_counts"
+        if col not in columns:
+            continue
+        x = np.asarray(columns[col])
+        if x.dtype.kind in "iub":
+            continue
+        if x.dtype.kind != "f":
+            raise InputError(f"{source}: {col}: expected integer counts, got dtype {x.dtype}")
+        bad = ~np.isfinite(x) | (x != np.round(x)) | (np.abs(x) > 2.0**62)
+        if bad.any():
+            where = np.flatnonzero(bad)
+            raise InputError(
+                f"{source}: {col}: {where.size} value(s) not finite integer counts, at "
+                f"samples {where[:10].tolist()}" + (" ..." if where.size > 10 else "")
+            )
 
 
 def _unconfigured(

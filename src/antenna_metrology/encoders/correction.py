@@ -42,6 +42,32 @@ def _design(el_deg: NDArray, harmonics: int) -> NDArray:
     return np.column_stack(cols)
 
 
+#: largest condition number of the harmonic design (columns normalised) a fit accepts:
+#: beyond it the coefficients cancel each other (tens of degrees and more on the seed's
+#: 5-90 deg arc at 5 harmonics, condition 1.3e7) and mean nothing on their own
+MAX_DESIGN_CONDITION = 1e6
+
+
+def _design_condition(el_deg: NDArray, harmonics: int) -> float:
+    a = _design(el_deg, harmonics)
+    return float(np.linalg.cond(a / np.linalg.norm(a, axis=0)))
+
+
+def _check_harmonics(el_deg: NDArray, harmonics: int) -> None:
+    """InputError when the arc does not support ``harmonics`` (names the limit)."""
+    el = el_deg[:: max(1, el_deg.size // 4000)]  # the condition needs no more samples
+    if _design_condition(el, harmonics) <= MAX_DESIGN_CONDITION:
+        return
+    k = 0
+    while k + 1 < harmonics and _design_condition(el, k + 1) <= MAX_DESIGN_CONDITION:
+        k += 1
+    raise InputError(
+        f"correction fit: the arc {float(el.min()):.0f}-{float(el.max()):.0f} deg supports at "
+        f"most {k} harmonics (design condition number <= {MAX_DESIGN_CONDITION:g}), "
+        f"got harmonics={harmonics}"
+    )
+
+
 @dataclass
 class CorrectionModel(Result):
     """Fitted correction of one error (Xu et al. Sec. 4; TPOINT ``IE``, ``ECEC``, ``ECES``).
@@ -199,7 +225,8 @@ def fit_correction(
     Raises
     ------
     InputError
-        The analysis has no such error (its channel is not in the log).
+        The analysis has no such error (its channel is not in the log), or the arc
+        does not support ``harmonics`` (:data:`MAX_DESIGN_CONDITION`: 4 on 5-90 deg).
     """
     return fit_correction_arrays(
         analysis.elevation_deg,
@@ -238,6 +265,12 @@ def fit_correction_arrays(
     Returns
     -------
     CorrectionModel
+
+    Raises
+    ------
+    InputError
+        Too few samples, or more harmonics than the arc supports (the design's
+        condition number above :data:`MAX_DESIGN_CONDITION`; the message gives the limit).
     """
     el = np.asarray(el_deg, dtype=float)
     e = np.asarray(err_deg, dtype=float)
@@ -255,6 +288,7 @@ def fit_correction_arrays(
             raise InputError(
                 f"correction fit: too few good {label} samples for {harmonics} harmonics"
             )
+    _check_harmonics(el[ok], harmonics)
     lo, hi = np.floor(el[ok].min()), np.ceil(el[ok].max())
     edges = np.arange(lo, hi + bin_deg, bin_deg)
     centre = 0.5 * (edges[1:] + edges[:-1])

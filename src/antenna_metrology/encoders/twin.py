@@ -34,12 +34,15 @@ counter wrap-around at ``counter_bits``.
 
 from __future__ import annotations
 
+import dataclasses
+import numbers
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ..errors import InputError
 from ..results import Result
 from .mechanism import eccentricity_error_exact_deg, jmin_from_y2_mm, minimum_backlash_mm
 from .model import EncoderChannel, EncoderSet
@@ -102,6 +105,10 @@ def motion_profile(
     return t, np.clip(e, low_deg, high_deg)
 
 
+#: largest bearing deviation / motor base shift the twin accepts (mm)
+MAX_OFFSET_MM = 100.0
+
+
 @dataclass(frozen=True)
 class MechanismTwin:
     """Parameters of the twin (the ``seed-lab`` preset by default).
@@ -155,6 +162,27 @@ class MechanismTwin:
     amp_bearing_per_mm: float = 0.12940
     q_bearing: float = 1.13422
     q_bearing_per_mm: float = -0.25833
+
+    def __post_init__(self) -> None:
+        if self.drive not in ("single", "dual"):
+            raise InputError(f"MechanismTwin: drive must be 'single' or 'dual', got {self.drive!r}")
+        for f in dataclasses.fields(self):
+            if f.name == "drive":
+                continue
+            v = getattr(self, f.name)
+            if not (isinstance(v, numbers.Real) and np.isfinite(v)):
+                raise InputError(f"MechanismTwin: {f.name} must be a finite number, got {v!r}")
+        for name in ("y1_mm", "y2_mm"):
+            if abs(getattr(self, name)) > MAX_OFFSET_MM:
+                raise InputError(
+                    f"MechanismTwin: |{name}| must be at most {MAX_OFFSET_MM:g} mm, "
+                    f"got {getattr(self, name)!r}"
+                )
+        if self.speed_deg_s <= 0 or self.noise_counts < 0:
+            raise InputError(
+                "MechanismTwin: speed_deg_s must be > 0 and noise_counts >= 0, got "
+                f"{self.speed_deg_s!r} and {self.noise_counts!r}"
+            )
 
     def backlash_mm(self, encoders: EncoderSet) -> float:
         """Minimum backlash ``J_min`` at this ``y2_mm`` (mm): Eq. 6 at y2 = 0, Eq. 7 above.
@@ -291,8 +319,20 @@ def simulate_log(
     columns : dict of str -> ndarray, shape (n,)
         ``t_s`` (s) and ``<ch>_counts`` (int64) per channel: docs/formats.md, ``encoders``.
     truth : TwinTruth
+
+    Raises
+    ------
+    InputError
+        ``cycles`` < 1, or a dual drive without ``[encoders.b]``.
     """
     twin = MechanismTwin() if twin is None else twin
+    if int(cycles) != cycles or cycles < 1:
+        raise InputError(f"simulate_log: cycles must be an integer >= 1, got {cycles!r}")
+    if twin.drive == "dual" and encoders.b is None:
+        raise InputError(
+            "simulate_log: drive 'dual' needs the second motor's encoder [encoders.b] "
+            "in the configuration"
+        )
     rng = np.random.default_rng(seed)
     lo, hi = encoders.elevation_range_deg
     t, e = motion_profile(
