@@ -95,7 +95,7 @@ def main(n_stream: int = 86_400_000, chunk: int = 2_000_000) -> None:
         f"({res.samples:,} samples in {t_s:.1f} s)"
     )
     print(f"peak RSS                      : {rss_mb:14,.0f} MB (chunks of {chunk:,})")
-    print(f"backlash mean over the day    : {res.errors['backlash']['all'].mean_deg:.4f} deg")
+    print(f"backlash cycle mean, the day  : {res.errors['backlash']['cycle'].mean_deg:.4f} deg")
 
 
 if __name__ == "__main__":

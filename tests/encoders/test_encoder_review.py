@@ -164,3 +164,41 @@ def test_short_logs_are_refused_not_crashed(enc, log, n):
         analyze_log({k: v[:n] for k, v in log.items()}, enc)
     an = analyze_log({k: v[:21] for k, v in log.items()}, enc)
     assert an.t_s.size == 21
+
+
+@pytest.mark.parametrize("chunk", [7, 1000, 3001, 5000, 20000])
+def test_stream_reports_the_statistics_of_the_whole_log(enc, log, clean, chunk):
+    # review 6: analyze_stream had up/down/'all' (pauses included) and no cycle; now
+    # the names and values of analyze_log. Observed differences at these chunk sizes:
+    # means <= 4e-8 deg (the per-block reference window's count rounding), maxima and
+    # sample counts equal; 1e-6 deg is 1/20 of one count of A through the gears
+    from antenna_metrology.encoders import analyze_stream, chunk_columns
+
+    st = analyze_stream(chunk_columns(log, chunk), enc)
+    whole = clean.statistics()
+    assert st.samples == clean.t_s.size
+    for err in ("backlash", "bearing", "motor_b"):
+        assert set(st.errors[err]) == {"up", "down", "cycle"}
+        for kind in ("up", "down", "cycle"):
+            got, want = st.errors[err][kind], getattr(whole[err], kind)
+            assert got.samples == want.samples
+            assert got.mean_deg == pytest.approx(want.mean_deg, abs=1e-6)
+            assert got.std_deg == pytest.approx(want.std_deg, abs=1e-6)
+            assert got.max_deg == pytest.approx(want.max_deg, abs=1e-6)
+    doc, want_doc = st.as_dict(), clean.as_dict()
+    assert set(doc["backlash"]) == set(want_doc["backlash"])
+    # compare_runs takes a stream like an analysis
+    from antenna_metrology.encoders import compare_runs
+
+    rows = compare_runs({"stream": st, "log": clean}, baseline="log").rows
+    assert rows[0]["backlash_mean_deg"] == pytest.approx(rows[1]["backlash_mean_deg"], abs=1e-6)
+
+
+def test_stream_without_a_cycle_says_so(enc, log):
+    from antenna_metrology.encoders import analyze_stream, chunk_columns
+
+    up = {k: v[:8600] for k, v in log.items()}
+    st = analyze_stream(chunk_columns(up, 2000), enc)
+    assert st.errors["backlash"]["cycle"].mean_deg is None
+    assert any("no complete cycle" in n for n in st.notes)
+    assert st.errors["backlash"]["up"].samples > 8000
