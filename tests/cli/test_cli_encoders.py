@@ -212,3 +212,16 @@ def test_analyze_stuck_reference_exits_refused(run, lab, tmp_path):
     log = _write_log(tmp_path / "stuck.csv", cols)
     r = run("encoders", "analyze", log, "--config", cfg, code=3)
     assert "stuck on d" in r.stdout and "no error separated" in r.stderr
+
+
+def test_compare_refuses_bad_baselines_and_repeated_logs(run, lab, tmp_path):
+    # review 21: --baseline 5 silently dropped the change columns, -1 was accepted and
+    # the same file twice collapsed to one row
+    cfg, _ = lab
+    log = tmp_path / "log.csv"
+    run("encoders", "simulate", "-o", log)
+    for b in ("5", "-1"):
+        r = run("encoders", "compare", log, "--config", cfg, "--baseline", b, code=2)
+        assert "--baseline: expected a run index 0..0" in r.stderr
+    r = run("encoders", "compare", log, log, "--config", cfg, code=2)
+    assert "more than once" in r.stderr

@@ -202,3 +202,20 @@ def test_stream_without_a_cycle_says_so(enc, log):
     assert st.errors["backlash"]["cycle"].mean_deg is None
     assert any("no complete cycle" in n for n in st.notes)
     assert st.errors["backlash"]["up"].samples > 8000
+
+
+def test_statistics_of_a_missing_error_says_why(enc, log, clean):
+    # review 17: an.statistics()["foo"] was a bare KeyError
+    with pytest.raises(InputError, match="no 'foo' error.*have"):
+        clean.statistics()["foo"]
+    assert "backlash" in clean.statistics() and clean.statistics().get("foo") is None
+
+
+def test_unconfigured_channel_is_ignored_as_documented(enc, log):
+    # review 28: the issue said 'excluded' where docs/encoders.md says 'ignored'
+    import dataclasses
+
+    an = analyze_log(log, dataclasses.replace(enc, b=None))
+    [iss] = [i for i in an.issues if i.kind == "unconfigured"]
+    assert iss.channel == "b" and iss.action == "ignored"
+    assert an.as_dict()["excluded_samples"] == 0

@@ -32,6 +32,7 @@ def test_command_within_limits():
     np.testing.assert_allclose(cmd.delta_lengths_mm, LAB.lengths(pose) - LAB.nominal_lengths)
     doc = cmd.as_dict()
     assert set(doc) == {
+        "pose",  # review 24: the commanded pose, as PoseSolution.as_dict gives it
         "lengths_mm",
         "delta_lengths_mm",
         "status",
@@ -40,6 +41,7 @@ def test_command_within_limits():
         "near_singular",
     }
     assert doc["lengths_mm"] == LAB.lengths(pose).tolist() and doc["violations"] == []
+    assert list(doc["pose"].values()) == pose.tolist() and "rz_deg" in doc["pose"]
     assert doc["condition"] == pytest.approx(float(LAB.condition(pose)))
 
 

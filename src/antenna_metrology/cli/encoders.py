@@ -230,7 +230,7 @@ def model(log, config, which, harmonics, output, plot, as_json):
     type=int,
     default=0,
     show_default=True,
-    help="Index of the run the changes are relative to.",
+    help="Index (0-based, in the order given) of the run the changes are relative to.",
 )
 @click.option(
     "--plot", type=click.Path(dir_okay=False, path_type=Path), help="PNG of the runs compared."
@@ -239,13 +239,23 @@ def model(log, config, which, harmonics, output, plot, as_json):
 def compare(logs, config, baseline, plot, as_json):
     """One table over runs: cycle mean and max of each error, change in percent."""
     from ..encoders import analyze_log, compare_runs
+    from ..errors import InputError
 
     with bad_input_exits():
+        if not 0 <= baseline < len(logs):
+            raise InputError(
+                f"--baseline: expected a run index 0..{len(logs) - 1} (the logs in order), "
+                f"got {baseline}"
+            )
+        seen = [str(p) for p in logs]
+        dup = sorted({p for p in seen if seen.count(p) > 1})
+        if dup:
+            raise InputError(f"the same log given more than once: {dup}")
         enc = _enc(config)
         runs = {
             str(p): analyze_log(_read_log(p).columns, enc, source=str(p)).statistics() for p in logs
         }
-        table = compare_runs(runs, str(logs[baseline]) if len(logs) > baseline else None)
+        table = compare_runs(runs, str(logs[baseline]))
         if plot:
             from ..report.encoders import plot_comparison
 

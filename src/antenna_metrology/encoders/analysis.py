@@ -116,7 +116,8 @@ class Issue(Result):
     action : str
         ``excluded`` (the samples are left out of every statistic), ``re-referenced``
         (a slip: the samples after it are corrected by the step), ``compensated``
-        (a delay: the channel read at ``t + tau``) or ``reported``.
+        (a delay: the channel read at ``t + tau``), ``ignored`` (an ``unconfigured``
+        channel: not read at all) or ``reported``.
     """
 
     channel: str
@@ -316,6 +317,16 @@ class Hysteresis(Result):
         return jsonable(out)
 
 
+class _Statistics(dict):
+    """The statistics per error; an error not present is an InputError saying why."""
+
+    def __missing__(self, name: str):
+        raise InputError(
+            f"no {name!r} error in these statistics (have {sorted(self)}; an error needs "
+            f"its channel in the log: {', '.join(f'{k} {v[1]}' for k, v in ERRORS.items())})"
+        )
+
+
 @dataclass
 class Analysis(Result):
     """Outcome of :func:`analyze_log`; ``as_dict()`` gives the JSON of ``antmet encoders analyze``.
@@ -359,10 +370,16 @@ class Analysis(Result):
     _statistics: dict[str, ErrorSummary] | None = field(default=None, repr=False, compare=False)
 
     def statistics(self) -> dict[str, ErrorSummary]:
-        """Per error, :func:`error_statistics` of this analysis (computed once)."""
+        """Per error, :func:`error_statistics` of this analysis (computed once).
+
+        Returns
+        -------
+        dict of str -> ErrorSummary
+            A missing error name raises InputError naming the errors present.
+        """
         if self._statistics is None:
-            self._statistics = error_statistics(
-                self.errors_deg, self.valid, self.segment, self.cycles
+            self._statistics = _Statistics(
+                error_statistics(self.errors_deg, self.valid, self.segment, self.cycles)
             )
         return self._statistics
 
@@ -608,7 +625,7 @@ def convert_channels(
         col = f"{ch}_counts"
         cfg = getattr(encoders, ch)
         if col in columns and cfg is None:
-            issues.append(Issue(ch, "unconfigured", 0, n - 1, n))
+            issues.append(Issue(ch, "unconfigured", 0, n - 1, n, action="ignored"))
             notes.append(f"{col} is in the log but [encoders.{ch}] is not configured: ignored")
             continue
         if cfg is None or col not in columns:
@@ -1903,7 +1920,7 @@ def _unconfigured(
     for ch in CHANNELS:
         col = f"{ch}_counts"
         if col in columns and getattr(encoders, ch) is None:
-            issues.append(Issue(ch, "unconfigured", 0, n - 1, n))
+            issues.append(Issue(ch, "unconfigured", 0, n - 1, n, action="ignored"))
             notes.append(f"{col} is in the log but [encoders.{ch}] is not configured: ignored")
     return issues, notes
 

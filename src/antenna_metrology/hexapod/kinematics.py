@@ -265,10 +265,12 @@ class StrutCommand(Result):
         return self.status == "ok"
 
     def as_dict(self) -> dict[str, Any]:
-        """The JSON of ``antmet hexapod ik``: ``lengths_mm`` (null when refused),
-        ``delta_lengths_mm``, ``status``, ``violations``, ``condition``,
+        """The JSON of ``antmet hexapod ik``: ``pose`` (the commanded pose as
+        ``{x_mm, ..., rz_deg}``, as :meth:`PoseSolution.as_dict`), ``lengths_mm`` (null
+        when refused), ``delta_lengths_mm``, ``status``, ``violations``, ``condition``,
         ``near_singular``, and when refused ``nearest_reachable`` and ``requested_lengths_mm``."""
         doc: dict[str, Any] = {
+            "pose": pose_to_dict(self.subreflector2platform),
             "lengths_mm": None if self.lengths_mm is None else self.lengths_mm.tolist(),
             "delta_lengths_mm": self.delta_lengths_mm.tolist(),
             "status": self.status,
