@@ -206,7 +206,7 @@ def test_stream_without_a_cycle_says_so(enc, log):
 
 def test_statistics_of_a_missing_error_says_why(enc, log, clean):
     # review 17: an.statistics()["foo"] was a bare KeyError
-    with pytest.raises(InputError, match="no 'foo' error.*have"):
+    with pytest.raises(InputError, match=r"no 'foo' error.*have"):
         clean.statistics()["foo"]
     assert "backlash" in clean.statistics() and clean.statistics().get("foo") is None
 
