@@ -219,3 +219,29 @@ def test_unconfigured_channel_is_ignored_as_documented(enc, log):
     [iss] = [i for i in an.issues if i.kind == "unconfigured"]
     assert iss.channel == "b" and iss.action == "ignored"
     assert an.as_dict()["excluded_samples"] == 0
+
+
+def test_dir_lists_public_names_only():
+    # review 29: dir() showed np, json, base64, annotations ...
+    import antenna_metrology.encoders as encoders_pkg
+    import antenna_metrology.hexapod as hexapod_pkg
+    import antenna_metrology.report.encoders as report_enc
+    import antenna_metrology.report.hexapod as report_hex
+
+    for mod in (encoders_pkg, hexapod_pkg, report_enc, report_hex):
+        assert dir(mod) == sorted(mod.__all__)
+        assert not {"np", "json", "annotations", "base64"} & set(dir(mod))
+
+
+def test_compare_gives_the_signed_extreme_beside_the_signed_mean(enc, log, clean):
+    # review 27: motor_b mean -0.042 beside max +0.097 (|x|), plot bars of opposite sign
+    from antenna_metrology.encoders import compare_runs
+
+    e = clean.error("motor_b")
+    x = e[clean.valid & np.isfinite(e) & (clean.segment != 0)]
+    st = clean.statistics()["motor_b"].cycle
+    assert st.max_deg == pytest.approx(abs(st.peak_deg), abs=0)
+    row = compare_runs({"dual": clean}).row("dual")
+    assert row["motor_b_peak_deg"] == st.peak_deg
+    # the extreme has the sign of the bulk of the error here
+    assert np.sign(st.peak_deg) == np.sign(np.median(x))

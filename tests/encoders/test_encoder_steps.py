@@ -207,6 +207,7 @@ def test_error_statistics_formulas():
         "std_deg": None,
         "max_deg": None,
         "samples": 0,
+        "peak_deg": None,  # the signed extreme (review 27)
     }
 
 

@@ -143,3 +143,8 @@ __all__ = [
     "simulate_log",
     "unwrap_counts",
 ]
+
+
+def __dir__() -> list[str]:
+    """The public names only (``dir()`` of the module): its ``__all__``."""
+    return sorted(__all__)

@@ -158,15 +158,19 @@ class ErrorStatistics(Result):
     std_deg : float or None
         Standard deviation (population, deg).
     max_deg : float or None
-        Largest absolute value (deg).
+        Largest absolute value (deg, >= 0).
     samples : int
         Samples used.
+    peak_deg : float or None
+        The signed value whose magnitude is ``max_deg`` (deg): beside the signed
+        mean, the sign of the extreme.
     """
 
     mean_deg: float | None
     std_deg: float | None
     max_deg: float | None
     samples: int
+    peak_deg: float | None = None
 
     @classmethod
     def of(cls, x: ArrayLike) -> ErrorStatistics:
@@ -175,7 +179,8 @@ class ErrorStatistics(Result):
         x = x[np.isfinite(x)]
         if x.size == 0:
             return cls(None, None, None, 0)
-        return cls(float(x.mean()), float(x.std()), float(np.abs(x).max()), int(x.size))
+        k = int(np.argmax(np.abs(x)))
+        return cls(float(x.mean()), float(x.std()), float(abs(x[k])), int(x.size), float(x[k]))
 
 
 @dataclass
@@ -2340,12 +2345,14 @@ def analyze_stream(
                 runs.append([sg.kind, acc])
             for name, e in errs.items():
                 x = e[a : b + 1][an.valid[a : b + 1] & np.isfinite(e[a : b + 1])]
-                s4 = acc.setdefault(name, [0, 0.0, 0.0, 0.0])
+                s4 = acc.setdefault(name, [0, 0.0, 0.0, 0.0, 0.0])
                 if x.size:
                     s4[0] += x.size
                     s4[1] += float(x.sum())
                     s4[2] += float((x * x).sum())
-                    s4[3] = max(s4[3], float(np.abs(x).max()))
+                    k = int(np.argmax(np.abs(x)))
+                    if abs(x[k]) > s4[3]:
+                        s4[3], s4[4] = float(abs(x[k])), float(x[k])
         n = an.t_s.size
         n_total += n
         n_excluded += int((~an.valid).sum())
@@ -2357,9 +2364,11 @@ def analyze_stream(
             return ErrorStatistics(None, None, None, 0)
         s1 = sum(p[name][1] for p in parts if name in p)
         s2 = sum(p[name][2] for p in parts if name in p)
-        mx = max(p[name][3] for p in parts if name in p)
+        best = max((p[name] for p in parts if name in p), key=lambda q: q[3])
         mean = s1 / cnt
-        return ErrorStatistics(mean, float(np.sqrt(max(s2 / cnt - mean**2, 0.0))), mx, int(cnt))
+        return ErrorStatistics(
+            mean, float(np.sqrt(max(s2 / cnt - mean**2, 0.0))), best[3], int(cnt), best[4]
+        )
 
     # cycles as segment_motion forms them: an up run to the end of the next down run
     cycle_runs: list[tuple[int, int]] = []
@@ -2400,7 +2409,8 @@ class RunComparison(Result):
     Attributes
     ----------
     rows : list of dict
-        ``run`` and, per error present, ``<error>_mean_deg``, ``<error>_max_deg`` (whole
+        ``run`` and, per error present, ``<error>_mean_deg`` (signed), ``<error>_max_deg``
+        (largest absolute value), ``<error>_peak_deg`` (that extreme with its sign; whole
         cycles) and, against the baseline, ``<error>_mean_change_pct``,
         ``<error>_max_change_pct`` (percent).
     baseline : str or None
@@ -2480,6 +2490,7 @@ def compare_runs(
             st = summary.cycle
             row[f"{err}_mean_deg"] = st.mean_deg
             row[f"{err}_max_deg"] = st.max_deg
+            row[f"{err}_peak_deg"] = st.peak_deg
             if base is not None and err in base and base[err].cycle.mean_deg:
                 b = base[err].cycle
                 row[f"{err}_mean_change_pct"] = 100.0 * (st.mean_deg / b.mean_deg - 1.0)

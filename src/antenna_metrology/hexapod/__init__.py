@@ -48,3 +48,8 @@ __all__ = [
     "compensation_command",
     "workspace",
 ]
+
+
+def __dir__() -> list[str]:
+    """The public names only (``dir()`` of the module): its ``__all__``."""
+    return sorted(__all__)

@@ -209,7 +209,9 @@ def plot_comparison(comparison: RunComparison, *, path: str | Path | None = None
     x = np.arange(len(rows))
     for ax, e in zip(axes, errs, strict=False):
         ax.bar(x - 0.2, [r.get(f"{e}_mean_deg", np.nan) for r in rows], 0.4, label="mean")
-        ax.bar(x + 0.2, [r.get(f"{e}_max_deg", np.nan) for r in rows], 0.4, label="max")
+        # the extreme with its sign beside the signed mean (review 27: |max| beside a
+        # negative mean drew bars of opposite sign)
+        ax.bar(x + 0.2, [r.get(f"{e}_peak_deg", np.nan) for r in rows], 0.4, label="peak (signed)")
         ax.set_xticks(x, [str(r["run"]) for r in rows], fontsize=7)
         ax.set_xlabel("run (statistics in deg)")
         ax.set_ylabel(f"{e}, whole cycles (deg)")
@@ -264,3 +266,8 @@ def write_report(
     p = Path(path)
     p.write_text(text, encoding="utf-8")
     return p
+
+
+def __dir__() -> list[str]:
+    """The public names only (``dir()`` of the module): its ``__all__``."""
+    return sorted(__all__)

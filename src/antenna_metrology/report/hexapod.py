@@ -147,3 +147,8 @@ def plot_strut_lengths(
     ax.set_title(title)
     ax.legend(fontsize=7, ncol=3)
     return _save(fig, path)
+
+
+def __dir__() -> list[str]:
+    """The public names only (``dir()`` of the module): its ``__all__``."""
+    return sorted(__all__)
