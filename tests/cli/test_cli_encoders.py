@@ -225,3 +225,19 @@ def test_compare_refuses_bad_baselines_and_repeated_logs(run, lab, tmp_path):
         assert "--baseline: expected a run index 0..0" in r.stderr
     r = run("encoders", "compare", log, log, "--config", cfg, code=2)
     assert "more than once" in r.stderr
+
+
+def test_preset_takes_the_example_name_and_report_is_readable(run, lab, tmp_path):
+    # review 30: --preset seed-lab only, while the example is seed-elevation-lab; the HTML
+    # report printed 17-digit numbers and a raw "Data issues []"
+    cfg, _ = lab
+    log = tmp_path / "log.csv"
+    run("encoders", "simulate", "--preset", "seed-elevation-lab", "-o", log)
+    html_path = tmp_path / "r.html"
+    run("encoders", "analyze", log, "--config", cfg, "--report", html_path)
+    text = html_path.read_text()
+    assert "<h2>Data issues</h2><p>None found.</p>" in text and "[]" not in text
+    import re
+
+    cells = re.findall(r"<td>(-?[0-9.e+-]+)</td>", text)
+    assert cells and max(len(c.lstrip("-").replace(".", "")) for c in cells) <= 12

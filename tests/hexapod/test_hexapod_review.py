@@ -105,3 +105,19 @@ def test_workspace_ends_are_reachable_by_ik_and_fk(name):
     d = np.zeros(6)
     d[2] = full["z_mm"][1] + 2e-9 * 1000.0
     assert not hx.command(d, relative=True).ok
+
+
+def test_strut_plot_legend_matches_the_visible_curves():
+    # review 30: about z the struts move in two groups of three: 6 legend entries, 2 curves
+    from antenna_metrology.report.hexapod import plot_strut_lengths
+
+    rz = np.linspace(-10, 10, 21)
+    ln = np.array([LAB.command([0, 0, 0, 0, 0, a], relative=True).requested_lengths_mm for a in rz])
+    fig = plot_strut_lengths(ln, x=rz)
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert len(labels) == len(fig.axes[0].lines) == 2
+    assert labels == ["struts 0, 2, 4", "struts 1, 3, 5"]
+    fig = plot_strut_lengths(
+        LAB.lengths(LAB.pose_from_displacement(np.outer(rz, [1, 2, 0, 0, 0, 0])))
+    )
+    assert len(fig.axes[0].lines) == 6

@@ -9,6 +9,12 @@ import click
 
 from .common import bad_input_exits, config_section, emit_json, exit_refused, write_toml
 
+#: ``--preset`` names: ``seed-lab`` is the example ``seed-elevation-lab`` (both accepted)
+PRESETS = ("seed-lab", "seed-elevation-lab")
+
+#: ``antmet encoders simulate`` warns above this many samples
+LARGE_LOG_SAMPLES = 5_000_000
+
 
 def _enc(config: Path | None, preset: str | None = None):
     from ..config import example_text, parse_config
@@ -16,7 +22,7 @@ def _enc(config: Path | None, preset: str | None = None):
     from ..errors import ConfigError
 
     if config is None:
-        if preset != "seed-lab":
+        if preset not in PRESETS:
             raise ConfigError("give --config CONFIG or --preset seed-lab")
         section = parse_config(tomllib.loads(example_text("seed-elevation-lab"))).encoders
     else:
@@ -36,7 +42,13 @@ def encoders() -> None:
 
 
 @encoders.command()
-@click.option("--preset", type=click.Choice(["seed-lab"]), default="seed-lab", show_default=True)
+@click.option(
+    "--preset",
+    type=click.Choice(list(PRESETS)),
+    default="seed-lab",
+    show_default=True,
+    help="The example seed-elevation-lab (seed-lab is its short name).",
+)
 @click.option(
     "--config",
     type=click.Path(dir_okay=False, path_type=Path),
@@ -74,6 +86,12 @@ def simulate(preset, config, drive, y1_mm, y2_mm, speed_deg_s, cycles, seed, out
         emit_json(doc)
     else:
         click.echo(f"{output}: {doc['samples']} samples, channels {', '.join(doc['channels'])}")
+    if doc["samples"] > LARGE_LOG_SAMPLES:
+        click.echo(
+            f"antmet: warning: {doc['samples']:,} samples written ({speed_deg_s:g} deg/s over "
+            f"{cycles} cycle(s) at {enc.sample_rate_hz:g} Hz)",
+            err=True,
+        )
 
 
 @encoders.command()

@@ -248,20 +248,32 @@ def write_report(
     body = "".join(f'<p><img src="data:image/png;base64,{i}"></p>' for i in imgs)
     st = analysis.statistics()
     doc = analysis.as_dict()
+
+    def num(v):
+        # 6 significant digits (the counts' resolution is ~1e-5 deg), not repr's 17
+        return "n/a" if v is None else f"{v:.6g}"
+
     rows = "".join(
-        f"<tr><td>{html.escape(n)}</td><td>{k}</td><td>{v.mean_deg}</td>"
-        f"<td>{v.std_deg}</td><td>{v.max_deg}</td><td>{v.samples}</td></tr>"
+        f"<tr><td>{html.escape(n)}</td><td>{k}</td><td>{num(v.mean_deg)}</td>"
+        f"<td>{num(v.std_deg)}</td><td>{num(v.max_deg)}</td><td>{v.samples}</td></tr>"
         for n in st
         for k, v in (("up", st[n].up), ("down", st[n].down), ("cycle", st[n].cycle))
     )
-    issues = html.escape(json.dumps(doc["issues"], indent=1))
+    issues = (
+        "<p>None found.</p>"
+        if not doc["issues"]
+        else "<pre>" + html.escape(json.dumps(doc["issues"], indent=1)) + "</pre>"
+    )
+    notes = "".join(f"<li>{html.escape(n)}</li>" for n in doc["notes"])
     text = (
         f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}"
         f"</title></head><body><h1>{html.escape(title)}</h1>"
         f"<p>{doc['samples']} samples, {doc['excluded_samples']} excluded.</p>"
         "<table border=1 cellpadding=3><tr><th>error</th><th>segment</th><th>mean_deg</th>"
         f"<th>std_deg</th><th>max_deg</th><th>samples</th></tr>{rows}</table>{body}"
-        f"<h2>Data issues</h2><pre>{issues}</pre></body></html>"
+        f"<h2>Data issues</h2>{issues}"
+        + (f"<h2>Notes</h2><ul>{notes}</ul>" if notes else "")
+        + "</body></html>"
     )
     p = Path(path)
     p.write_text(text, encoding="utf-8")

@@ -124,8 +124,20 @@ def plot_strut_lengths(
         raise ShapeError(f"x: expected shape ({ln.shape[0]},), got {xs.shape}")
     fig = _figure(figsize=(9, 4), layout="tight")
     ax = fig.subplots()
+    # struts whose curves coincide (a symmetric motion: rz moves 0, 2, 4 alike) are
+    # drawn once, labelled together, so the legend matches the visible curves
+    groups: list[list[int]] = []
+    scale = float(np.nanmax(np.abs(ln))) if np.isfinite(ln).any() else 1.0
     for i in range(6):
-        ax.plot(xs, ln[:, i], lw=1, label=f"strut {i}")
+        for g in groups:
+            if np.allclose(ln[:, i], ln[:, g[0]], rtol=0, atol=1e-6 * scale, equal_nan=True):
+                g.append(i)
+                break
+        else:
+            groups.append([i])
+    for g in groups:
+        label = f"strut {g[0]}" if len(g) == 1 else "struts " + ", ".join(map(str, g))
+        ax.plot(xs, ln[:, g[0]], lw=1, label=label)
     if hexapod is not None:
         for v, lab in (
             (hexapod.strut_min_mm, "strut_min_mm"),
