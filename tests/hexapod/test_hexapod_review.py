@@ -121,3 +121,20 @@ def test_strut_plot_legend_matches_the_visible_curves():
         LAB.lengths(LAB.pose_from_displacement(np.outer(rz, [1, 2, 0, 0, 0, 0])))
     )
     assert len(fig.axes[0].lines) == 6
+
+
+def test_nearest_reachable_is_the_exported_result_and_limits_use_config_names():
+    # review 25: a bare tuple though NearestReachable is exported; review 26: excess keys
+    # base_joint_deg / platform_joint_deg beside the config's *_max_deg
+    from antenna_metrology.hexapod import LIMITS, NearestReachable
+
+    pose = LAB.pose_from_displacement([0, 0, 40.0, 0, 0, 0])
+    near = LAB.nearest_reachable(LAB.subreflector2platform_nominal, pose)
+    assert isinstance(near, NearestReachable) and 0 < near.fraction < 1
+    q, frac = near  # unpacks as before
+    np.testing.assert_array_equal(q, near.subreflector2platform)
+    np.testing.assert_array_equal(near.lengths_mm, LAB.lengths(q))
+    assert LIMITS == tuple(LAB.check(pose).excess)
+    assert {"base_joint_max_deg", "platform_joint_max_deg"} <= set(LIMITS)
+    for name in LIMITS:
+        assert hasattr(LAB, name)  # each key is the Hexapod / [hexapod.limits] field

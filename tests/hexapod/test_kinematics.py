@@ -130,9 +130,9 @@ def test_joint_angle_limit():
     assert base_deg.max() < LAB.base_joint_max_deg  # about 26.5 deg, within 30
     chk = LAB.check(LAB.pose_from_displacement([0, 0, 0, 0, 0, 60.0]))
     np.testing.assert_allclose(
-        chk.excess["platform_joint_deg"], platform_deg - LAB.platform_joint_max_deg, atol=1e-9
+        chk.excess["platform_joint_max_deg"], platform_deg - LAB.platform_joint_max_deg, atol=1e-9
     )
-    assert chk.excess["base_joint_deg"].max() == 0.0
+    assert chk.excess["base_joint_max_deg"].max() == 0.0
 
 
 def test_singular_pose_flagged():

@@ -58,8 +58,14 @@ __all__ = [
     "workspace",
 ]
 
-#: the limits checked, with their units in the names (excess in mm or deg)
-LIMITS = ("strut_min_mm", "strut_max_mm", "stroke_mm", "base_joint_deg", "platform_joint_deg")
+#: the limits checked, named as in ``[hexapod.limits]`` (the excess in the unit of the name)
+LIMITS = (
+    "strut_min_mm",
+    "strut_max_mm",
+    "stroke_mm",
+    "base_joint_max_deg",
+    "platform_joint_max_deg",
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -147,9 +153,9 @@ class LimitCheck(Result):
     ----------
     ok : ndarray of bool, shape (...)
     excess : dict of str -> ndarray, shape (..., 6)
-        By how much each strut exceeds each limit (mm or deg; 0 where within):
-        ``strut_min_mm``, ``strut_max_mm``, ``stroke_mm``, ``base_joint_deg``,
-        ``platform_joint_deg``.
+        By how much each strut exceeds each limit (mm or deg; 0 where within), keyed
+        by the limit's name in ``[hexapod.limits]``: ``strut_min_mm``, ``strut_max_mm``,
+        ``stroke_mm``, ``base_joint_max_deg``, ``platform_joint_max_deg``.
     condition : ndarray, shape (...)
         Condition number of the Jacobian with its rotation columns scaled by
         the platform radius (so both halves are in mm).
@@ -202,7 +208,7 @@ class NearestReachable(Result):
     ----------
     subreflector2platform : ndarray, shape (6,)
         The pose (mm, deg).
-    fraction : float
+    fraction : float (ndarray, shape (...), for a batch)
         How far along the way (0: the start, 1: the requested pose).
     lengths_mm : ndarray, shape (6,)
         Its strut lengths (mm).
@@ -211,6 +217,11 @@ class NearestReachable(Result):
     subreflector2platform: FloatArray
     fraction: float
     lengths_mm: FloatArray
+
+    def __iter__(self):
+        """Unpacks as ``pose, fraction`` (what :meth:`Hexapod.nearest_reachable` returned
+        before it returned this)."""
+        return iter((self.subreflector2platform, self.fraction))
 
     def as_dict(self) -> dict[str, Any]:
         """``{"pose": {x_mm, ...}, "fraction", "lengths_mm"}``."""
@@ -688,8 +699,8 @@ class Hexapod:
                 if self.stroke_mm is not None
                 else z
             ),
-            "base_joint_deg": np.maximum(base_deg - self.base_joint_max_deg, z),
-            "platform_joint_deg": np.maximum(plat_deg - self.platform_joint_max_deg, z),
+            "base_joint_max_deg": np.maximum(base_deg - self.base_joint_max_deg, z),
+            "platform_joint_max_deg": np.maximum(plat_deg - self.platform_joint_max_deg, z),
         }
         # a pose with NaN (not measured) is never within limits
         ok = np.all(np.stack([e <= 0 for e in excess.values()]), axis=(0, -1)) & np.isfinite(
@@ -723,7 +734,7 @@ class Hexapod:
 
     def nearest_reachable(
         self, pose_from: ArrayLike, pose_to: ArrayLike, iterations: int = 40
-    ) -> tuple[FloatArray, FloatArray]:
+    ) -> NearestReachable:
         """Farthest pose within limits on the way from ``pose_from`` to ``pose_to``.
 
         The path is the straight one in translation and in the rotation vector
@@ -736,9 +747,10 @@ class Hexapod:
 
         Returns
         -------
-        pose : ndarray, shape (..., 6)
-        fraction : ndarray, shape (...)
-            ``s`` (1: ``pose_to`` itself is reachable).
+        NearestReachable
+            ``subreflector2platform`` (..., 6), ``fraction`` ``s`` (...; 1: ``pose_to``
+            itself is reachable) and ``lengths_mm`` (..., 6); it unpacks as
+            ``pose, fraction = ...`` (the tuple it returned before).
 
         Raises
         ------
@@ -781,7 +793,8 @@ class Hexapod:
             lo = np.where(good, mid, lo)
             hi = np.where(good, hi, mid)
         s = np.where(full, 1.0, lo)
-        return at(s), s
+        q = at(s)
+        return NearestReachable(q, float(s) if s.ndim == 0 else s, self.lengths(q))
 
     # ------------------------------------------------------------------ commands
 
@@ -815,8 +828,7 @@ class Hexapod:
         chk = self.check(p)
         near = None
         if not chk.ok:
-            q, frac = self.nearest_reachable(self.subreflector2platform_nominal, p)
-            near = NearestReachable(q, float(frac), self.lengths(q))
+            near = self.nearest_reachable(self.subreflector2platform_nominal, p)
         return StrutCommand(
             subreflector2platform=p,
             lengths_mm=lengths if chk.ok else None,
