@@ -132,6 +132,7 @@ def test_nearest_reachable_is_the_exported_result_and_limits_use_config_names():
     near = LAB.nearest_reachable(LAB.subreflector2platform_nominal, pose)
     assert isinstance(near, NearestReachable) and 0 < near.fraction < 1
     q, frac = near  # unpacks as before
+    assert frac == near.fraction
     np.testing.assert_array_equal(q, near.subreflector2platform)
     np.testing.assert_array_equal(near.lengths_mm, LAB.lengths(q))
     assert LIMITS == tuple(LAB.check(pose).excess)
