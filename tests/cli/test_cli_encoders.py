@@ -241,3 +241,15 @@ def test_preset_takes_the_example_name_and_report_is_readable(run, lab, tmp_path
 
     cells = re.findall(r"<td>(-?[0-9.e+-]+)</td>", text)
     assert cells and max(len(c.lstrip("-").replace(".", "")) for c in cells) <= 12
+
+
+def test_simulate_warns_of_a_large_log(run, tmp_path, monkeypatch):
+    # review 30: --speed-deg-s 0.001 wrote 17 M rows without a word; the threshold is
+    # lowered here so that the test writes a normal log
+    import antenna_metrology.cli.encoders as cli_enc
+
+    monkeypatch.setattr(cli_enc, "LARGE_LOG_SAMPLES", 1000)
+    r = run("encoders", "simulate", "-o", tmp_path / "x.csv")
+    assert "antmet: warning: 17,301 samples written (1 deg/s" in r.stderr
+    monkeypatch.setattr(cli_enc, "LARGE_LOG_SAMPLES", 5_000_000)
+    assert "warning" not in run("encoders", "simulate", "-o", tmp_path / "y.csv").stderr
