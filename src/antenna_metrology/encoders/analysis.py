@@ -576,7 +576,8 @@ def check_time(t_s: ArrayLike, sample_rate_hz: float) -> TimeCheck:
             "(is the log reversed or unsorted?)"
         )
     period = 1.0 / sample_rate_hz
-    pos = dt[dt > 0]
+    pos = dt[:: max(1, dt.size // 20000)]  # a median needs no more than ~2e4 steps
+    pos = pos[pos > 0]
     if pos.size >= 2:
         med = float(np.median(pos))
         if not 0.8 <= med / period <= 1.25:
@@ -586,9 +587,13 @@ def check_time(t_s: ArrayLike, sample_rate_hz: float) -> TimeCheck:
             )
     back = np.concatenate([[False], dt <= 0])
     # in-order samples: indices v, times tv; excess = missing grid steps between them
-    v = np.flatnonzero(~back)
-    tv = t[v]
-    ex = (np.diff(tv) / period) - np.diff(v)
+    if back.any():
+        v = np.flatnonzero(~back)
+        tv = t[v]
+        ex = (np.diff(tv) / period) - np.diff(v)
+    else:  # the common case: every sample in order
+        v = np.arange(t.size)
+        ex = dt / period - 1.0
     cand = np.flatnonzero(ex > 0.5)
     gaps = []
     for k in cand.tolist():
