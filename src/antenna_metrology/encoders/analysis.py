@@ -573,7 +573,7 @@ def check_time(t_s: ArrayLike, sample_rate_hz: float) -> TimeCheck:
     if dt.size and (dt <= 0).mean() > 0.5:
         raise InputError(
             f"t_s: the time does not increase at {int((dt <= 0).sum())} of {dt.size} steps "
-            "(is the log reversed or unsorted?)"
+            "(a log reversed, unsorted, or stamped by a clock coarser than its sampling)"
         )
     period = 1.0 / sample_rate_hz
     pos = dt[:: max(1, dt.size // 20000)]  # a median needs no more than ~2e4 steps
