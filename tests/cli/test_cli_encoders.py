@@ -170,3 +170,86 @@ def test_model_of_a_missing_error_exit_2(run, lab, tmp_path):
         code=2,
     )
     assert "no motor_b error" in r.stderr
+
+
+def test_simulate_refuses_non_finite_offsets_exit_2(run, tmp_path):
+    # review 10: --y1-mm nan wrote c_counts = 0 and exited 0
+    for opt in (("--y1-mm", "nan"), ("--y2-mm", "1e308")):
+        r = run("encoders", "simulate", *opt, "-o", tmp_path / "x.csv", code=2)
+        assert opt[0][2:].replace("-", "_") in r.stderr
+    assert not (tmp_path / "x.csv").exists()
+
+
+def _write_log(path, cols):
+    from antenna_metrology.io import write_table
+
+    write_table(path, ENCODER_LOG, cols)
+    return path
+
+
+def test_analyze_text_without_a_cycle_and_without_c(run, lab, tmp_path):
+    # review 5 (the 'cycle' headline of a way-up-only log) and 23 (bearing silently
+    # left out when C is not in the log)
+    from antenna_metrology.encoders import simulate_log
+
+    cfg, enc = lab
+    cols, _ = simulate_log(enc, MechanismTwin(drive="dual"), seed=1)
+    up = _write_log(tmp_path / "up.csv", {k: v[:8600] for k, v in cols.items() if k != "c_counts"})
+    r = run("encoders", "analyze", up, "--config", cfg)
+    assert "backlash  no complete cycle: up mean +0.05" in r.stdout
+    assert "bearing   not separated (c_counts not in the log" in r.stdout
+    doc = json.loads(run("encoders", "analyze", up, "--config", cfg, "--json").stdout)
+    assert doc["backlash"]["cycle"]["mean_deg"] is None
+
+
+def test_analyze_stuck_reference_exits_refused(run, lab, tmp_path):
+    # review 22: D stuck over the whole log exited 0 with nothing separated
+    from antenna_metrology.encoders import simulate_log
+
+    cfg, enc = lab
+    cols, _ = simulate_log(enc, MechanismTwin(drive="dual"), seed=1)
+    cols["d_counts"][:] = cols["d_counts"][0]
+    log = _write_log(tmp_path / "stuck.csv", cols)
+    r = run("encoders", "analyze", log, "--config", cfg, code=3)
+    assert "stuck on d" in r.stdout and "no error separated" in r.stderr
+
+
+def test_compare_refuses_bad_baselines_and_repeated_logs(run, lab, tmp_path):
+    # review 21: --baseline 5 silently dropped the change columns, -1 was accepted and
+    # the same file twice collapsed to one row
+    cfg, _ = lab
+    log = tmp_path / "log.csv"
+    run("encoders", "simulate", "-o", log)
+    for b in ("5", "-1"):
+        r = run("encoders", "compare", log, "--config", cfg, "--baseline", b, code=2)
+        assert "--baseline: expected a run index 0..0" in r.stderr
+    r = run("encoders", "compare", log, log, "--config", cfg, code=2)
+    assert "more than once" in r.stderr
+
+
+def test_preset_takes_the_example_name_and_report_is_readable(run, lab, tmp_path):
+    # review 30: --preset seed-lab only, while the example is seed-elevation-lab; the HTML
+    # report printed 17-digit numbers and a raw "Data issues []"
+    cfg, _ = lab
+    log = tmp_path / "log.csv"
+    run("encoders", "simulate", "--preset", "seed-elevation-lab", "-o", log)
+    html_path = tmp_path / "r.html"
+    run("encoders", "analyze", log, "--config", cfg, "--report", html_path)
+    text = html_path.read_text()
+    assert "<h2>Data issues</h2><p>None found.</p>" in text and "[]" not in text
+    import re
+
+    cells = re.findall(r"<td>(-?[0-9.e+-]+)</td>", text)
+    assert cells and max(len(c.lstrip("-").replace(".", "")) for c in cells) <= 12
+
+
+def test_simulate_warns_of_a_large_log(run, tmp_path, monkeypatch):
+    # review 30: --speed-deg-s 0.001 wrote 17 M rows without a word; the threshold is
+    # lowered here so that the test writes a normal log
+    import antenna_metrology.cli.encoders as cli_enc
+
+    monkeypatch.setattr(cli_enc, "LARGE_LOG_SAMPLES", 1000)
+    r = run("encoders", "simulate", "-o", tmp_path / "x.csv")
+    assert "antmet: warning: 17,301 samples written (1 deg/s" in r.stderr
+    monkeypatch.setattr(cli_enc, "LARGE_LOG_SAMPLES", 5_000_000)
+    assert "warning" not in run("encoders", "simulate", "-o", tmp_path / "y.csv").stderr

@@ -7,7 +7,13 @@ from pathlib import Path
 
 import click
 
-from .common import bad_input_exits, config_section, emit_json, write_toml
+from .common import bad_input_exits, config_section, emit_json, exit_refused, write_toml
+
+#: ``--preset`` names: ``seed-lab`` is the example ``seed-elevation-lab`` (both accepted)
+PRESETS = ("seed-lab", "seed-elevation-lab")
+
+#: ``antmet encoders simulate`` warns above this many samples
+LARGE_LOG_SAMPLES = 5_000_000
 
 
 def _enc(config: Path | None, preset: str | None = None):
@@ -16,7 +22,7 @@ def _enc(config: Path | None, preset: str | None = None):
     from ..errors import ConfigError
 
     if config is None:
-        if preset != "seed-lab":
+        if preset not in PRESETS:
             raise ConfigError("give --config CONFIG or --preset seed-lab")
         section = parse_config(tomllib.loads(example_text("seed-elevation-lab"))).encoders
     else:
@@ -36,7 +42,13 @@ def encoders() -> None:
 
 
 @encoders.command()
-@click.option("--preset", type=click.Choice(["seed-lab"]), default="seed-lab", show_default=True)
+@click.option(
+    "--preset",
+    type=click.Choice(list(PRESETS)),
+    default="seed-lab",
+    show_default=True,
+    help="The example seed-elevation-lab (seed-lab is its short name).",
+)
 @click.option(
     "--config",
     type=click.Path(dir_okay=False, path_type=Path),
@@ -74,6 +86,12 @@ def simulate(preset, config, drive, y1_mm, y2_mm, speed_deg_s, cycles, seed, out
         emit_json(doc)
     else:
         click.echo(f"{output}: {doc['samples']} samples, channels {', '.join(doc['channels'])}")
+    if doc["samples"] > LARGE_LOG_SAMPLES:
+        click.echo(
+            f"antmet: warning: {doc['samples']:,} samples written ({speed_deg_s:g} deg/s over "
+            f"{cycles} cycle(s) at {enc.sample_rate_hz:g} Hz)",
+            err=True,
+        )
 
 
 @encoders.command()
@@ -85,7 +103,11 @@ def simulate(preset, config, drive, y1_mm, y2_mm, speed_deg_s, cycles, seed, out
 )
 @click.option("--json", "as_json", is_flag=True)
 def analyze(log, config, report, plot, as_json):
-    """Separate backlash (D-A), bearing (D-C) and second-motor (D-B) errors."""
+    """Separate backlash (D-A), bearing (D-C) and second-motor (D-B) errors.
+
+    Exit 3 (refused) when no error could be separated (no good sample of D with
+    another channel); the result is still printed.
+    """
     from ..encoders import analyze_log
 
     with bad_input_exits():
@@ -102,14 +124,33 @@ def analyze(log, config, report, plot, as_json):
     doc = an.as_dict()
     if as_json:
         emit_json(doc)
+        _refuse_if_empty(an)
         return
-    for name in ("backlash", "bearing", "motor_b"):
-        if name in doc:
-            c = doc[name]["cycle"]
+    from ..encoders import ERRORS
+
+    for name, (ch, _) in ERRORS.items():
+        if name not in doc:
+            if getattr(enc, ch) is not None:
+                click.echo(
+                    f"{name:9s} not separated ({ch}_counts not in the log or no good sample)"
+                )
+            continue
+        c = doc[name]["cycle"]
+        if c["mean_deg"] is None:
+            parts = []
+            for kind in ("up", "down"):
+                k = doc[name][kind]
+                if k["mean_deg"] is not None:
+                    parts.append(f"{kind} mean {k['mean_deg']:+.4f} max {k['max_deg']:.4f}")
             click.echo(
-                f"{name:9s} mean {c['mean_deg']:+.4f}  std {c['std_deg']:.4f}  max "
-                f"{c['max_deg']:.4f} deg"
+                f"{name:9s} no complete cycle"
+                + (": " + ", ".join(parts) + " deg" if parts else ": no moving sample")
             )
+            continue
+        click.echo(
+            f"{name:9s} mean {c['mean_deg']:+.4f}  std {c['std_deg']:.4f}  max "
+            f"{c['max_deg']:.4f} deg"
+        )
     click.echo(
         f"{doc['samples']} samples, {doc['excluded_samples']} excluded, {len(doc['issues'])} issues"
     )
@@ -124,6 +165,16 @@ def analyze(log, config, report, plot, as_json):
         click.echo(f"  ... {len(doc['issues']) - 10} more (--json lists all)")
     for note in doc["notes"]:
         click.echo(f"  note: {note}")
+    _refuse_if_empty(an)
+
+
+def _refuse_if_empty(an) -> None:
+    """Exit 3 when no error could be separated (e.g. D stuck over the whole log)."""
+    if not an.errors_deg:
+        exit_refused(
+            "no error separated: no good sample of the reference D with another channel "
+            "(see the issues)"
+        )
 
 
 @encoders.command("model")
@@ -197,7 +248,7 @@ def model(log, config, which, harmonics, output, plot, as_json):
     type=int,
     default=0,
     show_default=True,
-    help="Index of the run the changes are relative to.",
+    help="Index (0-based, in the order given) of the run the changes are relative to.",
 )
 @click.option(
     "--plot", type=click.Path(dir_okay=False, path_type=Path), help="PNG of the runs compared."
@@ -206,13 +257,23 @@ def model(log, config, which, harmonics, output, plot, as_json):
 def compare(logs, config, baseline, plot, as_json):
     """One table over runs: cycle mean and max of each error, change in percent."""
     from ..encoders import analyze_log, compare_runs
+    from ..errors import InputError
 
     with bad_input_exits():
+        if not 0 <= baseline < len(logs):
+            raise InputError(
+                f"--baseline: expected a run index 0..{len(logs) - 1} (the logs in order), "
+                f"got {baseline}"
+            )
+        seen = [str(p) for p in logs]
+        dup = sorted({p for p in seen if seen.count(p) > 1})
+        if dup:
+            raise InputError(f"the same log given more than once: {dup}")
         enc = _enc(config)
         runs = {
             str(p): analyze_log(_read_log(p).columns, enc, source=str(p)).statistics() for p in logs
         }
-        table = compare_runs(runs, str(logs[baseline]) if len(logs) > baseline else None)
+        table = compare_runs(runs, str(logs[baseline]))
         if plot:
             from ..report.encoders import plot_comparison
 

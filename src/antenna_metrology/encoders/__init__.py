@@ -18,8 +18,6 @@ The steps of :func:`analyze_log` are public on their own (:func:`check_time`,
 :mod:`antenna_metrology.report.encoders`.
 """
 
-from __future__ import annotations
-
 from .analysis import (
     ERRORS,
     Analysis,
@@ -52,6 +50,7 @@ from .analysis import (
     find_glitches,
     find_stuck,
     hysteresis_loops,
+    min_samples,
     reference_window,
     screen_channel,
     screen_counts,
@@ -132,6 +131,7 @@ __all__ = [
     "fit_eccentricity",
     "hysteresis_loops",
     "jmin_from_y2_mm",
+    "min_samples",
     "minimum_backlash_mm",
     "motion_profile",
     "reference_window",
@@ -143,3 +143,8 @@ __all__ = [
     "simulate_log",
     "unwrap_counts",
 ]
+
+
+def __dir__() -> list[str]:
+    """The public names only (``dir()`` of the module): its ``__all__``."""
+    return sorted(__all__)

@@ -71,6 +71,7 @@ __all__ = [
     "find_glitches",
     "find_stuck",
     "hysteresis_loops",
+    "min_samples",
     "reference_window",
     "screen_channel",
     "screen_counts",
@@ -115,7 +116,8 @@ class Issue(Result):
     action : str
         ``excluded`` (the samples are left out of every statistic), ``re-referenced``
         (a slip: the samples after it are corrected by the step), ``compensated``
-        (a delay: the channel read at ``t + tau``) or ``reported``.
+        (a delay: the channel read at ``t + tau``), ``ignored`` (an ``unconfigured``
+        channel: not read at all) or ``reported``.
     """
 
     channel: str
@@ -156,15 +158,19 @@ class ErrorStatistics(Result):
     std_deg : float or None
         Standard deviation (population, deg).
     max_deg : float or None
-        Largest absolute value (deg).
+        Largest absolute value (deg, >= 0).
     samples : int
         Samples used.
+    peak_deg : float or None
+        The signed value whose magnitude is ``max_deg`` (deg): beside the signed
+        mean, the sign of the extreme.
     """
 
     mean_deg: float | None
     std_deg: float | None
     max_deg: float | None
     samples: int
+    peak_deg: float | None = None
 
     @classmethod
     def of(cls, x: ArrayLike) -> ErrorStatistics:
@@ -173,7 +179,8 @@ class ErrorStatistics(Result):
         x = x[np.isfinite(x)]
         if x.size == 0:
             return cls(None, None, None, 0)
-        return cls(float(x.mean()), float(x.std()), float(np.abs(x).max()), int(x.size))
+        k = int(np.argmax(np.abs(x)))
+        return cls(float(x.mean()), float(x.std()), float(abs(x[k])), int(x.size), float(x[k]))
 
 
 @dataclass
@@ -185,7 +192,8 @@ class ErrorSummary(Result):
     up, down : ErrorStatistics
         Pitch-up and pitch-down samples.
     cycle : ErrorStatistics
-        All samples of the whole cycles pooled (every good sample if no cycle is complete).
+        All samples of the whole cycles pooled (None values and 0 samples when no
+        cycle is complete).
     cycles : list of ErrorStatistics
         One per cycle, in order.
     """
@@ -314,6 +322,16 @@ class Hysteresis(Result):
         return jsonable(out)
 
 
+class _Statistics(dict):
+    """The statistics per error; an error not present is an InputError saying why."""
+
+    def __missing__(self, name: str):
+        raise InputError(
+            f"no {name!r} error in these statistics (have {sorted(self)}; an error needs "
+            f"its channel in the log: {', '.join(f'{k} {v[1]}' for k, v in ERRORS.items())})"
+        )
+
+
 @dataclass
 class Analysis(Result):
     """Outcome of :func:`analyze_log`; ``as_dict()`` gives the JSON of ``antmet encoders analyze``.
@@ -357,10 +375,16 @@ class Analysis(Result):
     _statistics: dict[str, ErrorSummary] | None = field(default=None, repr=False, compare=False)
 
     def statistics(self) -> dict[str, ErrorSummary]:
-        """Per error, :func:`error_statistics` of this analysis (computed once)."""
+        """Per error, :func:`error_statistics` of this analysis (computed once).
+
+        Returns
+        -------
+        dict of str -> ErrorSummary
+            A missing error name raises InputError naming the errors present.
+        """
         if self._statistics is None:
-            self._statistics = error_statistics(
-                self.errors_deg, self.valid, self.segment, self.cycles
+            self._statistics = _Statistics(
+                error_statistics(self.errors_deg, self.valid, self.segment, self.cycles)
             )
         return self._statistics
 
@@ -505,7 +529,14 @@ def _issues(mask: BoolArray, channel: str, kind: str) -> list[Issue]:
 
 
 def check_time(t_s: ArrayLike, sample_rate_hz: float) -> TimeCheck:
-    """Non-monotonic time stamps and gaps (a step over 1.5 sampling periods).
+    """Non-monotonic time stamps and gaps against the configured sampling period.
+
+    A sample is out of order when its time does not increase on the sample
+    before it, or when it is ahead of the samples on both sides (a swapped or
+    jumped stamp: the time after it continues on the sampling grid). A gap is
+    where the time between two consecutive in-order samples exceeds their index
+    difference by more than half a sampling period, and stays ahead after the
+    next in-order sample (so repeated or swapped stamps make no gap).
 
     Parameters
     ----------
@@ -517,18 +548,63 @@ def check_time(t_s: ArrayLike, sample_rate_hz: float) -> TimeCheck:
     Returns
     -------
     TimeCheck
-        ``valid`` False at samples whose time does not increase; a gap's ``samples``
-        is the number of missing samples.
+        ``valid`` False at the out-of-order samples; a gap's ``samples`` is the
+        number of missing samples.
+
+    Raises
+    ------
+    InputError
+        A time stamp is not finite; the time decreases over more than half of the
+        log (reversed?); or the log's median sampling rate differs from
+        ``sample_rate_hz`` by more than 25 % ("log sampled at about 100 Hz,
+        configuration says 1000 Hz").
     """
     t = np.asarray(t_s, dtype=float)
     if t.ndim != 1:
         raise ShapeError(f"t_s: expected shape (n,), got {t.shape}")
+    bad_t = ~np.isfinite(t)
+    if bad_t.any():
+        where = np.flatnonzero(bad_t)
+        raise InputError(
+            f"t_s: {where.size} time stamp(s) not finite, at samples {where[:10].tolist()}"
+            + (" ..." if where.size > 10 else "")
+        )
     dt = np.diff(t)
-    back = np.concatenate([[False], dt <= 0])
-    issues = _issues(back, "t_s", "non-monotonic-time")
+    if dt.size and (dt <= 0).mean() > 0.5:
+        raise InputError(
+            f"t_s: the time does not increase at {int((dt <= 0).sum())} of {dt.size} steps "
+            "(a log reversed, unsorted, or stamped by a clock coarser than its sampling)"
+        )
     period = 1.0 / sample_rate_hz
-    for i in np.flatnonzero(dt > 1.5 * period):
-        issues.append(Issue("t_s", "gap", int(i), int(i + 1), round(float(dt[i]) / period) - 1))
+    pos = dt[:: max(1, dt.size // 20000)]  # a median needs no more than ~2e4 steps
+    pos = pos[pos > 0]
+    if pos.size >= 2:
+        med = float(np.median(pos))
+        if not 0.8 <= med / period <= 1.25:
+            raise InputError(
+                f"t_s: log sampled at about {1.0 / med:.4g} Hz, configuration says "
+                f"{sample_rate_hz:g} Hz (sample_rate_hz)"
+            )
+    back = np.concatenate([[False], dt <= 0])
+    # in-order samples: indices v, times tv; excess = missing grid steps between them
+    if back.any():
+        v = np.flatnonzero(~back)
+        tv = t[v]
+        ex = (np.diff(tv) / period) - np.diff(v)
+    else:  # the common case: every sample in order
+        v = np.arange(t.size)
+        ex = dt / period - 1.0
+    cand = np.flatnonzero(ex > 0.5)
+    gaps = []
+    for k in cand.tolist():
+        if ex[k] > 0.5 and k + 1 < ex.size and ex[k] + ex[k + 1] <= 0.5:
+            # ahead of the grid and back on it after: the stamp of v[k+1] is wrong
+            back[v[k + 1]] = True
+            ex[k + 1] += ex[k]
+            continue
+        if ex[k] > 0.5:
+            gaps.append(Issue("t_s", "gap", int(v[k]), int(v[k + 1]), round(float(ex[k]))))
+    issues = _issues(back, "t_s", "non-monotonic-time") + gaps
     return TimeCheck(~back, issues)
 
 
@@ -559,7 +635,7 @@ def convert_channels(
         col = f"{ch}_counts"
         cfg = getattr(encoders, ch)
         if col in columns and cfg is None:
-            issues.append(Issue(ch, "unconfigured", 0, n - 1, n))
+            issues.append(Issue(ch, "unconfigured", 0, n - 1, n, action="ignored"))
             notes.append(f"{col} is in the log but [encoders.{ch}] is not configured: ignored")
             continue
         if cfg is None or col not in columns:
@@ -1166,6 +1242,7 @@ def segment_motion(
     threshold: float = 0.1,
     min_run_s: float = 0.5,
     rest_tolerance_deg: float | None = None,
+    top_speed_deg_s: float | None = None,
 ) -> Segmentation:
     """Pitch-up, pause and pitch-down segments from the reference's velocity.
 
@@ -1193,6 +1270,9 @@ def segment_motion(
         Velocity window (s), speed threshold (fraction of the top speed), shortest run (s).
     rest_tolerance_deg : float, optional
         Position tolerance of a rest sample (deg); None: edges from the velocity alone.
+    top_speed_deg_s : float, optional
+        A top speed known from earlier data (deg/s; :func:`analyze_stream` carries
+        it across chunks): the threshold is taken on the larger of it and this log's.
 
     Returns
     -------
@@ -1216,6 +1296,8 @@ def segment_motion(
     v[:w], v[-w:] = v[w], v[-w - 1]
     # a robust top speed from every 10th sample (a threshold needs no more)
     fast = np.percentile(np.abs(v[::10]), 95)
+    if top_speed_deg_s is not None:
+        fast = max(fast, top_speed_deg_s)
     thr_v = max(threshold * fast, 1e-6)
     seg = np.where(v > thr_v, 1, np.where(v < -thr_v, -1, 0)).astype(np.int8)
     # merge runs shorter than min_run_s into the preceding one
@@ -1363,6 +1445,7 @@ def error_statistics(
     Returns
     -------
     dict of str -> ErrorSummary
+        ``cycle`` is empty (None values, 0 samples) without a cycle.
     """
     out: dict[str, ErrorSummary] = {}
     for name, err in errors_deg.items():
@@ -1378,7 +1461,11 @@ def error_statistics(
         out[name] = ErrorSummary(
             up=ErrorStatistics.of(err[ok & (segment == 1)]),
             down=ErrorStatistics.of(err[ok & (segment == -1)]),
-            cycle=ErrorStatistics.of(err[ok & cyc] if cycles else err[ok]),
+            cycle=(
+                ErrorStatistics.of(err[ok & cyc])
+                if cycles
+                else ErrorStatistics(None, None, None, 0)
+            ),
             cycles=per_cycle,
         )
     return out
@@ -1432,6 +1519,7 @@ def analyze_log(
     *,
     source: str = "log",
     compensate_delays: bool = True,
+    top_speed_deg_s: float | None = None,
 ) -> Analysis:
     """Analyse one encoder log: data checks, fault screen, segmentation, error separation.
 
@@ -1457,6 +1545,9 @@ def analyze_log(
         :func:`check_delays` (default); False analyses the channels as logged (e.g.
         to estimate the delays, :func:`estimate_delay`; a ``delay`` issue is still
         listed).
+    top_speed_deg_s : float, optional
+        The reference's top speed from earlier data (deg/s), for the motion
+        segmentation (:func:`segment_motion`); default: this log's alone.
 
     Returns
     -------
@@ -1465,21 +1556,37 @@ def analyze_log(
     Raises
     ------
     InputError
-        Fewer than 3 samples, no ``t_s``, or no reference D.
+        Fewer than :func:`min_samples` samples, no ``t_s``, no reference D, a column
+        that is not ``t_s`` or ``a_counts`` ... ``d_counts`` (a misspelt name), counts
+        that are not finite integers, or a time stamp refused by :func:`check_time`
+        (not finite, reversed, or a sampling rate unlike the configuration's).
+
+    Notes
+    -----
+    The ``cycle`` statistics need at least one complete cycle (a pitch-up segment
+    followed by a pitch-down one); without one they are None (``null``), with a note.
     """
     if "t_s" not in columns:
         raise InputError(f"{source}: an encoder log needs a t_s column")
     t = np.asarray(columns["t_s"], dtype=float)
     if t.ndim != 1:
         raise ShapeError(f"{source}: t_s: expected shape (n,), got {t.shape}")
-    if t.size < 3:
-        raise InputError(f"{source}: an encoder log needs at least 3 samples, got {t.size}")
+    _check_log_columns(columns, encoders, source)
     if encoders.d is None or "d_counts" not in columns:
         raise InputError(
             f"{source}: channel D (the scale on the elevation gear) is the "
             "reference of every error; configure [encoders.d] and log d_counts"
         )
-    time = check_time(t, encoders.sample_rate_hz)
+    need = min_samples(encoders.sample_rate_hz)
+    if t.size < need:
+        raise InputError(
+            f"{source}: an encoder log needs at least {need} samples (twice the 0.1 s "
+            f"velocity window of the motion segmentation, plus one), got {t.size}"
+        )
+    try:
+        time = check_time(t, encoders.sample_rate_hz)
+    except InputError as exc:
+        raise InputError(f"{source}: {exc}") from None
     conv_issues, notes = _unconfigured(columns, encoders, t.size)
     scr = screen_counts(columns, encoders, t)
     deg = scr.degrees
@@ -1505,6 +1612,7 @@ def analyze_log(
         valid,
         encoders.sample_rate_hz,
         rest_tolerance_deg=4.0 * encoders.d.count_deg,
+        top_speed_deg_s=top_speed_deg_s,
     )
     ref_win = reference_window(t, seg, valid, encoders.reference_window_s)
     if not (seg.segment[ref_win] == 0).all():
@@ -1562,6 +1670,11 @@ def analyze_log(
         good = valid & ~bad[ch] & np.isfinite(x)
         if good.sum() >= 2:
             errors[name] = errors[name] + (x - np.interp(t + tau, t[good], x[good]))
+    if not seg.cycles:
+        notes.append(
+            "no complete cycle (a pitch-up segment followed by a pitch-down one) in the "
+            "log: the cycle statistics are null; up and down are given per direction"
+        )
     return Analysis(
         t,
         elevation,
@@ -1761,6 +1874,54 @@ def check_delays(
     return issues, notes, taus
 
 
+def min_samples(sample_rate_hz: float) -> int:
+    """Fewest samples :func:`analyze_log` accepts at a sampling rate.
+
+    Twice the 0.1 s velocity window of :func:`segment_motion`, plus one.
+
+    Parameters
+    ----------
+    sample_rate_hz : float
+        The configured logging rate (Hz).
+
+    Returns
+    -------
+    int
+        21 at 100 Hz, 201 at 1 kHz.
+    """
+    return max(2 * max(int(0.1 * sample_rate_hz), 1) + 1, 3)
+
+
+#: the columns of an encoder log (docs/formats.md)
+LOG_COLUMNS = ("t_s", *(f"{ch}_counts" for ch in CHANNELS))
+
+
+def _check_log_columns(columns: Mapping[str, ArrayLike], encoders: EncoderSet, source: str) -> None:
+    """InputError for unknown columns and for counts that are not finite integers."""
+    unknown = [k for k in columns if k not in LOG_COLUMNS]
+    if unknown:
+        raise InputError(
+            f"{source}: unknown column(s) {unknown} in an encoder log; expected t_s and "
+            "a_counts, b_counts, c_counts, d_counts (the counters that were logged)"
+        )
+    for ch in CHANNELS:
+        col = f"{ch}_counts"
+        if col not in columns:
+            continue
+        x = np.asarray(columns[col])
+        if x.dtype.kind in "iub":
+            continue
+        if x.dtype.kind != "f":
+            raise InputError(f"{source}: {col}: expected integer counts, got dtype {x.dtype}")
+        bad = ~np.isfinite(x) | (x != np.round(x)) | (np.abs(x) > 2.0**62)
+        if bad.any():
+            where = np.flatnonzero(bad)
+            raise InputError(
+                f"{source}: {col}: {where.size} value(s) not finite integer counts, at "
+                f"samples {where[:10].tolist()}" + (" ..." if where.size > 10 else "")
+            )
+
+
 def _unconfigured(
     columns: Mapping[str, ArrayLike], encoders: EncoderSet, n: int
 ) -> tuple[list[Issue], list[str]]:
@@ -1769,7 +1930,7 @@ def _unconfigured(
     for ch in CHANNELS:
         col = f"{ch}_counts"
         if col in columns and getattr(encoders, ch) is None:
-            issues.append(Issue(ch, "unconfigured", 0, n - 1, n))
+            issues.append(Issue(ch, "unconfigured", 0, n - 1, n, action="ignored"))
             notes.append(f"{col} is in the log but [encoders.{ch}] is not configured: ignored")
     return issues, notes
 
@@ -1986,7 +2147,7 @@ def error_events(
 
 @dataclass
 class StreamSummary(Result):
-    """Outcome of :func:`analyze_stream`; ``as_dict()`` flattens ``errors`` to top-level keys.
+    """Outcome of :func:`analyze_stream`; ``as_dict()`` has the keys of :meth:`Analysis.as_dict`.
 
     Attributes
     ----------
@@ -1994,23 +2155,43 @@ class StreamSummary(Result):
     issues : list of Issue
         With stream sample indices.
     errors : dict of str -> dict of str -> ErrorStatistics
-        Per error, for ``up``, ``down`` and ``all`` samples.
+        Per error, for ``up``, ``down`` and ``cycle`` (the whole cycles pooled; None
+        values without a complete cycle), as :class:`ErrorSummary`.
+    cycles : dict of str -> list of ErrorStatistics
+        Per error, one per cycle, in order.
+    notes : list of str
     """
 
     samples: int
     excluded_samples: int
     issues: list[Issue]
     errors: dict[str, dict[str, ErrorStatistics]]
+    cycles: dict[str, list[ErrorStatistics]] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    def statistics(self) -> dict[str, ErrorSummary]:
+        """Per error, the statistics as :meth:`Analysis.statistics` gives them
+        (for :func:`compare_runs`)."""
+        return {
+            name: ErrorSummary(k["up"], k["down"], k["cycle"], list(self.cycles.get(name, [])))
+            for name, k in self.errors.items()
+        }
 
     def as_dict(self) -> dict[str, Any]:
-        """``{"samples", "excluded_samples", "issues", error: {kind: statistics}}``."""
+        """``{"samples", "excluded_samples", "issues", "notes", error: {"up", "down",
+        "cycle", and "cycles" when there are two or more}}``."""
         out: dict[str, Any] = {
             "samples": self.samples,
             "excluded_samples": self.excluded_samples,
             "issues": [i.as_dict() for i in self.issues],
+            "notes": list(self.notes),
         }
         for name, kinds in self.errors.items():
-            out[name] = {k: v.as_dict() for k, v in kinds.items()}
+            d = {k: v.as_dict() for k, v in kinds.items()}
+            cyc = self.cycles.get(name, [])
+            if len(cyc) > 1:
+                d["cycles"] = [c.as_dict() for c in cyc]
+            out[name] = d
         return out
 
 
@@ -2039,72 +2220,188 @@ def chunk_columns(
         yield {k: v[a : a + chunk_samples] for k, v in cols.items()}
 
 
+#: :func:`analyze_stream` joins chunks into blocks of at least this long (s)
+STREAM_BLOCK_S = 10.0
+
+
+def _blocks(
+    chunks: Iterable[Mapping[str, ArrayLike]], need: int
+) -> Iterator[dict[str, np.ndarray]]:
+    """Consecutive blocks of at least ``need`` samples from chunks of any size
+    (short chunks joined; a short tail joined to the block before it)."""
+    parts: list[dict[str, np.ndarray]] = []
+    size = 0
+    pending: dict[str, np.ndarray] | None = None
+
+    def join(ps):
+        return {k: np.concatenate([np.asarray(p[k]) for p in ps]) for k in ps[0]}
+
+    for cols in chunks:
+        c = {k: np.asarray(v) for k, v in cols.items()}
+        if "t_s" not in c:
+            raise InputError("analyze_stream: every chunk needs a t_s column")
+        if parts and set(c) != set(parts[0]):
+            raise InputError(
+                f"analyze_stream: a chunk has columns {sorted(c)}, the first {sorted(parts[0])}"
+            )
+        parts.append(c)
+        size += c["t_s"].shape[0]
+        if size >= need:
+            if pending is not None:
+                yield pending
+            pending = join(parts) if len(parts) > 1 else parts[0]
+            parts, size = [], 0
+    if parts:
+        pending = join(([pending] if pending is not None else []) + parts)
+    if pending is not None:
+        yield pending
+
+
+def _top_speed(t: FloatArray, d_deg: FloatArray, w: int) -> float:
+    """95th-percentile speed of the reference (deg/s), as :func:`segment_motion`."""
+    if t.size <= 2 * w:
+        return 0.0
+    v = (d_deg[2 * w :] - d_deg[: -2 * w]) / np.maximum(t[2 * w :] - t[: -2 * w], 1e-12)
+    v = v[np.isfinite(v)]
+    return float(np.percentile(np.abs(v[::10]), 95)) if v.size else 0.0
+
+
 def analyze_stream(
     chunks: Iterable[Mapping[str, ArrayLike]], encoders: EncoderSet, *, source: str = "log"
 ) -> StreamSummary:
-    """Analyse a log in chunks (bounded memory): statistics per error and direction.
+    """Analyse a log in chunks (bounded memory): the statistics of :func:`analyze_log`.
 
-    Each chunk is analysed by :func:`analyze_log`; errors are re-referenced to
-    the stream's first good sample, and running sums give mean, standard
-    deviation and maximum over the whole stream (``up``, ``down`` and ``all``
-    moving or resting samples). Issues carry stream sample indices. Motion
-    segments are classified per chunk (a chunk boundary can shift a segment
-    edge by the 0.1 s velocity window); cycles are not formed across chunks.
+    Chunks are joined into blocks of at least :data:`STREAM_BLOCK_S` (10 s; a short
+    tail joins the block before it), so memory stays bounded by two chunks and a
+    block; each block is analysed by :func:`analyze_log`, its errors re-referenced to the
+    stream's reference (the first block's) with earlier slips carried. Running
+    sums per motion segment give ``up``, ``down`` and ``cycle`` (and ``cycles``)
+    with the names and meaning of :meth:`Analysis.statistics`: a segment that
+    continues across a block boundary is one segment, and a cycle is a pitch-up
+    segment to the end of the next pitch-down one, pauses between included.
+
+    How the values can differ from :func:`analyze_log` on the whole log: each
+    block is segmented, screened and delay-compensated on its own, so at a block
+    boundary a segment edge can move by up to the 0.1 s velocity window and a
+    fault or delay estimate sees only its block; the motion threshold uses the
+    largest top speed seen so far (a block at rest uses the earlier blocks').
+    Measured on the seed's 100 Hz twin logs (tests/encoders/test_encoder_review.py):
+    one cycle, chunks of 7 to 20000 samples: the means agree to 1e-7 deg, maxima and
+    sample counts exactly; three cycles in chunks of 7 (blocks of 10 s): one edge
+    moved by 43 samples of 25500 pitch-up ones (1.2e-4 deg in the up mean). A single
+    chunk gives :func:`analyze_log`'s values exactly.
 
     Parameters
     ----------
     chunks : iterable of mapping
-        Consecutive pieces of one log (each as ``columns`` of :func:`analyze_log`,
-        at least 3 samples), e.g. from :func:`chunk_columns`.
+        Consecutive pieces of one log (each as ``columns`` of :func:`analyze_log`),
+        e.g. from :func:`chunk_columns`.
     encoders : EncoderSet
+    source : str
+        Named in error messages.
 
     Returns
     -------
     StreamSummary
+
+    Raises
+    ------
+    InputError
+        As :func:`analyze_log` for a block (the stream shorter than :func:`min_samples`,
+        a bad column), or chunks with different columns.
     """
-    acc: dict[str, dict[str, list[float]]] = {}
+    # blocks of at least STREAM_BLOCK_S: far longer than the velocity window, so
+    # that a segment edge rarely falls at a block boundary
+    need = max(min_samples(encoders.sample_rate_hz), int(STREAM_BLOCK_S * encoders.sample_rate_hz))
+    w = max(int(0.1 * encoders.sample_rate_hz), 1)
+    # runs of one motion kind: [kind, {error: [count, sum, sum of squares, max |x|]}]
+    runs: list[list[Any]] = []
     ref0: dict[str, float] = {}
     carried: dict[str, float] = {}
     issues: list[Issue] = []
+    notes: list[str] = []
+    names: list[str] = []
     offset = 0
     n_total = n_excluded = 0
-    for cols in chunks:
-        an = analyze_log(cols, encoders, source=source)
+    top = 0.0
+    for cols in _blocks(chunks, need):
+        if encoders.d is not None and "d_counts" in cols:
+            d = channel_degrees(cols["d_counts"], encoders.d)
+            top = max(top, _top_speed(np.asarray(cols["t_s"], dtype=float), d, w))
+        an = analyze_log(cols, encoders, source=source, top_speed_deg_s=top or None)
         issues += [i.shifted(offset) for i in an.issues]
+        for note in an.notes:
+            if note not in notes and not note.startswith("no complete cycle"):
+                notes.append(note)
+        errs = {}
         for name, err in an.errors_deg.items():
+            if name not in names:
+                names.append(name)
             ref0.setdefault(name, an.reference_deg[name])
             # slips of earlier chunks are in this chunk's raw level: take them out
-            e = err + (an.reference_deg[name] - ref0[name]) - carried.get(name, 0.0)
+            errs[name] = err + (an.reference_deg[name] - ref0[name]) - carried.get(name, 0.0)
             carried[name] = carried.get(name, 0.0) + an.corrections_deg.get(name, 0.0)
-            a = acc.setdefault(name, {k: [0.0, 0.0, 0.0, 0.0] for k in ("up", "down", "all")})
-            ok = an.valid & np.isfinite(e)
-            for kind, sel in (
-                ("up", ok & (an.segment == 1)),
-                ("down", ok & (an.segment == -1)),
-                ("all", ok),
-            ):
-                x = e[sel]
+        for sg in an.segments:
+            a, b = sg.first_sample, sg.last_sample
+            if runs and runs[-1][0] == sg.kind and a == 0:
+                acc = runs[-1][1]  # the segment continues from the block before
+            else:
+                acc = {}
+                runs.append([sg.kind, acc])
+            for name, e in errs.items():
+                x = e[a : b + 1][an.valid[a : b + 1] & np.isfinite(e[a : b + 1])]
+                s4 = acc.setdefault(name, [0, 0.0, 0.0, 0.0, 0.0])
                 if x.size:
-                    a[kind][0] += x.size
-                    a[kind][1] += float(x.sum())
-                    a[kind][2] += float((x * x).sum())
-                    a[kind][3] = max(a[kind][3], float(np.abs(x).max()))
+                    s4[0] += x.size
+                    s4[1] += float(x.sum())
+                    s4[2] += float((x * x).sum())
+                    k = int(np.argmax(np.abs(x)))
+                    if abs(x[k]) > s4[3]:
+                        s4[3], s4[4] = float(abs(x[k])), float(x[k])
         n = an.t_s.size
         n_total += n
         n_excluded += int((~an.valid).sum())
         offset += n
+
+    def stats(parts: list[dict[str, list[float]]], name: str) -> ErrorStatistics:
+        cnt = sum(p[name][0] for p in parts if name in p)
+        if cnt == 0:
+            return ErrorStatistics(None, None, None, 0)
+        s1 = sum(p[name][1] for p in parts if name in p)
+        s2 = sum(p[name][2] for p in parts if name in p)
+        best = max((p[name] for p in parts if name in p), key=lambda q: q[3])
+        mean = s1 / cnt
+        return ErrorStatistics(
+            mean, float(np.sqrt(max(s2 / cnt - mean**2, 0.0))), best[3], int(cnt), best[4]
+        )
+
+    # cycles as segment_motion forms them: an up run to the end of the next down run
+    cycle_runs: list[tuple[int, int]] = []
+    for i, (kind, _) in enumerate(runs):
+        if kind != "up":
+            continue
+        for j in range(i + 1, len(runs)):
+            if runs[j][0] == "down":
+                cycle_runs.append((i, j))
+                break
+            if runs[j][0] == "up":
+                break
+    in_cycle = sorted({k for i, j in cycle_runs for k in range(i, j + 1)})
     errors: dict[str, dict[str, ErrorStatistics]] = {}
-    for name, a in acc.items():
-        errors[name] = {}
-        for kind, (cnt, s, ss, mx) in a.items():
-            if cnt == 0:
-                errors[name][kind] = ErrorStatistics(None, None, None, 0)
-                continue
-            mean = s / cnt
-            errors[name][kind] = ErrorStatistics(
-                mean, float(np.sqrt(max(ss / cnt - mean**2, 0))), mx, int(cnt)
-            )
-    return StreamSummary(n_total, n_excluded, issues, errors)
+    cycles: dict[str, list[ErrorStatistics]] = {}
+    for name in names:
+        errors[name] = {
+            "up": stats([r[1] for r in runs if r[0] == "up"], name),
+            "down": stats([r[1] for r in runs if r[0] == "down"], name),
+            "cycle": stats([runs[k][1] for k in in_cycle], name),
+        }
+        cycles[name] = [stats([runs[k][1] for k in range(i, j + 1)], name) for i, j in cycle_runs]
+    if not cycle_runs:
+        notes.append(
+            "no complete cycle (a pitch-up segment followed by a pitch-down one) in the "
+            "log: the cycle statistics are null; up and down are given per direction"
+        )
+    return StreamSummary(n_total, n_excluded, issues, errors, cycles, notes)
 
 
 # --------------------------------------------------------------------------- comparison
@@ -2117,7 +2414,8 @@ class RunComparison(Result):
     Attributes
     ----------
     rows : list of dict
-        ``run`` and, per error present, ``<error>_mean_deg``, ``<error>_max_deg`` (whole
+        ``run`` and, per error present, ``<error>_mean_deg`` (signed), ``<error>_max_deg``
+        (largest absolute value), ``<error>_peak_deg`` (that extreme with its sign; whole
         cycles) and, against the baseline, ``<error>_mean_change_pct``,
         ``<error>_max_change_pct`` (percent).
     baseline : str or None
@@ -2154,9 +2452,11 @@ class RunComparison(Result):
         return {"rows": jsonable(self.rows)}
 
 
-def _summarize(run: Analysis | Mapping[str, ErrorSummary]) -> Mapping[str, ErrorSummary]:
+def _summarize(
+    run: Analysis | StreamSummary | Mapping[str, ErrorSummary],
+) -> Mapping[str, ErrorSummary]:
     """The statistics of a run: :meth:`Analysis.statistics` or the mapping itself."""
-    return run.statistics() if isinstance(run, Analysis) else run
+    return run.statistics() if isinstance(run, (Analysis, StreamSummary)) else run
 
 
 def compare_runs(
@@ -2195,6 +2495,7 @@ def compare_runs(
             st = summary.cycle
             row[f"{err}_mean_deg"] = st.mean_deg
             row[f"{err}_max_deg"] = st.max_deg
+            row[f"{err}_peak_deg"] = st.peak_deg
             if base is not None and err in base and base[err].cycle.mean_deg:
                 b = base[err].cycle
                 row[f"{err}_mean_change_pct"] = 100.0 * (st.mean_deg / b.mean_deg - 1.0)

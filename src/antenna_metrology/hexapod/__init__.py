@@ -15,8 +15,6 @@ Plots: :func:`antenna_metrology.report.hexapod.plot_workspace`,
 :func:`antenna_metrology.report.hexapod.plot_strut_lengths`.
 """
 
-from __future__ import annotations
-
 from .kinematics import (
     LIMITS,
     FKResult,
@@ -50,3 +48,8 @@ __all__ = [
     "compensation_command",
     "workspace",
 ]
+
+
+def __dir__() -> list[str]:
+    """The public names only (``dir()`` of the module): its ``__all__``."""
+    return sorted(__all__)
