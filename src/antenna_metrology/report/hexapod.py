@@ -12,7 +12,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..errors import InputError, ShapeError
+from ..errors import ShapeError
+from ._figures import new_figure, save_figure
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -20,22 +21,6 @@ if TYPE_CHECKING:
     from ..hexapod import Hexapod, Workspace
 
 __all__ = ["plot_strut_lengths", "plot_workspace"]
-
-
-def _figure(**kw) -> Figure:
-    try:
-        from matplotlib.figure import Figure
-    except ImportError:  # pragma: no cover - depends on the environment
-        raise InputError("plots need matplotlib: pip install 'antenna-metrology[report]'") from None
-    return Figure(**kw)
-
-
-def _save(fig: Figure, path: str | Path | None) -> Figure:
-    if path is not None:
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(p, dpi=100)
-    return fig
 
 
 def plot_workspace(
@@ -62,7 +47,7 @@ def plot_workspace(
     matplotlib.figure.Figure
     """
     ranges = result.ranges
-    fig = _figure(figsize=(11 if hexapod is not None else 6, 4.5), layout="tight")
+    fig = new_figure(figsize=(11 if hexapod is not None else 6, 4.5), layout="tight")
     axes = fig.subplots(1, 2 if hexapod is not None else 1, squeeze=False)[0]
     ax1 = axes[0]
     names = list(ranges)
@@ -87,7 +72,7 @@ def plot_workspace(
         ax2.set_ylabel("y (mm)")
         ax2.set_title("reachable x-y (z, angles nominal)")
         ax2.set_aspect("equal")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_strut_lengths(
@@ -122,7 +107,7 @@ def plot_strut_lengths(
     xs = np.arange(ln.shape[0]) if x is None else np.asarray(x, dtype=float)
     if xs.shape != (ln.shape[0],):
         raise ShapeError(f"x: expected shape ({ln.shape[0]},), got {xs.shape}")
-    fig = _figure(figsize=(9, 4), layout="tight")
+    fig = new_figure(figsize=(9, 4), layout="tight")
     ax = fig.subplots()
     # struts whose curves coincide (a symmetric motion: rz moves 0, 2, 4 alike) are
     # drawn once, labelled together, so the legend matches the visible curves
@@ -158,7 +143,7 @@ def plot_strut_lengths(
     ax.set_ylabel("strut length L (mm)")
     ax.set_title(title)
     ax.legend(fontsize=7, ncol=3)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def __dir__() -> list[str]:
