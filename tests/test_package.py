@@ -47,3 +47,17 @@ def test_report_modules_resolve_from_the_package():
     assert callable(am.report.encoders.write_report)
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         am.report.nope  # noqa: B018
+
+
+def test_numba_cache_goes_to_a_per_user_folder(tmp_path):
+    import os
+
+    pytest.importorskip("numba")
+    code = "import os, antenna_metrology.psd; print(os.environ.get('NUMBA_CACHE_DIR'))"
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "ANTMET_NO_NUMBA")}
+    env["XDG_CACHE_HOME"] = str(tmp_path)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert out.stdout.strip() == str(tmp_path / "antenna-metrology" / "numba"), out.stderr
+    env["NUMBA_CACHE_DIR"] = str(tmp_path / "mine")  # the user's choice wins
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert out.stdout.strip() == str(tmp_path / "mine")

@@ -2,6 +2,11 @@
 
 ``available()`` says whether the compiled kernels are in use;
 ``ANTMET_NO_NUMBA=1`` turns them off (the tests run both paths).
+
+numba's on-disk cache of the compiled kernels goes to a per-user folder
+(``$XDG_CACHE_HOME/antenna-metrology/numba``, by default
+``~/.cache/antenna-metrology/numba``) rather than beside the installed sources,
+which may be read-only; ``NUMBA_CACHE_DIR`` set by the user wins.
 """
 
 from __future__ import annotations
@@ -11,9 +16,17 @@ import os
 
 __all__ = ["available", "euler_from_rot", "jit", "mat3", "rot_from_euler", "so3_exp", "solve6"]
 
+
+def _cache_dir() -> str:
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "antenna-metrology", "numba")
+
+
 try:  # pragma: no cover - depends on the environment
     if os.environ.get("ANTMET_NO_NUMBA"):
         raise ImportError
+    # before numba reads its configuration; only if the user has not chosen
+    os.environ.setdefault("NUMBA_CACHE_DIR", _cache_dir())
     import numba
 
     jit = numba.njit(cache=True, fastmath=False)
