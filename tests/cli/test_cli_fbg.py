@@ -190,3 +190,24 @@ def test_placement_without_redundancy(run, tmp_path):
     r = run("fbg", "placement", cfg, "--propose", "--add-redundant", "2", "--json")
     legs = json.loads(r.output)["legs"]
     assert all(len(v["proposed"]["layout"]) == 8 for v in legs.values())
+
+
+def test_wavelengths_in_micrometres_hint(run, tmp_path):
+    # review finding: the "no usable strain sample" error gave no unit hint for
+    # wavelengths written in micrometres (or picometres)
+    run("twin", "init", tmp_path)
+    cfg = tmp_path / "seed-fbg-lab.toml"
+    w, t, s = (tmp_path / n for n in ("w.csv", "t.csv", "s.csv"))
+    run("fbg", "simulate", cfg, "--pitch-deg", "45", "-o", w, "--temperatures-out", t)
+    rows = _rows(w)
+    for scale, unit in ((1e-3, "micrometres"), (1e3, "picometres")):
+        bad = tmp_path / f"w_{unit}.csv"
+        with bad.open("w", newline="") as fh:
+            wr = csv.DictWriter(fh, fieldnames=list(rows[0]))
+            wr.writeheader()
+            wr.writerows(
+                [dict(r, wavelength_nm=repr(float(r["wavelength_nm"]) * scale)) for r in rows]
+            )
+        r = run("fbg", "strain", cfg, bad, "--temperatures", t, "-o", s, code=2)
+        assert f"wavelengths look like {unit}" in r.stderr and "expected nm" in r.stderr
+        assert "Traceback" not in r.stderr

@@ -51,6 +51,23 @@ def fbg() -> None:
     """Contact chain: FBG strains and iFEM -> fixed-platform pose."""
 
 
+def _wavelength_scale_hint(lam_nm) -> str:
+    """ "wavelengths look like micrometres (...); " or "" from the median reading."""
+    lam = np.asarray(lam_nm, dtype=float)
+    lam = lam[np.isfinite(lam)]
+    if lam.size == 0:
+        return ""
+    v = float(np.median(np.abs(lam)))
+    for scale, unit, fix in (
+        (1e-9, "metres", "x 1e9"),
+        (1e-3, "micrometres", "x 1000"),
+        (1e3, "picometres", "/ 1000"),
+    ):
+        if 800 <= v / scale <= 1700:
+            return f"wavelengths look like {unit} (median {v:g}; expected nm: {fix}); "
+    return ""
+
+
 @fbg.command()
 @click.argument("config", type=click.Path(dir_okay=False, path_type=Path))
 @click.argument("wavelengths", type=click.Path(dir_okay=False, path_type=Path))
@@ -113,7 +130,8 @@ def strain(config, wavelengths, temperatures, reference, model, output, as_json)
         if not np.isin(s.status[s.is_strain_sensor], ("ok", "step")).any():
             raise InputError(
                 f"{wavelengths}: no usable strain sample ({s.status_counts()}); "
-                "check --temperatures and the configured temperature sensors"
+                + _wavelength_scale_hint(w["wavelength_nm"])
+                + "check --temperatures and the configured temperature sensors"
             )
         write_table(output, STRAINS, s.strain_table())
     _warn(s.notes)
