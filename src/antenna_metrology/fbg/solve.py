@@ -93,7 +93,8 @@ class PlatformResult(Result):
     chi2_dof : ndarray of int, shape (F, J)
         Its degrees of freedom (sensors used - 6).
     excluded_sensor : ndarray of str, shape (F, J)
-        The grating left out by leave-one-out ("" for none).
+        The grating left out by leave-one-out ("" for none), per frame or by
+        the run test (a persistent fault).
     mean_end_shift_mm : ndarray, shape (F, 3)
         Eq. 18: the mean of the end-node shifts (mm); NaN unless every leg is solved.
     mean_end_shift_sigma_mm : ndarray, shape (F, 3)
@@ -133,7 +134,13 @@ class PlatformResult(Result):
         ``"removed"`` (the legs' ``alpha_s dT`` taken out before the strain map
         and their free elongation added) or ``"not modelled"`` (no temperatures).
     notes : list of str
-        Warnings for the user (self-weight not modelled, implausible inputs).
+        Warnings for the user (self-weight not modelled, implausible inputs, a
+        temperature sensor suspect, gratings the run test excluded).
+    suspect_sensor : ndarray of str, shape (F, J), or None
+        Where a leg is ``inconsistent``: the explanations that fit its residual
+        within :data:`IDENTIFY_MARGIN_CHI2` of the best, best first, space
+        separated; a temperature sensor's name means a common-mode apparent
+        strain on its gratings (a wrong thermometer). "" for none.
     """
 
     t_s: FloatArray
@@ -160,6 +167,7 @@ class PlatformResult(Result):
     self_weight: str = "none"
     thermal: str = "not modelled"
     notes: list[str] = field(default_factory=list)
+    suspect_sensor: NDArray[np.object_] | None = None
 
     @property
     def n_frames(self) -> int:
@@ -202,6 +210,8 @@ class PlatformResult(Result):
         cols["chi2"] = self.chi2.ravel()
         cols["chi2_dof"] = self.chi2_dof.ravel()
         cols["excluded_sensor"] = self.excluded_sensor.ravel()
+        if self.suspect_sensor is not None:
+            cols["suspect_sensor"] = self.suspect_sensor.ravel()
         return cols
 
     def frame_summary(self, i: int) -> dict:
@@ -288,6 +298,127 @@ def _pose_operator(points: FloatArray) -> FloatArray:
     return g
 
 
+def _common_mode_groups(noise, cols) -> list[tuple[str, FloatArray]]:
+    """The leg's temperature sensors and the gratings each compensates (indicator, (m_leg,))."""
+    if noise is None:
+        return []
+    m_all = noise.strain_noise_factor.shape[0]
+    bt = noise.temperature_noise_factor[cols, m_all:]
+    out = []
+    for c in range(bt.shape[1]):
+        ind = (bt[:, c] != 0).astype(float)
+        if ind.any():
+            out.append((noise.sources[m_all + c], ind))
+    return out
+
+
+def _identify(c2: FloatArray, passes: NDArray[np.bool_], names: list[str], n_g: int):
+    """Leave-one-out decision over candidate explanations, c2 of shape (rows, K).
+
+    The first ``n_g`` candidates drop one grating, the rest add a common-mode
+    strain (a temperature sensor). Returns the best candidate per row, whether
+    it is identified (it passes and is the only one to, or beats the runner-up
+    by IDENTIFY_MARGIN_CHI2), and the suspects: "" when a grating is identified
+    (``excluded_sensor`` names it), else the passing candidates within the
+    margin of the best, best first.
+    """
+    order = np.argsort(c2, axis=1)
+    best = order[:, 0]
+    r = np.arange(c2.shape[0])
+    c_best = c2[r, best]
+    runner = c2[r, order[:, 1]] if c2.shape[1] > 1 else np.full(r.size, np.inf)
+    one = passes[r, best] & ((passes.sum(axis=1) == 1) | (runner - c_best >= IDENTIFY_MARGIN_CHI2))
+    sus = []
+    for k in r:
+        if one[k] and best[k] < n_g:
+            sus.append("")
+            continue
+        near = [
+            names[i]
+            for i in order[k]
+            if passes[k, i] and c2[k, i] <= c_best[k] + IDENTIFY_MARGIN_CHI2
+        ]
+        sus.append(" ".join(near))
+    return best, one, sus
+
+
+def _suspect_notes(model, leg_status, suspect, run_ex, excluded, temp_names) -> list[str]:
+    """One note per leg: a temperature sensor suspect, gratings the run test excluded."""
+    out = []
+    for j, name in enumerate(model.leg_names):
+        inc = leg_status[:, j] == "inconsistent"
+        hits: dict[str, int] = {}
+        for sus in suspect[inc, j].tolist():
+            for t in sus.split():
+                if t in temp_names:
+                    hits[t] = hits.get(t, 0) + 1
+        for t, c in hits.items():
+            out.append(
+                f"leg {name}: temperature sensor {t} suspect in {c} frame(s): a common-mode "
+                "apparent strain on its gratings explains the chi2 as well as any single "
+                "grating; the leg is inconsistent (check the thermometer; docs/fbg.md)"
+            )
+        ex = sorted(set(excluded[run_ex[:, j], j].tolist()))
+        if ex:
+            out.append(
+                f"leg {name}: {', '.join(ex)} excluded in {int(run_ex[:, j].sum())} frame(s) by "
+                "the run chi2 (a persistent fault: calibration bias or slow drift)"
+            )
+    return out
+
+
+def _run_test(leg, finite, chi2_of, groups, chi2_p_value, chi2_dist):
+    """The run's chi2: the per-leg chi2 of the frames with every grating, summed.
+
+    A persistent fault (a calibration bias, a slow drift) too small for one frame
+    adds its noncentrality once per frame: over N frames the sum's noncentrality
+    is N times a frame's. First over every such frame: if the sum fails and
+    leave-one-out on the sums names one grating (beating every other grating and
+    the common-mode candidate by :data:`IDENTIFY_MARGIN_CHI2`), it is excluded
+    from the frames that failed alone, and from those that passed when their
+    own sum fails. Else over the frames that passed alone: if their sum fails,
+    they are inconsistent with the candidates as suspects. Returns the rows and
+    ``("grating", index)`` or ``("suspect", names)``; no rows and None when the
+    run passes.
+    """
+    full = np.flatnonzero(finite.all(axis=1))
+    pat = np.ones(finite.shape[1], bool)
+    nd = leg.redundancy(pat)
+    none = (np.zeros(0, np.int64), None)
+    if full.size < 2 or nd < 2 or leg.condition(None) > COND_UNOBSERVABLE:
+        return none
+    n_g = pat.size
+    names = [*leg.sensor_names, *(g for g, _ in groups)]
+
+    def decide(rows):
+        sums = np.full((1, n_g + len(groups)), np.inf)
+        for i in range(n_g):
+            p2 = pat.copy()
+            p2[i] = False
+            if leg.condition(p2) <= COND_UNOBSERVABLE:
+                sums[0, i] = chi2_of(rows, p2).sum()
+        for g_i, (_, ind) in enumerate(groups):
+            sums[0, n_g + g_i] = chi2_of(rows, pat, ind).sum()
+        passes = sums <= chi2_dist.isf(chi2_p_value, (nd - 1) * rows.size)
+        return _identify(sums, passes, names, n_g)
+
+    c2 = chi2_of(full, pat)
+    ok = c2 <= chi2_dist.isf(chi2_p_value, nd)
+    rows = full[ok]
+    # the frames that passed alone are suspect only if their own sum fails
+    ok_fails = rows.size >= 2 and c2[ok].sum() > chi2_dist.isf(chi2_p_value, nd * rows.size)
+    if c2.sum() > chi2_dist.isf(chi2_p_value, nd * full.size):
+        best, one, _ = decide(full)
+        if one[0] and best[0] < n_g:
+            return (full if ok_fails else full[~ok]), ("grating", int(best[0]))
+    if not ok_fails:
+        return none
+    best, one, sus = decide(rows)
+    if one[0] and best[0] < n_g:
+        return rows, ("grating", int(best[0]))
+    return rows, ("suspect", sus[0])
+
+
 def solve_platform(
     model: PlatformModel,
     strains: ArrayLike,
@@ -298,6 +429,7 @@ def solve_platform(
     noise: NoisePropagation | None = None,
     chi2_p_value: float = 1e-4,
     strain_abs_max: float = 5e-3,
+    run_chi2: bool = True,
 ) -> PlatformResult:
     """Solve every frame of sensor strains (Zhao et al. Eq. 8-15, 18, A1).
 
@@ -340,6 +472,13 @@ def solve_platform(
     strain_abs_max : float
         Strains beyond this magnitude are implausible: treated as missing, with
         a note (microstrain or percent given for a dimensionless strain?).
+    run_chi2 : bool
+        The run test (default on): the per-leg chi2 of the frames that passed
+        alone (all gratings present), summed over the run and tested at
+        ``chi2_p_value`` with their summed degrees of freedom, for persistent
+        faults (a calibration bias, a slow drift) too small for one frame; the
+        leave-one-out and common-mode candidates then decide on the sums.
+        Off for runs whose frames are not one steady set-up (docs/fbg.md).
 
     Returns
     -------
@@ -389,6 +528,10 @@ def solve_platform(
     chi2 = np.full((n, n_legs), np.nan)
     dof = np.zeros((n, n_legs), dtype=np.int64)
     excluded = np.full((n, n_legs), "", dtype=object)
+    suspect = np.full((n, n_legs), "", dtype=object)
+    run_excluded = np.full((n, n_legs), "", dtype=object)
+    run_suspect = np.full((n, n_legs), "", dtype=object)
+    run_inconsistent = np.zeros((n, n_legs), bool)
     used = np.isfinite(eps)
     end_noise = np.zeros((n, n_legs, 3, n_src)) if noise is not None else None
     for j, leg in enumerate(model.legs):
@@ -407,8 +550,13 @@ def solve_platform(
                 out += leg.self_weight_load(dg[rows]) @ leg.load_operator(mask).T
             return out
 
-        def chi2_of(rows, pat, e=e, leg=leg, cols=cols):
-            """Whitened GLS residual chi2 of these rows (None without a noise model)."""
+        def chi2_of(rows, pat, extra=None, e=e, leg=leg, cols=cols):
+            """Whitened GLS residual chi2 of these rows (None without a noise model).
+
+            ``extra`` (the leg's sensors,): one more column of the design, a
+            common-mode apparent strain (a wrong thermometer); its chi2 has one
+            degree of freedom less.
+            """
             if noise is None or leg.redundancy(pat) == 0:
                 return None
             idx = np.flatnonzero(pat)
@@ -416,6 +564,8 @@ def solve_platform(
             cov = fac @ fac.T
             w = np.linalg.inv(np.linalg.cholesky(cov))
             s_w = w @ leg.sensor_matrix(pat)
+            if extra is not None:
+                s_w = np.hstack([s_w, (w @ extra[idx])[:, None]])
             y = e[np.ix_(rows, idx)]
             if dg is not None:
                 q_loc = leg.self_weight_load(dg[rows]) @ leg.local2global
@@ -424,9 +574,25 @@ def solve_platform(
             r = y_w - (y_w @ np.linalg.pinv(s_w).T) @ s_w.T
             return (r**2).sum(axis=1)
 
+        # a leg-wide temperature error: the same apparent strain on every grating
+        # its thermometer compensates (xi/(1-p_e) dT, and alpha_s dT through the
+        # thermal removal): a candidate explanation beside each single grating
+        groups = _common_mode_groups(noise, cols)
+        if noise is not None and run_chi2:
+            run_bad, run_cand = _run_test(leg, finite, chi2_of, groups, chi2_p_value, chi2_dist)
+            if run_cand is not None and run_cand[0] == "grating":
+                i_run = run_cand[1]
+                finite[run_bad, i_run] = False
+                e[run_bad, i_run] = np.nan
+                used[run_bad, cols[i_run]] = False
+                run_excluded[run_bad, j] = leg.sensor_names[i_run]
+            elif run_bad.size:
+                run_suspect[run_bad, j] = "" if run_cand is None else run_cand[1]
+                run_inconsistent[run_bad, j] = True
         patterns, inv = np.unique(finite, axis=0, return_inverse=True)
         for k, pat in enumerate(patterns):
             rows = np.flatnonzero(inv.ravel() == k)
+
             # every pattern, the full one too: a layout that cannot give the six
             # section strains (the station form with < 6 sensors at a station,
             # all sensors axial, ...) is unobservable, never a least-norm guess
@@ -447,27 +613,27 @@ def solve_platform(
                     leg_status[fail, j] = "inconsistent"
                     end[fail, j] = np.nan
                     if nd >= 2:
-                        passes = np.zeros((fail.size, pat.size), bool)
-                        c2_loo = np.full((fail.size, pat.size), np.inf)
+                        n_g = pat.size
+                        c2_loo = np.full((fail.size, n_g + len(groups)), np.inf)
                         for i in np.flatnonzero(pat):
                             p2 = pat.copy()
                             p2[i] = False
                             if leg.condition(p2) > COND_UNOBSERVABLE:
                                 continue
-                            c = chi2_of(fail, p2)
-                            c2_loo[:, i] = c
-                            passes[:, i] = c <= chi2_dist.isf(chi2_p_value, nd - 1)
-                        # the best removal must pass and beat the runner-up by
-                        # IDENTIFY_MARGIN_CHI2 (else several gratings explain it)
-                        srt = np.sort(c2_loo, axis=1)
-                        one = passes.any(axis=1) & (
-                            (passes.sum(axis=1) == 1)
-                            | (srt[:, 1] - srt[:, 0] >= IDENTIFY_MARGIN_CHI2)
-                        )
+                            c2_loo[:, i] = chi2_of(fail, p2)
+                        for g_i, (_, ind) in enumerate(groups):
+                            if ind[pat].any():
+                                c2_loo[:, n_g + g_i] = chi2_of(fail, pat, ind)
+                        passes = c2_loo <= chi2_dist.isf(chi2_p_value, nd - 1)
+                        names_c = [*leg.sensor_names, *(g for g, _ in groups)]
+                        best, one, sus = _identify(c2_loo, passes, names_c, n_g)
                         for r_i, row in enumerate(fail):
-                            if not one[r_i]:
+                            suspect[row, j] = sus[r_i]
+                            # a grating is excluded only when it beats every
+                            # other grating and the common-mode explanation
+                            if not one[r_i] or best[r_i] >= n_g:
                                 continue
-                            i = int(np.argmin(c2_loo[r_i]))
+                            i = int(best[r_i])
                             p2 = pat.copy()
                             p2[i] = False
                             end[row, j] = fit(np.array([row]), p2)[0]
@@ -497,6 +663,16 @@ def solve_platform(
                         ax = leg.local2global[:, 0] * leg.length_mm
                         fac = fac + alpha * np.outer(ax, bt_src[idx].mean(axis=0))
                     end_noise[sel, j] = fac
+        # the run test found a persistent fault no single grating explains
+        ri = np.flatnonzero(run_inconsistent[:, j] & np.isin(leg_status[:, j], ("ok", "degraded")))
+        leg_status[ri, j] = "inconsistent"
+        end[ri, j] = np.nan
+        suspect[ri, j] = run_suspect[ri, j]
+        used[np.ix_(ri, cols)] = False
+    # gratings the run test excluded (a persistent fault): named where the leg is solved
+    run_ex = (run_excluded != "") & (excluded == "") & np.isin(leg_status, ("ok", "degraded"))
+    excluded[run_ex] = run_excluded[run_ex]
+    leg_status[run_ex] = "degraded"
     solved = (leg_status == "ok") | (leg_status == "degraded")
     every = solved.all(1)
     status = np.full(n, "unobservable", dtype=object)
@@ -532,6 +708,7 @@ def solve_platform(
                 shift_sigma[rows] = np.sqrt((mf**2).sum(-1))
                 shift_cov[rows] = np.einsum("ras,rbs->rab", mf, mf)
     nominal = model.platform2antenna_nominal
+    groups_t = set(noise.sources[m_all:]) if noise is not None else set()
     notes: list[str] = pre_notes
     if dg is not None:
         self_weight = "modelled"
@@ -567,7 +744,8 @@ def solve_platform(
         gravity_change_m_s2=None if dg is None else np.array(dg),
         self_weight=self_weight,
         thermal="removed" if thermal else "not modelled",
-        notes=notes,
+        notes=notes + _suspect_notes(model, leg_status, suspect, run_ex, excluded, groups_t),
+        suspect_sensor=suspect,
     )
 
 
@@ -718,6 +896,7 @@ def solve_strain_table(
     elevation_bounds_deg: tuple[float, float] = (-10.0, 100.0),
     source: str = "strains",
     elevation_source: str = "elevations",
+    run_chi2: bool = True,
 ) -> PlatformResult:
     """The ``strains`` table (long rows) to the platform, one frame per time.
 
@@ -746,6 +925,8 @@ def solve_strain_table(
         Plausible elevations (deg).
     source, elevation_source : str
         Named in error messages.
+    run_chi2 : bool
+        The run test for persistent faults (:func:`solve_platform`).
 
     Returns
     -------
@@ -797,6 +978,7 @@ def solve_strain_table(
         noise=noise,
         chi2_p_value=chi2_p_value,
         strain_abs_max=strain_abs_max,
+        run_chi2=run_chi2,
     )
     if bad_el.any():
         res.status[bad_el] = "implausible"
@@ -825,6 +1007,7 @@ def solve_readings(
     compensation: str = "bonded",
     noise: NoisePropagation | bool | None = True,
     chi2_p_value: float | None = None,
+    run_chi2: bool = True,
 ) -> PlatformResult:
     """Wavelengths (and temperatures, elevations) straight to the platform.
 
@@ -852,6 +1035,8 @@ def solve_readings(
         NoisePropagation; None or False: no sigma and no chi2 test.
     chi2_p_value : float, optional
         Default the configured ``sensors.chi2_p_value``.
+    run_chi2 : bool
+        The run test for persistent faults (:func:`solve_platform`).
 
     Returns
     -------
@@ -899,6 +1084,7 @@ def solve_readings(
         noise=noise or None,
         chi2_p_value=sensors.chi2_p_value if chi2_p_value is None else chi2_p_value,
         strain_abs_max=sensors.strain_abs_max,
+        run_chi2=run_chi2,
         **kw,
     )
     res.notes = ss.notes + res.notes

@@ -249,6 +249,14 @@ LEG_DISPLACEMENTS = TableSchema(
             required=False,
             description="grating identified as faulty and left out; empty: none",
         ),
+        Column(
+            "suspect_sensor",
+            "str",
+            nullable=True,
+            required=False,
+            description="an inconsistent leg's candidate explanations (gratings, "
+            "temperature sensors), best first; empty: none",
+        ),
     ),
     key=("t_s", "leg"),
 )
