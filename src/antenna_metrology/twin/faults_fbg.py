@@ -3,14 +3,18 @@
 The seed lab (``seed-fbg-lab``) at a steady pitch of 45 deg, ``samples`` readings
 per trial with 1 pm wavelength and 0.1 K thermometer noise, solved as a user
 would (:func:`~antenna_metrology.fbg.solve_readings`: screening, thermal
-compensation, per-leg chi2 with leave-one-out). Each trial injects one fault on
-one grating (chosen at random) of the middle sample (spike) or from the middle
-sample on (stuck, step, drift, lost), or on one leg's thermometer. A faulty
-sample is *detected* when its grating's sample is flagged (``spike``,
-``step``, ``lost``...) or its leg is not ``ok`` (``degraded`` with the grating
-excluded, ``inconsistent``). Its *effect* is what the fault would do to the
+compensation, per-leg chi2 with leave-one-out and the run chi2). Each trial
+injects one fault on one grating (chosen at random) of the middle sample
+(spike), from the first sample on (bias) or from the middle sample on (stuck,
+step, drift, lost), or on one leg's thermometer. A faulty sample is *detected*
+when its grating's sample is flagged (``spike``, ``step``, ``lost``...), the
+grating is excluded, or its leg is not ``ok`` while no healthy grating was
+excluded in its place (a wrongly excluded grating is a failure: the estimate
+keeps the fault). For a wrong thermometer the leg must be refused with no
+grating excluded. Its *effect* is what the fault would do to the
 rigid pose had it gone unflagged: the linear chain's change of the pose, in
-units of the pose's reported one-sigma (largest component).
+units of the pose's reported one-sigma (largest component); for a thermometer,
+the solve without chi2 test, faulty minus clean.
 
 With the Table 1 layout (six gratings per leg, no redundancy) the end-load fit
 is exact: a stuck, drifting or offset grating leaves no residual, so only what
@@ -38,10 +42,12 @@ from .fbg_validation import seed_fbg
 
 __all__ = ["fault_matrix"]
 
-_FAULTS = ("spike", "step", "stuck", "drift", "lost", "temperature")
+_FAULTS = ("spike", "step", "bias", "stuck", "drift", "lost", "temperature")
 _DESCRIPTION = {
     "spike": "one sample of one grating off by 20 to 400 pm",
     "step": "one grating offset by 20 to 400 pm from mid-series on (a debond / slip)",
+    "bias": "one grating offset by 10 to 60 pm from the first sample on (a wrong reference "
+    "wavelength / calibration bias)",
     "stuck": "one grating frozen at its reading from 10 deg earlier (-100 to -200 pm)",
     "drift": "one grating drifting 5 to 40 pm per sample from mid-series on",
     "lost": "one grating's peak lost (NaN) from mid-series on",
@@ -105,9 +111,7 @@ def _run(fbg, fault: str, trials: int, seed: int, samples: int) -> FaultCase:
             size = rng.uniform(2.0, 10.0) * rng.choice([-1, 1])
             sel = (tt["sensor"] == tname) & (tt["t_s"] >= mid)
             tt["temperature_c"][sel] += size
-            cols = [i for i, n in enumerate(names) if n in model.legs[leg].sensor_names]
-            d_eps = np.zeros(len(names))
-            d_eps[cols] = -sensors.strain_per_k * size  # and alpha_s dT nearly cancels
+            d_eps = None  # the effect: the unscreened solve's change (below)
             sensor = None
         else:
             i = int(rng.integers(len(names)))
@@ -122,6 +126,9 @@ def _run(fbg, fault: str, trials: int, seed: int, samples: int) -> FaultCase:
                 size = rng.uniform(20.0, 400.0) * rng.choice([-1, 1])
                 hit = sel[t_sel >= mid]
                 w["wavelength_nm"][hit] += size * 1e-3
+            elif fault == "bias":
+                size = rng.uniform(10.0, 60.0) * rng.choice([-1, 1])
+                w["wavelength_nm"][sel] += size * 1e-3
             elif fault == "stuck":
                 size = -rng.uniform(100.0, 200.0)
                 hit = sel[t_sel >= mid]
@@ -146,30 +153,42 @@ def _run(fbg, fault: str, trials: int, seed: int, samples: int) -> FaultCase:
             temperatures=temperature_histories(tt["t_s"], tt["sensor"], tt["temperature_c"]),
         )
         sigma = res.platform_displacement_sigma
-        frames = np.flatnonzero(res.t_s >= mid) if fault != "spike" else [mid]
+        if fault == "temperature":
+            # had it gone unflagged: the pose without any chi2 test, faulty minus clean
+            raw = [
+                solve_readings(sensors, model, w, x, sim.elevations, noise=None)
+                for x in (tt, sim.temperatures)
+            ]
+            d_pose = raw[0].platform_displacement - raw[1].platform_displacement
+        frames = {
+            "spike": [mid],
+            "bias": range(res.n_frames),
+        }.get(fault, np.flatnonzero(res.t_s >= mid))
         for f in frames:
             if fault == "drift":
-                de = d_eps * (res.t_s[f] - mid + 1)
-            else:
-                de = d_eps
-            effect = (
-                np.inf
-                if fault == "lost"
-                else float(
-                    np.nanmax(
-                        np.abs(g @ de)
-                        / np.nanmax([sigma[f], noise.platform_displacement_sigma], axis=0)
-                    )
-                )
-            )
+                d_f = g @ (d_eps * (res.t_s[f] - mid + 1))
+            elif fault == "temperature":
+                d_f = d_pose[f]
+            elif fault != "lost":
+                d_f = g @ d_eps
+            s_f = np.nanmax([sigma[f], noise.platform_displacement_sigma], axis=0)
+            effect = np.inf if fault == "lost" else float(np.nanmax(np.abs(d_f) / s_f))
             flagged = bool((res.leg_status[f] != "ok").any())
             if sensor is not None:
                 row = (ss.sensor == sensor) & (ss.t_s == res.t_s[f])
-                flagged |= bool((ss.status[row] != "ok").any())
+                sample_flagged = bool((ss.status[row] != "ok").any())
                 ident = sensor in res.excluded_sensor[f].tolist()
                 identified_n += ident
-                wrong_n += bool(res.excluded_sensor[f].any()) and not ident
-                flagged |= ident
+                wrong = bool(res.excluded_sensor[f].any()) and not ident
+                wrong_n += wrong
+                # a healthy grating excluded while the faulty one is kept is a failure
+                flagged = sample_flagged or ident or (flagged and not wrong)
+            else:
+                # a wrong thermometer: the leg must be refused, never a grating excluded
+                wrong = bool(res.excluded_sensor[f, leg])
+                wrong_n += wrong
+                identified_n += tname in res.suspect_sensor[f, leg].split()
+                flagged = bool(res.leg_status[f, leg] != "ok") and not wrong
             faulty_n += 1
             detected_n += flagged
             if effect > SIGNIFICANT_SIGMA:
@@ -200,10 +219,19 @@ def _run(fbg, fault: str, trials: int, seed: int, samples: int) -> FaultCase:
         "drift": "leg chi2 + leave-one-out (needs redundancy: undetectable with six gratings)",
         "lost": "status lost; the leg degraded (redundant) or unobservable and the pose "
         "degraded from the other legs",
-        "temperature": "leg chi2 (inconsistent) when the offset exceeds the residual; a "
-        "uniform apparent strain on one leg is partly absorbed by the axial mode",
+        "bias": "the run chi2 (the per-leg chi2 summed over the run's frames: a persistent "
+        "fault's noncentrality grows with the frames) + leave-one-out on the sums; the leg "
+        "inconsistent where the gratings' residual signatures are alike",
+        "temperature": "leg chi2 with a common-mode candidate in the leave-one-out: the leg "
+        "inconsistent with the thermometer in suspect_sensor (a uniform apparent strain is "
+        "partly absorbed by the axial mode); a grating excluded for it counts as a failure",
     }[fault]
-    if redundant and fault in ("step", "stuck", "drift"):
+    if redundant and fault == "temperature":
+        how += (
+            f"; the thermometer named a suspect in {100 * identified_n / max(faulty_n, 1):.0f} %"
+            f", a grating wrongly excluded in {100 * wrong_n / max(faulty_n, 1):.1f} %"
+        )
+    if redundant and fault in ("step", "bias", "stuck", "drift"):
         how += (
             f"; the faulty grating identified in {100 * identified_n / max(faulty_n, 1):.0f} %, "
             f"another excluded in {100 * wrong_n / max(faulty_n, 1):.1f} %"
@@ -211,7 +239,7 @@ def _run(fbg, fault: str, trials: int, seed: int, samples: int) -> FaultCase:
     undetectable = (
         "six gratings per leg fit any strain vector exactly (no residual): add redundant "
         "gratings (fbg placement --propose --add-redundant 2)"
-        if not redundant and fault in ("step", "stuck", "drift")
+        if not redundant and fault in ("step", "bias", "stuck", "drift", "temperature")
         else None
     )
     return FaultCase(
