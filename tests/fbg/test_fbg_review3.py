@@ -62,3 +62,15 @@ def test_constant_bias_is_not_silent(lab):
     w["wavelength_nm"][w["sensor"] == "leg1-b"] += 0.020
     off = F.solve_readings(se, pm, w, sim.temperatures, sim.elevations, noise=noise, run_chi2=False)
     assert (off.leg_status[:, 0] == "ok").any()  # the per-frame test alone misses some
+
+
+def test_placement_names_alike_residuals(lab):
+    _se, pm, _sim = lab
+    from antenna_metrology.fbg.placement import ALIKE_COS, placement
+
+    leg = placement(pm).legs["leg1"]
+    # a wrong thermometer leaves exactly leg1-g's residual (|cos| 1.000 observed):
+    # indistinguishable by the layout, so neither is ever blamed alone
+    assert leg.alike["leg1-g"][0] == "temperature" and leg.alike["leg1-g"][1] > 0.999
+    assert leg.alike["leg1-h"][1] < ALIKE_COS  # the one distinct signature (0.80)
+    assert "leg1-g like temperature" in leg.fault_note

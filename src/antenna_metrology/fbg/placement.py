@@ -13,7 +13,7 @@ started from the given layout.
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -22,6 +22,7 @@ from ..results import Result
 from .model import LegModel, PlatformModel
 
 __all__ = [
+    "ALIKE_COS",
     "SINGULAR_CONDITION",
     "LegPlacement",
     "PlacementReport",
@@ -29,6 +30,7 @@ __all__ = [
     "placement",
     "propose",
     "redundancy_warnings",
+    "residual_alikeness",
     "report",
 ]
 
@@ -180,6 +182,12 @@ class LegPlacement(Result):
     redundancy : int
         Gratings beyond six (:meth:`LegModel.redundancy`): 0 means faults on
         this leg cannot be detected, 1 detected but not identified.
+    alike : dict of str to tuple of (str, float)
+        Per grating, the other explanation whose residual signature is most
+        like its own and ``|cos|`` of the two (:func:`residual_alikeness`):
+        another grating, or ``"temperature"`` (a common-mode strain, a wrong
+        thermometer). Near 1 the fault cannot be identified: the leg becomes
+        ``inconsistent`` (never a wrong grating excluded).
     """
 
     condition: float
@@ -188,14 +196,23 @@ class LegPlacement(Result):
     layout: list[tuple[float, float, float]]
     proposed: PlacementReport | None = None
     redundancy: int = 0
+    alike: dict = field(default_factory=dict)
 
     @property
     def fault_note(self) -> str:
         """What the layout can say about a faulty grating (one line)."""
         if self.redundancy >= 2:
+            alike = {g: v for g, v in self.alike.items() if v[1] > ALIKE_COS}
+            if not alike:
+                return (
+                    f"{self.redundancy} redundant gratings: a faulty grating is detected "
+                    "(chi2) and identified (leave-one-out)"
+                )
             return (
                 f"{self.redundancy} redundant gratings: a faulty grating is detected (chi2) "
-                "and identified (leave-one-out)"
+                "and identified (leave-one-out) when its fault's noncentrality exceeds "
+                "9 / (1 - cos^2), else the leg is refused (inconsistent); residuals alike: "
+                + ", ".join(f"{g} like {o} (|cos| {c:.3f})" for g, (o, c) in alike.items())
             )
         if self.redundancy == 1:
             return "1 redundant grating: faults are detected but cannot be identified"
@@ -255,8 +272,52 @@ def placement(
             rep.layout,
             propose(leg, add_redundant=add_redundant) if propose_layout else None,
             leg.redundancy(),
+            residual_alikeness(leg),
         )
     return PlacementSummary(legs)
+
+
+#: Above this ``|cos|`` of two residual signatures a grating's fault is reported
+#: as not identifiable (a 20 pm fault would need a noncentrality of 9 / (1 - cos^2)).
+ALIKE_COS = 0.95
+
+
+def residual_alikeness(leg: LegModel) -> dict[str, tuple[str, float]]:
+    """Per grating, the explanation whose residual signature is most like its own.
+
+    The residual a fault of grating i leaves is ``P e_i`` (``P`` the projector
+    off the strain model's span, geometry only, unweighted); a wrong
+    thermometer leaves ``P 1`` (the same apparent strain on every grating).
+    Leave-one-out tells two candidates apart only if the fault's noncentrality
+    times ``1 - cos^2`` exceeds the identification margin (9).
+
+    Parameters
+    ----------
+    leg : LegModel
+
+    Returns
+    -------
+    dict of str to tuple of (str, float)
+        ``{grating: (most alike grating or "temperature", |cos|)}``; empty
+        without redundancy.
+    """
+    if leg.redundancy() == 0:
+        return {}
+    s_m = leg.sensor_matrix()
+    proj = np.eye(s_m.shape[0]) - s_m @ np.linalg.pinv(s_m)
+    cand = np.hstack([proj, proj @ np.ones((s_m.shape[0], 1))])
+    norms = np.linalg.norm(cand, axis=0)
+    names = [*leg.sensor_names, "temperature"]
+    out = {}
+    for i, g in enumerate(leg.sensor_names):
+        if norms[i] < 1e-12:
+            out[g] = ("(no residual)", 1.0)
+            continue
+        cos = np.abs(cand[:, i] @ cand) / np.maximum(norms[i] * norms, 1e-300)
+        cos[i] = -1.0
+        k = int(np.argmax(cos))
+        out[g] = (names[k], round(float(cos[k]), 4))
+    return out
 
 
 def redundancy_warnings(model: PlatformModel) -> list[str]:
