@@ -176,8 +176,15 @@ def strain(config, wavelengths, temperatures, reference, model, output, as_json)
     type=click.Path(dir_okay=False, path_type=Path),
     help="PNG: strains per leg, leg deflection and platform displacement (docs/fbg.md).",
 )
+@click.option(
+    "--no-run-chi2",
+    "no_run_chi2",
+    is_flag=True,
+    help="Skip the run chi2 (the per-leg chi2 summed over the frames, for persistent "
+    "faults: calibration bias, slow drift); docs/fbg.md.",
+)
 @click.option("--json", "as_json", is_flag=True)
-def solve(config, strains, output, legs_out, elevations, strain_model, plot, as_json):
+def solve(config, strains, output, legs_out, elevations, strain_model, plot, no_run_chi2, as_json):
     """Strains -> legs' end nodes -> the fixed platform's shift (Eq. 18) and 6-DOF pose."""
     from ..fbg import PlatformModel, SensorModel, propagate_noise, solve_strain_table
     from ..io import ELEVATIONS, LEG_DISPLACEMENTS, POSES, STRAINS, read_table, write_table
@@ -211,6 +218,7 @@ def solve(config, strains, output, legs_out, elevations, strain_model, plot, as_
             elevation_bounds_deg=tuple(section.plausibility.elevation_deg),
             source=str(strains),
             elevation_source=str(elevations),
+            run_chi2=not no_run_chi2,
         )
         if output:
             write_table(output, POSES, res.poses_table())

@@ -30,8 +30,8 @@ __all__ = [
     "placement",
     "propose",
     "redundancy_warnings",
-    "residual_alikeness",
     "report",
+    "residual_alikeness",
 ]
 
 #: A layout whose condition number exceeds this is reported ``singular``.

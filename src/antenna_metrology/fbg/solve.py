@@ -244,6 +244,11 @@ class PlatformResult(Result):
             "legs": {
                 n: str(self.leg_status[i, j])
                 + (f" without {self.excluded_sensor[i, j]}" if self.excluded_sensor[i, j] else "")
+                + (
+                    f" (suspect: {self.suspect_sensor[i, j]})"
+                    if self.suspect_sensor is not None and self.suspect_sensor[i, j]
+                    else ""
+                )
                 for j, n in enumerate(self.leg_names)
             },
             "self_weight": self.self_weight,
