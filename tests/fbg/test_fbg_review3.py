@@ -74,3 +74,19 @@ def test_placement_names_alike_residuals(lab):
     assert leg.alike["leg1-g"][0] == "temperature" and leg.alike["leg1-g"][1] > 0.999
     assert leg.alike["leg1-h"][1] < ALIKE_COS  # the one distinct signature (0.80)
     assert "leg1-g like temperature" in leg.fault_note
+
+
+def test_slow_drift_frames_that_pass_alone_are_caught(lab):
+    se, pm, sim = lab
+    w = {k: np.array(v, copy=True) for k, v in sim.wavelengths.items()}
+    sel = w["sensor"] == "leg1-a"
+    w["wavelength_nm"][sel] += 0.010 * w["t_s"][sel]  # 10 pm/s from t = 0
+    r = F.solve_readings(se, pm, w, sim.temperatures, sim.elevations)
+    # frame 2 (20 pm, single-frame noncentrality 19) passed alone (chi2 8.9) and
+    # was 6.3 sigma off; the run names leg1-a and its removal lowers that
+    # frame's chi2 by 8.7 > chi2(1) at 1 % = 6.6: left out there too
+    late = r.t_s >= 2
+    assert (r.excluded_sensor[late, 0] == "leg1-a").all() or (
+        r.leg_status[late, 0] == "inconsistent"
+    ).all()
+    assert (r.leg_status[~late, 0] == "ok").all()  # 0 and 10 pm: nothing to see

@@ -42,6 +42,7 @@ from .sensors import (
 __all__ = [
     "IDENTIFY_MARGIN_CHI2",
     "LEG_STATUSES",
+    "PERSISTENT_DROP_P",
     "PLATFORM_STATUSES",
     "LegDeflection",
     "NoisePropagation",
@@ -61,6 +62,9 @@ FloatArray = NDArray[np.float64]
 #: Leave-one-out names a grating only when removing it lowers the chi2 by at least
 #: this much more than removing any other (a likelihood ratio of e^4.5, about 90:1).
 IDENTIFY_MARGIN_CHI2 = 9.0
+#: Once the run chi2 names a faulty grating, a frame that passed alone leaves it
+#: out too when removing it lowers that frame's chi2 beyond chi2(1) at this level.
+PERSISTENT_DROP_P = 0.01
 
 
 @dataclass
@@ -380,8 +384,9 @@ def _run_test(leg, finite, chi2_of, groups, chi2_p_value, chi2_dist):
     is N times a frame's. First over every such frame: if the sum fails and
     leave-one-out on the sums names one grating (beating every other grating and
     the common-mode candidate by :data:`IDENTIFY_MARGIN_CHI2`), it is excluded
-    from the frames that failed alone, and from those that passed when their
-    own sum fails. Else over the frames that passed alone: if their sum fails,
+    from the frames that failed alone, from those that passed when their own
+    sum fails, else from those whose chi2 its removal lowers beyond chi2(1) at
+    :data:`PERSISTENT_DROP_P`. Else over the frames that passed alone: if their sum fails,
     they are inconsistent with the candidates as suspects. Returns the rows and
     ``("grating", index)`` or ``("suspect", names)``; no rows and None when the
     run passes.
@@ -415,7 +420,16 @@ def _run_test(leg, finite, chi2_of, groups, chi2_p_value, chi2_dist):
     if c2.sum() > chi2_dist.isf(chi2_p_value, nd * full.size):
         best, one, _ = decide(full)
         if one[0] and best[0] < n_g:
-            return (full if ok_fails else full[~ok]), ("grating", int(best[0]))
+            if ok_fails:
+                return full, ("grating", int(best[0]))
+            # the run names the grating: in a frame that passed alone it is left
+            # out too when its removal lowers that frame's chi2 significantly
+            # (chi2(1) at PERSISTENT_DROP_P: the fault is there, just small)
+            p2 = pat.copy()
+            p2[best[0]] = False
+            drop = c2[ok] - chi2_of(rows, p2)
+            also = rows[drop > chi2_dist.isf(PERSISTENT_DROP_P, 1)]
+            return np.union1d(full[~ok], also), ("grating", int(best[0]))
     if not ok_fails:
         return none
     best, one, sus = decide(rows)
