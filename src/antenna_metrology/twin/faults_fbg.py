@@ -42,7 +42,8 @@ from .fbg_validation import seed_fbg
 
 __all__ = ["fault_matrix"]
 
-_FAULTS = ("spike", "step", "bias", "stuck", "drift", "lost", "temperature")
+# bias last: the other classes keep their seeds (seed + index) and trials
+_FAULTS = ("spike", "step", "stuck", "drift", "lost", "temperature", "bias")
 _DESCRIPTION = {
     "spike": "one sample of one grating off by 20 to 400 pm",
     "step": "one grating offset by 20 to 400 pm from mid-series on (a debond / slip)",
