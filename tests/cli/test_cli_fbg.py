@@ -211,3 +211,32 @@ def test_wavelengths_in_micrometres_hint(run, tmp_path):
         r = run("fbg", "strain", cfg, bad, "--temperatures", t, "-o", s, code=2)
         assert f"wavelengths look like {unit}" in r.stderr and "expected nm" in r.stderr
         assert "Traceback" not in r.stderr
+
+
+def test_wrong_thermometer_on_the_command_line(run, tmp_path):
+    # review finding 1 through the CLI: leg1-t +5 K used to exclude the healthy
+    # leg1-g in every frame, the platform ok and biased
+    run("twin", "init", tmp_path)
+    cfg = tmp_path / "seed-fbg-lab.toml"
+    w, t, e, s = (tmp_path / n for n in ("w.csv", "t.csv", "e.csv", "s.csv"))
+    run("fbg", "simulate", cfg, "--pitch-deg", "45", "--repeats", "6", "--noise-pm", "1",
+        "--temperature-noise-k", "0.1", "--seed", "3", "-o", w, "--temperatures-out", t,
+        "--elevations-out", e)  # fmt: skip
+    rows = _rows(t)
+    with t.open("w", newline="") as fh:
+        wr = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        wr.writeheader()
+        wr.writerows(
+            dict(r, temperature_c=repr(float(r["temperature_c"]) + 5.0))
+            if r["sensor"] == "leg1-t"
+            else r
+            for r in rows
+        )
+    run("fbg", "strain", cfg, w, "--temperatures", t, "-o", s)
+    legs = tmp_path / "legs.csv"
+    for extra in ((), ("--no-run-chi2",)):
+        r = run("fbg", "solve", cfg, s, "--elevations", e, "--legs", legs, *extra)
+        assert "temperature sensor leg1-t suspect" in r.stderr
+        leg1 = [x for x in _rows(legs) if x["leg"] == "leg1"]
+        assert all(x["status"] == "inconsistent" and x["excluded_sensor"] == "" for x in leg1)
+        assert all("leg1-t" in x["suspect_sensor"].split() for x in leg1)
