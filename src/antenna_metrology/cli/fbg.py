@@ -51,6 +51,23 @@ def fbg() -> None:
     """Contact chain: FBG strains and iFEM -> fixed-platform pose."""
 
 
+def _wavelength_scale_hint(lam_nm) -> str:
+    """ "wavelengths look like micrometres (...); " or "" from the median reading."""
+    lam = np.asarray(lam_nm, dtype=float)
+    lam = lam[np.isfinite(lam)]
+    if lam.size == 0:
+        return ""
+    v = float(np.median(np.abs(lam)))
+    for scale, unit, fix in (
+        (1e-9, "metres", "x 1e9"),
+        (1e-3, "micrometres", "x 1000"),
+        (1e3, "picometres", "/ 1000"),
+    ):
+        if 800 <= v / scale <= 1700:
+            return f"wavelengths look like {unit} (median {v:g}; expected nm: {fix}); "
+    return ""
+
+
 @fbg.command()
 @click.argument("config", type=click.Path(dir_okay=False, path_type=Path))
 @click.argument("wavelengths", type=click.Path(dir_okay=False, path_type=Path))
@@ -113,7 +130,8 @@ def strain(config, wavelengths, temperatures, reference, model, output, as_json)
         if not np.isin(s.status[s.is_strain_sensor], ("ok", "step")).any():
             raise InputError(
                 f"{wavelengths}: no usable strain sample ({s.status_counts()}); "
-                "check --temperatures and the configured temperature sensors"
+                + _wavelength_scale_hint(w["wavelength_nm"])
+                + "check --temperatures and the configured temperature sensors"
             )
         write_table(output, STRAINS, s.strain_table())
     _warn(s.notes)
@@ -158,8 +176,15 @@ def strain(config, wavelengths, temperatures, reference, model, output, as_json)
     type=click.Path(dir_okay=False, path_type=Path),
     help="PNG: strains per leg, leg deflection and platform displacement (docs/fbg.md).",
 )
+@click.option(
+    "--no-run-chi2",
+    "no_run_chi2",
+    is_flag=True,
+    help="Skip the run chi2 (the per-leg chi2 summed over the frames, for persistent "
+    "faults: calibration bias, slow drift); docs/fbg.md.",
+)
 @click.option("--json", "as_json", is_flag=True)
-def solve(config, strains, output, legs_out, elevations, strain_model, plot, as_json):
+def solve(config, strains, output, legs_out, elevations, strain_model, plot, no_run_chi2, as_json):
     """Strains -> legs' end nodes -> the fixed platform's shift (Eq. 18) and 6-DOF pose."""
     from ..fbg import PlatformModel, SensorModel, propagate_noise, solve_strain_table
     from ..io import ELEVATIONS, LEG_DISPLACEMENTS, POSES, STRAINS, read_table, write_table
@@ -193,6 +218,7 @@ def solve(config, strains, output, legs_out, elevations, strain_model, plot, as_
             elevation_bounds_deg=tuple(section.plausibility.elevation_deg),
             source=str(strains),
             elevation_source=str(elevations),
+            run_chi2=not no_run_chi2,
         )
         if output:
             write_table(output, POSES, res.poses_table())
