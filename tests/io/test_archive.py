@@ -97,3 +97,46 @@ def test_bad_requests_are_input_errors(tmp_path):
     with pytest.raises(InputError, match="a encoder log table cannot go to stream 'wavelengths'"):
         import_table(tmp_path, "wavelengths", _encoders())
     assert len(query_archive(tmp_path, "spots")) == 0  # nothing archived yet: empty, not an error
+
+
+def test_import_files_all_or_nothing_and_never_twice(tmp_path):
+    from antenna_metrology.io import write_table
+    from antenna_metrology.io.archive import import_files
+
+    good = write_table(tmp_path / "good.csv", ENCODER_LOG, _encoders().columns)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t_s,a_counts\n0,1\n0.01,x\n")
+    arch = tmp_path / "A"
+    with pytest.raises(InputError, match=r"bad\.csv: line 3"):
+        import_files(arch, "encoders", [good, bad], epoch_s=EPOCH)
+    assert not list(arch.rglob("*.parquet"))  # the good file was not imported on its own
+    assert len(import_files(arch, "encoders", [good], epoch_s=EPOCH)) == 2
+    with pytest.raises(InputError, match="already imported"):
+        import_files(arch, "encoders", [good], epoch_s=EPOCH)
+    with pytest.raises(InputError, match="given twice"):
+        other = write_table(tmp_path / "o.csv", ENCODER_LOG, _encoders(100).columns)
+        import_files(arch, "encoders", [other, other], epoch_s=EPOCH + 7200)
+    assert len(query_archive(arch, "encoders")) == 6000  # each row once
+
+
+def test_relative_times_need_an_epoch(tmp_path):
+    # t_s starting at 0 is 1970: a relative log, not a Unix time of this century
+    with pytest.raises(InputError, match="not a Unix time of this century"):
+        import_table(tmp_path, "encoders", _encoders())
+
+
+def test_a_damaged_part_file_is_named_not_a_traceback(tmp_path):
+    written = import_table(tmp_path, "encoders", _encoders(), epoch_s=EPOCH)
+    raw = written[0].read_bytes()
+    written[0].write_bytes(raw[: len(raw) // 2])
+    with pytest.raises(InputError, match=r"stream encoders: .*part-"):
+        query_archive(tmp_path, "encoders")
+
+
+def test_written_files_follow_the_umask(tmp_path):
+    import os
+
+    written = import_table(tmp_path, "encoders", _encoders(), epoch_s=EPOCH)
+    mask = os.umask(0o022)
+    os.umask(mask)
+    assert (written[0].stat().st_mode & 0o777) == 0o666 & ~mask  # not mkstemp's 0600

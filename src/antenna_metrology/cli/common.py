@@ -167,7 +167,12 @@ def write_toml(path, data: dict, header: str = "") -> None:
 
 @contextmanager
 def bad_input_exits():
-    """Turn an InputError into its message on stderr and exit code 2."""
+    """Turn an InputError into its message on stderr and exit code 2.
+
+    An OSError (an output folder that is a file, a read-only or missing mount, a
+    file that vanished) is a bad path given on the command line: the same, with
+    the path and the system's reason, never a traceback.
+    """
     from ..errors import InputError
 
     try:
@@ -175,4 +180,8 @@ def bad_input_exits():
     except InputError as exc:
         for line in str(exc).splitlines() or ["bad input"]:
             click.echo(f"antmet: error: {line}", err=True)
+        sys.exit(EXIT_BAD_INPUT)
+    except OSError as exc:
+        where = exc.filename if exc.filename is not None else "file"
+        click.echo(f"antmet: error: {where}: {exc.strerror or exc}", err=True)
         sys.exit(EXIT_BAD_INPUT)

@@ -41,6 +41,8 @@ __all__ = ["STREAMS", "ArchiveQuery", "import_table", "parse_time", "query_archi
 STREAMS: tuple[str, ...] = tuple(
     k for k, s in SCHEMAS.items() if any(c.name == "t_s" for c in s.columns)
 )
+#: Earliest time accepted (2000-01-01 UTC): a log whose times start at 0 is relative.
+_EARLIEST_S = 946_684_800.0
 #: Columns that name what a row is about (a bucket is per value of these).
 _IDENTITY = ("sensor", "detector", "beam", "leg")
 
@@ -136,10 +138,10 @@ def import_table(
         return []
     t = np.asarray(table["t_s"], dtype=float) + float(epoch_s)
     lo, hi = float(t.min()), float(t.max())
-    if lo < 0 or hi > 7.3e9:  # 1970 .. 2200
+    if lo < _EARLIEST_S or hi > 7.3e9:  # 2000 .. 2200
         raise InputError(
-            f"{table.source}: t_s from {lo:.6g} to {hi:.6g} s is not a Unix time (1970-2200); "
-            "give the epoch of its t_s = 0 (--epoch 2026-12-12T21:00:00Z)"
+            f"{table.source}: t_s from {lo:.6g} to {hi:.6g} s is not a Unix time of this "
+            "century (2000-2200); give the epoch of its t_s = 0 (--epoch 2026-12-12T21:00:00Z)"
         )
     hour = np.floor(t / 3600.0).astype(np.int64)
     order = np.argsort(t, kind="stable")
@@ -174,10 +176,28 @@ def import_files(
     list of Path
         Every part file written.
     """
+    import hashlib
+
     schema = _schema(stream)
+    files = [Path(f) for f in files]
+    # read and check every file first: a bad one imports nothing (no half-done import)
+    tables = [read_table(f, schema) for f in files]
+    manifest = Path(archive) / f"stream={stream}" / "_imported.txt"
+    seen = set(manifest.read_text(encoding="utf-8").split()) if manifest.exists() else set()
+    digests = [hashlib.sha256(f.read_bytes()).hexdigest() for f in files]
+    for f, d in zip(files, digests, strict=True):
+        if d in seen:
+            raise InputError(
+                f"{f}: already imported into {archive} (same content): importing it again "
+                "would duplicate its rows"
+            )
+    if len(set(digests)) != len(digests):
+        raise InputError("the same file content is given twice: its rows would be duplicated")
     written: list[Path] = []
-    for f in files:
-        written += import_table(archive, stream, read_table(f, schema), epoch_s=epoch_s)
+    for t, d in zip(tables, digests, strict=True):
+        written += import_table(archive, stream, t, epoch_s=epoch_s)
+        with open(manifest, "a", encoding="utf-8") as fh:  # after its parts are on disk
+            fh.write(d + "\n")
     return written
 
 
@@ -310,11 +330,11 @@ def query_archive(
         "hive_types = {'date': VARCHAR, 'hour': INTEGER}, union_by_name = true)"
     )
     con = duckdb.connect()
-    present = [
-        r[0]
-        for r in con.execute(f"DESCRIBE SELECT * FROM {src}").fetchall()
-        if r[0] not in ("stream", "date", "hour")  # the path's partition columns
-    ]
+    try:
+        described = con.execute(f"DESCRIBE SELECT * FROM {src}").fetchall()
+    except duckdb.Error as exc:
+        raise InputError(f"{archive}: stream {stream}: {str(exc).splitlines()[0]}") from None
+    present = [r[0] for r in described if r[0] not in ("stream", "date", "hour")]
     if every_s is None:
         cols = ", ".join(f'"{c}"' for c in present)
         ident = [c for c in present if c in _IDENTITY]
@@ -335,9 +355,12 @@ def query_archive(
         )
         group = ", ".join(["1", *[str(i + 2) for i in range(len(ident))]])
         sql = f"SELECT {sel} FROM {src} WHERE {cond} GROUP BY {group} ORDER BY {group}"
-    rel = con.sql(sql, params=params)
-    # DuckDB 2 calls it to_arrow_table; 1.x arrow()
-    tab = (getattr(rel, "to_arrow_table", None) or rel.arrow)()
+    try:
+        rel = con.sql(sql, params=params)
+        # DuckDB 2 calls it to_arrow_table; 1.x arrow()
+        tab = (getattr(rel, "to_arrow_table", None) or rel.arrow)()
+    except duckdb.Error as exc:  # a damaged part file: say which, not a traceback
+        raise InputError(f"{archive}: stream {stream}: {str(exc).splitlines()[0]}") from None
     out = {}
     for name in tab.column_names:
         a = tab.column(name).to_numpy()

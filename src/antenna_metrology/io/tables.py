@@ -33,7 +33,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ..errors import DataFormatError
+from ..errors import DataFormatError, InputError
 
 __all__ = ["Column", "Table", "TableSchema", "atomic_write", "read_table", "write_table"]
 
@@ -720,24 +720,42 @@ def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
         ``path``.
     """
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    for stale in p.parent.glob(f".{glob_escape(p.name)}{_TMP_TAG}*.tmp"):
-        with contextlib.suppress(OSError):
-            stale.unlink()
-    fd, name = tempfile.mkstemp(prefix=f".{p.name}{_TMP_TAG}", suffix=".tmp", dir=p.parent)
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        for stale in p.parent.glob(f".{glob_escape(p.name)}{_TMP_TAG}*.tmp"):
+            with contextlib.suppress(OSError):
+                stale.unlink()
+        fd, name = tempfile.mkstemp(prefix=f".{p.name}{_TMP_TAG}", suffix=".tmp", dir=p.parent)
+    except OSError as exc:
+        # a folder that is a file, a read-only or missing mount: bad output path, not a crash
+        raise InputError(f"{p}: cannot write here ({exc.strerror or exc})") from None
     os.close(fd)
     tmp = Path(name)
     try:
         write(tmp)
+        # mkstemp makes the file 0600; a written file gets the usual 0666 less the umask
+        os.chmod(tmp, 0o666 & ~_UMASK)
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp, p)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(OSError):
             tmp.unlink()
+        if isinstance(exc, OSError):
+            raise InputError(f"{p}: cannot write ({exc.strerror or exc})") from None
         raise
     _fsync_dir(p.parent)
     return p
+
+
+def _read_umask() -> int:
+    # os.umask can only be read by setting it: once, at import, not per write (threads)
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _read_umask()
 
 
 def _fsync_dir(folder: Path) -> None:
