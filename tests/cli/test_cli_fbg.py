@@ -240,3 +240,21 @@ def test_wrong_thermometer_on_the_command_line(run, tmp_path):
         leg1 = [x for x in _rows(legs) if x["leg"] == "leg1"]
         assert all(x["status"] == "inconsistent" and x["excluded_sensor"] == "" for x in leg1)
         assert all("leg1-t" in x["suspect_sensor"].split() for x in leg1)
+
+
+def test_no_frame_with_a_pose_is_refused_naming_the_legs(run, tmp_path):
+    # the strains of two legs missing (three legs would still fix the pose: two cannot)
+    run("twin", "init", tmp_path)
+    cfg = tmp_path / "seed-fbg-lab.toml"
+    w, t, s = (tmp_path / n for n in ("w.csv", "t.csv", "s.csv"))
+    run("fbg", "simulate", cfg, "--pitch-deg", "0,45", "-o", w, "--temperatures-out", t)
+    run("fbg", "strain", cfg, w, "--temperatures", t, "-o", s)
+    rows = [r for r in _rows(s) if not r["sensor"].startswith(("leg1-", "leg2-"))]
+    with s.open("w", newline="") as fh:
+        wr = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        wr.writeheader()
+        wr.writerows(rows)
+    r = run("fbg", "solve", cfg, s, code=3)
+    assert "antmet: refused: no frame gave a platform pose" in r.stderr
+    assert "leg1: unobservable" in r.stderr and "leg2: unobservable" in r.stderr
+    assert "leg3" not in r.stderr

@@ -255,3 +255,28 @@ def test_every_frame_bad_input_exits_2(run, tmp_path):
     write_table(spots, SPOTS, cols)
     r = run("psd", "solve", cfg, spots, code=2)
     assert "every frame is bad input" in r.stderr and "micrometres written as mm?" in r.stderr
+
+
+def test_refused_design_writes_no_file_and_fix_is_for_ml_only(run, tmp_path):
+    out = tmp_path / "design.toml"
+    r = run("psd", "design", "--detectors", "1", "--samples", "65", "-o", out, code=3)
+    assert f"{out} not written" in r.stderr and not out.exists()
+    from antenna_metrology.config import write_examples
+
+    write_examples(tmp_path / "c")
+    r = run(
+        "psd",
+        "solve",
+        tmp_path / "c" / "telescope-110m.toml",
+        tmp_path / "none.csv",
+        "--method",
+        "rigid",
+        "--fix",
+        "rx_deg",
+        code=2,
+    )
+    assert "--fix applies to --method ml only" in r.stderr
+    cal = tmp_path / "cal.csv"
+    cal.write_text("beam,x_mm,y_mm,z_mm\nl1,0,0,0\nl1,0,0,1\nl1,0,0,2\n")
+    r = run("psd", "fit-beams", cal, "--towards", "0,0,0", "-o", tmp_path / "b.toml", code=2)
+    assert "--towards: expected the direction the light travels" in r.stderr

@@ -267,6 +267,16 @@ def solve(config, strains, output, legs_out, elevations, strain_model, plot, no_
             )
         if plot:
             click.echo(f"plot: {plot}")
+    if res.n_frames and not np.isin(res.status, ("ok", "degraded")).any():
+        # computed, but no frame gave a pose: say which legs failed, as a refusal
+        from .common import exit_refused
+
+        bad = {
+            name: sorted({str(x) for x in res.leg_status[:, j]} - {"ok", "degraded"})
+            for j, name in enumerate(res.leg_names)
+        }
+        legs = "; ".join(f"{k}: {', '.join(v)}" for k, v in bad.items() if v)
+        exit_refused(f"no frame gave a platform pose ({legs or 'see the statuses'})")
 
 
 @fbg.command()

@@ -70,6 +70,8 @@ def fit_beams(calibration, method, towards, upstream_mm, outlier_sigma, output, 
     with bad_input_exits():
         table = read_table(calibration, BEAM_CALIBRATION)
         ref = parse_numbers(towards, 3, "--towards")
+        if not np.any(ref):
+            raise InputError("--towards: expected the direction the light travels, got 0,0,0")
         pts = np.column_stack([table["x_mm"], table["y_mm"], table["z_mm"]])
         fits = fit(
             table["beam"], pts, method=method, reference_direction=ref, outlier_sigma=outlier_sigma
@@ -227,6 +229,8 @@ def solve(
     from ..psd import SpotFrames, solve_chunked
 
     with bad_input_exits():
+        if fix and method != "ml":
+            raise InputError(f"--fix applies to --method ml only, not {method}")
         lay = _layout(config)
         table = read_table(spots, SPOTS)
         if len(table) == 0:
@@ -386,7 +390,8 @@ def crlb(config, pose_text, relative, noise_um, fix, as_json):
     type=click.IntRange(min=65),
     default=10_064,
     show_default=True,
-    help="Poses checked: the 64 corners of the range plus random inner poses.",
+    help="Poses checked: the 64 corners of the range plus random inner poses "
+    "(and the nominal pose besides).",
 )
 @click.option(
     "--reading-rate-hz",
@@ -464,7 +469,7 @@ def design(
                 f"{detector_mm} mm detector"
             )
         res = design_array(spec)
-    if output and res.layout is not None:
+    if output and res.layout is not None and res.met:
         write_toml(
             output,
             {
@@ -501,9 +506,12 @@ def design(
         from .common import exit_refused
 
         exit_refused(
-            "no layout meets the targets over the whole range at the required pose rate"
-            if c is not None
-            else "no layout covers the range with the given hardware"
+            (
+                "no layout meets the targets over the whole range at the required pose rate"
+                if c is not None
+                else "no layout covers the range with the given hardware"
+            )
+            + (f"; {output} not written" if output else "")
         )
 
 
