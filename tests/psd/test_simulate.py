@@ -103,3 +103,25 @@ def test_simultaneous_lateral_effect_gives_one_centroid(telescope):
     assert len(cols["frame"]) == 4 and (cols["beam"] == "").all()  # one centroid per PSD
     fd = spots_to_frames(lay, cols)
     assert fd.bad.all()
+
+
+def test_a_frame_whose_beams_all_miss_keeps_its_rows():
+    # a smoke review found frames vanishing from the spots table (and then from the poses)
+    # when every beam missed its detector; multiplexed firing knows which beam it fired
+    import antenna_metrology as am
+    from antenna_metrology import psd
+    from antenna_metrology.frames import compose
+
+    layout = psd.Layout.from_config(am.load_example("telescope-110m").psd)
+    d = np.zeros((3, 6))
+    d[1, 0] = 8.0  # 8 mm sideways: every spot leaves its 10 mm detector
+    spots = psd.simulate_spots(layout, compose(layout.body_nominal, d), [0.0, 0.1, 0.2], seed=1)
+    frame = np.asarray(spots["frame"])
+    assert sorted(set(frame.tolist())) == [0, 1, 2]
+    u = np.asarray(spots["u_mm"], float)
+    assert np.isnan(u[frame == 1]).all() and np.isfinite(u[frame != 1]).all()
+    assert (frame == 1).sum() == len(layout.beam_names)  # one NaN reading per aimed beam
+    res = psd.solve_poses(layout, spots)
+    assert res.frame.tolist() == [0, 1, 2]
+    assert res.status.tolist() == ["ok", "underdetermined", "ok"]
+    assert res.message[1] == "no spot on any detector"

@@ -3,7 +3,12 @@
 The twin's sensor model, from known body poses:
 
 * every beam that lands on a detector's active area (on its front face) gives a
-  spot; beams that miss give no reading;
+  spot. Under multiplexed firing a beam aimed at a detector (its ``detector``
+  key) that misses it gives a NaN reading for that (detector, beam): the
+  acquisition fired it and saw nothing, so no frame vanishes from the table
+  (a frame whose beams all miss keeps its rows and is solved as
+  ``underdetermined``, "no spot on any detector"); beams aimed nowhere give no
+  reading when they miss;
 * noise: Gaussian per coordinate, the detector's ``noise_um`` unless overridden;
 * quantisation: rounded to the detector's ``resolution_um``;
 * dropouts: a reading lost with probability ``dropout_probability`` is written
@@ -117,6 +122,13 @@ def simulate_spots(
         uv[:, quant] = _quantise(uv[:, quant], q[quant, None])
     lost = rng.random(inside.shape) < dropout_probability
     uv = np.where(lost[..., None], np.nan, uv)
+    missed = np.zeros_like(inside)
+    if layout.multiplexed and layout.beam_detectors:
+        index = {n: i for i, n in enumerate(layout.detector_names)}
+        aim = np.array([index.get(name, -1) for name in layout.beam_detectors])
+        aimed = (aim[sb] == sd) & ~layout.imaging[sd]  # (S,)
+        missed = aimed[None, :] & ~inside
+        uv = np.where(missed[..., None], np.nan, uv)
     ts = np.sort(t)
     gaps = np.diff(ts)
     if frame_period_s is None:
@@ -127,7 +139,7 @@ def simulate_spots(
     nxt = np.searchsorted(ts, t, side="right")
     gap = np.where(nxt < t.size, ts[np.minimum(nxt, t.size - 1)] - t, np.inf)
     period = np.minimum(frame_period_s, gap)  # (F,)
-    rows_f, rows_s = np.nonzero(inside)
+    rows_f, rows_s = np.nonzero(inside | missed)
     imaging = layout.imaging[sd[rows_s]]
     # multiplexed firing: one beam at a time, only the n beams that reach a
     # detector in this frame, in beam order; the k-th fires k/n of the frame's
