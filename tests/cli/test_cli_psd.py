@@ -187,6 +187,10 @@ def test_plots_create_their_folder_and_truth_relative(run, cfg, tmp_path):
     r = run("psd", "solve", cfg / "telescope-110m.toml", spots, "--plot", png, "--truth", truth,
             "--relative", "--json")  # fmt: skip
     assert json.loads(r.output)["plot"] == str(png) and png.read_bytes()[:4] == b"\x89PNG"
+    assert not any("--relative" in w for w in json.loads(r.output)["warnings"])
+    # the same relative truth without --relative: the whole 6 m offset reads as an error
+    r = run("psd", "solve", cfg / "telescope-110m.toml", spots, "--truth", truth)
+    assert "is the truth relative to nominal (give --relative)?" in r.stderr
     r = run("psd", "solve", cfg / "telescope-110m.toml", spots, "--relative", code=2)
     assert "--relative applies to --truth" in r.stderr
 

@@ -43,7 +43,7 @@ def _plot_path(path: Path) -> Path:
 
 def _warn(lines) -> None:
     for line in lines:
-        click.echo(f"warning: {line}", err=True)
+        click.echo(f"antmet: warning: {line}", err=True)
 
 
 @click.group()

@@ -296,7 +296,9 @@ def _write_query(path: Path, columns: dict) -> None:
     if path.suffix.lower() in (".parquet", ".pq"):
         atomic_write(path, lambda tmp: pq.write_table(table, tmp))
     else:
-        atomic_write(path, lambda tmp: pacsv.write_csv(table, tmp))
+        # quoted only where needed, like every other writer of the project
+        opts = pacsv.WriteOptions(quoting_style="needed")
+        atomic_write(path, lambda tmp: pacsv.write_csv(table, tmp, write_options=opts))
 
 
 # --------------------------------------------------------------------------- demo

@@ -283,6 +283,18 @@ def solve(
             click.echo(f"  frame {f}: {m}")
         if len(problems) > 10:
             click.echo(f"  ... {len(problems) - 10} more frames with a message (--json lists all)")
+    if true_poses is not None and not relative:
+        # a truth table of displacements (simulate --relative) read as absolute poses:
+        # the whole body_nominal offset shows up as an "error"
+        ok = np.isfinite(res.body2antenna).all(1)
+        if ok.any():
+            off = np.median(np.linalg.norm(res.body2antenna[ok, :3] - true_poses[ok, :3], axis=1))
+            nom = float(np.linalg.norm(lay.body_nominal[:3]))
+            if nom > 0 and abs(off - nom) < 0.1 * nom:
+                doc["warnings"].append(
+                    f"the estimates differ from --truth by {off:.4g} mm, the size of body_nominal: "
+                    "is the truth relative to nominal (give --relative)?"
+                )
     for w in doc["warnings"]:
         click.echo(f"antmet: warning: {w}", err=True)
     if not (res.status == "ok").any() and (res.status == "bad-input").all():
