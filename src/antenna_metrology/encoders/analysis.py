@@ -118,6 +118,9 @@ class Issue(Result):
         (a slip: the samples after it are corrected by the step), ``compensated``
         (a delay: the channel read at ``t + tau``), ``ignored`` (an ``unconfigured``
         channel: not read at all) or ``reported``.
+    delay_s : float or None
+        A ``delay`` finding's delay beyond the configured ``delay_s`` (s; positive:
+        the channel lags D); None for the other kinds.
     """
 
     channel: str
@@ -129,6 +132,7 @@ class Issue(Result):
     end_s: float | None = None
     size_counts: float | None = None
     action: str = "excluded"
+    delay_s: float | None = None
 
     def shifted(self, offset: int) -> Issue:
         """The same issue with its sample indices moved (chunk -> stream indices).
@@ -883,12 +887,21 @@ def _sub_limit_return(
     j = a - 1  # the jump: between samples j and j + 1
     tol = max(0.2 * abs(sz), 10.0)
     n1 = dc.size
+    # the motion on each side of the jump on its own: at a rest/motion edge the
+    # two differ, and one median for both walked a step back to a "glitch" before
+    # it (review 3, finding 2)
+    after = dc[j + 2 : j + 27]
+    before = dc[max(j - 25, 0) : max(j - 1, 0)]
+    exp_after = float(np.median(after)) if after.size else expected_at
+    exp_before = float(np.median(before)) if before.size else expected_at
     # forward: samples j + 1 .. q off, back at q + 1
-    fwd = dc[j : min(j + 65, n1)].astype(float) - expected_at
+    fwd = dc[j : min(j + 65, n1)].astype(float) - exp_after
+    fwd[0] = sz  # the jump itself, sized against the local motion
     cum = np.cumsum(_wrap(fwd, full) if full is not None else fwd)
     back = np.flatnonzero(np.abs(cum[1:]) <= tol)
     # backward: the excursion began at p (samples p + 1 .. j off), this jump ends it
-    bwd = dc[max(j - 64, 0) : j + 1].astype(float)[::-1] - expected_at
+    bwd = dc[max(j - 64, 0) : j + 1].astype(float)[::-1] - exp_before
+    bwd[0] = sz
     cumb = np.cumsum(_wrap(bwd, full) if full is not None else bwd)
     began = np.flatnonzero(np.abs(cumb[1:]) <= tol)
     if back.size and (not began.size or back[0] <= began[0]):
@@ -1124,8 +1137,9 @@ def find_error_events(
         Threshold (robust standard deviations).
     edges : array_like of int, optional
         Samples where the motion starts or stops: a channel's unconfigured delay
-        steps the error there (:func:`check_delays`), so no step is looked for
-        within ``2 STEP_WINDOW`` samples of them.
+        steps the error there (:func:`check_delays`, which also finds a slip
+        there), so no jump is looked for within ``2 STEP_WINDOW`` samples of them
+        and no window step within ``4 STEP_WINDOW`` (the windows' reach).
 
     Returns
     -------
@@ -1204,7 +1218,9 @@ def find_error_events(
     hit = np.abs(z) > sigma * s_z
     if edges is not None and np.size(edges):
         for j in np.asarray(edges, dtype=int).tolist():
-            lo_e, hi_e = max(j - 2 * STEP_WINDOW, 0), j + 2 * STEP_WINDOW + 1
+            # a window of z reaches 2 w either side: a step within 4 w of an edge
+            # is seen only in part here, and left to check_delays' edge search
+            lo_e, hi_e = max(j - 4 * STEP_WINDOW, 0), j + 4 * STEP_WINDOW + 1
             # z[k] is about the sample idx[i0 + k + 1]
             k0, k1 = (lo_e, hi_e) if every else np.searchsorted(idx, [lo_e, hi_e])
             hit[max(k0 - i0 - 1, 0) : max(k1 - i0 - 1, 0)] = False
@@ -1622,6 +1638,7 @@ def analyze_log(
         )
     sep = separate_errors(deg, valid, bad, encoders, ref_win)
     errors = sep.errors_deg
+    check_plausible(deg, errors, seg.segment, encoders, source)
     corrections: dict[str, float] = {}
     # the rate screen sized its slips from one sample step: refine each on the
     # errors, and keep the total per error (analyze_stream carries it across chunks)
@@ -1660,9 +1677,17 @@ def analyze_log(
     if found.d_steps:
         for j, step in found.d_steps:
             elevation[j:] -= step
-    delay_issues, delay_notes, taus = check_delays(errors, seg, encoders, t)
+    delay_issues, delay_notes, taus, edge_steps = check_delays(errors, seg, encoders, t)
     issues += delay_issues
     notes += delay_notes
+    d_edge: dict[int, list[float]] = {}
+    for name, j, step in edge_steps:
+        errors[name][j:] -= step
+        corrections[name] += step
+        if any(i.kind == "slip" and i.channel == "d" and i.first_sample == j for i in delay_issues):
+            d_edge.setdefault(j, []).append(step)
+    for j, st in d_edge.items():
+        elevation[j:] -= float(np.mean(st))
     for name, tau in taus.items() if compensate_delays else ():
         # X read at t + tau instead: e = D - X changes by X(t) - X(t + tau)
         ch = ERRORS[name][0]
@@ -1689,6 +1714,87 @@ def analyze_log(
         corrections_deg=corrections,
         reference_samples=_first_last(ref_win),
     )
+
+
+PLAUSIBLE_ERROR_DEG = 5.0
+"""Largest separated error a working mechanism gives (deg): the seed's largest
+backlash is 0.97 deg; beyond this a channel's configuration (sign,
+``counts_per_rev``, ``ratio``, ``zero_offset_counts``) is the likely cause."""
+
+
+def check_plausible(
+    degrees: Mapping[str, FloatArray],
+    errors_deg: Mapping[str, FloatArray],
+    segment: NDArray[np.int8],
+    encoders: EncoderSet,
+    source: str = "log",
+) -> None:
+    """Each separated channel against the reference D: a configuration slip is refused.
+
+    Over the motion samples (``segment != 0``) a channel must move *with* D (the
+    correlation of their positions positive: else its ``sign`` is likely wrong) and
+    over the same range (``range_X / range_D`` within 10 % of 1 or within
+    :data:`PLAUSIBLE_ERROR_DEG`: else ``counts_per_rev`` or ``ratio`` is likely
+    wrong, the factor is given); and no separated error may exceed
+    :data:`PLAUSIBLE_ERROR_DEG`. Before this check a negated channel gave an 85 deg
+    backlash with only a ``delay`` issue (review 3, finding 3).
+
+    Parameters
+    ----------
+    degrees : mapping of str -> ndarray, shape (n,)
+        The channels (deg), screened.
+    errors_deg : mapping of str -> ndarray, shape (n,)
+        Separated errors (deg; NaN excluded).
+    segment : ndarray of int8, shape (n,)
+        :attr:`Segmentation.segment`.
+    encoders : EncoderSet
+    source : str
+        Named in the message.
+
+    Raises
+    ------
+    InputError
+        One line per implausible channel, naming it and the likely configuration slip.
+    """
+    moving = segment != 0
+    d = degrees["d"]
+    problems = []
+    for name, e in errors_deg.items():
+        ch = ERRORS[name][0]
+        x = degrees.get(ch)
+        if x is None:
+            continue
+        ok = moving & np.isfinite(e)
+        key = f"[encoders.{ch}]"
+        if ok.sum() >= 3:
+            xd, dd = x[ok], d[ok]
+            rx, rd = float(np.ptp(xd)), float(np.ptp(dd))
+            if rd > PLAUSIBLE_ERROR_DEG:
+                c = np.corrcoef(xd, dd)[0, 1] if rx > 0 else 0.0
+                if c < 0:
+                    problems.append(
+                        f"{source}: channel {ch.upper()} moves against D over the motion "
+                        f"(correlation {c:.2f}): its sign in {key} is likely wrong"
+                    )
+                    continue
+                q = rx / rd
+                if abs(q - 1) > 0.1 and abs(rx - rd) > PLAUSIBLE_ERROR_DEG:
+                    problems.append(
+                        f"{source}: channel {ch.upper()} moves {q:.4g} x D's range over the "
+                        f"motion ({rx:.4g} against {rd:.4g} deg): its counts_per_rev or ratio "
+                        f"in {key} is likely wrong by that factor"
+                    )
+                    continue
+        good = np.isfinite(e)
+        big = float(np.abs(e[good]).max()) if good.any() else 0.0
+        if big > PLAUSIBLE_ERROR_DEG:
+            problems.append(
+                f"{source}: {name} ({ERRORS[name][1]}) reaches {big:.4g} deg, beyond the "
+                f"{PLAUSIBLE_ERROR_DEG:g} deg a mechanism can give: check sign, "
+                f"counts_per_rev, ratio and zero_offset_counts in {key}"
+            )
+    if problems:
+        raise InputError("\n".join(problems))
 
 
 def compensate_channel_delays(
@@ -1763,7 +1869,12 @@ def _excursion(e: FloatArray, a: int, b: int, w: int = 5) -> float:
 
 
 def _edge_step(e: FloatArray, ok: BoolArray, j: int, w: int = FIT_WINDOW):
-    """Step of ``e`` at ``j`` with separate slopes before and after: (step, sigma) deg."""
+    """Step of ``e`` at ``j`` with separate slopes before and after: (step, sigma) deg.
+
+    The standard error is from the residual after the best further step within
+    :data:`EDGE_SEARCH` of ``j`` (closed form, one projection per position): a
+    slip a few samples from the edge would otherwise inflate the sigma by which
+    it is to be found."""
     lo, hi = max(j - w, 0), min(j + w, e.size)
     idx = np.arange(lo, hi)[ok[lo:hi]]
     y = e[idx]
@@ -1772,10 +1883,61 @@ def _edge_step(e: FloatArray, ok: BoolArray, j: int, w: int = FIT_WINDOW):
         return float("nan"), float("nan")
     x = (idx - j) / w
     a = np.column_stack([np.ones(idx.size), np.where(after, 0, x), np.where(after, x, 0), after])
-    coef, *_ = np.linalg.lstsq(a, y, rcond=None)
+    pinv = np.linalg.pinv(a)
+    coef = pinv @ y
     r = y - a @ coef
-    cov = (r @ r) / max(idx.size - 4, 1) * np.linalg.pinv(a.T @ a)
+    rss = float(r @ r)
+    ps = np.arange(max(j - EDGE_SEARCH, lo + 3), min(j + EDGE_SEARCH, hi - 3) + 1)
+    ps = ps[np.abs(ps - j) >= 2]
+    if ps.size:
+        st = (idx[:, None] >= ps[None, :]).astype(float)
+        u = st - a @ (pinv @ st)
+        uu = np.einsum("ij,ij->j", u, u)
+        use = uu > 1e-9 * idx.size
+        if use.any():
+            red = (u[:, use].T @ r) ** 2 / uu[use]
+            rss -= float(red.max())
+    cov = max(rss, 0.0) / max(idx.size - 5, 1) * (pinv @ pinv.T)
     return float(coef[3]), float(np.sqrt(cov[3, 3]))
+
+
+EDGE_SEARCH = 4 * STEP_WINDOW
+"""Samples either side of a rest/motion edge searched for a step (a slip) that the
+edge's delay signature does not explain (:func:`check_delays`)."""
+
+
+def _edge_slip(
+    e: FloatArray, ok: BoolArray, j: int, known: float, w: int = FIT_WINDOW
+) -> tuple[int, float]:
+    """A step of ``e`` near the edge ``j`` beyond the delay's ``known`` step there:
+    separate slopes before and after ``j`` and a step at ``p``, ``p`` within
+    :data:`EDGE_SEARCH` of ``j`` with the least residual. Returns ``(p, step)`` (deg)."""
+    lo, hi = max(j - w - EDGE_SEARCH, 0), min(j + w + EDGE_SEARCH, e.size)
+    idx = np.arange(lo, hi)[ok[lo:hi]]
+    y = e[idx] - known * (idx >= j)
+    after = idx >= j
+    x = (idx - j) / w
+    best, best_rss, best_step = j, np.inf, float("nan")
+    for p in range(max(j - EDGE_SEARCH, lo + 1), min(j + EDGE_SEARCH + 1, hi - 1)):
+        st = (idx >= p).astype(float)
+        if st.sum() < 3 or (1 - st).sum() < 3:
+            continue
+        a = np.column_stack([np.ones(idx.size), np.where(after, 0, x), np.where(after, x, 0), st])
+        coef, *_ = np.linalg.lstsq(a, y, rcond=None)
+        r = y - a @ coef
+        rss = float(r @ r)
+        if rss < best_rss:
+            best, best_rss, best_step = p, rss, float(coef[3])
+    return best, best_step
+
+
+def _tau(rows: list[tuple[int, float, float, float]]) -> tuple[float, float]:
+    """Weighted regression of edge steps on speed changes: ``(tau, sigma_tau)`` (s)."""
+    num = sum(st * dv / sg**2 for _, dv, st, sg in rows)
+    den = sum(dv * dv / sg**2 for _, dv, st, sg in rows)
+    if den <= 0:
+        return float("nan"), float("nan")
+    return num / den, 1.0 / math.sqrt(den)
 
 
 def check_delays(
@@ -1785,18 +1947,26 @@ def check_delays(
     t_s: FloatArray,
     *,
     sigma: float = 5.0,
-) -> tuple[list[Issue], list[str], dict[str, float]]:
+) -> tuple[list[Issue], list[str], dict[str, float], list[tuple[str, int, float]]]:
     """A delay beyond the configured ``delay_s``, from the steps of each error where
     the motion starts and stops (Xu et al. Eq. 4: a channel ``tau`` late errs by
-    ``tau omega``, so its error steps by ``tau dv`` at a change of speed ``dv``).
+    ``tau omega``, so its error steps by ``tau dv`` at a change of speed ``dv``),
+    and the slips at those edges that a delay does not explain.
 
     Each edge between rest and motion gives a step (a fit with separate slopes on
-    either side, :data:`FIT_WINDOW` samples) and its standard error; their
-    weighted regression on the speed change gives ``tau`` and ``sigma_tau``. A
-    ``delay`` issue is reported when ``|tau| > sigma sigma_tau`` and ``tau`` at the
-    top speed exceeds one count of the pair (a positive ``tau`` on ``D - X`` means
-    X lags, or D leads); :func:`analyze_log` then compensates it (X read at
-    ``t + tau``, action ``compensated``) and says to configure ``delay_s``.
+    either side, :data:`FIT_WINDOW` samples) and its standard error. A delay steps
+    the error at *every* edge in proportion to the speed change; so each edge is
+    first checked against ``tau`` fitted to the others (leave one out): an edge off
+    by more than ``sigma`` standard errors and one count of the pair has a step of
+    its own, a ``slip`` (located within :data:`EDGE_SEARCH` samples, its size the
+    step beyond the delay's, re-referenced; in every error: D's). Needs three
+    edges; with two that disagree the delay is reported, not compensated. The
+    remaining edges' weighted regression on the speed change gives ``tau`` and
+    ``sigma_tau``. A ``delay`` issue is reported when ``|tau| > sigma sigma_tau``
+    and ``tau`` at the top speed exceeds one count of the pair (a positive ``tau``
+    on ``D - X`` means X lags, or D leads); :func:`analyze_log` then compensates
+    it (X read at ``t + tau``, action ``compensated``) and says to configure
+    ``delay_s``.
 
     Parameters
     ----------
@@ -1812,11 +1982,15 @@ def check_delays(
     Returns
     -------
     issues : list of Issue
-        ``delay`` findings (``size_counts``: the step at the top speed, counts of X).
+        ``delay`` findings (``delay_s``: the delay found, s; ``size_counts``: None)
+        and ``slip`` findings at the edges (``size_counts`` in the channel's counts).
     notes : list of str
         The estimated delays.
     delays_s : dict of str -> float
-        Per flagged error: ``tau`` (s).
+        Per flagged error to compensate: ``tau`` (s).
+    steps : list of (str, int, float)
+        The edge slips as ``(error, first sample after the step, step in deg)``, to
+        be subtracted from the error from that sample on.
     """
     segs = segmentation.segments
     v = segmentation.velocity_deg_s
@@ -1832,25 +2006,97 @@ def check_delays(
     issues: list[Issue] = []
     notes: list[str] = []
     taus: dict[str, float] = {}
+    steps: list[tuple[str, int, float]] = []
     if not edges:
-        return issues, notes, taus
+        return issues, notes, taus, steps
     d_count = encoders.d.count_deg if encoders.d is not None else 0.0
     top = max(abs(dv) for _, dv in edges)
+    # per error: the edges whose step a delay does not explain
+    odd: dict[str, list[tuple[int, int, float]]] = {}
+    fits: dict[str, tuple[list, float]] = {}
     for name, e in errors_deg.items():
         ch = ERRORS[name][0]
         ok = np.isfinite(e)
-        num = den = 0.0
+        one_count = math.hypot(d_count, encoders.channel(ch).count_deg)
+        rows = []
         for j, dv in edges:
             st, sg = _edge_step(e, ok, j)
             if np.isfinite(st) and sg > 0:
-                num += st * dv / sg**2
-                den += dv * dv / sg**2
-        if den <= 0:
+                rows.append((j, dv, st, sg))
+        if not rows:
             continue
-        tau, s_tau = num / den, 1.0 / math.sqrt(den)
-        one_count = math.hypot(d_count, encoders.channel(ch).count_deg)
+        odd[name] = []
+        while len(rows) >= 3:
+            worst, z_w, tau_w = -1, 0.0, 0.0
+            for k, (_j, dv, st, sg) in enumerate(rows):
+                tk, sk = _tau(rows[:k] + rows[k + 1 :])
+                if not np.isfinite(tk):
+                    continue
+                r = st - tk * dv
+                z = abs(r) / math.hypot(sg, dv * sk)
+                if z > z_w and abs(r) > one_count:
+                    worst, z_w, tau_w = k, z, tk
+            if worst < 0 or z_w <= sigma:
+                break
+            j, dv, st, sg = rows.pop(worst)
+            p, size = _edge_slip(e, ok, j, tau_w * dv)
+            if np.isfinite(size):
+                odd[name].append((j, p, size))
+        fits[name] = (rows, one_count)
+    # an edge slip in every error is D's
+    names = [n for n in odd]
+    for name in names:
+        ch = ERRORS[name][0]
+        for j, p, size in odd[name]:
+            if any(s[0] == name and abs(s[1] - p) <= 2 for s in steps):
+                continue
+            partners = []
+            for other in names:
+                if other == name:
+                    continue
+                m = [q for q in odd[other] if q[0] == j and abs(q[2] - size) < 0.5 * abs(size)]
+                if m:
+                    partners.append((other, m[0]))
+            if len(names) > 1 and len(partners) == len(names) - 1:
+                owner = "d"
+                targets = [(name, p, size)] + [(o, q[1], q[2]) for o, q in partners]
+            else:
+                owner = ch if len(names) > 1 else f"{ch} or d"
+                targets = [(name, p, size)]
+            steps += targets
+            count = d_count if owner == "d" else encoders.channel(ch).count_deg
+            size_counts = size / count * (1 if owner == "d" else -1)
+            issues.append(
+                Issue(
+                    owner,
+                    "slip",
+                    p,
+                    p,
+                    1,
+                    float(t_s[p]),
+                    float(t_s[p]),
+                    size_counts,
+                    "re-referenced",
+                )
+            )
+            notes.append(
+                f"{name}: a step of {size:+.3g} deg at sample {p}, at a rest/motion edge, "
+                "that the other edges' delay signature does not explain: a slip, re-referenced"
+            )
+    for name, (rows, one_count) in fits.items():
+        ch = ERRORS[name][0]
+        tau, s_tau = _tau(rows)
+        if not np.isfinite(tau):
+            continue
         if abs(tau) > sigma * s_tau and abs(tau) * top > one_count:
             a, b = edges[0][0], edges[-1][0]
+            consistent = True
+            if len(rows) == 2:
+                # one residual degree of freedom: two edges that disagree with one
+                # delay may be a slip at one of them; not compensated
+                r = [st - tau * dv for _, dv, st, _ in rows]
+                z = max(abs(ri) / sg for ri, (_, _, _, sg) in zip(r, rows, strict=True))
+                consistent = z <= sigma
             issues.append(
                 Issue(
                     f"{ch} or d",
@@ -1860,18 +2106,26 @@ def check_delays(
                     len(edges),
                     float(t_s[a]),
                     float(t_s[b]),
-                    -tau * top / encoders.channel(ch).count_deg,
-                    "compensated",
+                    None,
+                    "compensated" if consistent else "reported",
+                    delay_s=tau,
                 )
             )
-            taus[name] = tau
-            notes.append(
-                f"{name}: steps at the motion edges say {ch.upper()} lags D by "
-                f"{tau * 1e3:+.2f} +- {s_tau * 1e3:.2f} ms beyond the configured delay_s "
-                f"({tau * top:.2g} deg at {top:.2g} deg/s): compensated (X read at t + "
-                "tau); configure delay_s"
-            )
-    return issues, notes, taus
+            if consistent:
+                taus[name] = tau
+                notes.append(
+                    f"{name}: steps at the motion edges say {ch.upper()} lags D by "
+                    f"{tau * 1e3:+.2f} +- {s_tau * 1e3:.2f} ms beyond the configured delay_s "
+                    f"({tau * top:.2g} deg at {top:.2g} deg/s): compensated (X read at t + "
+                    "tau); configure delay_s"
+                )
+            else:
+                notes.append(
+                    f"{name}: the two motion edges' steps disagree with one delay "
+                    f"({tau * 1e3:+.2f} ms): a delay or a slip at an edge; not compensated"
+                )
+    issues.sort(key=lambda i: i.first_sample)
+    return issues, notes, taus, steps
 
 
 def min_samples(sample_rate_hz: float) -> int:

@@ -1,0 +1,115 @@
+"""Faulty-data review 3 (encoders): slips at the motion edges, configuration slips,
+the exported TPOINT terms, their standard errors, bookkeeping of the issues."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import antenna_metrology as am
+from antenna_metrology.encoders import EncoderSet, analyze_log, simulate_log
+from antenna_metrology.errors import InputError
+
+# one count of each channel of the pair in quadrature (docs/encoders.md, fault matrix)
+SIGMA_BACKLASH_DEG = 9.6e-4
+SIGMA_BEARING_DEG = 8.0e-4
+
+
+@pytest.fixture(scope="module")
+def enc():
+    return EncoderSet.from_config(am.load_example("seed-elevation-lab").encoders)
+
+
+@pytest.fixture(scope="module")
+def log(enc):
+    return simulate_log(enc)[0]
+
+
+@pytest.fixture(scope="module")
+def clean(enc, log):
+    return analyze_log(log, enc)
+
+
+def _copy(cols):
+    return {k: np.array(v, copy=True) for k, v in cols.items()}
+
+
+def _cycle(an, name):
+    return an.statistics()[name].cycle
+
+
+@pytest.mark.parametrize(
+    ("col", "first", "size", "name", "sigma"),
+    [
+        # finding 1: at the 90 deg turnaround (the up segment ends at 8600), under
+        # A's rate limit: was taken for a 13.7 ms delay, backlash mean -12.6 %
+        ("a_counts", 8600, 100, "backlash", SIGMA_BACKLASH_DEG),
+        # at the start of the way down (8701) and a few samples into the motion
+        ("a_counts", 8701, -80, "backlash", SIGMA_BACKLASH_DEG),
+        ("a_counts", 8606, 60, "backlash", SIGMA_BACKLASH_DEG),
+        # finding 2: at motion start (sample 100 is the last of the first rest),
+        # beyond C's rate limit: was a "glitch 87-99" and the bearing mean -0.139 deg
+        ("c_counts", 100, 4000, "bearing", SIGMA_BEARING_DEG),
+        ("c_counts", 101, -4000, "bearing", SIGMA_BEARING_DEG),
+    ],
+)
+def test_slip_at_a_motion_edge_is_a_slip_re_referenced(
+    enc, log, clean, col, first, size, name, sigma
+):
+    bad = _copy(log)
+    bad[col][first:] += size
+    an = analyze_log(bad, enc)
+    ch = col[0]
+    slips = [i for i in an.issues if i.kind == "slip"]
+    assert [i.channel for i in slips] == [ch]
+    # where it is: within the 2 samples the step fit resolves at one count of noise
+    assert abs(slips[0].first_sample - first) <= 2
+    # its size within a count of the pair (the statistics' resolution)
+    count_deg = enc.channel(ch).count_deg
+    assert slips[0].size_counts * count_deg == pytest.approx(size * count_deg, abs=sigma)
+    assert not [i for i in an.issues if i.kind in ("delay", "glitch")]
+    # the statistics are the clean run's within a count of the pair (the step's fit
+    # leaves a fraction of a count; observed <= 0.4 sigma)
+    for key in ("up", "down", "cycle"):
+        got, ref = an.statistics()[name], clean.statistics()[name]
+        for part in ("mean_deg", "max_deg"):
+            assert getattr(getattr(got, key), part) == pytest.approx(
+                getattr(getattr(ref, key), part), abs=sigma
+            )
+
+
+def test_a_real_delay_is_still_found_with_its_value(enc, log):
+    # finding 11: the delay issue carries the delay (s), not a meaningless count size
+    bad = _copy(log)
+    bad["a_counts"] = np.concatenate([bad["a_counts"][:2], bad["a_counts"][:-2]])
+    an = analyze_log(bad, enc)
+    (dly,) = [i for i in an.issues if i.kind == "delay"]
+    # two samples at 100 Hz: 20 ms; sigma about 0.1 ms, the 0.5 count noise and the
+    # mechanism near the edges leave ~1 ms of bias (observed 19.6 ms)
+    assert dly.delay_s == pytest.approx(0.020, abs=0.002)
+    assert dly.size_counts is None and dly.action == "compensated"
+    assert an.as_dict()["issues"][0]["delay_s"] == dly.delay_s
+    assert not [i for i in an.issues if i.kind == "slip"]
+
+
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        (lambda x: -x, "channel A moves against D.*sign in \\[encoders.a\\]"),
+        (lambda x: 2 * x, "channel A moves 1.99\\d* x D's range.*counts_per_rev or ratio"),
+        (lambda x: x // 2, "channel A moves 0.49\\d* x D's range.*counts_per_rev or ratio"),
+    ],
+)
+def test_configuration_slip_on_a_channel_is_refused(enc, log, change, match):
+    # finding 3: a negated A gave a backlash mean of 85.3 deg with a "delay" only
+    bad = _copy(log)
+    bad["a_counts"] = change(bad["a_counts"])
+    with pytest.raises(InputError, match=match):
+        analyze_log(bad, enc)
+
+
+def test_clean_log_is_plausible_and_unchanged(clean):
+    assert clean.issues == []
+    # the calibration pins (tests/encoders/test_encoders.py), here at the count
+    assert _cycle(clean, "backlash").mean_deg == pytest.approx(0.2104, abs=1e-4)
+    assert _cycle(clean, "bearing").mean_deg == pytest.approx(0.0305, abs=1e-4)
