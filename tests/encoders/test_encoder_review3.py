@@ -113,3 +113,40 @@ def test_clean_log_is_plausible_and_unchanged(clean):
     # the calibration pins (tests/encoders/test_encoders.py), here at the count
     assert _cycle(clean, "backlash").mean_deg == pytest.approx(0.2104, abs=1e-4)
     assert _cycle(clean, "bearing").mean_deg == pytest.approx(0.0305, abs=1e-4)
+
+
+@pytest.mark.parametrize(
+    ("col", "rows", "name"),
+    [
+        ("c_counts", slice(4000, 4200), "bearing"),  # C stuck 2 s while moving
+        ("a_counts", slice(4001, None), "backlash"),  # A stuck to the end
+    ],
+)
+def test_excluded_samples_count_what_was_excluded(enc, log, col, rows, name):
+    # finding 10: a stuck C or A listed as "excluded" gave excluded_samples = 0
+    bad = _copy(log)
+    bad[col][rows] = bad[col][rows.start]
+    an = analyze_log(bad, enc)
+    doc = an.as_dict()
+    nan = int((~np.isfinite(an.errors_deg[name])).sum())
+    assert nan > 0 and any(i.action == "excluded" for i in an.issues)
+    assert doc["excluded_samples_by_error"][name] == nan
+    assert doc["excluded_samples"] == nan
+    # what the statistics were computed on: every sample less the excluded ones
+    st = an.statistics()[name]
+    assert st.up.samples + st.down.samples <= an.t_s.size - nan
+
+
+def test_clean_log_excludes_nothing(clean):
+    doc = clean.as_dict()
+    assert doc["excluded_samples"] == 0
+    assert set(doc["excluded_samples_by_error"].values()) == {0}
+
+
+@pytest.mark.parametrize(("factor", "unit"), [(1e3, "milliseconds"), (1e6, "microseconds")])
+def test_time_in_milliseconds_is_named(enc, log, factor, unit):
+    # finding 13: t_s in ms should give one hint, not thousands of gaps
+    bad = _copy(log)
+    bad["t_s"] = bad["t_s"] * factor
+    with pytest.raises(InputError, match=f"t_s looks like {unit}"):
+        analyze_log(bad, enc)

@@ -282,6 +282,7 @@ def test_as_dict_is_the_cli_json(run):
         "segments",
         "notes",
         "reference",
+        "excluded_samples_by_error",
     }
     # the reference window: the first 1 s of the first rest, its mean subtracted
     assert doc["reference"]["first_sample"] == 0 and doc["reference"]["end_s"] == 1.0

@@ -392,6 +392,29 @@ class Analysis(Result):
             )
         return self._statistics
 
+    def excluded(self) -> dict[str, int]:
+        """Samples left out of each error's statistics, and of any (``"any"``).
+
+        A sample is excluded from an error when its time or D is bad
+        (``~valid``) or the error is NaN there (the error's other channel
+        excluded: a glitch, a stuck run); ``excluded_samples`` in :meth:`as_dict`
+        is ``"any"`` (before review 3 it counted ``~valid`` only, so a stuck C or
+        a glitch on A listed as ``excluded`` showed 0).
+
+        Returns
+        -------
+        dict of str -> int
+            Per error name, and ``"any"``: the union.
+        """
+        out: dict[str, int] = {}
+        union = ~self.valid
+        for name, e in self.errors_deg.items():
+            m = ~self.valid | ~np.isfinite(e)
+            out[name] = int(m.sum())
+            union = union | m
+        out["any"] = int(union.sum())
+        return out
+
     def hysteresis(self, bin_deg: float = 1.0) -> Hysteresis:
         """The hysteresis loops of every separated error (:func:`hysteresis_loops`).
 
@@ -436,7 +459,8 @@ class Analysis(Result):
 
     def as_dict(self) -> dict[str, Any]:
         """Statistics per error (``up``, ``down``, ``cycle``, and ``cycles`` when there
-        are two or more), ``samples``, ``excluded_samples``, ``issues``, ``segments``,
+        are two or more), ``samples``, ``excluded_samples`` (left out of any error's
+        statistics), ``excluded_samples_by_error``, ``issues``, ``segments``,
         ``notes`` and ``reference`` (the window the errors are referenced to)."""
         doc: dict[str, Any] = {}
         for name, summary in self.statistics().items():
@@ -445,7 +469,9 @@ class Analysis(Result):
                 d.pop("cycles")
             doc[name] = d
         doc["samples"] = int(self.t_s.size)
-        doc["excluded_samples"] = int((~self.valid).sum())
+        excl = self.excluded()
+        doc["excluded_samples"] = excl.pop("any")
+        doc["excluded_samples_by_error"] = excl
         doc["issues"] = [i.as_dict() for i in self.issues]
         doc["segments"] = [s.as_dict() for s in self.segments]
         doc["notes"] = list(self.notes)
@@ -561,7 +587,8 @@ def check_time(t_s: ArrayLike, sample_rate_hz: float) -> TimeCheck:
         A time stamp is not finite; the time decreases over more than half of the
         log (reversed?); or the log's median sampling rate differs from
         ``sample_rate_hz`` by more than 25 % ("log sampled at about 100 Hz,
-        configuration says 1000 Hz").
+        configuration says 1000 Hz"; at 1000x or 1e6x the period, "t_s looks like
+        milliseconds" / "microseconds").
     """
     t = np.asarray(t_s, dtype=float)
     if t.ndim != 1:
@@ -585,9 +612,13 @@ def check_time(t_s: ArrayLike, sample_rate_hz: float) -> TimeCheck:
     if pos.size >= 2:
         med = float(np.median(pos))
         if not 0.8 <= med / period <= 1.25:
+            hint = ""
+            for factor, unit in ((1e3, "milliseconds"), (1e6, "microseconds")):
+                if 0.8 <= med / period / factor <= 1.25:
+                    hint = f": t_s looks like {unit} (the log's t_s must be in seconds)"
             raise InputError(
                 f"t_s: log sampled at about {1.0 / med:.4g} Hz, configuration says "
-                f"{sample_rate_hz:g} Hz (sample_rate_hz)"
+                f"{sample_rate_hz:g} Hz (sample_rate_hz){hint}"
             )
     back = np.concatenate([[False], dt <= 0])
     # in-order samples: indices v, times tv; excess = missing grid steps between them
@@ -2614,7 +2645,7 @@ def analyze_stream(
                         s4[3], s4[4] = float(abs(x[k])), float(x[k])
         n = an.t_s.size
         n_total += n
-        n_excluded += int((~an.valid).sum())
+        n_excluded += an.excluded()["any"]
         offset += n
 
     def stats(parts: list[dict[str, list[float]]], name: str) -> ErrorStatistics:
