@@ -86,7 +86,7 @@ def test_chain(run, lab, tmp_path):
     tp = corr["tpoint_arcsec"]
     ok = np.isfinite(an.error("bearing")) & (an.segment != 0)
     d = an.elevation_deg[ok]
-    c = d - an.error("bearing")[ok]
+    c = d - an.error("bearing")[ok] - an.reference_deg["bearing"]  # the raw C
     rad = np.deg2rad(d)
     pred = d - (tp["IE"] + tp["ECEC"] * np.cos(rad) + tp["ECES"] * np.sin(rad)) / 3600
     after = np.sqrt(np.mean((c - pred) ** 2))

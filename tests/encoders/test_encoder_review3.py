@@ -150,3 +150,56 @@ def test_time_in_milliseconds_is_named(enc, log, factor, unit):
     bad["t_s"] = bad["t_s"] * factor
     with pytest.raises(InputError, match=f"t_s looks like {unit}"):
         analyze_log(bad, enc)
+
+
+def test_exported_tpoint_terms_apply_to_the_raw_readings(enc, log, clean):
+    # finding 4: the exported IE was relative to the reference window (12" off on
+    # the raw readings): apply the file's own formula to the log's raw counts
+    from antenna_metrology.encoders import channel_degrees, fit_correction
+
+    cm = fit_correction(clean)
+    doc = cm.as_dict()
+    tp = doc["tpoint_arcsec"]
+    c_deg = channel_degrees(log["c_counts"], enc.c)
+    d_deg = channel_degrees(log["d_counts"], enc.d)
+    t = np.asarray(log["t_s"])
+    el = np.interp(t + enc.d.delay_s, t, d_deg)  # the true elevation: D read at t + delay_s
+    rad = np.deg2rad(el)
+    pred = el - (tp["IE"] + tp["ECEC"] * np.cos(rad) + tp["ECES"] * np.sin(rad)) / 3600.0
+    moving = clean.segment != 0
+    resid_arcsec = (c_deg - pred)[moving] * 3600.0
+    # a least-squares fit leaves a zero mean residual: observed 1e-13" (12.0" before)
+    assert abs(resid_arcsec.mean()) < 0.01
+    rms = float(np.sqrt(np.mean(resid_arcsec**2)))
+    raw_rms = float(np.sqrt(np.mean(((c_deg - el)[moving] * 3600.0) ** 2)))
+    # the RMS drops as the file reports (118" -> 3.2"; 12.4" before)
+    assert rms == pytest.approx(doc["round_trip_rms_arcsec"]["tpoint_applied"], rel=1e-6)
+    assert raw_rms == pytest.approx(doc["round_trip_rms_arcsec"]["uncorrected"], rel=1e-6)
+    assert rms < 0.05 * raw_rms
+    assert doc["reference_deg"] == clean.reference_deg["bearing"]
+
+
+def test_tpoint_standard_errors_cover_the_two_halves_of_a_log(clean):
+    # finding 12: white-residual standard errors (0.28") were 65x too small: the
+    # pitch-up and pitch-down halves of one cycle give IE 19" apart. Block-robust:
+    # the halves within 3 combined sigma (observed 2.3), the white ones at 62
+    from antenna_metrology.encoders import tpoint_terms
+
+    e, el, seg = clean.error("bearing"), clean.elevation_deg, clean.segment
+    halves = []
+    for sgn in (1, -1):
+        ok = np.isfinite(e) & (seg == sgn)
+        halves.append(tpoint_terms(el[ok], e[ok], seg[ok]))
+    d_ie = halves[0]["terms_arcsec"]["IE"] - halves[1]["terms_arcsec"]["IE"]
+    sig = np.hypot(*(h["sigma_arcsec"]["IE"] for h in halves))
+    sig_white = np.hypot(*(h["sigma_white_arcsec"]["IE"] for h in halves))
+    assert abs(d_ie) > 10.0  # the direction dependence is there to be covered
+    assert abs(d_ie) <= 3.0 * sig
+    assert abs(d_ie) > 10.0 * sig_white  # what the white assumption claimed
+    # the pooled fit's IE sigma covers both halves' IE (observed 9.9")
+    from antenna_metrology.encoders import fit_correction
+
+    cm = fit_correction(clean)
+    ie0 = cm.tpoint_arcsec["IE"] - cm.reference_deg * 3600.0
+    for h in halves:
+        assert abs(h["terms_arcsec"]["IE"] - ie0) <= 3.0 * cm.tpoint_sigma_arcsec["IE"]

@@ -321,7 +321,11 @@ def test_correction_model_is_a_result(run):
     assert doc["harmonics"] == 2 and len(doc["coefficients_deg"]["up"]) == 2 * 2 + 1
     assert doc["table"]["up_deg"] == cm.table_deg["up"]
     same = fit_correction_arrays(
-        run[2].elevation_deg, run[2].error("bearing"), run[2].segment, harmonics=2
+        run[2].elevation_deg,
+        run[2].error("bearing"),
+        run[2].segment,
+        harmonics=2,
+        reference_deg=run[2].reference_deg["bearing"],
     )
     assert same.as_dict() == doc
 

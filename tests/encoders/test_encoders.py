@@ -285,16 +285,19 @@ def test_correction_model_residuals_and_tpoint_terms(enc):
     # e = IE + ECEC cos + ECES sin (the sign was flipped before issue 10)
     tp = cm.tpoint_arcsec
     el = np.array([10.0, 50.0, 85.0])
+    # IE includes the reference offset (review 3: the terms apply to the raw readings)
+    ref = an.reference_deg["bearing"]
+    assert cm.reference_deg == ref
     model = (
         tp["IE"] + tp["ECEC"] * np.cos(np.deg2rad(el)) + tp["ECES"] * np.sin(np.deg2rad(el))
-    ) / 3600
+    ) / 3600 - ref
     both = 0.5 * (cm.predict_deg(el, np.ones(3, bool)) + cm.predict_deg(el, np.zeros(3, bool)))
     assert np.abs(model - both).max() < 3 * r["tpoint_terms_both"]
     # the round trip on the log: the formula applied to D predicts C; the residual
     # drops from 426" to 12" (with the old signs it doubled, to 851")
     ok = np.isfinite(an.error("bearing")) & (an.segment != 0)
     d = an.elevation_deg[ok]
-    c = d - an.error("bearing")[ok]
+    c = d - an.error("bearing")[ok] - ref  # the raw reading of C
     rad = np.deg2rad(d)
 
     def applied(sign):
@@ -316,12 +319,27 @@ def test_tpoint_terms_standard_errors_and_correlation(enc):
     a = np.column_stack([np.ones(el.size), np.cos(el), np.sin(el)])
     coef, *_ = np.linalg.lstsq(a, an.error("bearing")[ok], rcond=None)
     r = an.error("bearing")[ok] - a @ coef
-    cov = (r @ r) / (el.size - 3) * np.linalg.inv(a.T @ a) * 3600**2
+    cov_white = (r @ r) / (el.size - 3) * np.linalg.inv(a.T @ a) * 3600**2
+    got = [cm.tpoint_sigma_white_arcsec[k] for k in ("IE", "ECEC", "ECES")]
+    np.testing.assert_allclose(got, np.sqrt(np.diag(cov_white)), rtol=1e-9)
+    # the reported ones are block-robust (review 3): 4 contiguous blocks per motion
+    # segment, the sandwich (A^T A)^-1 sum g g^T (A^T A)^-1 G / (G - 3)
+    seg = an.segment[ok]
+    g = []
+    for part in np.split(np.arange(el.size), np.flatnonzero(np.diff(seg) != 0) + 1):
+        for blk in np.array_split(part, 4):
+            g.append(a[blk].T @ r[blk])
+    g = np.array(g)
+    bread = np.linalg.inv(a.T @ a)
+    cov = bread @ (g.T @ g) @ bread * len(g) / (len(g) - 3) * 3600**2
     sig = np.sqrt(np.diag(cov))
     got = [cm.tpoint_sigma_arcsec[k] for k in ("IE", "ECEC", "ECES")]
     np.testing.assert_allclose(got, sig, rtol=1e-9)
+    assert min(np.array(got) / np.sqrt(np.diag(cov_white))) > 10  # white: far too small
     corr = np.array(cm.tpoint_correlation)
-    np.testing.assert_allclose(corr, cov / np.outer(sig, sig), atol=1e-9)
+    # the design's correlation: what the arc separates
+    sig_w = np.sqrt(np.diag(cov_white))
+    np.testing.assert_allclose(corr, cov_white / np.outer(sig_w, sig_w), atol=1e-9)
     np.testing.assert_allclose(np.diag(corr), 1.0, atol=1e-12)
     # over 5-90 deg, 1 and cos E are nearly collinear: the model says so
     assert corr[0, 1] < -0.95

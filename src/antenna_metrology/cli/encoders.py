@@ -215,7 +215,9 @@ def model(log, config, which, harmonics, output, plot, as_json):
             header=f"Elevation correction from {log} ({which} = D - X); degrees unless "
             "the key says arcsec; [correction.labels] says what each array is.\n"
             "TPOINT terms: el_encoder = el - IE - ECEC cos(el) - ECES sin(el), el the "
-            "true elevation;\ntpoint_sigma_arcsec: their standard errors, "
+            "true elevation (D read at t + its delay_s), C and D the raw readings "
+            "(IE includes reference_deg);\ntpoint_sigma_arcsec: their block-robust "
+            "standard errors, "
             "tpoint_correlation: their correlation (order IE, ECEC, ECES).",
         )
     doc = {"output": str(output), **{k: v for k, v in cm.as_dict().items() if k != "table"}}

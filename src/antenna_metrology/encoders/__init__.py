@@ -59,7 +59,7 @@ from .analysis import (
     separate_errors,
     unwrap_counts,
 )
-from .correction import CorrectionModel, fit_correction, fit_correction_arrays
+from .correction import CorrectionModel, fit_correction, fit_correction_arrays, tpoint_terms
 from .mechanism import (
     bearing_deviation_angle_deg,
     center_distance_mm,
@@ -143,6 +143,7 @@ __all__ = [
     "segment_motion",
     "separate_errors",
     "simulate_log",
+    "tpoint_terms",
     "unwrap_counts",
 ]
 

@@ -31,7 +31,13 @@ from ..results import Result
 if TYPE_CHECKING:
     from .analysis import Analysis
 
-__all__ = ["CorrectionModel", "fit_correction", "fit_correction_arrays"]
+__all__ = [
+    "TPOINT_BLOCKS_PER_SEGMENT",
+    "CorrectionModel",
+    "fit_correction",
+    "fit_correction_arrays",
+    "tpoint_terms",
+]
 
 
 def _design(el_deg: NDArray, harmonics: int) -> NDArray:
@@ -94,18 +100,28 @@ class CorrectionModel(Result):
         (``harmonic_<dir>``), the table (``table_<dir>``) and the TPOINT terms
         (``tpoint_terms_both``).
     tpoint_sigma_arcsec : dict of str -> float
-        Standard errors of ``IE``, ``ECEC``, ``ECES`` (arcsec): ``s^2 (A^T A)^-1``
-        with ``s`` the fit's residual RMS and ``A`` its design matrix
-        ``[1, cos E, sin E]`` (white residuals assumed; the residual is mostly the
-        direction-dependent part, so read these as a lower bound).
+        Standard errors of ``IE``, ``ECEC``, ``ECES`` (arcsec), block-robust
+        (:func:`tpoint_terms`: the residual is smooth, mostly the
+        direction-dependent part; white residuals gave standard errors 65x too
+        small, review 3).
     tpoint_correlation : list of list of float, shape (3, 3)
-        Their correlation matrix, rows and columns in the order ``IE, ECEC, ECES``.
+        Their correlation matrix (of the design ``(A^T A)^-1``: what the arc
+        separates), rows and columns in the order ``IE, ECEC, ECES``.
     round_trip_rms_arcsec : dict of str -> float
         The exported formula applied to the log itself: RMS of ``C - D``
         (``uncorrected``) and of ``C - (D - IE - ECEC cos D - ECES sin D)``
         (``tpoint_applied``), arcsec; the second must be the smaller.
     warnings : list of str
         E.g. terms the arc does not separate (|correlation| > 0.95).
+    reference_deg : float
+        The error's reference offset (deg, :attr:`Analysis.reference_deg`: its mean
+        over the reference window, subtracted by the analysis). ``IE`` includes it,
+        so the terms apply to the raw readings; the table and ``coefficients_deg``
+        are of the referenced error (add ``reference_deg`` for the raw one).
+    tpoint_sigma_white_arcsec : dict of str -> float
+        The white-residual standard errors ``s^2 (A^T A)^-1`` (arcsec), for comparison.
+    effective_samples : float or None
+        The number of independent samples the fit is worth for ``IE``.
     """
 
     error: str
@@ -120,6 +136,9 @@ class CorrectionModel(Result):
     tpoint_correlation: list[list[float]] = field(default_factory=list)
     round_trip_rms_arcsec: dict[str, float] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    reference_deg: float = 0.0
+    tpoint_sigma_white_arcsec: dict[str, float] = field(default_factory=dict)
+    effective_samples: float | None = None
 
     def predict_deg(
         self, el_deg: ArrayLike, going_up: ArrayLike, kind: str = "harmonic"
@@ -170,6 +189,9 @@ class CorrectionModel(Result):
             "tpoint_terms": ["IE", "ECEC", "ECES"],
             "tpoint_correlation": self.tpoint_correlation,
             "round_trip_rms_arcsec": self.round_trip_rms_arcsec,
+            "reference_deg": self.reference_deg,
+            "tpoint_sigma_white_arcsec": self.tpoint_sigma_white_arcsec,
+            "effective_samples": self.effective_samples,
             "warnings": list(self.warnings),
             "coefficient_terms": terms,
             "coefficients_deg": self.coefficients_deg,
@@ -186,11 +208,18 @@ class CorrectionModel(Result):
                 "tpoint_arcsec": "IE, ECEC, ECES (arcsec): el_encoder = el - IE - "
                 "ECEC cos(el) - ECES sin(el), el the true elevation (deg)",
                 "tpoint_sigma_arcsec": "one-sigma standard errors of IE, ECEC, ECES "
-                "(arcsec), from the fit's residuals and design matrix",
+                "(arcsec), block-robust: the fit's residuals summed over contiguous "
+                "blocks of each motion segment (TPOINT_BLOCKS_PER_SEGMENT), the residual being "
+                "correlated along the arc; effective_samples: what the fit is worth for IE",
+                "tpoint_sigma_white_arcsec": "the same assuming white residuals (arcsec)",
+                "reference_deg": "the error's mean over the analysis' reference window "
+                "(deg): IE includes it (the terms apply to the raw C and D readings); "
+                "coefficients_deg and table are relative to it",
                 "tpoint_correlation": "3 x 3 correlation matrix, rows and columns in "
                 "the order of tpoint_terms",
                 "round_trip_rms_arcsec": "RMS of C - D (uncorrected) and of C minus the "
-                "formula above applied to D (tpoint_applied), on the fitted log (arcsec)",
+                "formula above applied to D (tpoint_applied), on the fitted log's raw "
+                "readings (arcsec)",
                 "coefficients_deg": "per direction (up, down), the coefficients named in "
                 "coefficient_terms of error(E) = a0 + sum_k ak cos(kE) + bk sin(kE) (deg)",
                 "table.elevation_deg": "bin centres, true elevation (deg)",
@@ -235,6 +264,7 @@ def fit_correction(
         error=error,
         harmonics=harmonics,
         bin_deg=bin_deg,
+        reference_deg=float(analysis.reference_deg.get(error, 0.0)),
     )
 
 
@@ -246,6 +276,7 @@ def fit_correction_arrays(
     error: str = "bearing",
     harmonics: int = 3,
     bin_deg: float = 1.0,
+    reference_deg: float = 0.0,
 ) -> CorrectionModel:
     """:func:`fit_correction` on plain arrays.
 
@@ -261,6 +292,9 @@ def fit_correction_arrays(
         Its name, carried into the model.
     harmonics : int
     bin_deg : float
+    reference_deg : float
+        The offset subtracted from the error when it was referenced (deg): added
+        to ``IE`` so the terms apply to the raw readings.
 
     Returns
     -------
@@ -313,17 +347,12 @@ def fit_correction_arrays(
             np.sqrt(np.mean((e[sel] - np.interp(el[sel], centre, tab)) ** 2))
         )
         resid[f"uncorrected_{label}"] = float(np.sqrt(np.mean(e[sel] ** 2)))
-    a1 = _design(el[ok], 1)
-    c1, *_ = np.linalg.lstsq(a1, e[ok], rcond=None)
-    # C = D - e and el_encoder = el - IE - ECEC cos - ECES sin: IE, ECEC, ECES = +c1
     names = ("IE", "ECEC", "ECES")
-    tp = {k: float(c1[i] * 3600) for i, k in enumerate(names)}
-    r1 = e[ok] - a1 @ c1
-    resid["tpoint_terms_both"] = float(np.sqrt(np.mean(r1**2)))
-    dof = max(int(ok.sum()) - 3, 1)
-    cov = float(r1 @ r1) / dof * np.linalg.inv(a1.T @ a1) * 3600.0**2
-    sig = np.sqrt(np.diag(cov))
-    corr = cov / np.outer(sig, sig)
+    tfit = tpoint_terms(el[ok], e[ok], seg[ok], reference_deg=reference_deg)
+    tp = tfit["terms_arcsec"]
+    resid["tpoint_terms_both"] = tfit["residual_rms_deg"]
+    sig = np.array([tfit["sigma_arcsec"][k] for k in names])
+    corr = np.asarray(tfit["correlation"])
     warnings = []
     for i, j in ((0, 1), (0, 2), (1, 2)):
         if abs(corr[i, j]) > 0.95:
@@ -332,9 +361,10 @@ def fit_correction_arrays(
                 f"the arc {lo:.0f}-{hi:.0f} deg does not separate {names[i]} and {names[j]} "
                 f"(correlation {corr[i, j]:+.3f}): only their combination is determined"
             )
-    # the round trip: the exported formula applied to the log (el = D, C = D - e)
+    # the round trip: the exported formula applied to the log's readings (el = D,
+    # C = D - e - reference)
     d_el = el[ok]
-    c_enc = d_el - e[ok]
+    c_enc = d_el - e[ok] - float(reference_deg)
     rad = np.deg2rad(d_el)
     pred = d_el - (tp["IE"] + tp["ECEC"] * np.cos(rad) + tp["ECES"] * np.sin(rad)) / 3600.0
     round_trip = {
@@ -354,4 +384,99 @@ def fit_correction_arrays(
         corr.tolist(),
         round_trip,
         warnings,
+        float(reference_deg),
+        tfit["sigma_white_arcsec"],
+        tfit["effective_samples"],
     )
+
+
+#: contiguous blocks per motion segment of the block-robust TPOINT covariance
+TPOINT_BLOCKS_PER_SEGMENT = 4
+
+
+def tpoint_terms(
+    el_deg: ArrayLike, err_deg: ArrayLike, segment: ArrayLike, *, reference_deg: float = 0.0
+) -> dict[str, Any]:
+    """The TPOINT terms ``IE``, ``ECEC``, ``ECES`` of an error, with standard errors
+    that allow for its correlated residual.
+
+    Least squares of the error on ``[1, cos E, sin E]``; ``C = D - e`` and
+    ``el_encoder = el - IE - ECEC cos el - ECES sin el`` give ``IE, ECEC, ECES =
+    a0 + reference_deg, a1, b1``. The residual is smooth along the arc (the
+    direction-dependent part, higher harmonics), so its samples are not
+    independent: the covariance is the block-robust sandwich ``(A^T A)^-1
+    (sum_b g_b g_b^T) (A^T A)^-1 G / (G - 3)``, ``g_b = A_b^T r_b`` over ``G``
+    contiguous blocks, :data:`TPOINT_BLOCKS_PER_SEGMENT` per motion segment (the
+    residual correlated within a block, not between blocks). The white-residual
+    ``s^2 (A^T A)^-1`` gave standard errors 65x too small on the seed-lab twin
+    (review 3: 0.28" while the pitch-up and pitch-down halves differ by 19").
+
+    Parameters
+    ----------
+    el_deg : array_like, shape (n,)
+        Elevation (deg), the motion samples only.
+    err_deg : array_like, shape (n,)
+        The error ``D - C`` (deg), finite.
+    segment : array_like of int, shape (n,)
+        Motion direction per sample (+1 up, -1 down); a change starts a new segment.
+    reference_deg : float
+        The offset subtracted from the error when it was referenced (deg), added to ``IE``.
+
+    Returns
+    -------
+    dict
+        ``terms_arcsec``, ``sigma_arcsec``, ``sigma_white_arcsec`` (dicts over
+        ``IE, ECEC, ECES``, arcsec), ``correlation`` (3 x 3 list, of the design
+        ``(A^T A)^-1``: what the arc separates), ``residual_rms_deg``
+        and ``effective_samples`` (``n`` times the white over the block variance of ``IE``).
+
+    Raises
+    ------
+    InputError
+        Fewer than 4 samples.
+    """
+    el = np.asarray(el_deg, dtype=float)
+    e = np.asarray(err_deg, dtype=float)
+    seg = np.asarray(segment)
+    if el.shape != e.shape or seg.shape != el.shape or el.ndim != 1:
+        raise ShapeError(
+            f"el_deg, err_deg, segment: expected equal shapes (n,), got {el.shape}, "
+            f"{e.shape}, {seg.shape}"
+        )
+    if el.size < 4:
+        raise InputError(f"tpoint_terms: need at least 4 samples, got {el.size}")
+    names = ("IE", "ECEC", "ECES")
+    a1 = _design(el, 1)
+    c1, *_ = np.linalg.lstsq(a1, e, rcond=None)
+    r1 = e - a1 @ c1
+    bread = np.linalg.inv(a1.T @ a1)
+    cov_white = float(r1 @ r1) / max(el.size - 3, 1) * bread * 3600.0**2
+    runs = np.flatnonzero(np.diff(seg) != 0) + 1
+    g = [
+        a1[blk].T @ r1[blk]
+        for part in np.split(np.arange(el.size), runs)
+        for blk in np.array_split(part, min(TPOINT_BLOCKS_PER_SEGMENT, part.size))
+        if blk.size
+    ]
+    gm = np.asarray(g)
+    n_blocks = gm.shape[0]
+    cov = cov_white
+    if n_blocks > 3:
+        cov_b = bread @ (gm.T @ gm) @ bread * (n_blocks / (n_blocks - 3)) * 3600.0**2
+        cov = cov_b
+        if np.any(np.diag(cov) < np.diag(cov_white)):
+            cov = cov_white  # never below the white-noise bound
+    sig = np.sqrt(np.diag(cov))
+    sig_w = np.sqrt(np.diag(cov_white))
+    terms = {k: float(c1[i] * 3600) for i, k in enumerate(names)}
+    terms["IE"] += float(reference_deg) * 3600.0
+    return {
+        "terms_arcsec": terms,
+        "sigma_arcsec": {k: float(sig[i]) for i, k in enumerate(names)},
+        "sigma_white_arcsec": {k: float(np.sqrt(cov_white[i, i])) for i, k in enumerate(names)},
+        # the design's correlation (what the arc separates): the block sums of an
+        # exactly fitted error are rounding noise, their correlation meaningless
+        "correlation": (cov_white / np.outer(sig_w, sig_w)).tolist(),
+        "residual_rms_deg": float(np.sqrt(np.mean(r1**2))),
+        "effective_samples": float(el.size * cov_white[0, 0] / cov[0, 0]),
+    }
