@@ -1798,7 +1798,9 @@ def check_plausible(
         ok = moving & np.isfinite(e)
         key = f"[encoders.{ch}]"
         if ok.sum() >= 3:
-            xd, dd = x[ok], d[ok]
+            sel = np.flatnonzero(ok)
+            sel = sel[:: max(1, sel.size // 20000)]  # the range and sign need no more
+            xd, dd = x[sel], d[sel]
             rx, rd = float(np.ptp(xd)), float(np.ptp(dd))
             if rd > PLAUSIBLE_ERROR_DEG:
                 c = np.corrcoef(xd, dd)[0, 1] if rx > 0 else 0.0
@@ -1816,8 +1818,7 @@ def check_plausible(
                         f"in {key} is likely wrong by that factor"
                     )
                     continue
-        good = np.isfinite(e)
-        big = float(np.abs(e[good]).max()) if good.any() else 0.0
+        big = float(np.nanmax(np.abs(e))) if np.isfinite(e).any() else 0.0
         if big > PLAUSIBLE_ERROR_DEG:
             problems.append(
                 f"{source}: {name} ({ERRORS[name][1]}) reaches {big:.4g} deg, beyond the "
