@@ -203,3 +203,18 @@ def test_tpoint_standard_errors_cover_the_two_halves_of_a_log(clean):
     ie0 = cm.tpoint_arcsec["IE"] - cm.reference_deg * 3600.0
     for h in halves:
         assert abs(h["terms_arcsec"]["IE"] - ie0) <= 3.0 * cm.tpoint_sigma_arcsec["IE"]
+
+
+def test_configuration_slip_on_the_reference_names_d(enc, log):
+    bad = _copy(log)
+    bad["d_counts"] = -bad["d_counts"]
+    with pytest.raises(InputError, match=r"every channel disagrees with D .*\[encoders.d\]"):
+        analyze_log(bad, enc)
+
+
+@pytest.mark.parametrize("change", [lambda x: 2 * x, lambda x: x // 2])
+def test_scale_slip_on_the_reference_names_d(enc, log, change):
+    bad = _copy(log)
+    bad["d_counts"] = change(bad["d_counts"])
+    with pytest.raises(InputError, match=r"every channel disagrees with D .*\[encoders.d\]"):
+        analyze_log(bad, enc)

@@ -1790,6 +1790,7 @@ def check_plausible(
     moving = segment != 0
     d = degrees["d"]
     problems = []
+    kinds: list[float] = []  # per problem channel: -1 (sign) or its range ratio
     for name, e in errors_deg.items():
         ch = ERRORS[name][0]
         x = degrees.get(ch)
@@ -1809,6 +1810,7 @@ def check_plausible(
                         f"{source}: channel {ch.upper()} moves against D over the motion "
                         f"(correlation {c:.2f}): its sign in {key} is likely wrong"
                     )
+                    kinds.append(-1.0)
                     continue
                 q = rx / rd
                 if abs(q - 1) > 0.1 and abs(rx - rd) > PLAUSIBLE_ERROR_DEG:
@@ -1817,6 +1819,7 @@ def check_plausible(
                         f"motion ({rx:.4g} against {rd:.4g} deg): its counts_per_rev or ratio "
                         f"in {key} is likely wrong by that factor"
                     )
+                    kinds.append(q)
                     continue
         big = float(np.nanmax(np.abs(e))) if np.isfinite(e).any() else 0.0
         if big > PLAUSIBLE_ERROR_DEG:
@@ -1825,6 +1828,17 @@ def check_plausible(
                 f"{PLAUSIBLE_ERROR_DEG:g} deg a mechanism can give: check sign, "
                 f"counts_per_rev, ratio and zero_offset_counts in {key}"
             )
+    alike = len(kinds) >= 2 and len(kinds) == len(problems) == len(errors_deg)
+    if alike and kinds[0] < 0:
+        alike, how = all(k < 0 for k in kinds), "sign"
+    elif alike:
+        alike = min(kinds) > 0 and max(kinds) / min(kinds) < 1.05
+        how = f"range ratio {float(np.mean(kinds)):.3g}"
+    if alike:
+        problems.append(
+            f"{source}: every channel disagrees with D the same way ({how}): the "
+            "reference's configuration, [encoders.d], is the more likely slip"
+        )
     if problems:
         raise InputError("\n".join(problems))
 

@@ -11,7 +11,13 @@ each on the channels A (motor), C (shaft) and D (scale, the reference):
 * ``slip``: a persistent count step of log-uniform 1 ... 1e5 counts;
 * ``bit-flip``: one bit 8-31 of the 32-bit counter flipped for 1-3 samples;
 * ``lost``: 1-200 consecutive samples missing (all channels);
-* ``delay``: the channel 0.1-20 ms later than its configured ``delay_s``.
+* ``delay``: the channel 0.1-20 ms later than its configured ``delay_s``;
+* ``edge-slip`` (review 3): a slip of log-uniform 1 ... 1e5 counts within 32 samples of a
+  rest/motion edge (where a delay also steps the error);
+* ``config`` (review 3): the channel's counter negated, or scaled by 2 or 1/2 (a wrong
+  ``sign`` / ``counts_per_rev`` / ``ratio``): detected when the analysis refuses the log
+  with an ``InputError`` naming the channel (for D, every error's reference: every
+  channel disagreeing the same way names ``[encoders.d]``).
 
 A trial is *detected* when an issue of the analysis names the channel (or
 ``"<x> or d"``) and overlaps the injected samples (a ``lost`` trial: a ``gap``).
@@ -43,12 +49,13 @@ import numpy as np
 
 from ..config import example_text, parse_config
 from ..encoders import EncoderSet, MechanismTwin, analyze_log, simulate_log
+from ..errors import InputError
 from .faults import SIGNIFICANT_SIGMA, FaultCase
 
 __all__ = ["CHANNELS_TESTED", "FAULTS", "fault_matrix", "statistic_sigma_deg"]
 
 #: the fault classes injected
-FAULTS = ("glitch", "stuck", "slip", "bit-flip", "lost", "delay")
+FAULTS = ("glitch", "stuck", "slip", "bit-flip", "lost", "delay", "edge-slip", "config")
 #: channels the faults go into (the seed lab's single drive has no B)
 CHANNELS_TESTED = ("a", "c", "d")
 _ERR_OF = {"a": "backlash", "c": "bearing"}
@@ -132,6 +139,18 @@ def _inject(fault: str, ch: str, cols: dict, enc: EncoderSet, rng, moving: np.nd
         bit = int(rng.integers(8, 32))
         out[col][a : a + length] = out[col][a : a + length] ^ (np.int64(1) << np.int64(bit))
         return out, (a, a + length - 1), bit
+    if fault == "edge-slip":
+        edges = [int(j) for j in np.flatnonzero(np.diff(moving.astype(np.int8)) != 0) + 1]
+        j = int(rng.choice(edges))
+        a = int(np.clip(j + rng.integers(-32, 33), 1, n - 2))
+        size = round(10 ** rng.uniform(0, 5)) * int(rng.choice([-1, 1]))
+        out[col][a:] = np.mod(out[col][a:] + size, full)
+        return out, (a, n - 1), size
+    if fault == "config":
+        kind = int(rng.integers(0, 3))
+        x = out[col].astype(np.int64)
+        out[col] = (-x, 2 * x, x // 2)[kind]
+        return out, (0, n - 1), kind
     if fault == "lost":
         a = int(rng.integers(lo, hi))
         length = int(rng.integers(1, 201))
@@ -223,6 +242,10 @@ def fault_matrix(*, trials: int = 40, seed: int = 0) -> list[FaultCase]:
         "lost": "time gap (gap): the missing samples are simply absent",
         "delay": "steps of the error at the motion edges (delay, compensated: X read at "
         "t + tau; undetected below about 5 sigma_tau = 0.5 ms)",
+        "edge-slip": "an edge's step off the other edges' delay signature (slip, "
+        "re-referenced); beyond the rate limit the rate screen",
+        "config": "plausibility against D: correlation sign, range ratio, 5 deg bound "
+        "(InputError naming the channel)",
     }
     for fault in FAULTS:
         for ch in CHANNELS_TESTED if fault != "lost" else ("d",):
@@ -250,7 +273,25 @@ def fault_matrix(*, trials: int = 40, seed: int = 0) -> list[FaultCase]:
                         "slip": "persistent step of 1 ... 1e5 counts (log-uniform)",
                         "bit-flip": "bit 8-31 of the 32-bit counter flipped for 1-3 samples",
                         "lost": "1-200 consecutive samples missing",
+                        "edge-slip": "persistent step of 1 ... 1e5 counts within 32 samples "
+                        "of a rest/motion edge",
+                        "config": "counter negated, doubled or halved (sign, counts_per_rev, "
+                        "ratio)",
                     }[fault]
+                if fault == "config":
+                    try:
+                        analyze_log(faulty, enc)
+                        hit = False
+                    except InputError as exc:
+                        named = ("d",) if ch == "d" else (ch,)
+                        msg = str(exc)
+                        hit = any(f"[encoders.{c}]" in msg for c in named)
+                    detected += hit
+                    significant += 1  # a whole channel's scale: always beyond 5 sigma
+                    sig_detected += hit
+                    if not hit:
+                        worst_undet = float("inf")
+                    continue
                 an = analyze_log(faulty, enc)
                 st = _stats(an.errors_deg, an.valid, an.segment, an.cycles)
                 if fault == "lost":
