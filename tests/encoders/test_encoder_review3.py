@@ -51,6 +51,10 @@ def _cycle(an, name):
         # beyond C's rate limit: was a "glitch 87-99" and the bearing mean -0.139 deg
         ("c_counts", 100, 4000, "bearing", SIGMA_BEARING_DEG),
         ("c_counts", 101, -4000, "bearing", SIGMA_BEARING_DEG),
+        # 16 samples into the motion, under D's rate limit (25 sigma left undetected
+        # before: the edge's separate slopes absorbed it, the step detectors skip edges)
+        ("d_counts", 117, -25, "backlash", SIGMA_BACKLASH_DEG),
+        ("d_counts", 117, -25, "bearing", SIGMA_BEARING_DEG),
     ],
 )
 def test_slip_at_a_motion_edge_is_a_slip_re_referenced(

@@ -1914,13 +1914,14 @@ def _excursion(e: FloatArray, a: int, b: int, w: int = 5) -> float:
     return float(inside.mean() - around.mean())
 
 
-def _edge_step(e: FloatArray, ok: BoolArray, j: int, w: int = FIT_WINDOW):
+def _edge_step(e: FloatArray, ok: BoolArray, j: int, w: int = FIT_WINDOW, *, further=False):
     """Step of ``e`` at ``j`` with separate slopes before and after: (step, sigma) deg.
 
     The standard error is from the residual after the best further step within
     :data:`EDGE_SEARCH` of ``j`` (closed form, one projection per position): a
     slip a few samples from the edge would otherwise inflate the sigma by which
-    it is to be found."""
+    it is to be found. With ``further``, also that step: ``(step, sigma, p, s_p,
+    sigma_p)``, ``s_p`` a step between ``p - 1`` and ``p`` (deg)."""
     lo, hi = max(j - w, 0), min(j + w, e.size)
     idx = np.arange(lo, hi)[ok[lo:hi]]
     y = e[idx]
@@ -1935,15 +1936,28 @@ def _edge_step(e: FloatArray, ok: BoolArray, j: int, w: int = FIT_WINDOW):
     rss = float(r @ r)
     ps = np.arange(max(j - EDGE_SEARCH, lo + 3), min(j + EDGE_SEARCH, hi - 3) + 1)
     ps = ps[np.abs(ps - j) >= 2]
+    p_best, s_best, uu_best = j, 0.0, float("inf")
     if ps.size:
         st = (idx[:, None] >= ps[None, :]).astype(float)
         u = st - a @ (pinv @ st)
         uu = np.einsum("ij,ij->j", u, u)
         use = uu > 1e-9 * idx.size
         if use.any():
-            red = (u[:, use].T @ r) ** 2 / uu[use]
-            rss -= float(red.max())
-    cov = max(rss, 0.0) / max(idx.size - 5, 1) * (pinv @ pinv.T)
+            ur = u[:, use].T @ r
+            red = ur**2 / uu[use]
+            k = int(np.argmax(red))
+            rss -= float(red[k])
+            p_best, s_best, uu_best = int(ps[use][k]), float(ur[k] / uu[use][k]), float(uu[use][k])
+    s2 = max(rss, 0.0) / max(idx.size - 5, 1)
+    cov = s2 * (pinv @ pinv.T)
+    if further:
+        return (
+            float(coef[3]),
+            float(np.sqrt(cov[3, 3])),
+            p_best,
+            s_best,
+            float(np.sqrt(s2 / uu_best)),
+        )
     return float(coef[3]), float(np.sqrt(cov[3, 3]))
 
 
@@ -2065,13 +2079,34 @@ def check_delays(
         ok = np.isfinite(e)
         one_count = math.hypot(d_count, encoders.channel(ch).count_deg)
         rows = []
+        odd[name] = []
         for j, dv in edges:
-            st, sg = _edge_step(e, ok, j)
-            if np.isfinite(st) and sg > 0:
-                rows.append((j, dv, st, sg))
+            fit = _edge_step(e, ok, j, further=True)
+            st, sg = fit[0], fit[1]
+            if not (np.isfinite(st) and sg > 0):
+                continue
+            p_b, s_b, sg_b = fit[2], fit[3], fit[4]
+            jump = float(e[p_b] - e[p_b - 1]) if ok[p_b] and ok[p_b - 1] else 0.0
+            if (
+                sg_b > 0
+                and abs(s_b) > 2.0 * sigma * sg_b
+                and abs(s_b) > one_count
+                and abs(p_b - j) >= 4
+                and abs(jump) >= 0.75 * abs(s_b)
+            ):
+                # a sharp step (one sample's jump) 4 .. EDGE_SEARCH samples off the
+                # edge, which the edge's slopes would absorb in part: a slip (a
+                # delay's step spreads over the speed ramp; the mechanism's own
+                # transients at motion start reach 6 sigma); the edge refitted
+                e = e.copy() if e is errors_deg[name] else e
+                e[p_b:] -= s_b
+                odd[name].append((j, p_b, s_b))
+                st, sg = _edge_step(e, ok, j)
+                if not (np.isfinite(st) and sg > 0):
+                    continue
+            rows.append((j, dv, st, sg))
         if not rows:
             continue
-        odd[name] = []
         while len(rows) >= 3:
             worst, z_w, tau_w = -1, 0.0, 0.0
             for k, (_j, dv, st, sg) in enumerate(rows):
