@@ -2014,7 +2014,10 @@ def check_delays(
     and the slips at those edges that a delay does not explain.
 
     Each edge between rest and motion gives a step (a fit with separate slopes on
-    either side, :data:`FIT_WINDOW` samples) and its standard error. A delay steps
+    either side, :data:`FIT_WINDOW` samples) and its standard error; a sharp step
+    (one sample's jump, beyond ``2 sigma`` standard errors and one count) 4 to
+    :data:`EDGE_SEARCH` samples off the edge, which those slopes would absorb in
+    part, is a ``slip`` first (re-referenced, the edge refitted). A delay steps
     the error at *every* edge in proportion to the speed change; so each edge is
     first checked against ``tau`` fitted to the others (leave one out): an edge off
     by more than ``sigma`` standard errors and one count of the pair has a step of
