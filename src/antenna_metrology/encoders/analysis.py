@@ -1991,6 +1991,27 @@ def _edge_slip(
     return best, best_step
 
 
+def _sharp(
+    e: FloatArray, ok: BoolArray, p: int, size: float, s_d: float, frac: float = 0.5
+) -> bool:
+    """Whether a step of ``size`` at ``p`` is (mostly) one sample's jump: ``e[p] -
+    e[p - 1]``, less the error's median change over 10 samples either side, at least
+    ``frac`` of it and beyond :data:`EVENT_SIGMA` ``s_d`` (the error's
+    sample-to-sample noise, :func:`_noise_sigma`; a slip is a count jump; a kink, a
+    ramp or the noise is not)."""
+    if p < 1 or p >= e.size or not (ok[p] and ok[p - 1]):
+        return False
+    lo, hi = max(p - 10, 1), min(p + 11, e.size)
+    d = np.diff(e[lo - 1 : hi])
+    d = np.delete(d, p - lo)  # the jump itself out of its reference
+    d = d[np.isfinite(d)]
+    if d.size < 4:
+        return False
+    base = float(np.median(d))
+    jump = abs(float(e[p] - e[p - 1]) - base)
+    return jump >= frac * abs(size) and jump > EVENT_SIGMA * s_d
+
+
 def _tau(rows: list[tuple[int, float, float, float]]) -> tuple[float, float]:
     """Weighted regression of edge steps on speed changes: ``(tau, sigma_tau)`` (s)."""
     num = sum(st * dv / sg**2 for _, dv, st, sg in rows)
@@ -2083,19 +2104,21 @@ def check_delays(
         one_count = math.hypot(d_count, encoders.channel(ch).count_deg)
         rows = []
         odd[name] = []
+        d_e = np.diff(e)
+        d_e = d_e[np.isfinite(d_e)]
+        s_d = _noise_sigma(d_e[:: max(d_e.size // 50_000, 1)], 0.5 * one_count)
         for j, dv in edges:
             fit = _edge_step(e, ok, j, further=True)
             st, sg = fit[0], fit[1]
             if not (np.isfinite(st) and sg > 0):
                 continue
             p_b, s_b, sg_b = fit[2], fit[3], fit[4]
-            jump = float(e[p_b] - e[p_b - 1]) if ok[p_b] and ok[p_b - 1] else 0.0
             if (
                 sg_b > 0
                 and abs(s_b) > 2.0 * sigma * sg_b
                 and abs(s_b) > one_count
                 and abs(p_b - j) >= 4
-                and abs(jump) >= 0.75 * abs(s_b)
+                and _sharp(e, ok, p_b, s_b, s_d, 0.75)
             ):
                 # a sharp step (one sample's jump) 4 .. EDGE_SEARCH samples off the
                 # edge, which the edge's slopes would absorb in part: a slip (a
@@ -2122,10 +2145,14 @@ def check_delays(
                     worst, z_w, tau_w = k, z, tk
             if worst < 0 or z_w <= sigma:
                 break
-            j, dv, st, sg = rows.pop(worst)
+            j, dv, st, sg = rows[worst]
             p, size = _edge_slip(e, ok, j, tau_w * dv)
-            if np.isfinite(size):
-                odd[name].append((j, p, size))
+            if not (np.isfinite(size) and _sharp(e, ok, p, size, s_d)):
+                # off the delay signature but no count jump: the mechanism's own
+                # shape at the edge (e.g. a law with a kink at motion start), not a slip
+                break
+            rows.pop(worst)
+            odd[name].append((j, p, size))
         fits[name] = (rows, one_count)
     # an edge slip in every error is D's
     names = [n for n in odd]
