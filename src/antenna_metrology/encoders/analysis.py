@@ -2012,6 +2012,25 @@ def _sharp(
     return jump >= frac * abs(size) and jump > EVENT_SIGMA * s_d
 
 
+def _window_step(e: FloatArray, p: int, s_d: float, min_deg: float) -> bool:
+    """The window-mean step test of :func:`find_error_events` at ``p`` (or a sample
+    either side): ``z = 1.5 (A - B) + 0.5 (C - D)`` over :data:`STEP_WINDOW` samples
+    beyond :data:`EVENT_SIGMA` of its noise and ``min_deg``."""
+    w = STEP_WINDOW
+    s_z = math.sqrt(5.0 / w) * s_d / math.sqrt(2.0)
+    for q in (p - 1, p, p + 1):
+        if q - 2 * w < 0 or q + 2 * w > e.size:
+            continue
+        seg = e[q - 2 * w : q + 2 * w]
+        if not np.isfinite(seg).all():
+            continue
+        c_, b_, a_, d_ = (seg[k * w : (k + 1) * w].mean() for k in range(4))
+        z = 1.5 * (a_ - b_) + 0.5 * (c_ - d_)
+        if abs(z) > EVENT_SIGMA * s_z and abs(z) > max(0.5 * EVENT_SIGMA * s_z, min_deg):
+            return True
+    return False
+
+
 def _tau(rows: list[tuple[int, float, float, float]]) -> tuple[float, float]:
     """Weighted regression of edge steps on speed changes: ``(tau, sigma_tau)`` (s)."""
     num = sum(st * dv / sg**2 for _, dv, st, sg in rows)
@@ -2043,7 +2062,8 @@ def check_delays(
     first checked against ``tau`` fitted to the others (leave one out): an edge off
     by more than ``sigma`` standard errors and one count of the pair has a step of
     its own, a ``slip`` (located within :data:`EDGE_SEARCH` samples, its size the
-    step beyond the delay's, re-referenced; in every error: D's). Needs three
+    step beyond the delay's, re-referenced; in every error: D's) when it is a count
+    jump (:func:`_sharp`), else the mechanism's own shape and the edge is kept. Needs three
     edges; with two that disagree the delay is reported, not compensated. The
     remaining edges' weighted regression on the speed change gives ``tau`` and
     ``sigma_tau``. A ``delay`` issue is reported when ``|tau| > sigma sigma_tau``
@@ -2113,12 +2133,15 @@ def check_delays(
             if not (np.isfinite(st) and sg > 0):
                 continue
             p_b, s_b, sg_b = fit[2], fit[3], fit[4]
+            far = abs(p_b - j) > 2 * STEP_WINDOW  # where the window detector looked before
             if (
                 sg_b > 0
-                and abs(s_b) > 2.0 * sigma * sg_b
                 and abs(s_b) > one_count
                 and abs(p_b - j) >= 4
-                and _sharp(e, ok, p_b, s_b, s_d, 0.75)
+                and (
+                    (abs(s_b) > 2.0 * sigma * sg_b and _sharp(e, ok, p_b, s_b, s_d, 0.75))
+                    or (far and _window_step(e, p_b, s_d, one_count))
+                )
             ):
                 # a sharp step (one sample's jump) 4 .. EDGE_SEARCH samples off the
                 # edge, which the edge's slopes would absorb in part: a slip (a
