@@ -2012,26 +2012,23 @@ def _sharp(
     return jump >= frac * abs(size) and jump > EVENT_SIGMA * s_d
 
 
-def _window_scan(e: FloatArray, j: int, s_d: float, min_deg: float) -> int | None:
-    """The window-mean step test of :func:`find_error_events` over the samples
-    ``2 w + 1 .. 4 w`` either side of the edge ``j`` (``w`` = :data:`STEP_WINDOW`):
-    ``z = 1.5 (A - B) + 0.5 (C - D)`` beyond :data:`EVENT_SIGMA` of its noise and
-    ``min_deg``. Returns the position (the first sample after the step) of the
-    largest such ``|z|``, or None."""
+def _window_step(e: FloatArray, p: int, s_d: float, min_deg: float) -> bool:
+    """The window-mean step test of :func:`find_error_events` at ``p`` (or a sample
+    either side): ``z = 1.5 (A - B) + 0.5 (C - D)`` over :data:`STEP_WINDOW` samples
+    beyond :data:`EVENT_SIGMA` of its noise and ``min_deg``."""
     w = STEP_WINDOW
     s_z = math.sqrt(5.0 / w) * s_d / math.sqrt(2.0)
-    best, best_z = None, 0.0
-    for q in [*range(j - 4 * w, j - 2 * w), *range(j + 2 * w + 1, j + 4 * w + 1)]:
+    for q in (p - 1, p, p + 1):
         if q - 2 * w < 0 or q + 2 * w > e.size:
             continue
         seg = e[q - 2 * w : q + 2 * w]
         if not np.isfinite(seg).all():
             continue
         c_, b_, a_, d_ = (seg[k * w : (k + 1) * w].mean() for k in range(4))
-        z = abs(1.5 * (a_ - b_) + 0.5 * (c_ - d_))
-        if z > EVENT_SIGMA * s_z and z > max(0.5 * EVENT_SIGMA * s_z, min_deg) and z > best_z:
-            best, best_z = q, z
-    return best
+        z = 1.5 * (a_ - b_) + 0.5 * (c_ - d_)
+        if abs(z) > EVENT_SIGMA * s_z and abs(z) > max(0.5 * EVENT_SIGMA * s_z, min_deg):
+            return True
+    return False
 
 
 def _tau(rows: list[tuple[int, float, float, float]]) -> tuple[float, float]:
@@ -2136,22 +2133,16 @@ def check_delays(
             if not (np.isfinite(st) and sg > 0):
                 continue
             p_b, s_b, sg_b = fit[2], fit[3], fit[4]
-            sharp = (
+            far = abs(p_b - j) > 2 * STEP_WINDOW  # where the window detector looked before
+            if (
                 sg_b > 0
                 and abs(s_b) > one_count
                 and abs(p_b - j) >= 4
-                and abs(s_b) > 2.0 * sigma * sg_b
-                and _sharp(e, ok, p_b, s_b, s_d, 0.75)
-            )
-            if not sharp:
-                # 17 .. 32 samples off: the window-mean test the step detector used
-                # there before review 3 (its windows no longer reach the edge)
-                q = _window_scan(e, j, s_d, one_count)
-                if q is not None:
-                    r_q = _local_step(e, np.isfinite(e), q, 2 * STEP_WINDOW)
-                    if np.isfinite(r_q):
-                        p_b, s_b, sharp = q, r_q, True
-            if sharp:
+                and (
+                    (abs(s_b) > 2.0 * sigma * sg_b and _sharp(e, ok, p_b, s_b, s_d, 0.75))
+                    or (far and _window_step(e, p_b, s_d, one_count))
+                )
+            ):
                 # a sharp step (one sample's jump) 4 .. EDGE_SEARCH samples off the
                 # edge, which the edge's slopes would absorb in part: a slip (a
                 # delay's step spreads over the speed ramp; the mechanism's own
