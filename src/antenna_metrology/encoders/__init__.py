@@ -39,6 +39,7 @@ from .analysis import (
     channel_degrees,
     check_channels,
     check_delays,
+    check_plausible,
     check_time,
     chunk_columns,
     compare_runs,
@@ -58,7 +59,7 @@ from .analysis import (
     separate_errors,
     unwrap_counts,
 )
-from .correction import CorrectionModel, fit_correction, fit_correction_arrays
+from .correction import CorrectionModel, fit_correction, fit_correction_arrays, tpoint_terms
 from .mechanism import (
     bearing_deviation_angle_deg,
     center_distance_mm,
@@ -111,6 +112,7 @@ __all__ = [
     "channel_degrees",
     "check_channels",
     "check_delays",
+    "check_plausible",
     "check_time",
     "chunk_columns",
     "compare_runs",
@@ -141,6 +143,7 @@ __all__ = [
     "segment_motion",
     "separate_errors",
     "simulate_log",
+    "tpoint_terms",
     "unwrap_counts",
 ]
 

@@ -118,6 +118,9 @@ class Issue(Result):
         (a slip: the samples after it are corrected by the step), ``compensated``
         (a delay: the channel read at ``t + tau``), ``ignored`` (an ``unconfigured``
         channel: not read at all) or ``reported``.
+    delay_s : float or None
+        A ``delay`` finding's delay beyond the configured ``delay_s`` (s; positive:
+        the channel lags D); None for the other kinds.
     """
 
     channel: str
@@ -129,6 +132,7 @@ class Issue(Result):
     end_s: float | None = None
     size_counts: float | None = None
     action: str = "excluded"
+    delay_s: float | None = None
 
     def shifted(self, offset: int) -> Issue:
         """The same issue with its sample indices moved (chunk -> stream indices).
@@ -388,6 +392,29 @@ class Analysis(Result):
             )
         return self._statistics
 
+    def excluded(self) -> dict[str, int]:
+        """Samples left out of each error's statistics, and of any (``"any"``).
+
+        A sample is excluded from an error when its time or D is bad
+        (``~valid``) or the error is NaN there (the error's other channel
+        excluded: a glitch, a stuck run); ``excluded_samples`` in :meth:`as_dict`
+        is ``"any"`` (before review 3 it counted ``~valid`` only, so a stuck C or
+        a glitch on A listed as ``excluded`` showed 0).
+
+        Returns
+        -------
+        dict of str -> int
+            Per error name, and ``"any"``: the union.
+        """
+        out: dict[str, int] = {}
+        union = ~self.valid
+        for name, e in self.errors_deg.items():
+            m = ~self.valid | ~np.isfinite(e)
+            out[name] = int(m.sum())
+            union = union | m
+        out["any"] = int(union.sum())
+        return out
+
     def hysteresis(self, bin_deg: float = 1.0) -> Hysteresis:
         """The hysteresis loops of every separated error (:func:`hysteresis_loops`).
 
@@ -432,7 +459,8 @@ class Analysis(Result):
 
     def as_dict(self) -> dict[str, Any]:
         """Statistics per error (``up``, ``down``, ``cycle``, and ``cycles`` when there
-        are two or more), ``samples``, ``excluded_samples``, ``issues``, ``segments``,
+        are two or more), ``samples``, ``excluded_samples`` (left out of any error's
+        statistics), ``excluded_samples_by_error``, ``issues``, ``segments``,
         ``notes`` and ``reference`` (the window the errors are referenced to)."""
         doc: dict[str, Any] = {}
         for name, summary in self.statistics().items():
@@ -441,7 +469,9 @@ class Analysis(Result):
                 d.pop("cycles")
             doc[name] = d
         doc["samples"] = int(self.t_s.size)
-        doc["excluded_samples"] = int((~self.valid).sum())
+        excl = self.excluded()
+        doc["excluded_samples"] = excl.pop("any")
+        doc["excluded_samples_by_error"] = excl
         doc["issues"] = [i.as_dict() for i in self.issues]
         doc["segments"] = [s.as_dict() for s in self.segments]
         doc["notes"] = list(self.notes)
@@ -557,7 +587,8 @@ def check_time(t_s: ArrayLike, sample_rate_hz: float) -> TimeCheck:
         A time stamp is not finite; the time decreases over more than half of the
         log (reversed?); or the log's median sampling rate differs from
         ``sample_rate_hz`` by more than 25 % ("log sampled at about 100 Hz,
-        configuration says 1000 Hz").
+        configuration says 1000 Hz"; at 1000x or 1e6x the period, "t_s looks like
+        milliseconds" / "microseconds").
     """
     t = np.asarray(t_s, dtype=float)
     if t.ndim != 1:
@@ -581,9 +612,13 @@ def check_time(t_s: ArrayLike, sample_rate_hz: float) -> TimeCheck:
     if pos.size >= 2:
         med = float(np.median(pos))
         if not 0.8 <= med / period <= 1.25:
+            hint = ""
+            for factor, unit in ((1e3, "milliseconds"), (1e6, "microseconds")):
+                if 0.8 <= med / period / factor <= 1.25:
+                    hint = f": t_s looks like {unit} (the log's t_s must be in seconds)"
             raise InputError(
                 f"t_s: log sampled at about {1.0 / med:.4g} Hz, configuration says "
-                f"{sample_rate_hz:g} Hz (sample_rate_hz)"
+                f"{sample_rate_hz:g} Hz (sample_rate_hz){hint}"
             )
     back = np.concatenate([[False], dt <= 0])
     # in-order samples: indices v, times tv; excess = missing grid steps between them
@@ -883,12 +918,21 @@ def _sub_limit_return(
     j = a - 1  # the jump: between samples j and j + 1
     tol = max(0.2 * abs(sz), 10.0)
     n1 = dc.size
+    # the motion on each side of the jump on its own: at a rest/motion edge the
+    # two differ, and one median for both walked a step back to a "glitch" before
+    # it (review 3, finding 2)
+    after = dc[j + 2 : j + 27]
+    before = dc[max(j - 25, 0) : max(j - 1, 0)]
+    exp_after = float(np.median(after)) if after.size else expected_at
+    exp_before = float(np.median(before)) if before.size else expected_at
     # forward: samples j + 1 .. q off, back at q + 1
-    fwd = dc[j : min(j + 65, n1)].astype(float) - expected_at
+    fwd = dc[j : min(j + 65, n1)].astype(float) - exp_after
+    fwd[0] = sz  # the jump itself, sized against the local motion
     cum = np.cumsum(_wrap(fwd, full) if full is not None else fwd)
     back = np.flatnonzero(np.abs(cum[1:]) <= tol)
     # backward: the excursion began at p (samples p + 1 .. j off), this jump ends it
-    bwd = dc[max(j - 64, 0) : j + 1].astype(float)[::-1] - expected_at
+    bwd = dc[max(j - 64, 0) : j + 1].astype(float)[::-1] - exp_before
+    bwd[0] = sz
     cumb = np.cumsum(_wrap(bwd, full) if full is not None else bwd)
     began = np.flatnonzero(np.abs(cumb[1:]) <= tol)
     if back.size and (not began.size or back[0] <= began[0]):
@@ -1124,8 +1168,9 @@ def find_error_events(
         Threshold (robust standard deviations).
     edges : array_like of int, optional
         Samples where the motion starts or stops: a channel's unconfigured delay
-        steps the error there (:func:`check_delays`), so no step is looked for
-        within ``2 STEP_WINDOW`` samples of them.
+        steps the error there (:func:`check_delays`, which also finds a slip
+        there), so no jump is looked for within ``2 STEP_WINDOW`` samples of them
+        and no window step within ``4 STEP_WINDOW`` (the windows' reach).
 
     Returns
     -------
@@ -1204,7 +1249,9 @@ def find_error_events(
     hit = np.abs(z) > sigma * s_z
     if edges is not None and np.size(edges):
         for j in np.asarray(edges, dtype=int).tolist():
-            lo_e, hi_e = max(j - 2 * STEP_WINDOW, 0), j + 2 * STEP_WINDOW + 1
+            # a window of z reaches 2 w either side: a step within 4 w of an edge
+            # is seen only in part here, and left to check_delays' edge search
+            lo_e, hi_e = max(j - 4 * STEP_WINDOW, 0), j + 4 * STEP_WINDOW + 1
             # z[k] is about the sample idx[i0 + k + 1]
             k0, k1 = (lo_e, hi_e) if every else np.searchsorted(idx, [lo_e, hi_e])
             hit[max(k0 - i0 - 1, 0) : max(k1 - i0 - 1, 0)] = False
@@ -1622,6 +1669,7 @@ def analyze_log(
         )
     sep = separate_errors(deg, valid, bad, encoders, ref_win)
     errors = sep.errors_deg
+    check_plausible(deg, errors, seg.segment, encoders, source)
     corrections: dict[str, float] = {}
     # the rate screen sized its slips from one sample step: refine each on the
     # errors, and keep the total per error (analyze_stream carries it across chunks)
@@ -1660,9 +1708,17 @@ def analyze_log(
     if found.d_steps:
         for j, step in found.d_steps:
             elevation[j:] -= step
-    delay_issues, delay_notes, taus = check_delays(errors, seg, encoders, t)
+    delay_issues, delay_notes, taus, edge_steps = check_delays(errors, seg, encoders, t)
     issues += delay_issues
     notes += delay_notes
+    d_edge: dict[int, list[float]] = {}
+    for name, j, step in edge_steps:
+        errors[name][j:] -= step
+        corrections[name] += step
+        if any(i.kind == "slip" and i.channel == "d" and i.first_sample == j for i in delay_issues):
+            d_edge.setdefault(j, []).append(step)
+    for j, st in d_edge.items():
+        elevation[j:] -= float(np.mean(st))
     for name, tau in taus.items() if compensate_delays else ():
         # X read at t + tau instead: e = D - X changes by X(t) - X(t + tau)
         ch = ERRORS[name][0]
@@ -1689,6 +1745,102 @@ def analyze_log(
         corrections_deg=corrections,
         reference_samples=_first_last(ref_win),
     )
+
+
+PLAUSIBLE_ERROR_DEG = 5.0
+"""Largest separated error a working mechanism gives (deg): the seed's largest
+backlash is 0.97 deg; beyond this a channel's configuration (sign,
+``counts_per_rev``, ``ratio``, ``zero_offset_counts``) is the likely cause."""
+
+
+def check_plausible(
+    degrees: Mapping[str, FloatArray],
+    errors_deg: Mapping[str, FloatArray],
+    segment: NDArray[np.int8],
+    encoders: EncoderSet,
+    source: str = "log",
+) -> None:
+    """Each separated channel against the reference D: a configuration slip is refused.
+
+    Over the motion samples (``segment != 0``) a channel must move *with* D (the
+    correlation of their positions positive: else its ``sign`` is likely wrong) and
+    over the same range (``range_X / range_D`` within 10 % of 1 or within
+    :data:`PLAUSIBLE_ERROR_DEG`: else ``counts_per_rev`` or ``ratio`` is likely
+    wrong, the factor is given); and no separated error may exceed
+    :data:`PLAUSIBLE_ERROR_DEG`. Before this check a negated channel gave an 85 deg
+    backlash with only a ``delay`` issue (review 3, finding 3).
+
+    Parameters
+    ----------
+    degrees : mapping of str -> ndarray, shape (n,)
+        The channels (deg), screened.
+    errors_deg : mapping of str -> ndarray, shape (n,)
+        Separated errors (deg; NaN excluded).
+    segment : ndarray of int8, shape (n,)
+        :attr:`Segmentation.segment`.
+    encoders : EncoderSet
+    source : str
+        Named in the message.
+
+    Raises
+    ------
+    InputError
+        One line per implausible channel, naming it and the likely configuration slip.
+    """
+    moving = segment != 0
+    d = degrees["d"]
+    problems = []
+    kinds: list[float] = []  # per problem channel: -1 (sign) or its range ratio
+    for name, e in errors_deg.items():
+        ch = ERRORS[name][0]
+        x = degrees.get(ch)
+        if x is None:
+            continue
+        ok = moving & np.isfinite(e)
+        key = f"[encoders.{ch}]"
+        if ok.sum() >= 3:
+            sel = np.flatnonzero(ok)
+            sel = sel[:: max(1, sel.size // 20000)]  # the range and sign need no more
+            xd, dd = x[sel], d[sel]
+            rx, rd = float(np.ptp(xd)), float(np.ptp(dd))
+            if rd > PLAUSIBLE_ERROR_DEG:
+                c = np.corrcoef(xd, dd)[0, 1] if rx > 0 else 0.0
+                if c < 0:
+                    problems.append(
+                        f"{source}: channel {ch.upper()} moves against D over the motion "
+                        f"(correlation {c:.2f}): its sign in {key} is likely wrong"
+                    )
+                    kinds.append(-1.0)
+                    continue
+                q = rx / rd
+                if abs(q - 1) > 0.1 and abs(rx - rd) > PLAUSIBLE_ERROR_DEG:
+                    problems.append(
+                        f"{source}: channel {ch.upper()} moves {q:.4g} x D's range over the "
+                        f"motion ({rx:.4g} against {rd:.4g} deg): its counts_per_rev or ratio "
+                        f"in {key} is likely wrong by that factor"
+                    )
+                    kinds.append(q)
+                    continue
+        big = float(np.nanmax(np.abs(e))) if np.isfinite(e).any() else 0.0
+        if big > PLAUSIBLE_ERROR_DEG:
+            problems.append(
+                f"{source}: {name} ({ERRORS[name][1]}) reaches {big:.4g} deg, beyond the "
+                f"{PLAUSIBLE_ERROR_DEG:g} deg a mechanism can give: check sign, "
+                f"counts_per_rev, ratio and zero_offset_counts in {key}"
+            )
+    alike = len(kinds) >= 2 and len(kinds) == len(problems) == len(errors_deg)
+    if alike and kinds[0] < 0:
+        alike, how = all(k < 0 for k in kinds), "sign"
+    elif alike:
+        alike = min(kinds) > 0 and max(kinds) / min(kinds) < 1.05
+        how = f"range ratio {float(np.mean(kinds)):.3g}"
+    if alike:
+        problems.append(
+            f"{source}: every channel disagrees with D the same way ({how}): the "
+            "reference's configuration, [encoders.d], is the more likely slip"
+        )
+    if problems:
+        raise InputError("\n".join(problems))
 
 
 def compensate_channel_delays(
@@ -1762,8 +1914,14 @@ def _excursion(e: FloatArray, a: int, b: int, w: int = 5) -> float:
     return float(inside.mean() - around.mean())
 
 
-def _edge_step(e: FloatArray, ok: BoolArray, j: int, w: int = FIT_WINDOW):
-    """Step of ``e`` at ``j`` with separate slopes before and after: (step, sigma) deg."""
+def _edge_step(e: FloatArray, ok: BoolArray, j: int, w: int = FIT_WINDOW, *, further=False):
+    """Step of ``e`` at ``j`` with separate slopes before and after: (step, sigma) deg.
+
+    The standard error is from the residual after the best further step within
+    :data:`EDGE_SEARCH` of ``j`` (closed form, one projection per position): a
+    slip a few samples from the edge would otherwise inflate the sigma by which
+    it is to be found. With ``further``, also that step: ``(step, sigma, p, s_p,
+    sigma_p)``, ``s_p`` a step between ``p - 1`` and ``p`` (deg)."""
     lo, hi = max(j - w, 0), min(j + w, e.size)
     idx = np.arange(lo, hi)[ok[lo:hi]]
     y = e[idx]
@@ -1772,10 +1930,114 @@ def _edge_step(e: FloatArray, ok: BoolArray, j: int, w: int = FIT_WINDOW):
         return float("nan"), float("nan")
     x = (idx - j) / w
     a = np.column_stack([np.ones(idx.size), np.where(after, 0, x), np.where(after, x, 0), after])
-    coef, *_ = np.linalg.lstsq(a, y, rcond=None)
+    pinv = np.linalg.pinv(a)
+    coef = pinv @ y
     r = y - a @ coef
-    cov = (r @ r) / max(idx.size - 4, 1) * np.linalg.pinv(a.T @ a)
+    rss = float(r @ r)
+    ps = np.arange(max(j - EDGE_SEARCH, lo + 3), min(j + EDGE_SEARCH, hi - 3) + 1)
+    ps = ps[np.abs(ps - j) >= 2]
+    p_best, s_best, uu_best = j, 0.0, float("inf")
+    if ps.size:
+        st = (idx[:, None] >= ps[None, :]).astype(float)
+        u = st - a @ (pinv @ st)
+        uu = np.einsum("ij,ij->j", u, u)
+        use = uu > 1e-9 * idx.size
+        if use.any():
+            ur = u[:, use].T @ r
+            red = ur**2 / uu[use]
+            k = int(np.argmax(red))
+            rss -= float(red[k])
+            p_best, s_best, uu_best = int(ps[use][k]), float(ur[k] / uu[use][k]), float(uu[use][k])
+    s2 = max(rss, 0.0) / max(idx.size - 5, 1)
+    cov = s2 * (pinv @ pinv.T)
+    if further:
+        return (
+            float(coef[3]),
+            float(np.sqrt(cov[3, 3])),
+            p_best,
+            s_best,
+            float(np.sqrt(s2 / uu_best)),
+        )
     return float(coef[3]), float(np.sqrt(cov[3, 3]))
+
+
+EDGE_SEARCH = 4 * STEP_WINDOW
+"""Samples either side of a rest/motion edge searched for a step (a slip) that the
+edge's delay signature does not explain (:func:`check_delays`)."""
+
+
+def _edge_slip(
+    e: FloatArray, ok: BoolArray, j: int, known: float, w: int = FIT_WINDOW
+) -> tuple[int, float]:
+    """A step of ``e`` near the edge ``j`` beyond the delay's ``known`` step there:
+    separate slopes before and after ``j`` and a step at ``p``, ``p`` within
+    :data:`EDGE_SEARCH` of ``j`` with the least residual. Returns ``(p, step)`` (deg)."""
+    lo, hi = max(j - w - EDGE_SEARCH, 0), min(j + w + EDGE_SEARCH, e.size)
+    idx = np.arange(lo, hi)[ok[lo:hi]]
+    y = e[idx] - known * (idx >= j)
+    after = idx >= j
+    x = (idx - j) / w
+    best, best_rss, best_step = j, np.inf, float("nan")
+    for p in range(max(j - EDGE_SEARCH, lo + 1), min(j + EDGE_SEARCH + 1, hi - 1)):
+        st = (idx >= p).astype(float)
+        if st.sum() < 3 or (1 - st).sum() < 3:
+            continue
+        a = np.column_stack([np.ones(idx.size), np.where(after, 0, x), np.where(after, x, 0), st])
+        coef, *_ = np.linalg.lstsq(a, y, rcond=None)
+        r = y - a @ coef
+        rss = float(r @ r)
+        if rss < best_rss:
+            best, best_rss, best_step = p, rss, float(coef[3])
+    return best, best_step
+
+
+def _sharp(
+    e: FloatArray, ok: BoolArray, p: int, size: float, s_d: float, frac: float = 0.5
+) -> bool:
+    """Whether a step of ``size`` at ``p`` is (mostly) one sample's jump: ``e[p] -
+    e[p - 1]``, less the error's median change over 10 samples either side, at least
+    ``frac`` of it and beyond :data:`EVENT_SIGMA` ``s_d`` (the error's
+    sample-to-sample noise, :func:`_noise_sigma`; a slip is a count jump; a kink, a
+    ramp or the noise is not)."""
+    if p < 1 or p >= e.size or not (ok[p] and ok[p - 1]):
+        return False
+    lo, hi = max(p - 10, 1), min(p + 11, e.size)
+    d = np.diff(e[lo - 1 : hi])
+    d = np.delete(d, p - lo)  # the jump itself out of its reference
+    d = d[np.isfinite(d)]
+    if d.size < 4:
+        return False
+    base = float(np.median(d))
+    jump = abs(float(e[p] - e[p - 1]) - base)
+    return jump >= frac * abs(size) and jump > EVENT_SIGMA * s_d
+
+
+def _window_step(e: FloatArray, p: int, s_d: float, min_deg: float) -> bool:
+    """The window-mean step test of :func:`find_error_events` at ``p`` (or a sample
+    either side): ``z = 1.5 (A - B) + 0.5 (C - D)`` over :data:`STEP_WINDOW` samples
+    beyond :data:`EVENT_SIGMA` of its noise and ``min_deg``."""
+    w = STEP_WINDOW
+    s_z = math.sqrt(5.0 / w) * s_d / math.sqrt(2.0)
+    for q in (p - 1, p, p + 1):
+        if q - 2 * w < 0 or q + 2 * w > e.size:
+            continue
+        seg = e[q - 2 * w : q + 2 * w]
+        if not np.isfinite(seg).all():
+            continue
+        c_, b_, a_, d_ = (seg[k * w : (k + 1) * w].mean() for k in range(4))
+        z = 1.5 * (a_ - b_) + 0.5 * (c_ - d_)
+        if abs(z) > EVENT_SIGMA * s_z and abs(z) > max(0.5 * EVENT_SIGMA * s_z, min_deg):
+            return True
+    return False
+
+
+def _tau(rows: list[tuple[int, float, float, float]]) -> tuple[float, float]:
+    """Weighted regression of edge steps on speed changes: ``(tau, sigma_tau)`` (s)."""
+    num = sum(st * dv / sg**2 for _, dv, st, sg in rows)
+    den = sum(dv * dv / sg**2 for _, dv, st, sg in rows)
+    if den <= 0:
+        return float("nan"), float("nan")
+    return num / den, 1.0 / math.sqrt(den)
 
 
 def check_delays(
@@ -1785,18 +2047,30 @@ def check_delays(
     t_s: FloatArray,
     *,
     sigma: float = 5.0,
-) -> tuple[list[Issue], list[str], dict[str, float]]:
+) -> tuple[list[Issue], list[str], dict[str, float], list[tuple[str, int, float]]]:
     """A delay beyond the configured ``delay_s``, from the steps of each error where
     the motion starts and stops (Xu et al. Eq. 4: a channel ``tau`` late errs by
-    ``tau omega``, so its error steps by ``tau dv`` at a change of speed ``dv``).
+    ``tau omega``, so its error steps by ``tau dv`` at a change of speed ``dv``),
+    and the slips at those edges that a delay does not explain.
 
     Each edge between rest and motion gives a step (a fit with separate slopes on
-    either side, :data:`FIT_WINDOW` samples) and its standard error; their
-    weighted regression on the speed change gives ``tau`` and ``sigma_tau``. A
-    ``delay`` issue is reported when ``|tau| > sigma sigma_tau`` and ``tau`` at the
-    top speed exceeds one count of the pair (a positive ``tau`` on ``D - X`` means
-    X lags, or D leads); :func:`analyze_log` then compensates it (X read at
-    ``t + tau``, action ``compensated``) and says to configure ``delay_s``.
+    either side, :data:`FIT_WINDOW` samples) and its standard error; a sharp step
+    (one sample's jump, beyond ``2 sigma`` standard errors and one count) 4 to
+    :data:`EDGE_SEARCH` samples off the edge, which those slopes would absorb in
+    part, is a ``slip`` first (re-referenced, the edge refitted). A delay steps
+    the error at *every* edge in proportion to the speed change; so each edge is
+    first checked against ``tau`` fitted to the others (leave one out): an edge off
+    by more than ``sigma`` standard errors and one count of the pair has a step of
+    its own, a ``slip`` (located within :data:`EDGE_SEARCH` samples, its size the
+    step beyond the delay's, re-referenced; in every error: D's) when it is a count
+    jump (:func:`_sharp`), else the mechanism's own shape and the edge is kept. Needs three
+    edges; with two that disagree the delay is reported, not compensated. The
+    remaining edges' weighted regression on the speed change gives ``tau`` and
+    ``sigma_tau``. A ``delay`` issue is reported when ``|tau| > sigma sigma_tau``
+    and ``tau`` at the top speed exceeds one count of the pair (a positive ``tau``
+    on ``D - X`` means X lags, or D leads); :func:`analyze_log` then compensates
+    it (X read at ``t + tau``, action ``compensated``) and says to configure
+    ``delay_s``.
 
     Parameters
     ----------
@@ -1812,11 +2086,15 @@ def check_delays(
     Returns
     -------
     issues : list of Issue
-        ``delay`` findings (``size_counts``: the step at the top speed, counts of X).
+        ``delay`` findings (``delay_s``: the delay found, s; ``size_counts``: None)
+        and ``slip`` findings at the edges (``size_counts`` in the channel's counts).
     notes : list of str
         The estimated delays.
     delays_s : dict of str -> float
-        Per flagged error: ``tau`` (s).
+        Per flagged error to compensate: ``tau`` (s).
+    steps : list of (str, int, float)
+        The edge slips as ``(error, first sample after the step, step in deg)``, to
+        be subtracted from the error from that sample on.
     """
     segs = segmentation.segments
     v = segmentation.velocity_deg_s
@@ -1832,25 +2110,127 @@ def check_delays(
     issues: list[Issue] = []
     notes: list[str] = []
     taus: dict[str, float] = {}
+    steps: list[tuple[str, int, float]] = []
     if not edges:
-        return issues, notes, taus
+        return issues, notes, taus, steps
     d_count = encoders.d.count_deg if encoders.d is not None else 0.0
     top = max(abs(dv) for _, dv in edges)
+    # per error: the edges whose step a delay does not explain
+    odd: dict[str, list[tuple[int, int, float]]] = {}
+    fits: dict[str, tuple[list, float]] = {}
     for name, e in errors_deg.items():
         ch = ERRORS[name][0]
         ok = np.isfinite(e)
-        num = den = 0.0
-        for j, dv in edges:
-            st, sg = _edge_step(e, ok, j)
-            if np.isfinite(st) and sg > 0:
-                num += st * dv / sg**2
-                den += dv * dv / sg**2
-        if den <= 0:
-            continue
-        tau, s_tau = num / den, 1.0 / math.sqrt(den)
         one_count = math.hypot(d_count, encoders.channel(ch).count_deg)
+        rows = []
+        odd[name] = []
+        d_e = np.diff(e)
+        d_e = d_e[np.isfinite(d_e)]
+        s_d = _noise_sigma(d_e[:: max(d_e.size // 50_000, 1)], 0.5 * one_count)
+        for j, dv in edges:
+            fit = _edge_step(e, ok, j, further=True)
+            st, sg = fit[0], fit[1]
+            if not (np.isfinite(st) and sg > 0):
+                continue
+            p_b, s_b, sg_b = fit[2], fit[3], fit[4]
+            far = abs(p_b - j) > 2 * STEP_WINDOW  # where the window detector looked before
+            if (
+                sg_b > 0
+                and abs(s_b) > one_count
+                and abs(p_b - j) >= 4
+                and (
+                    (abs(s_b) > 2.0 * sigma * sg_b and _sharp(e, ok, p_b, s_b, s_d, 0.75))
+                    or (far and _window_step(e, p_b, s_d, one_count))
+                )
+            ):
+                # a sharp step (one sample's jump) 4 .. EDGE_SEARCH samples off the
+                # edge, which the edge's slopes would absorb in part: a slip (a
+                # delay's step spreads over the speed ramp; the mechanism's own
+                # transients at motion start reach 6 sigma); the edge refitted
+                e = e.copy() if e is errors_deg[name] else e
+                e[p_b:] -= s_b
+                odd[name].append((j, p_b, s_b))
+                st, sg = _edge_step(e, ok, j)
+                if not (np.isfinite(st) and sg > 0):
+                    continue
+            rows.append((j, dv, st, sg))
+        if not rows:
+            continue
+        while len(rows) >= 3:
+            worst, z_w, tau_w = -1, 0.0, 0.0
+            for k, (_j, dv, st, sg) in enumerate(rows):
+                tk, sk = _tau(rows[:k] + rows[k + 1 :])
+                if not np.isfinite(tk):
+                    continue
+                r = st - tk * dv
+                z = abs(r) / math.hypot(sg, dv * sk)
+                if z > z_w and abs(r) > one_count:
+                    worst, z_w, tau_w = k, z, tk
+            if worst < 0 or z_w <= sigma:
+                break
+            j, dv, st, sg = rows[worst]
+            p, size = _edge_slip(e, ok, j, tau_w * dv)
+            if not (np.isfinite(size) and _sharp(e, ok, p, size, s_d)):
+                # off the delay signature but no count jump: the mechanism's own
+                # shape at the edge (e.g. a law with a kink at motion start), not a slip
+                break
+            rows.pop(worst)
+            odd[name].append((j, p, size))
+        fits[name] = (rows, one_count)
+    # an edge slip in every error is D's
+    names = [n for n in odd]
+    for name in names:
+        ch = ERRORS[name][0]
+        for j, p, size in odd[name]:
+            if any(s[0] == name and abs(s[1] - p) <= 2 for s in steps):
+                continue
+            partners = []
+            for other in names:
+                if other == name:
+                    continue
+                m = [q for q in odd[other] if q[0] == j and abs(q[2] - size) < 0.5 * abs(size)]
+                if m:
+                    partners.append((other, m[0]))
+            if len(names) > 1 and len(partners) == len(names) - 1:
+                owner = "d"
+                targets = [(name, p, size)] + [(o, q[1], q[2]) for o, q in partners]
+            else:
+                owner = ch if len(names) > 1 else f"{ch} or d"
+                targets = [(name, p, size)]
+            steps += targets
+            count = d_count if owner == "d" else encoders.channel(ch).count_deg
+            size_counts = size / count * (1 if owner == "d" else -1)
+            issues.append(
+                Issue(
+                    owner,
+                    "slip",
+                    p,
+                    p,
+                    1,
+                    float(t_s[p]),
+                    float(t_s[p]),
+                    size_counts,
+                    "re-referenced",
+                )
+            )
+            notes.append(
+                f"{name}: a step of {size:+.3g} deg at sample {p}, at a rest/motion edge, "
+                "that the other edges' delay signature does not explain: a slip, re-referenced"
+            )
+    for name, (rows, one_count) in fits.items():
+        ch = ERRORS[name][0]
+        tau, s_tau = _tau(rows)
+        if not np.isfinite(tau):
+            continue
         if abs(tau) > sigma * s_tau and abs(tau) * top > one_count:
             a, b = edges[0][0], edges[-1][0]
+            consistent = True
+            if len(rows) == 2:
+                # one residual degree of freedom: two edges that disagree with one
+                # delay may be a slip at one of them; not compensated
+                r = [st - tau * dv for _, dv, st, _ in rows]
+                z = max(abs(ri) / sg for ri, (_, _, _, sg) in zip(r, rows, strict=True))
+                consistent = z <= sigma
             issues.append(
                 Issue(
                     f"{ch} or d",
@@ -1860,18 +2240,26 @@ def check_delays(
                     len(edges),
                     float(t_s[a]),
                     float(t_s[b]),
-                    -tau * top / encoders.channel(ch).count_deg,
-                    "compensated",
+                    None,
+                    "compensated" if consistent else "reported",
+                    delay_s=tau,
                 )
             )
-            taus[name] = tau
-            notes.append(
-                f"{name}: steps at the motion edges say {ch.upper()} lags D by "
-                f"{tau * 1e3:+.2f} +- {s_tau * 1e3:.2f} ms beyond the configured delay_s "
-                f"({tau * top:.2g} deg at {top:.2g} deg/s): compensated (X read at t + "
-                "tau); configure delay_s"
-            )
-    return issues, notes, taus
+            if consistent:
+                taus[name] = tau
+                notes.append(
+                    f"{name}: steps at the motion edges say {ch.upper()} lags D by "
+                    f"{tau * 1e3:+.2f} +- {s_tau * 1e3:.2f} ms beyond the configured delay_s "
+                    f"({tau * top:.2g} deg at {top:.2g} deg/s): compensated (X read at t + "
+                    "tau); configure delay_s"
+                )
+            else:
+                notes.append(
+                    f"{name}: the two motion edges' steps disagree with one delay "
+                    f"({tau * 1e3:+.2f} ms): a delay or a slip at an edge; not compensated"
+                )
+    issues.sort(key=lambda i: i.first_sample)
+    return issues, notes, taus, steps
 
 
 def min_samples(sample_rate_hz: float) -> int:
@@ -2360,7 +2748,7 @@ def analyze_stream(
                         s4[3], s4[4] = float(abs(x[k])), float(x[k])
         n = an.t_s.size
         n_total += n
-        n_excluded += int((~an.valid).sum())
+        n_excluded += an.excluded()["any"]
         offset += n
 
     def stats(parts: list[dict[str, list[float]]], name: str) -> ErrorStatistics:
