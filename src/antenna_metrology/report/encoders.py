@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..errors import InputError
+from ._figures import new_figure, save_figure
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -36,19 +36,7 @@ _DIRECTIONS = ((1, "pitch-up", "tab:red"), (-1, "pitch-down", "tab:blue"))
 
 
 def _figure(**kw) -> Figure:
-    try:
-        from matplotlib.figure import Figure
-    except ImportError:  # pragma: no cover - depends on the environment
-        raise InputError("plots need matplotlib: pip install 'antenna-metrology[report]'") from None
-    return Figure(layout="tight", **kw)
-
-
-def _save(fig: Figure, path: str | Path | None) -> Figure:
-    if path is not None:
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(p, dpi=100)
-    return fig
+    return new_figure(layout="tight", **kw)
 
 
 def plot_errors(analysis: Analysis, *, path: str | Path | None = None) -> Figure:
@@ -71,7 +59,7 @@ def plot_errors(analysis: Analysis, *, path: str | Path | None = None) -> Figure
     ax.set_ylabel("error D - X (deg)")
     ax.legend()
     ax.set_title("separated errors against time")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_hysteresis(analysis: Analysis, *, path: str | Path | None = None) -> Figure:
@@ -107,7 +95,7 @@ def plot_hysteresis(analysis: Analysis, *, path: str | Path | None = None) -> Fi
         ax.legend(markerscale=8)
         ax.set_title(f"hysteresis loop: {n}")
     fig.suptitle("elevation mechanism errors against elevation")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_statistics(analysis: Analysis, *, path: str | Path | None = None) -> Figure:
@@ -138,7 +126,7 @@ def plot_statistics(analysis: Analysis, *, path: str | Path | None = None) -> Fi
     ax.set_ylabel("whole cycles (deg)")
     ax.legend()
     ax.set_title("error statistics")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_correction(
@@ -184,7 +172,7 @@ def plot_correction(
         f'ECES {tp["ECES"]:+.1f}"'
     )
     ax.legend()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_comparison(comparison: RunComparison, *, path: str | Path | None = None) -> Figure:
@@ -218,7 +206,7 @@ def plot_comparison(comparison: RunComparison, *, path: str | Path | None = None
         ax.set_title(e)
         ax.legend()
     fig.suptitle("runs compared")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _png(fig: Figure) -> str:
