@@ -176,7 +176,9 @@ def test_simulate_refuses_non_finite_offsets_exit_2(run, tmp_path):
     # review 10: --y1-mm nan wrote c_counts = 0 and exited 0
     for opt in (("--y1-mm", "nan"), ("--y2-mm", "1e308")):
         r = run("encoders", "simulate", *opt, "-o", tmp_path / "x.csv", code=2)
-        assert opt[0][2:].replace("-", "_") in r.stderr
+        # the option as the user typed it, and what was expected of it
+        assert f"Invalid value for '{opt[0]}'" in r.stderr
+        assert "expected a number" in r.stderr
     assert not (tmp_path / "x.csv").exists()
 
 

@@ -7,7 +7,14 @@ from pathlib import Path
 
 import click
 
-from .common import bad_input_exits, config_section, emit_json, exit_refused, write_toml
+from .common import (
+    Number,
+    bad_input_exits,
+    config_section,
+    emit_json,
+    exit_refused,
+    write_toml,
+)
 
 #: ``--preset`` names: ``seed-lab`` is the example ``seed-elevation-lab`` (both accepted)
 PRESETS = ("seed-lab", "seed-elevation-lab")
@@ -55,12 +62,25 @@ def encoders() -> None:
     help="Encoder configuration instead of the preset's.",
 )
 @click.option("--drive", type=click.Choice(["single", "dual"]), default="single", show_default=True)
-@click.option("--y1-mm", type=float, default=0.0, show_default=True, help="Bearing deviation.")
 @click.option(
-    "--y2-mm", type=float, default=0.0, show_default=True, help="Motor base shift (backlash)."
+    "--y1-mm",
+    type=Number(-100, 100, unit="mm"),
+    default=0.0,
+    show_default=True,
+    help="Bearing deviation.",
 )
 @click.option(
-    "--speed-deg-s", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True
+    "--y2-mm",
+    type=Number(-100, 100, unit="mm"),
+    default=0.0,
+    show_default=True,
+    help="Motor base shift (backlash).",
+)
+@click.option(
+    "--speed-deg-s",
+    type=Number(0, 90, lo_open=True, unit="deg/s"),
+    default=1.0,
+    show_default=True,
 )
 @click.option("--cycles", type=click.IntRange(1), default=1, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
