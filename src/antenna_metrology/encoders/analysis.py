@@ -151,6 +151,12 @@ class Issue(Result):
         )
 
 
+def _slip_issue(owner: str, sample: int, t_s, size_counts: float) -> Issue:
+    """A persistent count step at one sample, corrected by re-referencing what follows."""
+    t = float(t_s[sample])
+    return Issue(owner, "slip", sample, sample, 1, t, t, size_counts, "re-referenced")
+
+
 @dataclass
 class ErrorStatistics(Result):
     """Statistics of one error over a set of samples (deg); None where there is no sample.
@@ -2200,19 +2206,7 @@ def check_delays(
             steps += targets
             count = d_count if owner == "d" else encoders.channel(ch).count_deg
             size_counts = size / count * (1 if owner == "d" else -1)
-            issues.append(
-                Issue(
-                    owner,
-                    "slip",
-                    p,
-                    p,
-                    1,
-                    float(t_s[p]),
-                    float(t_s[p]),
-                    size_counts,
-                    "re-referenced",
-                )
-            )
+            issues.append(_slip_issue(owner, p, t_s, size_counts))
             notes.append(
                 f"{name}: a step of {size:+.3g} deg at sample {p}, at a rest/motion edge, "
                 "that the other edges' delay signature does not explain: a slip, re-referenced"
@@ -2513,19 +2507,7 @@ def error_events(
             if owner == "d":
                 d_steps.append((a, float(np.mean(steps))))
             size_counts = (steps[0] / count) * (1 if owner == "d" else -1)
-            issues.append(
-                Issue(
-                    owner,
-                    "slip",
-                    a,
-                    a,
-                    1,
-                    float(t_s[a]),
-                    float(t_s[a]),
-                    size_counts,
-                    "re-referenced",
-                )
-            )
+            issues.append(_slip_issue(owner, a, t_s, size_counts))
     issues.sort(key=lambda i: i.first_sample)
     return ErrorEvents(out, issues, corrections, d_steps)
 
