@@ -829,11 +829,15 @@ class ChannelScreen(Result):
         Per channel: samples excluded (glitches, bit flips).
     issues : list of Issue
         ``glitch``, ``bit-flip``, ``slip`` and ``rate-limit`` findings.
+    counts : dict of str -> ndarray, shape (n,)
+        Per channel: the unwrapped counts behind ``degrees`` (glitches bridged,
+        slips corrected); :class:`EncoderStream` starts the next block from them.
     """
 
     degrees: dict[str, FloatArray]
     bad: dict[str, BoolArray]
     issues: list[Issue]
+    counts: dict[str, NDArray] = field(default_factory=dict)
 
 
 def _bit_of(size_counts: float, tol_counts: float) -> int | None:
@@ -958,7 +962,11 @@ def _wrap(x: NDArray, full: int | None) -> NDArray:
 
 
 def screen_channel(
-    counts: ArrayLike, channel: EncoderChannel, limit_counts: FloatArray, t_s: FloatArray
+    counts: ArrayLike,
+    channel: EncoderChannel,
+    limit_counts: FloatArray,
+    t_s: FloatArray,
+    start_count: float | None = None,
 ) -> tuple[FloatArray, BoolArray, list[Issue]]:
     """One channel against its physical rate limit: glitches, bit flips and slips.
 
@@ -979,6 +987,10 @@ def screen_channel(
         :meth:`EncoderSet.rate_limit_counts`).
     t_s : ndarray, shape (n,)
         Time (s), for the issues' times.
+    start_count : float, optional
+        The unwrapped (screened) count of the first sample, e.g. carried from the
+        block before (:class:`EncoderStream`); default: the first sample placed
+        within half a counter range of ``zero_offset_counts`` (:func:`unwrap_counts`).
 
     Returns
     -------
@@ -988,6 +1000,12 @@ def screen_channel(
         Excluded samples.
     issues : list of Issue
     """
+    deg, bad, issues, _ = _screen_channel(counts, channel, limit_counts, t_s, start_count)
+    return deg, bad, issues
+
+
+def _screen_channel(counts, channel, limit_counts, t_s, start_count=None):
+    """:func:`screen_channel`, also returning the unwrapped counts (int64 or float)."""
     c = np.asarray(counts)
     n = c.size
     full = None if channel.counter_bits is None else (1 << channel.counter_bits)
@@ -997,18 +1015,25 @@ def screen_channel(
         dc = _wrap(dc, full)
     jumps = np.flatnonzero(np.abs(dc) > limit_counts)
     bad = np.zeros(n, dtype=bool)
-    if jumps.size == 0:
-        if wrapped:
-            return channel_degrees(c, channel), bad, []
-        # no wrap, no jump: one shift of the raw counts (unwrap_counts' fast path)
+    factor = channel.sign * 360.0 / channel.counts_per_rev / channel.ratio
+    if start_count is None:
         u0 = unwrap_counts(c[:1], channel.counter_bits, channel.zero_offset_counts)[0]
-        factor = channel.sign * 360.0 / channel.counts_per_rev / channel.ratio
-        return (c + (u0 - c[0]) - channel.zero_offset_counts) * factor, bad, []
+    else:
+        u0 = start_count
+        if isinstance(u0, float) and u0.is_integer() and abs(u0) < 2.0**52:
+            u0 = int(u0)
+    if jumps.size == 0 or jumps.size > MAX_JUMPS:
+        if wrapped:
+            u = np.concatenate([[0], np.cumsum(dc)]) + u0
+        else:  # no wrap: one shift of the raw counts (unwrap_counts' fast path)
+            u = c + (u0 - c[0])
+        issues = []
+        if jumps.size:
+            bad[:] = True
+            name = channel.name
+            issues = [Issue(name, "rate-limit", 0, n - 1, n, float(t_s[0]), float(t_s[-1]))]
+        return (u - channel.zero_offset_counts) * factor, bad, issues, u
     name = channel.name
-    if jumps.size > MAX_JUMPS:
-        bad[:] = True
-        issue = Issue(name, "rate-limit", 0, n - 1, n, float(t_s[0]), float(t_s[-1]))
-        return channel_degrees(c, channel), bad, [issue]
     isj = np.zeros(dc.size, dtype=bool)
     isj[jumps] = True
     expected = np.empty(jumps.size)
@@ -1054,14 +1079,15 @@ def screen_channel(
             issues.append(
                 Issue(name, label, a, a, 1, float(t_s[a]), float(t_s[a]), sz, "re-referenced")
             )
-    u0 = unwrap_counts(c[:1], channel.counter_bits, channel.zero_offset_counts)[0]
     u = float(u0) + shift + np.concatenate([[0.0], np.cumsum(dcf)])
-    factor = channel.sign * 360.0 / channel.counts_per_rev / channel.ratio
-    return (u - channel.zero_offset_counts) * factor, bad, issues
+    return (u - channel.zero_offset_counts) * factor, bad, issues, u
 
 
 def screen_counts(
-    columns: Mapping[str, ArrayLike], encoders: EncoderSet, t_s: ArrayLike | None = None
+    columns: Mapping[str, ArrayLike],
+    encoders: EncoderSet,
+    t_s: ArrayLike | None = None,
+    start_counts: Mapping[str, float] | None = None,
 ) -> ChannelScreen:
     """Every configured channel in the log through its rate limit (:func:`screen_channel`).
 
@@ -1074,6 +1100,9 @@ def screen_counts(
     t_s : array_like, shape (n,), optional
         Time (s); default ``columns["t_s"]``. A step of time that does not increase
         counts as one sampling period.
+    start_counts : mapping of str -> float, optional
+        Per channel, the unwrapped count of the first sample (``start_count`` of
+        :func:`screen_channel`; :class:`EncoderStream` carries it between blocks).
 
     Returns
     -------
@@ -1085,6 +1114,7 @@ def screen_counts(
     deg: dict[str, FloatArray] = {}
     bad: dict[str, BoolArray] = {}
     issues: list[Issue] = []
+    counts: dict[str, NDArray] = {}
     for ch, cfg in encoders.channels.items():
         col = f"{ch}_counts"
         if col not in columns:
@@ -1092,9 +1122,12 @@ def screen_counts(
         x = np.asarray(columns[col])
         if x.shape != t.shape:
             raise ShapeError(f"{col}: expected shape {t.shape} like t_s, got {x.shape}")
-        deg[ch], bad[ch], found = screen_channel(x, cfg, encoders.rate_limit_counts(ch, dt), t)
+        start = None if start_counts is None else start_counts.get(ch)
+        deg[ch], bad[ch], found, counts[ch] = _screen_channel(
+            x, cfg, encoders.rate_limit_counts(ch, dt), t, start
+        )
         issues += found
-    return ChannelScreen(deg, bad, issues)
+    return ChannelScreen(deg, bad, issues, counts)
 
 
 def _local_step(e: FloatArray, ok: BoolArray, j: int, w: int = FIT_WINDOW) -> float:
@@ -1417,6 +1450,7 @@ def separate_errors(
     bad: Mapping[str, BoolArray],
     encoders: EncoderSet | None = None,
     reference_samples: BoolArray | None = None,
+    reference_deg: Mapping[str, float] | None = None,
 ) -> Separation:
     """Backlash D - A, bearing D - C and second motor D - B (Xu et al. Sec. 2.1, Fig. 3).
 
@@ -1438,6 +1472,9 @@ def separate_errors(
         To note configured channels missing from the log.
     reference_samples : ndarray of bool, shape (n,), optional
         The reference window.
+    reference_deg : mapping of str -> float, optional
+        Per error, the value to subtract instead (deg; :class:`EncoderStream`: the
+        stream's reference, from its first block).
 
     Returns
     -------
@@ -1456,7 +1493,9 @@ def separate_errors(
             continue
         e = d - degrees[ch]
         win = None if reference_samples is None else ok & reference_samples
-        if win is not None and win.any():
+        if reference_deg is not None and name in reference_deg:
+            ref = float(reference_deg[name])
+        elif win is not None and win.any():
             ref = float(e[win].mean())
         else:
             if win is not None:
@@ -1506,11 +1545,10 @@ def error_statistics(
         cyc = np.zeros(err.size, dtype=bool)
         per_cycle = []
         for a, b in cycles:
+            # each cycle on its own slice: O(n) over all cycles (a full-length mask
+            # per cycle cost samples x cycles)
             cyc[a : b + 1] = True
-            sel = ok.copy()
-            sel[:a] = False
-            sel[b + 1 :] = False
-            per_cycle.append(ErrorStatistics.of(err[sel]))
+            per_cycle.append(ErrorStatistics.of(err[a : b + 1][ok[a : b + 1]]))
         out[name] = ErrorSummary(
             up=ErrorStatistics.of(err[ok & (segment == 1)]),
             down=ErrorStatistics.of(err[ok & (segment == -1)]),
@@ -1619,6 +1657,31 @@ def analyze_log(
     The ``cycle`` statistics need at least one complete cycle (a pitch-up segment
     followed by a pitch-down one); without one they are None (``null``), with a note.
     """
+    return _analyze(
+        columns,
+        encoders,
+        source=source,
+        compensate_delays=compensate_delays,
+        top_speed_deg_s=top_speed_deg_s,
+    )[0]
+
+
+def _analyze(
+    columns: Mapping[str, ArrayLike],
+    encoders: EncoderSet,
+    *,
+    source: str = "log",
+    compensate_delays: bool = True,
+    top_speed_deg_s: float | None = None,
+    start_counts: Mapping[str, float] | None = None,
+    reference_deg: Mapping[str, float] | None = None,
+    offsets_deg: Mapping[str, float] | None = None,
+) -> tuple[Analysis, dict[str, NDArray], list[tuple[str, int, float]]]:
+    """:func:`analyze_log` with the context a block of a stream carries in
+    (:class:`EncoderStream`): the first sample's screened counts, the stream's
+    reference and the error steps removed before the block (``offsets_deg``,
+    subtracted from each error). Also returns the screened counts per channel and
+    every step removed from an error, as (error, first sample after, deg)."""
     if "t_s" not in columns:
         raise InputError(f"{source}: an encoder log needs a t_s column")
     t = np.asarray(columns["t_s"], dtype=float)
@@ -1641,7 +1704,7 @@ def analyze_log(
     except InputError as exc:
         raise InputError(f"{source}: {exc}") from None
     conv_issues, notes = _unconfigured(columns, encoders, t.size)
-    scr = screen_counts(columns, encoders, t)
+    scr = screen_counts(columns, encoders, t, start_counts)
     deg = scr.degrees
     chk = check_channels(deg, encoders, glitches=False)
     bad = {ch: scr.bad[ch] | chk.bad[ch] for ch in deg}
@@ -1673,9 +1736,13 @@ def analyze_log(
             "the log does not start at rest: errors referenced to their mean over the "
             f"first {encoders.reference_window_s:g} s"
         )
-    sep = separate_errors(deg, valid, bad, encoders, ref_win)
+    sep = separate_errors(deg, valid, bad, encoders, ref_win, reference_deg)
     errors = sep.errors_deg
     check_plausible(deg, errors, seg.segment, encoders, source)
+    for name, off in (offsets_deg or {}).items():
+        if name in errors and off != 0.0:
+            errors[name] -= off
+    step_log: list[tuple[str, int, float]] = []
     corrections: dict[str, float] = {}
     # the rate screen sized its slips from one sample step: refine each on the
     # errors, and keep the total per error (analyze_stream carries it across chunks)
@@ -1694,6 +1761,7 @@ def analyze_log(
             r = _local_step(e, np.isfinite(e), j)
             r = r if np.isfinite(r) else 0.0
             e[j:] -= r
+            step_log.append((name, j, r))
             resid.append(r)
             # D - X: a step of X shows with the opposite sign
             corr_screen[name] += (iss.size_counts * f) * (1 if iss.channel == "d" else -1) + r
@@ -1708,6 +1776,7 @@ def analyze_log(
     found = error_events(errors, deg, encoders, t, seg, breaks=gaps)
     for ev in found.issues:
         issues.append(ev)
+    step_log += found.steps
     for name in errors:
         corrections[name] = corr_screen[name] + found.corrections_deg.get(name, 0.0)
         errors[name] = found.errors_deg[name]
@@ -1721,6 +1790,7 @@ def analyze_log(
     for name, j, step in edge_steps:
         errors[name][j:] -= step
         corrections[name] += step
+        step_log.append((name, j, step))
         if any(i.kind == "slip" and i.channel == "d" and i.first_sample == j for i in delay_issues):
             d_edge.setdefault(j, []).append(step)
     for j, st in d_edge.items():
@@ -1737,7 +1807,7 @@ def analyze_log(
             "no complete cycle (a pitch-up segment followed by a pitch-down one) in the "
             "log: the cycle statistics are null; up and down are given per direction"
         )
-    return Analysis(
+    an = Analysis(
         t,
         elevation,
         errors,
@@ -1751,6 +1821,7 @@ def analyze_log(
         corrections_deg=corrections,
         reference_samples=_first_last(ref_win),
     )
+    return an, scr.counts, step_log
 
 
 PLAUSIBLE_ERROR_DEG = 5.0
@@ -2369,12 +2440,15 @@ class ErrorEvents(Result):
         Per error: the sum of the steps removed (deg).
     d_steps : list of (int, float)
         Steps attributed to D: (first sample after, size deg).
+    steps : list of (str, int, float)
+        Every step removed: (error, first sample after, size deg).
     """
 
     errors_deg: dict[str, FloatArray]
     issues: list[Issue]
     corrections_deg: dict[str, float]
     d_steps: list[tuple[int, float]]
+    steps: list[tuple[str, int, float]] = field(default_factory=list)
 
 
 def error_events(
@@ -2424,6 +2498,7 @@ def error_events(
     issues: list[Issue] = []
     corrections = dict.fromkeys(errors_deg, 0.0)
     d_steps: list[tuple[int, float]] = []
+    step_log: list[tuple[str, int, float]] = []
     names = list(errors_deg)
     used: set[tuple[str, int]] = set()
     for name in names:
@@ -2504,12 +2579,13 @@ def error_events(
                 out[tname][ta:] -= step
                 corrections[tname] += step
                 steps.append(step)
+                step_log.append((tname, ta, step))
             if owner == "d":
                 d_steps.append((a, float(np.mean(steps))))
             size_counts = (steps[0] / count) * (1 if owner == "d" else -1)
             issues.append(_slip_issue(owner, a, t_s, size_counts))
     issues.sort(key=lambda i: i.first_sample)
-    return ErrorEvents(out, issues, corrections, d_steps)
+    return ErrorEvents(out, issues, corrections, d_steps, step_log)
 
 
 # --------------------------------------------------------------------------- batches
