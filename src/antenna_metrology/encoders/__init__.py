@@ -35,7 +35,6 @@ from .analysis import (
     StreamSummary,
     TimeCheck,
     analyze_log,
-    analyze_stream,
     channel_degrees,
     check_channels,
     check_delays,
@@ -78,6 +77,7 @@ from .selferrors import (
     fit_eccentricity,
     remove_eccentricity,
 )
+from .stream import EncoderStream, StreamBatch, analyze_stream, context_samples
 from .twin import MechanismTwin, TwinTruth, motion_profile, simulate_log
 
 __all__ = [
@@ -91,6 +91,7 @@ __all__ = [
     "EccentricityFit",
     "EncoderChannel",
     "EncoderSet",
+    "EncoderStream",
     "ErrorEvents",
     "ErrorStatistics",
     "ErrorSummary",
@@ -102,6 +103,7 @@ __all__ = [
     "Segment",
     "Segmentation",
     "Separation",
+    "StreamBatch",
     "StreamSummary",
     "TimeCheck",
     "TwinTruth",
@@ -118,6 +120,7 @@ __all__ = [
     "compare_runs",
     "compensate_channel_delays",
     "compensate_delay",
+    "context_samples",
     "convert_channels",
     "dynamic_delay_error_deg",
     "eccentricity_error_exact_deg",

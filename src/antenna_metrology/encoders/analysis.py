@@ -57,7 +57,6 @@ __all__ = [
     "StreamSummary",
     "TimeCheck",
     "analyze_log",
-    "analyze_stream",
     "channel_degrees",
     "check_channels",
     "check_time",
@@ -2593,7 +2592,8 @@ def error_events(
 
 @dataclass
 class StreamSummary(Result):
-    """Outcome of :func:`analyze_stream`; ``as_dict()`` has the keys of :meth:`Analysis.as_dict`.
+    """Outcome of :func:`analyze_stream` / :meth:`EncoderStream.summary`; ``as_dict()``
+    has the keys of :meth:`Analysis.as_dict`.
 
     Attributes
     ----------
@@ -2606,6 +2606,13 @@ class StreamSummary(Result):
     cycles : dict of str -> list of ErrorStatistics
         Per error, one per cycle, in order.
     notes : list of str
+    segments : list of Segment
+        The motion segments (stream sample indices).
+    excluded_samples_by_error : dict of str -> int
+        Samples left out of each error's statistics.
+    reference : dict or None
+        The reference window (``first_sample``, ``last_sample``, ``start_s``,
+        ``end_s``) and the values subtracted (``reference_deg``).
     """
 
     samples: int
@@ -2614,30 +2621,46 @@ class StreamSummary(Result):
     errors: dict[str, dict[str, ErrorStatistics]]
     cycles: dict[str, list[ErrorStatistics]] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    segments: list[Segment] = field(default_factory=list)
+    excluded_samples_by_error: dict[str, int] = field(default_factory=dict)
+    reference: dict[str, Any] | None = None
 
     def statistics(self) -> dict[str, ErrorSummary]:
         """Per error, the statistics as :meth:`Analysis.statistics` gives them
-        (for :func:`compare_runs`)."""
-        return {
-            name: ErrorSummary(k["up"], k["down"], k["cycle"], list(self.cycles.get(name, [])))
-            for name, k in self.errors.items()
-        }
+        (for :func:`compare_runs`).
+
+        Returns
+        -------
+        dict of str -> ErrorSummary
+        """
+        return _Statistics(
+            {
+                name: ErrorSummary(k["up"], k["down"], k["cycle"], list(self.cycles.get(name, [])))
+                for name, k in self.errors.items()
+            }
+        )
 
     def as_dict(self) -> dict[str, Any]:
-        """``{"samples", "excluded_samples", "issues", "notes", error: {"up", "down",
-        "cycle", and "cycles" when there are two or more}}``."""
-        out: dict[str, Any] = {
-            "samples": self.samples,
-            "excluded_samples": self.excluded_samples,
-            "issues": [i.as_dict() for i in self.issues],
-            "notes": list(self.notes),
-        }
+        """The document of :meth:`Analysis.as_dict`: statistics per error (``up``,
+        ``down``, ``cycle``, and ``cycles`` when there are two or more), ``samples``,
+        ``excluded_samples``, ``excluded_samples_by_error``, ``issues``, ``segments``,
+        ``notes`` and ``reference``."""
+        out: dict[str, Any] = {}
         for name, kinds in self.errors.items():
             d = {k: v.as_dict() for k, v in kinds.items()}
             cyc = self.cycles.get(name, [])
-            if len(cyc) > 1:
-                d["cycles"] = [c.as_dict() for c in cyc]
+            d["cycles"] = [c.as_dict() for c in cyc]
+            if len(cyc) <= 1:
+                d.pop("cycles")
             out[name] = d
+        out["samples"] = self.samples
+        out["excluded_samples"] = self.excluded_samples
+        out["excluded_samples_by_error"] = dict(self.excluded_samples_by_error)
+        out["issues"] = [i.as_dict() for i in self.issues]
+        out["segments"] = [s.as_dict() for s in self.segments]
+        out["notes"] = list(self.notes)
+        if self.reference is not None:
+            out["reference"] = jsonable(self.reference)
         return out
 
 
@@ -2666,43 +2689,6 @@ def chunk_columns(
         yield {k: v[a : a + chunk_samples] for k, v in cols.items()}
 
 
-#: :func:`analyze_stream` joins chunks into blocks of at least this long (s)
-STREAM_BLOCK_S = 10.0
-
-
-def _blocks(
-    chunks: Iterable[Mapping[str, ArrayLike]], need: int
-) -> Iterator[dict[str, np.ndarray]]:
-    """Consecutive blocks of at least ``need`` samples from chunks of any size
-    (short chunks joined; a short tail joined to the block before it)."""
-    parts: list[dict[str, np.ndarray]] = []
-    size = 0
-    pending: dict[str, np.ndarray] | None = None
-
-    def join(ps):
-        return {k: np.concatenate([np.asarray(p[k]) for p in ps]) for k in ps[0]}
-
-    for cols in chunks:
-        c = {k: np.asarray(v) for k, v in cols.items()}
-        if "t_s" not in c:
-            raise InputError("analyze_stream: every chunk needs a t_s column")
-        if parts and set(c) != set(parts[0]):
-            raise InputError(
-                f"analyze_stream: a chunk has columns {sorted(c)}, the first {sorted(parts[0])}"
-            )
-        parts.append(c)
-        size += c["t_s"].shape[0]
-        if size >= need:
-            if pending is not None:
-                yield pending
-            pending = join(parts) if len(parts) > 1 else parts[0]
-            parts, size = [], 0
-    if parts:
-        pending = join(([pending] if pending is not None else []) + parts)
-    if pending is not None:
-        yield pending
-
-
 def _top_speed(t: FloatArray, d_deg: FloatArray, w: int) -> float:
     """95th-percentile speed of the reference (deg/s), as :func:`segment_motion`."""
     if t.size <= 2 * w:
@@ -2710,144 +2696,6 @@ def _top_speed(t: FloatArray, d_deg: FloatArray, w: int) -> float:
     v = (d_deg[2 * w :] - d_deg[: -2 * w]) / np.maximum(t[2 * w :] - t[: -2 * w], 1e-12)
     v = v[np.isfinite(v)]
     return float(np.percentile(np.abs(v[::10]), 95)) if v.size else 0.0
-
-
-def analyze_stream(
-    chunks: Iterable[Mapping[str, ArrayLike]], encoders: EncoderSet, *, source: str = "log"
-) -> StreamSummary:
-    """Analyse a log in chunks (bounded memory): the statistics of :func:`analyze_log`.
-
-    Chunks are joined into blocks of at least :data:`STREAM_BLOCK_S` (10 s; a short
-    tail joins the block before it), so memory stays bounded by two chunks and a
-    block; each block is analysed by :func:`analyze_log`, its errors re-referenced to the
-    stream's reference (the first block's) with earlier slips carried. Running
-    sums per motion segment give ``up``, ``down`` and ``cycle`` (and ``cycles``)
-    with the names and meaning of :meth:`Analysis.statistics`: a segment that
-    continues across a block boundary is one segment, and a cycle is a pitch-up
-    segment to the end of the next pitch-down one, pauses between included.
-
-    How the values can differ from :func:`analyze_log` on the whole log: each
-    block is segmented, screened and delay-compensated on its own, so at a block
-    boundary a segment edge can move by up to the 0.1 s velocity window and a
-    fault or delay estimate sees only its block; the motion threshold uses the
-    largest top speed seen so far (a block at rest uses the earlier blocks').
-    Measured on the seed's 100 Hz twin logs (tests/encoders/test_encoder_review.py):
-    one cycle, chunks of 7 to 20000 samples: the means agree to 1e-7 deg, maxima and
-    sample counts exactly; three cycles in chunks of 7 (blocks of 10 s): one edge
-    moved by 43 samples of 25500 pitch-up ones (1.2e-4 deg in the up mean). A single
-    chunk gives :func:`analyze_log`'s values exactly.
-
-    Parameters
-    ----------
-    chunks : iterable of mapping
-        Consecutive pieces of one log (each as ``columns`` of :func:`analyze_log`),
-        e.g. from :func:`chunk_columns`.
-    encoders : EncoderSet
-    source : str
-        Named in error messages.
-
-    Returns
-    -------
-    StreamSummary
-
-    Raises
-    ------
-    InputError
-        As :func:`analyze_log` for a block (the stream shorter than :func:`min_samples`,
-        a bad column), or chunks with different columns.
-    """
-    # blocks of at least STREAM_BLOCK_S: far longer than the velocity window, so
-    # that a segment edge rarely falls at a block boundary
-    need = max(min_samples(encoders.sample_rate_hz), int(STREAM_BLOCK_S * encoders.sample_rate_hz))
-    w = max(int(0.1 * encoders.sample_rate_hz), 1)
-    # runs of one motion kind: [kind, {error: [count, sum, sum of squares, max |x|]}]
-    runs: list[list[Any]] = []
-    ref0: dict[str, float] = {}
-    carried: dict[str, float] = {}
-    issues: list[Issue] = []
-    notes: list[str] = []
-    names: list[str] = []
-    offset = 0
-    n_total = n_excluded = 0
-    top = 0.0
-    for cols in _blocks(chunks, need):
-        if encoders.d is not None and "d_counts" in cols:
-            d = channel_degrees(cols["d_counts"], encoders.d)
-            top = max(top, _top_speed(np.asarray(cols["t_s"], dtype=float), d, w))
-        an = analyze_log(cols, encoders, source=source, top_speed_deg_s=top or None)
-        issues += [i.shifted(offset) for i in an.issues]
-        for note in an.notes:
-            if note not in notes and not note.startswith("no complete cycle"):
-                notes.append(note)
-        errs = {}
-        for name, err in an.errors_deg.items():
-            if name not in names:
-                names.append(name)
-            ref0.setdefault(name, an.reference_deg[name])
-            # slips of earlier chunks are in this chunk's raw level: take them out
-            errs[name] = err + (an.reference_deg[name] - ref0[name]) - carried.get(name, 0.0)
-            carried[name] = carried.get(name, 0.0) + an.corrections_deg.get(name, 0.0)
-        for sg in an.segments:
-            a, b = sg.first_sample, sg.last_sample
-            if runs and runs[-1][0] == sg.kind and a == 0:
-                acc = runs[-1][1]  # the segment continues from the block before
-            else:
-                acc = {}
-                runs.append([sg.kind, acc])
-            for name, e in errs.items():
-                x = e[a : b + 1][an.valid[a : b + 1] & np.isfinite(e[a : b + 1])]
-                s4 = acc.setdefault(name, [0, 0.0, 0.0, 0.0, 0.0])
-                if x.size:
-                    s4[0] += x.size
-                    s4[1] += float(x.sum())
-                    s4[2] += float((x * x).sum())
-                    k = int(np.argmax(np.abs(x)))
-                    if abs(x[k]) > s4[3]:
-                        s4[3], s4[4] = float(abs(x[k])), float(x[k])
-        n = an.t_s.size
-        n_total += n
-        n_excluded += an.excluded()["any"]
-        offset += n
-
-    def stats(parts: list[dict[str, list[float]]], name: str) -> ErrorStatistics:
-        cnt = sum(p[name][0] for p in parts if name in p)
-        if cnt == 0:
-            return ErrorStatistics(None, None, None, 0)
-        s1 = sum(p[name][1] for p in parts if name in p)
-        s2 = sum(p[name][2] for p in parts if name in p)
-        best = max((p[name] for p in parts if name in p), key=lambda q: q[3])
-        mean = s1 / cnt
-        return ErrorStatistics(
-            mean, float(np.sqrt(max(s2 / cnt - mean**2, 0.0))), best[3], int(cnt), best[4]
-        )
-
-    # cycles as segment_motion forms them: an up run to the end of the next down run
-    cycle_runs: list[tuple[int, int]] = []
-    for i, (kind, _) in enumerate(runs):
-        if kind != "up":
-            continue
-        for j in range(i + 1, len(runs)):
-            if runs[j][0] == "down":
-                cycle_runs.append((i, j))
-                break
-            if runs[j][0] == "up":
-                break
-    in_cycle = sorted({k for i, j in cycle_runs for k in range(i, j + 1)})
-    errors: dict[str, dict[str, ErrorStatistics]] = {}
-    cycles: dict[str, list[ErrorStatistics]] = {}
-    for name in names:
-        errors[name] = {
-            "up": stats([r[1] for r in runs if r[0] == "up"], name),
-            "down": stats([r[1] for r in runs if r[0] == "down"], name),
-            "cycle": stats([runs[k][1] for k in in_cycle], name),
-        }
-        cycles[name] = [stats([runs[k][1] for k in range(i, j + 1)], name) for i, j in cycle_runs]
-    if not cycle_runs:
-        notes.append(
-            "no complete cycle (a pitch-up segment followed by a pitch-down one) in the "
-            "log: the cycle statistics are null; up and down are given per direction"
-        )
-    return StreamSummary(n_total, n_excluded, issues, errors, cycles, notes)
 
 
 # --------------------------------------------------------------------------- comparison
