@@ -255,3 +255,100 @@ def test_simulate_warns_of_a_large_log(run, tmp_path, monkeypatch):
     assert "antmet: warning: 17,301 samples written (1 deg/s" in r.stderr
     monkeypatch.setattr(cli_enc, "LARGE_LOG_SAMPLES", 5_000_000)
     assert "warning" not in run("encoders", "simulate", "-o", tmp_path / "y.csv").stderr
+
+
+# ---------------------------------------------------------------- issue 12: chunked
+
+
+def _sorted_issues(doc):
+    doc = dict(doc)
+    doc["issues"] = sorted(doc["issues"], key=lambda i: (i["first_sample"], i["kind"]))
+    return doc
+
+
+@pytest.fixture
+def long_log(run, lab, tmp_path):
+    # 4 cycles at 100 Hz: 689 s, longer than the stream's 600 s block (two blocks)
+    log = tmp_path / "long.csv"
+    run("encoders", "simulate", "--preset", "seed-lab", "--cycles", 4, "--drive", "dual", "-o", log)
+    return log
+
+
+@pytest.mark.parametrize("chunk_rows", [7, 8650, 100_000])
+def test_analyze_reads_in_chunks_with_the_whole_log_result(run, lab, long_log, chunk_rows):
+    cfg, enc = lab
+    r = run("encoders", "analyze", long_log, "--config", cfg, "--json", "--chunk-rows", chunk_rows)
+    doc = json.loads(r.output)
+    want = json.loads(json.dumps(_analysis(long_log, enc).as_dict()))
+    assert doc["samples"] == want["samples"] == 68_901
+    # the statistics to rounding (per-segment sums combined; observed <= 1e-16 deg),
+    # everything else exactly
+    for err in ("backlash", "bearing", "motor_b"):
+        for kind in ("up", "down", "cycle"):
+            for f in ("mean_deg", "std_deg", "max_deg"):
+                assert doc[err][kind][f] == pytest.approx(want[err][kind][f], abs=1e-12)
+            assert doc[err][kind]["samples"] == want[err][kind]["samples"]
+        assert len(doc[err]["cycles"]) == 4
+    for k in ("segments", "excluded_samples", "excluded_samples_by_error", "notes", "reference"):
+        assert doc[k] == want[k], k
+    assert _sorted_issues(doc)["issues"] == _sorted_issues(want)["issues"]
+
+
+def test_model_accumulates_in_chunks_with_the_whole_log_result(run, lab, long_log, tmp_path):
+    cfg, enc = lab
+    out = tmp_path / "c.toml"
+    run("encoders", "model", long_log, "--config", cfg, "-o", out, "--chunk-rows", 5000)
+    got = tomllib.loads(out.read_text())["correction"]
+    want = fit_correction(_analysis(long_log, enc), "bearing").as_dict()
+    # QR accumulated block by block against one lstsq: observed 1e-12 relative
+    for key in (
+        "tpoint_arcsec",
+        "tpoint_sigma_arcsec",
+        "round_trip_rms_arcsec",
+        "residual_rms_deg",
+    ):
+        for k, v in want[key].items():
+            assert got[key][k] == pytest.approx(v, rel=1e-9), (key, k)
+    np.testing.assert_allclose(
+        got["coefficients_deg"]["up"], want["coefficients_deg"]["up"], rtol=1e-9
+    )
+    np.testing.assert_allclose(got["table"]["down_deg"], want["table"]["down_deg"], rtol=1e-9)
+    assert got["warnings"] == want["warnings"]
+
+
+def test_model_on_the_way_up_only_says_what_is_missing(run, lab, tmp_path):
+    # issue 11 leftover: a log of the way up only must not crash writing TOML
+    cfg, _ = lab
+    log = tmp_path / "log.csv"
+    run("encoders", "simulate", "--preset", "seed-lab", "-o", log)
+    cols = read_table(log, ENCODER_LOG).columns
+    up = tmp_path / "up.csv"
+    from antenna_metrology.io import write_table
+
+    write_table(up, ENCODER_LOG, {k: v[:8650] for k, v in cols.items()})
+    out = tmp_path / "c.toml"
+    r = run("encoders", "model", up, "--config", cfg, "-o", out, code=2)
+    assert "too few good pitch-down samples" in r.stderr
+    assert not out.exists()
+
+
+def test_model_refuses_non_finite_terms_before_writing(run, lab, tmp_path, monkeypatch):
+    # a model with a term the log does not determine (NaN) is refused, naming it, and
+    # no file is written (before: "not TOML serializable" from tomli_w)
+    cfg, _ = lab
+    log = tmp_path / "log.csv"
+    run("encoders", "simulate", "--preset", "seed-lab", "-o", log)
+    from antenna_metrology.encoders import CorrectionAccumulator
+
+    real = CorrectionAccumulator.result
+
+    def nan_sigma(self, *a, **kw):
+        cm = real(self, *a, **kw)
+        cm.tpoint_sigma_arcsec["ECES"] = float("nan")
+        return cm
+
+    monkeypatch.setattr(CorrectionAccumulator, "result", nan_sigma)
+    out = tmp_path / "c.toml"
+    r = run("encoders", "model", log, "--config", cfg, "-o", out, code=2)
+    assert "does not determine tpoint_sigma_arcsec.ECES" in r.stderr
+    assert not out.exists()

@@ -43,6 +43,43 @@ def _read_log(log: Path):
     return read_table(log, ENCODER_LOG)
 
 
+#: rows per chunk read from a log (``--chunk-rows``)
+CHUNK_ROWS = 65536
+
+
+def _iter_log(log: Path, chunk_rows: int = CHUNK_ROWS):
+    """The log's columns in chunks of at most ``chunk_rows`` rows (io's iter_table)."""
+    from ..io import ENCODER_LOG
+
+    try:
+        from ..io import iter_table
+    except ImportError:  # pragma: no cover - before the chunked reader
+        yield _read_log(log).columns
+        return
+    for table in iter_table(log, ENCODER_LOG, chunk_rows=chunk_rows):
+        yield table.columns
+
+
+def _stream_log(log: Path, enc, chunk_rows: int = CHUNK_ROWS):
+    """The log analysed in chunks by an EncoderStream (bounded memory): its summary."""
+    from ..encoders import EncoderStream
+
+    proc = EncoderStream(enc, source=str(log))
+    for columns in _iter_log(log, chunk_rows):
+        proc.process(columns)
+    proc.finish()
+    return proc.summary()
+
+
+_CHUNK_OPTION = click.option(
+    "--chunk-rows",
+    type=click.IntRange(1),
+    default=CHUNK_ROWS,
+    show_default=True,
+    help="Rows read at a time (the analysis is the same for any value).",
+)
+
+
 @click.group()
 def encoders() -> None:
     """Elevation mechanism: four encoders -> backlash and bearing errors -> correction."""
@@ -122,17 +159,24 @@ def simulate(preset, config, drive, y1_mm, y2_mm, speed_deg_s, cycles, seed, out
     "--plot", type=click.Path(dir_okay=False, path_type=Path), help="PNG of the hysteresis loops."
 )
 @click.option("--json", "as_json", is_flag=True)
-def analyze(log, config, report, plot, as_json):
+@_CHUNK_OPTION
+def analyze(log, config, report, plot, as_json, chunk_rows):
     """Separate backlash (D-A), bearing (D-C) and second-motor (D-B) errors.
 
-    Exit 3 (refused) when no error could be separated (no good sample of D with
-    another channel); the result is still printed.
+    The log is read and analysed in chunks (bounded memory, the result of a
+    whole-log analysis; docs/encoders.md); --report and --plot need the whole
+    log's arrays and read it at once. Exit 3 (refused) when no error could be
+    separated (no good sample of D with another channel); the result is still
+    printed.
     """
     from ..encoders import analyze_log
 
     with bad_input_exits():
         enc = _enc(config)
-        an = analyze_log(_read_log(log).columns, enc, source=str(log))
+        if report or plot:
+            an = analyze_log(_read_log(log).columns, enc, source=str(log))
+        else:
+            an = _stream_log(log, enc, chunk_rows)
     if report or plot:
         from ..report.encoders import plot_hysteresis, write_report
 
@@ -190,7 +234,7 @@ def analyze(log, config, report, plot, as_json):
 
 def _refuse_if_empty(an) -> None:
     """Exit 3 when no error could be separated (e.g. D stuck over the whole log)."""
-    if not an.errors_deg:
+    if not (an.errors_deg if hasattr(an, "errors_deg") else an.errors):
         exit_refused(
             "no error separated: no good sample of the reference D with another channel "
             "(see the issues)"
@@ -214,21 +258,51 @@ def _refuse_if_empty(an) -> None:
     "--plot", type=click.Path(dir_okay=False, path_type=Path), help="PNG of the correction."
 )
 @click.option("--json", "as_json", is_flag=True)
-def model(log, config, which, harmonics, output, plot, as_json):
-    """Correction model: table and harmonic fit per direction, TPOINT IE/ECEC/ECES."""
-    from ..encoders import analyze_log, fit_correction
+@_CHUNK_OPTION
+def model(log, config, which, harmonics, output, plot, as_json, chunk_rows):
+    """Correction model: table and harmonic fit per direction, TPOINT IE/ECEC/ECES.
+
+    The log is read and analysed in chunks, the fit accumulated block by block
+    (bounded memory; --plot needs the whole log's arrays and reads it at once).
+    """
+    from ..encoders import CorrectionAccumulator, EncoderStream, analyze_log, fit_correction
     from ..errors import InputError
 
     with bad_input_exits():
         enc = _enc(config)
-        an = analyze_log(_read_log(log).columns, enc, source=str(log))
-        if which not in an.errors_deg:
-            raise InputError(f"{log}: the log has no {which} error (channel missing)")
-        cm = fit_correction(an, which, harmonics=harmonics)
         if plot:
+            an = analyze_log(_read_log(log).columns, enc, source=str(log))
+            if which not in an.errors_deg:
+                raise InputError(f"{log}: the log has no {which} error (channel missing)")
+            cm = fit_correction(an, which, harmonics=harmonics)
             from ..report.encoders import plot_correction
 
             plot_correction(cm, an, path=plot)
+        else:
+            acc = CorrectionAccumulator(which, harmonics)
+
+            def feed(el, errors, segment):
+                if which in errors:
+                    acc.add(el, errors[which], segment)
+
+            proc = EncoderStream(enc, source=str(log), on_commit=feed)
+            for columns in _iter_log(log, chunk_rows):
+                proc.process(columns)
+            proc.finish()
+            summary = proc.summary()
+            if which not in summary.errors:
+                raise InputError(f"{log}: the log has no {which} error (channel missing)")
+            ref = (summary.reference or {}).get("reference_deg", {}).get(which, 0.0)
+            cm = acc.result(reference_deg=ref)
+        missing = _non_finite(cm.as_dict())
+        if missing:
+            # review of issue 11: a NaN became None and tomli_w refused the file
+            raise InputError(
+                f"{log}: the log does not determine {', '.join(missing[:6])}"
+                + (" ..." if len(missing) > 6 else "")
+                + " (not finite): a correction needs both directions over the arc; "
+                "no file written"
+            )
         write_toml(
             output,
             {"correction": cm.as_dict()},
@@ -260,6 +334,23 @@ def model(log, config, which, harmonics, output, plot, as_json):
         )
     for w in cm.warnings:
         click.echo(f"antmet: warning: {w}", err=True)
+
+
+def _non_finite(doc, path: str = "") -> list[str]:
+    """Keys of a (nested) document whose numbers are NaN or infinite."""
+    import math
+
+    out: list[str] = []
+    if isinstance(doc, dict):
+        for k, v in doc.items():
+            out += _non_finite(v, f"{path}.{k}" if path else str(k))
+    elif isinstance(doc, (list, tuple)):
+        bad = [i for i, v in enumerate(doc) if _non_finite(v)]
+        if bad:
+            out.append(f"{path}[{bad[0]}]" + (f" (+{len(bad) - 1} more)" if len(bad) > 1 else ""))
+    elif isinstance(doc, float) and not math.isfinite(doc):
+        out.append(path)
+    return out
 
 
 @encoders.command()

@@ -58,7 +58,13 @@ from .analysis import (
     separate_errors,
     unwrap_counts,
 )
-from .correction import CorrectionModel, fit_correction, fit_correction_arrays, tpoint_terms
+from .correction import (
+    CorrectionAccumulator,
+    CorrectionModel,
+    fit_correction,
+    fit_correction_arrays,
+    tpoint_terms,
+)
 from .mechanism import (
     bearing_deviation_angle_deg,
     center_distance_mm,
@@ -86,6 +92,7 @@ __all__ = [
     "Analysis",
     "ChannelCheck",
     "ChannelScreen",
+    "CorrectionAccumulator",
     "CorrectionModel",
     "DelayFit",
     "EccentricityFit",

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -1768,9 +1768,12 @@ def _analyze(
             r_mean = float(np.mean(resid))
             if iss.channel == "d":
                 deg["d"][j:] -= r_mean
+                step_log.append(("elevation", j, r_mean))
             better = iss.size_counts + (r_mean if iss.channel == "d" else -r_mean) / f
             issues[by_id[id(iss)]] = dataclasses.replace(iss, size_counts=better)
     elevation = deg["d"].copy()
+    if offsets_deg and offsets_deg.get("elevation", 0.0) != 0.0:
+        elevation -= offsets_deg["elevation"]
     gaps = [i.last_sample for i in time.issues if i.kind == "gap"]
     found = error_events(errors, deg, encoders, t, seg, breaks=gaps)
     for ev in found.issues:
@@ -1782,6 +1785,7 @@ def _analyze(
     if found.d_steps:
         for j, step in found.d_steps:
             elevation[j:] -= step
+            step_log.append(("elevation", j, step))
     delay_issues, delay_notes, taus, edge_steps = check_delays(errors, seg, encoders, t)
     issues += delay_issues
     notes += delay_notes
@@ -1794,6 +1798,7 @@ def _analyze(
             d_edge.setdefault(j, []).append(step)
     for j, st in d_edge.items():
         elevation[j:] -= float(np.mean(st))
+        step_log.append(("elevation", j, float(np.mean(st))))
     for name, tau in taus.items() if compensate_delays else ():
         # X read at t + tau instead: e = D - X changes by X(t) - X(t + tau)
         ch = ERRORS[name][0]

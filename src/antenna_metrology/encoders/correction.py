@@ -33,6 +33,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "TPOINT_BLOCKS_PER_SEGMENT",
+    "CorrectionAccumulator",
     "CorrectionModel",
     "fit_correction",
     "fit_correction_arrays",
@@ -480,3 +481,268 @@ def tpoint_terms(
         "residual_rms_deg": float(np.sqrt(np.mean(r1**2))),
         "effective_samples": float(el.size * cov_white[0, 0] / cov[0, 0]),
     }
+
+
+def _tsqr(r: NDArray | None, block: NDArray) -> NDArray:
+    """The R factor of ``[previous rows; block]`` from the previous R (tall-skinny QR)."""
+    stacked = block if r is None else np.vstack([r, block])
+    return np.linalg.qr(stacked, mode="r")
+
+
+#: offset of the integer-degree bins of :class:`CorrectionAccumulator` (el in +-1000 deg)
+_BIN0 = 1024
+
+
+class CorrectionAccumulator:
+    """:func:`fit_correction_arrays` over a stream of blocks, in bounded memory.
+
+    Each direction's harmonic least squares and the TPOINT fit are accumulated as
+    the R factor of a tall-skinny QR (``[design | error]``: the coefficients and
+    the residual norm, as stable as the whole-array ``lstsq``); the 1 deg table as
+    per-degree sums; its residual as per-interval sums (the interpolation is linear
+    between bin centres); the block-robust TPOINT covariance from each motion run's
+    four blocks (a run, one direction's consecutive motion samples, is held until
+    it ends). The result equals :func:`fit_correction_arrays` on the concatenated
+    blocks to rounding (the tests: 1e-9 relative); the harmonic-count check uses
+    the condition of the whole design (the array version's from a subsample).
+    Only ``bin_deg = 1``.
+
+    Parameters
+    ----------
+    error : str
+        Its name, carried into the model.
+    harmonics : int
+        ``K`` of the harmonic model.
+    """
+
+    def __init__(self, error: str = "bearing", harmonics: int = 3) -> None:
+        if harmonics < 1:
+            raise InputError(f"harmonics: expected at least 1, got {harmonics}")
+        self.error = error
+        self.harmonics = harmonics
+        self._r = {1: None, -1: None}  # R of [A_K | e] per direction
+        self._n = {1: 0, -1: 0}
+        self._bins = {sgn: np.zeros((2, 2 * _BIN0)) for sgn in (1, -1)}
+        self._ints = {sgn: np.zeros((6, 2 * _BIN0)) for sgn in (1, -1)}
+        self._r1 = None  # R of [1, cos, sin | e], both directions
+        self._ata = np.zeros((3, 3))
+        self._ate = np.zeros(3)
+        self._se = self._se2 = 0.0
+        self._blocks: list[tuple[NDArray, NDArray]] = []
+        self._run: list[tuple[NDArray, NDArray]] = []
+        self._run_sign = 0
+        self._lo, self._hi = np.inf, -np.inf
+
+    def add(self, el_deg: ArrayLike, err_deg: ArrayLike, segment: ArrayLike) -> None:
+        """Add the next samples (in stream order).
+
+        Parameters
+        ----------
+        el_deg : array_like, shape (n,)
+            Elevation (deg).
+        err_deg : array_like, shape (n,)
+            The error (deg; NaN excluded).
+        segment : array_like of int, shape (n,)
+            +1 pitch-up, -1 pitch-down, 0 pause (pauses are not used).
+        """
+        el = np.asarray(el_deg, dtype=float)
+        e = np.asarray(err_deg, dtype=float)
+        seg = np.asarray(segment)
+        if el.ndim != 1 or e.shape != el.shape or seg.shape != el.shape:
+            raise ShapeError(
+                f"el_deg, err_deg, segment: expected equal shapes (n,), got {el.shape}, "
+                f"{e.shape}, {seg.shape}"
+            )
+        ok = np.isfinite(el) & np.isfinite(e) & (seg != 0)
+        if not ok.any():
+            return
+        el, e, seg = el[ok], e[ok], seg[ok]
+        if np.abs(el).max() >= _BIN0 - 2:
+            raise InputError(f"correction fit: elevation beyond +-{_BIN0 - 2} deg")
+        self._lo, self._hi = min(self._lo, float(el.min())), max(self._hi, float(el.max()))
+        for sgn in (1, -1):
+            m = seg == sgn
+            if not m.any():
+                continue
+            x, y = el[m], e[m]
+            a = _design(x, self.harmonics)
+            self._r[sgn] = _tsqr(self._r[sgn], np.column_stack([a, y]))
+            self._n[sgn] += int(x.size)
+            k = np.floor(x).astype(np.int64) + _BIN0
+            self._bins[sgn][0] += np.bincount(k, minlength=2 * _BIN0)
+            self._bins[sgn][1] += np.bincount(k, y, minlength=2 * _BIN0)
+            mi = np.floor(x - 0.5).astype(np.int64)
+            xi = x - (mi + 0.5)
+            mi = mi + _BIN0
+            for row, w in enumerate((None, xi, xi * xi, y, y * xi, y * y)):
+                self._ints[sgn][row] += np.bincount(mi, w, minlength=2 * _BIN0)
+        a1 = _design(el, 1)
+        self._r1 = _tsqr(self._r1, np.column_stack([a1, e]))
+        self._ata += a1.T @ a1
+        self._ate += a1.T @ e
+        self._se += float(e.sum())
+        self._se2 += float(e @ e)
+        # the TPOINT blocks: runs of one direction, each split in four when it ends
+        cuts = np.flatnonzero(np.diff(seg) != 0) + 1
+        starts, ends = [0, *cuts.tolist()], [*cuts.tolist(), seg.size]
+        for a, b in zip(starts, ends, strict=True):
+            self._extend_run(el[a:b], e[a:b], int(seg[a]))
+
+    def _extend_run(self, el: NDArray, e: NDArray, sgn: int) -> None:
+        if self._run and sgn != self._run_sign:
+            self._close_run()
+        self._run_sign = sgn
+        self._run.append((el, e))
+
+    def _close_run(self) -> None:
+        if not self._run:
+            return
+        el = np.concatenate([p[0] for p in self._run])
+        e = np.concatenate([p[1] for p in self._run])
+        self._run = []
+        a1 = _design(el, 1)
+        for blk in np.array_split(np.arange(el.size), min(TPOINT_BLOCKS_PER_SEGMENT, el.size)):
+            if blk.size:
+                self._blocks.append((a1[blk].T @ a1[blk], a1[blk].T @ e[blk]))
+
+    def result(self, reference_deg: float = 0.0, bin_deg: float = 1.0) -> CorrectionModel:
+        """The model of everything added.
+
+        Parameters
+        ----------
+        reference_deg : float
+            The offset subtracted from the error when it was referenced (deg), added to ``IE``.
+        bin_deg : float
+            Table bin width: 1 deg only.
+
+        Returns
+        -------
+        CorrectionModel
+
+        Raises
+        ------
+        InputError
+            As :func:`fit_correction_arrays`.
+        """
+        if bin_deg != 1.0:
+            raise InputError(f"CorrectionAccumulator: bin_deg 1 only, got {bin_deg}")
+        kk = self.harmonics
+        p = 2 * kk + 1
+        for sgn, label in ((1, "pitch-up"), (-1, "pitch-down")):
+            if self._n[sgn] < 2 * kk + 1:
+                raise InputError(f"correction fit: too few good {label} samples for {kk} harmonics")
+        self._close_run()
+        r_all = _tsqr(self._r[1], self._r[-1])[:p, :p]
+
+        def cond(m: int) -> float:
+            rm = r_all[:m, :m]
+            return float(np.linalg.cond(rm / np.linalg.norm(rm, axis=0)))
+
+        if cond(p) > MAX_DESIGN_CONDITION:
+            k = 0
+            while k + 1 < kk and cond(2 * (k + 1) + 1) <= MAX_DESIGN_CONDITION:
+                k += 1
+            raise InputError(
+                f"correction fit: the arc {self._lo:.0f}-{self._hi:.0f} deg supports at most "
+                f"{k} harmonics (design condition number <= {MAX_DESIGN_CONDITION:g}), "
+                f"got harmonics={kk}"
+            )
+        lo, hi = int(np.floor(self._lo)), int(np.ceil(self._hi))
+        nb = max(hi - lo, 1)
+        centre = lo + 0.5 + np.arange(nb, dtype=float)
+        table, coefs, resid = {}, {}, {}
+        for label, sgn in (("up", 1), ("down", -1)):
+            cnt = self._bins[sgn][0][lo + _BIN0 : lo + _BIN0 + nb].copy()
+            sm = self._bins[sgn][1][lo + _BIN0 : lo + _BIN0 + nb].copy()
+            if hi - lo >= 1 and hi + _BIN0 < 2 * _BIN0:  # el == hi falls in the last bin
+                cnt[-1] += self._bins[sgn][0][hi + _BIN0]
+                sm[-1] += self._bins[sgn][1][hi + _BIN0]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                tab = np.where(cnt > 0, sm / cnt, np.nan)
+            good = np.isfinite(tab)
+            if good.any():
+                tab = np.interp(centre, centre[good], tab[good])
+            table[label] = tab.tolist()
+            r = self._r[sgn]
+            c = np.linalg.solve(r[:p, :p], r[:p, p])
+            coefs[label] = c.tolist()
+            n = self._n[sgn]
+            resid[f"harmonic_{label}"] = float(abs(r[p, p]) / np.sqrt(n)) if r.shape[0] > p else 0.0
+            ints = self._ints[sgn]
+            sse = 0.0
+            for m in np.flatnonzero(ints[0]).tolist():
+                i = m - _BIN0 - lo
+                if i < 0:
+                    al, be = tab[0], 0.0
+                elif i >= nb - 1:
+                    al, be = tab[-1], 0.0
+                else:
+                    al, be = tab[i], tab[i + 1] - tab[i]
+                n_, sx, sxx, se, sex, see = ints[:, m]
+                sse += (
+                    see
+                    - 2 * al * se
+                    - 2 * be * sex
+                    + al * al * n_
+                    + 2 * al * be * sx
+                    + be * be * sxx
+                )
+            resid[f"table_{label}"] = float(np.sqrt(max(sse, 0.0) / n))
+            resid[f"uncorrected_{label}"] = float(np.sqrt(ints[5].sum() / n))
+        names = ("IE", "ECEC", "ECES")
+        r1 = self._r1
+        n_all = self._n[1] + self._n[-1]
+        c1 = np.linalg.solve(r1[:3, :3], r1[:3, 3])
+        rr = float(r1[3, 3] ** 2) if r1.shape[0] > 3 else 0.0
+        bread = np.linalg.inv(self._ata)
+        cov_white = rr / max(n_all - 3, 1) * bread * 3600.0**2
+        gm = np.asarray([v - m @ c1 for m, v in self._blocks])
+        n_blocks = gm.shape[0]
+        cov = cov_white
+        if n_blocks > 3:
+            cov_b = bread @ (gm.T @ gm) @ bread * (n_blocks / (n_blocks - 3)) * 3600.0**2
+            cov = cov_b
+            if np.any(np.diag(cov) < np.diag(cov_white)):
+                cov = cov_white
+        sig = np.sqrt(np.diag(cov))
+        sig_w = np.sqrt(np.diag(cov_white))
+        tp = {k: float(c1[i] * 3600) for i, k in enumerate(names)}
+        tp["IE"] += float(reference_deg) * 3600.0
+        resid["tpoint_terms_both"] = float(np.sqrt(rr / n_all))
+        corr = cov_white / np.outer(sig_w, sig_w)
+        warnings = []
+        for i, j in ((0, 1), (0, 2), (1, 2)):
+            if abs(corr[i, j]) > 0.95:
+                warnings.append(
+                    f"the arc {self._lo:.0f}-{self._hi:.0f} deg does not separate {names[i]} "
+                    f"and {names[j]} (correlation {corr[i, j]:+.3f}): only their combination "
+                    "is determined"
+                )
+        # the round trip on the raw readings: C - D = -(e + ref), the formula's
+        # prediction -(B tau) with B = [1, cos, sin], tau = terms / 3600 (deg)
+        ref = float(reference_deg)
+        s_y2 = self._se2 + 2 * ref * self._se + n_all * ref * ref
+        tau = np.array([tp[k] for k in names]) / 3600.0
+        s_by = self._ate + ref * self._ata[:, 0]
+        sse_rt = s_y2 - 2 * float(tau @ s_by) + float(tau @ self._ata @ tau)
+        round_trip = {
+            "uncorrected": float(np.sqrt(s_y2 / n_all) * 3600),
+            "tpoint_applied": float(np.sqrt(max(sse_rt, 0.0) / n_all) * 3600),
+        }
+        return CorrectionModel(
+            self.error,
+            bin_deg,
+            centre.tolist(),
+            table,
+            kk,
+            coefs,
+            tp,
+            resid,
+            {k: float(sig[i]) for i, k in enumerate(names)},
+            corr.tolist(),
+            round_trip,
+            warnings,
+            ref,
+            {k: float(sig_w[i]) for i, k in enumerate(names)},
+            float(n_all * cov_white[0, 0] / cov[0, 0]),
+        )

@@ -29,7 +29,7 @@ plausibility refusals and the 2000-jump limit. With no complete pause within
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -141,7 +141,9 @@ def _acc_add(a: list[Any], b: list[Any]) -> list[Any]:
 def _stats(acc: list[Any] | None) -> ErrorStatistics:
     if acc is None or acc[0] == 0:
         return ErrorStatistics(None, None, None, 0)
-    return ErrorStatistics(acc[1], float(np.sqrt(max(acc[2], 0.0) / acc[0])), acc[3], acc[0], acc[4])
+    return ErrorStatistics(
+        acc[1], float(np.sqrt(max(acc[2], 0.0) / acc[0])), acc[3], acc[0], acc[4]
+    )
 
 
 class EncoderStream:
@@ -173,6 +175,10 @@ class EncoderStream:
         Longest block while looking for a pause (s; default twice ``block_s``).
     state : dict, optional
         From :meth:`state`: resume there.
+    on_commit : callable, optional
+        Called with ``(elevation_deg, errors_deg, segment)`` (arrays of the
+        committed samples, as :class:`Analysis` holds them) for every block
+        committed, e.g. a :class:`CorrectionAccumulator` fed per block.
 
     Raises
     ------
@@ -188,8 +194,10 @@ class EncoderStream:
         block_s: float = STREAM_BLOCK_S,
         max_block_s: float | None = None,
         state: Mapping[str, Any] | None = None,
+        on_commit: Callable[[np.ndarray, dict[str, np.ndarray], np.ndarray], Any] | None = None,
     ) -> None:
         self.encoders = encoders
+        self._on_commit = on_commit
         self.source = source
         rate = encoders.sample_rate_hz
         self._ctx = context_samples(rate)
@@ -238,7 +246,7 @@ class EncoderStream:
         state : dict, optional
             From :meth:`state`: resume there.
         **kwargs
-            ``source``, ``block_s``, ``max_block_s`` of the constructor.
+            ``source``, ``block_s``, ``max_block_s``, ``on_commit`` of the constructor.
 
         Returns
         -------
@@ -398,9 +406,7 @@ class EncoderStream:
             rs = an.reference_samples
             if rs is not None:
                 a, b = rs
-                self._reference_samples = [
-                    a + base, b + base, float(an.t_s[a]), float(an.t_s[b])
-                ]
+                self._reference_samples = [a + base, b + base, float(an.t_s[a]), float(an.t_s[b])]
         for name in an.errors_deg:
             if name not in self._names:
                 self._names.append(name)
@@ -456,6 +462,8 @@ class EncoderStream:
             union = union | m
         self._excluded["any"] = self._excluded.get("any", 0) + int(union.sum())
         batch.samples += i1 - i0
+        if self._on_commit is not None:
+            self._on_commit(an.elevation_deg[i0:i1], errs, seg)
         # the context of the next block
         if q is not None:
             self._start_counts = {ch: u[q].item() for ch, u in counts.items()}
