@@ -25,7 +25,7 @@ import math
 import os
 import re
 import tempfile
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from glob import escape as glob_escape
 from pathlib import Path
@@ -35,7 +35,16 @@ import numpy as np
 
 from ..errors import DataFormatError, InputError
 
-__all__ = ["Column", "Table", "TableSchema", "atomic_write", "read_table", "write_table"]
+__all__ = [
+    "Column",
+    "Table",
+    "TableSchema",
+    "TableWriter",
+    "atomic_write",
+    "iter_table",
+    "read_table",
+    "write_table",
+]
 
 Kind = Literal["int", "float", "str"]
 _NAN_TEXT = {"", "nan", "NaN", "NAN"}
@@ -140,11 +149,24 @@ class TableSchema:
 
 @dataclass
 class Table:
-    """A validated table: columns in file order, plus where it came from."""
+    """A validated table: columns in file order, plus where it came from.
+
+    Attributes
+    ----------
+    schema : TableSchema
+    columns : dict of str -> ndarray, shape (n,)
+    source : str
+        File name, named in error messages.
+    first_row : int
+        0-based index of the first row in its file: 0 for :func:`read_table`, the
+        chunk's offset for :func:`iter_table`.
+    """
 
     schema: TableSchema
     columns: dict[str, np.ndarray]
     source: str = "<memory>"
+    #: 0-based index of the first row in its file (a chunk of :func:`iter_table`)
+    first_row: int = 0
 
     def __len__(self) -> int:
         return len(next(iter(self.columns.values()))) if self.columns else 0
@@ -162,14 +184,15 @@ class Table:
 class _Where:
     """Turns a 0-based data-row index into the text of a location."""
 
-    def __init__(self, source: str, lines: list[int] | None):
+    def __init__(self, source: str, lines: Any = None, row0: int = 0):
         self.source = source
         self.lines = lines  # file line of each data row (CSV), None for Parquet
+        self.row0 = row0  # rows of the file before this chunk
 
     def row(self, i: int) -> str:
         if self.lines is not None:
-            return f"line {self.lines[i]} (row {i + 1})"
-        return f"row {i + 1}"
+            return f"line {int(self.lines[i])} (row {self.row0 + i + 1})"
+        return f"row {self.row0 + i + 1}"
 
     def fail(self, i: int | None, col: str | None, msg: str) -> DataFormatError:
         loc = []
@@ -494,31 +517,61 @@ def read_csv_text(text: str, schema: TableSchema, source: str = "<text>") -> Tab
         raise DataFormatError(f"{source}: line 1: {exc}") from None
     header = [h.strip() for h in header]
     _header(schema, header, source)
-    values: list[list[str]] = [[] for _ in header]
-    lines: list[int] = []
-    try:
-        for fields in reader:
-            if not fields or (len(fields) == 1 and fields[0].strip() == ""):
-                continue  # a blank line holds no row (a trailing newline, say)
-            if len(fields) != len(header):
-                raise DataFormatError(
-                    f"{source}: line {reader.line_num}: {len(fields)} fields, expected "
-                    f"{len(header)} (the header has {len(header)})"
-                )
-            lines.append(reader.line_num)
-            for v, f in zip(values, fields, strict=True):
-                v.append(f)
-    except csv.Error as exc:
-        raise DataFormatError(f"{source}: line {reader.line_num}: {exc}") from None
-    where = _Where(source, lines)
-    cols: dict[str, np.ndarray] = {}
-    for name, vals in zip(header, values, strict=True):
-        col = schema.column(name)
-        assert col is not None
-        cols[name] = _convert_text(vals, col, where)
-    _validate(schema, cols, where, header)
-    order = _order(schema, header)
-    return Table(schema, {k: cols[k] for k in order}, source)
+    return next(_csv_row_tables(reader, header, schema, source, chunk_rows=None))[0]
+
+
+def _csv_row_tables(
+    reader: Any,
+    header: list[str],
+    schema: TableSchema,
+    source: str,
+    *,
+    chunk_rows: int | None,
+    line0: int = 0,
+    row0: int = 0,
+) -> Iterator[tuple[Table, np.ndarray]]:
+    """Rows of a ``csv.reader`` (after the header) -> validated Tables of at most
+    ``chunk_rows`` rows (None: one Table of everything, also when empty), each with
+    the file line of each of its rows.
+
+    ``line0`` is added to the reader's line numbers (a reader started mid-file)
+    and ``row0`` to the row numbers.
+    """
+    while True:
+        values: list[list[str]] = [[] for _ in header]
+        lines: list[int] = []
+        try:
+            for fields in reader:
+                if not fields or (len(fields) == 1 and fields[0].strip() == ""):
+                    continue  # a blank line holds no row (a trailing newline, say)
+                if len(fields) != len(header):
+                    raise DataFormatError(
+                        f"{source}: line {reader.line_num + line0}: {len(fields)} fields, "
+                        f"expected {len(header)} (the header has {len(header)})"
+                    )
+                lines.append(reader.line_num + line0)
+                for v, f in zip(values, fields, strict=True):
+                    v.append(f)
+                if chunk_rows is not None and len(lines) >= chunk_rows:
+                    break
+        except csv.Error as exc:
+            raise DataFormatError(f"{source}: line {reader.line_num + line0}: {exc}") from None
+        except UnicodeDecodeError as exc:
+            raise DataFormatError(f"{source}: not UTF-8 text ({exc.reason})") from None
+        if chunk_rows is not None and not lines and row0 > 0:
+            return  # the end, after at least one chunk
+        where = _Where(source, lines, row0)
+        cols: dict[str, np.ndarray] = {}
+        for name, vals in zip(header, values, strict=True):
+            col = schema.column(name)
+            assert col is not None
+            cols[name] = _convert_text(vals, col, where)
+        _validate(schema, cols, where, header)
+        order = _order(schema, header)
+        yield Table(schema, {k: cols[k] for k in order}, source, row0), np.array(lines, np.int64)
+        row0 += len(lines)
+        if chunk_rows is None or len(lines) < chunk_rows:
+            return
 
 
 _BLOCK_BYTES = 1 << 24  # Arrow parses in blocks: memory is one block of text plus the arrays
@@ -577,6 +630,15 @@ def _read_parquet(p: Path, schema: TableSchema) -> Table:
         raise DataFormatError(f"{p}: not a readable Parquet file ({_short(str(exc))})") from None
     _header(schema, header, str(p))
     where = _Where(str(p), None)
+    cols = _parquet_columns(t, header, schema, where)
+    _validate(schema, cols, where, header)
+    order = _order(schema, header)
+    return Table(schema, {k: cols[k] for k in order}, str(p))
+
+
+def _parquet_columns(t: Any, header: list[str], schema: TableSchema, where: _Where) -> dict:
+    """Columns of an Arrow table or record batch -> numpy, checking each column's type."""
+    pa, _ = _arrow_compute()
     cols: dict[str, np.ndarray] = {}
     for name in header:
         col = schema.column(name)
@@ -611,9 +673,320 @@ def _read_parquet(p: Path, schema: TableSchema) -> Table:
                 i = _first_non_utf8(arr.cast(pa.binary()).to_pylist())
                 raise where.fail(i, name, "expected UTF-8 text, got invalid bytes") from None
             cols[name] = arr.to_numpy(zero_copy_only=False).astype(object, copy=False)
-    _validate(schema, cols, where, header)
+    return cols
+
+
+# --------------------------------------------------------------------------- chunked reading
+
+
+def iter_table(
+    path: str | Path,
+    schema: TableSchema,
+    *,
+    chunk_rows: int = 65536,
+    block_bytes: int = _BLOCK_BYTES,
+) -> Iterator[Table]:
+    """Read and validate a CSV or Parquet file in chunks: memory is one chunk.
+
+    The same rules as :func:`read_table`, with the same messages (the line and
+    row numbers are the file's, not the chunk's). Concatenating the chunks gives
+    :func:`read_table`'s table exactly (``tests/io/test_tables_chunked.py``).
+
+    Duplicate keys are found across chunks too. To do that in bounded memory,
+    a schema with a key needs its rows in non-decreasing order of the key's
+    first column (``frame``, ``t_s``: a stream's natural order); a decrease is
+    an error naming the row (sort the file, or read it whole with
+    :func:`read_table`, which takes any order). Rows with NaN there take no part
+    in the order (they are never duplicates either).
+
+    Parameters
+    ----------
+    path : str or Path
+        ``.csv`` or ``.parquet`` / ``.pq``, as :func:`read_table`.
+    schema : TableSchema
+    chunk_rows : int
+        Most rows per chunk (>= 1). A chunk can be shorter than that before the end.
+    block_bytes : int
+        CSV text parsed at once (memory bound of the CSV parser); a line is never split.
+
+    Yields
+    ------
+    Table
+        In file order, ``first_row`` giving each chunk's offset; always at least
+        one (an empty Table, with the file's columns, for a file without rows).
+
+    Raises
+    ------
+    DataFormatError
+        Naming file, line/row and column of the first problem, when the reader
+        reaches it: the chunks before it have been yielded.
+    """
+    if int(chunk_rows) < 1 or int(block_bytes) < 1:
+        raise InputError(
+            f"chunk_rows and block_bytes must be >= 1, got {chunk_rows}, {block_bytes}"
+        )
+    p = Path(path)
+    if not p.exists():
+        raise DataFormatError(f"{p}: no such file")
+    keys = _KeyStream(schema, str(p))
+    chunks = (
+        _iter_parquet(p, schema, int(chunk_rows))
+        if _is_parquet(p)
+        else _iter_csv(p, schema, int(chunk_rows), int(block_bytes))
+    )
+    for table, lines in chunks:
+        keys.check(table, lines)
+        yield table
+
+
+def _iter_parquet(p: Path, schema: TableSchema, chunk_rows: int) -> Iterator[tuple[Table, Any]]:
+    pa, _ = _arrow_compute()
+    import pyarrow.parquet as pq
+
+    def unreadable(exc: Exception) -> DataFormatError:
+        return DataFormatError(f"{p}: not a readable Parquet file ({_short(str(exc))})")
+
+    try:
+        pf = pq.ParquetFile(p)
+        header = [str(n) for n in pf.schema_arrow.names]
+    except (pa.ArrowException, OSError, UnicodeDecodeError, ValueError) as exc:
+        raise unreadable(exc) from None
+    _header(schema, header, str(p))
     order = _order(schema, header)
-    return Table(schema, {k: cols[k] for k in order}, str(p))
+    row0 = 0
+    batches = pf.iter_batches(batch_size=chunk_rows, columns=header)
+    while True:
+        try:
+            batch = next(batches, None)
+        except (pa.ArrowException, OSError, UnicodeDecodeError, ValueError) as exc:
+            raise unreadable(exc) from None
+        if batch is None:
+            if row0 == 0:  # no rows: one empty table with the file's columns and types
+                t = pf.schema_arrow.empty_table()
+                where = _Where(str(p), None)
+                cols = _parquet_columns(t, header, schema, where)
+                yield Table(schema, {k: cols[k] for k in order}, str(p)), None
+            return
+        if batch.num_rows == 0:
+            continue
+        where = _Where(str(p), None, row0)
+        cols = _parquet_columns(batch, header, schema, where)
+        _validate(schema, cols, where, header)
+        yield Table(schema, {k: cols[k] for k in order}, str(p), row0), None
+        row0 += batch.num_rows
+
+
+def _iter_csv(
+    p: Path, schema: TableSchema, chunk_rows: int, block_bytes: int
+) -> Iterator[tuple[Table, Any]]:
+    """Blocks of whole lines through the fast path; the reference reader from the first
+    block the fast path does not take (quotes, lone CRs) to the end of the file."""
+    source = str(p)
+    try:
+        fh = open(p, "rb")
+    except OSError as exc:
+        raise DataFormatError(f"{p}: cannot read ({exc.strerror})") from None
+    with fh:
+        first = fh.readline()
+        bom = 3 if first.startswith(b"\xef\xbb\xbf") else 0
+        line = first[bom:]
+        plain = (
+            line.strip()
+            and b'"' not in line
+            and b"\r" not in line.rstrip(b"\r\n")
+            and line.endswith(b"\n")  # a header without rows, or a file without a newline
+        )
+        try:
+            header_text = line.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise DataFormatError(f"{p}: not UTF-8 text (byte {bom + exc.start})") from None
+        if not plain:
+            fh.seek(0)
+            yield from _reference_from(fh, schema, source, chunk_rows, header=None)
+            return
+        header = [h.strip() for h in header_text.rstrip("\r\n").split(",")]
+        _header(schema, header, source)
+        order = _order(schema, header)
+        line_no, row0 = 2, 0  # the next line's number; rows read so far
+        while True:
+            start = fh.tell()
+            try:
+                block = fh.read(block_bytes)
+                if block and not block.endswith(b"\n"):
+                    block += fh.readline()  # never split a line
+            except OSError as exc:
+                raise DataFormatError(f"{p}: cannot read ({exc.strerror})") from None
+            if not block:
+                break
+            if b'"' in block or b"\r" in block.replace(b"\r\n", b""):
+                fh.seek(start)
+                yield from _reference_from(
+                    fh, schema, source, chunk_rows, header=header, line0=line_no - 1, row0=row0
+                )
+                return
+            n_lines = block.count(b"\n") + (0 if block.endswith(b"\n") else 1)
+            blank = block.startswith((b"\n", b"\r\n")) or b"\n\n" in block or b"\n\r\n" in block
+            fast = None if blank else _read_csv_arrow(line + block, schema, source)
+            if fast is not None and len(fast) == n_lines:
+                table = Table(schema, fast.columns, source, row0)
+                lines = np.arange(line_no, line_no + n_lines, dtype=np.int64)
+            else:
+                # the reference reader names the exact line of whatever is wrong
+                try:
+                    text = block.decode("utf-8")
+                except UnicodeDecodeError as exc:
+                    raise DataFormatError(
+                        f"{p}: not UTF-8 text (byte {start + exc.start})"
+                    ) from None
+                reader = csv.reader(io.StringIO(text, newline=""))
+                table, lines = next(
+                    _csv_row_tables(
+                        reader,
+                        header,
+                        schema,
+                        source,
+                        chunk_rows=None,
+                        line0=line_no - 1,
+                        row0=row0,
+                    )
+                )
+            yield from _split(table, lines, chunk_rows, order)
+            row0 += len(table)
+            line_no += n_lines
+        if row0 == 0:
+            empty = {"int": np.int64, "float": np.float64, "str": object}
+            cols = {h: np.empty(0, dtype=empty[schema.column(h).kind]) for h in order}  # type: ignore[union-attr]
+            yield Table(schema, cols, source), np.empty(0, dtype=np.int64)
+
+
+def _reference_from(
+    fh: Any,
+    schema: TableSchema,
+    source: str,
+    chunk_rows: int,
+    *,
+    header: list[str] | None,
+    line0: int = 0,
+    row0: int = 0,
+) -> Iterator[tuple[Table, Any]]:
+    """The line-by-line reader from the file's current position to its end."""
+    text = io.TextIOWrapper(fh, encoding="utf-8-sig" if header is None else "utf-8", newline="")
+    try:
+        reader = csv.reader(text)
+        if header is None:
+            try:
+                first = next(reader)
+            except StopIteration:
+                raise DataFormatError(
+                    f"{source}: empty file; expected a header line with columns: "
+                    f"{schema.expected()}"
+                ) from None
+            except csv.Error as exc:
+                raise DataFormatError(f"{source}: line 1: {exc}") from None
+            except UnicodeDecodeError as exc:
+                raise DataFormatError(f"{source}: not UTF-8 text ({exc.reason})") from None
+            header = [h.strip() for h in first]
+            _header(schema, header, source)
+        yield from _csv_row_tables(
+            reader, header, schema, source, chunk_rows=chunk_rows, line0=line0, row0=row0
+        )
+    finally:
+        text.detach()  # the caller closes the file
+
+
+def _split(
+    table: Table, lines: np.ndarray, chunk_rows: int, order: list[str]
+) -> Iterator[tuple[Table, np.ndarray]]:
+    n = len(table)
+    if n == 0:
+        return
+    for a in range(0, n, chunk_rows):
+        b = min(a + chunk_rows, n)
+        cols = {k: table.columns[k][a:b] for k in order}
+        yield Table(table.schema, cols, table.source, table.first_row + a), lines[a:b]
+
+
+class _KeyStream:
+    """Order and uniqueness of the key across chunks, keeping only the last key group."""
+
+    def __init__(self, schema: TableSchema, source: str):
+        self.schema = schema
+        self.source = source
+        self.names = list(schema.key) + (
+            [schema.key_requires_nonempty]
+            if schema.key_requires_nonempty and schema.key_requires_nonempty not in schema.key
+            else []
+        )
+        self.last: Any = None  # the largest first-key value so far
+        self.tail: dict[str, np.ndarray] | None = None  # key rows of that value
+        self.tail_rows = np.empty(0, dtype=np.int64)
+        self.tail_lines: np.ndarray | None = None
+
+    def _loc(self, row: int, line: Any) -> str:
+        return f"line {int(line)} (row {row + 1})" if line is not None else f"row {row + 1}"
+
+    def check(self, table: Table, lines: Any) -> None:
+        if not self.schema.key or len(table) == 0:
+            return
+        k0 = self.schema.key[0]
+        a = table.columns[k0]
+        use = ~np.isnan(a) if a.dtype.kind == "f" else np.ones(len(a), dtype=bool)
+        idx = np.flatnonzero(use)
+        if idx.size == 0:
+            return
+        v = a[idx]
+        if self.last is None:
+            down = np.flatnonzero(v[1:] < v[:-1]) + 1
+        else:
+            down = np.flatnonzero(v < np.concatenate([[self.last], v[:-1]]))
+        if down.size:
+            j = int(idx[down[0]])
+            before = self.last if self.last is not None and down[0] == 0 else v[down[0] - 1]
+            where = _Where(self.source, lines, table.first_row)
+            raise where.fail(
+                j,
+                k0,
+                f"rows out of order ({_item(a[j])!r} after {_item(before)!r}): reading in "
+                f"chunks needs rows in non-decreasing {k0!r} order (sort the file, or read it "
+                "whole)",
+            )
+        # a key can repeat across the boundary only within the group of the last value
+        if self.tail is not None:
+            head = np.flatnonzero(use & (a == self.last))
+            if head.size:
+                m = len(self.tail_rows)
+                both = {
+                    n: np.concatenate([self.tail[n], table.columns[n][head]]) for n in self.names
+                }
+                dup = _first_duplicate(self.schema, both)
+                if dup is not None:
+                    i, first = dup
+                    row_i = table.first_row + int(head[i - m])
+                    line_i = None if lines is None else lines[head[i - m]]
+                    if first < m:
+                        row_f = int(self.tail_rows[first])
+                        line_f = None if self.tail_lines is None else self.tail_lines[first]
+                    else:
+                        row_f = table.first_row + int(head[first - m])
+                        line_f = None if lines is None else lines[head[first - m]]
+                    desc = ", ".join(f"{n}={_item(both[n][i])!r}" for n in self.schema.key)
+                    raise DataFormatError(
+                        f"{self.source}: {self._loc(row_i, line_i)}: duplicate key ({desc}); "
+                        f"first seen at {self._loc(row_f, line_f)}"
+                    )
+        top = v[-1]
+        group = np.flatnonzero(use & (a == top))
+        rows = table.first_row + group
+        glines = None if lines is None else np.asarray(lines)[group]
+        gcols = {n: table.columns[n][group] for n in self.names}
+        if self.tail is not None and top == self.last:  # the group goes on
+            gcols = {n: np.concatenate([self.tail[n], gcols[n]]) for n in self.names}
+            rows = np.concatenate([self.tail_rows, rows])
+            if glines is not None and self.tail_lines is not None:
+                glines = np.concatenate([self.tail_lines, glines])
+            else:
+                glines = None
+        self.last, self.tail, self.tail_rows, self.tail_lines = top, gcols, rows, glines
 
 
 # --------------------------------------------------------------------------- writing
@@ -628,25 +1001,10 @@ def _format_cell(v: Any, kind: Kind) -> str:
     return str(v)
 
 
-def write_table(path: str | Path, schema: TableSchema, columns: Mapping[str, Any]) -> Path:
-    """Validate ``columns`` against ``schema`` and write them atomically.
-
-    The file appears complete or not at all and survives power loss
-    (:func:`atomic_write`). CSV or Parquet by suffix.
-
-    Parameters
-    ----------
-    path : str or Path
-    schema : TableSchema
-    columns : mapping of column name -> 1-D array-like, all the same length
-
-    Raises
-    ------
-    DataFormatError
-        If the columns do not follow the schema (nothing is written).
-    """
-    p = Path(path)
-    source = f"{p} (writing)"
+def _prepare(
+    schema: TableSchema, columns: Mapping[str, Any], source: str
+) -> tuple[list[str], list[Kind], dict[str, np.ndarray]]:
+    """Columns to write -> validated numpy columns in output order, with their kinds."""
     names = list(columns)
     _header(schema, names, source)
     lengths = {len(np.asarray(columns[n])) for n in names}
@@ -670,28 +1028,220 @@ def write_table(path: str | Path, schema: TableSchema, columns: Mapping[str, Any
         cols[n] = a
     _validate(schema, cols, _Where(source, None), names)
     order = _order(schema, names)
-    kinds = [schema.column(n).kind for n in order]  # type: ignore[union-attr]
+    kinds: list[Kind] = [schema.column(n).kind for n in order]  # type: ignore[union-attr]
+    return order, kinds, cols
+
+
+def _arrow_table(order: list[str], kinds: list[Kind], cols: Mapping[str, np.ndarray]) -> Any:
+    pa, _ = _arrow_compute()
+    arrays = {
+        n: pa.array(list(cols[n]), type=pa.string()) if k == "str" else pa.array(cols[n])
+        for n, k in zip(order, kinds, strict=True)
+    }
+    return pa.table(arrays)
+
+
+def _csv_lines(order: list[str], kinds: list[Kind], cols: Mapping[str, np.ndarray]) -> str:
+    """Rows as CSV text, each line ending in a newline.
+
+    Numbers take Arrow's shortest text that reads back to the same float
+    (``1``, ``0.00001``, ``1e-7``, ``nan``, ``-0``; tested bit for bit); text is
+    quoted only where it holds a comma, a quote or a line break, as the csv module does.
+    """
+    n = len(cols[order[0]]) if order else 0
+    if n == 0:
+        return ""
+    pa, pc = _arrow_compute()
+    parts = []
+    for name, kind in zip(order, kinds, strict=True):
+        if kind == "str":
+            arr = pa.array(list(cols[name]), type=pa.string())
+            needs = pc.match_substring_regex(arr, r'[,"\r\n]')
+            if pc.any(needs).as_py():
+                quoted = pc.binary_join_element_wise(
+                    '"', pc.replace_substring(arr, '"', '""'), '"', ""
+                )
+                arr = pc.if_else(needs, quoted, arr)
+            parts.append(arr)
+        else:
+            parts.append(pc.cast(pa.array(cols[name]), pa.string()))
+    if len(order) == 1 and kinds[0] == "str":
+        # a row of one empty cell would be a blank line, which holds no row
+        parts[0] = pc.if_else(pc.equal(parts[0], ""), '""', parts[0])
+    rows = pc.binary_join_element_wise(*parts, ",")
+    return "\n".join(rows.to_pylist()) + "\n"
+
+
+def _csv_header(order: list[str]) -> str:
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow(order)
+    return buf.getvalue()
+
+
+def write_table(path: str | Path, schema: TableSchema, columns: Mapping[str, Any]) -> Path:
+    """Validate ``columns`` against ``schema`` and write them atomically.
+
+    The file appears complete or not at all and survives power loss
+    (:func:`atomic_write`). CSV or Parquet by suffix. For output too large to
+    hold at once, write it chunk by chunk with :class:`TableWriter`.
+
+    Parameters
+    ----------
+    path : str or Path
+    schema : TableSchema
+    columns : mapping of column name -> 1-D array-like, all the same length
+
+    Raises
+    ------
+    DataFormatError
+        If the columns do not follow the schema (nothing is written).
+    """
+    p = Path(path)
+    order, kinds, cols = _prepare(schema, columns, f"{p} (writing)")
 
     def write(tmp: Path) -> None:
         if _is_parquet(p):
-            pa, _ = _arrow_compute()
             import pyarrow.parquet as pq
 
-            arrays = {
-                n: pa.array(list(cols[n]), type=pa.string()) if k == "str" else pa.array(cols[n])
-                for n, k in zip(order, kinds, strict=True)
-            }
-            pq.write_table(pa.table(arrays), tmp)
+            pq.write_table(_arrow_table(order, kinds, cols), tmp)
         else:
             with open(tmp, "w", encoding="utf-8", newline="") as fh:
-                w = csv.writer(fh, lineterminator="\n")
-                w.writerow(order)
-                for i in range(len(cols[order[0]]) if order else 0):
-                    w.writerow(
-                        [_format_cell(cols[n][i], k) for n, k in zip(order, kinds, strict=True)]
-                    )
+                fh.write(_csv_header(order))
+                fh.write(_csv_lines(order, kinds, cols))
 
     return atomic_write(p, write)
+
+
+class TableWriter:
+    """Write a table chunk by chunk, atomically: memory is one chunk.
+
+    Each :meth:`write` validates one chunk against the schema (value rules and
+    the key within the chunk; the key across chunks is the caller's: the
+    chunks of :func:`iter_table` have it checked on reading) and appends it: a
+    Parquet row group, or CSV lines. The file appears, complete, only when the
+    ``with`` block ends without an exception (fsync, rename, folder sync, as
+    :func:`atomic_write`); on an exception, or a ``kill -9``, the target is
+    untouched and the temporary is removed (by the next write to that target).
+
+    Parameters
+    ----------
+    path : str or Path
+        ``.csv`` or ``.parquet`` / ``.pq``; its folder is created if needed.
+    schema : TableSchema
+    columns : sequence of str, optional
+        The columns, for a file written with no chunk at all (its header); by
+        default the first chunk's. Every chunk must have the same columns.
+
+    Examples
+    --------
+    >>> from antenna_metrology.io.formats import ELEVATIONS
+    >>> import tempfile, os
+    >>> out = os.path.join(tempfile.mkdtemp(), "el.csv")
+    >>> with TableWriter(out, ELEVATIONS) as w:
+    ...     w.write({"t_s": [0.0, 1.0], "elevation_deg": [10.0, 20.0]})
+    ...     w.write({"t_s": [2.0], "elevation_deg": [30.0]})
+    >>> len(read_table(out, ELEVATIONS))
+    3
+    """
+
+    def __init__(self, path: str | Path, schema: TableSchema, columns: Any = None):
+        self.path = Path(path)
+        self.schema = schema
+        self.rows = 0
+        self._names: list[str] | None = list(columns) if columns is not None else None
+        self._tmp: Path | None = None
+        self._fh: Any = None
+        self._pq: Any = None
+        self._order: list[str] | None = None
+        self._kinds: list[Kind] | None = None
+
+    def __enter__(self) -> TableWriter:
+        self._tmp = _make_temp(self.path)
+        return self
+
+    def write(self, columns: Mapping[str, Any]) -> None:
+        """Append one chunk (a mapping of column name -> 1-D array, same columns every time).
+
+        Parameters
+        ----------
+        columns : mapping of str -> array_like, shape (n,)
+
+        Raises
+        ------
+        DataFormatError
+            A chunk that breaks the schema, or with other columns than the first.
+        """
+        if self._tmp is None:
+            raise InputError(f"{self.path}: TableWriter.write outside its with block")
+        source = f"{self.path} (writing, row {self.rows + 1} on)"
+        if self._names is not None and list(columns) != self._names:
+            raise DataFormatError(
+                f"{source}: columns {list(columns)} differ from the first chunk's {self._names}"
+            )
+        order, kinds, cols = _prepare(self.schema, columns, source)
+        self._names = list(columns)
+        self._order, self._kinds = order, kinds
+        n = len(cols[order[0]]) if order else 0
+        try:
+            if _is_parquet(self.path):
+                import pyarrow.parquet as pq
+
+                table = _arrow_table(order, kinds, cols)
+                if self._pq is None:
+                    self._pq = pq.ParquetWriter(self._tmp, table.schema)
+                self._pq.write_table(table)
+            else:
+                if self._fh is None:
+                    self._fh = open(self._tmp, "w", encoding="utf-8", newline="")
+                    self._fh.write(_csv_header(order))
+                self._fh.write(_csv_lines(order, kinds, cols))
+        except OSError as exc:
+            raise InputError(f"{self.path}: cannot write ({exc.strerror or exc})") from None
+        self.rows += n
+
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+        tmp, self._tmp = self._tmp, None
+        assert tmp is not None
+        try:
+            if exc_type is None:
+                self._finish_empty(tmp)
+            self._close()
+            if exc_type is None:
+                _commit(tmp, self.path)
+        except BaseException as err:
+            self._close()
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+            if isinstance(err, OSError):
+                raise InputError(f"{self.path}: cannot write ({err.strerror or err})") from None
+            raise
+        if exc_type is not None:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+
+    def _finish_empty(self, tmp: Path) -> None:
+        """A file with no chunk written still gets its header (CSV) or schema (Parquet)."""
+        if self._fh is not None or self._pq is not None:
+            return
+        names = self._names or [c.name for c in self.schema.columns if c.required]
+        empty = {"int": np.int64, "float": np.float64, "str": object}
+        cols = {n: np.empty(0, dtype=empty[self.schema.column(n).kind]) for n in names}  # type: ignore[union-attr]
+        order, kinds, cols = _prepare(self.schema, cols, f"{self.path} (writing)")
+        if _is_parquet(self.path):
+            import pyarrow.parquet as pq
+
+            pq.write_table(_arrow_table(order, kinds, cols), tmp)
+        else:
+            with open(tmp, "w", encoding="utf-8", newline="") as fh:
+                fh.write(_csv_header(order))
+
+    def _close(self) -> None:
+        fh, self._fh = self._fh, None
+        w, self._pq = self._pq, None
+        if fh is not None:
+            fh.close()
+        if w is not None:
+            w.close()
 
 
 _TMP_TAG = ".antmet-"  # temporaries are ".<name>.antmet-<random>.tmp" beside the target
@@ -720,6 +1270,21 @@ def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
         ``path``.
     """
     p = Path(path)
+    tmp = _make_temp(p)
+    try:
+        write(tmp)
+        _commit(tmp, p)
+    except BaseException as exc:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        if isinstance(exc, OSError):
+            raise InputError(f"{p}: cannot write ({exc.strerror or exc})") from None
+        raise
+    return p
+
+
+def _make_temp(p: Path) -> Path:
+    """An empty temporary beside ``p`` (stale ones of earlier, killed writes removed)."""
     try:
         p.parent.mkdir(parents=True, exist_ok=True)
         for stale in p.parent.glob(f".{glob_escape(p.name)}{_TMP_TAG}*.tmp"):
@@ -730,22 +1295,17 @@ def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
         # a folder that is a file, a read-only or missing mount: bad output path, not a crash
         raise InputError(f"{p}: cannot write here ({exc.strerror or exc})") from None
     os.close(fd)
-    tmp = Path(name)
-    try:
-        write(tmp)
-        # mkstemp makes the file 0600; a written file gets the usual 0666 less the umask
-        os.chmod(tmp, 0o666 & ~_UMASK)
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, p)
-    except BaseException as exc:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        if isinstance(exc, OSError):
-            raise InputError(f"{p}: cannot write ({exc.strerror or exc})") from None
-        raise
+    return Path(name)
+
+
+def _commit(tmp: Path, p: Path) -> None:
+    """Permissions, fsync, rename over the target, folder sync."""
+    # mkstemp makes the file 0600; a written file gets the usual 0666 less the umask
+    os.chmod(tmp, 0o666 & ~_UMASK)
+    with open(tmp, "rb+") as fh:
+        os.fsync(fh.fileno())
+    os.replace(tmp, p)
     _fsync_dir(p.parent)
-    return p
 
 
 def _read_umask() -> int:
