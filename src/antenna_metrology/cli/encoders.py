@@ -50,12 +50,8 @@ CHUNK_ROWS = 65536
 def _iter_log(log: Path, chunk_rows: int = CHUNK_ROWS):
     """The log's columns in chunks of at most ``chunk_rows`` rows (io's iter_table)."""
     from ..io import ENCODER_LOG
+    from ..io.tables import iter_table
 
-    try:
-        from ..io import iter_table
-    except ImportError:  # pragma: no cover - before the chunked reader
-        yield _read_log(log).columns
-        return
     for table in iter_table(log, ENCODER_LOG, chunk_rows=chunk_rows):
         yield table.columns
 
