@@ -738,20 +738,56 @@ def find_stuck(
     runs : list of (int, int)
         Inclusive ranges of the repeated samples.
     """
+    return _find_stuck(x_deg, lambda: moving, window)
+
+
+def _stuck_regions(x: FloatArray, window: int) -> list[tuple[int, int]]:
+    """Inclusive ranges that can hold a flat run of ``window`` samples or more.
+
+    A run of flat steps ``a .. b`` (``x[a - 1] == ... == x[b]``, ``b - a + 1 >=
+    window``) makes ``x[i] == x[i + window]`` for every ``i`` in ``a - 1 .. b -
+    window``: consecutive candidates, whose span plus ``window`` holds the run. One
+    comparison over the log instead of the run bookkeeping over every sample."""
+    if x.size <= window:
+        return []
+    cand = np.flatnonzero(x[window:] == x[:-window])
+    if cand.size == 0:
+        return []
+    gaps = np.flatnonzero(np.diff(cand) > 1)
+    g0 = np.concatenate([cand[:1], cand[gaps + 1]]).tolist()
+    g1 = np.concatenate([cand[gaps], cand[-1:]]).tolist()
+    out: list[tuple[int, int]] = []
+    for a, b in zip(g0, g1, strict=True):
+        b = min(b + window, x.size - 1)
+        if out and a <= out[-1][1] + 1:  # overlapping spans: one region
+            out[-1] = (out[-1][0], max(out[-1][1], b))
+        else:
+            out.append((a, b))
+    return out
+
+
+def _find_stuck(x_deg: FloatArray, moving_fn, window: int):
+    """:func:`find_stuck` with ``moving`` computed only when a long flat run exists."""
     n = x_deg.size
-    flat = np.concatenate([[False], np.diff(x_deg) == 0])
     stuck = np.zeros(n, dtype=bool)
-    # only runs long enough to matter reach the Python loop (a fine
-    # encoder at 1 kHz repeats its count on many single samples)
-    m = np.concatenate([[0], flat.astype(np.int8), [0]])
-    starts = np.flatnonzero(np.diff(m) == 1)
-    ends = np.flatnonzero(np.diff(m) == -1) - 1
-    long_runs = (ends - starts + 1) >= window
-    runs = []
-    for a, b in zip(starts[long_runs].tolist(), ends[long_runs].tolist(), strict=True):
-        if moving[a : b + 1].mean() > 0.8:
-            stuck[a - 1 if a > 0 else a : b + 1] = True
-            runs.append((a, b))
+    runs: list[tuple[int, int]] = []
+    regions = _stuck_regions(x_deg, window)
+    if not regions:
+        return stuck, runs
+    moving = moving_fn()
+    for r0, r1 in regions:
+        sub = x_deg[r0 : r1 + 1]
+        flat = np.concatenate([[False], np.diff(sub) == 0])
+        # only runs long enough to matter reach the Python loop (a fine
+        # encoder at 1 kHz repeats its count on many single samples)
+        m = np.concatenate([[0], flat.astype(np.int8), [0]])
+        starts = np.flatnonzero(np.diff(m) == 1) + r0
+        ends = np.flatnonzero(np.diff(m) == -1) - 1 + r0
+        long_runs = (ends - starts + 1) >= window
+        for a, b in zip(starts[long_runs].tolist(), ends[long_runs].tolist(), strict=True):
+            if moving[a : b + 1].mean() > 0.8:
+                stuck[a - 1 if a > 0 else a : b + 1] = True
+                runs.append((a, b))
     return stuck, runs
 
 
@@ -792,11 +828,15 @@ def check_channels(
     moving_of: dict[str, BoolArray] = {}
     for ch, x in degrees.items():
         ref_ch = "c" if ch == "d" and "c" in degrees else "d"
-        if ref_ch not in moving_of:
-            moving_of[ref_ch] = np.concatenate(
-                [[False], np.abs(np.diff(degrees[ref_ch])) > 0.2 * period * 0.05]
-            )
-        stuck, runs = find_stuck(x, moving_of[ref_ch], win)
+
+        def moving(ref_ch=ref_ch):
+            if ref_ch not in moving_of:
+                moving_of[ref_ch] = np.concatenate(
+                    [[False], np.abs(np.diff(degrees[ref_ch])) > 0.2 * period * 0.05]
+                )
+            return moving_of[ref_ch]
+
+        stuck, runs = _find_stuck(x, moving, win)
         issues += [Issue(ch, "stuck", a, b, b - a + 1) for a, b in runs]
         bad[ch] = bad[ch] | stuck
     return ChannelCheck(bad, issues)
@@ -1008,11 +1048,17 @@ def _screen_channel(counts, channel, limit_counts, t_s, start_count=None):
     c = np.asarray(counts)
     n = c.size
     full = None if channel.counter_bits is None else (1 << channel.counter_bits)
-    dc = np.diff(c.astype(np.int64))
-    wrapped = full is not None and dc.size and int(np.abs(dc).max()) >= (full >> 1)
+    dc = np.diff(np.asarray(c, dtype=np.int64))
+    adc = np.abs(dc)
+    wrapped = full is not None and dc.size and int(adc.max()) >= (full >> 1)
     if wrapped:
         dc = _wrap(dc, full)
-    jumps = np.flatnonzero(np.abs(dc) > limit_counts)
+        adc = np.abs(dc)
+    # candidates against the smallest limit, then each against its own
+    lim = np.asarray(limit_counts)
+    cand = np.flatnonzero(adc > (float(lim.min()) if lim.size else 0.0))
+    jumps = cand[adc[cand] > lim[cand]] if lim.ndim else cand
+    del adc
     bad = np.zeros(n, dtype=bool)
     factor = channel.sign * 360.0 / channel.counts_per_rev / channel.ratio
     if start_count is None:
@@ -1025,7 +1071,7 @@ def _screen_channel(counts, channel, limit_counts, t_s, start_count=None):
         if wrapped:
             u = np.concatenate([[0], np.cumsum(dc)]) + u0
         else:  # no wrap: one shift of the raw counts (unwrap_counts' fast path)
-            u = c + (u0 - c[0])
+            u = c - (c[0] - u0) if isinstance(u0, (int, np.integer)) else c + (u0 - c[0])
         issues = []
         if jumps.size:
             bad[:] = True
@@ -1217,8 +1263,8 @@ def find_error_events(
     """
     good = ok & np.isfinite(e_deg)
     every = bool(good.all())
-    idx = np.arange(e_deg.size) if every else np.flatnonzero(good)
-    if idx.size < 4 * STEP_WINDOW:
+    idx = range(e_deg.size) if every else np.flatnonzero(good)
+    if len(idx) < 4 * STEP_WINDOW:
         return []
     eg = e_deg if every else e_deg[idx]
     d = np.diff(eg)
@@ -1234,7 +1280,7 @@ def find_error_events(
     if edges is not None and np.size(edges):
         # no step looked for within 2 STEP_WINDOW of an edge: per difference d[k]
         # (between idx[k] and idx[k + 1]), the sample after it
-        d_use = d_use.copy() if d_use is d else d_use
+        # (d itself is not used again: zeroed in place)
         for j in np.asarray(edges, dtype=int).tolist():
             lo_e, hi_e = max(j - 2 * STEP_WINDOW, 0), j + 2 * STEP_WINDOW + 1
             if every:
@@ -1247,7 +1293,9 @@ def find_error_events(
     if jumps.size:
         if jumps.size > MAX_JUMPS:
             return [("rate-limit", int(idx[0]), int(idx[-1]), float("nan"))]
-        paired = _pair_events(jumps, d_use[jumps], np.full(jumps.size, sigma * s_d), None, idx.size)
+        paired = _pair_events(
+            jumps, d_use[jumps], np.full(jumps.size, sigma * s_d), None, len(idx)
+        )
         for kind, a, b, sz in paired:
             if kind in ("glitch", "glitch-start"):
                 events.append(("glitch", int(idx[a]), int(idx[b]), sz))
@@ -1264,7 +1312,7 @@ def find_error_events(
                 step = _local_step(e2, ok2, a)
                 e2[a:] -= sz if not np.isfinite(step) else step
         every = bool(ok2.all())
-        idx = np.arange(e2.size) if every else np.flatnonzero(ok2)
+        idx = range(e2.size) if every else np.flatnonzero(ok2)
         eg = e2 if every else e2[idx]
     w = STEP_WINDOW
     m = eg.size
@@ -2112,6 +2160,17 @@ def _window_step(e: FloatArray, p: int, s_d: float, min_deg: float) -> bool:
     return False
 
 
+def _strided_diff(e: FloatArray, ok: BoolArray) -> FloatArray:
+    """``np.diff(e)``'s finite values, every ``size // 50000``-th (about 50 000):
+    without NaN computed on the strided samples alone."""
+    if e.size >= 2 and ok.all():
+        step = max((e.size - 1) // 50_000, 1)
+        return e[1::step] - e[:-1:step]
+    d_e = np.diff(e)
+    d_e = d_e[np.isfinite(d_e)]
+    return d_e[:: max(d_e.size // 50_000, 1)]
+
+
 def _tau(rows: list[tuple[int, float, float, float]]) -> tuple[float, float]:
     """Weighted regression of edge steps on speed changes: ``(tau, sigma_tau)`` (s)."""
     num = sum(st * dv / sg**2 for _, dv, st, sg in rows)
@@ -2205,9 +2264,7 @@ def check_delays(
         one_count = math.hypot(d_count, encoders.channel(ch).count_deg)
         rows = []
         odd[name] = []
-        d_e = np.diff(e)
-        d_e = d_e[np.isfinite(d_e)]
-        s_d = _noise_sigma(d_e[:: max(d_e.size // 50_000, 1)], 0.5 * one_count)
+        s_d = _noise_sigma(_strided_diff(e, ok), 0.5 * one_count)
         for j, dv in edges:
             fit = _edge_step(e, ok, j, further=True)
             st, sg = fit[0], fit[1]
