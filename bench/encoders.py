@@ -1,18 +1,31 @@
-"""Benchmark: vectorised encoder analysis, and a 24-hour 1 kHz log in bounded memory.
+"""Benchmark: the encoder analysis against a fair numpy baseline, and a 24 h log end to end.
 
-1. ``analyze_log`` on a 10-cycle log at 1 kHz, in samples/s, beside a
-   row-by-row pure-Python loop doing only the core per-sample work (unwrap,
-   convert, difference, running statistics) on part of it, in this run.
-2. ``analyze_stream`` over 86.4 million samples (24 h at 1 kHz) generated in
-   chunks of 2 million, never held at once: samples/s and peak RSS.
+1. ``analyze_log`` on a 10-cycle log at 1 kHz (1.7 M samples), in samples/s,
+   beside the fair baseline measured in the same run: vectorised numpy doing only
+   the core arithmetic (``channel_degrees`` of A, C and D, then D - A and D - C).
+2. ``EncoderStream`` (what the CLI runs) over ``--stream-hours`` of that log fed in
+   chunks of 65 536 rows, in this process (no file): samples/s.
+3. End to end through the CLI: a 24 h log at 1 kHz (86.4 M samples; the twin's
+   one cycle repeated with continuous time) written under /tmp as Parquet and as
+   CSV by ``TableWriter``, then ``antmet encoders analyze LOG --json`` in a child
+   process: wall time, samples/s and the child's peak RSS (``os.wait4``). The
+   files are deleted afterwards (``--keep`` keeps them).
+
+``python bench/encoders.py [--hours 24] [--stream-hours 2.4] [--skip-e2e] [--keep]``
 """
 
 from __future__ import annotations
 
-import resource
+import argparse
+import json
+import os
+import shutil
+import subprocess
 import sys
+import tempfile
 import time
 import tomllib
+from pathlib import Path
 
 import numpy as np
 
@@ -20,82 +33,139 @@ from _timing import best_of
 from antenna_metrology.config import example_text, parse_config
 from antenna_metrology.encoders import (
     EncoderSet,
+    EncoderStream,
     MechanismTwin,
     analyze_log,
-    analyze_stream,
+    channel_degrees,
     simulate_log,
 )
 
+RATE_HZ = 1000.0
+CHUNK_ROWS = 65_536
+
+
+def _config_text() -> str:
+    text = example_text("seed-elevation-lab")
+    assert "sample_rate_hz = 100.0" in text
+    return text.replace("sample_rate_hz = 100.0", f"sample_rate_hz = {RATE_HZ}", 1)
+
 
 def _enc() -> EncoderSet:
-    section = parse_config(tomllib.loads(example_text("seed-elevation-lab"))).encoders
-    return EncoderSet.from_config(section.model_copy(update={"sample_rate_hz": 1000.0}))
+    return EncoderSet.from_config(parse_config(tomllib.loads(_config_text())).encoders)
 
 
-def python_baseline(cols, enc, n):
-    ratio = enc.gears.ratio
-    cpr_a, cpr_d = enc.a.counts_per_rev, enc.d.counts_per_rev
-    full, half = 1 << 32, 1 << 31
-    prev_a = prev_d = None
-    ua = ud = 0
-    cnt = s = ss = mx = 0.0
-    for i in range(n):
-        a, d = int(cols["a_counts"][i]), int(cols["d_counts"][i])
-        if prev_a is not None:
-            ua += (a - prev_a + half) % full - half
-            ud += (d - prev_d + half) % full - half
-        prev_a, prev_d = a, d
-        e = ud * 360.0 / cpr_d - ua * 360.0 / cpr_a / ratio
-        cnt += 1
-        s += e
-        ss += e * e
-        mx = max(mx, abs(e))
-    return cnt, s, ss, mx
+def numpy_core(cols, enc) -> tuple[np.ndarray, np.ndarray]:
+    """The fair baseline: counts to degrees (unwrap included), D - A and D - C."""
+    d = channel_degrees(cols["d_counts"], enc.d)
+    return d - channel_degrees(cols["a_counts"], enc.a), d - channel_degrees(
+        cols["c_counts"], enc.c
+    )
 
 
-def main(n_stream: int = 86_400_000, chunk: int = 2_000_000) -> None:
+def _day_chunks(one: dict[str, np.ndarray], n_total: int, rows: int):
+    """The one-cycle log repeated with continuous time, ``rows`` at a time."""
+    m = one["t_s"].size
+    period = float(one["t_s"][-1] - one["t_s"][0]) + 1.0 / RATE_HZ
+    counts = [k for k in one if k.endswith("_counts")]
+    for a in range(0, n_total, rows):
+        k = np.arange(a, min(a + rows, n_total))
+        idx, cyc = k % m, k // m
+        yield {"t_s": one["t_s"][idx] + cyc * period, **{c: one[c][idx] for c in counts}}
+
+
+def _child(args: list[str]) -> tuple[float, float, str]:
+    """Run a command; (wall s, peak RSS MB of that child, stdout)."""
+    t0 = time.perf_counter()
+    p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    out_f = p.stdout
+    err_f = p.stderr
+    _, status, usage = os.wait4(p.pid, 0)
+    wall = time.perf_counter() - t0
+    out, err = out_f.read(), err_f.read()
+    p.returncode = os.waitstatus_to_exitcode(status)
+    if p.returncode not in (0,):
+        raise RuntimeError(f"{' '.join(args)}: exit {p.returncode}\n{err[-2000:]}")
+    rss = usage.ru_maxrss / (1024.0 * (1024.0 if sys.platform == "darwin" else 1.0))
+    return wall, rss, out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--hours", type=float, default=24.0)
+    ap.add_argument("--stream-hours", type=float, default=2.4)
+    ap.add_argument("--skip-e2e", action="store_true")
+    ap.add_argument("--keep", action="store_true")
+    opts = ap.parse_args()
     enc = _enc()
+    print(f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {os.cpu_count()} cores (shared)")
+
+    # 1. the kernel against the fair baseline, in the same run
     cols, _ = simulate_log(enc, MechanismTwin(), cycles=10)
     n = cols["t_s"].size
-    t_vec = best_of(lambda: analyze_log(cols, enc))
-    n_b = 200_000
-    t0 = time.perf_counter()
-    python_baseline(cols, enc, n_b)
-    t_py = time.perf_counter() - t0
-    print(f"analyze_log (vectorised)      : {n / t_vec:14,.0f} samples/s over {n:,}")
-    print(f"row-by-row Python (core only) : {n_b / t_py:14,.0f} samples/s (baseline)")
-    print(f"ratio                         : {(n / t_vec) / (n_b / t_py):14,.1f} x")
+    t_core = best_of(lambda: numpy_core(cols, enc), repeat=5)
+    t_lib = best_of(lambda: analyze_log(cols, enc).statistics(), repeat=5)
+    print(f"numpy core (degrees, D-A, D-C) : {n / t_core:14,.0f} samples/s over {n:,} (baseline)")
+    print(f"analyze_log + statistics       : {n / t_lib:14,.0f} samples/s")
+    print(f"analyze_log / baseline time    : {t_lib / t_core:14.1f} x (target <= 2)")
 
+    # 2. the streaming processor in this process, no file
     one, _ = simulate_log(enc, MechanismTwin(), cycles=1)
-    period = one["t_s"][-1] + 1e-3
-    m = one["t_s"].size
-
-    def chunks():
-        done = 0
-        k = 0
-        while done < n_stream:
-            size = min(chunk, n_stream - done)
-            idx = (np.arange(done, done + size)) % m
-            cyc = (np.arange(done, done + size)) // m
-            yield {
-                "t_s": one["t_s"][idx] + cyc * period,
-                **{c: one[c][idx] for c in one if c.endswith("_counts")},
-            }
-            done += size
-            k += 1
-
+    n_s = int(opts.stream_hours * 3600 * RATE_HZ)
     t0 = time.perf_counter()
-    res = analyze_stream(chunks(), enc)
-    t_s = time.perf_counter() - t0
-    rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    if sys.platform == "darwin":  # pragma: no cover
-        rss_mb /= 1024.0
+    proc = EncoderStream(enc)
+    for c in _day_chunks(one, n_s, CHUNK_ROWS):
+        proc.process(c)
+    proc.finish()
+    st = proc.summary()
+    t_st = time.perf_counter() - t0
     print(
-        f"24 h at 1 kHz, chunked        : {res.samples / t_s:14,.0f} samples/s "
-        f"({res.samples:,} samples in {t_s:.1f} s)"
+        f"EncoderStream, chunks of {CHUNK_ROWS:,} : {st.samples / t_st:14,.0f} samples/s "
+        f"({st.samples:,} samples, {opts.stream_hours:g} h, generation included)"
     )
-    print(f"peak RSS                      : {rss_mb:14,.0f} MB (chunks of {chunk:,})")
-    print(f"backlash cycle mean, the day  : {res.errors['backlash']['cycle'].mean_deg:.4f} deg")
+    if opts.skip_e2e:
+        return
+
+    # 3. end to end through the CLI
+    from antenna_metrology.io import ENCODER_LOG
+    from antenna_metrology.io.tables import TableWriter
+
+    n_day = int(opts.hours * 3600 * RATE_HZ)
+    tmp = Path(tempfile.mkdtemp(prefix="antmet-bench-enc-", dir="/tmp"))
+    need_gb = n_day * 100 / 1e9
+    free_gb = shutil.disk_usage(tmp).free / 1e9
+    if free_gb < need_gb:
+        raise SystemExit(f"/tmp: {free_gb:.0f} GB free, about {need_gb:.0f} GB needed")
+    cfg = tmp / "enc-1khz.toml"
+    cfg.write_text(_config_text())
+    antmet = str(Path(sys.executable).with_name("antmet"))
+    try:
+        for suffix in ("parquet", "csv"):
+            path = tmp / f"day.{suffix}"
+            t0 = time.perf_counter()
+            with TableWriter(path, ENCODER_LOG) as w:
+                for c in _day_chunks(one, n_day, 1_000_000):
+                    w.write(c)
+            t_w = time.perf_counter() - t0
+            size = path.stat().st_size / 1e9
+            wall, rss, out = _child(
+                [antmet, "encoders", "analyze", str(path), "--config", str(cfg), "--json"]
+            )
+            doc = json.loads(out)
+            assert doc["samples"] == n_day, doc["samples"]
+            print(
+                f"CLI {suffix:7s} {n_day:,} samples ({size:.2f} GB, written in {t_w:.0f} s): "
+                f"{wall:6.1f} s, {n_day / wall:12,.0f} samples/s, peak RSS {rss:6.0f} MB; "
+                f"{(n_day / wall) / (n / t_core):.3f} of the baseline's rate"
+            )
+            print(
+                f"    backlash cycle mean {doc['backlash']['cycle']['mean_deg']:.6f} deg over "
+                f"{len(doc['backlash'].get('cycles', []))} cycles, {len(doc['issues'])} issues"
+            )
+            if not opts.keep:
+                path.unlink()
+    finally:
+        if not opts.keep:
+            shutil.rmtree(tmp, ignore_errors=True)
 
 
 if __name__ == "__main__":

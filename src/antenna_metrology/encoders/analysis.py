@@ -1293,9 +1293,7 @@ def find_error_events(
     if jumps.size:
         if jumps.size > MAX_JUMPS:
             return [("rate-limit", int(idx[0]), int(idx[-1]), float("nan"))]
-        paired = _pair_events(
-            jumps, d_use[jumps], np.full(jumps.size, sigma * s_d), None, len(idx)
-        )
+        paired = _pair_events(jumps, d_use[jumps], np.full(jumps.size, sigma * s_d), None, len(idx))
         for kind, a, b, sz in paired:
             if kind in ("glitch", "glitch-start"):
                 events.append(("glitch", int(idx[a]), int(idx[b]), sz))

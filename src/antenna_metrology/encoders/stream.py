@@ -118,10 +118,16 @@ def _acc_of(x: np.ndarray) -> list[Any]:
     """[count, mean, sum of squared deviations, max |x|, signed extreme] of ``x``."""
     if x.size == 0:
         return [0, 0.0, 0.0, 0.0, None]
-    m = float(x.mean())
-    k = int(np.argmax(np.abs(x)))
-    dev = x - m
-    return [int(x.size), m, float(dev @ dev), float(abs(x[k])), float(x[k])]
+    n = int(x.size)
+    m = float(x.sum()) / n
+    # the squared deviations from the sums (one pass each, no temporary): the
+    # cancellation costs eps (mean / std)^2 relative, 1e-15 for these errors
+    m2 = max(float(x @ x) - n * m * m, 0.0)
+    hi, lo = float(x.max()), float(x.min())
+    if hi == -lo and hi != 0.0:  # a tie: the first extreme, as argmax(|x|)
+        k = int(np.argmax(np.abs(x)))
+        return [n, m, m2, abs(float(x[k])), float(x[k])]
+    return [n, m, m2, hi, hi] if hi > -lo else [n, m, m2, -lo, lo]
 
 
 def _acc_add(a: list[Any], b: list[Any]) -> list[Any]:
@@ -451,9 +457,11 @@ class EncoderStream:
                     batch.segments.append(Segment(r[0], r[1], r[2], r[3], r[4]))
                 run = [kind, ga, gb, float(t[i0 + a]), float(t[i0 + b - 1]), {}]
                 self._runs.append(run)
+            every = bool(valid[a:b].all())
             for name, e in errs.items():
                 x = e[a:b]
-                x = x[valid[a:b] & np.isfinite(x)]
+                if not (every and np.isfinite(x.sum())):
+                    x = x[valid[a:b] & np.isfinite(x)]
                 run[5][name] = _acc_add(run[5].get(name, [0, 0.0, 0.0, 0.0, None]), _acc_of(x))
         union = ~valid
         for name, e in errs.items():

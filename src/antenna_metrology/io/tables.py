@@ -579,11 +579,61 @@ _ARROW_INT = r"^[+-]?[0-9]+$"
 _ARROW_FLOAT = r"^[+-]?(?:(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|inf|infinity|nan)$"
 
 
+#: bytes of the plain cells that skip the regular expressions (no sign "+", no
+#: exponent, no letters, no space): digits and "-" (int), and "." (float)
+_PLAIN_INT = np.zeros(256, dtype=bool)
+_PLAIN_INT[list(b"0123456789-")] = True
+_PLAIN_FLOAT = _PLAIN_INT.copy()
+_PLAIN_FLOAT[ord(".")] = True
+
+
+def _plain_cells(arr: Any, allowed: np.ndarray, max_len: int) -> bool:
+    """Whether every cell of a string array is 1..``max_len`` bytes, all ``allowed``.
+
+    On such cells Arrow's strict parsers and the reference grammar agree (a cell
+    Arrow takes is ``-?digits``, or with one ``.``; the ones it refuses go to the
+    full check): the regular expressions, the costliest part of a large CSV, are
+    skipped. Any null, other offsets type or other byte: False (the full check)."""
+    import pyarrow as pa
+
+    if not isinstance(arr, pa.Array) or arr.null_count or len(arr) == 0:
+        return False
+    if arr.type == pa.string():
+        off_t = np.int32
+    elif arr.type == pa.large_string():
+        off_t = np.int64
+    else:
+        return False
+    bufs = arr.buffers()
+    if len(bufs) < 3 or bufs[1] is None or bufs[2] is None:
+        return False
+    off = np.frombuffer(bufs[1], dtype=off_t)[arr.offset : arr.offset + len(arr) + 1]
+    lens = np.diff(off)
+    if lens.min() < 1 or lens.max() > max_len:
+        return False
+    data = np.frombuffer(bufs[2], dtype=np.uint8)[off[0] : off[-1]]
+    return bool(allowed[data].all())
+
+
 def _convert_arrow(arr: Any, kind: Kind) -> np.ndarray | None:
     """One column of one block, text -> numpy, or None where the reference reader must look."""
     pa, pc = _arrow_compute()
     if kind == "str":
         return arr.to_numpy(zero_copy_only=False).astype(object, copy=False)
+    if kind == "int" and _plain_cells(arr, _PLAIN_INT, 20):
+        try:
+            v = pc.cast(arr, pa.int64())
+        except pa.ArrowInvalid:
+            pass  # e.g. "1-2", beyond 64 bits: the full check below decides
+        else:
+            return v.to_numpy(zero_copy_only=False).astype(np.int64, copy=False)
+    elif kind == "float" and _plain_cells(arr, _PLAIN_FLOAT, 1 << 30):
+        try:
+            v = pc.cast(arr, pa.float64())
+        except pa.ArrowInvalid:
+            pass
+        else:
+            return v.to_numpy(zero_copy_only=False).astype(np.float64, copy=False)
     s = pc.utf8_trim_whitespace(arr)
     if kind == "int":
         ok = pc.match_substring_regex(s, _ARROW_INT)
