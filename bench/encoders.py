@@ -75,15 +75,17 @@ def _day_chunks(one: dict[str, np.ndarray], n_total: int, rows: int):
 
 def _child(args: list[str]) -> tuple[float, float, str]:
     """Run a command; (wall s, peak RSS MB of that child, stdout)."""
-    t0 = time.perf_counter()
-    p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    out_f = p.stdout
-    err_f = p.stderr
-    _, status, usage = os.wait4(p.pid, 0)
-    wall = time.perf_counter() - t0
-    out, err = out_f.read(), err_f.read()
-    p.returncode = os.waitstatus_to_exitcode(status)
-    if p.returncode not in (0,):
+    # output to files, not pipes: a child blocked on a full pipe is never reaped
+    with tempfile.TemporaryFile("w+") as out_f, tempfile.TemporaryFile("w+") as err_f:
+        t0 = time.perf_counter()
+        p = subprocess.Popen(args, stdout=out_f, stderr=err_f, text=True)
+        _, status, usage = os.wait4(p.pid, 0)
+        wall = time.perf_counter() - t0
+        p.returncode = os.waitstatus_to_exitcode(status)
+        out_f.seek(0)
+        err_f.seek(0)
+        out, err = out_f.read(), err_f.read()
+    if p.returncode != 0:
         raise RuntimeError(f"{' '.join(args)}: exit {p.returncode}\n{err[-2000:]}")
     rss = usage.ru_maxrss / (1024.0 * (1024.0 if sys.platform == "darwin" else 1.0))
     return wall, rss, out

@@ -122,7 +122,8 @@ def _acc_of(x: np.ndarray) -> list[Any]:
     m = float(x.sum()) / n
     # the squared deviations from the sums (one pass each, no temporary): the
     # cancellation costs eps (mean / std)^2 relative, 1e-15 for these errors
-    m2 = max(float(x @ x) - n * m * m, 0.0)
+    # (not x @ x: a threaded BLAS dot costs 30x more on a shared machine)
+    m2 = max(float(np.multiply(x, x).sum()) - n * m * m, 0.0)
     hi, lo = float(x.max()), float(x.min())
     if hi == -lo and hi != 0.0:  # a tie: the first extreme, as argmax(|x|)
         k = int(np.argmax(np.abs(x)))
@@ -445,6 +446,8 @@ class EncoderStream:
         ends = [*bounds.tolist(), seg.size]
         kinds = {1: "up", -1: "down", 0: "pause"}
         t = an.t_s
+        good = dict.fromkeys(errs, 0)
+        clean = True  # every committed sample valid with every error finite
         for a, b in zip(starts, ends, strict=True):
             kind = kinds[int(seg[a])]
             ga, gb = base + i0 + a, base + i0 + b - 1
@@ -458,17 +461,24 @@ class EncoderStream:
                 run = [kind, ga, gb, float(t[i0 + a]), float(t[i0 + b - 1]), {}]
                 self._runs.append(run)
             every = bool(valid[a:b].all())
+            clean = clean and every
             for name, e in errs.items():
                 x = e[a:b]
                 if not (every and np.isfinite(x.sum())):
                     x = x[valid[a:b] & np.isfinite(x)]
+                    clean = False
+                good[name] += int(x.size)
                 run[5][name] = _acc_add(run[5].get(name, [0, 0.0, 0.0, 0.0, None]), _acc_of(x))
-        union = ~valid
-        for name, e in errs.items():
-            m = ~valid | ~np.isfinite(e)
-            self._excluded[name] = self._excluded.get(name, 0) + int(m.sum())
-            union = union | m
-        self._excluded["any"] = self._excluded.get("any", 0) + int(union.sum())
+        # excluded: the samples the statistics did not take (counted above)
+        for name in errs:
+            self._excluded[name] = self._excluded.get(name, 0) + (i1 - i0) - good[name]
+        n_any = 0
+        if not clean:
+            union = ~valid
+            for e in errs.values():
+                union |= ~np.isfinite(e)
+            n_any = int(union.sum())
+        self._excluded["any"] = self._excluded.get("any", 0) + n_any
         batch.samples += i1 - i0
         if self._on_commit is not None:
             self._on_commit(an.elevation_deg[i0:i1], errs, seg)
