@@ -1288,7 +1288,10 @@ def find_error_events(
             else:
                 k0, k1 = np.searchsorted(idx, [lo_e, hi_e])
                 d_use[max(k0 - 1, 0) : max(k1 - 1, 0)] = 0.0
-    jumps = np.flatnonzero(np.abs(d_use - med_d) > sigma * s_d)
+    dev = d_use - med_d
+    np.abs(dev, out=dev)
+    jumps = np.flatnonzero(dev > sigma * s_d)
+    del dev
     events: list[tuple[str, int, int, float]] = []
     if jumps.size:
         if jumps.size > MAX_JUMPS:
@@ -1319,7 +1322,9 @@ def find_error_events(
     # z_i = 1.5 (A - B) + 0.5 (C - D): A the mean of the w samples after i, B of
     # the w up to i, C of the w before those, D of the w after A; a step of size
     # s at i gives z = s, a constant slope none; its noise is sqrt(5 / w) of a sample's
-    cs = np.concatenate([[0.0], np.cumsum(eg)])
+    cs = np.empty(eg.size + 1)
+    cs[0] = 0.0
+    np.cumsum(eg, out=cs[1:])
     wsum = cs[w + 1 :] - cs[1:-w]  # wsum[k]: sum of eg[k + 1 .. k + w], k < m - w
     i0 = 2 * w  # z[k]: the step between eg[i0 + k] and eg[i0 + k + 1]
     z = wsum[2 * w : m - 2 * w] - wsum[w : m - 3 * w]
@@ -1327,10 +1332,11 @@ def find_error_events(
     tmp = wsum[: m - 4 * w] - wsum[3 * w : m - w]
     tmp *= 0.5 / w
     z += tmp
-    del tmp
     n_z = z.size
     s_z = np.sqrt(5.0 / w) * s_d / np.sqrt(2.0)
-    hit = np.abs(z) > sigma * s_z
+    np.abs(z, out=tmp)  # the buffer reused: |z|
+    hit = tmp > sigma * s_z
+    del tmp
     if edges is not None and np.size(edges):
         for j in np.asarray(edges, dtype=int).tolist():
             # a window of z reaches 2 w either side: a step within 4 w of an edge
