@@ -116,3 +116,26 @@ def test_importing_core_loads_no_forbidden_module():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+# the live path's layers: pipeline (sources, processors, fusion) < service (store, monitor,
+# TANGO) < cli; neither of the lower two knows the command line, nor the pipeline the service
+@pytest.mark.parametrize(
+    "layer,above",
+    [
+        ("pipeline", ("antenna_metrology.service", "antenna_metrology.cli", "click", "matplotlib")),
+        ("service", ("antenna_metrology.cli", "click", "matplotlib")),
+        (
+            "twin",
+            ("antenna_metrology.service", "antenna_metrology.cli", "antenna_metrology.pipeline"),
+        ),
+    ],
+)
+def test_live_layers_import_only_downwards(layer, above):
+    bad = [
+        f"{f.relative_to(PKG)}:{line} imports {name}"
+        for f in _files(layer)
+        for name, line, _ in _imports(f)
+        if _hits(name, above)
+    ]
+    assert not bad, bad

@@ -35,7 +35,14 @@ from ..errors import InputError
 from .formats import SCHEMAS
 from .tables import Table, TableSchema, read_table, write_table
 
-__all__ = ["STREAMS", "ArchiveQuery", "import_table", "parse_time", "query_archive"]
+__all__ = [
+    "STREAMS",
+    "ArchiveQuery",
+    "import_table",
+    "parse_time",
+    "query_archive",
+    "write_part",
+]
 
 #: Archivable streams: the formats with a time column.
 STREAMS: tuple[str, ...] = tuple(
@@ -153,6 +160,55 @@ def import_table(
         cols: dict[str, Any] = {k: np.asarray(v)[rows] for k, v in table.columns.items()}
         cols["t_s"] = t[rows]
         name = f"part-{t[rows[0]]:.6f}-{uuid.uuid4().hex[:8]}.parquet"
+        out.append(write_table(folder / name, schema, cols))
+    return out
+
+
+def write_part(
+    archive: str | Path,
+    stream: str,
+    schema: TableSchema,
+    columns: dict[str, Any],
+    *,
+    tag: str,
+) -> list[Path]:
+    """Write rows with absolute ``t_s`` into their hour partitions, under names made of ``tag``.
+
+    The live store's roll-over (:meth:`antenna_metrology.service.store.Store.roll_over`):
+    the same rows and tag give the same file names, so writing them twice (a
+    roll-over interrupted before it deleted its rows) replaces rather than
+    duplicates them.
+
+    Parameters
+    ----------
+    archive : str or Path
+    stream : str
+        The partition's ``stream=`` name.
+    schema : TableSchema
+        The rows' format.
+    columns : dict of str -> array_like
+        Equal-length columns including ``t_s`` (Unix seconds).
+    tag : str
+        Names the part files: ``part-<first t_s>-<tag>.parquet``.
+
+    Returns
+    -------
+    list of Path
+        One part file per hour touched.
+    """
+    if not re.fullmatch(r"[A-Za-z0-9_.-]+", tag):
+        raise InputError(f"archive part tag: letters, digits, _.- only, got {tag!r}")
+    t = np.asarray(columns["t_s"], dtype=float)
+    if t.size == 0:
+        return []
+    hour = np.floor(t / 3600.0).astype(np.int64)
+    out = []
+    for h in np.unique(hour):
+        rows = np.flatnonzero(hour == h)
+        start = _dt.datetime.fromtimestamp(int(h) * 3600, _dt.UTC)
+        folder = Path(archive) / f"stream={stream}" / f"date={start:%Y-%m-%d}" / f"hour={start:%H}"
+        cols = {k: np.asarray(v)[rows] for k, v in columns.items()}
+        name = f"part-{t[rows].min():.6f}-{tag}.parquet"
         out.append(write_table(folder / name, schema, cols))
     return out
 

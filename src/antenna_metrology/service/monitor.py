@@ -1,0 +1,396 @@
+"""The monitor process: sources -> pipeline -> store (commit, then acknowledge) -> sinks.
+
+One asyncio loop owns the sources and the sinks; every ``batch_s`` it drains
+every source and hands the batch to one worker thread, which runs the pipeline's
+step and commits the readings, the derived outputs, the pipeline's state and
+the events in one store transaction. Only then are the sources told (a TCP
+client receives its ``ack``) and the sinks given the new snapshot (TANGO
+events, the status line). While a batch is being processed the loop goes on
+reading, so a slow solve delays outputs but never loses input; batches are
+processed one at a time, in order.
+
+A restart resumes from the store: the pipeline is built from the last committed
+state, the TCP source knows every stored sequence number, and output sequence
+numbers continue.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import time
+from collections import Counter
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..io.formats import ENCODER_LOG, FBG_WAVELENGTHS, SPOTS, TEMPERATURES
+from ..io.tables import TableSchema
+from ..pipeline.base import PipelineLike, Step
+from ..pipeline.sources import Arrival, Source
+from ..results import Result
+from .store import Store
+
+__all__ = ["INPUT_STREAMS", "LatencyHistogram", "Monitor", "MonitorSummary"]
+
+log = logging.getLogger(__name__)
+
+#: the raw input streams a monitor stores, by table name
+INPUT_STREAMS: dict[str, TableSchema] = {
+    "spots": SPOTS,
+    "wavelengths": FBG_WAVELENGTHS,
+    "temperatures": TEMPERATURES,
+    "encoders": ENCODER_LOG,
+}
+
+
+class LatencyHistogram:
+    """Arrival-to-publication latencies in 0.1 ms bins up to 10 s: O(1) memory.
+
+    Parameters
+    ----------
+    width_ms : float
+        Bin width (ms).
+    top_ms : float
+        Largest latency binned; longer ones count in the last bin.
+    """
+
+    def __init__(self, width_ms: float = 0.1, top_ms: float = 10_000.0):
+        self.width_ms = float(width_ms)
+        self.counts = np.zeros(int(top_ms / width_ms) + 1, dtype=np.int64)
+
+    def add(self, latency_s: np.ndarray) -> None:
+        """Count latencies (s).
+
+        Parameters
+        ----------
+        latency_s : ndarray, shape (n,)
+        """
+        i = np.clip((np.asarray(latency_s) * 1e3 / self.width_ms).astype(np.int64), 0, None)
+        np.add.at(self.counts, np.minimum(i, self.counts.size - 1), 1)
+
+    def quantile_ms(self, q: float) -> float | None:
+        """The ``q`` quantile (ms, the upper edge of its bin), None before any count.
+
+        Parameters
+        ----------
+        q : float
+            In [0, 1].
+
+        Returns
+        -------
+        float or None
+        """
+        n = int(self.counts.sum())
+        if n == 0:
+            return None
+        k = int(np.searchsorted(np.cumsum(self.counts), math.ceil(q * n)))
+        return (k + 1) * self.width_ms
+
+    def __len__(self) -> int:
+        return int(self.counts.sum())
+
+
+@dataclass
+class MonitorSummary(Result):
+    """What one run of the monitor did.
+
+    Attributes
+    ----------
+    duration_s : float
+        Wall time of the run (s).
+    batches : int
+        Store transactions committed.
+    readings : dict of str -> int
+        Readings stored per input stream.
+    outputs : dict of str -> int
+        Rows stored per output stream.
+    refused : dict of str -> int
+        Input refused, per reason (TCP sources' counters).
+    events : int
+        Events stored.
+    latency_p50_ms, latency_p99_ms : float or None
+        From a reading's arrival to the publication of the batch holding it.
+    stopped_by : str
+        ``duration``, ``signal``, ``sources`` (a replay ended) or ``error: ...``.
+    snapshot : dict
+        The last published snapshot.
+    """
+
+    duration_s: float
+    batches: int
+    readings: dict[str, int]
+    outputs: dict[str, int]
+    refused: dict[str, int]
+    events: int
+    latency_p50_ms: float | None
+    latency_p99_ms: float | None
+    stopped_by: str
+    snapshot: dict[str, Any] = field(default_factory=dict)
+
+
+class Monitor:
+    """Run a pipeline over live sources, storing everything.
+
+    Parameters
+    ----------
+    pipeline : PipelineLike
+        Built from the configuration and the store's last state.
+    sources : sequence of Source
+    store : Store
+        Opened with :data:`INPUT_STREAMS` and the pipeline's output streams.
+    batch_s : float
+        How often the sources are drained (s): the latency floor and the size of
+        a transaction.
+    duration_s : float, optional
+        Stop after this long (s); None: until :meth:`stop` (a signal).
+    archive : str or Path, optional
+        Roll every finished UTC hour of the store into this archive folder.
+    sinks : sequence of callables
+        ``sink(snapshot, monitor)`` called on the loop after each commit (keep it quick).
+    """
+
+    def __init__(
+        self,
+        pipeline: PipelineLike,
+        sources: Sequence[Source],
+        store: Store,
+        *,
+        batch_s: float = 0.02,
+        duration_s: float | None = None,
+        archive: str | Path | None = None,
+        sinks: Sequence[Callable[[dict[str, Any], Monitor], None]] = (),
+    ):
+        self.pipeline = pipeline
+        self.sources = list(sources)
+        self.store = store
+        self.batch_s = float(batch_s)
+        self.duration_s = duration_s
+        self.archive = None if archive is None else Path(archive)
+        self.sinks = list(sinks)
+        self.latency = LatencyHistogram()
+        self.readings: Counter[str] = Counter()
+        self.outputs: Counter[str] = Counter()
+        self.batches = 0
+        self.events = 0
+        self.snapshot: dict[str, Any] = {}
+        self.started_s = time.time()
+        self._stop: asyncio.Event | None = None
+        self._stopped_by = "duration"
+        self._out_seq: dict[tuple[str, str], int] = {
+            k: v for k, v in store.last_seq().items() if k[0] in pipeline.output_streams
+        }
+        self._hour = math.floor(time.time() / 3600.0)
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="antmet-batch")
+        self._commands: list[tuple[str, dict[str, Any], asyncio.Future]] = []
+
+    # ------------------------------------------------------------------ control
+
+    def stop(self, reason: str = "signal") -> None:
+        """Ask the loop to finish its current batch, flush and return."""
+        self._stopped_by = reason
+        if self._stop is not None:
+            self._stop.set()
+
+    async def command(self, name: str, **kwargs: Any) -> dict[str, Any]:
+        """Run an operator command between batches (never during one).
+
+        Parameters
+        ----------
+        name : str
+            A pipeline command (``reset_reference``, ``apply_corrections``).
+        **kwargs
+            Its arguments.
+
+        Returns
+        -------
+        dict
+            The pipeline's answer.
+        """
+        fut: asyncio.Future = asyncio.get_running_loop().create_future()
+        self._commands.append((name, kwargs, fut))
+        return await fut
+
+    # ------------------------------------------------------------------ the loop
+
+    async def run(self) -> MonitorSummary:
+        """Run until the duration, a :meth:`stop` or the sources' end.
+
+        Returns
+        -------
+        MonitorSummary
+        """
+        self._stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        self.started_s = time.time()
+        self.store.append({}, events=[(self.started_s, "start", "monitor", {})])
+        for s in self.sources:
+            await s.start()
+        deadline = None if self.duration_s is None else self.started_s + self.duration_s
+        try:
+            while True:
+                try:
+                    await asyncio.wait_for(self._stop.wait(), self.batch_s)
+                except TimeoutError:
+                    pass
+                done = self._stop.is_set() or (deadline is not None and time.time() >= deadline)
+                if not done and all(getattr(s, "finished", False) for s in self.sources):
+                    self._stopped_by, done = "sources", True
+                await self._run_commands(loop)
+                arrivals = [s.drain_batch() for s in self.sources]
+                await self._batch(loop, arrivals)
+                if done:
+                    break
+        except Exception as exc:  # a bug or a dead store: flushed what it could, say so
+            log.exception("monitor stopped by an error")
+            self._stopped_by = f"error: {exc}"
+        finally:
+            for s in self.sources:
+                await s.close()
+            try:
+                self.store.append({}, events=[(time.time(), "stop", "monitor", self._stopped_by)])
+            except Exception:  # pragma: no cover - the store itself failed
+                log.exception("could not record the stop")
+            self._pool.shutdown(wait=True)
+        return self.summary()
+
+    async def _run_commands(self, loop: asyncio.AbstractEventLoop) -> None:
+        while self._commands:
+            name, kwargs, fut = self._commands.pop(0)
+            try:
+                answer = await loop.run_in_executor(
+                    self._pool, lambda n=name, k=kwargs: self.pipeline.command(n, **k)
+                )
+                self.store.append(
+                    {}, events=[(time.time(), "command", "operator", {"name": name, **answer})]
+                )
+                fut.set_result(answer)
+            except Exception as exc:
+                fut.set_exception(exc)
+
+    async def _batch(self, loop: asyncio.AbstractEventLoop, arrivals: list[Arrival]) -> None:
+        readings: dict[str, list[dict[str, np.ndarray]]] = {}
+        truth: dict[str, Any] = {}
+        for a in arrivals:
+            for stream, cols in a.readings.items():
+                if len(cols.get("seq", ())):
+                    readings.setdefault(stream, []).append(cols)
+            if a.truth:
+                truth.update(a.truth)
+        merged = {k: _concat(v) for k, v in readings.items()}
+        if not merged and not truth:
+            for s, a in zip(self.sources, arrivals, strict=True):
+                s.confirm(a, True)
+            return
+        try:
+            step = await loop.run_in_executor(self._pool, self._process, merged, truth or None)
+        except Exception as exc:
+            log.exception("batch not stored")
+            for s, a in zip(self.sources, arrivals, strict=True):
+                s.confirm(a, False, "not stored")
+            raise RuntimeError(f"batch not stored: {exc}") from exc
+        for s, a in zip(self.sources, arrivals, strict=True):
+            s.confirm(a, True)
+        now = time.time()
+        for cols in merged.values():
+            self.latency.add(now - cols["arrived_s"])
+        self.snapshot = step.snapshot
+        for sink in self.sinks:
+            try:
+                sink(self.snapshot, self)
+            except Exception:  # a sink never stops the measurement
+                log.exception("sink %r failed", sink)
+
+    def _process(self, merged: dict[str, dict[str, np.ndarray]], truth: Any) -> Step:
+        """In the worker thread: the pipeline's step, then one transaction."""
+        now = time.time()
+        step = self.pipeline.step(merged, truth=truth, now_s=now)
+        rows = dict(merged)
+        for stream, cols in step.outputs.items():
+            n = len(cols["t_s"])
+            if n == 0:
+                continue
+            chain = cols.get("source")
+            src = np.asarray(chain, dtype=object) if chain is not None else None
+            seq = np.empty(n, dtype=np.int64)
+            names = np.full(n, "pipeline", dtype=object) if src is None else src
+            for name in set(names.tolist()):
+                sel = names == name
+                k = (stream, name)
+                start = self._out_seq.get(k, -1) + 1
+                seq[sel] = np.arange(start, start + int(sel.sum()))
+                self._out_seq[k] = start + int(sel.sum()) - 1
+            rows[stream] = {
+                **cols,
+                "source": names,
+                "seq": seq,
+                "arrived_s": np.full(n, now),
+            }
+        self.store.append(rows, state=self.pipeline.state(), events=step.events)
+        self.batches += 1
+        self.events += len(step.events)
+        for stream, cols in rows.items():
+            (self.readings if stream in INPUT_STREAMS else self.outputs)[stream] += len(cols["seq"])
+        hour = math.floor(now / 3600.0)
+        if self.archive is not None and hour > self._hour:
+            self.store.roll_over(self.archive, before_s=hour * 3600.0)
+            self._hour = hour
+        return step
+
+    # ------------------------------------------------------------------ reporting
+
+    def rates(self) -> dict[str, Any]:
+        """Counters for the status line and health: rates since the start, latency, refusals.
+
+        Returns
+        -------
+        dict
+        """
+        el = max(time.time() - self.started_s, 1e-9)
+        refused: Counter[str] = Counter()
+        for s in self.sources:
+            refused.update(getattr(s, "counters", {}))
+        return {
+            "uptime_s": el,
+            "readings_per_s": sum(self.readings.values()) / el,
+            "outputs_per_s": sum(self.outputs.values()) / el,
+            "batches": self.batches,
+            "latency_p50_ms": self.latency.quantile_ms(0.5),
+            "latency_p99_ms": self.latency.quantile_ms(0.99),
+            "counters": dict(refused),
+        }
+
+    def summary(self) -> MonitorSummary:
+        """The run so far.
+
+        Returns
+        -------
+        MonitorSummary
+        """
+        refused: Counter[str] = Counter()
+        for s in self.sources:
+            refused.update(getattr(s, "counters", {}))
+        return MonitorSummary(
+            duration_s=time.time() - self.started_s,
+            batches=self.batches,
+            readings=dict(self.readings),
+            outputs=dict(self.outputs),
+            refused={k: v for k, v in refused.items() if k not in ("accepted", "connections")},
+            events=self.events,
+            latency_p50_ms=self.latency.quantile_ms(0.5),
+            latency_p99_ms=self.latency.quantile_ms(0.99),
+            stopped_by=self._stopped_by,
+            snapshot=self.snapshot,
+        )
+
+
+def _concat(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    if len(parts) == 1:
+        return parts[0]
+    names = [n for n in parts[0] if all(n in p for p in parts)]
+    return {n: np.concatenate([p[n] for p in parts]) for n in names}

@@ -1,0 +1,459 @@
+"""The monitor's live store: one SQLite file in WAL mode, append-only, batched transactions.
+
+Layout (docs/monitor.md, "Store"): one table per stream, named as the stream,
+with the stream's columns (:mod:`antenna_metrology.io.formats`) plus
+
+* ``source`` (TEXT): who sent the row (``twin``, a TCP client's ``hello`` name,
+  ``replay``; a chain's name for derived outputs),
+* ``seq`` (INTEGER): the sender's sequence number, unique per source in a stream,
+* ``arrived_s`` (REAL): Unix time the service received it;
+
+and three bookkeeping tables: ``events`` (faults, commands, starts and stops),
+``state`` (each processor's latest :meth:`state`, JSON, written in the same
+transaction as the outputs it produced), ``rolled`` (per stream and source, the
+largest ``seq`` moved to the archive, so that a reading re-sent after its hour was
+archived is still known).
+
+Every :meth:`Store.append` is one transaction (``BEGIN IMMEDIATE`` ..
+``COMMIT``): readings, outputs, state and events of one batch appear together or
+not at all, so after a crash the store holds exactly the batches whose commit
+returned (``synchronous=NORMAL`` in WAL mode: a power cut may lose the last
+transactions, never corrupt the file; a process crash loses nothing committed).
+SQLite stores NaN as NULL; it reads back as NaN (only nullable columns hold it).
+
+:meth:`Store.roll_over` moves whole past hours into the archive layout
+(:mod:`antenna_metrology.io.archive`), with part files named by the rows they
+hold, so a roll-over interrupted between writing and deleting writes the same
+files again rather than duplicating rows.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import sqlite3
+import time
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from ..io.tables import TableSchema
+
+__all__ = ["Store", "StoreError"]
+
+log = logging.getLogger(__name__)
+
+_SQL_TYPE = {"int": "INTEGER", "float": "REAL", "str": "TEXT"}
+_META = ("source", "seq", "arrived_s")
+
+
+class StoreError(InputError):
+    """A store that cannot be opened or used (not SQLite, damaged, another layout)."""
+
+
+def _ident(name: str) -> str:
+    if not name.replace("_", "").isalnum():
+        raise StoreError(f"not a valid table or column name: {name!r}")
+    return f'"{name}"'
+
+
+class Store:
+    """The live store (SQLite, WAL, ``synchronous=NORMAL``).
+
+    Parameters
+    ----------
+    path : str or Path
+        The store file (created with its folder when missing).
+    streams : mapping of str to TableSchema
+        Every stream the store holds (inputs and outputs), by table name.
+    readonly : bool
+        Open for queries only (``export``, the HTTP API): no table is created.
+
+    Raises
+    ------
+    StoreError
+        A file that is not an SQLite database, or is damaged.
+    """
+
+    def __init__(
+        self, path: str | Path, streams: Mapping[str, TableSchema], *, readonly: bool = False
+    ):
+        self.path = Path(path)
+        self.streams = dict(streams)
+        self.readonly = readonly
+        try:
+            if readonly:
+                if not self.path.exists():
+                    raise StoreError(f"{self.path}: no such store")
+                uri = f"file:{self.path.as_posix()}?mode=ro"
+                self._con = sqlite3.connect(uri, uri=True, check_same_thread=False)
+            else:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                self._con = sqlite3.connect(
+                    self.path, isolation_level=None, check_same_thread=False
+                )
+                self._con.execute("PRAGMA journal_mode=WAL")
+                self._con.execute("PRAGMA synchronous=NORMAL")
+            self._con.execute("PRAGMA busy_timeout=5000")
+            if not readonly:
+                self._create()
+            self._columns = {s: self._table_columns(s) for s in self.streams}
+        except sqlite3.DatabaseError as exc:
+            raise StoreError(f"{self.path}: not a usable store ({exc})") from None
+        except OSError as exc:
+            raise StoreError(f"{self.path}: cannot open ({exc.strerror or exc})") from None
+
+    # ------------------------------------------------------------------ layout
+
+    def _create(self) -> None:
+        c = self._con
+        c.execute("BEGIN IMMEDIATE")
+        for name, schema in self.streams.items():
+            cols = [
+                f"{_ident(m)} {t}" for m, t in zip(_META, ("TEXT", "INTEGER", "REAL"), strict=True)
+            ]
+            cols += [f"{_ident(col.name)} {_SQL_TYPE[col.kind]}" for col in schema.columns]
+            c.execute(f"CREATE TABLE IF NOT EXISTS {_ident(name)} ({', '.join(cols)})")
+            c.execute(
+                f"CREATE UNIQUE INDEX IF NOT EXISTS {_ident(name + '_seq')} "
+                f"ON {_ident(name)} (source, seq)"
+            )
+            c.execute(f"CREATE INDEX IF NOT EXISTS {_ident(name + '_t')} ON {_ident(name)} (t_s)")
+        c.execute(
+            "CREATE TABLE IF NOT EXISTS events (t_s REAL, kind TEXT, source TEXT, detail TEXT)"
+        )
+        c.execute("CREATE TABLE IF NOT EXISTS state (name TEXT PRIMARY KEY, t_s REAL, value TEXT)")
+        c.execute(
+            "CREATE TABLE IF NOT EXISTS rolled "
+            "(stream TEXT, source TEXT, seq INTEGER, PRIMARY KEY (stream, source))"
+        )
+        c.execute("COMMIT")
+
+    def _table_columns(self, name: str) -> list[str]:
+        rows = self._con.execute(f"PRAGMA table_info({_ident(name)})").fetchall()
+        present = [r[1] for r in rows]
+        if not present:
+            return []
+        want = list(_META) + [col.name for col in self.streams[name].columns]
+        missing = [w for w in want if w not in present]
+        if missing:
+            raise StoreError(
+                f"{self.path}: table {name!r} lacks columns {missing}: a store of another "
+                "version; export it and start a new one"
+            )
+        return want
+
+    # ------------------------------------------------------------------ writing
+
+    def append(
+        self,
+        rows: Mapping[str, Mapping[str, Any]],
+        *,
+        state: Mapping[str, Any] | None = None,
+        events: Iterable[tuple[float, str, str, Any]] = (),
+    ) -> int:
+        """Append one batch in one transaction.
+
+        Parameters
+        ----------
+        rows : mapping of stream -> columns
+            Each stream's new rows: ``source``, ``seq``, ``arrived_s`` and the
+            stream's columns, as equal-length 1-D arrays (or lists).
+        state : mapping of str -> JSON-serialisable, optional
+            Processor states to store (replacing the previous ones) with the rows.
+        events : iterable of (t_s, kind, source, detail)
+            ``detail`` is JSON-serialisable.
+
+        Returns
+        -------
+        int
+            Rows written.
+
+        Raises
+        ------
+        StoreError
+            An unknown stream or missing columns (nothing is written).
+        sqlite3.IntegrityError
+            A (source, seq) already stored: the caller checks sequence numbers
+            before (:meth:`find`), so this is a bug, and nothing is written.
+        """
+        if self.readonly:
+            raise StoreError(f"{self.path}: opened read-only")
+        prepared = []
+        for stream, cols in rows.items():
+            if stream not in self.streams:
+                raise StoreError(f"unknown stream {stream!r}; expected one of {list(self.streams)}")
+            names = self._columns[stream]
+            schema = self.streams[stream]
+            optional = {c.name for c in schema.columns if not c.required}
+            missing = [n for n in names if n not in cols and n not in optional]
+            if missing:
+                raise StoreError(f"stream {stream!r}: missing columns {missing}")
+            n = len(cols["seq"])
+            if n == 0:
+                continue
+            data = [_sql_values(cols[name]) if name in cols else [None] * n for name in names]
+            prepared.append((stream, names, list(zip(*data, strict=True))))
+        events = list(events)
+        written = 0
+        c = self._con
+        c.execute("BEGIN IMMEDIATE")
+        try:
+            for stream, names, values in prepared:
+                marks = ", ".join("?" * len(names))
+                c.executemany(
+                    f"INSERT INTO {_ident(stream)} ({', '.join(map(_ident, names))}) "
+                    f"VALUES ({marks})",
+                    values,
+                )
+                written += len(values)
+            if state:
+                now = time.time()
+                c.executemany(
+                    "INSERT INTO state (name, t_s, value) VALUES (?, ?, ?) "
+                    "ON CONFLICT(name) DO UPDATE SET t_s = excluded.t_s, value = excluded.value",
+                    [(k, now, json.dumps(v, allow_nan=False)) for k, v in state.items()],
+                )
+            if events:
+                c.executemany(
+                    "INSERT INTO events (t_s, kind, source, detail) VALUES (?, ?, ?, ?)",
+                    [(float(t), k, s, json.dumps(d, default=str)) for t, k, s, d in events],
+                )
+            c.execute("COMMIT")
+        except BaseException:
+            c.execute("ROLLBACK")
+            raise
+        return written
+
+    # ------------------------------------------------------------------ reading
+
+    def find(self, stream: str, source: str, seq: int) -> dict[str, Any] | None:
+        """The stored row of ``(source, seq)`` in a stream, or None.
+
+        Parameters
+        ----------
+        stream, source : str
+        seq : int
+
+        Returns
+        -------
+        dict or None
+            Column -> value; ``{"rolled": True}`` when the row was moved to the archive.
+        """
+        names = self._columns[stream]
+        row = self._con.execute(
+            f"SELECT {', '.join(map(_ident, names))} FROM {_ident(stream)} "
+            "WHERE source = ? AND seq = ?",
+            (source, int(seq)),
+        ).fetchone()
+        if row is not None:
+            return dict(zip(names, row, strict=True))
+        top = self._con.execute(
+            "SELECT seq FROM rolled WHERE stream = ? AND source = ?", (stream, source)
+        ).fetchone()
+        if top is not None and seq <= top[0]:
+            return {"rolled": True}
+        return None
+
+    def last_seq(self) -> dict[tuple[str, str], int]:
+        """Largest stored (or archived) ``seq`` per (stream, source).
+
+        Returns
+        -------
+        dict of (str, str) -> int
+        """
+        out: dict[tuple[str, str], int] = {}
+        for stream in self.streams:
+            for source, seq in self._con.execute(
+                f"SELECT source, max(seq) FROM {_ident(stream)} GROUP BY source"
+            ):
+                out[(stream, source)] = int(seq)
+        for stream, source, seq in self._con.execute("SELECT stream, source, seq FROM rolled"):
+            out[(stream, source)] = max(out.get((stream, source), -1), int(seq))
+        return out
+
+    def state(self) -> dict[str, Any]:
+        """Every stored processor state, by name (the latest committed).
+
+        Returns
+        -------
+        dict
+        """
+        return {k: json.loads(v) for k, v in self._con.execute("SELECT name, value FROM state")}
+
+    def events(self) -> list[dict[str, Any]]:
+        """Every event, in order.
+
+        Returns
+        -------
+        list of dict
+            ``{"t_s", "kind", "source", "detail"}``.
+        """
+        return [
+            {"t_s": t, "kind": k, "source": s, "detail": json.loads(d)}
+            for t, k, s, d in self._con.execute(
+                "SELECT t_s, kind, source, detail FROM events ORDER BY rowid"
+            )
+        ]
+
+    def count(self, stream: str) -> int:
+        """Rows of a stream in the store (not counting those moved to the archive).
+
+        Parameters
+        ----------
+        stream : str
+
+        Returns
+        -------
+        int
+        """
+        return int(self._con.execute(f"SELECT count(*) FROM {_ident(stream)}").fetchone()[0])
+
+    def read(
+        self,
+        stream: str,
+        *,
+        since_s: float | None = None,
+        until_s: float | None = None,
+        meta: bool = False,
+    ) -> dict[str, np.ndarray]:
+        """Rows of one stream over ``[since_s, until_s)``, in time order.
+
+        Parameters
+        ----------
+        stream : str
+        since_s, until_s : float, optional
+            Unix seconds; None: open.
+        meta : bool
+            Include ``source``, ``seq`` and ``arrived_s``.
+
+        Returns
+        -------
+        dict of str -> ndarray
+            The stream's columns (typed as its schema; NULL reads as NaN or "").
+        """
+        if stream not in self.streams:
+            raise StoreError(f"unknown stream {stream!r}; expected one of {list(self.streams)}")
+        schema = self.streams[stream]
+        names = (list(_META) if meta else []) + [c.name for c in schema.columns]
+        where, params = [], []
+        if since_s is not None:
+            where.append("t_s >= ?")
+            params.append(float(since_s))
+        if until_s is not None:
+            where.append("t_s < ?")
+            params.append(float(until_s))
+        sql = f"SELECT {', '.join(map(_ident, names))} FROM {_ident(stream)}"
+        if where:
+            sql += " WHERE " + " AND ".join(where)
+        rows = self._con.execute(sql + " ORDER BY t_s, rowid", params).fetchall()
+        kinds = {c.name: c.kind for c in schema.columns}
+        kinds.update({"source": "str", "seq": "int", "arrived_s": "float"})
+        optional = {c.name for c in schema.columns if not c.required}
+        out: dict[str, np.ndarray] = {}
+        for j, name in enumerate(names):
+            vals = [r[j] for r in rows]
+            if name in optional and vals and all(v is None for v in vals):
+                continue  # an optional column never filled (an encoder channel not fitted)
+            out[name] = _typed(vals, kinds[name])
+        return out
+
+    def integrity_check(self) -> str:
+        """``PRAGMA integrity_check``: ``"ok"`` for a sound file.
+
+        Returns
+        -------
+        str
+        """
+        return str(self._con.execute("PRAGMA integrity_check").fetchone()[0])
+
+    # ------------------------------------------------------------------ archive
+
+    def roll_over(self, archive: str | Path, *, before_s: float) -> dict[str, int]:
+        """Move every row with ``t_s`` before ``before_s`` (an hour boundary) to the archive.
+
+        Each stream's rows go to its Hive partitions (``stream=/date=/hour=``) as part
+        files named by the rows' first time and rowid range; the rows are then deleted
+        and ``rolled`` remembers the largest ``seq`` per source, in one transaction.
+        Interrupted before that transaction, a second run writes the same part files
+        again (same names: replaced, not duplicated).
+
+        Parameters
+        ----------
+        archive : str or Path
+        before_s : float
+            Unix seconds; normally the start of the current hour.
+
+        Returns
+        -------
+        dict of str -> int
+            Rows moved per stream.
+        """
+        from ..io.archive import write_part
+
+        moved: dict[str, int] = {}
+        for stream, schema in self.streams.items():
+            names = [c.name for c in schema.columns]
+            q = (
+                f"SELECT rowid, source, seq, {', '.join(map(_ident, names))} FROM "
+                f"{_ident(stream)} WHERE t_s < ? ORDER BY rowid"
+            )
+            rows = self._con.execute(q, (float(before_s),)).fetchall()
+            if not rows:
+                continue
+            kinds = {c.name: c.kind for c in schema.columns}
+            cols = {
+                n: _typed([r[3 + j] for r in rows], kinds[n])
+                for j, n in enumerate(names)
+                if not all(r[3 + j] is None for r in rows)  # optional columns never filled
+            }
+            lo, hi = rows[0][0], rows[-1][0]
+            write_part(archive, stream, schema, cols, tag=f"store-{lo}-{hi}")
+            tops: dict[str, int] = {}
+            for r in rows:
+                tops[r[1]] = max(tops.get(r[1], -1), int(r[2]))
+            c = self._con
+            c.execute("BEGIN IMMEDIATE")
+            try:
+                c.execute(
+                    f"DELETE FROM {_ident(stream)} WHERE rowid BETWEEN ? AND ? AND t_s < ?",
+                    (lo, hi, float(before_s)),
+                )
+                c.executemany(
+                    "INSERT INTO rolled (stream, source, seq) VALUES (?, ?, ?) "
+                    "ON CONFLICT(stream, source) DO UPDATE SET seq = max(seq, excluded.seq)",
+                    [(stream, s, q) for s, q in tops.items()],
+                )
+                c.execute("COMMIT")
+            except BaseException:
+                c.execute("ROLLBACK")
+                raise
+            moved[stream] = len(rows)
+            log.info("rolled %d %s rows before %s into %s", len(rows), stream, before_s, archive)
+        return moved
+
+    def close(self) -> None:
+        """Close the connection (a WAL checkpoint happens on the last close)."""
+        self._con.close()
+
+
+def _sql_values(a: Any) -> list[Any]:
+    if isinstance(a, np.ndarray):
+        if a.dtype.kind == "f":
+            return [None if math.isnan(x) else x for x in a.tolist()]
+        return a.tolist()
+    return [None if isinstance(x, float) and math.isnan(x) else x for x in a]
+
+
+def _typed(vals: list[Any], kind: str) -> np.ndarray:
+    if kind == "float":
+        return np.array([math.nan if v is None else v for v in vals], dtype=np.float64)
+    if kind == "int":
+        if any(v is None for v in vals):
+            raise StoreError("an integer column holds NULL in some rows only: a damaged store")
+        return np.array(vals, dtype=np.int64)
+    return np.array(["" if v is None else v for v in vals], dtype=object)

@@ -1,0 +1,120 @@
+"""The live store: one transaction per batch, NaN as NULL, sequence lookups, roll-over."""
+
+from __future__ import annotations
+
+import datetime as dt
+import sqlite3
+
+import numpy as np
+import pytest
+
+from antenna_metrology.io.archive import query_archive
+from antenna_metrology.service.monitor import INPUT_STREAMS
+from antenna_metrology.service.store import Store, StoreError
+
+T0 = dt.datetime(2026, 12, 12, 21, 59, 58, tzinfo=dt.UTC).timestamp()
+
+
+def _wl(n, start=0, source="daq"):
+    t = T0 + np.arange(start, start + n) * 0.5
+    return {
+        "source": np.full(n, source, dtype=object),
+        "seq": np.arange(start, start + n),
+        "arrived_s": t + 0.01,
+        "t_s": t,
+        "sensor": np.array(["L1"] * n, dtype=object),
+        "wavelength_nm": np.where(np.arange(n) == 1, np.nan, 1550.0 + np.arange(n)),
+    }
+
+
+def test_append_read_back_with_nan_and_state(tmp_path):
+    s = Store(tmp_path / "m.db", INPUT_STREAMS)
+    assert s._con.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+    s.append(
+        {"wavelengths": _wl(4)}, state={"fbg": {"ref": [1.5]}}, events=[(T0, "fault", "x", {})]
+    )
+    got = s.read("wavelengths", meta=True)
+    assert list(got["seq"]) == [0, 1, 2, 3]
+    assert np.isnan(got["wavelength_nm"][1]) and got["wavelength_nm"][2] == 1552.0
+    assert s.state() == {"fbg": {"ref": [1.5]}}
+    assert s.events()[0]["kind"] == "fault"
+    assert s.find("wavelengths", "daq", 2)["wavelength_nm"] == 1552.0
+    assert s.find("wavelengths", "daq", 9) is None
+    assert s.last_seq() == {("wavelengths", "daq"): 3}
+    assert s.integrity_check() == "ok"
+
+
+def test_a_failed_batch_writes_nothing(tmp_path):
+    s = Store(tmp_path / "m.db", INPUT_STREAMS)
+    s.append({"wavelengths": _wl(2)})
+    with pytest.raises(sqlite3.IntegrityError):  # seq 1 again: the whole batch is rolled back
+        s.append({"wavelengths": _wl(3, start=1)}, state={"x": 1})
+    assert s.count("wavelengths") == 2 and s.state() == {}
+    with pytest.raises(StoreError, match="missing columns"):
+        s.append({"wavelengths": {"seq": np.arange(1)}})
+    with pytest.raises(StoreError, match="unknown stream"):
+        s.append({"poses": _wl(1)})
+
+
+def test_optional_columns_not_filled_read_back_absent(tmp_path):
+    s = Store(tmp_path / "m.db", INPUT_STREAMS)
+    n = 3
+    s.append(
+        {
+            "encoders": {
+                "source": np.full(n, "twin", dtype=object),
+                "seq": np.arange(n),
+                "arrived_s": np.full(n, T0),
+                "t_s": T0 + np.arange(n) * 1e-3,
+                "d_counts": np.array([1, 2, 2**62]),
+            }
+        }
+    )
+    got = s.read("encoders")
+    assert set(got) == {"t_s", "d_counts"} and got["d_counts"][2] == 2**62
+
+
+def test_not_a_store(tmp_path):
+    p = tmp_path / "x.db"
+    p.write_bytes(b"this is not sqlite" * 100)
+    with pytest.raises(StoreError, match="not a usable store"):
+        Store(p, INPUT_STREAMS)
+    with pytest.raises(StoreError, match="no such store"):
+        Store(tmp_path / "none.db", INPUT_STREAMS, readonly=True)
+
+
+def test_roll_over_moves_past_hours_once_even_when_repeated(tmp_path):
+    s = Store(tmp_path / "m.db", INPUT_STREAMS)
+    s.append({"wavelengths": _wl(10)})  # 21:59:58 .. 22:00:02.5
+    boundary = dt.datetime(2026, 12, 12, 22, tzinfo=dt.UTC).timestamp()
+    arch = tmp_path / "archive"
+
+    class Killed(Exception):
+        pass
+
+    real = s._con
+
+    class DiesBeforeDelete:  # a roll-over killed between writing its files and deleting
+        def execute(self, sql, *a):
+            if sql.startswith("DELETE"):
+                raise Killed
+            return real.execute(sql, *a)
+
+        def __getattr__(self, name):
+            return getattr(real, name)
+
+    s._con = DiesBeforeDelete()
+    with pytest.raises(Killed):
+        s.roll_over(arch, before_s=boundary)
+    s._con = real
+    assert s.count("wavelengths") == 10  # nothing deleted
+    moved = s.roll_over(arch, before_s=boundary)  # writes the same file names again
+    assert moved == {"wavelengths": 4}
+    files = sorted(arch.rglob("*.parquet"))
+    assert len(files) == 1 and "hour=21" in str(files[0])
+    assert s.count("wavelengths") == 6
+    assert s.find("wavelengths", "daq", 0) == {"rolled": True}
+    assert s.last_seq()[("wavelengths", "daq")] == 9
+    q = query_archive(arch, "wavelengths")
+    assert len(q) == 4 and np.isnan(q.columns["wavelength_nm"][1])
+    assert s.roll_over(arch, before_s=boundary) == {}
