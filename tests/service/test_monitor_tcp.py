@@ -24,7 +24,6 @@ class CountingPipeline:
         self.output_streams = {}
         self.seen = (state or {}).get("seen", 0)
 
-
     def step(self, readings, *, truth, now_s):
         self.seen += sum(len(c["seq"]) for c in readings.values())
         return Step(snapshot={"seen": self.seen})

@@ -260,6 +260,19 @@ class Monitor:
         return self.summary()
 
     async def _run_commands(self, loop: asyncio.AbstractEventLoop) -> None:
+        # commands posted in the store by other processes (the TANGO device, HTTP)
+        for cid, name, args, origin in self.store.pending_commands():
+            try:
+                answer = await loop.run_in_executor(
+                    self._pool, lambda n=name, a=args: self.pipeline.command(n, **a)
+                )
+            except Exception as exc:  # a refused or unknown command: answered, not fatal
+                answer = {"ok": False, "error": str(exc)}
+            self.store.finish_command(cid, answer)
+            self.store.append(
+                {},
+                events=[(time.time(), "command", origin, {"name": name, "args": args, **answer})],
+            )
         while self._commands:
             name, kwargs, fut = self._commands.pop(0)
             try:
@@ -331,7 +344,9 @@ class Monitor:
                 "seq": seq,
                 "arrived_s": np.full(n, now),
             }
-        self.store.append(rows, state=self.pipeline.state(), events=step.events)
+        state = dict(self.pipeline.state())
+        state["snapshot"] = {"t_s": now, **step.snapshot, "health": self.rates()}
+        self.store.append(rows, state=state, events=step.events)
         self.batches += 1
         self.events += len(step.events)
         for stream, cols in rows.items():

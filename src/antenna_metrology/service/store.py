@@ -8,11 +8,15 @@ with the stream's columns (:mod:`antenna_metrology.io.formats`) plus
 * ``seq`` (INTEGER): the sender's sequence number, unique per source in a stream,
 * ``arrived_s`` (REAL): Unix time the service received it;
 
-and three bookkeeping tables: ``events`` (faults, commands, starts and stops),
+and four bookkeeping tables: ``events`` (faults, commands, starts and stops),
 ``state`` (each processor's latest :meth:`state`, JSON, written in the same
-transaction as the outputs it produced), ``rolled`` (per stream and source, the
-largest ``seq`` moved to the archive, so that a reading re-sent after its hour was
-archived is still known).
+transaction as the outputs it produced, and the monitor's latest published
+``snapshot``), ``commands`` (operator commands posted by another process, the
+TANGO device or the HTTP API, and the monitor's answers), ``rolled`` (per stream
+and source, the largest ``seq`` moved to the archive, so that a reading re-sent
+after its hour was archived is still known). The store is the bus between the
+monitor and the processes that publish its results: they open it read-only
+(WAL lets readers run beside the writer) and post commands.
 
 Every :meth:`Store.append` is one transaction (``BEGIN IMMEDIATE`` ..
 ``COMMIT``): readings, outputs, state and events of one batch appear together or
@@ -127,6 +131,10 @@ class Store:
             "CREATE TABLE IF NOT EXISTS events (t_s REAL, kind TEXT, source TEXT, detail TEXT)"
         )
         c.execute("CREATE TABLE IF NOT EXISTS state (name TEXT PRIMARY KEY, t_s REAL, value TEXT)")
+        c.execute(
+            "CREATE TABLE IF NOT EXISTS commands (id INTEGER PRIMARY KEY AUTOINCREMENT, "
+            "t_s REAL, name TEXT, args TEXT, origin TEXT, done_s REAL, answer TEXT)"
+        )
         c.execute(
             "CREATE TABLE IF NOT EXISTS rolled "
             "(stream TEXT, source TEXT, seq INTEGER, PRIMARY KEY (stream, source))"
@@ -284,6 +292,88 @@ class Store:
         dict
         """
         return {k: json.loads(v) for k, v in self._con.execute("SELECT name, value FROM state")}
+
+    def snapshot(self) -> dict[str, Any] | None:
+        """The monitor's latest published snapshot (docs/monitor.md), None before the first.
+
+        Returns
+        -------
+        dict or None
+        """
+        row = self._con.execute("SELECT value FROM state WHERE name = 'snapshot'").fetchone()
+        return None if row is None else json.loads(row[0])
+
+    def post_command(self, name: str, args: Mapping[str, Any], origin: str) -> int:
+        """Queue an operator command for the monitor (from another process).
+
+        Parameters
+        ----------
+        name : str
+            ``reset_reference`` or ``apply_corrections``.
+        args : mapping
+            JSON-serialisable arguments.
+        origin : str
+            Who asked (``tango``, ``http``), recorded with the answer.
+
+        Returns
+        -------
+        int
+            The command's id, for :meth:`command_answer`.
+        """
+        # a reader process posts commands: it needs its own writable connection
+        con = sqlite3.connect(self.path, isolation_level=None, timeout=5.0)
+        try:
+            cur = con.execute(
+                "INSERT INTO commands (t_s, name, args, origin) VALUES (?, ?, ?, ?)",
+                (time.time(), name, json.dumps(dict(args)), origin),
+            )
+            return int(cur.lastrowid or 0)
+        finally:
+            con.close()
+
+    def pending_commands(self) -> list[tuple[int, str, dict[str, Any], str]]:
+        """Commands not yet answered, oldest first: ``(id, name, args, origin)``.
+
+        Returns
+        -------
+        list of tuple
+        """
+        return [
+            (i, n, json.loads(a), o)
+            for i, n, a, o in self._con.execute(
+                "SELECT id, name, args, origin FROM commands WHERE done_s IS NULL ORDER BY id"
+            )
+        ]
+
+    def finish_command(self, command_id: int, answer: Mapping[str, Any]) -> None:
+        """Record the monitor's answer to a command.
+
+        Parameters
+        ----------
+        command_id : int
+        answer : mapping
+            JSON-serialisable (``{"ok": bool, ...}``).
+        """
+        self._con.execute(
+            "UPDATE commands SET done_s = ?, answer = ? WHERE id = ?",
+            (time.time(), json.dumps(dict(answer), default=str), int(command_id)),
+        )
+
+    def command_answer(self, command_id: int) -> dict[str, Any] | None:
+        """The answer to a posted command, None while it waits.
+
+        Parameters
+        ----------
+        command_id : int
+
+        Returns
+        -------
+        dict or None
+        """
+        row = self._con.execute(
+            "SELECT answer FROM commands WHERE id = ? AND done_s IS NOT NULL", (int(command_id),)
+        ).fetchone()
+        return None if row is None else json.loads(row[0])
 
     def events(self) -> list[dict[str, Any]]:
         """Every event, in order.
