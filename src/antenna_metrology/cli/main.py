@@ -15,6 +15,8 @@ from .common import EXIT_BAD_INPUT, bad_input_exits, emit_json, progress
 from .encoders import encoders as encoders_group
 from .fbg import fbg as fbg_group
 from .hexapod import hexapod as hexapod_group
+from .monitor import export as export_command
+from .monitor import monitor as monitor_command
 from .psd import psd as psd_group
 
 log = logging.getLogger("antenna_metrology")
@@ -194,9 +196,8 @@ def data_check(kind: str, file: Path, as_json: bool) -> None:
 # --------------------------------------------------------------------------- chains
 
 
-@cli.group()
-def monitor() -> None:
-    """Live monitoring service (a later issue)."""
+cli.add_command(monitor_command)
+cli.add_command(export_command)
 
 
 # --------------------------------------------------------------------------- archive

@@ -452,6 +452,16 @@ class Store:
             out[name] = _typed(vals, kinds[name])
         return out
 
+    def tables(self) -> list[str]:
+        """Names of the tables in the file (streams and bookkeeping).
+
+        Returns
+        -------
+        list of str
+        """
+        q = "SELECT name FROM sqlite_master WHERE type = 'table' ORDER BY name"
+        return [r[0] for r in self._con.execute(q)]
+
     def integrity_check(self) -> str:
         """``PRAGMA integrity_check``: ``"ok"`` for a sound file.
 

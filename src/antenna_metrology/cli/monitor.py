@@ -1,0 +1,316 @@
+"""``antmet monitor`` (the live service) and ``antmet export`` (rows out of its store)."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import math
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import click
+
+from .common import EXIT_BAD_INPUT, Number, bad_input_exits, emit_json
+
+log = logging.getLogger("antenna_metrology")
+
+
+class _JsonFormatter(logging.Formatter):
+    """One JSON object per log record (``--log-json``)."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        doc = {
+            "t_s": record.created,
+            "level": record.levelname.lower(),
+            "logger": record.name,
+            "message": record.getMessage(),
+        }
+        if record.exc_info:
+            doc["exception"] = self.formatException(record.exc_info)
+        return json.dumps(doc)
+
+
+def _listen(text: str) -> tuple[str, int]:
+    host, sep, port = text.rpartition(":")
+    if not sep or not port.isdigit() or not 0 <= int(port) < 65536:
+        raise click.BadParameter(f"expected HOST:PORT (port 0-65535), got {text!r}")
+    return host or "127.0.0.1", int(port)
+
+
+class _StatusLine:
+    """A one-line status on a terminal, once a second: rates, latency, per-chain status."""
+
+    def __init__(self, stream: Any):
+        self.stream = stream
+        self.last = 0.0
+
+    def __call__(self, snapshot: dict[str, Any], monitor: Any) -> None:
+        now = time.time()
+        if now - self.last < 1.0:
+            return
+        self.last = now
+        r = monitor.rates()
+        chains = snapshot.get("chains", {})
+        p99 = r["latency_p99_ms"]
+        refused = sum(v for k, v in r["counters"].items() if k == "refused")
+        text = (
+            f"\r{r['uptime_s']:7.0f} s  in {r['readings_per_s']:8.0f}/s  out "
+            f"{r['outputs_per_s']:6.0f}/s  p99 {'-' if p99 is None else f'{p99:.1f}'} ms  "
+            f"refused {refused}  " + "  ".join(f"{k} {v}" for k, v in chains.items())
+        )
+        self.stream.write(text[:160].ljust(100))
+        self.stream.flush()
+
+
+def _pipeline(cfg, config_path: Path, state: dict[str, Any]):
+    try:
+        from ..pipeline.chains import Pipeline
+    except ImportError as exc:  # pragma: no cover - arrives with the pipeline
+        raise click.ClickException(f"the monitor's pipeline is not available: {exc}") from None
+    return Pipeline.from_config(cfg, state=state, source_path=config_path)
+
+
+@click.command()
+@click.argument("config_path", metavar="CONFIG", type=click.Path(dir_okay=False, path_type=Path))
+@click.argument("files", nargs=-1, type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--source",
+    type=click.Choice(["twin", "replay", "tcp"]),
+    default="twin",
+    show_default=True,
+    help="twin: the digital twin in real time; replay FILES; tcp: the line protocol.",
+)
+@click.option(
+    "--store", "store_path", required=True, type=click.Path(dir_okay=False, path_type=Path)
+)
+@click.option(
+    "--archive",
+    "archive_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Roll every finished UTC hour of the store into this archive (default: none).",
+)
+@click.option("--listen", default="127.0.0.1:7878", show_default=True, help="tcp: HOST:PORT.")
+@click.option(
+    "--speed",
+    type=Number(0, lo_open=True),
+    default=1.0,
+    show_default=True,
+    help="replay: times real time.",
+)
+@click.option("--as-fast-as-possible", "flat_out", is_flag=True, help="replay: no clock.")
+@click.option("--duration", type=Number(0, lo_open=True, unit="s"), help="Stop after (s).")
+@click.option("--batch-ms", type=Number(1, 1000, unit="ms"), default=20.0, show_default=True)
+@click.option("--tango", "tango_instance", help="Also serve the TANGO device, this instance.")
+@click.option("--log-json", is_flag=True, help="Log records as JSON lines on stderr.")
+@click.option("--json", "as_json", is_flag=True, help="Print the run's summary as JSON.")
+def monitor(
+    config_path: Path,
+    files: tuple[Path, ...],
+    source: str,
+    store_path: Path,
+    archive_dir: Path | None,
+    listen: str,
+    speed: float,
+    flat_out: bool,
+    duration: float | None,
+    batch_ms: float,
+    tango_instance: str | None,
+    log_json: bool,
+    as_json: bool,
+) -> None:
+    """Run the measurement chains continuously on CONFIG, storing everything in --store.
+
+    Stops at --duration, SIGINT or SIGTERM (the batch in progress is committed),
+    or when a replay ends. Restarted on the same --store it resumes from its
+    stored state. Network listeners bind 127.0.0.1 unless told otherwise.
+    """
+    from ..config import load_config
+    from ..pipeline.protocol import Vocabulary
+    from ..pipeline.replay import ReplaySource
+    from ..pipeline.tcp import TcpSource
+    from ..service.monitor import INPUT_STREAMS, Monitor
+    from ..service.store import Store
+
+    if log_json:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(_JsonFormatter())
+        root = logging.getLogger()
+        root.handlers[:] = [handler]
+        root.setLevel(logging.INFO)
+    if files and source != "replay":
+        click.echo(f"antmet: FILES are for --source replay (got --source {source})", err=True)
+        sys.exit(EXIT_BAD_INPUT)
+    if source == "replay" and not files:
+        click.echo("antmet: --source replay needs the recorded FILES", err=True)
+        sys.exit(EXIT_BAD_INPUT)
+    with bad_input_exits():
+        cfg = load_config(config_path)
+        probe = Store(store_path, INPUT_STREAMS)  # the stored state, before the pipeline
+        state = probe.state()
+        probe.close()
+        pipe = _pipeline(cfg, config_path, state)
+        store = Store(store_path, {**INPUT_STREAMS, **pipe.output_streams})
+        reader = None
+        if source == "tcp":
+            host, port = _listen(listen)
+            reader = Store(store_path, {**INPUT_STREAMS, **pipe.output_streams}, readonly=True)
+            src: Any = TcpSource(
+                Vocabulary.from_config(cfg),
+                host=host,
+                port=port,
+                find=reader.find,
+                last_seq=store.last_seq(),
+            )
+        elif source == "replay":
+            src = ReplaySource(files, speed=None if flat_out else speed, last_seq=store.last_seq())
+        else:
+            from ..pipeline.twin_source import TwinSource
+
+            src = TwinSource.from_config(cfg, state=state, pipeline=pipe)
+    sinks = [_StatusLine(sys.stderr)] if sys.stderr.isatty() and not log_json else []
+    mon = Monitor(
+        pipe,
+        [src],
+        store,
+        batch_s=batch_ms / 1e3,
+        duration_s=duration,
+        archive=archive_dir,
+        sinks=sinks,
+    )
+    tango_proc = None
+    if tango_instance:
+        tango_proc = _spawn_tango(store_path, tango_instance)
+
+    async def main() -> Any:
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, mon.stop, "signal")
+        if source == "tcp":
+            await src.start()
+            log.warning("listening on %s:%d", *src.address)
+            src.start = _noop  # the monitor's own start call
+        return await mon.run()
+
+    try:
+        with bad_input_exits():
+            summary = asyncio.run(main())
+    finally:
+        if tango_proc is not None:
+            tango_proc.terminate()
+        store.close()
+        if reader is not None:
+            reader.close()
+    if sinks:
+        sys.stderr.write("\n")
+    doc = summary.as_dict()
+    doc["store"] = str(store_path)
+    if as_json:
+        emit_json(doc)
+    else:
+        click.echo(_summary_text(doc))
+    if str(summary.stopped_by).startswith("error"):
+        sys.exit(1)
+
+
+async def _noop() -> None:
+    return None
+
+
+def _spawn_tango(store_path: Path, instance: str):
+    import subprocess
+
+    cmd = [sys.executable, "-m", "antenna_metrology.cli.main", "tango", "serve"]
+    cmd += [str(store_path), "--instance", instance]
+    log.warning("starting the TANGO device server: %s", " ".join(cmd))
+    return subprocess.Popen(cmd)
+
+
+def _fmt(x: Any, digits: int = 1) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+
+
+def _summary_text(doc: dict[str, Any]) -> str:
+    lines = [
+        f"monitor: {doc['duration_s']:.1f} s, {doc['batches']} batches, stopped by "
+        f"{doc['stopped_by']}; store {doc['store']}",
+        "  readings stored: "
+        + (", ".join(f"{k} {v}" for k, v in sorted(doc["readings"].items())) or "none"),
+        "  outputs stored:  "
+        + (", ".join(f"{k} {v}" for k, v in sorted(doc["outputs"].items())) or "none"),
+        f"  latency arrival -> published: p50 {_fmt(doc['latency_p50_ms'])} ms, "
+        f"p99 {_fmt(doc['latency_p99_ms'])} ms",
+    ]
+    if doc["refused"]:
+        lines.append(
+            "  refused input: " + ", ".join(f"{k} {v}" for k, v in sorted(doc["refused"].items()))
+        )
+    chains = (doc.get("snapshot") or {}).get("chains") or {}
+    if chains:
+        lines.append("  chains: " + ", ".join(f"{k} {v}" for k, v in chains.items()))
+    return "\n".join(lines)
+
+
+@click.command("export")
+@click.argument("store_path", metavar="STORE", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--stream", help="One stream (a file with -o); default: every stream (a folder).")
+@click.option("--since", help="Unix time or ISO 8601 (UTC if no zone); default: the start.")
+@click.option("--until", help="Unix time or ISO 8601, exclusive; default: the end.")
+@click.option("-o", "--output", required=True, type=click.Path(path_type=Path))
+@click.option("--json", "as_json", is_flag=True)
+def export(store_path, stream, since, until, output, as_json):
+    """Rows of the monitor's STORE over a time range, as CSV or Parquet (by suffix).
+
+    With --stream, -o is a file; without, -o is a folder receiving one Parquet file
+    per stream that has rows.
+    """
+    from ..io.archive import parse_time
+    from ..io.formats import SCHEMAS
+    from ..io.tables import write_table
+    from ..service.monitor import INPUT_STREAMS
+    from ..service.store import Store, StoreError
+
+    with bad_input_exits():
+        lo = None if since is None else parse_time(since, "--since")
+        hi = None if until is None else parse_time(until, "--until")
+        known = {**SCHEMAS, **INPUT_STREAMS, **_output_schemas()}
+        probe = Store(store_path, {}, readonly=True)
+        tables = probe.tables()
+        probe.close()
+        present = {t: known[t] for t in tables if t in known}
+        if stream is not None and stream not in present:
+            raise StoreError(f"{store_path}: no stream {stream!r}; the store has {sorted(present)}")
+        if stream is None and output.suffix.lower() in (".csv", ".parquet", ".pq"):
+            raise StoreError(
+                f"-o {output}: a file holds one stream: give --stream (one of "
+                f"{sorted(present)}), or -o a folder for all of them"
+            )
+        store = Store(store_path, present, readonly=True)
+        written = {}
+        for name in [stream] if stream else sorted(present):
+            cols = store.read(name, since_s=lo, until_s=hi)
+            if stream is None and len(cols["t_s"]) == 0:
+                continue
+            path = output if stream else output / f"{name}.parquet"
+            write_table(path, present[name], cols)
+            written[name] = {"rows": len(cols["t_s"]), "file": str(path)}
+        store.close()
+    doc = {"store": str(store_path), "since": since, "until": until, "streams": written}
+    if as_json:
+        emit_json(doc)
+    else:
+        for name, w in written.items():
+            click.echo(f"{name}: {w['rows']} rows -> {w['file']}")
+        if not written:
+            click.echo("no rows in that range")
+
+
+def _output_schemas() -> dict[str, Any]:
+    try:
+        from ..pipeline.chains import OUTPUT_STREAMS
+    except ImportError:  # pragma: no cover - arrives with the pipeline
+        return {}
+    return dict(OUTPUT_STREAMS)

@@ -1,0 +1,255 @@
+"""Replay of recorded files (or an archive) as a live source, at real or accelerated speed.
+
+Each file is read in chunks (:func:`antenna_metrology.io.tables.iter_table`), so a
+night of 1 kHz data replays in bounded memory; rows of all files are released in
+time order as the replay clock passes their ``t_s``. The clock runs ``speed``
+times real time from the first row (``speed=None``: as fast as the monitor takes
+them, one chunk per batch).
+
+Times: a file whose ``t_s`` are Unix seconds (after 2000-01-01) keeps them, so
+that a recorded night is stored and archived at its own dates; a file with
+relative times (starting near 0) is shifted to start at the replay's start, and
+the shift is logged and recorded as an event.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import DataFormatError, InputError
+from ..io.formats import ENCODER_LOG, FBG_WAVELENGTHS, SPOTS, TEMPERATURES
+from ..io.tables import Table, TableSchema, iter_table
+from .sources import Arrival
+
+__all__ = ["ReplaySource", "detect_stream"]
+
+log = logging.getLogger(__name__)
+
+_EARLIEST_S = 946_684_800.0
+_STREAMS: dict[str, TableSchema] = {
+    "spots": SPOTS,
+    "wavelengths": FBG_WAVELENGTHS,
+    "temperatures": TEMPERATURES,
+    "encoders": ENCODER_LOG,
+}
+
+
+def _header(path: Path) -> list[str]:
+    if path.suffix.lower() in (".parquet", ".pq"):
+        import pyarrow.parquet as pq
+
+        try:
+            return [str(n) for n in pq.ParquetFile(path).schema_arrow.names]
+        except Exception as exc:  # any unreadable file is the same error
+            raise DataFormatError(f"{path}: not a readable Parquet file ({exc})") from None
+    try:
+        with open(path, encoding="utf-8-sig") as fh:
+            return [h.strip().strip('"') for h in fh.readline().rstrip("\r\n").split(",")]
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DataFormatError(f"{path}: cannot read its header ({exc})") from None
+
+
+def detect_stream(path: str | Path) -> str:
+    """Which input stream a recorded file holds, from its header.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    str
+        ``spots``, ``wavelengths``, ``temperatures`` or ``encoders``.
+
+    Raises
+    ------
+    DataFormatError
+        A missing file or a header of none of them.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise DataFormatError(f"{p}: no such file")
+    cols = set(_header(p))
+    if "detector" in cols:
+        return "spots"
+    if "wavelength_nm" in cols:
+        return "wavelengths"
+    if "temperature_c" in cols:
+        return "temperatures"
+    if any(c.endswith("_counts") for c in cols):
+        return "encoders"
+    raise DataFormatError(
+        f"{p}: not a recording the monitor replays (spots, FBG wavelengths, temperatures or "
+        f"an encoder log); its columns are {sorted(cols)}"
+    )
+
+
+class _File:
+    def __init__(self, path: Path, chunk_rows: int):
+        self.path = path
+        self.stream = detect_stream(path)
+        self.schema = _STREAMS[self.stream]
+        self._chunks: Iterator[Table] = iter_table(path, self.schema, chunk_rows=chunk_rows)
+        self.buf: dict[str, np.ndarray] | None = None
+        self.row0 = 0  # rows of the file released so far
+        self.shift_s: float | None = None
+        self.done = False
+        self._fill()
+
+    def _fill(self) -> None:
+        while self.buf is None or len(self.buf["t_s"]) == 0:
+            try:
+                t = next(self._chunks)
+            except StopIteration:
+                self.done = True
+                self.buf = None
+                return
+            if len(t) == 0:
+                continue
+            self.buf = dict(t.columns)
+
+    def first_t(self) -> float | None:
+        return None if self.buf is None else float(self.buf["t_s"][0])
+
+    def take(self, until_s: float | None, start_s: float) -> dict[str, np.ndarray] | None:
+        """Rows with shifted t_s <= until_s from the buffered chunk (None: the whole chunk)."""
+        if self.buf is None:
+            return None
+        t = self.buf["t_s"]
+        if self.shift_s is None:
+            self.shift_s = 0.0 if t[0] >= _EARLIEST_S else start_s - float(t[0])
+            if self.shift_s:
+                log.info(
+                    "%s: relative times shifted by %.3f s to start now", self.path, self.shift_s
+                )
+        ts = t + self.shift_s
+        n = len(ts) if until_s is None else int(np.searchsorted(ts, until_s, side="right"))
+        if until_s is not None and n < len(ts) and np.any(np.diff(ts[: n + 1]) < 0):
+            n = len(ts)  # out of time order: release the chunk whole, the pipeline reports it
+        if n == 0:
+            return None
+        out = {k: v[:n] for k, v in self.buf.items()}
+        out["t_s"] = ts[:n]
+        rest = {k: v[n:] for k, v in self.buf.items()}
+        out["seq"] = np.arange(self.row0, self.row0 + n, dtype=np.int64)
+        self.row0 += n
+        self.buf = rest
+        if len(rest["t_s"]) == 0:
+            self.buf = None
+            self._fill()
+        return out
+
+
+class ReplaySource:
+    """Recorded files as a live source (the :class:`.sources.Source` interface).
+
+    Parameters
+    ----------
+    files : sequence of str or Path
+        Recordings (CSV or Parquet) of spots, FBG wavelengths, temperatures or
+        encoder samples, in any mix; each in time order.
+    speed : float or None
+        Replay clock rate (1: real time); None: as fast as the monitor takes batches.
+    chunk_rows : int
+        Rows read from a file at a time (memory).
+    last_seq : dict, optional
+        ``(stream, source) -> seq`` already stored (a restart): those rows are
+        skipped, so a replay interrupted and started again stores every row once.
+        A file's ``source`` is ``replay:<file name>`` and ``seq`` its row index.
+    """
+
+    def __init__(
+        self,
+        files: Sequence[str | Path],
+        *,
+        speed: float | None = 1.0,
+        chunk_rows: int = 65536,
+        last_seq: dict[tuple[str, str], int] | None = None,
+    ):
+        if not files:
+            raise InputError("replay: give at least one recorded file")
+        if speed is not None and not (np.isfinite(speed) and speed > 0):
+            raise InputError(f"replay speed: expected a positive finite factor, got {speed}")
+        self.paths = [Path(f) for f in files]
+        self.speed = speed
+        self.chunk_rows = int(chunk_rows)
+        self._files: list[_File] = []
+        self._start_wall = 0.0
+        self._start_t = 0.0
+        self.finished = False
+        self.counters: dict[str, int] = {}
+        self._last_seq = dict(last_seq or {})
+
+    async def start(self) -> None:
+        """Open every file (its first chunk is read and checked now)."""
+        self._files = [_File(p, self.chunk_rows) for p in self.paths]
+        self._start_wall = time.time()
+        firsts = [f.first_t() for f in self._files if f.first_t() is not None]
+        absolute = [t for t in firsts if t >= _EARLIEST_S]
+        self._start_t = min(absolute) if absolute else self._start_wall
+        self.finished = all(f.done for f in self._files)
+
+    def drain_batch(self) -> Arrival:
+        """The rows whose time the replay clock has passed (all files, per stream).
+
+        Returns
+        -------
+        Arrival
+        """
+        now = time.time()
+        until = (
+            None if self.speed is None else self._start_t + (now - self._start_wall) * self.speed
+        )
+        parts: dict[str, list[dict[str, np.ndarray]]] = {}
+        for f in self._files:
+            got = f.take(until, self._start_wall)
+            name = f"replay:{f.path.name}"
+            done = self._last_seq.get((f.stream, name), -1)
+            while got is not None:
+                keep = got["seq"] > done  # stored before a restart: skipped
+                if not keep.all():
+                    self.counters["already-stored"] = self.counters.get("already-stored", 0) + int(
+                        (~keep).sum()
+                    )
+                    got = {k: v[keep] for k, v in got.items()}
+                got["source"] = np.full(len(got["t_s"]), name, dtype=object)
+                got["arrived_s"] = np.full(len(got["t_s"]), now)
+                parts.setdefault(f.stream, []).append(got)
+                if until is None:
+                    break  # one chunk per file per batch when running flat out
+                got = f.take(until, self._start_wall)
+        self.finished = all(f.done for f in self._files)
+        readings = {}
+        for stream, ps in parts.items():
+            names = [n for n in ps[0] if all(n in p for p in ps)]
+            readings[stream] = {n: np.concatenate([p[n] for p in ps]) for n in names}
+        return Arrival(readings)
+
+    def confirm(self, arrival: Arrival, ok: bool, reason: str = "store failed") -> None:
+        """Nothing to acknowledge: a replay's rows are re-read from the files after a restart.
+
+        Parameters
+        ----------
+        arrival : Arrival
+        ok : bool
+        reason : str
+        """
+
+    async def close(self) -> None:
+        """Release the files."""
+        self._files = []
+
+    def shifts(self) -> dict[str, Any]:
+        """Per file, the time shift applied (s; 0 for Unix times).
+
+        Returns
+        -------
+        dict of str -> float or None
+        """
+        return {str(f.path): f.shift_s for f in self._files}
