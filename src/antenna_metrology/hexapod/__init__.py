@@ -15,6 +15,7 @@ Plots: :func:`antenna_metrology.report.hexapod.plot_workspace`,
 :func:`antenna_metrology.report.hexapod.plot_strut_lengths`.
 """
 
+from .commander import CommandStep, StrutCommander
 from .kinematics import (
     LIMITS,
     FKResult,
@@ -34,12 +35,14 @@ from .kinematics import (
 
 __all__ = [
     "LIMITS",
+    "CommandStep",
     "FKResult",
     "Hexapod",
     "LimitCheck",
     "NearestReachable",
     "PoseSolution",
     "StrutCommand",
+    "StrutCommander",
     "Violation",
     "Workspace",
     "command_from_measured_subreflector",
