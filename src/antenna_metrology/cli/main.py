@@ -16,6 +16,7 @@ from .encoders import encoders as encoders_group
 from .fbg import fbg as fbg_group
 from .hexapod import hexapod as hexapod_group
 from .psd import psd as psd_group
+from .tango import tango as tango_group
 
 log = logging.getLogger("antenna_metrology")
 
@@ -434,6 +435,7 @@ cli.add_command(psd_group)
 cli.add_command(fbg_group)
 cli.add_command(hexapod_group)
 cli.add_command(encoders_group)
+cli.add_command(tango_group)
 
 
 def main(argv: list[str] | None = None) -> None:

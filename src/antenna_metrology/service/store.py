@@ -359,6 +359,30 @@ class Store:
             (time.time(), json.dumps(dict(answer), default=str), int(command_id)),
         )
 
+    def withdraw_command(self, command_id: int, answer: Mapping[str, Any]) -> bool:
+        """Answer a command still waiting, so the monitor never runs it (a poster's timeout).
+
+        Parameters
+        ----------
+        command_id : int
+        answer : mapping
+            JSON-serialisable, recorded as the answer (``{"ok": False, "error": ...}``).
+
+        Returns
+        -------
+        bool
+            True when withdrawn; False when the monitor had answered it already.
+        """
+        con = sqlite3.connect(self.path, isolation_level=None, timeout=5.0)
+        try:
+            cur = con.execute(
+                "UPDATE commands SET done_s = ?, answer = ? WHERE id = ? AND done_s IS NULL",
+                (time.time(), json.dumps(dict(answer), default=str), int(command_id)),
+            )
+            return cur.rowcount == 1
+        finally:
+            con.close()
+
     def command_answer(self, command_id: int) -> dict[str, Any] | None:
         """The answer to a posted command, None while it waits.
 
