@@ -322,6 +322,23 @@ def test_change_and_archive_events_follow_the_snapshot(bench):
             dev.unsubscribe_event(i)
 
 
+def test_init_restarts_the_event_thread(bench):
+    ctx, writer, _ = bench
+    _publish(writer, _snapshot())
+    dev = _proxy(ctx, RO)
+    dev.Init()  # delete_device (thread stopped, store closed) then init_device
+    assert dev.state() == DevState.ON
+    seen: list = []
+    i = dev.subscribe_event(
+        "ElevationDeg", EventType.CHANGE_EVENT, lambda ev: seen.append(ev.attr_value)
+    )
+    try:
+        _publish(writer, _snapshot(elevation={"elevation_deg": 30.0}))
+        assert _until(lambda: any(v is not None and v.value == 30.0 for v in seen))
+    finally:
+        dev.unsubscribe_event(i)
+
+
 # --------------------------------------------------------------------------- commands
 
 
