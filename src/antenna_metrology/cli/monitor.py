@@ -104,7 +104,18 @@ def _pipeline(cfg, config_path: Path, state: dict[str, Any]):
 @click.option("--as-fast-as-possible", "flat_out", is_flag=True, help="replay: no clock.")
 @click.option("--duration", type=Number(0, lo_open=True, unit="s"), help="Stop after (s).")
 @click.option("--batch-ms", type=Number(1, 1000, unit="ms"), default=20.0, show_default=True)
-@click.option("--tango", "tango_instance", help="Also serve the TANGO device, this instance.")
+@click.option(
+    "--tango",
+    "tango_instance",
+    help="Also serve the TANGO device (docs/monitor.md), this server instance name.",
+)
+@click.option(
+    "--tango-port",
+    type=click.IntRange(1, 65535),
+    default=45450,
+    show_default=True,
+    help="Without TANGO_HOST: the device's port (no database; 127.0.0.1).",
+)
 @click.option("--log-json", is_flag=True, help="Log records as JSON lines on stderr.")
 @click.option("--json", "as_json", is_flag=True, help="Print the run's summary as JSON.")
 def monitor(
@@ -119,6 +130,7 @@ def monitor(
     duration: float | None,
     batch_ms: float,
     tango_instance: str | None,
+    tango_port: int,
     log_json: bool,
     as_json: bool,
 ) -> None:
@@ -183,7 +195,7 @@ def monitor(
     )
     tango_proc = None
     if tango_instance:
-        tango_proc = _spawn_tango(store_path, tango_instance)
+        tango_proc = _spawn_tango(store_path, tango_instance, tango_port)
 
     async def main() -> Any:
         loop = asyncio.get_running_loop()
@@ -220,12 +232,18 @@ async def _noop() -> None:
     return None
 
 
-def _spawn_tango(store_path: Path, instance: str):
+def _spawn_tango(store_path: Path, instance: str, port: int):
+    """The device server beside the monitor, reading the same store (docs/monitor.md)."""
+    import os
     import subprocess
 
     cmd = [sys.executable, "-m", "antenna_metrology.cli.main", "tango", "serve"]
     cmd += [str(store_path), "--instance", instance]
-    log.warning("starting the TANGO device server: %s", " ".join(cmd))
+    if not os.environ.get("TANGO_HOST"):
+        device = f"antmet/monitor/{instance}"
+        cmd += ["--nodb", device, "--port", str(port)]
+        log.warning("TANGO device: tango://127.0.0.1:%d/%s#dbase=no", port, device)
+    log.info("starting the TANGO device server: %s", " ".join(cmd))
     return subprocess.Popen(cmd)
 
 

@@ -33,7 +33,7 @@ from ..io.formats import ENCODER_LOG, FBG_WAVELENGTHS, SPOTS, TEMPERATURES
 from ..io.tables import TableSchema
 from ..pipeline.base import PipelineLike, Step
 from ..pipeline.sources import Arrival, Source
-from ..results import Result
+from ..results import Result, jsonable
 from .store import Store
 
 __all__ = ["INPUT_STREAMS", "LatencyHistogram", "Monitor", "MonitorSummary"]
@@ -344,8 +344,9 @@ class Monitor:
                 "seq": seq,
                 "arrived_s": np.full(n, now),
             }
-        state = dict(self.pipeline.state())
-        state["snapshot"] = {"t_s": now, **step.snapshot, "health": self.rates()}
+        # JSON has no NaN: a quantity not measured is stored as null (read back as NaN)
+        state = jsonable(dict(self.pipeline.state()))
+        state["snapshot"] = jsonable({"t_s": now, **step.snapshot, "health": self.rates()})
         self.store.append(rows, state=state, events=step.events)
         self.batches += 1
         self.events += len(step.events)

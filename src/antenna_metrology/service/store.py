@@ -354,8 +354,9 @@ class Store:
         answer : mapping
             JSON-serialisable (``{"ok": bool, ...}``).
         """
+        # only a command still waiting: one withdrawn by its poster keeps its answer
         self._con.execute(
-            "UPDATE commands SET done_s = ?, answer = ? WHERE id = ?",
+            "UPDATE commands SET done_s = ?, answer = ? WHERE id = ? AND done_s IS NULL",
             (time.time(), json.dumps(dict(answer), default=str), int(command_id)),
         )
 
