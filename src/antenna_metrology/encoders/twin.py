@@ -47,7 +47,7 @@ from ..results import Result
 from .mechanism import eccentricity_error_exact_deg, jmin_from_y2_mm, minimum_backlash_mm
 from .model import EncoderChannel, EncoderSet
 
-__all__ = ["MechanismTwin", "TwinTruth", "motion_profile", "simulate_log"]
+__all__ = ["MechanismTwin", "TwinTruth", "counts_from_angle", "motion_profile", "simulate_log"]
 
 FloatArray = NDArray[np.float64]
 
@@ -295,6 +295,35 @@ def _counts(angle_shaft_deg: FloatArray, ch: EncoderChannel, rng, noise: float):
     c = c + ch.zero_offset_counts
     if ch.counter_bits is not None:
         c = np.mod(c, np.int64(1) << np.int64(ch.counter_bits))
+    return c
+
+
+def counts_from_angle(
+    angle_shaft_deg: FloatArray, channel: EncoderChannel, noise_counts: FloatArray | float = 0.0
+) -> NDArray[np.int64]:
+    """One channel's raw counter values for true shaft angles (what :func:`simulate_log` writes).
+
+    For a sample-by-sample twin (the monitor's live source): sign and
+    resolution, the given count noise added before rounding, the zero offset,
+    then the wrap-around at ``counter_bits``.
+
+    Parameters
+    ----------
+    angle_shaft_deg : ndarray, shape (n,)
+        The angle the encoder turns through (deg): the axis angle for C and D,
+        the axis angle times the gear ratio for the motors A and B.
+    channel : EncoderChannel
+    noise_counts : ndarray, shape (n,), or float
+        Noise added to the exact counts before rounding (counts).
+
+    Returns
+    -------
+    ndarray of int64, shape (n,)
+    """
+    c = channel.sign * np.asarray(angle_shaft_deg, dtype=float) / 360.0 * channel.counts_per_rev
+    c = np.round(c + noise_counts).astype(np.int64) + channel.zero_offset_counts
+    if channel.counter_bits is not None:
+        c = np.mod(c, np.int64(1) << np.int64(channel.counter_bits))
     return c
 
 

@@ -345,6 +345,10 @@ class Monitor:
                 "arrived_s": np.full(n, now),
             }
         state = dict(self.pipeline.state())
+        for s in self.sources:  # a source's resume state (the twin's seq), same transaction
+            source_state = getattr(s, "state", None)
+            if callable(source_state):
+                state.update(source_state())
         state["snapshot"] = {"t_s": now, **step.snapshot, "health": self.rates()}
         self.store.append(rows, state=state, events=step.events)
         self.batches += 1
