@@ -1,4 +1,5 @@
-"""The twin as a live source (pipeline.twin_source): rates, seq, schemas, truth, faults, corrections.
+"""The twin as a live source (pipeline.twin_source): rates, seq, schemas, truth, faults,
+corrections.
 
 Every test drives the twin's clock (no sleeping); the scans are kept narrow so that
 the forward model's grid is a few PyNite solves.
@@ -7,6 +8,7 @@ the forward model's grid is a few PyNite solves.
 from __future__ import annotations
 
 import asyncio
+import json
 
 import numpy as np
 import pytest
@@ -15,7 +17,7 @@ from antenna_metrology.config import load_example
 from antenna_metrology.errors import InputError
 from antenna_metrology.io.formats import ENCODER_LOG, FBG_WAVELENGTHS, SPOTS, TEMPERATURES
 from antenna_metrology.io.tables import read_table, write_table
-from antenna_metrology.pipeline.twin_source import STATE_KEY, TwinSource
+from antenna_metrology.pipeline.twin_source import STATE_KEY, TwinSource, fault_events
 
 T0 = 1_765_000_000.0003  # not on any stream's grid
 SCHEMAS = {
@@ -76,26 +78,26 @@ def run(src, clock, until_s, step_s=0.02):
 def test_rates_and_counts_per_stream(cfg):
     clock = Clock()
     src = make(cfg, clock)
-    r, truth = run(src, clock, 10.0, step_s=0.037)
+    r, truth = run(src, clock, 5.0, step_s=0.037)
     n_gratings = 32 + 4  # strain gratings and FBG temperature gratings of telescope-110m
     assert len(src.grating_names) == n_gratings
-    # 10 s at 1 kHz from T0 (off-grid), to T0 + 10 inclusive: 10 000 samples each
-    assert len(r["wavelengths"]["seq"]) == 10_000 * n_gratings
-    assert len(r["encoders"]["seq"]) == 10_000
+    # 5 s at 1 kHz from T0 (off-grid), to T0 + 5 inclusive: 5000 samples each
+    assert len(r["wavelengths"]["seq"]) == 5000 * n_gratings
+    assert len(r["encoders"]["seq"]) == 5000
     assert set(c for c in r["encoders"] if c.endswith("_counts")) == {
         "a_counts",
         "b_counts",
         "c_counts",
         "d_counts",
     }
-    # PSD frames at 10 Hz, each given once its 0.1 s have passed: frames at T0+0.1 .. T0+9.9
+    # PSD frames at 10 Hz, each given once its 0.1 s have passed: frames at T0+0.1 .. T0+4.9
     frames = np.unique(r["spots"]["frame"])
-    assert len(frames) == 99 and np.all(np.diff(frames) == 1)
-    assert len(r["spots"]["seq"]) == 99 * 12  # 12 beams, multiplexed: one reading each
-    assert len(truth["poses"]["t_s"]) == 1000  # truth at 100 Hz
+    assert len(frames) == 49 and np.all(np.diff(frames) == 1)
+    assert len(r["spots"]["seq"]) == 49 * 12  # 12 beams, multiplexed: one reading each
+    assert len(truth["poses"]["t_s"]) == 500  # truth at 100 Hz
     assert "temperatures" not in r  # telescope-110m has FBG temperature gratings only
-    for s, c in r.items():
-        assert np.all(c["t_s"] > T0) and np.all(c["t_s"] <= T0 + 10.0)
+    for c in r.values():
+        assert np.all(c["t_s"] > T0) and np.all(c["t_s"] <= T0 + 5.0)
         assert np.all(c["arrived_s"] >= c["t_s"])  # given only once its time has passed
         assert np.all(c["source"] == "twin")
     # the sample grid is absolute Unix time at the stream's rate
@@ -228,7 +230,9 @@ def test_encoder_counts_decode_to_the_true_elevation_and_errors(cfg):
     a = es.channels["a"]
     full = np.int64(1) << np.int64(a.counter_bits)
     want = np.mod(
-        np.round((el["elevation_deg"] - el["backlash_deg"]) * es.gears.ratio / 360 * a.counts_per_rev),
+        np.round(
+            (el["elevation_deg"] - el["backlash_deg"]) * es.gears.ratio / 360 * a.counts_per_rev
+        ),
         full,
     )
     assert np.abs(enc["a_counts"][sel] - want).max() <= 1
@@ -250,7 +254,9 @@ def test_noise_is_as_configured_and_seeded(cfg):
     assert abs(d_pm.mean()) < 5 / np.sqrt(n)
     again = make(cfg, Clock(), seed=3)
     r2, _ = run(again, again.clock, 2.0, step_s=0.3)
-    np.testing.assert_array_equal(r2["wavelengths"]["wavelength_nm"], r["wavelengths"]["wavelength_nm"])
+    np.testing.assert_array_equal(
+        r2["wavelengths"]["wavelength_nm"], r["wavelengths"]["wavelength_nm"]
+    )
     np.testing.assert_array_equal(r2["encoders"]["d_counts"], r["encoders"]["d_counts"])
 
 
@@ -265,7 +271,9 @@ PLAN = [
 ]
 
 
-@pytest.mark.parametrize("sensor,stream", [("leg2-c", "wavelengths"), ("psd2", "spots"), ("c", "encoders")])
+@pytest.mark.parametrize(
+    "sensor,stream", [("leg2-c", "wavelengths"), ("psd2", "spots"), ("c", "encoders")]
+)
 def test_each_fault_shows_in_the_readings(cfg, sensor, stream):
     clock, clock0 = Clock(), Clock()
     kw = {"elevation_limits_deg": (89.0, 90.0), "pause_s": 0.5}
@@ -275,12 +283,15 @@ def test_each_fault_shows_in_the_readings(cfg, sensor, stream):
         _, truth = run(faulty, clock, 7.5, step_s=0.25)
         r = r0 = None
     else:
-        r, truth = run(faulty, clock, 7.5)
-        r0, _ = run(clean, clock0, 7.5)
+        r, truth = run(faulty, clock, 7.5, step_s=0.1)
+        r0, _ = run(clean, clock0, 7.5, step_s=0.1)
     ev = truth["faults"]
     assert sorted(set(ev["kind"])) == sorted(k for k, _, _ in PLAN)
     assert set(ev["sensor"]) == {sensor} and set(ev["stream"]) == {stream}
     assert list(ev["event"]).count("start") == 6
+    events = fault_events({"faults": ev})  # as the monitor stores them: JSON-safe
+    assert [e[1] for e in events].count("fault-injected") == 6
+    json.dumps([e[3] for e in events], allow_nan=False)
     rel = {k: (T0 + s, T0 + s + (d or 0)) for k, s, d in PLAN}
     if stream == "encoders":
         check_encoder_faults(cfg, sensor, rel)
@@ -319,7 +330,9 @@ def test_each_fault_shows_in_the_readings(cfg, sensor, stream):
     assert d[first["spike"] + 1] == 0  # one sample
     np.testing.assert_allclose(d[inside["step"]], size["step"] * unit, rtol=1e-9)
     np.testing.assert_allclose(
-        d[inside["drift"]], size["drift"] * unit * (t[inside["drift"]] - rel["drift"][0]), atol=1e-12
+        d[inside["drift"]],
+        size["drift"] * unit * (t[inside["drift"]] - rel["drift"][0]),
+        atol=1e-12,
     )
     fb = first["bitflip"]
     assert d[fb] != 0 and np.count_nonzero(d[fb - 1 : fb + 2]) == 1
@@ -398,9 +411,7 @@ def test_applied_corrections_move_the_subreflector(cfg):
     pipe = Pipe()
     clock = Clock()
     # rest at 90, down to 85 (10 s), rest at 85 from T0 + 11 to T0 + 12
-    src = make(
-        cfg, clock, pipeline=pipe, noise=False, pause_s=1.0, temperature_amplitude_k=0.0
-    )
+    src = make(cfg, clock, pipeline=pipe, noise=False, pause_s=1.0, temperature_amplitude_k=0.0)
     _, truth = run(src, clock, 11.5, step_s=0.25)
     before = truth["poses"]["subreflector_displacement"][-1]
     disp = truth["poses"]["platform_displacement"][-1]
@@ -428,3 +439,41 @@ def test_state_resumes_scan_phase(cfg):
     assert st["t0_s"] == T0
     src2 = make(cfg, Clock(T0 + 4.0), state={STATE_KEY: st}, pause_s=1.0)
     assert src2.profile.t0_s == T0
+
+
+def test_the_monitor_stores_the_twin_and_resumes_its_seq(cfg, tmp_path):
+    from antenna_metrology.pipeline.base import Step
+    from antenna_metrology.service.monitor import INPUT_STREAMS, Monitor
+    from antenna_metrology.service.store import Store
+
+    class Plain:
+        def __init__(self):
+            self.output_streams = {}
+
+        def step(self, readings, *, truth, now_s):
+            return Step(snapshot={"truth_seen": truth is not None})
+
+        def state(self):
+            return {}
+
+        def command(self, name, **kw):
+            return {"ok": True}
+
+    path = tmp_path / "m.db"
+    for _ in range(2):  # a run, then a restart on the same store
+        store = Store(path, INPUT_STREAMS)
+        state = store.state()
+        src = TwinSource.from_config(
+            cfg, state=state, pipeline=None, elevation_limits_deg=(89.0, 90.0)
+        )
+        mon = Monitor(Plain(), [src], store, batch_s=0.02, duration_s=0.4)
+        summary = asyncio.run(mon.run())
+        assert summary.stopped_by == "duration" and summary.readings["wavelengths"] > 0
+        last = store.last_seq()
+        stored = store.state()[STATE_KEY]
+        for stream in ("wavelengths", "encoders", "spots"):
+            # every stored row once, seq 0..n-1 over both runs, and the state agrees
+            n = store.count(stream)
+            assert last[(stream, "twin")] == n - 1 == stored["seq"][stream]
+        assert store.integrity_check() == "ok"
+        store.close()

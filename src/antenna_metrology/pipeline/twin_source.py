@@ -59,6 +59,7 @@ __all__ = [
     "Fault",
     "ThermalProfile",
     "TwinSource",
+    "fault_events",
 ]
 
 log = logging.getLogger(__name__)
@@ -337,7 +338,8 @@ class TwinSource:
         self.noise = bool(noise)
         self.clock = clock
         self.finished = False
-        self.counters: dict[str, int] = {}
+        self.counters: dict[str, int] = {}  # input lost (not stored), as the monitor counts
+        self.stats: dict[str, int] = {}  # batches without a lost encoder channel's column
         st = dict((state or {}).get(STATE_KEY) or {})
         self._resume = st
         for name, v in (
@@ -356,7 +358,9 @@ class TwinSource:
             )
         lo, hi = (float(v) for v in elevation_limits_deg)
         if lo < -1e-9 or hi > 90.0 + 1e-9:
-            raise InputError(f"twin source: elevation limits must lie in [0, 90] deg, got {lo}, {hi}")
+            raise InputError(
+                f"twin source: elevation limits must lie in [0, 90] deg, got {lo}, {hi}"
+            )
         self._profile_args = {"low_deg": lo, "high_deg": hi, "speed_deg_s": speed_deg_s}
         self.profile = ElevationProfile(lo, hi, speed_deg_s, pause_s, float(st.get("t0_s", 0.0)))
         t_ref = cfg.fbg.reference_temperature_c if cfg.fbg is not None else 10.0
@@ -449,10 +453,9 @@ class TwinSource:
         # the gravity response on a pitch grid covering the scan, fitted in (1, sin, cos)
         p_lo = 90.0 - self._profile_args["high_deg"]
         p_hi = 90.0 - self._profile_args["low_deg"]
-        n = max(3, int(math.ceil((p_hi - p_lo) / step)) + 1)
-        grid = np.linspace(p_lo, p_hi, n)
-        if n == 3 or p_hi - p_lo < 2 * step:  # a narrow scan: keep the basis well posed
-            grid = np.linspace(min(p_lo, p_hi - 2 * step), p_hi, max(n, 3))
+        # at least three pitches 2 steps apart, so that the basis is well posed
+        p_lo = min(p_lo, p_hi - 2 * step)
+        grid = np.linspace(p_lo, p_hi, math.ceil((p_hi - p_lo) / step - 1e-9) + 1)
         t0 = time.process_time()
         res = solve_structure(structure, grid)
         self.precompute_cpu_s = time.process_time() - t0
@@ -890,7 +893,9 @@ class TwinSource:
         t = np.arange(i0, i1, dtype=np.int64) / rate
         _, pitch, temp = self._conditions(t)
         d_t = temp - self.thermal.reference_c
-        lam = self._lam0 * (1.0 + self._k_pe * self.strain(pitch, temp) + self._bonded * d_t[:, None])
+        lam = self._lam0 * (
+            1.0 + self._k_pe * self.strain(pitch, temp) + self._bonded * d_t[:, None]
+        )
         tg = self._tg_ref + self._tg_sens_nm * d_t[:, None]
         wl = np.concatenate([lam, tg], axis=1)
         if self.noise:
@@ -990,9 +995,7 @@ class TwinSource:
             if x.counter_bits is not None:
                 c = np.mod(c, np.int64(1) << np.int64(x.counter_bits))
             if lost.any():  # integer counts cannot say NaN: the channel is absent
-                self.counters["encoder-channel-lost"] = (
-                    self.counters.get("encoder-channel-lost", 0) + 1
-                )
+                self.stats["encoder-channel-lost"] = self.stats.get("encoder-channel-lost", 0) + 1
                 continue
             out[f"{ch}_counts"] = c
         return out
@@ -1060,3 +1063,37 @@ def _ecc(e: np.ndarray, tw: Any, radius_mm: float) -> np.ndarray:
     return eccentricity_error_exact_deg(
         e, tw.eccentricity_um * 1e-3, radius_mm, tw.eccentricity_phase_deg
     )
+
+
+def fault_events(truth: Mapping[str, Any] | None) -> list[tuple[float, str, str, dict[str, Any]]]:
+    """The twin's fault records of one arrival as store events (JSON-safe).
+
+    Parameters
+    ----------
+    truth : dict or None
+        ``Arrival.truth`` of a :class:`TwinSource` drain.
+
+    Returns
+    -------
+    list of (t_s, kind, source, detail)
+        ``kind`` ``fault-injected`` (the fault began) or ``fault-cleared`` (it
+        ended); ``source`` ``twin``; ``detail`` the fault (``kind``, ``sensor``,
+        ``stream``, ``start_s``, ``end_s`` (None: until cleared), ``size``).
+    """
+    cols = (truth or {}).get("faults")
+    if not cols:
+        return []
+    out = []
+    for i in range(len(cols["t_s"])):
+        end = float(cols["end_s"][i])
+        detail = {
+            "kind": str(cols["kind"][i]),
+            "sensor": str(cols["sensor"][i]),
+            "stream": str(cols["stream"][i]),
+            "start_s": float(cols["start_s"][i]),
+            "end_s": end if math.isfinite(end) else None,
+            "size": float(cols["size"][i]),
+        }
+        kind = "fault-injected" if cols["event"][i] == "start" else "fault-cleared"
+        out.append((float(cols["t_s"][i]), kind, "twin", detail))
+    return out
