@@ -786,7 +786,7 @@ class TwinSource:
             )
         last = self._resume.get("last_t_s") or {}
         for stream, rate in self.rates.items():
-            i = math.ceil(now * rate - 1e-6) - 1
+            i = math.floor(now * rate)  # the first sample is the next one after now
             if stream in last:  # never again a time already given before the restart
                 i = max(i, round(float(last[stream]) * rate))
             self._last_i[stream] = i
