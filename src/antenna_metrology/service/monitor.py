@@ -301,7 +301,15 @@ class Monitor:
                 s.confirm(a, True)
             return
         try:
-            step = await loop.run_in_executor(self._pool, self._process, merged, truth or None)
+            # the sources' resume state as of this drain, stored with the batch it produced
+            source_states: dict[str, Any] = {}
+            for src in self.sources:
+                get = getattr(src, "state", None)
+                if callable(get):
+                    source_states.update(get())
+            step = await loop.run_in_executor(
+                self._pool, self._process, merged, truth or None, source_states
+            )
         except Exception as exc:
             log.exception("batch not stored")
             for s, a in zip(self.sources, arrivals, strict=True):
@@ -319,7 +327,12 @@ class Monitor:
             except Exception:  # a sink never stops the measurement
                 log.exception("sink %r failed", sink)
 
-    def _process(self, merged: dict[str, dict[str, np.ndarray]], truth: Any) -> Step:
+    def _process(
+        self,
+        merged: dict[str, dict[str, np.ndarray]],
+        truth: Any,
+        source_states: dict[str, Any] | None = None,
+    ) -> Step:
         """In the worker thread: the pipeline's step, then one transaction."""
         now = time.time()
         step = self.pipeline.step(merged, truth=truth, now_s=now)
@@ -345,7 +358,11 @@ class Monitor:
                 "arrived_s": np.full(n, now),
             }
         # JSON has no NaN: a quantity not measured is stored as null (read back as NaN)
-        state = jsonable(dict(self.pipeline.state()))
+        state = dict(self.pipeline.state())
+        state.update(
+            source_states or {}
+        )  # the sources' resume state (the twin's seq), same transaction
+        state = jsonable(state)
         state["snapshot"] = jsonable({"t_s": now, **step.snapshot, "health": self.rates()})
         self.store.append(rows, state=state, events=step.events)
         self.batches += 1
