@@ -1,7 +1,11 @@
 """Shared compiled helpers (numba, the ``fast`` extra); plain Python without it.
 
-``available()`` says whether the compiled kernels are in use;
-``ANTMET_NO_NUMBA=1`` turns them off (the tests run both paths).
+``available()`` says whether the compiled kernels can be used (numba installed
+and ``ANTMET_NO_NUMBA`` unset; the tests run both paths). Nothing here imports
+numba at import time: importing it costs about 0.4 s, and compiling or loading
+the cached kernels more, which a 10-frame job must not pay. :func:`jit` imports
+numba on first use (when a kernel module is imported), and the helpers below
+(``rot_from_euler``, ...) are compiled on first access as module attributes.
 
 numba's on-disk cache of the compiled kernels goes to a per-user folder
 (``$XDG_CACHE_HOME/antenna-metrology/numba``, by default
@@ -11,10 +15,12 @@ which may be read-only; ``NUMBA_CACHE_DIR`` set by the user wins.
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import os
+from typing import Any
 
-__all__ = ["available", "euler_from_rot", "jit", "mat3", "rot_from_euler", "so3_exp", "solve6"]
+__all__ = ["available", "jit"]  # and the helpers of _LAZY, compiled on first access
 
 
 def _cache_dir() -> str:
@@ -22,29 +28,28 @@ def _cache_dir() -> str:
     return os.path.join(base, "antenna-metrology", "numba")
 
 
-try:  # pragma: no cover - depends on the environment
-    if os.environ.get("ANTMET_NO_NUMBA"):
-        raise ImportError
+_HAVE = not os.environ.get("ANTMET_NO_NUMBA") and importlib.util.find_spec("numba") is not None
+if _HAVE:  # pragma: no cover - depends on the environment
     # before numba reads its configuration; only if the user has not chosen
     os.environ.setdefault("NUMBA_CACHE_DIR", _cache_dir())
-    import numba
-
-    jit = numba.njit(cache=True, fastmath=False)
-    _HAVE = True
-except ImportError:  # pragma: no cover - depends on the environment
-    _HAVE = False
-
-    def jit(f):
-        return f
 
 
 def available() -> bool:
-    """True when the compiled kernels are in use."""
+    """True when the compiled kernels can be used (numba installed, not turned off)."""
     return _HAVE and not os.environ.get("ANTMET_NO_NUMBA")
 
 
-@jit
-def rot_from_euler(rx, ry, rz, out):
+def jit(f):
+    """``numba.njit(cache=True)`` of ``f`` when numba is available (imported
+    here, on first use), else ``f`` itself."""
+    if not _HAVE:
+        return f
+    import numba  # deliberately lazy (module docstring)
+
+    return numba.njit(cache=True, fastmath=False)(f)
+
+
+def _rot_from_euler(rx, ry, rz, out):
     cx, cy, cz = math.cos(rx), math.cos(ry), math.cos(rz)
     sx, sy, sz = math.sin(rx), math.sin(ry), math.sin(rz)
     out[0, 0] = cz * cy
@@ -58,8 +63,7 @@ def rot_from_euler(rx, ry, rz, out):
     out[2, 2] = cy * cx
 
 
-@jit
-def euler_from_rot(m, out):
+def _euler_from_rot(m, out):
     cy = math.hypot(m[0, 0], m[1, 0])
     out[1] = math.atan2(-m[2, 0], cy)
     if cy < 1e-12:
@@ -70,8 +74,7 @@ def euler_from_rot(m, out):
         out[2] = math.atan2(m[1, 0], m[0, 0])
 
 
-@jit
-def so3_exp(w0, w1, w2, out):
+def _so3_exp(w0, w1, w2, out):
     th = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
     if th < 1e-8:
         a = 1.0 - th * th / 6.0
@@ -94,15 +97,13 @@ def so3_exp(w0, w1, w2, out):
     out[2, 1] += a * w0
 
 
-@jit
-def mat3(a, b, out):
+def _mat3(a, b, out):
     for i in range(3):
         for j in range(3):
             out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
 
 
-@jit
-def solve6(a, y, x):
+def _solve6(a, y, x):
     """Gaussian elimination with partial pivoting; a and y are overwritten."""
     n = 6
     for c in range(n):
@@ -128,3 +129,21 @@ def solve6(a, y, x):
         for j in range(i + 1, n):
             acc -= a[i, j] * x[j]
         x[i] = acc / (a[i, i] if a[i, i] != 0.0 else 1e-300)
+
+
+_LAZY = {
+    "euler_from_rot": _euler_from_rot,
+    "mat3": _mat3,
+    "rot_from_euler": _rot_from_euler,
+    "so3_exp": _so3_exp,
+    "solve6": _solve6,
+}
+
+
+def __getattr__(name: str) -> Any:
+    """The helpers, compiled on first access (numba imported then)."""
+    if name in _LAZY:
+        f = jit(_LAZY[name])
+        globals()[name] = f
+        return f
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -16,10 +16,13 @@ import numpy as np
 from .._compiled import available, euler_from_rot, mat3, rot_from_euler, so3_exp, solve6
 from .._compiled import jit as _jit
 
+# This module is imported only when the compiled path is chosen (:func:`.lm.lm`:
+# numba available and a batch above the measured crossover, or already loaded).
+
 _DEG = math.pi / 180.0
 _GRAZING = math.cos(math.radians(89.9))
 
-__all__ = ["available", "lm"]
+__all__ = ["available", "lm", "track"]
 
 
 @_jit
@@ -150,7 +153,22 @@ def _lm_frames(
     uv_out,
     half,
     inside_out,
+    track,
+    i0,
+    frame_no,
+    seed,
+    seed_frame,
+    chi2_max,
+    solvable,
+    range_mm,
+    range_deg,
+    seed_out,
 ):
+    """LM of frames ``i0..`` (all from ``start``), or tracking (``track``): each
+    solvable frame from the previous frame's pose (``seed``, frame
+    ``seed_frame``), stopping at the first frame that needs the all-candidate
+    start (returned; ``n`` if none). ``seed_out`` gets the last accepted pose
+    and ``[frame]`` of it (index 6)."""
     n = start.shape[0]
     s_n = o.shape[0]
     k_rows = 2 * s_n + 6
@@ -174,10 +192,26 @@ def _lm_frames(
     step = np.zeros(6)
     pose = np.zeros(6)
     new = np.zeros(6)
-    for f in range(n):
+    cur = np.zeros(6)
+    for k in range(6):
+        cur[k] = seed[k]
+    cur_frame = seed_frame
+    stop = n
+    for f in range(i0, n):
         ok0 = True
+        if track:
+            if not solvable[f]:
+                cur_frame = -(2**62)  # no good pose in this frame: the next one falls back
+                continue
+            if cur_frame != frame_no[f] - 1:
+                stop = f
+                break
+            for k in range(6):
+                pose[k] = cur[k] if free[k] else start[f, k]
+        else:
+            for k in range(6):
+                pose[k] = start[f, k]
         for k in range(6):
-            pose[k] = start[f, k]
             if not math.isfinite(pose[k]):
                 ok0 = False
         if not ok0:
@@ -308,6 +342,24 @@ def _lm_frames(
                 uv_out[f, s, 0] = np.nan
                 uv_out[f, s, 1] = np.nan
                 inside_out[f, s] = False
+        if track:
+            good = ok0 and chi2 <= chi2_max[f]
+            for k in range(6):
+                dk = pose[k] - start[f, k]
+                if k >= 3:
+                    dk = (dk + 180.0) % 360.0 - 180.0
+                if not abs(dk) <= (range_mm if k < 3 else range_deg):
+                    good = False
+            if not good:
+                stop = f
+                break
+            for k in range(6):
+                cur[k] = pose[k]
+            cur_frame = frame_no[f]
+    for k in range(6):
+        seed_out[k] = cur[k]
+    seed_out[6] = cur_frame
+    return stop
 
 
 _GEOMETRY: dict = {}
@@ -335,25 +387,16 @@ def _slot_geometry(layout, sd, sb):
     return geo
 
 
-def lm(problem, *, want_pred: bool = False):
-    """:func:`.lm.lm_numpy` compiled: the same :class:`.lm.LmProblem` in, the
-    fields of :class:`.lm.LmSolution` out (a tuple, ``uv_mm``/``inside`` None
-    unless ``want_pred``)."""
+def _run(problem, out, tracking, clean=False):
     layout, sd, sb, uv, w_mask, sigma, start, free, prior_mean, prior_isig, max_iter = problem
     geo = _slot_geometry(layout, sd, sb)
-    n = start.shape[0]
-    pose = np.empty((n, 6))
-    chi2 = np.empty(n)
-    jtj = np.empty((n, 6, 6))
-    iters = np.zeros(n, dtype=np.int64)
-    pred = np.empty((n, sd.size, 2))
-    inside = np.zeros((n, sd.size), dtype=bool)
-    _lm_frames(
+    pose, chi2, jtj, iters, pred, inside = out
+    return _lm_frames(
         geo[0],
         geo[1],
         geo[2],
         geo[3],
-        np.nan_to_num(uv),
+        uv if clean else np.nan_to_num(uv),
         np.ascontiguousarray(w_mask),
         1.0 / sigma,
         np.ascontiguousarray(start, dtype=float),
@@ -369,7 +412,68 @@ def lm(problem, *, want_pred: bool = False):
         pred,
         geo[4],
         inside,
+        *tracking,
     )
+
+
+_NO_TRACK = (
+    False,
+    0,
+    np.zeros(1, dtype=np.int64),
+    np.zeros(6),
+    0,
+    np.zeros(1),
+    np.zeros(1, dtype=np.bool_),
+    0.0,
+    0.0,
+    np.zeros(7),
+)
+
+
+def _outputs(n, s_n):
+    return (
+        np.full((n, 6), np.nan),
+        np.full(n, np.nan),
+        np.zeros((n, 6, 6)),
+        np.zeros(n, dtype=np.int64),
+        np.full((n, s_n, 2), np.nan),
+        np.zeros((n, s_n), dtype=bool),
+    )
+
+
+def lm(problem, *, want_pred: bool = False):
+    """:func:`.lm.lm_numpy` compiled: the same :class:`.lm.LmProblem` in, the
+    fields of :class:`.lm.LmSolution` out (a tuple, ``uv_mm``/``inside`` None
+    unless ``want_pred``)."""
+    out = _outputs(problem.start.shape[0], problem.slot_det.size)
+    _run(problem, out, _NO_TRACK)
+    pose, chi2, jtj, iters, pred, inside = out
     if want_pred:
         return pose, chi2, jtj, iters, pred, inside
     return pose, chi2, jtj, iters, None, None
+
+
+def track(problem, out, i0, frame_no, seed, seed_frame, chi2_max, solvable, search_range):
+    """Tracking LM (:class:`.lm.Tracker`): frames ``i0..`` each from the previous
+    accepted pose; fills ``out`` (pose, chi2, jtj, iterations, predicted spots,
+    inside) and returns ``(stop, seed, seed_frame)``. ``problem.uv_mm`` must
+    have no NaN (zeros where not masked)."""
+    seed_out = np.zeros(7)
+    stop = _run(
+        problem,
+        out,
+        (
+            True,
+            int(i0),
+            frame_no,
+            np.asarray(seed, dtype=float),
+            int(seed_frame),
+            chi2_max,
+            solvable,
+            float(search_range[0]),
+            float(search_range[1]),
+            seed_out,
+        ),
+        clean=True,
+    )
+    return int(stop), seed_out[:6].copy(), int(seed_out[6])

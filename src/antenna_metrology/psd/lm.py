@@ -25,16 +25,71 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from .. import _compiled
 from ..frames import euler_deg_from_rotation, rotation_from_euler_deg, so3_exp
-from . import _kernel
 from .model import Layout, euler_rate_matrix
 
-__all__ = ["LmProblem", "LmSolution", "lm", "lm_numpy"]
+__all__ = [
+    "COMPILED_MIN_PROBLEMS",
+    "COMPILED_MIN_TRACKED",
+    "LmProblem",
+    "LmSolution",
+    "Tracker",
+    "lm",
+    "lm_numpy",
+    "prefer_compiled",
+]
 
 FloatArray = NDArray[np.float64]
 _DEG = np.pi / 180.0
 #: Newton decrement (whitened chi^2) below which a problem has converged.
 DECREMENT_TOL = 1e-8
+
+#: Smallest batch for which the compiled kernel is loaded (once loaded it
+#: serves every batch): problems of one batched :func:`lm` call, and frames of
+#: one tracking run (:class:`Tracker`, frame by frame: no numpy batching).
+#: Measured crossover (2-core shared machine, 2026-12-13, telescope-110m, 12
+#: spots): loading numba and the cached kernels costs 0.35-0.45 s in a fresh
+#: process; the numpy path costs about 90 us per problem batched and 1.8 ms per
+#: tracked frame more than the kernel, so they break even near 4500 problems
+#: and 200 tracked frames (100 frames: 0.37 s numpy, 0.40 s compiled; 1000:
+#: 2.07 s against 0.50 s).
+COMPILED_MIN_PROBLEMS = 4096
+COMPILED_MIN_TRACKED = 200
+
+_KERNEL = None
+
+
+def prefer_compiled(n_problems: int, tracked: bool = False) -> bool:
+    """Whether a batch of ``n_problems`` runs compiled, loading the kernel if worth it.
+
+    The kernel (numba) is used when it is available and either already loaded
+    or the batch reaches ``COMPILED_MIN_PROBLEMS`` (``COMPILED_MIN_TRACKED``
+    frames when ``tracked``). A caller that knows its total work in advance
+    (the CLI: the file's frames) calls this once first, so that every chunk of
+    a run takes the same path (the two paths agree to 1e-3 sigma, not bitwise).
+
+    Parameters
+    ----------
+    n_problems : int
+    tracked : bool
+        The batch is a tracking run (frame by frame).
+
+    Returns
+    -------
+    bool
+        True: the compiled kernel is loaded and will be used.
+    """
+    global _KERNEL
+    if not _compiled.available():
+        return False
+    if _KERNEL is None:
+        if n_problems < (COMPILED_MIN_TRACKED if tracked else COMPILED_MIN_PROBLEMS):
+            return False
+        from . import _kernel
+
+        _KERNEL = _kernel
+    return True
 
 
 class LmProblem(NamedTuple):
@@ -104,7 +159,7 @@ class LmSolution(NamedTuple):
 
 
 def lm(problem: LmProblem, *, want_pred: bool = False) -> LmSolution:
-    """Solve every problem: the compiled kernel if available, else :func:`lm_numpy`.
+    """Solve every problem: the compiled kernel (:func:`prefer_compiled`), else :func:`lm_numpy`.
 
     Parameters
     ----------
@@ -116,8 +171,8 @@ def lm(problem: LmProblem, *, want_pred: bool = False) -> LmSolution:
     -------
     LmSolution
     """
-    if _kernel.available():
-        return LmSolution(*_kernel.lm(problem, want_pred=want_pred))
+    if prefer_compiled(problem.start.shape[0]):
+        return LmSolution(*_KERNEL.lm(problem, want_pred=want_pred))
     return lm_numpy(problem, want_pred=want_pred)
 
 
@@ -217,3 +272,116 @@ def lm_numpy(problem: LmProblem, *, want_pred: bool = False) -> LmSolution:
             pose, chi2, jtj_out, iters, np.where(use[..., None], pred, np.nan), ins & use
         )
     return LmSolution(pose, chi2, jtj_out, iters)
+
+
+class Tracker:
+    """Frame-by-frame LM: each frame from the previous frame's accepted pose.
+
+    One instance per chunk of F frames (the problem's rows, in time order);
+    :meth:`run` tracks from a row until the first row that needs another start
+    (no accepted previous frame, a gap in the frame numbers, or its own fit
+    rejected) and returns it; the caller solves that row otherwise and resumes.
+
+    Parameters
+    ----------
+    problem : LmProblem
+        F frames; ``start`` is the reference pose of each frame (search range,
+        fixed components).
+    frame_no : ndarray of int, shape (F,)
+    chi2_max : ndarray, shape (F,)
+        A tracked fit is accepted if its chi^2 is at most this (inf: always).
+    solvable : ndarray of bool, shape (F,)
+        Frames that are solved at all (others are skipped and break the track).
+    search_range : (float, float)
+        (mm, deg) around ``start`` that an accepted pose must lie in.
+
+    Attributes
+    ----------
+    pose, chi2, jtj, iterations, uv_mm, inside
+        The tracked rows' results (as :class:`LmSolution`; NaN / 0 elsewhere).
+    """
+
+    def __init__(self, problem, frame_no, chi2_max, solvable, search_range) -> None:
+        n, s_n = problem.start.shape[0], problem.slot_det.size
+        self.compiled = prefer_compiled(n, tracked=True)
+        if self.compiled:
+            problem = problem._replace(
+                uv_mm=np.nan_to_num(problem.uv_mm),
+                mask=np.ascontiguousarray(problem.mask),
+                start=np.ascontiguousarray(problem.start, dtype=float),
+            )
+        self.problem = problem
+        self.frame_no = np.ascontiguousarray(frame_no, dtype=np.int64)
+        self.chi2_max = np.ascontiguousarray(chi2_max, dtype=float)
+        self.solvable = np.ascontiguousarray(solvable, dtype=bool)
+        self.search_range = (float(search_range[0]), float(search_range[1]))
+        self.pose = np.full((n, 6), np.nan)
+        self.chi2 = np.full(n, np.nan)
+        self.jtj = np.zeros((n, 6, 6))
+        self.iterations = np.zeros(n, dtype=np.int64)
+        self.uv_mm = np.full((n, s_n, 2), np.nan)
+        self.inside = np.zeros((n, s_n), dtype=bool)
+
+    def run(self, i0: int, seed, seed_frame: int) -> tuple[int, FloatArray, int]:
+        """Track rows ``i0..`` from ``seed`` (the accepted pose of frame ``seed_frame``).
+
+        Parameters
+        ----------
+        i0 : int
+        seed : array_like, shape (6,)
+            mm, deg.
+        seed_frame : int
+            Frame number of ``seed``; the row ``i0`` is tracked only if its frame
+            number is ``seed_frame + 1``.
+
+        Returns
+        -------
+        stop : int
+            The first row that was not accepted (F if every row was).
+        seed : ndarray, shape (6,)
+            The last accepted pose (the given one if none).
+        seed_frame : int
+            Its frame number.
+        """
+        out = (self.pose, self.chi2, self.jtj, self.iterations, self.uv_mm, self.inside)
+        if self.compiled:
+            return _KERNEL.track(
+                self.problem,
+                out,
+                i0,
+                self.frame_no,
+                seed,
+                seed_frame,
+                self.chi2_max,
+                self.solvable,
+                self.search_range,
+            )
+        return self._run_numpy(i0, np.asarray(seed, dtype=float), int(seed_frame))
+
+    def _run_numpy(self, i0, seed, seed_frame):
+        pr = self.problem
+        free = pr.free
+        range_mm, range_deg = self.search_range
+        for f in range(i0, pr.start.shape[0]):
+            if not self.solvable[f]:
+                seed_frame = -(2**62)  # no good pose in this frame: the next one falls back
+                continue
+            if seed_frame != self.frame_no[f] - 1:
+                return f, seed, seed_frame
+            start = np.where(free, seed, pr.start[f])[None]
+            sol = lm_numpy(
+                pr._replace(uv_mm=pr.uv_mm[f : f + 1], mask=pr.mask[f : f + 1], start=start),
+                want_pred=True,
+            )
+            self.pose[f], self.chi2[f], self.jtj[f] = sol.body2antenna[0], sol.chi2[0], sol.jtj[0]
+            self.iterations[f] = sol.iterations[0]
+            self.uv_mm[f], self.inside[f] = sol.uv_mm[0], sol.inside[0]
+            d = sol.body2antenna[0] - pr.start[f]
+            d[3:] = (d[3:] + 180.0) % 360.0 - 180.0
+            lim = np.where(np.arange(6) < 3, range_mm, range_deg)
+            good = bool(np.isfinite(sol.chi2[0]) and sol.chi2[0] <= self.chi2_max[f])
+            good = good and bool(np.all(np.abs(d) <= lim))
+            if not good:
+                return f, seed, seed_frame
+            seed, seed_frame = sol.body2antenna[0].copy(), int(self.frame_no[f])
+        return pr.start.shape[0], seed, seed_frame

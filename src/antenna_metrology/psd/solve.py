@@ -13,9 +13,12 @@ Methods (all batched over frames), one function each behind :func:`solve_poses`:
     residuals of every detector on the body, whitened by each detector's noise,
     with the analytic Jacobian of :class:`.model.Layout` and multiplicative
     updates on SO(3). Started from every consistent ``rigid`` candidate
-    (:mod:`.candidates`; ``init="rigid"``, finds alternative minima), or from a
-    given pose (``init="start"``, the monitoring path). Optional constraints:
-    fixed DOFs and a Gaussian prior.
+    (:mod:`.candidates`; ``init="rigid"``, finds alternative minima), from a
+    given pose (``init="start"``), or tracking (``init="track"``, the CLI's
+    default): each frame from the previous frame's solution, falling back to
+    the ``rigid`` start at the first frame, after a gap in the frame numbers or
+    a frame without a good pose, and when the tracked fit fails the fit test.
+    Optional constraints: fixed DOFs and a Gaussian prior.
 
 Every frame gets a pose, its covariance (``ml``: the inverse Fisher information
 at the solution, from the spot noise; ``rigid`` / ``paper``: the spot noise
@@ -36,14 +39,14 @@ from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import chdtrc
+from scipy.special import chdtrc, chdtri
 
 from ..errors import InputError, ShapeError
 from ..frames import POSE_FIELDS
 from ..results import Result
 from .candidates import candidate_poses, joint_fit, reconstruct_candidates, within, wrap_deg
 from .data import SpotFrames, spots_to_frames
-from .lm import LmProblem, LmSolution, lm
+from .lm import LmProblem, LmSolution, Tracker, lm
 from .model import Layout, check_slots
 
 __all__ = ["METHODS", "PoseResult", "solve_poses"]
@@ -52,6 +55,9 @@ log = logging.getLogger(__name__)
 
 Method = Literal["ml", "rigid", "paper"]
 METHODS: tuple[str, ...] = ("ml", "rigid", "paper")
+INITS: tuple[str, ...] = ("rigid", "start", "track")
+#: Frame number of "no previous good pose" in the tracker.
+_NO_FRAME = -(2**62)
 FloatArray = NDArray[np.float64]
 
 _DEG = np.pi / 180.0
@@ -781,6 +787,110 @@ def _solve_ml(p: _Frames, init: str) -> _Solved:
     return _ml_from_start(p) if init == "start" else _ml_from_candidates(p)
 
 
+def _subset(p: _Frames, rows) -> _Frames:
+    """The frames ``rows`` of ``p`` as their own problem (status, message copied)."""
+    from dataclasses import replace
+
+    return replace(
+        p,
+        uv=p.uv[rows],
+        valid=p.valid[rows],
+        start=p.start[rows],
+        solvable=p.solvable[rows],
+        status=p.status[rows].copy(),
+        message=p.message[rows].copy(),
+    )
+
+
+def _chi2_max(p: _Frames, p_min: float) -> FloatArray:
+    """The largest chi^2 that passes the fit test (p-value >= ``p_min``) per frame."""
+    dof = _dof(p)
+    if p_min <= 0.0:
+        return np.full(p.n, np.inf)
+    return np.where(dof > 0, chdtri(np.maximum(dof, 1), p_min), np.inf)
+
+
+def _ml_track(
+    p: _Frames, frame_no, p_min: float, track_from
+) -> tuple[_Solved, NDArray[np.bool_], tuple[FloatArray, int]]:
+    """Tracking: each solvable frame by LM from the previous frame's accepted pose
+    (:class:`.lm.Tracker`); a frame with no accepted previous frame (the first,
+    after a gap, after a frame without a good pose) or whose tracked fit fails
+    the fit test (chi^2 p-value < ``p_min``), misses a detector or leaves the
+    search range is solved as ``init="rigid"`` does, alone. A pose is accepted
+    (seeds the next frame) if its fit passes the test before any robust
+    re-solve. Returns the solution, the frames that fell back, and the last
+    accepted (pose, frame number)."""
+    n = p.n
+    chi2_max = _chi2_max(p, p_min)
+    problem = LmProblem(
+        p.layout,
+        p.sd,
+        p.sb,
+        p.uv,
+        p.valid,
+        p.sigma,
+        p.start,
+        p.free,
+        p.prior_mean,
+        p.prior_isig,
+        p.max_iter,
+    )
+    tracker = Tracker(problem, frame_no, chi2_max, p.solvable, p.search_range)
+    if track_from is None:
+        seed, seed_frame = np.asarray(p.layout.body_nominal, dtype=float), _NO_FRAME
+    else:
+        seed, seed_frame = np.asarray(track_from[0], dtype=float), int(track_from[1])
+    s_n = p.sd.size
+    pose = np.full((n, 6), np.nan)
+    chi2 = np.full(n, np.nan)
+    iters = np.zeros(n, dtype=np.int64)
+    jtj = np.zeros((n, 6, 6))
+    predicted = np.full((n, s_n, 2), np.nan)
+    inside = np.zeros((n, s_n), dtype=bool)
+    alternatives: dict[int, FloatArray] = {}
+    tracked = np.zeros(n, dtype=bool)
+    fell_back = np.zeros(n, dtype=bool)
+    i = 0
+    while i < n:
+        stop, seed, seed_frame = tracker.run(i, seed, seed_frame)
+        tracked[i:stop] = p.solvable[i:stop]
+        if stop >= n:
+            break
+        sub = _subset(p, [stop])
+        s = _ml_from_candidates(sub)
+        p.status[stop], p.message[stop] = sub.status[0], sub.message[0]
+        pose[stop], chi2[stop], iters[stop], jtj[stop] = (
+            s.pose[0],
+            s.chi2[0],
+            s.iterations[0],
+            s.jtj[0],
+        )
+        if 0 in s.alternatives:
+            alternatives[stop] = s.alternatives[0]
+        if np.isfinite(s.pose[0]).all():
+            pr, _, ins, _ = p.layout.predict(s.pose[0:1], p.sd, p.sb)
+            predicted[stop] = np.where(p.valid[stop][:, None], pr[0], np.nan)
+            inside[stop] = ins[0] & p.valid[stop]
+        fell_back[stop] = True
+        good = bool(_good(sub.status)[0]) and bool(np.isfinite(s.chi2[0]))
+        if good and s.chi2[0] <= chi2_max[stop]:
+            seed, seed_frame = s.pose[0].copy(), int(frame_no[stop])
+        else:
+            seed_frame = _NO_FRAME
+        i = stop + 1
+    rows = np.flatnonzero(tracked)
+    pose[rows], chi2[rows], iters[rows] = (
+        tracker.pose[rows],
+        tracker.chi2[rows],
+        tracker.iterations[rows],
+    )
+    jtj[rows] = tracker.jtj[rows]
+    predicted[rows], inside[rows] = tracker.uv_mm[rows], tracker.inside[rows]
+    solved = _Solved(pose, chi2, iters, jtj, alternatives, (predicted, inside))
+    return solved, fell_back, (seed, seed_frame)
+
+
 def _ml_from_start(p: _Frames) -> _Solved:
     """The monitoring path: one start per frame (the previous pose), no
     candidate bookkeeping; the predicted spots come from the solver itself."""
@@ -1098,11 +1208,12 @@ def solve_poses(
     prior_sigma: ArrayLike | None = None,
     bad_input: ArrayLike | None = None,
     search_range: tuple[float, float] = (50.0, 10.0),
-    init: Literal["rigid", "start"] = "rigid",
+    init: Literal["rigid", "start", "track"] = "rigid",
     max_iter: int = 50,
     p_value_min: float | None = None,
     max_rejected: int = 2,
     propagate_sigma: bool = True,
+    track_from: tuple[ArrayLike, int] | None = None,
 ) -> PoseResult:
     """Solve the body pose ``body2antenna`` of every frame.
 
@@ -1144,10 +1255,19 @@ def solve_poses(
         pose) are not physical for a subreflector and are discarded (beams
         continue past their crossing point, so the spot equations also have
         solutions far behind it).
-    init : {"rigid", "start"}
+    init : {"rigid", "start", "track"}
         ``ml`` only. ``"rigid"``: start from every solution of Eq. 9-11 that the
         spots agree with (finds alternative minima: ``ambiguous``); ``"start"``:
-        start from ``start`` alone (previous frame; fastest, no ambiguity check).
+        start from ``start`` alone (no ambiguity check); ``"track"``: each frame
+        from the previous frame's solution (frames in time order), falling back
+        to ``"rigid"`` for a frame whose previous frame number has no accepted
+        pose (the first frame, a gap, a bad or poor frame before it) or whose
+        tracked fit fails the fit test (chi^2 p-value below ``p_value_min``),
+        misses a detector or leaves the search range. A pose is accepted if its
+        fit passes the test before the robust re-solve. On clean data the
+        result is the ``"rigid"`` one to the convergence tolerance (a Newton
+        decrement of 1e-8: 1e-4 sigma) without its ambiguity check between
+        fallbacks; 10-30x faster.
     max_iter : int
         Levenberg-Marquardt iterations at most (3-5 are typical).
     p_value_min : float, optional
@@ -1161,6 +1281,10 @@ def solve_poses(
         own covariance (a parametric bootstrap of 64 runs: about 25 frames/s on the
         telescope layout, against thousands without it). False: no sigma (NaN,
         ``sigma_source = "none"``), never the ML bound in its place.
+    track_from : (array_like of shape (6,), int), optional
+        ``init="track"``: the accepted pose (mm, deg) and frame number of the
+        frame before these (a previous call's last; :class:`.batch.PoseProcessor`
+        carries it). Default none: the first frame falls back.
 
     Returns
     -------
@@ -1176,8 +1300,61 @@ def solve_poses(
     """
     if method not in METHODS:
         raise InputError(f"method: expected one of {list(METHODS)}, got {method!r}")
-    if init not in ("rigid", "start"):
-        raise InputError(f"init: expected 'rigid' or 'start', got {init!r}")
+    return _solve_poses(
+        layout,
+        spots,
+        slot_beam,
+        uv_mm,
+        method=method,
+        start=start,
+        fixed=fixed,
+        prior_mean=prior_mean,
+        prior_sigma=prior_sigma,
+        bad_input=bad_input,
+        search_range=search_range,
+        init=init,
+        max_iter=max_iter,
+        p_value_min=p_value_min,
+        max_rejected=max_rejected,
+        propagate_sigma=propagate_sigma,
+        track_from=track_from,
+    )[0]
+
+
+def _solve_poses(
+    layout,
+    spots,
+    slot_beam=None,
+    uv_mm=None,
+    *,
+    method,
+    start,
+    fixed,
+    prior_mean,
+    prior_sigma,
+    bad_input,
+    search_range,
+    init,
+    max_iter,
+    p_value_min,
+    max_rejected,
+    propagate_sigma,
+    track_from,
+):
+    """:func:`solve_poses`, also returning the tracker's last accepted
+    ``(pose, frame)`` (``track_from`` unchanged unless ``init="track"``) and
+    the frames that fell back (None unless tracking)."""
+    if method not in METHODS:
+        raise InputError(f"method: expected one of {list(METHODS)}, got {method!r}")
+    if init not in INITS:
+        raise InputError(f"init: expected one of {list(INITS)}, got {init!r}")
+    if track_from is not None:
+        tp = np.asarray(track_from[0], dtype=float)
+        if tp.shape != (6,) or not np.isfinite(tp).all():
+            raise InputError(
+                f"track_from: expected a finite pose of 6 and a frame, got {track_from!r}"
+            )
+        track_from = (tp, int(track_from[1]))
     frames: SpotFrames | None = None
     if isinstance(spots, Mapping):
         spots = spots_to_frames(layout, spots)
@@ -1204,7 +1381,7 @@ def solve_poses(
     if isinstance(max_rejected, bool) or not isinstance(max_rejected, int | np.integer):
         raise InputError(f"max_rejected: expected an integer >= 0, got {max_rejected!r}")
     if uv.shape[0] == 0:  # nothing observed at all (every beam missed): an empty result
-        return _empty_result(method)
+        return _empty_result(method), track_from, None
     p, n_spots = _prepare(
         layout,
         sd,
@@ -1218,8 +1395,12 @@ def solve_poses(
         search_range=search_range,
         max_iter=max_iter,
     )
+    fell_back = None
     if method in ("rigid", "paper"):
         solved = _solve_closed_form(p, method, propagate=bool(propagate_sigma))
+    elif init == "track":
+        frame_no = frames.frame if frames is not None else np.arange(p.n, dtype=np.int64)
+        solved, fell_back, track_from = _ml_track(p, frame_no, p_min, track_from)
     else:
         solved = _METHODS[method](p, init)
     result = _finish(p, solved, n_spots, method, p_min, int(max_rejected))
@@ -1227,4 +1408,4 @@ def solve_poses(
         result.frame = frames.frame
         result.t_s = frames.t_s
         result.message = np.where(frames.bad, frames.message, result.message)
-    return result
+    return result, track_from, fell_back
