@@ -39,7 +39,7 @@ def _assert_same(a: PoseResult, b: PoseResult):
         np.testing.assert_array_equal(a.alternatives[k], b.alternatives[k])
 
 
-@pytest.mark.parametrize("init", ["rigid", "start"])
+@pytest.mark.parametrize("init", ["rigid", "start", "track"])
 @pytest.mark.parametrize("chunk", [1, 4, 7, 23, 1000])
 def test_chunked_equals_whole_run(telescope, rng, chunk, init):
     frames = _run(telescope, rng)
@@ -84,9 +84,39 @@ def test_carry_start_follows_a_drift(telescope):
     np.testing.assert_allclose(proc.start, truth[-1], atol=1e-8)
 
 
+@pytest.mark.parametrize("init", ["track", "rigid"])
+@pytest.mark.parametrize("split", [1, 9, 16])
+def test_state_resumes_where_it_stopped(telescope, rng, init, split):
+    import json
+
+    frames = _run(telescope, rng)
+    one = PoseProcessor(telescope, init=init)
+    whole = one.process_all(frames, chunk_frames=5)
+    first = PoseProcessor(telescope, init=init)
+    head = first.process_all(frames[:split], chunk_frames=5)
+    state = json.loads(json.dumps(first.state()))  # what the service stores
+    assert state["frames_done"] == split
+    if init == "track":
+        assert state["track_frame"] == frames.frame[split - 1]
+    second = PoseProcessor(telescope, init=init, state=state)
+    tail = second.process_all(frames[split:], chunk_frames=3)
+    _assert_same(PoseResult.concatenate([head, tail]), whole)
+    assert second.state() == one.state()
+
+
+def test_bad_state_is_refused(telescope):
+    with pytest.raises(InputError, match="state"):
+        PoseProcessor(telescope, state={"version": 2})
+    bad = {"version": 1, "frames_done": 0, "track_pose": [0.0] * 5, "track_frame": 3, "start": None}
+    with pytest.raises(InputError, match="track_pose"):
+        PoseProcessor(telescope, state=bad)
+
+
 def test_processor_arguments(telescope, rng):
     with pytest.raises(InputError, match="method"):
         PoseProcessor(telescope, method="magic")
+    with pytest.raises(InputError, match="init"):
+        PoseProcessor(telescope, init="magic")
     with pytest.raises(InputError, match="chunk_frames"):
         PoseProcessor(telescope).process_all(_run(telescope, rng), chunk_frames=0)
     with pytest.raises(InputError, match="no results"):

@@ -166,8 +166,9 @@ def test_bad_arguments(telescope):
 )
 def test_compiled_kernel_matches_numpy_path(telescope, rng, monkeypatch, options):
     from antenna_metrology import _compiled
+    from antenna_metrology.psd import lm as lm_module
 
-    if not _compiled.available():
+    if not lm_module.prefer_compiled(10**9):  # loads the kernel (200 frames would not)
         pytest.skip("numba not installed (the 'fast' extra)")
     delta = np.column_stack([rng.uniform(-1, 1, (200, 3)), rng.uniform(-0.02, 0.02, (200, 3))])
     truth = compose(telescope.body_nominal, delta)
@@ -190,6 +191,10 @@ def test_back_face_solution_is_outside(table2, monkeypatch, numba_off):
 
     if numba_off:
         monkeypatch.setattr(_compiled, "_HAVE", False)
+    else:
+        from antenna_metrology.psd import lm as lm_module
+
+        lm_module.prefer_compiled(10**9)  # load the kernel: one frame would not
     sd, sb = table2.all_slots()
     flipped = compose(table2.body_nominal, [0.0, 0.0, 0.0, 180.0, 0.0, 0.0])
     uv = table2.predict(flipped, sd, sb)[0][None]

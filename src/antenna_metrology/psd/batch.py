@@ -8,10 +8,18 @@ results with :meth:`.solve.PoseResult.concatenate`. Chunking bounds the memory
 the result: every frame is solved independently, so the chunked result is
 identical to a whole-run solve (tests/psd/test_batch.py).
 
+With ``init="track"`` (the CLI's default) each frame starts from the previous
+frame's accepted pose; the processor carries the last accepted pose and its
+frame number from chunk to chunk, so the chunked result is again identical to
+a whole-run solve. :meth:`~PoseProcessor.state` returns that carried state (a
+small JSON-serialisable dict) and ``PoseProcessor(..., state=...)`` resumes
+from it: "process half, store the state, a new processor from it, process the
+rest" gives the result of one processor over everything.
+
 With ``carry_start=True`` (monitoring) each chunk starts from the last good
 pose of the previous one instead of the fixed ``start``: the search range then
-follows a subreflector that drifts, as a frame-by-frame tracker would. That
-changes the reference pose, so it is not a whole-run solve (which has one).
+follows a subreflector that drifts. That changes the reference pose, so it is
+not a whole-run solve (which has one).
 """
 
 from __future__ import annotations
@@ -25,7 +33,7 @@ from numpy.typing import ArrayLike
 from ..errors import InputError
 from .data import SpotFrames
 from .model import Layout
-from .solve import METHODS, PoseResult, solve_poses
+from .solve import INITS, METHODS, PoseResult, _solve_poses
 
 __all__ = ["PoseProcessor", "solve_chunked"]
 
@@ -40,7 +48,9 @@ class PoseProcessor:
     ----------
     layout : Layout
     method : {"ml", "rigid", "paper"}
-    init : {"rigid", "start"}
+    init : {"rigid", "start", "track"}
+        As in :func:`.solve.solve_poses`; ``"track"`` carries the tracked pose
+        from chunk to chunk.
     start : array_like, shape (6,), optional
         Reference / starting pose ``body2antenna`` (mm, deg); default nominal.
     fixed : sequence of str, or array_like of bool, shape (6,)
@@ -55,11 +65,20 @@ class PoseProcessor:
     carry_start : bool
         Start each chunk from the last ``ok``/``ambiguous`` pose of the previous
         chunk (monitoring); default False (every chunk from ``start``).
+    p_value_min : float, optional
+        Fit test threshold (default the layout's ``poor_fit_p_value``).
+    max_rejected : int
+        Spots the robust re-solve may drop per frame.
+    state : dict, optional
+        A :meth:`state` of an earlier processor with the same options: resume
+        after its last frame.
 
     Attributes
     ----------
     start : ndarray, shape (6,) or None
         The start the next chunk uses (None: nominal).
+    track_from : (ndarray of shape (6,), int) or None
+        ``init="track"``: the last accepted pose (mm, deg) and its frame number.
     """
 
     def __init__(
@@ -67,7 +86,7 @@ class PoseProcessor:
         layout: Layout,
         *,
         method: Literal["ml", "rigid", "paper"] = "ml",
-        init: Literal["rigid", "start"] = "rigid",
+        init: Literal["rigid", "start", "track"] = "rigid",
         start: ArrayLike | None = None,
         fixed: Sequence[str] = (),
         prior_mean: ArrayLike | None = None,
@@ -76,12 +95,19 @@ class PoseProcessor:
         max_iter: int = 50,
         propagate_sigma: bool = True,
         carry_start: bool = False,
+        p_value_min: float | None = None,
+        max_rejected: int = 2,
+        state: dict[str, Any] | None = None,
     ) -> None:
         if method not in METHODS:
             raise InputError(f"method: expected one of {list(METHODS)}, got {method!r}")
+        if init not in INITS:
+            raise InputError(f"init: expected one of {list(INITS)}, got {init!r}")
         self.layout = layout
         self.start = None if start is None else np.asarray(start, dtype=float)
         self.carry_start = carry_start
+        self.track_from: tuple[np.ndarray, int] | None = None
+        self.frames_done = 0
         self._options: dict[str, Any] = {
             "method": method,
             "init": init,
@@ -91,7 +117,53 @@ class PoseProcessor:
             "search_range": search_range,
             "max_iter": max_iter,
             "propagate_sigma": propagate_sigma,
+            "p_value_min": p_value_min,
+            "max_rejected": max_rejected,
         }
+        if state is not None:
+            self._resume(state)
+
+    def state(self) -> dict[str, Any]:
+        """What the next chunk depends on, as a small JSON-serialisable dict.
+
+        Returns
+        -------
+        dict
+            ``version`` (1), ``frames_done`` (frames processed so far),
+            ``track_pose`` (the last accepted pose, 6 numbers in mm and deg, or
+            None) and ``track_frame`` (its frame number, or None) of
+            ``init="track"``, and ``start`` (the start of the next chunk, or
+            None for nominal; changes with ``carry_start``).
+        """
+        pose, frame = self.track_from if self.track_from is not None else (None, None)
+        return {
+            "version": 1,
+            "frames_done": int(self.frames_done),
+            "track_pose": None if pose is None else [float(v) for v in pose],
+            "track_frame": None if frame is None else int(frame),
+            "start": None if self.start is None else [float(v) for v in self.start],
+        }
+
+    def _resume(self, state: dict[str, Any]) -> None:
+        try:
+            if state.get("version") != 1:
+                raise ValueError(f"version {state.get('version')!r}, expected 1")
+            pose, frame = state["track_pose"], state["track_frame"]
+            if (pose is None) != (frame is None):
+                raise ValueError("track_pose and track_frame go together")
+            if pose is not None:
+                arr = np.asarray(pose, dtype=float)
+                if arr.shape != (6,) or not np.isfinite(arr).all():
+                    raise ValueError(f"track_pose: expected 6 finite numbers, got {pose!r}")
+                self.track_from = (arr, int(frame))
+            if state["start"] is not None:
+                start = np.asarray(state["start"], dtype=float)
+                if start.shape != (6,) or not np.isfinite(start).all():
+                    raise ValueError(f"start: expected 6 finite numbers, got {state['start']!r}")
+                self.start = start
+            self.frames_done = int(state["frames_done"])
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise InputError(f"PoseProcessor state: {exc}") from None
 
     def process(self, frames: SpotFrames) -> PoseResult:
         """Solve one chunk of frames.
@@ -106,7 +178,17 @@ class PoseProcessor:
         PoseResult
             F frames, with the frames' numbers, times and bad-input messages.
         """
-        res = solve_poses(self.layout, frames, start=self.start, **self._options)
+        res, track_from, _ = _solve_poses(
+            self.layout,
+            frames,
+            start=self.start,
+            bad_input=None,
+            track_from=self.track_from,
+            **self._options,
+        )
+        if self._options["init"] == "track":
+            self.track_from = track_from
+        self.frames_done += len(frames)
         if self.carry_start:
             good = np.flatnonzero(np.isin(res.status, _GOOD))
             if good.size:
@@ -173,6 +255,7 @@ def solve_chunked(
     Returns
     -------
     PoseResult
-        Identical to ``solve_poses(layout, frames, **options)``.
+        Identical to ``solve_poses(layout, frames, **options)`` (for
+        ``init="track"`` too: the tracked pose is carried across chunks).
     """
     return PoseProcessor(layout, **options).process_all(frames, chunk_frames, progress)
