@@ -284,3 +284,77 @@ def test_refused_design_writes_no_file_and_fix_is_for_ml_only(run, tmp_path):
     cal.write_text("beam,x_mm,y_mm,z_mm\nl1,0,0,0\nl1,0,0,1\nl1,0,0,2\n")
     r = run("psd", "fit-beams", cal, "--towards", "0,0,0", "-o", tmp_path / "b.toml", code=2)
     assert "--towards: expected the direction the light travels" in r.stderr
+
+
+def _table_bytes(path):
+    """A CSV's bytes; a Parquet file's contents (its row groups follow the chunks)."""
+    if path.suffix == ".csv":
+        return path.read_bytes()
+    from antenna_metrology.io import POSES, read_table
+
+    table = read_table(path, POSES)
+    return {k: np.asarray(v).tobytes() if np.asarray(v).dtype != object else list(v)
+            for k, v in table.columns.items()}  # fmt: skip
+
+
+def _spots_file(tmp_path, telescope, suffix):
+    """30 frames of a slow walk with noise and dropouts, a gap (frames 15-19
+    missing) and a frame with an unknown beam: 12 rows a frame."""
+    from antenna_metrology.io import SPOTS, write_table
+    from antenna_metrology.psd import simulate_spots
+
+    rng = np.random.default_rng(5)
+    n = 30
+    steps = np.column_stack([rng.normal(0, 0.05, (n, 3)), rng.normal(0, 5e-4, (n, 3))])
+    truth = compose(telescope.body_nominal, np.cumsum(steps, 0))
+    cols = simulate_spots(telescope, truth, np.arange(n) * 0.1, dropout_probability=0.02, seed=2)
+    cols["frame"] = np.where(cols["frame"] >= 15, cols["frame"] + 5, cols["frame"])
+    cols["beam"] = np.where((cols["frame"] == 7) & (cols["beam"] == "b11"), "nope", cols["beam"])
+    path = tmp_path / f"walk{suffix}"
+    write_table(path, SPOTS, cols)
+    return path
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".parquet"])
+def test_solve_in_chunks_equals_the_whole_file(run, cfg, tmp_path, telescope, suffix):
+    spots = _spots_file(tmp_path, telescope, suffix)
+    outs = {}
+    # 1 row, a prime, one frame exactly (12 rows), a size that splits frames,
+    # larger than the file
+    for rows in (1, 7, 12, 13, 10**6):
+        out = tmp_path / f"poses-{rows}{suffix}"
+        r = run("psd", "solve", cfg / "telescope-110m.toml", spots, "-o", out,
+                "--chunk-rows", rows, "--chunk", 4, "--json")  # fmt: skip
+        outs[rows] = (_table_bytes(out), json.loads(r.output))
+    whole_bytes, whole_doc = outs[10**6]
+    assert whole_doc["frames"] == 30 and whole_doc["statuses"]["bad-input"] == 1
+    assert whole_doc["problems"]["7"].startswith("unknown beam")
+    for rows, (data, doc) in outs.items():
+        assert data == whole_bytes, rows
+        doc["output"] = whole_doc["output"]
+        assert doc == whole_doc, rows
+
+
+def test_solve_track_default_matches_rigid_init(run, cfg, tmp_path, telescope):
+    spots = _spots_file(tmp_path, telescope, ".csv")
+    docs = {}
+    for init in ("track", "rigid"):
+        r = run("psd", "solve", cfg / "telescope-110m.toml", spots, "--init", init, "--json")
+        docs[init] = json.loads(r.output)
+    track, rigid = docs["track"], docs["rigid"]
+    assert track["statuses"] == rigid["statuses"]
+    for a, b in zip(track["poses"], rigid["poses"], strict=True):
+        assert a["status"] == b["status"]
+        if a["status"] != "ok":
+            continue
+        # both converge to a Newton decrement of 1e-8: within 1e-3 sigma of each other
+        for k in POSE_FIELDS:
+            assert abs(a[k] - b[k]) <= 1e-3 * b["s" + k] + 1e-12, (a["frame"], k)
+
+
+def test_solve_rows_out_of_frame_order_exit_2(run, cfg, tmp_path, telescope):
+    spots = _spots_file(tmp_path, telescope, ".csv")
+    lines = spots.read_text().splitlines()
+    spots.write_text("\n".join([lines[0], *lines[13:25], *lines[1:13], *lines[25:]]) + "\n")
+    r = run("psd", "solve", cfg / "telescope-110m.toml", spots, code=2)
+    assert "order" in r.stderr or "decreas" in r.stderr, r.stderr

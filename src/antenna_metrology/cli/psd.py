@@ -16,7 +16,6 @@ from .common import (
     config_section,
     emit_json,
     parse_numbers,
-    progress,
     write_toml,
 )
 
@@ -197,18 +196,42 @@ def simulate(config, poses_file, relative, noise_um, dropout, seed, output, plot
     help="rigid/paper: skip the propagation of the noise through the method (64 runs per "
     "frame); sigma is then not given (NaN), never the ml bound in its place.",
 )
-@click.option("--init", type=click.Choice(["rigid", "start"]), default="rigid", show_default=True)
+@click.option(
+    "--init",
+    type=click.Choice(["track", "rigid", "start"]),
+    default="track",
+    show_default=True,
+    help="Method ml: track = each frame from the previous frame's pose, the rigid start "
+    "at the first frame, after a gap or a frame without a good pose, and when the fit "
+    "fails the fit test (docs/psd.md); rigid = every frame from all rigid candidates "
+    "(also lists alternative minima, 10-30x slower); start = every frame from the "
+    "nominal pose.",
+)
 @click.option(
     "--fix",
     default="",
     help="Pose components held exactly at the start value, which here is the nominal "
     "body pose (body_nominal), e.g. rx_deg,ry_deg. Method ml only.",
 )
-@click.option("--chunk", type=click.IntRange(1), default=5000, show_default=True)
+@click.option(
+    "--chunk",
+    type=click.IntRange(1),
+    default=5000,
+    show_default=True,
+    help="Frames per solver call (bounds the solver's memory).",
+)
+@click.option(
+    "--chunk-rows",
+    type=click.IntRange(1),
+    default=65536,
+    show_default=True,
+    help="Rows of SPOTS read at a time (bounds the memory; results do not depend on it).",
+)
 @click.option(
     "--plot",
     type=click.Path(dir_okay=False, path_type=Path),
-    help="Write a figure of the pose against time with its one-sigma band (PNG).",
+    help="Write a figure of the pose against time with its one-sigma band (PNG; keeps "
+    "every frame's result in memory).",
 )
 @click.option(
     "--truth",
@@ -222,52 +245,77 @@ def simulate(config, poses_file, relative, noise_um, dropout, seed, output, plot
 )
 @click.option("--json", "as_json", is_flag=True)
 def solve(
-    config, spots, output, method, no_sigma, init, fix, chunk, plot, truth, relative, as_json
+    config,
+    spots,
+    output,
+    method,
+    no_sigma,
+    init,
+    fix,
+    chunk,
+    chunk_rows,
+    plot,
+    truth,
+    relative,
+    as_json,
 ):
-    """Solve the subreflector pose of every frame in SPOTS."""
-    from ..io import POSES, SPOTS, read_table, write_table
-    from ..psd import SpotFrames, solve_chunked
+    """Solve the subreflector pose of every frame in SPOTS.
+
+    SPOTS is read and solved chunk by chunk (its rows in frame order), and the
+    poses are written as they come: memory stays bounded by the chunk sizes.
+    """
+    from ..io import POSES, SPOTS
+    from ..io.tables import TableWriter, iter_table
+    from ..psd import PoseProcessor, PoseResult, RunSummary
+    from ..psd.lm import prefer_compiled
 
     with bad_input_exits():
         if fix and method != "ml":
             raise InputError(f"--fix applies to --method ml only, not {method}")
-        lay = _layout(config)
-        table = read_table(spots, SPOTS)
-        if len(table) == 0:
-            raise InputError(f"no frames in {spots}")
         if relative and not truth:
             raise InputError("--relative applies to --truth: give --truth POSES.csv")
-        frames = SpotFrames.from_columns(lay, table.columns, source=str(spots))
-        true_poses = _truth_poses(truth, frames.frame) if truth else None
-        if true_poses is not None and relative:
-            from ..frames import compose
-
-            true_poses = compose(lay.body_nominal, true_poses)
-        res = solve_chunked(
+        lay = _layout(config)
+        # the compiled kernel is loaded up front when the whole file is worth it,
+        # so that every chunk takes the same path (docs/psd.md)
+        frames_guess = _frames_estimate(spots, len(lay.beam_names))
+        prefer_compiled(frames_guess, tracked=init == "track" and method == "ml")
+        proc = PoseProcessor(
             lay,
-            frames,
-            chunk_frames=chunk,
-            progress=progress(not as_json),
             method=method,
             init=init,
             fixed=[f for f in fix.split(",") if f],
             propagate_sigma=not no_sigma,
         )
-    if output:
-        with bad_input_exits():
-            write_table(output, POSES, res.columns())
+        summary = RunSummary()
+        kept: list[PoseResult] = []
+        keep = bool(plot or truth)
+        with TableWriter(output, POSES) if output else _NoWriter() as writer:
+            for frames in _spot_chunks(lay, spots, SPOTS, iter_table, chunk_rows):
+                res = proc.process_all(frames, chunk_frames=chunk)
+                writer.write(res.columns())
+                summary.add(res)
+                if keep:
+                    kept.append(res)
+            if summary.frames == 0:
+                raise InputError(f"no frames in {spots}")
+        res = PoseResult.concatenate(kept) if keep else None
+        true_poses = _truth_poses(truth, res.frame) if truth else None
+        if true_poses is not None and relative:
+            from ..frames import compose
+
+            true_poses = compose(lay.body_nominal, true_poses)
     if plot:
         from ..report.psd import plot_pose_errors
 
         with bad_input_exits():
             plot.parent.mkdir(parents=True, exist_ok=True)
             plot_pose_errors(res, true_poses, path=plot)
-    summary = res.as_dict()
+    doc_all = summary.as_dict()
     doc = {
-        **{k: summary.pop(k) for k in ("frames", "method", "statuses")},
+        **{k: doc_all.pop(k) for k in ("frames", "method", "statuses")},
         "output": str(output) if output else None,
         "plot": str(plot) if plot else None,
-        **summary,
+        **doc_all,
     }
     if as_json:
         emit_json(doc)
@@ -297,11 +345,68 @@ def solve(
                 )
     for w in doc["warnings"]:
         click.echo(f"antmet: warning: {w}", err=True)
-    if not (res.status == "ok").any() and (res.status == "bad-input").all():
+    counts = doc["statuses"]
+    if counts.get("bad-input", 0) == doc["frames"]:
         # nothing could be read as a spot: the file is wrong, not the frames
         first = next(iter(doc["problems"].values()), "")
         click.echo(f"antmet: error: {spots}: every frame is bad input; first: {first}", err=True)
         sys.exit(EXIT_BAD_INPUT)
+
+
+class _NoWriter:
+    """Stands in for a TableWriter when no output is asked for."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def write(self, columns) -> None:
+        pass
+
+
+def _frames_estimate(path: Path, spots_per_frame: int) -> int:
+    """About how many frames a spots file holds (Parquet: its row count; CSV: its
+    size at about 40 bytes a row); 0 if it cannot be told."""
+    try:
+        if path.suffix.lower() in (".parquet", ".pq"):
+            import pyarrow.parquet as pq
+
+            rows = pq.ParquetFile(path).metadata.num_rows
+        else:
+            rows = path.stat().st_size // 40
+    except Exception:  # the reader reports the real problem
+        return 0
+    return int(rows) // max(spots_per_frame, 1)
+
+
+def _spot_chunks(lay, path: Path, schema, iter_table, chunk_rows: int):
+    """SpotFrames of the file chunk by chunk, every frame whole: the rows of a
+    chunk's last frame are held back and go with the next chunk (the reader
+    checks that the rows come in frame order)."""
+    from ..psd import SpotFrames
+
+    pending: dict[str, np.ndarray] | None = None
+    pending_row = 0
+    for table in iter_table(path, schema, chunk_rows=chunk_rows):
+        if len(table) == 0:
+            continue
+        cols = {k: np.asarray(v) for k, v in table.columns.items()}
+        first_row = table.first_row
+        if pending is not None:
+            cols = {k: np.concatenate([pending[k], cols[k]]) for k in cols}
+            first_row = pending_row
+        frame = cols["frame"]
+        cut = int(np.searchsorted(frame, frame[-1], side="left"))
+        pending = {k: v[cut:] for k, v in cols.items()}
+        pending_row = first_row + cut
+        if cut:
+            yield SpotFrames.from_columns(
+                lay, {k: v[:cut] for k, v in cols.items()}, source=str(path), first_row=first_row
+            )
+    if pending is not None:
+        yield SpotFrames.from_columns(lay, pending, source=str(path), first_row=pending_row)
 
 
 def _truth_poses(path: Path, frame: np.ndarray) -> np.ndarray:

@@ -19,7 +19,7 @@ Cramer-Rao bound (``crlb``), the simulator (``simulate``) and array design
 (``design``).
 """
 
-from .batch import PoseProcessor, solve_chunked
+from .batch import PoseProcessor, RunSummary, solve_chunked
 from .calibration import BeamFit, fit_beam, fit_beams
 from .crlb import Bound, crlb
 from .data import SpotFrames, spots_to_frames
@@ -46,6 +46,7 @@ __all__ = [
     "LayoutEvaluation",
     "PoseProcessor",
     "PoseResult",
+    "RunSummary",
     "SpotFrames",
     "SpotSolutions",
     "build_layout",

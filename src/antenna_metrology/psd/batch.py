@@ -33,9 +33,9 @@ from numpy.typing import ArrayLike
 from ..errors import InputError
 from .data import SpotFrames
 from .model import Layout
-from .solve import INITS, METHODS, PoseResult, _solve_poses
+from .solve import INITS, METHODS, PoseResult, _fit_warnings, _solve_poses
 
-__all__ = ["PoseProcessor", "solve_chunked"]
+__all__ = ["PoseProcessor", "RunSummary", "solve_chunked"]
 
 #: statuses whose pose can seed the next chunk
 _GOOD = ("ok", "ambiguous")
@@ -259,3 +259,86 @@ def solve_chunked(
         ``init="track"`` too: the tracked pose is carried across chunks).
     """
     return PoseProcessor(layout, **options).process_all(frames, chunk_frames, progress)
+
+
+class RunSummary:
+    """:meth:`.solve.PoseResult.as_dict` of a whole run, built chunk by chunk.
+
+    Keeps per frame only chi^2, degrees of freedom and the rejected spots (for
+    :meth:`~.solve.PoseResult.fit_warnings`: 24 bytes a frame), the messages of
+    frames that have one, and the first ``max_poses + 1`` frames' results
+    (their ``poses`` list); so the summary of a long run costs little memory,
+    and :meth:`as_dict` equals the whole run's ``as_dict()``.
+
+    Parameters
+    ----------
+    max_poses : int
+        As :meth:`.solve.PoseResult.as_dict`.
+    """
+
+    def __init__(self, max_poses: int = 100) -> None:
+        self.max_poses = int(max_poses)
+        self.frames = 0
+        self.method: str | None = None
+        self.sigma_source: str | None = None
+        self._counts: dict[str, int] = {}
+        self._alternatives: dict[int, list] = {}
+        self._problems: dict[int, str] = {}
+        self._rejected: dict[int, str] = {}
+        self._chi2: list[np.ndarray] = []
+        self._dof: list[np.ndarray] = []
+        self._rej: list[np.ndarray] = []
+        self._head: list[PoseResult] | None = []
+
+    def add(self, res: PoseResult) -> None:
+        """Take one chunk's result (chunks in order).
+
+        Parameters
+        ----------
+        res : PoseResult
+        """
+        if len(res) == 0:
+            return
+        self.frames += len(res)
+        self.method = res.method
+        self.sigma_source = res.sigma_source
+        for k, v in res.status_counts().items():
+            self._counts[k] = self._counts.get(k, 0) + v
+        for f, a in res.alternatives.items():
+            self._alternatives[int(res.frame[f])] = np.asarray(a).tolist()
+        for f, m in zip(res.frame, res.message, strict=True):
+            if m:
+                self._problems[int(f)] = str(m)
+        for f, m in zip(res.frame, res.rejected, strict=True):
+            if m:
+                self._rejected[int(f)] = str(m)
+        self._chi2.append(np.asarray(res.chi2, dtype=float))
+        self._dof.append(np.asarray(res.dof))
+        self._rej.append(np.asarray(res.rejected, dtype=object))
+        if self._head is not None:
+            self._head.append(res)
+            if self.frames > self.max_poses:
+                self._head = None
+
+    def as_dict(self) -> dict[str, Any]:
+        """The run's summary, as :meth:`.solve.PoseResult.as_dict` of all frames.
+
+        Returns
+        -------
+        dict
+        """
+        if self._head:
+            return PoseResult.concatenate(self._head).as_dict(self.max_poses)
+        cat = lambda a, dt: np.concatenate(a) if a else np.zeros(0, dt)  # noqa: E731
+        return {
+            "frames": self.frames,
+            "method": self.method,
+            "sigma_source": self.sigma_source,
+            "statuses": {k: self._counts[k] for k in sorted(self._counts)},
+            "warnings": _fit_warnings(
+                cat(self._chi2, float), cat(self._dof, np.int64), cat(self._rej, object)
+            ),
+            "alternatives": dict(self._alternatives),
+            "problems": dict(self._problems),
+            "rejected": dict(self._rejected),
+        }

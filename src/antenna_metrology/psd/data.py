@@ -89,10 +89,16 @@ class SpotFrames:
         prior_pose: ArrayLike | None = None,
         gate_mm: float = 1.0,
         source: str = "spots",
+        first_row: int = 0,
     ) -> SpotFrames:
         """:func:`spots_to_frames` as a constructor (same parameters)."""
         return spots_to_frames(
-            layout, columns, prior_pose=prior_pose, gate_mm=gate_mm, source=source
+            layout,
+            columns,
+            prior_pose=prior_pose,
+            gate_mm=gate_mm,
+            source=source,
+            first_row=first_row,
         )
 
     def __len__(self) -> int:
@@ -128,6 +134,7 @@ def spots_to_frames(
     prior_pose: ArrayLike | None = None,
     gate_mm: float = 1.0,
     source: str = "spots",
+    first_row: int = 0,
 ) -> SpotFrames:
     """Group spot rows into frames and slots.
 
@@ -143,6 +150,9 @@ def spots_to_frames(
         Largest distance between a spot and its assigned prediction.
     source : str
         Name used in error messages.
+    first_row : int
+        0-based row of the first of these rows in their file (a chunk's
+        offset), for the row numbers of the messages.
 
     Returns
     -------
@@ -172,7 +182,7 @@ def spots_to_frames(
     for i, name in enumerate(det):
         if name not in names:
             raise InputError(
-                f"{source}: row {i + 1}: detector {name!r} is not in the "
+                f"{source}: row {first_row + i + 1}: detector {name!r} is not in the "
                 f"configuration (expected one of {list(layout.detector_names)})"
             )
         det_idx[i] = names[name]

@@ -241,36 +241,7 @@ class PoseResult(Result):
         -------
         list of str
         """
-        out: list[str] = []
-        use = np.isfinite(self.chi2) & (self.dof > 0)
-        n = int(use.sum())
-        if n < min_frames:
-            return out
-        ratio = self.chi2[use] / self.dof[use]
-        med = float(np.median(ratio))
-        spread = 1.2533 * np.sqrt(2.0 / float(np.median(self.dof[use]))) / np.sqrt(n)
-        if med > max(1.0 + 5.0 * spread, 1.2):
-            out.append(
-                f"the spot residuals are larger than the configured noise: median chi2/dof "
-                f"{med:.2f} over {n} frames, as if the noise were at least {np.sqrt(med):.2f}x "
-                f"the configured one (at least: the robust re-solve lowers chi2); the reported "
-                f"sigma is understated by about that factor (check [psd] noise_um, or a "
-                f"detector's mounting)"
-            )
-        rejected = self.rejected[use] != ""
-        frac = float(rejected.mean())
-        if n >= 50 and frac > 0.01:
-            spots, counts = np.unique(
-                [r for m in self.rejected[use][rejected] for r in str(m).split(";")],
-                return_counts=True,
-            )
-            top = int(np.argmax(counts))
-            out.append(
-                f"{100 * frac:.1f} % of {n} frames needed a spot rejected (about 0.1 % under the "
-                f"configured noise); most often {spots[top]} ({int(counts[top])} frames): a "
-                f"faulty beam or detector, or noise larger than configured"
-            )
-        return out
+        return _fit_warnings(self.chi2, self.dof, self.rejected, min_frames)
 
     def as_dict(self, max_poses: int = 100) -> dict[str, Any]:
         """Summary for JSON (``antmet psd solve --json``).
@@ -393,6 +364,40 @@ _PER_FRAME = (
     "p_value",
     "rejected",
 )
+
+
+def _fit_warnings(chi2, dof, rejected, min_frames: int = 20) -> list[str]:
+    """:meth:`PoseResult.fit_warnings` on the arrays (chi2, dof, rejected) of a run."""
+    out: list[str] = []
+    use = np.isfinite(chi2) & (dof > 0)
+    n = int(use.sum())
+    if n < min_frames:
+        return out
+    ratio = chi2[use] / dof[use]
+    med = float(np.median(ratio))
+    spread = 1.2533 * np.sqrt(2.0 / float(np.median(dof[use]))) / np.sqrt(n)
+    if med > max(1.0 + 5.0 * spread, 1.2):
+        out.append(
+            f"the spot residuals are larger than the configured noise: median chi2/dof "
+            f"{med:.2f} over {n} frames, as if the noise were at least {np.sqrt(med):.2f}x "
+            f"the configured one (at least: the robust re-solve lowers chi2); the reported "
+            f"sigma is understated by about that factor (check [psd] noise_um, or a "
+            f"detector's mounting)"
+        )
+    rejected = rejected[use] != ""
+    frac = float(rejected.mean())
+    if n >= 50 and frac > 0.01:
+        spots, counts = np.unique(
+            [r for m in rejected[use][rejected] for r in str(m).split(";")],
+            return_counts=True,
+        )
+        top = int(np.argmax(counts))
+        out.append(
+            f"{100 * frac:.1f} % of {n} frames needed a spot rejected (about 0.1 % under the "
+            f"configured noise); most often {spots[top]} ({int(counts[top])} frames): a "
+            f"faulty beam or detector, or noise larger than configured"
+        )
+    return out
 
 
 def _num(v) -> float | None:
