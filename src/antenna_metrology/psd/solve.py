@@ -58,6 +58,14 @@ METHODS: tuple[str, ...] = ("ml", "rigid", "paper")
 INITS: tuple[str, ...] = ("rigid", "start", "track")
 #: Frame number of "no previous good pose" in the tracker.
 _NO_FRAME = -(2**62)
+#: ``init="track"``: a tracked fit whose chi^2 p-value is below this (or below
+#: the fit test's ``p_value_min`` if that is lower) is taken for a wrong minimum
+#: and the frame is solved from all rigid candidates; a pose at least this
+#: likely seeds the next frame. Under the configured noise a right minimum
+#: falls below it once in 1e6 frames (the fit test's 1e-3 would send one frame
+#: in 500 through the fallback, at 15 ms each); a wrong minimum or a bad spot
+#: gives chi^2 of thousands (p < 1e-100).
+TRACK_P_VALUE_MIN = 1e-6
 FloatArray = NDArray[np.float64]
 
 _DEG = np.pi / 180.0
@@ -820,14 +828,14 @@ def _ml_track(
 ) -> tuple[_Solved, NDArray[np.bool_], tuple[FloatArray, int]]:
     """Tracking: each solvable frame by LM from the previous frame's accepted pose
     (:class:`.lm.Tracker`); a frame with no accepted previous frame (the first,
-    after a gap, after a frame without a good pose) or whose tracked fit fails
-    the fit test (chi^2 p-value < ``p_min``), misses a detector or leaves the
-    search range is solved as ``init="rigid"`` does, alone. A pose is accepted
-    (seeds the next frame) if its fit passes the test before any robust
-    re-solve. Returns the solution, the frames that fell back, and the last
+    after a gap, after a frame without a good pose) or whose tracked fit is
+    poor (chi^2 p-value below ``min(p_min, TRACK_P_VALUE_MIN)``), misses a
+    detector or leaves the search range is solved as ``init="rigid"`` does,
+    alone. A pose is accepted (seeds the next frame) if its fit passes that test
+    before any robust re-solve. Returns the solution, the frames that fell back, and the last
     accepted (pose, frame number)."""
     n = p.n
-    chi2_max = _chi2_max(p, p_min)
+    chi2_max = _chi2_max(p, min(p_min, TRACK_P_VALUE_MIN))
     problem = LmProblem(
         p.layout,
         p.sd,
@@ -1267,9 +1275,10 @@ def solve_poses(
         from the previous frame's solution (frames in time order), falling back
         to ``"rigid"`` for a frame whose previous frame number has no accepted
         pose (the first frame, a gap, a bad or poor frame before it) or whose
-        tracked fit fails the fit test (chi^2 p-value below ``p_value_min``),
+        tracked fit is poor (chi^2 p-value below ``TRACK_P_VALUE_MIN`` = 1e-6,
+        or ``p_value_min`` if lower: a wrong minimum or a bad spot, not noise),
         misses a detector or leaves the search range. A pose is accepted if its
-        fit passes the test before the robust re-solve. On clean data the
+        fit passes that test before the robust re-solve. On clean data the
         result is the ``"rigid"`` one to the convergence tolerance (a Newton
         decrement of 1e-8: 1e-4 sigma) without its ambiguity check between
         fallbacks; 10-30x faster.
