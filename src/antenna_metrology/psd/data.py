@@ -127,6 +127,17 @@ class SpotFrames:
         )
 
 
+class _Index(dict):
+    """Name -> index, ``missing`` for an unknown name (a C-speed lookup per row)."""
+
+    def __init__(self, names, missing: int, extra=None):
+        super().__init__({n: i for i, n in enumerate(names)}, **(extra or {}))
+        self.missing = missing
+
+    def __missing__(self, key):
+        return self.missing
+
+
 def spots_to_frames(
     layout: Layout,
     columns: Mapping[str, ArrayLike],
@@ -177,17 +188,18 @@ def spots_to_frames(
     beam = np.asarray(columns["beam"], dtype=object)
     u = np.asarray(columns["u_mm"], dtype=float)
     v = np.asarray(columns["v_mm"], dtype=float)
-    det_idx = np.empty(det.size, dtype=np.int64)
-    names = {n: i for i, n in enumerate(layout.detector_names)}
-    for i, name in enumerate(det):
-        if name not in names:
-            raise InputError(
-                f"{source}: row {first_row + i + 1}: detector {name!r} is not in the "
-                f"configuration (expected one of {list(layout.detector_names)})"
-            )
-        det_idx[i] = names[name]
-    beams = {n: i for i, n in enumerate(layout.beam_names)}
-    beam_idx = np.array([beams.get(b, -2) if b != "" else -1 for b in beam], dtype=np.int64)
+    det_idx = np.fromiter(
+        map(_Index(layout.detector_names, -1).__getitem__, det), np.int64, det.size
+    )
+    if (det_idx < 0).any():
+        i = int(np.flatnonzero(det_idx < 0)[0])
+        raise InputError(
+            f"{source}: row {first_row + i + 1}: detector {det[i]!r} is not in the "
+            f"configuration (expected one of {list(layout.detector_names)})"
+        )
+    beam_idx = np.fromiter(
+        map(_Index(layout.beam_names, -2, {"": -1}).__getitem__, beam), np.int64, beam.size
+    )
 
     frames, inv = np.unique(frame, return_inverse=True)
     n_f = frames.size
