@@ -477,3 +477,68 @@ def track(problem, out, i0, frame_no, seed, seed_frame, chi2_max, solvable, sear
         clean=True,
     )
     return int(stop), seed_out[:6].copy(), int(seed_out[6])
+
+
+@_jit
+def _inv_frames(a, out):
+    """Inverse of each (k, k) matrix by LU with partial pivoting (LAPACK's gesv
+    algorithm); inf where a pivot is exactly zero (singular)."""
+    n, k = a.shape[0], a.shape[1]
+    lu = np.zeros((k, k))
+    piv = np.zeros(k, dtype=np.int64)
+    col = np.zeros(k)
+    for f in range(n):
+        for i in range(k):
+            for j in range(k):
+                lu[i, j] = a[f, i, j]
+        singular = False
+        for c in range(k):
+            p = c
+            for i in range(c + 1, k):
+                if abs(lu[i, c]) > abs(lu[p, c]):
+                    p = i
+            piv[c] = p
+            if p != c:
+                for j in range(k):
+                    lu[c, j], lu[p, j] = lu[p, j], lu[c, j]
+            if lu[c, c] == 0.0 or not math.isfinite(lu[c, c]):
+                singular = True
+                break
+            for i in range(c + 1, k):
+                lu[i, c] /= lu[c, c]
+                m = lu[i, c]
+                if m != 0.0:
+                    for j in range(c + 1, k):
+                        lu[i, j] -= m * lu[c, j]
+        if singular:
+            for i in range(k):
+                for j in range(k):
+                    out[f, i, j] = np.inf
+            continue
+        for e in range(k):
+            for i in range(k):
+                col[i] = 1.0 if i == e else 0.0
+            for c in range(k):  # the row swaps, in order
+                p = piv[c]
+                if p != c:
+                    col[c], col[p] = col[p], col[c]
+            for i in range(k):  # L y = P e
+                acc = col[i]
+                for j in range(i):
+                    acc -= lu[i, j] * col[j]
+                col[i] = acc
+            for i in range(k - 1, -1, -1):  # U x = y
+                acc = col[i]
+                for j in range(i + 1, k):
+                    acc -= lu[i, j] * col[j]
+                col[i] = acc / lu[i, i]
+            for i in range(k):
+                out[f, i, e] = col[i]
+
+
+def inverse(a):
+    """Inverse of each matrix of ``a`` (N, k, k); inf for an exactly singular one."""
+    a = np.ascontiguousarray(a, dtype=float)
+    out = np.empty_like(a)
+    _inv_frames(a, out)
+    return out

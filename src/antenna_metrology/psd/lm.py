@@ -35,6 +35,7 @@ __all__ = [
     "LmProblem",
     "LmSolution",
     "Tracker",
+    "inverse",
     "lm",
     "lm_numpy",
     "prefer_compiled",
@@ -156,6 +157,34 @@ class LmSolution(NamedTuple):
     iterations: NDArray[np.int64]
     uv_mm: FloatArray | None = None
     inside: NDArray[np.bool_] | None = None
+
+
+def inverse(a: FloatArray) -> FloatArray:
+    """Inverse of each matrix of a batch; inf for a singular one.
+
+    The compiled kernel's LU when it is loaded (:func:`prefer_compiled`), else
+    ``numpy.linalg.inv`` (frame by frame after a singular one).
+
+    Parameters
+    ----------
+    a : ndarray, shape (N, k, k)
+
+    Returns
+    -------
+    ndarray, shape (N, k, k)
+    """
+    if _KERNEL is not None and _compiled.available():
+        return _KERNEL.inverse(a)
+    try:
+        return np.linalg.inv(a)
+    except np.linalg.LinAlgError:
+        out = np.empty_like(a)
+        for f in range(a.shape[0]):
+            try:
+                out[f] = np.linalg.inv(a[f])
+            except np.linalg.LinAlgError:
+                out[f] = np.inf
+        return out
 
 
 def lm(problem: LmProblem, *, want_pred: bool = False) -> LmSolution:

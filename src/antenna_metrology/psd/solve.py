@@ -46,7 +46,7 @@ from ..frames import POSE_FIELDS
 from ..results import Result
 from .candidates import candidate_poses, joint_fit, reconstruct_candidates, within, wrap_deg
 from .data import SpotFrames, spots_to_frames
-from .lm import LmProblem, LmSolution, Tracker, lm
+from .lm import LmProblem, LmSolution, Tracker, inverse, lm
 from .model import Layout, check_slots
 
 __all__ = ["METHODS", "PoseResult", "solve_poses"]
@@ -1007,15 +1007,7 @@ def _covariance(p: _Frames, pose: FloatArray, jtj: FloatArray) -> FloatArray:
     k_free = int(free.sum())
     n_inv = np.full_like(normed, np.nan)
     if have.any():
-        sub = np.where(have[:, None, None], normed, np.eye(k_free))
-        try:
-            n_inv[:] = np.linalg.inv(sub)
-        except np.linalg.LinAlgError:
-            for f in range(n_frames):
-                try:
-                    n_inv[f] = np.linalg.inv(sub[f])
-                except np.linalg.LinAlgError:
-                    n_inv[f] = np.inf
+        n_inv[:] = inverse(np.where(have[:, None, None], normed, np.eye(k_free)))
     with np.errstate(invalid="ignore", over="ignore"):
         cond = np.sqrt((normed * normed).sum((1, 2)) * (n_inv * n_inv).sum((1, 2)))
     cond = np.where(have & np.isfinite(cond), cond, np.inf)
@@ -1139,8 +1131,14 @@ def _finish(
         rejected = _robust(p, s, p_min, max_rejected)
         dof = _dof(p)
         if (rejected != "").any():
-            s.predicted = None  # some poses moved: predict again
-            for f in np.flatnonzero(rejected != ""):
+            moved = np.flatnonzero(rejected != "")
+            if s.predicted is not None:  # those poses moved: predict them again
+                pred, inside = s.predicted[0].copy(), s.predicted[1].copy()
+                for f in moved:  # frame by frame: the same numbers in any chunk
+                    pr, _, ins, _ = p.layout.predict(s.pose[f : f + 1], p.sd, p.sb)
+                    pred[f], inside[f] = pr[0], ins[0]
+                s.predicted = (pred, inside)
+            for f in moved:
                 s.alternatives.pop(int(f), None)
                 if p.status[f] == "ambiguous":
                     p.status[f], p.message[f] = "ok", ""
