@@ -306,12 +306,10 @@ class RunSummary:
             self._counts[k] = self._counts.get(k, 0) + v
         for f, a in res.alternatives.items():
             self._alternatives[int(res.frame[f])] = np.asarray(a).tolist()
-        for f, m in zip(res.frame, res.message, strict=True):
-            if m:
-                self._problems[int(f)] = str(m)
-        for f, m in zip(res.frame, res.rejected, strict=True):
-            if m:
-                self._rejected[int(f)] = str(m)
+        for i in np.flatnonzero(res.message != ""):
+            self._problems[int(res.frame[i])] = str(res.message[i])
+        for i in np.flatnonzero(res.rejected != ""):
+            self._rejected[int(res.frame[i])] = str(res.rejected[i])
         self._chi2.append(np.asarray(res.chi2, dtype=float))
         self._dof.append(np.asarray(res.dof))
         self._rej.append(np.asarray(res.rejected, dtype=object))

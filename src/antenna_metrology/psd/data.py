@@ -201,10 +201,17 @@ def spots_to_frames(
         map(_Index(layout.beam_names, -2, {"": -1}).__getitem__, beam), np.int64, beam.size
     )
 
-    frames, inv = np.unique(frame, return_inverse=True)
+    if frame.size and (np.diff(frame) >= 0).all():  # in frame order (a stream): no sort
+        first = np.flatnonzero(np.r_[True, frame[1:] != frame[:-1]])
+        frames = frame[first]
+        inv = np.repeat(np.arange(first.size), np.diff(np.r_[first, frame.size]))
+        # NaN-propagating minimum, as np.minimum.at below
+        t_f = np.minimum.reduceat(t, first) if t.size else np.zeros(0)
+    else:
+        frames, inv = np.unique(frame, return_inverse=True)
+        t_f = np.full(frames.size, np.inf)
+        np.minimum.at(t_f, inv, t)
     n_f = frames.size
-    t_f = np.full(n_f, np.inf)
-    np.minimum.at(t_f, inv, t)
     bad = np.zeros(n_f, dtype=bool)
     message = np.full(n_f, "", dtype=object)
     for i in np.flatnonzero(beam_idx == -2):

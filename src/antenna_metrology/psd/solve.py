@@ -820,7 +820,8 @@ def _chi2_max(p: _Frames, p_min: float) -> FloatArray:
     dof = _dof(p)
     if p_min <= 0.0:
         return np.full(p.n, np.inf)
-    return np.where(dof > 0, chdtri(np.maximum(dof, 1), p_min), np.inf)
+    values, inv = np.unique(dof, return_inverse=True)  # a few distinct dof
+    return np.where(values > 0, chdtri(np.maximum(values, 1), p_min), np.inf)[inv]
 
 
 def _ml_track(
