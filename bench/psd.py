@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import resource
 import subprocess
 import sys
 import tempfile
@@ -83,19 +82,20 @@ def write_spots(lay: Layout, path: Path, n: int, block: int = 50_000) -> Path:
 
 
 def cli(*args: str, env: dict | None = None) -> tuple[float, float]:
-    """Wall time (s) and peak RSS (MB) of ``antmet ARGS`` in a fresh child."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    """Wall time (s) and peak RSS (MB) of ``antmet ARGS`` in a fresh child
+    (its own ``ru_maxrss``, from ``os.wait4``)."""
     t0 = time.perf_counter()
-    subprocess.run(
+    child = subprocess.Popen(
         [sys.executable, "-m", "antenna_metrology.cli.main", *args],
-        check=True,
         stdout=subprocess.DEVNULL,
         env={**os.environ, **(env or {})},
     )
+    _, status, usage = os.wait4(child.pid, 0)
     wall = time.perf_counter() - t0
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    # ru_maxrss of the children is the largest so far: only a new maximum is this child's
-    return wall, max(peak, before) / 1024.0 if peak > before else float("nan")
+    child.returncode = os.waitstatus_to_exitcode(status)
+    if child.returncode != 0:
+        raise RuntimeError(f"antmet {' '.join(args)}: exit {child.returncode}")
+    return wall, usage.ru_maxrss / 1024.0
 
 
 def library(lay: Layout, n_batch: int, n_base: int) -> float:
@@ -146,8 +146,6 @@ def library(lay: Layout, n_batch: int, n_base: int) -> float:
 
 
 def end_to_end(lay: Layout, n: int, rate_kernel: float, csv: bool) -> None:
-    import tomllib  # noqa: F401
-
     cfg = TMP / "cfg"
     if not (cfg / f"{CONFIG}.toml").exists():
         subprocess.run(

@@ -46,7 +46,8 @@ def jit(f):
         return f
     import numba  # deliberately lazy (module docstring)
 
-    return numba.njit(cache=True, fastmath=False)(f)
+    # nogil: a kernel runs beside a thread that reads the next chunk (psd solve)
+    return numba.njit(cache=True, fastmath=False, nogil=True)(f)
 
 
 def _rot_from_euler(rx, ry, rz, out):

@@ -290,7 +290,8 @@ def solve(
         kept: list[PoseResult] = []
         keep = bool(plot or truth)
         with TableWriter(output, POSES) if output else _NoWriter() as writer:
-            for frames in _spot_chunks(lay, spots, SPOTS, iter_table, chunk_rows):
+            chunks = _spot_chunks(lay, spots, SPOTS, iter_table, chunk_rows)
+            for frames in _read_ahead(chunks):
                 res = proc.process_all(frames, chunk_frames=chunk)
                 writer.write(res.columns())
                 summary.add(res)
@@ -379,6 +380,49 @@ def _frames_estimate(path: Path, spots_per_frame: int) -> int:
     except Exception:  # the reader reports the real problem
         return 0
     return int(rows) // max(spots_per_frame, 1)
+
+
+def _read_ahead(chunks, depth: int = 2):
+    """The items of ``chunks``, produced by a thread up to ``depth`` ahead: the
+    next chunk is read and converted while this one is solved (Arrow and the
+    compiled kernel release the GIL). Order, results and errors are those of
+    iterating ``chunks`` directly; memory is at most ``depth + 1`` chunks."""
+    import queue
+    import threading
+
+    q: queue.Queue = queue.Queue(maxsize=depth)
+    done = object()
+    stop = threading.Event()
+
+    def work() -> None:
+        try:
+            for item in chunks:
+                while not stop.is_set():
+                    try:
+                        q.put((item, None), timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+                if stop.is_set():
+                    return
+        except BaseException as exc:  # handed to the consumer, raised there
+            q.put((done, exc))
+            return
+        q.put((done, None))
+
+    thread = threading.Thread(target=work, name="antmet-read-ahead", daemon=True)
+    thread.start()
+    try:
+        while True:
+            item, exc = q.get()
+            if exc is not None:
+                raise exc
+            if item is done:
+                return
+            yield item
+    finally:
+        stop.set()
+        thread.join(timeout=5)
 
 
 def _spot_chunks(lay, path: Path, schema, iter_table, chunk_rows: int):
