@@ -202,10 +202,10 @@ def simulate(config, poses_file, relative, noise_um, dropout, seed, output, plot
     default="track",
     show_default=True,
     help="Method ml: track = each frame from the previous frame's pose, the rigid start "
-    "at the first frame, after a gap or a frame without a good pose, and when the fit "
-    "fails the fit test (docs/psd.md); rigid = every frame from all rigid candidates "
-    "(also lists alternative minima, 10-30x slower); start = every frame from the "
-    "nominal pose.",
+    "at the first frame, after a gap or a frame without a good pose, and when the tracked "
+    "fit is poor (chi2 p-value < 1e-6: a wrong minimum or a bad spot; docs/psd.md); "
+    "rigid = every frame from all rigid candidates (also lists alternative minima; "
+    "40-130x slower); start = every frame from the nominal pose.",
 )
 @click.option(
     "--fix",

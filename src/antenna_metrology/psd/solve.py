@@ -1280,7 +1280,7 @@ def solve_poses(
         fit passes that test before the robust re-solve. On clean data the
         result is the ``"rigid"`` one to the convergence tolerance (a Newton
         decrement of 1e-8: 1e-4 sigma) without its ambiguity check between
-        fallbacks; 10-30x faster.
+        fallbacks; 40-130x faster on the telescope layout (docs/psd.md).
     max_iter : int
         Levenberg-Marquardt iterations at most (3-5 are typical).
     p_value_min : float, optional
