@@ -358,3 +358,19 @@ def test_solve_rows_out_of_frame_order_exit_2(run, cfg, tmp_path, telescope):
     spots.write_text("\n".join([lines[0], *lines[13:25], *lines[1:13], *lines[25:]]) + "\n")
     r = run("psd", "solve", cfg / "telescope-110m.toml", spots, code=2)
     assert "order" in r.stderr or "decreas" in r.stderr, r.stderr
+
+
+def test_solve_bad_row_late_in_the_file_exit_2_and_no_output(run, cfg, tmp_path, telescope):
+    # the error comes from the read-ahead thread after chunks were solved: still exit 2
+    # with the file's line, and the poses file does not appear (atomic)
+    spots = _spots_file(tmp_path, telescope, ".csv")
+    lines = spots.read_text().splitlines()
+    cells = lines[300].split(",")
+    cells[4] = "abc"  # u_mm
+    lines[300] = ",".join(cells)
+    spots.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "poses.csv"
+    r = run("psd", "solve", cfg / "telescope-110m.toml", spots, "-o", out,
+            "--chunk-rows", 13, code=2)  # fmt: skip
+    assert "line 301" in r.stderr and "u_mm" in r.stderr, r.stderr
+    assert not out.exists()
