@@ -121,3 +121,20 @@ def test_processor_arguments(telescope, rng):
         PoseProcessor(telescope).process_all(_run(telescope, rng), chunk_frames=0)
     with pytest.raises(InputError, match="no results"):
         PoseResult.concatenate([])
+
+
+@pytest.mark.parametrize("max_poses", [5, 100])
+def test_run_summary_equals_the_whole_runs_as_dict(telescope, rng, max_poses):
+    from antenna_metrology.psd import RunSummary
+
+    frames = _run(telescope, rng)
+    frames.uv_mm[12, 0, 0] += 0.05  # a spot the robust re-solve drops
+    proc = PoseProcessor(telescope, init="track")
+    parts = [proc.process(frames[s : s + 4]) for s in range(0, len(frames), 4)]
+    summary = RunSummary(max_poses=max_poses)
+    for part in parts:
+        summary.add(part)
+    whole = PoseResult.concatenate(parts)
+    assert whole.rejected[12] != ""
+    # a run of more than max_poses frames has no poses list; the rest is the same
+    assert summary.as_dict() == whole.as_dict(max_poses=max_poses)
