@@ -89,10 +89,16 @@ class SpotFrames:
         prior_pose: ArrayLike | None = None,
         gate_mm: float = 1.0,
         source: str = "spots",
+        first_row: int = 0,
     ) -> SpotFrames:
         """:func:`spots_to_frames` as a constructor (same parameters)."""
         return spots_to_frames(
-            layout, columns, prior_pose=prior_pose, gate_mm=gate_mm, source=source
+            layout,
+            columns,
+            prior_pose=prior_pose,
+            gate_mm=gate_mm,
+            source=source,
+            first_row=first_row,
         )
 
     def __len__(self) -> int:
@@ -121,6 +127,17 @@ class SpotFrames:
         )
 
 
+class _Index(dict):
+    """Name -> index, ``missing`` for an unknown name (a C-speed lookup per row)."""
+
+    def __init__(self, names, missing: int, extra=None):
+        super().__init__({n: i for i, n in enumerate(names)}, **(extra or {}))
+        self.missing = missing
+
+    def __missing__(self, key):
+        return self.missing
+
+
 def spots_to_frames(
     layout: Layout,
     columns: Mapping[str, ArrayLike],
@@ -128,6 +145,7 @@ def spots_to_frames(
     prior_pose: ArrayLike | None = None,
     gate_mm: float = 1.0,
     source: str = "spots",
+    first_row: int = 0,
 ) -> SpotFrames:
     """Group spot rows into frames and slots.
 
@@ -143,6 +161,9 @@ def spots_to_frames(
         Largest distance between a spot and its assigned prediction.
     source : str
         Name used in error messages.
+    first_row : int
+        0-based row of the first of these rows in their file (a chunk's
+        offset), for the row numbers of the messages.
 
     Returns
     -------
@@ -167,22 +188,30 @@ def spots_to_frames(
     beam = np.asarray(columns["beam"], dtype=object)
     u = np.asarray(columns["u_mm"], dtype=float)
     v = np.asarray(columns["v_mm"], dtype=float)
-    det_idx = np.empty(det.size, dtype=np.int64)
-    names = {n: i for i, n in enumerate(layout.detector_names)}
-    for i, name in enumerate(det):
-        if name not in names:
-            raise InputError(
-                f"{source}: row {i + 1}: detector {name!r} is not in the "
-                f"configuration (expected one of {list(layout.detector_names)})"
-            )
-        det_idx[i] = names[name]
-    beams = {n: i for i, n in enumerate(layout.beam_names)}
-    beam_idx = np.array([beams.get(b, -2) if b != "" else -1 for b in beam], dtype=np.int64)
+    det_idx = np.fromiter(
+        map(_Index(layout.detector_names, -1).__getitem__, det), np.int64, det.size
+    )
+    if (det_idx < 0).any():
+        i = int(np.flatnonzero(det_idx < 0)[0])
+        raise InputError(
+            f"{source}: row {first_row + i + 1}: detector {det[i]!r} is not in the "
+            f"configuration (expected one of {list(layout.detector_names)})"
+        )
+    beam_idx = np.fromiter(
+        map(_Index(layout.beam_names, -2, {"": -1}).__getitem__, beam), np.int64, beam.size
+    )
 
-    frames, inv = np.unique(frame, return_inverse=True)
+    if frame.size and (np.diff(frame) >= 0).all():  # in frame order (a stream): no sort
+        first = np.flatnonzero(np.r_[True, frame[1:] != frame[:-1]])
+        frames = frame[first]
+        inv = np.repeat(np.arange(first.size), np.diff(np.r_[first, frame.size]))
+        # NaN-propagating minimum, as np.minimum.at below
+        t_f = np.minimum.reduceat(t, first) if t.size else np.zeros(0)
+    else:
+        frames, inv = np.unique(frame, return_inverse=True)
+        t_f = np.full(frames.size, np.inf)
+        np.minimum.at(t_f, inv, t)
     n_f = frames.size
-    t_f = np.full(n_f, np.inf)
-    np.minimum.at(t_f, inv, t)
     bad = np.zeros(n_f, dtype=bool)
     message = np.full(n_f, "", dtype=object)
     for i in np.flatnonzero(beam_idx == -2):
