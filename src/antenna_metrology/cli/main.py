@@ -17,6 +17,7 @@ from .fbg import fbg as fbg_group
 from .hexapod import hexapod as hexapod_group
 from .monitor import export as export_command
 from .monitor import monitor as monitor_command
+from .monitor import reprocess as reprocess_command
 from .psd import psd as psd_group
 from .tango import tango as tango_group
 
@@ -199,6 +200,7 @@ def data_check(kind: str, file: Path, as_json: bool) -> None:
 
 cli.add_command(monitor_command)
 cli.add_command(export_command)
+cli.add_command(reprocess_command)
 
 
 # --------------------------------------------------------------------------- archive

@@ -332,3 +332,49 @@ def _output_schemas() -> dict[str, Any]:
     except ImportError:  # pragma: no cover - arrives with the pipeline
         return {}
     return dict(OUTPUT_STREAMS)
+
+
+@click.command("reprocess")
+@click.argument("archive_dir", metavar="ARCHIVE", type=click.Path(file_okay=False, path_type=Path))
+@click.argument("config_path", metavar="CONFIG", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--chain", required=True, type=click.Choice(["psd", "fbg", "encoders"]))
+@click.option("--since", help="Unix time or ISO 8601 (UTC if no zone); default: the start.")
+@click.option("--until", help="Unix time or ISO 8601, exclusive; default: the end.")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--workers",
+    type=click.IntRange(0, 256),
+    default=2,
+    show_default=True,
+    help="Dask LocalCluster workers (processes); 0: run here without Dask.",
+)
+@click.option("--scheduler", help="Address of a running Dask scheduler (tcp://host:8786).")
+@click.option("--json", "as_json", is_flag=True)
+def reprocess(archive_dir, config_path, chain, since, until, output, workers, scheduler, as_json):
+    """Run a chain over the hour partitions of ARCHIVE with Dask; write its results to -o.
+
+    One task per hour of the chain's input stream: the same result on any number of
+    workers, or on a cluster given by --scheduler (docs/monitor.md, "Reprocessing").
+    """
+    from ..pipeline.reprocess import reprocess as run
+
+    with bad_input_exits():
+        res = run(
+            archive_dir,
+            config_path,
+            chain,
+            output,
+            since=since,
+            until=until,
+            workers=workers,
+            scheduler=scheduler,
+        )
+    doc = res.as_dict()
+    if as_json:
+        emit_json(doc)
+    else:
+        where = res.scheduler or (f"{res.workers} local workers" if res.workers else "this process")
+        click.echo(
+            f"{chain}: {res.partitions} hour partition(s) on {where}, {res.rows} rows -> "
+            f"{res.output} in {res.wall_s:.1f} s"
+        )

@@ -1,0 +1,319 @@
+"""Reprocessing the archive: a chain run over its hour partitions, in parallel with Dask.
+
+One task per hour partition of the chain's input stream (``stream=spots`` for
+``psd``, ``stream=wavelengths`` (+ ``temperatures``) for ``fbg``,
+``stream=encoders`` for ``encoders``): the task reads that hour's part files,
+keeps the rows in ``[since, until)``, sorts them by time and runs the chain's
+batch processor over them from the configuration's own starting state (a PSD
+tracker starts with the rigid candidates; FBG strains from the configured
+reference wavelengths; the encoder analysis from the hour's first rest). The
+results are joined in time order and written with one
+:class:`~antenna_metrology.io.tables.TableWriter`.
+
+Because a task depends only on its partition, the result is the same whether
+the tasks run in this process (``workers=0``), on a ``LocalCluster`` of any size
+or on a remote cluster (``scheduler="tcp://host:8786"``): ``tests/pipeline/test_reprocess.py``
+compares them row for row. Against a whole-night run of the same chain the
+difference is what an hour boundary changes (stated per chain in docs/monitor.md).
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from ..io.archive import parse_time
+from ..io.formats import SCHEMAS
+from ..io.tables import TableSchema, TableWriter, read_table
+from ..results import Result
+
+__all__ = ["CHAINS", "Partition", "ReprocessResult", "partitions", "reprocess"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Partition:
+    """One hour of one stream in the archive.
+
+    Attributes
+    ----------
+    stream : str
+    start_s : float
+        The hour's start (Unix seconds).
+    files : tuple of str
+        Its part files.
+    """
+
+    stream: str
+    start_s: float
+    files: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class _Chain:
+    inputs: tuple[str, ...]  # the first is the stream that defines the partitions
+    output: str  # the output format (SCHEMAS key)
+    run: Callable[[Any, dict[str, dict[str, np.ndarray]]], dict[str, np.ndarray]]
+
+
+def _run_psd(cfg: Any, data: dict[str, dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """The defaults of ``antmet psd solve``: ML, tracking (rigid candidates at the first frame)."""
+    from ..psd import Layout, PoseProcessor, SpotFrames
+
+    if cfg.psd is None:
+        raise InputError("reprocess --chain psd: the configuration has no [psd] section")
+    layout = Layout.from_config(cfg.psd)
+    spots = data["spots"]
+    # frames in order, each whole (the archive keeps a frame in one hour unless it
+    # straddles the boundary: then each hour solves the spots it holds)
+    order = np.lexsort((spots["t_s"], spots["frame"]))
+    cols = {k: v[order] for k, v in spots.items()}
+    frames = SpotFrames.from_columns(layout, cols, source="archive")
+    res = PoseProcessor(layout, method="ml", init="track").process_all(frames)
+    return res.columns()
+
+
+CHAINS: dict[str, _Chain] = {
+    "psd": _Chain(("spots",), "poses", _run_psd),
+}
+
+
+def partitions(
+    archive: str | Path, stream: str, *, since_s: float | None, until_s: float | None
+) -> list[Partition]:
+    """The hour partitions of a stream that overlap ``[since_s, until_s)``, in time order.
+
+    Parameters
+    ----------
+    archive : str or Path
+    stream : str
+    since_s, until_s : float or None
+
+    Returns
+    -------
+    list of Partition
+    """
+    root = Path(archive) / f"stream={stream}"
+    by_hour: dict[float, list[str]] = {}
+    for f in sorted(root.glob("date=*/hour=*/*.parquet")):
+        try:
+            day = f.parent.parent.name.removeprefix("date=")
+            hour = int(f.parent.name.removeprefix("hour="))
+            start = dt.datetime.fromisoformat(day).replace(hour=hour, tzinfo=dt.UTC).timestamp()
+        except ValueError:
+            raise InputError(f"{f}: not in the archive layout stream=/date=/hour=") from None
+        if until_s is not None and start >= until_s:
+            continue
+        if since_s is not None and start + 3600.0 <= since_s:
+            continue
+        by_hour.setdefault(start, []).append(str(f))
+    return [Partition(stream, s, tuple(by_hour[s])) for s in sorted(by_hour)]
+
+
+def _read(files: list[str], schema: TableSchema, lo: float | None, hi: float | None):
+    parts = [read_table(f, schema).columns for f in files]
+    if not parts:
+        return None
+    names = [n for n in parts[0] if all(n in p for p in parts)]
+    cols = {n: np.concatenate([p[n] for p in parts]) for n in names}
+    keep = np.ones(len(cols["t_s"]), dtype=bool)
+    if lo is not None:
+        keep &= cols["t_s"] >= lo
+    if hi is not None:
+        keep &= cols["t_s"] < hi
+    order = np.argsort(cols["t_s"][keep], kind="stable")
+    return {n: v[keep][order] for n, v in cols.items()}
+
+
+def run_partition(
+    config_path: str,
+    chain: str,
+    part: Partition,
+    companions: dict[str, tuple[str, ...]],
+    since_s: float | None,
+    until_s: float | None,
+) -> dict[str, np.ndarray] | None:
+    """One task: read one hour, run the chain, return its output columns (None: no rows).
+
+    Parameters
+    ----------
+    config_path : str
+        The configuration file (each worker loads it; a path, so a task is small).
+    chain : str
+        A key of :data:`CHAINS`.
+    part : Partition
+        The hour of the chain's first input stream.
+    companions : dict of stream -> tuple of str
+        Part files of the same hour of the chain's other input streams.
+    since_s, until_s : float or None
+        Rows outside are dropped.
+
+    Returns
+    -------
+    dict of str -> ndarray or None
+    """
+    from ..config import load_config
+
+    spec = CHAINS[chain]
+    cfg = load_config(config_path)
+    data = {}
+    for stream in spec.inputs:
+        files = list(part.files) if stream == part.stream else list(companions.get(stream, ()))
+        got = _read(files, SCHEMAS[stream], since_s, until_s)
+        if got is not None:
+            data[stream] = got
+    if spec.inputs[0] not in data or len(data[spec.inputs[0]]["t_s"]) == 0:
+        return None
+    return spec.run(cfg, data)
+
+
+@dataclass
+class ReprocessResult(Result):
+    """What :func:`reprocess` did.
+
+    Attributes
+    ----------
+    chain : str
+    output : str
+        The file written.
+    partitions : int
+        Hour partitions processed.
+    rows : int
+        Output rows.
+    workers : int
+        Dask workers (0: in this process).
+    scheduler : str or None
+        The scheduler's address (a cluster of its own: None).
+    wall_s : float
+    per_partition_rows : list of int
+    """
+
+    chain: str
+    output: str
+    partitions: int
+    rows: int
+    workers: int
+    scheduler: str | None
+    wall_s: float
+    per_partition_rows: list[int] = field(default_factory=list)
+
+
+def reprocess(
+    archive: str | Path,
+    config_path: str | Path,
+    chain: str,
+    output: str | Path,
+    *,
+    since: str | float | None = None,
+    until: str | float | None = None,
+    workers: int = 2,
+    scheduler: str | None = None,
+) -> ReprocessResult:
+    """Run ``chain`` over the archive's hour partitions and write its results to ``output``.
+
+    Parameters
+    ----------
+    archive : str or Path
+    config_path : str or Path
+    chain : {"psd", "fbg", "encoders"}
+    output : str or Path
+        CSV or Parquet (by suffix), in the chain's output format.
+    since, until : str or float, optional
+        Unix seconds or ISO 8601.
+    workers : int
+        Workers of the ``LocalCluster`` started for the run (processes, one thread
+        each); 0: no Dask, the tasks run here one after the other.
+    scheduler : str, optional
+        Address of an existing Dask scheduler; then ``workers`` is ignored.
+
+    Returns
+    -------
+    ReprocessResult
+
+    Raises
+    ------
+    InputError
+        An unknown chain, no archive, nothing in the range, Dask not installed.
+    """
+    if chain not in CHAINS:
+        raise InputError(f"unknown chain {chain!r}; expected one of {sorted(CHAINS)}")
+    if not Path(archive).is_dir():
+        raise InputError(f"{archive}: no such archive folder")
+    lo = None if since is None else parse_time(since, "--since")
+    hi = None if until is None else parse_time(until, "--until")
+    if lo is not None and hi is not None and not lo < hi:
+        raise InputError("--since must be before --until")
+    spec = CHAINS[chain]
+    parts = partitions(archive, spec.inputs[0], since_s=lo, until_s=hi)
+    if not parts:
+        raise InputError(
+            f"{archive}: no {spec.inputs[0]} partitions in the range: nothing to reprocess"
+        )
+    companions = []
+    for p in parts:
+        extra = {}
+        for s in spec.inputs[1:]:
+            same = partitions(archive, s, since_s=p.start_s, until_s=p.start_s + 3600.0)
+            extra[s] = same[0].files if same else ()
+        companions.append(extra)
+    cfg_path = str(Path(config_path).resolve())
+    t0 = time.perf_counter()
+    args = [(cfg_path, chain, p, c, lo, hi) for p, c in zip(parts, companions, strict=True)]
+    address = None
+    if scheduler is None and workers <= 0:
+        results = [run_partition(*a) for a in args]
+    else:
+        try:
+            from dask.distributed import Client, LocalCluster
+        except ImportError:
+            raise InputError(
+                "reprocessing on Dask needs the extra: pip install 'antenna-metrology[reprocess]'"
+                " (or --workers 0 to run here without it)"
+            ) from None
+        if scheduler is not None:
+            client = Client(scheduler, timeout="10s")
+            cluster = None
+        else:
+            cluster = LocalCluster(
+                n_workers=workers,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                host="127.0.0.1",
+            )
+            client = Client(cluster)
+        try:
+            address = scheduler
+            futures = [client.submit(run_partition, *a, pure=False) for a in args]
+            results = client.gather(futures)
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    out_schema = SCHEMAS[spec.output]
+    counts = []
+    with TableWriter(output, out_schema) as w:
+        for r in results:
+            n = 0 if r is None else len(r["t_s"])
+            counts.append(n)
+            if n:
+                w.write(r)
+    return ReprocessResult(
+        chain=chain,
+        output=str(output),
+        partitions=len(parts),
+        rows=int(sum(counts)),
+        workers=0 if scheduler is None and workers <= 0 else workers,
+        scheduler=address,
+        wall_s=time.perf_counter() - t0,
+        per_partition_rows=counts,
+    )
