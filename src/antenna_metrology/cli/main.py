@@ -15,7 +15,11 @@ from .common import EXIT_BAD_INPUT, bad_input_exits, emit_json, progress
 from .encoders import encoders as encoders_group
 from .fbg import fbg as fbg_group
 from .hexapod import hexapod as hexapod_group
+from .monitor import export as export_command
+from .monitor import monitor as monitor_command
+from .monitor import reprocess as reprocess_command
 from .psd import psd as psd_group
+from .tango import tango as tango_group
 
 log = logging.getLogger("antenna_metrology")
 
@@ -194,9 +198,9 @@ def data_check(kind: str, file: Path, as_json: bool) -> None:
 # --------------------------------------------------------------------------- chains
 
 
-@cli.group()
-def monitor() -> None:
-    """Live monitoring service (a later issue)."""
+cli.add_command(monitor_command)
+cli.add_command(export_command)
+cli.add_command(reprocess_command)
 
 
 # --------------------------------------------------------------------------- archive
@@ -434,6 +438,7 @@ cli.add_command(psd_group)
 cli.add_command(fbg_group)
 cli.add_command(hexapod_group)
 cli.add_command(encoders_group)
+cli.add_command(tango_group)
 
 
 def main(argv: list[str] | None = None) -> None:
