@@ -797,7 +797,9 @@ def _iter_parquet(p: Path, schema: TableSchema, chunk_rows: int) -> Iterator[tup
         return DataFormatError(f"{p}: not a readable Parquet file ({_short(str(exc))})")
 
     try:
-        pf = pq.ParquetFile(p)
+        # no pre-buffering: Arrow would read a whole row group's columns ahead (1.3 GB
+        # for a 24 h encoder log written as one row group; 131 MB without, and faster)
+        pf = pq.ParquetFile(p, pre_buffer=False)
         header = [str(n) for n in pf.schema_arrow.names]
     except (pa.ArrowException, OSError, UnicodeDecodeError, ValueError) as exc:
         raise unreadable(exc) from None
