@@ -428,151 +428,13 @@ def strains_from_wavelengths(
     ShapeError
         Columns of different lengths.
     """
-    if reference not in ("config", "first"):
-        raise InputError(f"reference: expected 'config' or 'first', got {reference!r}")
-    if model not in ("bonded", "paper"):
-        raise InputError(f"model: expected 'bonded' or 'paper', got {model!r}")
+    from .stream import StrainStream, _concat
+
     t, names, lam = _columns(t_s, sensor, wavelength_nm, names=("t_s", "sensor", "wavelength_nm"))
-    t, names, lam = t.astype(float), names.astype(object), lam.astype(float)
-    strain_cfg = {s.name: s for s in sensors.strain}
-    temp_cfg = {s.name: s for s in sensors.temperature}
-    unknown = sorted(set(names.tolist()) - set(strain_cfg) - set(temp_cfg))
-    if unknown:
-        raise InputError(f"{source}: sensor(s) {unknown} are not in the configuration")
-    k = 1.0 - sensors.photoelastic_pe
-    status = np.full(t.size, "ok", dtype=object)
-    notes: list[str] = []
-    lo_w, hi_w = sensors.wavelength_range_nm
-
-    def screen(idx, band):
-        """Flag lost / implausible / out-of-band / spike / step samples of one sensor."""
-        lam_s = lam[idx]
-        st = np.where(np.isnan(lam_s), "lost", "ok").astype(object)
-        with np.errstate(invalid="ignore"):
-            bad = ~np.isnan(lam_s) & ((lam_s < lo_w) | (lam_s > hi_w))
-        if bad.any():
-            st[bad] = "implausible"
-            notes.append(
-                f"{source}: {int(bad.sum())} wavelength(s) outside {lo_w:g}..{hi_w:g} nm, e.g. "
-                f"{lam_s[bad][0]:g}{wavelength_unit_hint(lam_s[bad][0])}"
-            )
-        if band is not None:
-            with np.errstate(invalid="ignore"):
-                out = (lam_s < band[0]) | (lam_s > band[1])
-            st[out & (st == "ok")] = "out-of-band"
-        good = np.flatnonzero(st == "ok")
-        order = good[np.argsort(t[idx][good], kind="stable")]
-        st[order] = screen_series(
-            lam_s[order] * 1e3,
-            noise=sensors.wavelength_noise_pm,
-            window=sensors.window_samples,
-            threshold_sigma=sensors.threshold_sigma,
-            step=sensors.step_pm,
-        )
-        return st
-
-    # temperature sensors first: FBG ones give temperature histories
-    lo_t, hi_t = sensors.temperature_range_c
-    temp_hist: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    implausible_t: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    for name, (th, tv) in dict(temperatures or {}).items():
-        th, tv = np.asarray(th, dtype=float), np.asarray(tv, dtype=float)
-        with np.errstate(invalid="ignore"):
-            bad = np.isfinite(tv) & ((tv < lo_t) | (tv > hi_t))
-        if bad.any():
-            notes.append(
-                f"temperatures: {name}: {int(bad.sum())} reading(s) outside {lo_t:g}..{hi_t:g} "
-                f"deg C, e.g. {tv[bad][0]:g}{temperature_unit_hint(tv[bad][0])}"
-            )
-        temp_hist[name] = (th[~bad], tv[~bad])
-        implausible_t[name] = (th[bad], tv[bad])
-    for name, ts in temp_cfg.items():
-        idx = np.flatnonzero(names == name)
-        if ts.kind == "thermometer":
-            if idx.size:
-                raise InputError(
-                    f"{source}: {name} is a thermometer; its readings belong in "
-                    "the temperatures table"
-                )
-            continue
-        st = screen(idx, None)
-        d_t = (lam[idx] - ts.wavelength_ref_nm) * 1e3 / ts.sensitivity_pm_per_k
-        temp_c = sensors.reference_temperature_c + d_t
-        with np.errstate(invalid="ignore"):
-            bad = (st == "ok") & ((temp_c < lo_t) | (temp_c > hi_t))
-        if bad.any():
-            st[bad] = "implausible"
-            notes.append(
-                f"{source}: FBG temperature sensor {name}: {int(bad.sum())} reading(s) give "
-                f"temperatures outside {lo_t:g}..{hi_t:g} deg C"
-            )
-        status[idx] = st
-        good = np.isin(st, USABLE_STATUSES)
-        temp_hist[name] = (t[idx][good], temp_c[good])
-        implausible_t[name] = (t[idx][bad], temp_c[bad])
-    strain = np.full(t.size, np.nan)
-    delta_t = np.full(t.size, np.nan)
-    for name, s in strain_cfg.items():
-        idx = np.flatnonzero(names == name)
-        if idx.size == 0:
-            continue
-        st = screen(idx, s.band_nm)
-        usable = np.isin(st, USABLE_STATUSES)
-        # temperature at each sample
-        if s.temperature_sensor is not None:
-            hist = temp_hist.get(s.temperature_sensor)
-            temp = temperature_of(t[idx], *hist) if hist is not None else np.full(idx.size, np.nan)
-            no_t = ~np.isfinite(temp) & usable
-            bad_t = implausible_t.get(s.temperature_sensor)
-            if bad_t is not None and bad_t[0].size:
-                imp = no_t & np.isin(t[idx], bad_t[0])
-                st[imp] = "implausible"
-                no_t &= ~imp
-            st[no_t] = "no-temperature"
-        else:
-            temp = np.full(idx.size, sensors.reference_temperature_c)
-        usable = np.isin(st, USABLE_STATUSES)
-        if reference == "first":
-            order = np.argsort(t[idx], kind="stable")
-            first = next((i for i in order if usable[i]), None)
-            if first is None:
-                status[idx] = st
-                continue
-            ref_nm, ref_t = lam[idx][first], temp[first]
-        else:
-            ref_nm, ref_t = s.wavelength_ref_nm, sensors.reference_temperature_c
-        d_t = temp - ref_t
-        rel = (lam[idx] - ref_nm) / ref_nm
-        thermal = (
-            sensors.thermo_optic_per_k + sensors.fibre_expansion_per_k
-            if model == "paper"
-            else sensors.bonded_thermal_per_k
-        )
-        e = (rel - thermal * d_t) / k
-        with np.errstate(invalid="ignore"):
-            huge = usable & (np.abs(e) > sensors.strain_abs_max)
-        if huge.any():
-            st[huge] = "implausible"
-            notes.append(
-                f"{source}: {name}: {int(huge.sum())} strain(s) beyond "
-                f"{sensors.strain_abs_max:g} (e.g. {e[huge][0]:.3g}): a wrong reference "
-                "wavelength or a wavelength of another grating?"
-            )
-            usable &= ~huge
-        strain[idx[usable]] = e[usable]
-        delta_t[idx] = d_t
-        status[idx] = st
-    is_strain = np.array([n in strain_cfg for n in names.tolist()], dtype=bool)
-    n_no_t = int((status == "no-temperature").sum())
-    if n_no_t:
-        missing = sorted(
-            {strain_cfg[n].temperature_sensor for n in names[status == "no-temperature"].tolist()}
-        )
-        notes.append(
-            f"{source}: {n_no_t} sample(s) without a temperature from {missing} (no strain): "
-            "give the temperatures table or configure FBG temperature sensors"
-        )
-    return StrainSamples(t, names, strain, delta_t, status, is_strain, notes)
+    stream = StrainStream(
+        sensors, temperatures=temperatures, reference=reference, model=model, source=source
+    )
+    return _concat([stream.process(t, names, lam), stream.finish()])
 
 
 def screen_series(
@@ -612,11 +474,42 @@ def screen_series(
     ndarray of str, shape (n,)
         ``ok``, ``spike`` or ``step``.
     """
-    v = np.asarray(values_pm, dtype=float)
+    codes, _ = _screen_codes(
+        np.asarray(values_pm, dtype=float),
+        noise=noise,
+        window=window,
+        threshold_sigma=threshold_sigma,
+        step=step,
+    )
+    return np.array(STRAIN_STATUSES, dtype=object)[codes]
+
+
+_S_OK, _S_STEP, _S_SPIKE = 0, 1, 5  # indices into STRAIN_STATUSES
+
+
+def _screen_codes(
+    v: NDArray[np.float64],
+    *,
+    noise: float,
+    window: int,
+    threshold_sigma: float,
+    step: float,
+    origin: bool = True,
+    eof: bool = True,
+) -> tuple[NDArray[np.int8], NDArray[np.bool_]]:
+    """:func:`screen_series` as status codes, and which verdicts are final.
+
+    ``v`` may be a stretch of a longer series: ``origin`` says it starts at the
+    series' first sample, ``eof`` that it ends at the last. A spike verdict
+    needs the ``h = window // 2`` samples on either side, a step verdict the
+    ``h`` non-spike samples on either side whose own spike verdicts are final;
+    near a stretch end that is not the series' end the verdict may still change
+    (``final`` False), everywhere else it is the whole series' verdict.
+    """
     n = v.size
-    out = np.full(n, "ok", dtype=object)
+    out = np.zeros(n, dtype=np.int8)
     if n < 3:
-        return out
+        return out, np.full(n, bool(eof and origin))
     h = max(1, window // 2)
     win = _windows(v, h, h)  # (n, 2h+1), NaN outside the series
     with warnings.catch_warnings():
@@ -631,8 +524,8 @@ def screen_series(
     left = np.r_[np.inf, np.abs(np.diff(v))]  # |v_i - v_{i-1}|
     right = np.r_[np.abs(np.diff(v)), np.inf]  # |v_i - v_{i+1}|
     corroborated = (left <= thr) | (right <= thr)
-    out[(dev > thr) & ~corroborated] = "spike"
-    good = np.flatnonzero(out == "ok")
+    out[(dev > thr) & ~corroborated] = _S_SPIKE
+    good = np.flatnonzero(out == _S_OK)
     g = v[good]
     m = g.size
     if m >= 2:
@@ -645,8 +538,18 @@ def screen_series(
         is_step = np.abs(after - before) > step
         is_step &= d >= local
         is_step[0] = False
-        out[good[is_step]] = "step"
-    return out
+        out[good[is_step]] = _S_STEP
+    pos = np.arange(n)
+    a, b = (0 if origin else h), (n - 1 if eof else n - 1 - h)
+    final = (pos >= a) & (pos <= b)
+    valid = final[good]
+    vk = np.flatnonzero(valid)
+    if vk.size == 0:
+        final[good] = False
+    else:
+        k = np.arange(m)
+        final[good] = valid & (origin | (k - h >= vk[0])) & (eof | (k + h <= vk[-1]))
+    return out, final
 
 
 def _windows(x: NDArray[np.float64], before: int, after: int) -> NDArray[np.float64]:

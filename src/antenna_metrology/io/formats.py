@@ -11,6 +11,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from ..errors import InputError
 from ..frames import POSE_FIELDS
 from .tables import Column, TableSchema
 
@@ -26,6 +27,11 @@ __all__ = [
     "SPOTS",
     "STRAINS",
     "TEMPERATURES",
+    "fbg_strains_wide_schema",
+    "fbg_wide_schema",
+    "is_wide",
+    "temperatures_wide_schema",
+    "wide_names",
 ]
 
 #: Statuses a pose row may carry (the chains' per-frame outcomes).
@@ -226,6 +232,141 @@ STRAINS = TableSchema(
     key=("t_s", "sensor"),
     checks=(_strain_values_need_status,),
 )
+
+
+def _wide(name: str, names, suffix: str, column: Column) -> TableSchema:
+    names = tuple(names)
+    if not names:
+        raise InputError(f"{name}: no sensor names (the configuration names none)")
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise InputError(f"{name}: sensor name(s) {dup} given twice")
+    cols = tuple(
+        Column(f"{n}{suffix}", column.kind, True, column.nullable, column.finite, column.minimum,
+               column.choices, f"{n}: {column.description}")
+        for n in names
+    )  # fmt: skip
+    return TableSchema(name, (_T, *cols), key=("t_s",))
+
+
+def fbg_wide_schema(names) -> TableSchema:
+    """The wide FBG wavelengths format: ``t_s`` plus one ``<grating>_nm`` column each.
+
+    Parameters
+    ----------
+    names : sequence of str
+        The gratings of the configuration (strain and FBG temperature sensors).
+
+    Returns
+    -------
+    TableSchema
+        Key ``t_s`` (one row per instant); every grating column required
+        (NaN: peak lost), any other column refused, both named in the error.
+
+    Raises
+    ------
+    InputError
+        No names, or a name given twice.
+    """
+    return _wide("FBG wavelengths (wide)", names, "_nm", FBG_WAVELENGTHS.column("wavelength_nm"))
+
+
+def temperatures_wide_schema(names) -> TableSchema:
+    """The wide temperatures format: ``t_s`` plus one ``<sensor>_c`` column per thermometer.
+
+    Parameters
+    ----------
+    names : sequence of str
+        The thermometers of the configuration.
+
+    Returns
+    -------
+    TableSchema
+        Key ``t_s``; every thermometer column required (NaN: no reading).
+
+    Raises
+    ------
+    InputError
+        No names, or a name given twice.
+    """
+    return _wide("temperatures (wide)", names, "_c", TEMPERATURES.column("temperature_c"))
+
+
+def fbg_strains_wide_schema(names) -> TableSchema:
+    """The wide strains format: ``t_s`` plus ``<g>_strain``, ``<g>_status`` and
+    ``<g>_delta_t_k`` per strain grating (the long ``strains`` columns, one row per instant).
+
+    Parameters
+    ----------
+    names : sequence of str
+        The strain gratings of the configuration.
+
+    Returns
+    -------
+    TableSchema
+        Key ``t_s``; ``<g>_delta_t_k`` optional (all or none, as the long one).
+
+    Raises
+    ------
+    InputError
+        No names, or a name given twice.
+    """
+    base = _wide("strains (wide)", names, "_strain", STRAINS.column("strain"))
+    cols = list(base.columns)
+    for n in tuple(names):
+        st = STRAINS.column("status")
+        dt = STRAINS.column("delta_t_k")
+        cols.append(Column(f"{n}_status", "str", choices=st.choices, description=f"{n}: status"))
+        cols.append(
+            Column(f"{n}_delta_t_k", "float", required=False, nullable=True,
+                   description=f"{n}: {dt.description}")
+        )  # fmt: skip
+
+    def usable_needs_strain(cols: Mapping[str, np.ndarray]):
+        for n in tuple(names):
+            bad = np.isin(cols[f"{n}_status"], ("ok", "step")) & np.isnan(cols[f"{n}_strain"])
+            if bad.any():
+                return (
+                    bad,
+                    f"{n}_strain",
+                    "NaN strain with a usable status (a lost sample must say 'lost')",
+                )
+        return None
+
+    return TableSchema(base.name, tuple(cols), key=("t_s",), checks=(usable_needs_strain,))
+
+
+def wide_names(header, suffix: str) -> tuple[str, ...]:
+    """Sensor names of a wide header's ``<name><suffix>`` columns, in header order.
+
+    Parameters
+    ----------
+    header : sequence of str
+        Column names.
+    suffix : str
+        ``"_nm"``, ``"_c"`` or ``"_strain"``.
+
+    Returns
+    -------
+    tuple of str
+    """
+    return tuple(h[: -len(suffix)] for h in header if h.endswith(suffix) and len(h) > len(suffix))
+
+
+def is_wide(header) -> bool:
+    """Whether a table header is a wide one (``t_s`` and no ``sensor`` column).
+
+    Parameters
+    ----------
+    header : sequence of str
+
+    Returns
+    -------
+    bool
+    """
+    h = list(header)
+    return "t_s" in h and "sensor" not in h
+
 
 ELEVATIONS = TableSchema(
     "elevations",

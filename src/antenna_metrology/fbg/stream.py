@@ -1,0 +1,657 @@
+"""Streaming wavelength -> strain conversion in bounded memory (exactly the batch result).
+
+:class:`StrainStream` takes the wavelength samples in batches (rows in
+non-decreasing time, as :func:`~antenna_metrology.io.tables.iter_table` gives
+them) and returns the rows whose status is final, in input order. The screening
+of ``[fbg.screening]`` (:func:`~.sensors.screen_series`) looks at ``window``
+samples around each one and the step test at the half windows of the samples
+that are not spikes, so a sample is final once enough later samples of its
+grating have arrived for every window it takes part in to be the one the
+whole-file run sees; the stream keeps, per grating, the samples still pending
+plus the context those windows need (a few windows' worth), the FBG temperature
+sensors' readings back to the last one before the oldest pending strain sample,
+and the reference of ``reference="first"``. Everything else is per sample, so
+the rows and the notes equal the whole-file conversion bit for bit
+(:func:`~.sensors.strains_from_wavelengths` is this class run on one batch).
+
+A grating whose samples cannot become final (``reference="first"`` and no
+usable sample yet) holds its rows until one arrives or :meth:`StrainStream.finish`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..errors import InputError, ShapeError
+from .sensors import (
+    STRAIN_STATUSES,
+    SensorModel,
+    StrainSamples,
+    _screen_codes,
+    temperature_of,
+    temperature_unit_hint,
+    wavelength_unit_hint,
+)
+
+__all__ = ["StrainStream"]
+
+_OK, _STEP, _LOST, _IMPL, _OOB, _SPIKE, _NO_T = range(7)
+_STATUS_OBJ = np.array(STRAIN_STATUSES, dtype=object)
+
+
+def _nan_list(a: np.ndarray) -> list:
+    return [None if (isinstance(v, float) and math.isnan(v)) else v for v in a.tolist()]
+
+
+def _from_list(a: list, dtype=float) -> np.ndarray:
+    if dtype is float:
+        return np.array([np.nan if v is None else v for v in a], dtype=float)
+    return np.array(a, dtype=dtype)
+
+
+class _Channel:
+    """One grating's buffer: samples from ``start`` on, time order."""
+
+    def __init__(self) -> None:
+        self.t = np.zeros(0)
+        self.lam = np.zeros(0)
+        self.row = np.zeros(0, np.int64)
+        self.n_res = 0  # leading samples already resolved (context only)
+        self.origin = True  # the buffer starts at the grating's first sample
+        self.st: np.ndarray | None = None  # statuses of the last screening
+
+
+class StrainStream:
+    """Wavelength samples -> strains, batch by batch, identical to the whole-file run.
+
+    Parameters
+    ----------
+    sensors : SensorModel
+        Compiled with :meth:`SensorModel.from_config`.
+    temperatures : mapping, optional
+        Thermometer histories ``name -> (t_s (k,), temperature_c (k,))``
+        (:func:`~.sensors.temperature_histories`), whole: they are small.
+    reference : {"config", "first"}
+    model : {"bonded", "paper"}
+        As :func:`~.sensors.strains_from_wavelengths`.
+    source : str
+        Named in messages.
+    state : dict, optional
+        :meth:`state` of an earlier stream over the same set-up: resume after its
+        last batch.
+
+    Notes
+    -----
+    Rows of later batches must not be earlier than those of earlier ones
+    (non-decreasing ``t_s``, as the tables' readers guarantee); within a batch
+    any order is accepted. :meth:`process` returns the rows that became final
+    (input order), :meth:`finish` the rest with every note.
+    """
+
+    def __init__(
+        self,
+        sensors: SensorModel,
+        *,
+        temperatures: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None,
+        reference: Literal["config", "first"] = "config",
+        model: Literal["bonded", "paper"] = "bonded",
+        source: str = "wavelengths",
+        state: Mapping[str, Any] | None = None,
+    ) -> None:
+        if reference not in ("config", "first"):
+            raise InputError(f"reference: expected 'config' or 'first', got {reference!r}")
+        if model not in ("bonded", "paper"):
+            raise InputError(f"model: expected 'bonded' or 'paper', got {model!r}")
+        self.sensors, self.reference, self.model, self.source = sensors, reference, model, source
+        self._strain = list(sensors.strain)
+        self._fbg_t = [c for c in sensors.temperature if c.kind == "fbg"]
+        self._thermo = {c.name for c in sensors.temperature if c.kind == "thermometer"}
+        self.names = tuple(c.name for c in self._strain) + tuple(c.name for c in self._fbg_t)
+        self._names_obj = np.array(self.names, dtype=object)
+        self._code = {n: i for i, n in enumerate(self.names)}
+        self._n_strain = len(self._strain)
+        self._h = max(1, sensors.window_samples // 2)
+        self._pre_notes: list[str] = []
+        lo_t, hi_t = sensors.temperature_range_c
+        self._thermo_hist: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self._thermo_bad: dict[str, np.ndarray] = {}
+        for name, (th, tv) in dict(temperatures or {}).items():
+            th, tv = np.asarray(th, dtype=float), np.asarray(tv, dtype=float)
+            with np.errstate(invalid="ignore"):
+                bad = np.isfinite(tv) & ((tv < lo_t) | (tv > hi_t))
+            if bad.any():
+                self._pre_notes.append(
+                    f"temperatures: {name}: {int(bad.sum())} reading(s) outside "
+                    f"{lo_t:g}..{hi_t:g} deg C, e.g. {tv[bad][0]:g}"
+                    f"{temperature_unit_hint(tv[bad][0])}"
+                )
+            self._thermo_hist[name] = (th[~bad], tv[~bad])
+            self._thermo_bad[name] = th[bad]
+        self._ch = [_Channel() for _ in self.names]
+        # FBG temperature sensors: usable (t, temperature) and implausible times, pruned
+        self._th_t: dict[str, np.ndarray] = {c.name: np.zeros(0) for c in self._fbg_t}
+        self._th_v: dict[str, np.ndarray] = {c.name: np.zeros(0) for c in self._fbg_t}
+        self._th_bad: dict[str, np.ndarray] = {c.name: np.zeros(0) for c in self._fbg_t}
+        self._th_last: dict[str, float] = {c.name: -np.inf for c in self._fbg_t}
+        self._ref: dict[str, tuple[float, float]] = {}
+        # notes: (kind, sensor) -> [count, first row, example value]
+        self._counts: dict[str, list] = {}
+        self._no_t_sensors: set[str] = set()
+        self._no_t = 0
+        self._rows = 0  # rows seen
+        self._t_max = -np.inf
+        self._done = np.zeros(0, np.int64)  # resolved rows not yet returned
+        self._done_cols = {
+            "t": np.zeros(0),
+            "code": np.zeros(0, np.int16),
+            "strain": np.zeros(0),
+            "dt": np.zeros(0),
+            "status": np.zeros(0, np.int8),
+        }
+        if state is not None:
+            self._load(state)
+
+    # ------------------------------------------------------------------ input
+
+    def process(self, t_s: ArrayLike, sensor: ArrayLike, wavelength_nm: ArrayLike) -> StrainSamples:
+        """Take one batch of long rows; return the rows that became final.
+
+        Parameters
+        ----------
+        t_s, sensor, wavelength_nm : array_like, shape (n,)
+            The wavelengths table's columns (s, name, nm).
+
+        Returns
+        -------
+        StrainSamples
+            Final rows, input order (possibly of earlier batches), without notes
+            (:meth:`notes`, :meth:`finish`).
+
+        Raises
+        ------
+        InputError
+            A sensor not in the configuration, a thermometer's readings, or a
+            batch earlier than the previous one.
+        ShapeError
+            Columns of different lengths.
+        """
+        t = np.asarray(t_s)
+        names = np.asarray(sensor)
+        lam = np.asarray(wavelength_nm)
+        for k, a in (("t_s", t), ("sensor", names), ("wavelength_nm", lam)):
+            if a.ndim != 1 or a.shape != t.shape:
+                raise ShapeError(
+                    f"{k}: expected shape ({t.shape[0] if t.ndim else 'n'},), got {a.shape}"
+                )
+        names = names.astype(object)
+        lut = self._code
+        try:
+            code = np.fromiter((lut[n] for n in names.tolist()), np.int16, names.size)
+        except KeyError:
+            known = set(lut)
+            unknown = sorted(set(names.tolist()) - known - self._thermo)
+            if unknown:
+                raise InputError(
+                    f"{self.source}: sensor(s) {unknown} are not in the configuration"
+                ) from None
+            therm = [c.name for c in self.sensors.temperature if c.name in set(names.tolist())]
+            raise InputError(
+                f"{self.source}: {therm[0]} is a thermometer; its readings belong in "
+                "the temperatures table"
+            ) from None
+        return self._process(t.astype(float), code, lam.astype(float), eof=False)
+
+    def process_wide(self, t_s: ArrayLike, wavelength_nm: ArrayLike, names: tuple[str, ...]):
+        """Take one batch of wide rows (one column per grating); return the final rows.
+
+        Parameters
+        ----------
+        t_s : array_like, shape (n,)
+            Instants (s).
+        wavelength_nm : array_like, shape (n, g)
+            Column ``j`` is grating ``names[j]`` (nm; NaN: lost).
+        names : tuple of str, length g
+            Gratings of the configuration.
+
+        Returns
+        -------
+        StrainSamples
+            As :meth:`process`; the rows are those of the long table with the
+            gratings of an instant in ``names`` order.
+        """
+        t = np.asarray(t_s, dtype=float)
+        lam = np.asarray(wavelength_nm, dtype=float)
+        if t.ndim != 1 or lam.shape != (t.size, len(names)):
+            raise ShapeError(
+                f"wavelength_nm: expected shape ({t.size}, {len(names)}), got {lam.shape}"
+            )
+        unknown = sorted(set(names) - set(self._code))
+        if unknown:
+            raise InputError(f"{self.source}: sensor(s) {unknown} are not in the configuration")
+        cols = np.array([self._code[n] for n in names], np.int16)
+        code = np.tile(cols, t.size)
+        return self._process(np.repeat(t, len(names)), code, lam.ravel(), eof=False)
+
+    def finish(self) -> StrainSamples:
+        """End of input: every remaining row, with all notes.
+
+        Returns
+        -------
+        StrainSamples
+        """
+        out = self._process(np.zeros(0), np.zeros(0, np.int16), np.zeros(0), eof=True)
+        out.notes = self.notes()
+        return out
+
+    # ------------------------------------------------------------------ core
+
+    def _process(self, t, code, lam, *, eof: bool) -> StrainSamples:
+        n = t.size
+        if n:
+            lo = float(np.nanmin(t)) if np.isfinite(t).any() else -np.inf
+            if lo < self._t_max:
+                raise InputError(
+                    f"{self.source}: row {self._rows + 1 + int(np.argmax(t < self._t_max))}: "
+                    f"t_s {lo:g} is earlier than the previous batch's {self._t_max:g} (a stream "
+                    "takes rows in non-decreasing time)"
+                )
+            self._t_max = max(self._t_max, float(np.nanmax(t)))
+        rows = self._rows + np.arange(n, dtype=np.int64)
+        self._rows += n
+        order = np.argsort(code, kind="stable")
+        bounds = np.searchsorted(code[order], np.arange(len(self.names) + 1))
+        new_t_max = self._t_max
+        # FBG temperature sensors first: the strain sensors need their readings
+        for j in [*range(self._n_strain, len(self.names)), *range(self._n_strain)]:
+            sel = order[bounds[j] : bounds[j + 1]]
+            ch = self._ch[j]
+            if sel.size:
+                ts = t[sel]
+                if ts.size > 1 and np.any(np.diff(ts) < 0):
+                    o = np.argsort(ts, kind="stable")
+                    sel = sel[o]
+                    ts = ts[o]
+                if ch.t.size == 0:
+                    ch.t, ch.lam, ch.row = ts, lam[sel], rows[sel]
+                else:
+                    ch.t = np.concatenate([ch.t, ts])
+                    ch.lam = np.concatenate([ch.lam, lam[sel]])
+                    ch.row = np.concatenate([ch.row, rows[sel]])
+                self._count_wavelengths(j, lam[sel], rows[sel])
+            if ch.t.size == ch.n_res:
+                continue
+            if j >= self._n_strain:
+                self._resolve_temperature(j, eof)
+            else:
+                self._resolve_strain(j, eof, new_t_max)
+        # rows final: those before the first unresolved row
+        first_open = min(
+            (int(ch.row[ch.n_res :].min()) for ch in self._ch if ch.t.size > ch.n_res),
+            default=self._rows,
+        )
+        done = self._done
+        emit = done < first_open
+        idx = np.flatnonzero(emit)
+        idx = idx[np.argsort(done[idx], kind="stable")]
+        c = self._done_cols
+        out_code = c["code"][idx]
+        res = StrainSamples(
+            t_s=c["t"][idx],
+            sensor=self._names_obj[out_code],
+            strain=c["strain"][idx],
+            delta_t_k=c["dt"][idx],
+            status=_STATUS_OBJ[c["status"][idx]],
+            is_strain_sensor=out_code < self._n_strain,
+            notes=[],
+        )
+        keep = ~emit
+        self._done = done[keep]
+        self._done_cols = {k: v[keep] for k, v in c.items()}
+        for ch in self._ch:
+            self._trim(ch)
+        self._prune_temperatures()
+        return res
+
+    def _count(self, key: str, n: int, row: int, value: float) -> None:
+        c = self._counts.setdefault(key, [0, row, value])
+        c[0] += n
+        if row < c[1]:
+            c[1], c[2] = row, value
+
+    def _count_wavelengths(self, j: int, lam: np.ndarray, rows: np.ndarray) -> None:
+        lo_w, hi_w = self.sensors.wavelength_range_nm
+        with np.errstate(invalid="ignore"):
+            bad = ~np.isnan(lam) & ((lam < lo_w) | (lam > hi_w))
+        if bad.any():
+            i = int(np.argmin(np.where(bad, rows, np.iinfo(np.int64).max)))
+            self._count(f"wl:{self.names[j]}", int(bad.sum()), int(rows[i]), float(lam[i]))
+
+    def _screen(self, j: int, eof: bool, band) -> tuple[np.ndarray, int]:
+        """Statuses of the buffer and how many leading samples are final (screening)."""
+        ch, sens = self._ch[j], self.sensors
+        lam_s = ch.lam
+        lo_w, hi_w = sens.wavelength_range_nm
+        st = np.where(np.isnan(lam_s), _LOST, _OK).astype(np.int8)
+        with np.errstate(invalid="ignore"):
+            bad = ~np.isnan(lam_s) & ((lam_s < lo_w) | (lam_s > hi_w))
+        st[bad] = _IMPL
+        if band is not None:
+            with np.errstate(invalid="ignore"):
+                out = (lam_s < band[0]) | (lam_s > band[1])
+            st[out & (st == _OK)] = _OOB
+        good = np.flatnonzero(st == _OK)
+        codes, final = _screen_codes(
+            lam_s[good] * 1e3,
+            noise=sens.wavelength_noise_pm,
+            window=sens.window_samples,
+            threshold_sigma=sens.threshold_sigma,
+            step=sens.step_pm,
+            origin=ch.origin,
+            eof=eof,
+        )
+        st[good] = codes
+        ch.st = st.copy()
+        # final prefix: up to the first good sample not final
+        nf = good[~final]
+        nf = nf[nf >= ch.n_res]
+        n_final = int(nf[0]) if nf.size else lam_s.size
+        return st, n_final
+
+    def _resolve_temperature(self, j: int, eof: bool) -> None:
+        ch, sens = self._ch[j], self.sensors
+        ts = self._fbg_t[j - self._n_strain]
+        st, n_final = self._screen(j, eof, None)
+        a, b = ch.n_res, n_final
+        if b <= a:
+            return
+        lam_s, st = ch.lam[a:b], st[a:b]
+        d_t = (lam_s - ts.wavelength_ref_nm) * 1e3 / ts.sensitivity_pm_per_k
+        temp_c = sens.reference_temperature_c + d_t
+        lo_t, hi_t = sens.temperature_range_c
+        with np.errstate(invalid="ignore"):
+            bad = (st == _OK) & ((temp_c < lo_t) | (temp_c > hi_t))
+        if bad.any():
+            st[bad] = _IMPL
+            self._count(f"temp:{ts.name}", int(bad.sum()), 0, 0.0)
+        good = (st == _OK) | (st == _STEP)
+        tt = ch.t[a:b]
+        self._th_t[ts.name] = np.concatenate([self._th_t[ts.name], tt[good]])
+        self._th_v[ts.name] = np.concatenate([self._th_v[ts.name], temp_c[good]])
+        self._th_bad[ts.name] = np.concatenate([self._th_bad[ts.name], tt[bad]])
+        if good.any():
+            self._th_last[ts.name] = float(tt[good][-1])
+        self._store(ch, a, b, j, np.full(b - a, np.nan), np.full(b - a, np.nan), st)
+
+    def _store(self, ch, a, b, j, strain, dt, st) -> None:
+        c = self._done_cols
+        self._done = np.concatenate([self._done, ch.row[a:b]])
+        c["t"] = np.concatenate([c["t"], ch.t[a:b]])
+        c["code"] = np.concatenate([c["code"], np.full(b - a, j, np.int16)])
+        c["strain"] = np.concatenate([c["strain"], strain])
+        c["dt"] = np.concatenate([c["dt"], dt])
+        c["status"] = np.concatenate([c["status"], st.astype(np.int8)])
+        ch.n_res = b
+
+    def _resolve_strain(self, j: int, eof: bool, t_max: float) -> None:
+        ch, sens = self._ch[j], self.sensors
+        s = self._strain[j]
+        st, n_final = self._screen(j, eof, s.band_nm)
+        a, b = ch.n_res, n_final
+        fbg_t = s.temperature_sensor in self._th_t
+        if fbg_t and not eof:
+            # the temperature at t is final up to the last usable reading resolved
+            b = a + int(np.searchsorted(ch.t[a:b], self._th_last[s.temperature_sensor], "right"))
+        if b <= a:
+            return
+        tt, st = ch.t[a:b], st[a:b]
+        usable = (st == _OK) | (st == _STEP)
+        if s.temperature_sensor is not None:
+            if fbg_t:
+                hist = (self._th_t[s.temperature_sensor], self._th_v[s.temperature_sensor])
+                bad_times = self._th_bad[s.temperature_sensor]
+            else:
+                hist = self._thermo_hist.get(s.temperature_sensor)
+                bad_times = self._thermo_bad.get(s.temperature_sensor)
+            temp = temperature_of(tt, *hist) if hist is not None else np.full(tt.size, np.nan)
+            no_t = ~np.isfinite(temp) & usable
+            if bad_times is not None and bad_times.size:
+                imp = no_t & np.isin(tt, bad_times)
+                st[imp] = _IMPL
+                no_t &= ~imp
+            st[no_t] = _NO_T
+        else:
+            temp = np.full(tt.size, sens.reference_temperature_c)
+        usable = (st == _OK) | (st == _STEP)
+        strain = np.full(tt.size, np.nan)
+        dt = np.full(tt.size, np.nan)
+        if self.reference == "first":
+            if s.name not in self._ref:
+                first = np.flatnonzero(usable)
+                if first.size == 0:
+                    if not eof:
+                        return  # wait for the first usable sample
+                    self._note_no_t(j, st)
+                    self._store(ch, a, b, j, strain, dt, st)
+                    return
+                i = int(first[0])
+                self._ref[s.name] = (float(ch.lam[a + i]), float(temp[i]))
+            ref_nm, ref_t = self._ref[s.name]
+        else:
+            ref_nm, ref_t = s.wavelength_ref_nm, sens.reference_temperature_c
+        d_t = temp - ref_t
+        rel = (ch.lam[a:b] - ref_nm) / ref_nm
+        thermal = (
+            sens.thermo_optic_per_k + sens.fibre_expansion_per_k
+            if self.model == "paper"
+            else sens.bonded_thermal_per_k
+        )
+        e = (rel - thermal * d_t) / (1.0 - sens.photoelastic_pe)
+        with np.errstate(invalid="ignore"):
+            huge = usable & (np.abs(e) > sens.strain_abs_max)
+        if huge.any():
+            st[huge] = _IMPL
+            rr = ch.row[a:b]
+            i = int(np.argmin(np.where(huge, rr, np.iinfo(np.int64).max)))
+            self._count(f"huge:{s.name}", int(huge.sum()), int(rr[i]), float(e[i]))
+            usable &= ~huge
+        strain[usable] = e[usable]
+        self._note_no_t(j, st)
+        self._store(ch, a, b, j, strain, d_t, st)
+
+    def _note_no_t(self, j: int, st: np.ndarray) -> None:
+        k = int((st == _NO_T).sum())
+        if k:
+            self._no_t += k
+            self._no_t_sensors.add(self._strain[j].temperature_sensor)
+
+    def _trim(self, ch: _Channel) -> None:
+        """Drop resolved samples no later window needs (exact: see the module docstring)."""
+        if ch.n_res == 0 or ch.st is None or ch.st.size != ch.t.size:
+            return
+        h = self._h
+        st = ch.st
+        good = np.flatnonzero((st == _OK) | (st == _STEP) | (st == _SPIKE))
+        n_good = good.size
+        p = int(np.searchsorted(good, ch.n_res))  # first good position not resolved
+        is_g = st[good] != _SPIKE
+        g_pos = np.flatnonzero(is_g)  # good positions of the non-spike samples
+        k0 = int(np.searchsorted(g_pos, p))  # g index of the first unresolved one
+        if k0 - h < 0:
+            return
+        # the step test of g[k0] reads g[k0 - h:]; their spike tests read h more
+        cut = min(p - h, int(g_pos[k0 - h]) - h, n_good - (2 * h + 2))
+        if cut <= 0:
+            return
+        cut_sample = min(int(good[cut]), ch.n_res)
+        if cut_sample <= 0:
+            return
+        ch.t, ch.lam, ch.row = ch.t[cut_sample:], ch.lam[cut_sample:], ch.row[cut_sample:]
+        ch.st = ch.st[cut_sample:]
+        ch.n_res -= cut_sample
+        ch.origin = False
+
+    def _prune_temperatures(self) -> None:
+        for ts in self._fbg_t:
+            deps = [j for j, s in enumerate(self._strain) if s.temperature_sensor == ts.name]
+            t_min = self._t_max
+            for j in deps:
+                ch = self._ch[j]
+                if ch.t.size > ch.n_res:
+                    t_min = min(t_min, float(ch.t[ch.n_res]))
+            if not np.isfinite(t_min):
+                continue
+            tt = self._th_t[ts.name]
+            k = int(np.searchsorted(tt, t_min, "right")) - 1
+            if k > 0:
+                self._th_t[ts.name] = tt[k:]
+                self._th_v[ts.name] = self._th_v[ts.name][k:]
+            bt = self._th_bad[ts.name]
+            self._th_bad[ts.name] = bt[bt >= t_min]
+
+    # ------------------------------------------------------------------ notes, state
+
+    def notes(self) -> list[str]:
+        """The notes so far (the whole-file run's, once :meth:`finish` is called).
+
+        Returns
+        -------
+        list of str
+        """
+        out = list(self._pre_notes)
+        lo_w, hi_w = self.sensors.wavelength_range_nm
+        lo_t, hi_t = self.sensors.temperature_range_c
+        src = self.source
+
+        def wl(name):
+            c = self._counts.get(f"wl:{name}")
+            if c:
+                out.append(
+                    f"{src}: {c[0]} wavelength(s) outside {lo_w:g}..{hi_w:g} nm, e.g. "
+                    f"{c[2]:g}{wavelength_unit_hint(c[2])}"
+                )
+
+        for ts in self._fbg_t:
+            wl(ts.name)
+            c = self._counts.get(f"temp:{ts.name}")
+            if c:
+                out.append(
+                    f"{src}: FBG temperature sensor {ts.name}: {c[0]} reading(s) give "
+                    f"temperatures outside {lo_t:g}..{hi_t:g} deg C"
+                )
+        for s in self._strain:
+            wl(s.name)
+            c = self._counts.get(f"huge:{s.name}")
+            if c:
+                out.append(
+                    f"{src}: {s.name}: {c[0]} strain(s) beyond "
+                    f"{self.sensors.strain_abs_max:g} (e.g. {c[2]:.3g}): a wrong reference "
+                    "wavelength or a wavelength of another grating?"
+                )
+        if self._no_t:
+            out.append(
+                f"{src}: {self._no_t} sample(s) without a temperature from "
+                f"{sorted(self._no_t_sensors)} (no strain): "
+                "give the temperatures table or configure FBG temperature sensors"
+            )
+        return out
+
+    def state(self) -> dict:
+        """Everything needed to resume after the last batch, JSON-serialisable.
+
+        Returns
+        -------
+        dict
+            Per grating the pending samples and their window context, the FBG
+            temperature readings still needed, the references, the note counts
+            and the final rows not yet returned (normally none). NaN is None.
+        """
+        return {
+            "version": 1,
+            "reference": self.reference,
+            "model": self.model,
+            "names": list(self.names),
+            "rows": self._rows,
+            "t_max": None if not np.isfinite(self._t_max) else self._t_max,
+            "channels": [
+                {
+                    "t": ch.t.tolist(),
+                    "lam": _nan_list(ch.lam),
+                    "row": ch.row.tolist(),
+                    "n_res": ch.n_res,
+                    "origin": ch.origin,
+                }
+                for ch in self._ch
+            ],
+            "temperature": {
+                n: {
+                    "t": self._th_t[n].tolist(),
+                    "v": self._th_v[n].tolist(),
+                    "bad": self._th_bad[n].tolist(),
+                    "last": None if not np.isfinite(self._th_last[n]) else self._th_last[n],
+                }
+                for n in self._th_t
+            },
+            "ref": {k: list(v) for k, v in self._ref.items()},
+            "counts": {k: list(v) for k, v in self._counts.items()},
+            "no_t": self._no_t,
+            "no_t_sensors": sorted(self._no_t_sensors),
+            "done": self._done.tolist(),
+            "done_cols": {
+                k: (_nan_list(v) if v.dtype.kind == "f" else v.tolist())
+                for k, v in self._done_cols.items()
+            },
+        }
+
+    def _load(self, s: Mapping[str, Any]) -> None:
+        if list(s.get("names", [])) != list(self.names) or s.get("reference") != self.reference:
+            raise InputError(
+                "StrainStream: the state is of another set-up (expected gratings "
+                f"{list(self.names)} and reference {self.reference!r}, got "
+                f"{s.get('names')} and {s.get('reference')!r})"
+            )
+        self._rows = int(s["rows"])
+        self._t_max = -np.inf if s["t_max"] is None else float(s["t_max"])
+        for ch, c in zip(self._ch, s["channels"], strict=True):
+            ch.t = _from_list(c["t"])
+            ch.lam = _from_list(c["lam"])
+            ch.row = np.array(c["row"], dtype=np.int64)
+            ch.n_res, ch.origin = int(c["n_res"]), bool(c["origin"])
+        for n, c in s["temperature"].items():
+            self._th_t[n], self._th_v[n] = _from_list(c["t"]), _from_list(c["v"])
+            self._th_bad[n] = _from_list(c["bad"])
+            self._th_last[n] = -np.inf if c["last"] is None else float(c["last"])
+        self._ref = {k: (float(v[0]), float(v[1])) for k, v in s["ref"].items()}
+        self._counts = {k: list(v) for k, v in s["counts"].items()}
+        self._no_t = int(s["no_t"])
+        self._no_t_sensors = set(s["no_t_sensors"])
+        self._done = np.array(s["done"], dtype=np.int64)
+        dc = s["done_cols"]
+        self._done_cols = {
+            "t": _from_list(dc["t"]),
+            "code": np.array(dc["code"], dtype=np.int16),
+            "strain": _from_list(dc["strain"]),
+            "dt": _from_list(dc["dt"]),
+            "status": np.array(dc["status"], dtype=np.int8),
+        }
+
+
+def _concat(parts: list[StrainSamples]) -> StrainSamples:
+    """Concatenate result batches (notes of the last)."""
+    return StrainSamples(
+        t_s=np.concatenate([p.t_s for p in parts]),
+        sensor=np.concatenate([p.sensor for p in parts]),
+        strain=np.concatenate([p.strain for p in parts]),
+        delta_t_k=np.concatenate([p.delta_t_k for p in parts]),
+        status=np.concatenate([p.status for p in parts]),
+        is_strain_sensor=np.concatenate([p.is_strain_sensor for p in parts]),
+        notes=list(parts[-1].notes),
+    )
+
+
+def _unused(x: NDArray) -> None:  # pragma: no cover - keeps NDArray imported for typing
+    return None
