@@ -68,13 +68,95 @@ def _wavelength_scale_hint(lam_nm) -> str:
     return ""
 
 
+def _header_of(path: Path) -> list[str]:
+    """Column names of a CSV or Parquet table (for the wide/long detection)."""
+    from ..errors import DataFormatError
+
+    if not path.exists():
+        raise DataFormatError(f"{path}: no such file")
+    try:
+        if path.suffix.lower() in (".parquet", ".pq"):
+            import pyarrow.parquet as pq
+
+            return [str(n) for n in pq.read_schema(path).names]
+        with path.open("r", encoding="utf-8-sig", newline="") as f:
+            return [h.strip().strip('"') for h in f.readline().rstrip("\r\n").split(",")]
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise DataFormatError(f"{path}: cannot read the header ({exc})") from None
+
+
+_CHUNK = click.option(
+    "--chunk-rows",
+    type=click.IntRange(1),
+    default=65536,
+    show_default=True,
+    help="Rows read at once (memory bound; the results do not depend on it).",
+)
+
+
+def _read_temperatures(path: Path, sensors, chunk_rows: int):
+    """Thermometer histories from a long or wide temperatures table (read whole: small)."""
+    from ..fbg import temperature_histories
+    from ..io import TEMPERATURES
+    from ..io.formats import is_wide, temperatures_wide_schema, wide_names
+    from ..io.tables import iter_table
+
+    hdr = _header_of(path)
+    if is_wide(hdr):
+        names = [c.name for c in sensors.temperature if c.kind == "thermometer"]
+        given = wide_names(hdr, "_c")
+        schema = temperatures_wide_schema(names or given)
+        parts = list(iter_table(path, schema, chunk_rows=chunk_rows))
+        t = np.concatenate([p["t_s"] for p in parts])
+        if t.size == 0:
+            return None
+        return {n: (t, np.concatenate([p[f"{n}_c"] for p in parts])) for n in (names or given)}
+    parts = list(iter_table(path, TEMPERATURES, chunk_rows=chunk_rows))
+    cols = {k: np.concatenate([p[k] for p in parts]) for k in ("t_s", "sensor", "temperature_c")}
+    if cols["t_s"].size == 0:
+        return None
+    return temperature_histories(cols["t_s"], cols["sensor"], cols["temperature_c"])
+
+
+class _WideStrains:
+    """Collects emitted long rows into whole instants of the wide strains table."""
+
+    def __init__(self, per_instant: int, strain_names: tuple[str, ...]):
+        self.per, self.names = per_instant, strain_names
+        self.rest = None
+
+    def take(self, s) -> dict | None:
+        cols = {
+            "t_s": s.t_s, "strain": s.strain, "status": s.status, "dt": s.delta_t_k,
+            "is": s.is_strain_sensor,
+        }  # fmt: skip
+        if self.rest is not None:
+            cols = {k: np.concatenate([self.rest[k], v]) for k, v in cols.items()}
+        n = (cols["t_s"].size // self.per) * self.per
+        self.rest = {k: v[n:] for k, v in cols.items()}
+        if n == 0:
+            return None
+        k = cols["is"][:n]
+        m = len(self.names)
+        t = cols["t_s"][:n][k].reshape(-1, m)[:, 0]
+        out = {"t_s": t}
+        st = cols["strain"][:n][k].reshape(-1, m)
+        ss = cols["status"][:n][k].reshape(-1, m)
+        dd = cols["dt"][:n][k].reshape(-1, m)
+        for i, name in enumerate(self.names):
+            out[f"{name}_strain"] = st[:, i]
+            out[f"{name}_status"] = ss[:, i]
+            out[f"{name}_delta_t_k"] = dd[:, i]
+        return out
+
+
 @fbg.command()
 @click.argument("config", type=click.Path(dir_okay=False, path_type=Path))
 @click.argument("wavelengths", type=click.Path(dir_okay=False, path_type=Path))
 @click.option(
     "--temperatures",
     type=click.Path(dir_okay=False, path_type=Path),
-    help="Thermometer readings (t_s, sensor, temperature_c).",
+    help="Thermometer readings (t_s, sensor, temperature_c; or wide: t_s, <sensor>_c).",
 )
 @click.option(
     "--reference",
@@ -91,22 +173,27 @@ def _wavelength_scale_hint(lam_nm) -> str:
     help="Temperature compensation (docs/fbg.md).",
 )
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True)
+@_CHUNK
 @click.option("--json", "as_json", is_flag=True)
-def strain(config, wavelengths, temperatures, reference, model, output, as_json):
-    """Bragg wavelengths -> strains with temperature compensation (Eq. 16, 19)."""
-    from ..fbg import SensorModel, strains_from_wavelengths, temperature_histories
-    from ..io import FBG_WAVELENGTHS, STRAINS, TEMPERATURES, read_table, write_table
+def strain(config, wavelengths, temperatures, reference, model, output, chunk_rows, as_json):
+    """Bragg wavelengths -> strains with temperature compensation (Eq. 16, 19).
+
+    Long (t_s, sensor, wavelength_nm) or wide (t_s, <grating>_nm) input, read in
+    chunks; a wide input gives the wide strains table (docs/formats.md).
+    """
+    from ..fbg import SensorModel, StrainStream
+    from ..io import FBG_WAVELENGTHS, STRAINS
+    from ..io.formats import fbg_strains_wide_schema, fbg_wide_schema, is_wide
+    from ..io.tables import TableWriter, iter_table
 
     with bad_input_exits():
         sensors = SensorModel.from_config(_fbg(config))
-        w = read_table(wavelengths, FBG_WAVELENGTHS)
-        if len(w["t_s"]) == 0:
-            raise InputError(f"{wavelengths}: no rows (header only?); nothing to convert")
-        temps = None
-        if temperatures:
-            t = read_table(temperatures, TEMPERATURES)
-            if len(t["t_s"]):
-                temps = temperature_histories(t["t_s"], t["sensor"], t["temperature_c"])
+        wide = is_wide(_header_of(wavelengths))
+        gratings = sensors.strain_names + tuple(
+            c.name for c in sensors.temperature if c.kind == "fbg"
+        )
+        schema = fbg_wide_schema(gratings) if wide else FBG_WAVELENGTHS
+        temps = _read_temperatures(temperatures, sensors, chunk_rows) if temperatures else None
         needs = sorted(
             {c.temperature_sensor for c in sensors.strain if c.temperature_sensor}
             - {c.name for c in sensors.temperature if c.kind == "fbg"}
@@ -117,26 +204,51 @@ def strain(config, wavelengths, temperatures, reference, model, output, as_json)
                 "temperature readings were given: give --temperatures (t_s, sensor, "
                 "temperature_c) or configure FBG temperature sensors"
             )
-        s = strains_from_wavelengths(
-            sensors,
-            w["t_s"],
-            w["sensor"],
-            w["wavelength_nm"],
-            temperatures=temps,
-            reference=reference,
-            model=model,
-            source=str(wavelengths),
+        stream = StrainStream(
+            sensors, temperatures=temps, reference=reference, model=model, source=str(wavelengths)
         )
-        if not np.isin(s.status[s.is_strain_sensor], ("ok", "step")).any():
-            raise InputError(
-                f"{wavelengths}: no usable strain sample ({s.status_counts()}); "
-                + _wavelength_scale_hint(w["wavelength_nm"])
-                + "check --temperatures and the configured temperature sensors"
-            )
-        write_table(output, STRAINS, s.strain_table())
-    _warn(s.notes)
-    counts = s.status_counts()
-    n = int(s.is_strain_sensor.sum())
+        out_schema = fbg_strains_wide_schema(sensors.strain_names) if wide else STRAINS
+        counts: dict[str, int] = {}
+        n_rows = 0
+        hint_lam: list[float] = []
+        collect = _WideStrains(len(gratings), sensors.strain_names) if wide else None
+
+        def put(s, w) -> None:
+            st = s.status[s.is_strain_sensor]
+            u, c = np.unique(st.astype(str), return_counts=True)
+            for k, v in zip(u.tolist(), c.tolist(), strict=True):
+                counts[k] = counts.get(k, 0) + v
+            cols = collect.take(s) if collect is not None else s.strain_table()
+            if cols is not None and len(cols["t_s"]):
+                w.write(cols)
+
+        with TableWriter(output, out_schema) as w:
+            for chunk in iter_table(wavelengths, schema, chunk_rows=chunk_rows):
+                n_rows += len(chunk)
+                if wide:
+                    lam = np.column_stack([chunk[f"{g}_nm"] for g in gratings])
+                    res = stream.process_wide(chunk["t_s"], lam, gratings)
+                    if len(hint_lam) < 1000:
+                        hint_lam += lam.ravel()[:1000].tolist()
+                else:
+                    res = stream.process(chunk["t_s"], chunk["sensor"], chunk["wavelength_nm"])
+                    if len(hint_lam) < 1000:
+                        hint_lam += chunk["wavelength_nm"][:1000].tolist()
+                put(res, w)
+            if n_rows == 0:
+                raise InputError(f"{wavelengths}: no rows (header only?); nothing to convert")
+            last = stream.finish()
+            put(last, w)
+            if not (counts.get("ok", 0) or counts.get("step", 0)):
+                raise InputError(
+                    f"{wavelengths}: no usable strain sample "
+                    f"({dict(sorted(counts.items()))}); "
+                    + _wavelength_scale_hint(hint_lam)
+                    + "check --temperatures and the configured temperature sensors"
+                )
+    _warn(last.notes)
+    counts = dict(sorted(counts.items()))
+    n = sum(counts.values())
     if as_json:
         emit_json({"output": str(output), "samples": n, "statuses": counts})
     else:
@@ -174,7 +286,8 @@ def strain(config, wavelengths, temperatures, reference, model, output, as_json)
 @click.option(
     "--plot",
     type=click.Path(dir_okay=False, path_type=Path),
-    help="PNG: strains per leg, leg deflection and platform displacement (docs/fbg.md).",
+    help="PNG: strains per leg, leg deflection and platform displacement (docs/fbg.md); "
+    "keeps every frame in memory.",
 )
 @click.option(
     "--no-run-chi2",
@@ -183,47 +296,108 @@ def strain(config, wavelengths, temperatures, reference, model, output, as_json)
     help="Skip the run chi2 (the per-leg chi2 summed over the frames, for persistent "
     "faults: calibration bias, slow drift); docs/fbg.md.",
 )
+@_CHUNK
 @click.option("--json", "as_json", is_flag=True)
-def solve(config, strains, output, legs_out, elevations, strain_model, plot, no_run_chi2, as_json):
-    """Strains -> legs' end nodes -> the fixed platform's shift (Eq. 18) and 6-DOF pose."""
-    from ..fbg import PlatformModel, SensorModel, propagate_noise, solve_strain_table
-    from ..io import ELEVATIONS, LEG_DISPLACEMENTS, POSES, STRAINS, read_table, write_table
+def solve(
+    config, strains, output, legs_out, elevations, strain_model, plot, no_run_chi2, chunk_rows,
+    as_json,
+):  # fmt: skip
+    """Strains -> legs' end nodes -> the fixed platform's shift (Eq. 18) and 6-DOF pose.
+
+    Long or wide strains (docs/formats.md), read in chunks; with the run chi2 on
+    and a leg that can test it, the file is read twice (the run's sums first).
+    """
+    import contextlib
+
+    from ..fbg import PlatformModel, PlatformStream, SensorModel, propagate_noise
+    from ..fbg.solve import _run_eligible
+    from ..io import (
+        ELEVATIONS,
+        LEG_DISPLACEMENTS,
+        POSES,
+        STRAINS,
+        read_table,
+    )
+    from ..io.formats import fbg_strains_wide_schema, is_wide
+    from ..io.tables import TableWriter, iter_table
 
     with bad_input_exits():
         section = _fbg(config)
         model = PlatformModel.from_config(section, strain_model)
         sensors = SensorModel.from_config(section)
-        tab = read_table(strains, STRAINS)
-        if len(tab["t_s"]) == 0:
-            raise InputError(f"{strains}: no rows (header only?); nothing to solve")
-        if not np.isin(tab["status"], ("ok", "step")).any():
-            raise InputError(
-                f"{strains}: no usable strain (statuses {sorted(set(tab['status'].tolist()))}); "
-                "for no-temperature give --temperatures to 'fbg strain' or configure FBG "
-                "temperature sensors"
-            )
+        wide = is_wide(_header_of(strains))
+        names = model.sensor_names
+        schema = fbg_strains_wide_schema(names) if wide else STRAINS
         el = read_table(elevations, ELEVATIONS) if elevations else None
-        res = solve_strain_table(
-            model,
-            tab["t_s"],
-            tab["sensor"],
-            tab["strain"],
-            tab["status"],
+        noise = propagate_noise(sensors, model)
+        kw = dict(
+            noise=noise, chi2_p_value=section.screening.chi2_p_value,
+            strain_abs_max=sensors.strain_abs_max,
             elevation_t_s=None if el is None else el["t_s"],
             elevation_deg=None if el is None else el["elevation_deg"],
-            delta_t_k=tab["delta_t_k"] if "delta_t_k" in tab else None,
-            noise=propagate_noise(sensors, model),
-            chi2_p_value=section.screening.chi2_p_value,
-            strain_abs_max=sensors.strain_abs_max,
             elevation_bounds_deg=tuple(section.plausibility.elevation_deg),
-            source=str(strains),
-            elevation_source=str(elevations),
-            run_chi2=not no_run_chi2,
-        )
-        if output:
-            write_table(output, POSES, res.poses_table())
-        if legs_out:
-            write_table(legs_out, LEG_DISPLACEMENTS, res.legs_table())
+            source=str(strains), elevation_source=str(elevations), run_chi2=not no_run_chi2,
+        )  # fmt: skip
+
+        def feed(stream, chunk):
+            if wide:
+                eps = np.column_stack([chunk[f"{g}_strain"] for g in names])
+                st = np.column_stack([chunk[f"{g}_status"] for g in names])
+                usable = np.isin(st, ("ok", "step"))
+                eps = np.where(usable, eps, np.nan)
+                dt = None
+                if f"{names[0]}_delta_t_k" in chunk:
+                    dt = np.column_stack([chunk[f"{g}_delta_t_k"] for g in names])
+                return stream.process_frames(chunk["t_s"], eps, dt), bool(usable.any())
+            ok = bool(np.isin(chunk["status"], ("ok", "step")).any())
+            return stream.process(
+                chunk["t_s"], chunk["sensor"], chunk["strain"], chunk["status"],
+                chunk["delta_t_k"] if "delta_t_k" in chunk else None,
+            ), ok  # fmt: skip
+
+        decision = None
+        if not no_run_chi2 and any(
+            _run_eligible(leg, np.ones((1, len(leg.sensor_names)), bool)) for leg in model.legs
+        ):
+            first = PlatformStream(model, stats_only=True, **kw)
+            for chunk in iter_table(strains, schema, chunk_rows=chunk_rows):
+                feed(first, chunk)
+            first.finish()
+            decision = first.decision()
+        stream = PlatformStream(model, run_decision=decision, **kw)
+        summary = _SolveSummary(model, keep_all=bool(plot))
+        n_rows, any_usable = 0, False
+        with contextlib.ExitStack() as stack:
+            w_pose = stack.enter_context(TableWriter(output, POSES)) if output else None
+            w_legs = (
+                stack.enter_context(TableWriter(legs_out, LEG_DISPLACEMENTS)) if legs_out else None
+            )
+
+            def put(res):
+                if res is None:
+                    return
+                summary.add(res)
+                if w_pose is not None:
+                    w_pose.write(res.poses_table())
+                if w_legs is not None:
+                    w_legs.write(res.legs_table())
+
+            for chunk in iter_table(strains, schema, chunk_rows=chunk_rows):
+                n_rows += len(chunk)
+                res, ok = feed(stream, chunk)
+                any_usable |= ok
+                put(res)
+            if n_rows == 0:
+                raise InputError(f"{strains}: no rows (header only?); nothing to solve")
+            if not any_usable:
+                seen = summary.input_statuses(strains, schema)
+                raise InputError(
+                    f"{strains}: no usable strain (statuses {seen}); "
+                    "for no-temperature give --temperatures to 'fbg strain' or configure FBG "
+                    "temperature sensors"
+                )
+            put(stream.finish())
+        res = summary.result()
         if plot:
             from ..report.fbg import plot_solution
 
@@ -232,51 +406,112 @@ def solve(config, strains, output, legs_out, elevations, strain_model, plot, no_
                 from ..fbg.solve import _elevation_at
 
                 el_at = _elevation_at(res.t_s, el["t_s"], el["elevation_deg"], str(elevations))
-            kw = {} if el_at is None else {"x": el_at, "x_label": "elevation (deg)"}
-            plot_solution(model, res, path=_plot_path(plot), **kw)
-    _warn(res.notes)
-    counts = res.status_counts()
+            kw_p = {} if el_at is None else {"x": el_at, "x_label": "elevation (deg)"}
+            plot_solution(model, res, path=_plot_path(plot), **kw_p)
+    notes = stream.notes()
+    _warn(notes)
+    counts = summary.counts
     doc = {
-        "frames": res.n_frames,
+        "frames": summary.n_frames,
         "statuses": counts,
-        "self_weight": res.self_weight,
-        "thermal": res.thermal,
-        "notes": res.notes,
+        "self_weight": summary.self_weight,
+        "thermal": summary.thermal,
+        "notes": notes,
         "legs": {
             leg.name: {"condition": leg.condition(), "redundancy": leg.redundancy()}
             for leg in model.legs
         },
     }
-    if res.n_frames <= 100:
-        doc["platform"] = [res.frame_summary(i) for i in range(res.n_frames)]
+    if summary.n_frames <= 100:
+        doc["platform"] = summary.frames
     if plot:
         doc["plot"] = str(plot)
     if as_json:
         emit_json(doc)
     else:
-        click.echo(f"{res.n_frames} frames: " + ", ".join(f"{k} {v}" for k, v in counts.items()))
-        for i in range(min(res.n_frames, 10)):
+        click.echo(
+            f"{summary.n_frames} frames: " + ", ".join(f"{k} {v}" for k, v in counts.items())
+        )
+        for line in summary.lines:
+            click.echo(line)
+        if plot:
+            click.echo(f"plot: {plot}")
+    if summary.n_frames and not summary.any_pose:
+        # computed, but no frame gave a pose: say which legs failed, as a refusal
+        from .common import exit_refused
+
+        legs = "; ".join(f"{k}: {', '.join(sorted(v))}" for k, v in summary.bad_legs.items() if v)
+        exit_refused(f"no frame gave a platform pose ({legs or 'see the statuses'})")
+
+
+class _SolveSummary:
+    """What ``fbg solve`` prints, gathered batch by batch (bounded: the first frames)."""
+
+    def __init__(self, model, keep_all: bool):
+        self.model, self.keep_all = model, keep_all
+        self.parts: list = []
+        self.counts: dict[str, int] = {}
+        self.n_frames = 0
+        self.frames: list[dict] = []
+        self.lines: list[str] = []
+        self.any_pose = False
+        self.bad_legs = {name: set() for name in model.leg_names}
+        self.self_weight = self.thermal = None
+
+    def add(self, res) -> None:
+        if self.keep_all:
+            self.parts.append(res)
+        u, c = np.unique(res.status.astype(str), return_counts=True)
+        for k, v in zip(u.tolist(), c.tolist(), strict=True):
+            self.counts[k] = self.counts.get(k, 0) + v
+        self.counts = dict(sorted(self.counts.items()))
+        self.self_weight, self.thermal = res.self_weight, res.thermal
+        for i in range(res.n_frames):
+            if len(self.frames) > 100:
+                break
+            self.frames.append(res.frame_summary(i))
+        for i in range(res.n_frames):
+            if len(self.lines) >= 10:
+                break
             m, sm = res.mean_end_shift_mm[i], res.mean_end_shift_sigma_mm[i]
             pd, sp = res.platform_displacement[i], res.platform_displacement_sigma[i]
-            click.echo(
+            self.lines.append(
                 f"  t={res.t_s[i]:g}: Eq. 18 mean end shift "
                 + ", ".join(f"{v:+.4f}+-{e:.4f}" for v, e in zip(m, sm, strict=True))
                 + " mm; rigid pose "
                 + ", ".join(f"{v:+.4f}+-{e:.4f}" for v, e in zip(pd[:3], sp[:3], strict=True))
                 + f" mm, rx={pd[3]:+.4f}+-{sp[3]:.4f} deg ({res.status[i]})"
             )
-        if plot:
-            click.echo(f"plot: {plot}")
-    if res.n_frames and not np.isin(res.status, ("ok", "degraded")).any():
-        # computed, but no frame gave a pose: say which legs failed, as a refusal
-        from .common import exit_refused
+        self.n_frames += res.n_frames
+        self.any_pose |= bool(np.isin(res.status, ("ok", "degraded")).any())
+        for j, name in enumerate(res.leg_names):
+            self.bad_legs[name] |= {str(x) for x in res.leg_status[:, j]} - {"ok", "degraded"}
 
-        bad = {
-            name: sorted({str(x) for x in res.leg_status[:, j]} - {"ok", "degraded"})
-            for j, name in enumerate(res.leg_names)
-        }
-        legs = "; ".join(f"{k}: {', '.join(v)}" for k, v in bad.items() if v)
-        exit_refused(f"no frame gave a platform pose ({legs or 'see the statuses'})")
+    def input_statuses(self, path, schema) -> list[str]:
+        from ..io.tables import iter_table
+
+        seen: set[str] = set()
+        for chunk in iter_table(path, schema):
+            for k, v in chunk.columns.items():
+                if k == "status" or k.endswith("_status"):
+                    seen |= set(np.unique(v.astype(str)).tolist())
+        return sorted(seen)
+
+    def result(self):
+        """Every frame (only with ``keep_all``: the plot)."""
+        if not self.parts:
+            return None
+        if len(self.parts) == 1:
+            return self.parts[0]
+        from dataclasses import fields, replace
+
+        first = self.parts[0]
+        cat = {}
+        for f in fields(first):
+            v = getattr(first, f.name)
+            if isinstance(v, np.ndarray) and f.name not in ("platform2antenna_nominal",):
+                cat[f.name] = np.concatenate([getattr(p, f.name) for p in self.parts])
+        return replace(first, **cat)
 
 
 @fbg.command()

@@ -75,6 +75,7 @@ from .solve import (
     solve_readings,
     solve_strain_table,
 )
+from .stream import PlatformStream, StrainStream
 
 __all__ = [
     "COND_UNOBSERVABLE",
@@ -98,10 +99,12 @@ __all__ = [
     "PlacementSummary",
     "PlatformModel",
     "PlatformResult",
+    "PlatformStream",
     "SensorModel",
     "StrainChannel",
     "StrainModel",
     "StrainSamples",
+    "StrainStream",
     "StructureModel",
     "TemperatureChannel",
     "b_matrix",

@@ -145,6 +145,8 @@ class PlatformResult(Result):
         within :data:`IDENTIFY_MARGIN_CHI2` of the best, best first, space
         separated; a temperature sensor's name means a common-mode apparent
         strain on its gratings (a wrong thermometer). "" for none.
+    first_frame : int
+        Number of the first frame (chunked runs: the frames before this batch).
     """
 
     t_s: FloatArray
@@ -172,6 +174,7 @@ class PlatformResult(Result):
     thermal: str = "not modelled"
     notes: list[str] = field(default_factory=list)
     suspect_sensor: NDArray[np.object_] | None = None
+    first_frame: int = 0
 
     @property
     def n_frames(self) -> int:
@@ -187,7 +190,10 @@ class PlatformResult(Result):
         ``frame, t_s, x_mm..rz_deg, status``, the one-sigma columns ``sx_mm..srz_deg``
         and the Eq. 18 mean ``mean_end_shift_{x,y,z}_mm`` with ``smean_end_shift_*``
         (what ``antmet fbg solve -o`` writes)."""
-        cols: dict[str, np.ndarray] = {"frame": np.arange(self.n_frames), "t_s": self.t_s}
+        cols: dict[str, np.ndarray] = {
+            "frame": self.first_frame + np.arange(self.n_frames),
+            "t_s": self.t_s,
+        }
         for i, k in enumerate(POSE_FIELDS):
             cols[k] = self.platform_displacement[:, i]
         cols["status"] = self.status
@@ -376,66 +382,123 @@ def _suspect_notes(model, leg_status, suspect, run_ex, excluded, temp_names) -> 
     return out
 
 
-def _run_test(leg, finite, chi2_of, groups, chi2_p_value, chi2_dist):
-    """The run's chi2: the per-leg chi2 of the frames with every grating, summed.
+def _run_eligible(leg, finite) -> bool:
+    pat = np.ones(finite.shape[1], bool)
+    return leg.redundancy(pat) >= 2 and leg.condition(None) <= COND_UNOBSERVABLE
+
+
+def _run_stats(leg, finite, chi2_of, groups, chi2_p_value, chi2_dist) -> dict:
+    """The run test's sums over these frames (one leg): additive across chunks.
+
+    Over the frames with every grating (``full``) and those that pass alone
+    (``ok``): their count, the summed chi2 and the summed leave-one-out and
+    common-mode chi2 of every candidate (inf where the candidate leaves the
+    leg unobservable).
+    """
+    n_g = finite.shape[1]
+    k_c = n_g + len(groups)
+    out = {"n_full": 0, "n_ok": 0, "c2_full": 0.0, "c2_ok": 0.0,
+           "loo_full": [0.0] * k_c, "loo_ok": [0.0] * k_c}  # fmt: skip
+    if not _run_eligible(leg, finite):
+        return out
+    full = np.flatnonzero(finite.all(axis=1))
+    if full.size == 0:
+        return out
+    pat = np.ones(n_g, bool)
+    nd = leg.redundancy(pat)
+    c2 = chi2_of(full, pat)
+    ok = c2 <= chi2_dist.isf(chi2_p_value, nd)
+    loo = np.full((full.size, k_c), np.inf)
+    for i in range(n_g):
+        p2 = pat.copy()
+        p2[i] = False
+        if leg.condition(p2) <= COND_UNOBSERVABLE:
+            loo[:, i] = chi2_of(full, p2)
+    for g_i, (_, ind) in enumerate(groups):
+        loo[:, n_g + g_i] = chi2_of(full, pat, ind)
+    out.update(
+        n_full=int(full.size), n_ok=int(ok.sum()), c2_full=float(c2.sum()),
+        c2_ok=float(c2[ok].sum()), loo_full=loo.sum(axis=0).tolist(),
+        loo_ok=loo[ok].sum(axis=0).tolist(),
+    )  # fmt: skip
+    return out
+
+
+def _run_merge(a: dict, b: dict) -> dict:
+    """Two chunks' :func:`_run_stats` of one leg, added."""
+    return {
+        "n_full": a["n_full"] + b["n_full"],
+        "n_ok": a["n_ok"] + b["n_ok"],
+        "c2_full": a["c2_full"] + b["c2_full"],
+        "c2_ok": a["c2_ok"] + b["c2_ok"],
+        "loo_full": [x + y for x, y in zip(a["loo_full"], b["loo_full"], strict=True)],
+        "loo_ok": [x + y for x, y in zip(a["loo_ok"], b["loo_ok"], strict=True)],
+    }
+
+
+def _run_decide(leg, stats: dict, groups_names, chi2_p_value, chi2_dist):
+    """The run test's verdict from its sums: None, or (kind, value, rows rule).
 
     A persistent fault (a calibration bias, a slow drift) too small for one frame
     adds its noncentrality once per frame: over N frames the sum's noncentrality
-    is N times a frame's. First over every such frame: if the sum fails and
-    leave-one-out on the sums names one grating (beating every other grating and
-    the common-mode candidate by :data:`IDENTIFY_MARGIN_CHI2`), it is excluded
-    from the frames that failed alone, from those that passed when their own
-    sum fails, else from those whose chi2 its removal lowers beyond chi2(1) at
-    :data:`PERSISTENT_DROP_P`. Else over the frames that passed alone: if their sum fails,
-    they are inconsistent with the candidates as suspects. Returns the rows and
-    ``("grating", index)`` or ``("suspect", names)``; no rows and None when the
-    run passes.
+    is N times a frame's. First over every frame with all gratings: if the sum
+    fails and leave-one-out on the sums names one grating (beating every other
+    grating and the common-mode candidate by :data:`IDENTIFY_MARGIN_CHI2`), it is
+    excluded from the frames that failed alone, from those that passed when their
+    own sum fails, else from those whose chi2 its removal lowers beyond chi2(1) at
+    :data:`PERSISTENT_DROP_P`. Else over the frames that passed alone: if their
+    sum fails, they are inconsistent with the candidates as suspects. Rules:
+    ``"full"`` (every frame with all gratings), ``"ok"`` (those that passed
+    alone), ``"fail-or-drop"`` (failed alone, or the removal's drop is significant).
     """
-    full = np.flatnonzero(finite.all(axis=1))
-    pat = np.ones(finite.shape[1], bool)
-    nd = leg.redundancy(pat)
-    none = (np.zeros(0, np.int64), None)
-    if full.size < 2 or nd < 2 or leg.condition(None) > COND_UNOBSERVABLE:
-        return none
-    n_g = pat.size
-    names = [*leg.sensor_names, *(g for g, _ in groups)]
+    n_full, n_ok = stats["n_full"], stats["n_ok"]
+    if n_full < 2:
+        return None
+    n_g = len(leg.sensor_names)
+    nd = leg.redundancy(np.ones(n_g, bool))
+    names = [*leg.sensor_names, *groups_names]
 
-    def decide(rows):
-        sums = np.full((1, n_g + len(groups)), np.inf)
-        for i in range(n_g):
-            p2 = pat.copy()
-            p2[i] = False
-            if leg.condition(p2) <= COND_UNOBSERVABLE:
-                sums[0, i] = chi2_of(rows, p2).sum()
-        for g_i, (_, ind) in enumerate(groups):
-            sums[0, n_g + g_i] = chi2_of(rows, pat, ind).sum()
-        passes = sums <= chi2_dist.isf(chi2_p_value, (nd - 1) * rows.size)
+    def decide(sums, n):
+        sums = np.asarray(sums, dtype=float)[None, :]
+        passes = sums <= chi2_dist.isf(chi2_p_value, (nd - 1) * n)
         return _identify(sums, passes, names, n_g)
 
+    ok_fails = n_ok >= 2 and stats["c2_ok"] > chi2_dist.isf(chi2_p_value, nd * n_ok)
+    if stats["c2_full"] > chi2_dist.isf(chi2_p_value, nd * n_full):
+        best, one, _ = decide(stats["loo_full"], n_full)
+        if one[0] and best[0] < n_g:
+            return ("grating", int(best[0]), "full" if ok_fails else "fail-or-drop")
+    if not ok_fails:
+        return None
+    best, one, sus = decide(stats["loo_ok"], n_ok)
+    if one[0] and best[0] < n_g:
+        return ("grating", int(best[0]), "ok")
+    return ("suspect", sus[0], "ok")
+
+
+def _run_rows(leg, finite, chi2_of, decision, chi2_p_value, chi2_dist):
+    """The frames (of these) that the run test's verdict applies to."""
+    full = np.flatnonzero(finite.all(axis=1))
+    if decision is None or full.size == 0:
+        return np.zeros(0, np.int64)
+    rule = decision[2]
+    if rule == "full":
+        return full
+    pat = np.ones(finite.shape[1], bool)
+    nd = leg.redundancy(pat)
     c2 = chi2_of(full, pat)
     ok = c2 <= chi2_dist.isf(chi2_p_value, nd)
+    if rule == "ok":
+        return full[ok]
+    # the run names the grating: in a frame that passed alone it is left out too
+    # when its removal lowers that frame's chi2 significantly (chi2(1) at
+    # PERSISTENT_DROP_P: the fault is there, just small)
     rows = full[ok]
-    # the frames that passed alone are suspect only if their own sum fails
-    ok_fails = rows.size >= 2 and c2[ok].sum() > chi2_dist.isf(chi2_p_value, nd * rows.size)
-    if c2.sum() > chi2_dist.isf(chi2_p_value, nd * full.size):
-        best, one, _ = decide(full)
-        if one[0] and best[0] < n_g:
-            if ok_fails:
-                return full, ("grating", int(best[0]))
-            # the run names the grating: in a frame that passed alone it is left
-            # out too when its removal lowers that frame's chi2 significantly
-            # (chi2(1) at PERSISTENT_DROP_P: the fault is there, just small)
-            p2 = pat.copy()
-            p2[best[0]] = False
-            drop = c2[ok] - chi2_of(rows, p2)
-            also = rows[drop > chi2_dist.isf(PERSISTENT_DROP_P, 1)]
-            return np.union1d(full[~ok], also), ("grating", int(best[0]))
-    if not ok_fails:
-        return none
-    best, one, sus = decide(rows)
-    if one[0] and best[0] < n_g:
-        return rows, ("grating", int(best[0]))
-    return rows, ("suspect", sus[0])
+    p2 = pat.copy()
+    p2[decision[1]] = False
+    drop = c2[ok] - chi2_of(rows, p2) if rows.size else np.zeros(0)
+    also = rows[drop > chi2_dist.isf(PERSISTENT_DROP_P, 1)]
+    return np.union1d(full[~ok], also)
 
 
 def solve_platform(
@@ -449,6 +512,8 @@ def solve_platform(
     chi2_p_value: float = 1e-4,
     strain_abs_max: float = 5e-3,
     run_chi2: bool = True,
+    run_decision: Mapping[str, tuple | None] | None = None,
+    stats_only: bool = False,
 ) -> PlatformResult:
     """Solve every frame of sensor strains (Zhao et al. Eq. 8-15, 18, A1).
 
@@ -498,10 +563,17 @@ def solve_platform(
         faults (a calibration bias, a slow drift) too small for one frame; the
         leave-one-out and common-mode candidates then decide on the sums.
         Off for runs whose frames are not one steady set-up (docs/fbg.md).
+    run_decision : mapping, optional
+        The run test's verdict per leg name, from the sums of every chunk of a
+        run (:class:`~.stream.PlatformStream`'s first pass); default: decided from
+        these frames alone.
+    stats_only : bool
+        Return only the run test's sums per leg name (a dict; the first pass).
 
     Returns
     -------
     PlatformResult
+        (a dict of the run test's sums per leg with ``stats_only``)
 
     Raises
     ------
@@ -552,6 +624,7 @@ def solve_platform(
     run_suspect = np.full((n, n_legs), "", dtype=object)
     run_inconsistent = np.zeros((n, n_legs), bool)
     used = np.isfinite(eps)
+    run_stats: dict[str, dict] = {}
     end_noise = np.zeros((n, n_legs, 3, n_src)) if noise is not None else None
     for j, leg in enumerate(model.legs):
         cols = np.flatnonzero(model.sensor_leg == j)
@@ -597,8 +670,20 @@ def solve_platform(
         # its thermometer compensates (xi/(1-p_e) dT, and alpha_s dT through the
         # thermal removal): a candidate explanation beside each single grating
         groups = _common_mode_groups(noise, cols)
+        if noise is not None and run_chi2 and stats_only:
+            run_stats[leg.name] = _run_stats(
+                leg, finite, chi2_of, groups, chi2_p_value, chi2_dist
+            )
+            continue
         if noise is not None and run_chi2:
-            run_bad, run_cand = _run_test(leg, finite, chi2_of, groups, chi2_p_value, chi2_dist)
+            if run_decision is None:
+                st_leg = _run_stats(leg, finite, chi2_of, groups, chi2_p_value, chi2_dist)
+                run_cand = _run_decide(
+                    leg, st_leg, [g for g, _ in groups], chi2_p_value, chi2_dist
+                )
+            else:
+                run_cand = run_decision.get(leg.name)
+            run_bad = _run_rows(leg, finite, chi2_of, run_cand, chi2_p_value, chi2_dist)
             if run_cand is not None and run_cand[0] == "grating":
                 i_run = run_cand[1]
                 finite[run_bad, i_run] = False
@@ -688,6 +773,8 @@ def solve_platform(
         end[ri, j] = np.nan
         suspect[ri, j] = run_suspect[ri, j]
         used[np.ix_(ri, cols)] = False
+    if stats_only:
+        return run_stats  # type: ignore[return-value]
     # gratings the run test excluded (a persistent fault): named where the leg is solved
     run_ex = (run_excluded != "") & (excluded == "") & np.isin(leg_status, ("ok", "degraded"))
     excluded[run_ex] = run_excluded[run_ex]
@@ -916,6 +1003,8 @@ def solve_strain_table(
     source: str = "strains",
     elevation_source: str = "elevations",
     run_chi2: bool = True,
+    run_decision: Mapping[str, tuple | None] | None = None,
+    stats_only: bool = False,
 ) -> PlatformResult:
     """The ``strains`` table (long rows) to the platform, one frame per time.
 
@@ -946,6 +1035,8 @@ def solve_strain_table(
         Named in error messages.
     run_chi2 : bool
         The run test for persistent faults (:func:`solve_platform`).
+    run_decision, stats_only
+        As :func:`solve_platform` (chunked runs).
 
     Returns
     -------
@@ -979,6 +1070,20 @@ def solve_strain_table(
         _, d_t = pivot_strains(
             model, t_s, sensor, vals, st, strict=True, source=source, values=delta_t_k
         )
+    return _solve_pivoted(
+        model, times, eps, d_t, notes, elevation_t_s=elevation_t_s,
+        elevation_deg=elevation_deg, noise=noise, chi2_p_value=chi2_p_value,
+        strain_abs_max=strain_abs_max, elevation_bounds_deg=elevation_bounds_deg,
+        elevation_source=elevation_source, run_chi2=run_chi2, run_decision=run_decision,
+        stats_only=stats_only,
+    )  # fmt: skip
+
+
+def _solve_pivoted(
+    model, times, eps, d_t, notes, *, elevation_t_s, elevation_deg, noise, chi2_p_value,
+    strain_abs_max, elevation_bounds_deg, elevation_source, run_chi2, run_decision, stats_only,
+):  # fmt: skip
+    """:func:`solve_strain_table` after the pivot (frames of sensor strains)."""
     dg = None
     bad_el = np.zeros(times.size, bool)
     if elevation_t_s is not None or elevation_deg is not None:
@@ -998,7 +1103,11 @@ def solve_strain_table(
         chi2_p_value=chi2_p_value,
         strain_abs_max=strain_abs_max,
         run_chi2=run_chi2,
+        run_decision=run_decision,
+        stats_only=stats_only,
     )
+    if stats_only:
+        return res
     if bad_el.any():
         res.status[bad_el] = "implausible"
         for a in (

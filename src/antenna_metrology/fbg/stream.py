@@ -25,7 +25,7 @@ from collections.abc import Mapping
 from typing import Any, Literal
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from ..errors import InputError, ShapeError
 from .sensors import (
@@ -38,7 +38,7 @@ from .sensors import (
     wavelength_unit_hint,
 )
 
-__all__ = ["StrainStream"]
+__all__ = ["PlatformStream", "StrainStream"]
 
 _OK, _STEP, _LOST, _IMPL, _OOB, _SPIKE, _NO_T = range(7)
 _STATUS_OBJ = np.array(STRAIN_STATUSES, dtype=object)
@@ -640,6 +640,251 @@ class StrainStream:
         }
 
 
+class PlatformStream:
+    """The ``strains`` table -> the platform, batch by batch (one frame per instant).
+
+    Rows of one instant may arrive in two batches: the last instant of a batch is
+    held until the next batch (or :meth:`finish`) shows it complete. Every frame
+    is solved on its own except for the run test (:func:`~.solve.solve_platform`
+    ``run_chi2``), whose verdict needs the sums over the whole run: a first pass
+    (``stats_only=True``) accumulates them and :meth:`decision` gives the verdict
+    that the second pass takes (``run_decision``). Without a decision and with
+    the run test on, the stream decides per batch (a live monitor's choice).
+
+    Parameters
+    ----------
+    model : PlatformModel
+    noise : NoisePropagation, optional
+    chi2_p_value, strain_abs_max : float
+    elevation_t_s, elevation_deg : array_like, shape (k,), optional
+        The elevations table (whole: one number per instant).
+    elevation_bounds_deg : tuple of float
+    source, elevation_source : str
+    run_chi2 : bool
+    run_decision : mapping, optional
+        :meth:`decision` of a first pass over the same data.
+    stats_only : bool
+        First pass: accumulate the run test's sums, return no frames.
+    state : dict, optional
+        :meth:`state` of an earlier stream: resume after its last batch.
+    """
+
+    def __init__(
+        self,
+        model,
+        *,
+        noise=None,
+        chi2_p_value: float = 1e-4,
+        strain_abs_max: float = 5e-3,
+        elevation_t_s: ArrayLike | None = None,
+        elevation_deg: ArrayLike | None = None,
+        elevation_bounds_deg: tuple[float, float] = (-10.0, 100.0),
+        source: str = "strains",
+        elevation_source: str = "elevations",
+        run_chi2: bool = True,
+        run_decision: Mapping[str, Any] | None = None,
+        stats_only: bool = False,
+        state: Mapping[str, Any] | None = None,
+    ) -> None:
+        self.model = model
+        self._kw = dict(
+            elevation_t_s=elevation_t_s, elevation_deg=elevation_deg, noise=noise,
+            chi2_p_value=chi2_p_value, strain_abs_max=strain_abs_max,
+            elevation_bounds_deg=elevation_bounds_deg, elevation_source=elevation_source,
+            run_chi2=run_chi2, run_decision=run_decision, stats_only=stats_only,
+        )  # fmt: skip
+        self.source = source
+        self._held: dict[str, np.ndarray] | None = None
+        self._frames = 0
+        self._stats: dict[str, dict] = {}
+        self._notes: list[str] = []
+        if state is not None:
+            self._frames = int(state["frames"])
+            self._stats = {k: dict(v) for k, v in state["stats"].items()}
+            self._notes = list(state["notes"])
+            h = state["held"]
+            if h is not None:
+                self._held = {
+                    "t_s": _from_list(h["t_s"]),
+                    "sensor": np.array(h["sensor"], dtype=object),
+                    "strain": _from_list(h["strain"]),
+                    "status": None if h["status"] is None else np.array(h["status"], object),
+                    "delta_t_k": None if h["delta_t_k"] is None else _from_list(h["delta_t_k"]),
+                }
+
+    def process(self, t_s, sensor, strain, status=None, delta_t_k=None):
+        """Take one batch of long strain rows; solve the instants it completes.
+
+        Parameters
+        ----------
+        t_s, sensor, strain : array_like, shape (n,)
+        status : array_like of str, shape (n,), optional
+        delta_t_k : array_like, shape (n,), optional
+
+        Returns
+        -------
+        PlatformResult or None
+            The complete instants' frames (``first_frame`` numbering them), None
+            when none is complete yet or in the first pass.
+        """
+        cols = {
+            "t_s": np.asarray(t_s, dtype=float),
+            "sensor": np.asarray(sensor, dtype=object),
+            "strain": np.asarray(strain, dtype=float),
+            "status": None if status is None else np.asarray(status, dtype=object),
+            "delta_t_k": None if delta_t_k is None else np.asarray(delta_t_k, dtype=float),
+        }
+        if self._held is not None:
+            h = self._held
+            cols = {
+                k: (None if cols[k] is None else np.concatenate([h[k], cols[k]]))
+                for k in cols
+            }
+        t = cols["t_s"]
+        if t.size == 0:
+            self._held = None
+            return None
+        last = t[-1]
+        cut = int(np.searchsorted(t, last, "left")) if np.all(np.diff(t) >= 0) else t.size
+        self._held = {k: (None if v is None else v[cut:]) for k, v in cols.items()}
+        return self._solve({k: (None if v is None else v[:cut]) for k, v in cols.items()})
+
+    def process_frames(self, t_s, strains, delta_t_k=None):
+        """Take whole frames: a strain matrix in the model's sensor order (wide input).
+
+        Parameters
+        ----------
+        t_s : array_like, shape (F,)
+            Distinct instants, increasing (s).
+        strains : array_like, shape (F, m)
+            NaN where a strain is missing or not usable.
+        delta_t_k : array_like, shape (F, m), optional
+
+        Returns
+        -------
+        PlatformResult or None
+            As :meth:`process`.
+        """
+        from .solve import _solve_pivoted
+
+        t = np.asarray(t_s, dtype=float)
+        if t.size == 0:
+            return None
+        eps = np.array(strains, dtype=float)
+        notes: list[str] = []
+        lim = self._kw["strain_abs_max"]
+        with np.errstate(invalid="ignore"):
+            huge = np.abs(eps) > lim
+        if huge.any():
+            from .sensors import strain_unit_hint
+
+            v = float(eps[huge][0])
+            notes.append(
+                f"{self.source}: {int(huge.sum())} strain(s) beyond {lim:g} treated as "
+                f"implausible (e.g. {v:g}){strain_unit_hint(v)}"
+            )
+            eps[huge] = np.nan
+        d_t = None
+        if delta_t_k is not None:
+            d_t = np.where(np.isfinite(eps), np.asarray(delta_t_k, dtype=float), np.nan)
+        res = _solve_pivoted(self.model, t, eps, d_t, notes, **self._kw)
+        return self._take(res, t.size)
+
+    def _solve(self, cols):
+        from .solve import solve_strain_table
+
+        if cols["t_s"].size == 0:
+            return None
+        res = solve_strain_table(
+            self.model, cols["t_s"], cols["sensor"], cols["strain"], cols["status"],
+            delta_t_k=cols["delta_t_k"], source=self.source, **self._kw,
+        )  # fmt: skip
+        return self._take(res, None)
+
+    def _take(self, res, n):
+        from .solve import _run_merge
+
+        if self._kw["stats_only"]:
+            for k, v in res.items():
+                self._stats[k] = _run_merge(self._stats[k], v) if k in self._stats else v
+            return None
+        res.first_frame = self._frames
+        self._frames += res.n_frames
+        for line in res.notes:
+            if line not in self._notes:
+                self._notes.append(line)
+        return res
+
+    def finish(self):
+        """End of input: the held instant's frame.
+
+        Returns
+        -------
+        PlatformResult or None
+        """
+        h, self._held = self._held, None
+        if h is None:
+            return None
+        return self._solve(h)
+
+    def notes(self) -> list[str]:
+        """Distinct notes of the batches so far (their counts are per batch).
+
+        Returns
+        -------
+        list of str
+        """
+        return list(self._notes)
+
+    def decision(self) -> dict:
+        """The run test's verdict per leg from the first pass's sums.
+
+        Returns
+        -------
+        dict
+            ``leg name -> None or (kind, value, rule)``, for ``run_decision``.
+        """
+        from scipy.stats import chi2 as chi2_dist
+
+        from .solve import _common_mode_groups, _run_decide
+
+        out = {}
+        noise = self._kw["noise"]
+        for j, leg in enumerate(self.model.legs):
+            st = self._stats.get(leg.name)
+            if st is None:
+                out[leg.name] = None
+                continue
+            cols = np.flatnonzero(self.model.sensor_leg == j)
+            groups = [g for g, _ in _common_mode_groups(noise, cols)]
+            out[leg.name] = _run_decide(leg, st, groups, self._kw["chi2_p_value"], chi2_dist)
+        return out
+
+    def state(self) -> dict:
+        """Everything needed to resume after the last batch, JSON-serialisable.
+
+        Returns
+        -------
+        dict
+            Frames done, the held instant's rows, the first pass's sums, the notes.
+        """
+        h = self._held
+        return {
+            "frames": self._frames,
+            "stats": self._stats,
+            "notes": self._notes,
+            "held": None
+            if h is None
+            else {
+                "t_s": h["t_s"].tolist(),
+                "sensor": h["sensor"].tolist(),
+                "strain": _nan_list(h["strain"]),
+                "status": None if h["status"] is None else h["status"].tolist(),
+                "delta_t_k": None if h["delta_t_k"] is None else _nan_list(h["delta_t_k"]),
+            },
+        }
+
+
 def _concat(parts: list[StrainSamples]) -> StrainSamples:
     """Concatenate result batches (notes of the last)."""
     return StrainSamples(
@@ -651,7 +896,3 @@ def _concat(parts: list[StrainSamples]) -> StrainSamples:
         is_strain_sensor=np.concatenate([p.is_strain_sensor for p in parts]),
         notes=list(parts[-1].notes),
     )
-
-
-def _unused(x: NDArray) -> None:  # pragma: no cover - keeps NDArray imported for typing
-    return None
