@@ -266,6 +266,8 @@ class StrainStream:
         order = np.argsort(code, kind="stable")
         bounds = np.searchsorted(code[order], np.arange(len(self.names) + 1))
         new_t_max = self._t_max
+        changed: set[str] = set()
+        touched: list[int] = []
         # FBG temperature sensors first: the strain sensors need their readings
         for j in [*range(self._n_strain, len(self.names)), *range(self._n_strain)]:
             sel = order[bounds[j] : bounds[j + 1]]
@@ -285,8 +287,15 @@ class StrainStream:
                 self._count_wavelengths(j, lam[sel], rows[sel])
             if ch.t.size == ch.n_res:
                 continue
+            waits_t = j < self._n_strain and self._strain[j].temperature_sensor in changed
+            if not (sel.size or eof or waits_t):
+                continue  # nothing new for it: its verdicts cannot have changed
+            touched.append(j)
             if j >= self._n_strain:
+                before = self._th_last[self._fbg_t[j - self._n_strain].name]
                 self._resolve_temperature(j, eof)
+                if self._th_last[self._fbg_t[j - self._n_strain].name] != before:
+                    changed.add(self._fbg_t[j - self._n_strain].name)
             else:
                 self._resolve_strain(j, eof, new_t_max)
         # rows final: those before the first unresolved row
@@ -312,8 +321,8 @@ class StrainStream:
         keep = ~emit
         self._done = done[keep]
         self._done_cols = {k: v[keep] for k, v in c.items()}
-        for ch in self._ch:
-            self._trim(ch)
+        for j in touched:
+            self._trim(self._ch[j])
         self._prune_temperatures()
         return res
 
