@@ -258,3 +258,80 @@ def test_no_frame_with_a_pose_is_refused_naming_the_legs(run, tmp_path):
     assert "antmet: refused: no frame gave a platform pose" in r.stderr
     assert "leg1: unobservable" in r.stderr and "leg2: unobservable" in r.stderr
     assert "leg3" not in r.stderr
+
+
+def _pq_rows(path):
+    import pyarrow.parquet as pq
+
+    return pq.read_table(path).to_pydict()
+
+
+def _same_table(a, b):
+    """Same rows, same text cells; numbers within 1e-12 relative: each frame is the
+    same arithmetic, but matrix products over fewer rows may round differently in
+    the last bits (BLAS blocking; observed 1e-16 relative)."""
+    ra, rb = _rows(a), _rows(b)
+    assert len(ra) == len(rb) and list(ra[0]) == list(rb[0])
+    for x, y in zip(ra, rb, strict=True):
+        for k in x:
+            try:
+                fx, fy = float(x[k]), float(y[k])
+            except ValueError:
+                assert x[k] == y[k], k
+                continue
+            assert (np.isnan(fx) and np.isnan(fy)) or fx == pytest.approx(fy, rel=1e-12, abs=1e-15)
+
+
+def test_chunked_and_wide_equal_whole_file(run, tmp_path):
+    """fbg strain / fbg solve in chunks (1, a prime, one splitting an instant of 32
+    gratings, larger than the file) give the whole-file files exactly; the wide
+    wavelengths give the wide strains with the same numbers."""
+    run("twin", "init", tmp_path)
+    cfg = tmp_path / "seed-fbg-lab.toml"
+    w, t, e = (tmp_path / n for n in ("w.csv", "t.csv", "e.csv"))
+    run("fbg", "simulate", cfg, "--pitch-deg", "0:60:15", "--repeats", "3", "--noise-pm", "1",
+        "--temperature-noise-k", "0.05", "-o", w, "--temperatures-out", t,
+        "--elevations-out", e)  # fmt: skip
+    ref_s, ref_p, ref_l = tmp_path / "s.csv", tmp_path / "p.csv", tmp_path / "l.csv"
+    run("fbg", "strain", cfg, w, "--temperatures", t, "-o", ref_s, "--chunk-rows", "1000000")
+    run("fbg", "solve", cfg, ref_s, "--elevations", e, "-o", ref_p, "--legs", ref_l,
+        "--chunk-rows", "1000000")  # fmt: skip
+    for n in ("1", "7", "45"):
+        s, p, legs = (tmp_path / f"{k}{n}.csv" for k in ("s", "p", "l"))
+        run("fbg", "strain", cfg, w, "--temperatures", t, "-o", s, "--chunk-rows", n)
+        assert s.read_text() == ref_s.read_text()
+        run("fbg", "solve", cfg, s, "--elevations", e, "-o", p, "--legs", legs, "--chunk-rows", n)
+        _same_table(p, ref_p)
+        _same_table(legs, ref_l)
+    # the same wavelengths, wide (Parquet)
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    rows = _rows(w)
+    section = seed_fbg()
+    names = [s.name for s in section.sensors]
+    times = sorted({float(r["t_s"]) for r in rows})
+    lam = {(float(r["t_s"]), r["sensor"]): float(r["wavelength_nm"]) for r in rows}
+    wide = {"t_s": times, **{f"{g}_nm": [lam[(x, g)] for x in times] for g in names}}
+    ww = tmp_path / "w.parquet"
+    pq.write_table(pa.table(wide), ww)
+    ws = tmp_path / "ws.parquet"
+    r = run("fbg", "strain", cfg, ww, "--temperatures", t, "-o", ws, "--chunk-rows", "7", "--json")
+    long = _rows(ref_s)
+    got = _pq_rows(ws)
+    for g in names:
+        want = [float(x["strain"]) for x in long if x["sensor"] == g]
+        np.testing.assert_array_equal(np.array(got[f"{g}_strain"], float), want)
+        assert got[f"{g}_status"] == [x["status"] for x in long if x["sensor"] == g]
+    wp = tmp_path / "wp.csv"
+    run("fbg", "solve", cfg, ws, "--elevations", e, "-o", wp, "--chunk-rows", "5")
+    a, b = _rows(wp), _rows(ref_p)
+    assert [x["status"] for x in a] == [x["status"] for x in b]
+    for k in ("x_mm", "rx_deg", "sz_mm"):  # the same frames from the wide strains
+        np.testing.assert_allclose([float(x[k]) for x in a], [float(x[k]) for x in b], rtol=1e-12)
+    # a wide file missing a grating, or with one the configuration does not know
+    del wide["leg1-a_nm"]
+    wide["legX-z_nm"] = wide["leg1-b_nm"]
+    pq.write_table(pa.table(wide), ww)
+    r = run("fbg", "strain", cfg, ww, "--temperatures", t, "-o", ws, code=2)
+    assert "legX-z_nm" in r.output or "leg1-a_nm" in r.output
