@@ -1,67 +1,154 @@
-"""Benchmark: the precomputed iFEM map against assembling and solving per frame.
+"""Benchmark: the FBG chain's batched solve against a fair baseline, and end to end.
 
-Seed lab model (32 gratings: Table 1 plus two redundant per leg) -> platform.
-Prints frames/s of the linear fast path (one precomputed 6 x m matrix), of
-``solve_platform`` (per-leg operators and a batched rigid fit of the end nodes),
-of the same with the noise model (per-frame sigma and the per-leg chi2 test, on
-strains consistent with the strain model plus 1 pm noise), and of the naive per-frame solve that
-re-assembles each leg's inverse elements and solves them for every frame, all in
-this run, plus the single-frame latency.
+1. Kernels (the paper's Table 1 layout, 24 gratings, 6 per leg), in this run:
+   the library's ``solve_platform`` (per-leg operators cached on the model,
+   batched rigid fit of the end nodes), its linear fast path (one precomputed
+   6 x m map), and the baseline a competent user writes: plain batched numpy
+   with each leg's inverse-element operator built once and cached
+   (``strains_leg @ op.T``, then the same batched Umeyama fit).
+2. End to end: 1 h of 24 gratings at 1 kHz (3.6e6 instants, wide Parquet, made
+   under /tmp from the forward model's strains at a slowly varying elevation
+   plus 1 pm noise; thermometers at 1 Hz, wide) through ``antmet fbg strain``
+   and ``antmet fbg solve`` in child processes: wall time, instants/s and the
+   child's peak RSS (``os.wait4``).
+
+``python bench/fbg.py [instants]`` (default 3.6e6).
 """
 
 from __future__ import annotations
 
-from dataclasses import replace
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 
 from _timing import best_of
-from antenna_metrology.fbg import PlatformModel, SensorModel, propagate_noise, solve_platform
-from antenna_metrology.frames import umeyama
+from antenna_metrology.fbg import (
+    PlatformModel,
+    SensorModel,
+    StructureModel,
+    solve_platform,
+    solve_structure,
+)
+from antenna_metrology.frames import pose_from_rt, umeyama
 from antenna_metrology.twin.fbg_validation import seed_fbg
 
+OUT = Path("/tmp/antmet-bench-fbg")
 
-def main(n: int = 1_000_000, n_base: int = 100) -> None:
-    fbg = seed_fbg()
-    model = PlatformModel.from_config(fbg)
+
+def kernels(n: int = 200_000) -> None:
+    model = PlatformModel.from_config(seed_fbg(redundant=False))
     rng = np.random.default_rng(0)
     eps = rng.normal(scale=100e-6, size=(n, len(model.sensor_names)))
-    g = model.linear_operator()
-    t_lin = best_of(lambda: eps @ g.T)
-    n_r = n // 10
-    t_rigid = best_of(lambda: solve_platform(model, eps[:n_r]), repeat=2)
-    t_one = best_of(lambda: solve_platform(model, eps[:1]), repeat=20)
-    noise = propagate_noise(SensorModel.from_config(fbg), model)
-    consistent = (
-        np.concatenate(
-            [rng.normal(size=(n_r, 6)) * 1e-5 @ leg.sensor_matrix().T for leg in model.legs],
-            axis=1,
-        )
-        + rng.normal(size=(n_r, len(model.sensor_names)))
-        @ noise.strain_noise_factor[:, : len(model.sensor_names)].T
-    )
-    t_noise = best_of(lambda: solve_platform(model, consistent, noise=noise), repeat=2)
     p0 = model.end_points_mm
+    cols = [np.flatnonzero(model.sensor_leg == j) for j in range(len(model.legs))]
+    ops = [leg.end_operator() for leg in model.legs]  # built once, cached by the user
 
     def baseline():
-        for f in range(n_base):
-            # replace() runs __post_init__: the inverse elements are re-assembled
-            fresh = [replace(leg, _ops={}) for leg in model.legs]
-            end = np.stack(
-                [leg.end_operator() @ eps[f, model.sensor_leg == j] for j, leg in enumerate(fresh)]
-            )
-            umeyama(p0, p0 + end[:, :3])
+        end = np.stack([eps[:, c] @ op.T for c, op in zip(cols, ops, strict=True)], axis=1)
+        fit = umeyama(np.broadcast_to(p0, (n, *p0.shape)), p0 + end[..., :3])
+        return pose_from_rt(fit.rotation, fit.translation_mm)
 
-    t_base = best_of(baseline, repeat=1)
-    r_lin, r_rigid, r_base = n / t_lin, n_r / t_rigid, n_base / t_base
-    print(f"linear map (6 x {len(model.sensor_names)})        : {r_lin:14,.0f} frames/s")
-    print(f"solve_platform (rigid fit) : {r_rigid:14,.0f} frames/s")
-    print(f"  with sigma and chi2      : {n_r / t_noise:14,.0f} frames/s")
-    print(f"single frame latency       : {t_one * 1e6:14,.0f} us")
-    print(f"assemble + solve per frame : {r_base:14,.0f} frames/s (baseline)")
-    print(f"ratio linear / baseline    : {r_lin / r_base:14,.0f} x")
-    print(f"ratio rigid / baseline     : {r_rigid / r_base:14,.0f} x")
+    g = model.linear_operator()
+    t_base = best_of(baseline)
+    t_lib = best_of(lambda: solve_platform(model, eps))
+    t_lin = best_of(lambda: eps @ g.T)
+    r_base, r_lib = n / t_base, n / t_lib
+    print(f"kernels, {n} frames of {len(model.sensor_names)} gratings:")
+    print(f"  baseline: numpy, cached operators : {r_base:12,.0f} frames/s")
+    print(f"  solve_platform (library)          : {r_lib:12,.0f} frames/s")
+    print(f"  linear map (library, 6 x m)       : {n / t_lin:12,.0f} frames/s")
+    print(f"  ratio library / baseline          : {r_lib / r_base:12.2f} x")
+
+
+def _config() -> Path:
+    """The seed lab configuration without the redundant gratings (Table 1: 24)."""
+    from antenna_metrology.config import examples
+
+    text = (Path(examples.__file__).parent / "seed-fbg-lab.toml").read_text()
+    head, *blocks = text.split("[[fbg.sensors]]")
+    keep = [b for b in blocks if not any(f'-{x}"' in b.split("\n", 2)[1] for x in "gh")]
+    # the last sensor block may carry the sections after it: keep those
+    tail = ""
+    last = blocks[-1]
+    if last not in keep:
+        i = last.find("\n[", 1)
+        tail = last[i:] if i >= 0 else ""
+    out = OUT / "fbg24.toml"
+    out.write_text(head + "".join("[[fbg.sensors]]" + b for b in keep) + tail)
+    return out
+
+
+def make_data(n: int) -> tuple[Path, Path, Path]:
+    """Wide wavelengths (n instants at 1 kHz) and wide thermometers (1 Hz)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    OUT.mkdir(exist_ok=True)
+    cfg = _config()
+    sec = seed_fbg(redundant=False)
+    st, se = StructureModel.from_config(sec), SensorModel.from_config(sec)
+    grid = np.arange(0.0, 91.0, 5.0)
+    strain_grid = solve_structure(st, grid).strain  # (k, 24), forward model (PyNite)
+    w, tp = OUT / f"w{n}.parquet", OUT / f"t{n}.parquet"
+    if w.exists() and tp.exists():
+        return cfg, w, tp
+    names = se.strain_names
+    rng = np.random.default_rng(1)
+    chunk = 65536
+    schema = pa.schema([("t_s", pa.float64()), *((f"{g}_nm", pa.float64()) for g in names)])
+    with pq.ParquetWriter(w, schema) as wr:
+        for a in range(0, n, chunk):
+            t = np.arange(a, min(a + chunk, n)) * 1e-3
+            el = 45.0 + 40.0 * np.sin(2 * np.pi * t / 3600.0)
+            eps = np.stack([np.interp(el, grid, strain_grid[:, j]) for j in range(len(names))], 1)
+            lam = se.wavelength_nm(eps) + rng.normal(0, 1e-3, eps.shape)  # 1 pm
+            cols = {"t_s": t, **{f"{g}_nm": lam[:, j] for j, g in enumerate(names)}}
+            wr.write_table(pa.table(cols, schema=schema))
+    t1 = np.arange(0.0, n * 1e-3 + 1.0, 1.0)
+    therm = [c.name for c in se.temperature if c.kind == "thermometer"]
+    pq.write_table(
+        pa.table({"t_s": t1, **{f"{x}_c": 20.0 + rng.normal(0, 0.05, t1.size) for x in therm}}),
+        tp,
+    )
+    return cfg, w, tp
+
+
+def _child(args: list[str]) -> tuple[float, float]:
+    """Wall time (s) and peak RSS (MB) of one CLI run."""
+    exe = str(Path(sys.executable).with_name("antmet"))
+    t0 = time.perf_counter()
+    p = subprocess.Popen([exe, *args], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    _, status, ru = os.wait4(p.pid, 0)
+    wall = time.perf_counter() - t0
+    err = p.stderr.read().decode() if p.stderr else ""
+    p.returncode = os.waitstatus_to_exitcode(status)
+    if p.returncode not in (0, 3):
+        raise SystemExit(f"antmet {' '.join(args)} failed ({p.returncode}): {err[-2000:]}")
+    return wall, ru.ru_maxrss / 1024.0
+
+
+def end_to_end(n: int) -> None:
+    cfg, w, tp = make_data(n)
+    s, p = OUT / f"s{n}.parquet", OUT / f"p{n}.parquet"
+    wall_s, rss_s = _child(["fbg", "strain", str(cfg), str(w), "--temperatures", str(tp),
+                            "-o", str(s)])  # fmt: skip
+    wall_p, rss_p = _child(["fbg", "solve", str(cfg), str(s), "-o", str(p)])
+    print(
+        f"end to end, {n:,} instants of 24 gratings (wide Parquet, {w.stat().st_size / 1e6:.0f} MB):"
+    )
+    print(f"  antmet fbg strain : {wall_s:7.1f} s, {n / wall_s:10,.0f} instants/s, "
+          f"peak RSS {rss_s:6.0f} MB")  # fmt: skip
+    print(f"  antmet fbg solve  : {wall_p:7.1f} s, {n / wall_p:10,.0f} instants/s, "
+          f"peak RSS {rss_p:6.0f} MB")  # fmt: skip
+    tot = wall_s + wall_p
+    print(f"  strain + solve    : {tot:7.1f} s, {n / tot:10,.0f} instants/s")
 
 
 if __name__ == "__main__":
-    main()
+    n = int(float(sys.argv[1])) if len(sys.argv) > 1 else 3_600_000
+    kernels()
+    end_to_end(n)

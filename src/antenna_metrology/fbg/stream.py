@@ -649,6 +649,29 @@ class StrainStream:
         }
 
 
+#: Frames solved at once: bounds the noise model's per-frame temporaries (~2 kB a frame).
+_FRAMES_AT_ONCE = 8192
+
+
+def _concat_platform(parts):
+    """Result batches of consecutive frames as one (None when there are none)."""
+    from dataclasses import fields, replace
+
+    parts = [p for p in parts if p is not None]
+    if not parts:
+        return None
+    if len(parts) == 1:
+        return parts[0]
+    first = parts[0]
+    cat = {}
+    for f in fields(first):
+        v = getattr(first, f.name)
+        if isinstance(v, np.ndarray) and f.name != "platform2antenna_nominal":
+            cat[f.name] = np.concatenate([getattr(p, f.name) for p in parts])
+    notes = list(dict.fromkeys(n for p in parts for n in p.notes))
+    return replace(first, notes=notes, **cat)
+
+
 class PlatformStream:
     """The ``strains`` table -> the platform, batch by batch (one frame per instant).
 
@@ -745,10 +768,7 @@ class PlatformStream:
         }
         if self._held is not None:
             h = self._held
-            cols = {
-                k: (None if cols[k] is None else np.concatenate([h[k], cols[k]]))
-                for k in cols
-            }
+            cols = {k: (None if cols[k] is None else np.concatenate([h[k], cols[k]])) for k in cols}
         t = cols["t_s"]
         if t.size == 0:
             self._held = None
@@ -796,8 +816,15 @@ class PlatformStream:
         d_t = None
         if delta_t_k is not None:
             d_t = np.where(np.isfinite(eps), np.asarray(delta_t_k, dtype=float), np.nan)
-        res = _solve_pivoted(self.model, t, eps, d_t, notes, **self._kw)
-        return self._take(res, t.size)
+        step = _FRAMES_AT_ONCE
+        parts = []
+        for a in range(0, t.size, step):  # the noise model's (F, J, 3, sources) temporaries
+            res = _solve_pivoted(
+                self.model, t[a : a + step], eps[a : a + step],
+                None if d_t is None else d_t[a : a + step], notes if a == 0 else [], **self._kw,
+            )  # fmt: skip
+            parts.append(self._take(res, None))
+        return _concat_platform(parts)
 
     def _solve(self, cols):
         from .solve import solve_strain_table
