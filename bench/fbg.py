@@ -137,9 +137,8 @@ def end_to_end(n: int) -> None:
     wall_s, rss_s = _child(["fbg", "strain", str(cfg), str(w), "--temperatures", str(tp),
                             "-o", str(s)])  # fmt: skip
     wall_p, rss_p = _child(["fbg", "solve", str(cfg), str(s), "-o", str(p)])
-    print(
-        f"end to end, {n:,} instants of 24 gratings (wide Parquet, {w.stat().st_size / 1e6:.0f} MB):"
-    )
+    size_mb = w.stat().st_size / 1e6
+    print(f"end to end, {n:,} instants of 24 gratings (wide Parquet, {size_mb:.0f} MB):")
     print(f"  antmet fbg strain : {wall_s:7.1f} s, {n / wall_s:10,.0f} instants/s, "
           f"peak RSS {rss_s:6.0f} MB")  # fmt: skip
     print(f"  antmet fbg solve  : {wall_p:7.1f} s, {n / wall_p:10,.0f} instants/s, "
