@@ -214,9 +214,9 @@ def strain(config, wavelengths, temperatures, reference, model, output, chunk_ro
         collect = _WideStrains(len(gratings), sensors.strain_names) if wide else None
 
         def put(s, w) -> None:
-            st = s.status[s.is_strain_sensor]
-            u, c = np.unique(st.astype(str), return_counts=True)
-            for k, v in zip(u.tolist(), c.tolist(), strict=True):
+            from collections import Counter
+
+            for k, v in Counter(s.status[s.is_strain_sensor].tolist()).items():
                 counts[k] = counts.get(k, 0) + v
             cols = collect.take(s) if collect is not None else s.strain_table()
             if cols is not None and len(cols["t_s"]):
@@ -461,8 +461,9 @@ class _SolveSummary:
     def add(self, res) -> None:
         if self.keep_all:
             self.parts.append(res)
-        u, c = np.unique(res.status.astype(str), return_counts=True)
-        for k, v in zip(u.tolist(), c.tolist(), strict=True):
+        from collections import Counter
+
+        for k, v in Counter(res.status.tolist()).items():
             self.counts[k] = self.counts.get(k, 0) + v
         self.counts = dict(sorted(self.counts.items()))
         self.self_weight, self.thermal = res.self_weight, res.thermal

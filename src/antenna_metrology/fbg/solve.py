@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InputError, ShapeError
-from ..frames import POSE_FIELDS, compose, pose_from_rt, umeyama
+from ..frames import POSE_FIELDS, compose, pose_from_rt
 from ..results import Result, jsonable
 from .model import COND_UNOBSERVABLE, PlatformModel
 from .sensors import (
@@ -309,6 +309,25 @@ def _row_patterns(mask: NDArray[np.bool_]) -> tuple[NDArray[np.bool_], NDArray[n
         return mask[:1].copy(), np.zeros(n, np.int64)
     _, first, inv = np.unique(code, return_index=True, return_inverse=True)
     return mask[first], inv.ravel()
+
+
+def _rigid_fit(src: FloatArray, dst: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Umeyama's rigid fit (:func:`~antenna_metrology.frames.umeyama`, Eq. 34-43)
+    of one fixed source point set to many displaced ones: the source's centroid
+    and spread once, one batched 3 x 3 SVD, no residual or spread diagnostics
+    (the layout's rank is checked once per leg pattern, :func:`_rank6`).
+
+    src (k, 3), dst (r, k, 3) in mm -> rotation (r, 3, 3), translation (r, 3) mm.
+    """
+    mu_s = src.mean(axis=0)
+    xs = src - mu_s
+    mu_d = dst.mean(axis=1)
+    cov = np.einsum("rni,nj->rij", dst - mu_d[:, None, :], xs) / src.shape[0]
+    u, _, vt = np.linalg.svd(cov)
+    sign = np.sign(np.linalg.det(u @ vt))
+    u[..., :, 2] *= np.where(sign == 0, 1.0, sign)[:, None]  # no reflections (Eq. 39-40)
+    rot = u @ vt
+    return rot, mu_d - rot @ mu_s
 
 
 def _rank6(points: FloatArray) -> bool:
@@ -655,7 +674,8 @@ def solve_platform(
         def fit(rows, pat, e=e, leg=leg, cols=cols):
             """End node of these rows from the sensors of ``pat``; (rows, 6)."""
             mask = None if pat.all() else pat
-            out = e[np.ix_(rows, np.flatnonzero(pat))] @ leg.end_operator(mask).T
+            sub = e if rows.size == e.shape[0] else e[rows]  # rows: sorted, distinct
+            out = (sub if mask is None else sub[:, pat]) @ leg.end_operator(mask).T
             if dg is not None:
                 out += leg.self_weight_load(dg[rows]) @ leg.load_operator(mask).T
             return out
@@ -813,10 +833,8 @@ def solve_platform(
         if not lp.all():
             status[rows] = "degraded"
         pts = p0[lp]
-        fit_ = umeyama(
-            np.broadcast_to(pts, (rows.size, *pts.shape)), pts + end[np.ix_(rows, lp)][..., :3]
-        )
-        disp[rows] = pose_from_rt(fit_.rotation, fit_.translation_mm)
+        rot, trans = _rigid_fit(pts, pts + end[np.ix_(rows, lp)][..., :3])
+        disp[rows] = pose_from_rt(rot, trans)
         if end_noise is not None:
             g = _pose_operator(pts)  # (6, 3k)
             fac = end_noise[np.ix_(rows, lp)].reshape(rows.size, -1, n_src)  # (r, 3k, src)

@@ -146,6 +146,7 @@ class StrainStream:
         self._rows = 0  # rows seen
         self._t_max = -np.inf
         self._done = np.zeros(0, np.int64)  # resolved rows not yet returned
+        self._pending: list[tuple] = []
         self._done_cols = {
             "t": np.zeros(0),
             "code": np.zeros(0, np.int16),
@@ -298,6 +299,7 @@ class StrainStream:
                     changed.add(self._fbg_t[j - self._n_strain].name)
             else:
                 self._resolve_strain(j, eof, new_t_max)
+        self._flush()
         # rows final: those before the first unresolved row
         first_open = min(
             (int(ch.row[ch.n_res :].min()) for ch in self._ch if ch.t.size > ch.n_res),
@@ -306,7 +308,8 @@ class StrainStream:
         done = self._done
         emit = done < first_open
         idx = np.flatnonzero(emit)
-        idx = idx[np.argsort(done[idx], kind="stable")]
+        if idx.size > 1 and np.any(np.diff(done[idx]) < 0):
+            idx = idx[np.argsort(done[idx], kind="stable")]
         c = self._done_cols
         out_code = c["code"][idx]
         res = StrainSamples(
@@ -397,14 +400,21 @@ class StrainStream:
         self._store(ch, a, b, j, np.full(b - a, np.nan), np.full(b - a, np.nan), st)
 
     def _store(self, ch, a, b, j, strain, dt, st) -> None:
-        c = self._done_cols
-        self._done = np.concatenate([self._done, ch.row[a:b]])
-        c["t"] = np.concatenate([c["t"], ch.t[a:b]])
-        c["code"] = np.concatenate([c["code"], np.full(b - a, j, np.int16)])
-        c["strain"] = np.concatenate([c["strain"], strain])
-        c["dt"] = np.concatenate([c["dt"], dt])
-        c["status"] = np.concatenate([c["status"], st.astype(np.int8)])
+        self._pending.append(
+            (ch.row[a:b], ch.t[a:b], np.full(b - a, j, np.int16), strain, dt, st.astype(np.int8))
+        )
         ch.n_res = b
+
+    def _flush(self) -> None:
+        """Move this batch's resolved rows into the store (one concatenation)."""
+        if not self._pending:
+            return
+        c = self._done_cols
+        parts = list(zip(*self._pending, strict=True))
+        self._done = np.concatenate([self._done, *parts[0]])
+        for k, col in zip(("t", "code", "strain", "dt", "status"), parts[1:], strict=True):
+            c[k] = np.concatenate([c[k], *col])
+        self._pending = []
 
     def _resolve_strain(self, j: int, eof: bool, t_max: float) -> None:
         ch, sens = self._ch[j], self.sensors
