@@ -88,10 +88,17 @@ def _header_of(path: Path) -> list[str]:
 _CHUNK = click.option(
     "--chunk-rows",
     type=click.IntRange(1),
-    default=65536,
-    show_default=True,
-    help="Rows read at once (memory bound; the results do not depend on it).",
+    default=None,
+    help="Rows read at once (memory bound; the results do not depend on it). Default "
+    "65536 for long tables, about 2.6e5 cells' worth for wide ones.",
 )
+
+
+def _chunk_rows(chunk_rows: int | None, n_columns: int) -> int:
+    """The chunk size: given, or 65536 rows of a long table / ~2.6e5 cells of a wide one."""
+    if chunk_rows is not None:
+        return chunk_rows
+    return 65536 if n_columns <= 8 else max(1024, (1 << 18) // n_columns)
 
 
 def _read_temperatures(path: Path, sensors, chunk_rows: int):
@@ -193,6 +200,7 @@ def strain(config, wavelengths, temperatures, reference, model, output, chunk_ro
             c.name for c in sensors.temperature if c.kind == "fbg"
         )
         schema = fbg_wide_schema(gratings) if wide else FBG_WAVELENGTHS
+        chunk_rows = _chunk_rows(chunk_rows, len(schema.columns))
         temps = _read_temperatures(temperatures, sensors, chunk_rows) if temperatures else None
         needs = sorted(
             {c.temperature_sensor for c in sensors.strain if c.temperature_sensor}
@@ -328,6 +336,7 @@ def solve(
         wide = is_wide(_header_of(strains))
         names = model.sensor_names
         schema = fbg_strains_wide_schema(names) if wide else STRAINS
+        chunk_rows = _chunk_rows(chunk_rows, len(schema.columns))
         el = read_table(elevations, ELEVATIONS) if elevations else None
         noise = propagate_noise(sensors, model)
         kw = dict(
@@ -343,7 +352,7 @@ def solve(
             if wide:
                 eps = np.column_stack([chunk[f"{g}_strain"] for g in names])
                 st = np.column_stack([chunk[f"{g}_status"] for g in names])
-                usable = np.isin(st, ("ok", "step"))
+                usable = (st == "ok") | (st == "step")
                 eps = np.where(usable, eps, np.nan)
                 dt = None
                 if f"{names[0]}_delta_t_k" in chunk:
