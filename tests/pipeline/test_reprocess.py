@@ -84,3 +84,95 @@ def test_refusals(night, tmp_path):
         reprocess(arch, cfg, "psd", tmp_path / "x.csv", since=T0 + 7200, workers=0)
     with pytest.raises(InputError, match="no such archive"):
         reprocess(tmp_path / "none", cfg, "psd", tmp_path / "x.csv")
+
+
+@pytest.fixture(scope="module")
+def fbg_night(tmp_path_factory):
+    """FBG lab model: 20 samples across 22:00 UTC in the archive, and the same as files."""
+    from antenna_metrology import fbg
+    from antenna_metrology.config.examples import example_text
+    from antenna_metrology.io import ELEVATIONS, FBG_WAVELENGTHS, TEMPERATURES
+
+    tmp = tmp_path_factory.mktemp("fbg")
+    cfg_path = tmp / "seed-fbg-lab.toml"
+    cfg_path.write_text(example_text("seed-fbg-lab"))
+    sec = am.load_example("seed-fbg-lab").fbg
+    sim = fbg.simulate_readings(
+        fbg.StructureModel.from_config(sec),
+        fbg.SensorModel.from_config(sec),
+        np.linspace(0, 60, 20),
+        wavelength_noise_pm=1.0,
+        temperature_noise_k=0.05,
+        seed=4,
+    )
+    arch = tmp / "archive"
+    files = {}
+    for stream, table, schema in (
+        ("wavelengths", sim.wavelengths, FBG_WAVELENGTHS),
+        ("temperatures", sim.temperatures, TEMPERATURES),
+        ("elevations", sim.elevations, ELEVATIONS),
+    ):
+        if len(table["t_s"]) == 0:
+            continue
+        cols = dict(table)
+        cols["t_s"] = T0 + np.asarray(cols["t_s"], dtype=float) * 0.5  # 22:00 after sample 6
+        files[stream] = tmp / f"{stream}.csv"
+        write_table(files[stream], schema, cols)
+        import_table(arch, stream, read_table(files[stream], schema))
+    return cfg_path, arch, files, tmp
+
+
+def test_fbg_same_rows_in_process_and_on_dask_and_as_the_cli(fbg_night):
+    from click.testing import CliRunner
+
+    from antenna_metrology.cli.main import cli
+
+    cfg, arch, files, tmp = fbg_night
+    here = reprocess(arch, cfg, "fbg", tmp / "here.csv", workers=0)
+    dask = reprocess(arch, cfg, "fbg", tmp / "dask.csv", workers=2)
+    assert here.partitions == 2 and here.rows == dask.rows == 20
+    assert (tmp / "here.csv").read_bytes() == (tmp / "dask.csv").read_bytes()
+    # the whole run through the CLI: strain, then solve with the elevations, no run test
+    run = CliRunner()
+    args = ["fbg", "strain", str(cfg), str(files["wavelengths"]), "-o", str(tmp / "s.csv")]
+    if "temperatures" in files:
+        args += ["--temperatures", str(files["temperatures"])]
+    assert run.invoke(cli, args).exit_code == 0
+    r = run.invoke(
+        cli,
+        ["fbg", "solve", str(cfg), str(tmp / "s.csv"), "--elevations", str(files["elevations"]),
+         "--no-run-chi2", "-o", str(tmp / "whole.csv")],
+    )  # fmt: skip
+    assert r.exit_code == 0, r.output
+    a, b = read_table(tmp / "here.csv", POSES), read_table(tmp / "whole.csv", POSES)
+    # the screening windows at the hour boundary see one side only: the same samples are
+    # usable here (clean data), so the poses are equal to the last bits
+    assert list(a["status"]) == list(b["status"])
+    for name in ("x_mm", "y_mm", "z_mm", "rx_deg", "ry_deg", "rz_deg"):
+        np.testing.assert_allclose(a[name], b[name], rtol=1e-12, atol=1e-15)
+
+
+def test_encoders_one_document_per_hour(tmp_path):
+    import json
+
+    from antenna_metrology import encoders as E
+    from antenna_metrology.config.examples import example_text
+    from antenna_metrology.io import ENCODER_LOG
+
+    cfg_path = tmp_path / "seed-elevation-lab.toml"
+    cfg_path.write_text(example_text("seed-elevation-lab"))
+    enc = E.EncoderSet.from_config(am.load_example("seed-elevation-lab").encoders)
+    log, _ = E.simulate_log(enc, seed=1)
+    cols = {k: np.asarray(v) for k, v in log.items()}
+    cols["t_s"] = dt.datetime(2026, 12, 12, 21, 0, tzinfo=dt.UTC).timestamp() + cols["t_s"]
+    arch = tmp_path / "archive"
+    write_table(tmp_path / "log.parquet", ENCODER_LOG, cols)
+    import_table(arch, "encoders", read_table(tmp_path / "log.parquet", ENCODER_LOG))
+    res = reprocess(arch, cfg_path, "encoders", tmp_path / "enc.json", workers=0)
+    doc = json.loads((tmp_path / "enc.json").read_text())
+    assert res.partitions == len(doc["hours"]) >= 1
+    whole = E.analyze_stream([cols], enc).as_dict()
+    first = doc["hours"][0]
+    assert first["hour_start"] == "2026-12-12T21:00:00Z"
+    if res.partitions == 1:  # the whole log in one hour: the whole-log statistics
+        assert first["samples"] == whole["samples"]

@@ -63,6 +63,7 @@ class _Chain:
     inputs: tuple[str, ...]  # the first is the stream that defines the partitions
     output: str  # the output format (SCHEMAS key)
     run: Callable[[Any, dict[str, dict[str, np.ndarray]]], dict[str, np.ndarray]]
+    renumber: bool = False  # the chain numbers its frames from 0: continue across hours
 
 
 def _run_psd(cfg: Any, data: dict[str, dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
@@ -82,9 +83,82 @@ def _run_psd(cfg: Any, data: dict[str, dict[str, np.ndarray]]) -> dict[str, np.n
     return res.columns()
 
 
+def _run_fbg(cfg: Any, data: dict[str, dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """``antmet fbg strain`` then ``fbg solve`` (their defaults) on one hour: platform poses."""
+    from ..fbg import (
+        PlatformModel,
+        PlatformStream,
+        SensorModel,
+        StrainStream,
+        propagate_noise,
+        temperature_histories,
+    )
+
+    if cfg.fbg is None:
+        raise InputError("reprocess --chain fbg: the configuration has no [fbg] section")
+    section = cfg.fbg
+    sensors = SensorModel.from_config(section)
+    model = PlatformModel.from_config(section, "end-load")
+    temps = None
+    if "temperatures" in data and len(data["temperatures"]["t_s"]):
+        t = data["temperatures"]
+        temps = temperature_histories(t["t_s"], t["sensor"], t["temperature_c"])
+    wl = data["wavelengths"]
+    order = np.lexsort((wl["sensor"].astype(str), wl["t_s"]))
+    stream = StrainStream(sensors, temperatures=temps, source="archive")
+    a = stream.process(wl["t_s"][order], wl["sensor"][order], wl["wavelength_nm"][order])
+    b = stream.finish()
+    strains = {
+        k: np.concatenate([a.strain_table()[k], b.strain_table()[k]]) for k in a.strain_table()
+    }
+    el = data.get("elevations")
+    platform = PlatformStream(
+        model,
+        noise=propagate_noise(sensors, model),
+        chi2_p_value=section.screening.chi2_p_value,
+        strain_abs_max=sensors.strain_abs_max,
+        elevation_t_s=None if el is None else el["t_s"],
+        elevation_deg=None if el is None else el["elevation_deg"],
+        elevation_bounds_deg=tuple(section.plausibility.elevation_deg),
+        source="archive",
+        run_chi2=False,  # a per-hour run test would differ from the night's: off, as live
+    )
+    parts = [
+        platform.process(
+            strains["t_s"], strains["sensor"], strains["strain"], strains["status"],
+            strains["delta_t_k"],
+        ),
+        platform.finish(),
+    ]  # fmt: skip
+    tables = [p.poses_table() for p in parts if p is not None]
+    return {k: np.concatenate([t[k] for t in tables]) for k in tables[0]}
+
+
+def _run_encoders(cfg: Any, data: dict[str, dict[str, np.ndarray]]) -> dict[str, Any]:
+    """``antmet encoders analyze`` on one hour: its statistics document."""
+    from ..encoders import EncoderSet
+    from ..encoders.stream import EncoderStream
+
+    if cfg.encoders is None:
+        raise InputError("reprocess --chain encoders: the configuration has no [encoders] section")
+    stream = EncoderStream(EncoderSet.from_config(cfg.encoders), source="archive")
+    stream.process(data["encoders"])
+    stream.finish()
+    doc = stream.summary().as_dict()
+    doc["t_s"] = float(data["encoders"]["t_s"][0])
+    return doc
+
+
 CHAINS: dict[str, _Chain] = {
     "psd": _Chain(("spots",), "poses", _run_psd),
+    "fbg": _Chain(("wavelengths", "temperatures", "elevations"), "poses", _run_fbg, True),
+    # one statistics document per hour (JSON), not a table
+    "encoders": _Chain(("encoders",), "json", _run_encoders),
 }
+
+
+def _iso(t: float) -> str:
+    return dt.datetime.fromtimestamp(t, dt.UTC).isoformat().replace("+00:00", "Z")
 
 
 def partitions(
@@ -226,7 +300,8 @@ def reprocess(
     config_path : str or Path
     chain : {"psd", "fbg", "encoders"}
     output : str or Path
-        CSV or Parquet (by suffix), in the chain's output format.
+        CSV or Parquet (by suffix) of poses for ``psd`` and ``fbg``; a JSON file of
+        one statistics document per hour for ``encoders``.
     since, until : str or float, optional
         Unix seconds or ISO 8601.
     workers : int
@@ -299,14 +374,33 @@ def reprocess(
             client.close()
             if cluster is not None:
                 cluster.close()
-    out_schema = SCHEMAS[spec.output]
     counts = []
-    with TableWriter(output, out_schema) as w:
-        for r in results:
-            n = 0 if r is None else len(r["t_s"])
-            counts.append(n)
-            if n:
-                w.write(r)
+    if spec.output == "json":
+        import json
+
+        from ..io.tables import atomic_write
+        from ..results import jsonable
+
+        docs = [
+            {"hour_start": _iso(p.start_s), **r}
+            for p, r in zip(parts, results, strict=True)
+            if r is not None
+        ]
+        counts = [0 if r is None else 1 for r in results]
+        text = json.dumps(jsonable({"chain": chain, "hours": docs}), indent=1)
+        atomic_write(output, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+    else:
+        out_schema = SCHEMAS[spec.output]
+        with TableWriter(output, out_schema) as w:
+            offset = 0
+            for r in results:
+                n = 0 if r is None else len(r["t_s"])
+                counts.append(n)
+                if n:
+                    if spec.renumber:  # frames of an FBG solve are its instants, from 0
+                        r = {**r, "frame": np.asarray(r["frame"]) + offset}
+                    w.write(r)
+                offset += n
     return ReprocessResult(
         chain=chain,
         output=str(output),
