@@ -362,7 +362,7 @@ def reprocess(
                 n_workers=workers,
                 threads_per_worker=1,
                 processes=True,
-                dashboard_address=None,
+                dashboard_address=":0",  # a free port: never a clash with another run
                 host="127.0.0.1",
             )
             client = Client(cluster)
