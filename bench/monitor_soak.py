@@ -1,0 +1,182 @@
+"""Soak and replay benchmarks of the monitoring service (issue 13, "Load and speed").
+
+soak: ``antmet monitor`` on the twin at the default rates for ``--minutes`` (10 by
+default), its resident memory sampled every second from /proc: the backlog
+(readings produced by the twin minus readings stored, from the store), memory
+growth between the first and last thirds of the run, the latency from a reading's
+arrival to its published output (p50 / p99, the monitor's own histogram) and the
+readings stored per second.
+
+replay: the soak's own store exported and replayed with ``--as-fast-as-possible``
+into a new store: the replay's speed against real time.
+
+    python bench/monitor_soak.py [--minutes 10] [--config telescope-110m]
+
+Writes nothing into the repository; everything goes to a temporary folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _rss_mb(pid: int) -> float | None:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        return None
+    return None
+
+
+def _lag_s(store: Path) -> float | None:
+    """Backlog as time: now minus the newest stored wavelength (a store read-only)."""
+    import sqlite3
+
+    if not store.exists():
+        return None
+    try:
+        con = sqlite3.connect(f"file:{store}?mode=ro", uri=True, timeout=1.0)
+        (t,) = con.execute("SELECT max(t_s) FROM wavelengths").fetchone()
+        con.close()
+    except sqlite3.Error:
+        return None
+    return None if t is None else time.time() - t
+
+
+def _antmet(*args: str) -> list[str]:
+    return [sys.executable, "-m", "antenna_metrology.cli.main", *args]
+
+
+def soak(config: Path, minutes: float, work: Path) -> dict:
+    store = work / "soak.db"
+    out = work / "soak.json"
+    cmd = _antmet(
+        "monitor", str(config), "--source", "twin", "--store", str(store),
+        "--duration", str(minutes * 60), "--json",
+    )  # fmt: skip
+    t0 = time.time()
+    with open(out, "w") as fh, open(work / "soak.err", "w") as err:
+        proc = subprocess.Popen(cmd, stdout=fh, stderr=err, env={**os.environ})
+        samples, lags = [], []
+        while proc.poll() is None:
+            rss = _rss_mb(proc.pid)
+            if rss is not None:
+                samples.append((time.time() - t0, rss))
+            lag = _lag_s(store)
+            if lag is not None:
+                lags.append(lag)
+            time.sleep(1.0)
+    wall = time.time() - t0
+    if proc.returncode != 0:
+        raise SystemExit(f"monitor failed ({proc.returncode}): {(work / 'soak.err').read_text()}")
+    doc = json.loads(out.read_text())
+    n = len(samples)
+    first = [r for t, r in samples[n // 6 : n // 3]] or [samples[0][1]]
+    last = [r for t, r in samples[-n // 6 :]] or [samples[-1][1]]
+    stored = sum(doc["readings"].values())
+    m = len(lags)
+    return {
+        "lag_s_early": sum(lags[m // 6 : m // 3]) / max(len(lags[m // 6 : m // 3]), 1),
+        "lag_s_late": sum(lags[-m // 6 :]) / max(len(lags[-m // 6 :]), 1),
+        "minutes": minutes,
+        "wall_s": wall,
+        "readings_stored": stored,
+        "readings_per_s": stored / doc["duration_s"],
+        "outputs": doc["outputs"],
+        "latency_p50_ms": doc["latency_p50_ms"],
+        "latency_p99_ms": doc["latency_p99_ms"],
+        "rss_mb_early": sum(first) / len(first),
+        "rss_mb_late": sum(last) / len(last),
+        "rss_growth_pct": 100 * (sum(last) / len(last) / (sum(first) / len(first)) - 1),
+        "rss_peak_mb": max(r for _, r in samples),
+        "refused": doc["refused"],
+        "store": str(store),
+        "duration_s": doc["duration_s"],
+    }
+
+
+def replay(config: Path, soak_store: Path, soak_s: float, work: Path) -> dict:
+    exported = work / "exported"
+    subprocess.run(
+        _antmet("export", str(soak_store), "-o", str(exported)), check=True, capture_output=True
+    )
+    files = sorted(
+        str(p)
+        for p in exported.glob("*.parquet")
+        if p.stem in ("spots", "wavelengths", "temperatures", "encoders")
+    )
+    t0 = time.time()
+    r = subprocess.run(
+        _antmet(
+            "monitor",
+            str(config),
+            "--source",
+            "replay",
+            *files,
+            "--as-fast-as-possible",
+            "--store",
+            str(work / "replay.db"),
+            "--json",
+        ),  # fmt: skip
+        capture_output=True,
+        text=True,
+    )
+    wall = time.time() - t0
+    if r.returncode != 0:
+        raise SystemExit(f"replay failed: {r.stderr[-2000:]}")
+    doc = json.loads(r.stdout)
+    return {
+        "recorded_s": soak_s,
+        "wall_s": wall,
+        "times_real_time": soak_s / wall,
+        "readings": sum(doc["readings"].values()),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--minutes", type=float, default=10.0)
+    ap.add_argument("--config", default="telescope-110m")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory(prefix="antmet-soak-") as tmp:
+        work = Path(tmp)
+        from antenna_metrology.config.examples import example_text
+
+        config = work / f"{args.config}.toml"
+        config.write_text(example_text(args.config))
+        print(f"== soak: the twin at its default rates for {args.minutes:g} min ({time.ctime()})")
+        s = soak(config, args.minutes, work)
+        print(
+            f"  stored {s['readings_per_s']:.0f} readings/s; latency p50 {s['latency_p50_ms']} ms,"
+            f" p99 {s['latency_p99_ms']} ms (target < 20 ms)"
+        )
+        print(
+            f"  RSS {s['rss_mb_early']:.0f} MB early, {s['rss_mb_late']:.0f} MB late "
+            f"({s['rss_growth_pct']:+.1f} %, target within 10 %), peak {s['rss_peak_mb']:.0f} MB"
+        )
+        print(
+            f"  backlog (now - newest stored reading): {s['lag_s_early']:.3f} s early, "
+            f"{s['lag_s_late']:.3f} s late (no growth expected)"
+        )
+        print(f"  outputs {s['outputs']}, refused {s['refused']}")
+        r = replay(config, Path(s["store"]), s["duration_s"], work)
+        print(
+            f"== replay of the soak's {r['recorded_s']:.0f} s as fast as possible: "
+            f"{r['wall_s']:.1f} s, {r['times_real_time']:.1f}x real time (target >= 20x)"
+        )
+        print(json.dumps({"soak": s, "replay": r}, indent=1, default=str))
+
+
+if __name__ == "__main__":
+    main()
