@@ -128,7 +128,7 @@ def replay(config: Path, soak_store: Path, soak_s: float, work: Path) -> dict:
             "--store",
             str(work / "replay.db"),
             "--json",
-        ),  # fmt: skip
+        ),
         capture_output=True,
         text=True,
     )
