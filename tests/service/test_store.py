@@ -118,3 +118,37 @@ def test_roll_over_moves_past_hours_once_even_when_repeated(tmp_path):
     q = query_archive(arch, "wavelengths")
     assert len(q) == 4 and np.isnan(q.columns["wavelength_nm"][1])
     assert s.roll_over(arch, before_s=boundary) == {}
+
+
+def test_roll_over_in_chunks_and_by_the_monitor_at_start(tmp_path):
+    import asyncio
+
+    from antenna_metrology.pipeline.base import Step
+    from antenna_metrology.service.monitor import Monitor
+
+    class Nothing:
+        output_streams: dict = {}  # noqa: RUF012
+
+        def step(self, readings, *, truth, now_s):
+            return Step()
+
+        def state(self):
+            return {}
+
+    s = Store(tmp_path / "m.db", INPUT_STREAMS)
+    s.append({"wavelengths": _wl(10)})  # 4 rows before 22:00, 6 after (all in the past now)
+    s.close()
+    store = Store(tmp_path / "m.db", INPUT_STREAMS)
+    arch = tmp_path / "archive"
+    mon = Monitor(Nothing(), [], store, duration_s=0.05, archive=arch)
+    summary = asyncio.run(mon.run())
+    # every past hour rolled at start (the run's hour is the present one)
+    assert summary.archived == {"wavelengths": 10}
+    assert store.count("wavelengths") == 0
+    assert len(query_archive(arch, "wavelengths")) == 10
+    s2 = Store(tmp_path / "n.db", INPUT_STREAMS)
+    s2.append({"wavelengths": _wl(10)})
+    boundary = dt.datetime(2026, 12, 12, 22, tzinfo=dt.UTC).timestamp()
+    assert s2.roll_over(tmp_path / "a2", before_s=boundary, chunk_rows=3) == {"wavelengths": 4}
+    assert len(sorted((tmp_path / "a2").rglob("*.parquet"))) == 2  # 3 + 1 rows
+    assert len(query_archive(tmp_path / "a2", "wavelengths")) == 4

@@ -91,7 +91,8 @@ def _pipeline(cfg, config_path: Path, state: dict[str, Any]):
     "--archive",
     "archive_dir",
     type=click.Path(file_okay=False, path_type=Path),
-    help="Roll every finished UTC hour of the store into this archive (default: none).",
+    help="Roll every finished UTC hour of the store into this archive "
+    "[default: STORE's name + '-archive', beside it].",
 )
 @click.option("--listen", default="127.0.0.1:7878", show_default=True, help="tcp: HOST:PORT.")
 @click.option(
@@ -183,6 +184,8 @@ def monitor(
             from ..pipeline.twin_source import TwinSource
 
             src = TwinSource.from_config(cfg, state=state, pipeline=pipe)
+    if archive_dir is None:
+        archive_dir = store_path.with_name(store_path.stem + "-archive")
     sinks = [_StatusLine(sys.stderr)] if sys.stderr.isatty() and not log_json else []
     mon = Monitor(
         pipe,

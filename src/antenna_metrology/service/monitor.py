@@ -118,6 +118,8 @@ class MonitorSummary(Result):
         From a reading's arrival to the publication of the batch holding it.
     stopped_by : str
         ``duration``, ``signal``, ``sources`` (a replay ended) or ``error: ...``.
+    archived : dict of str -> int
+        Rows moved from the store into the archive per stream (hourly roll-over).
     snapshot : dict
         The last published snapshot.
     """
@@ -131,6 +133,7 @@ class MonitorSummary(Result):
     latency_p50_ms: float | None
     latency_p99_ms: float | None
     stopped_by: str
+    archived: dict[str, int] = field(default_factory=dict)
     snapshot: dict[str, Any] = field(default_factory=dict)
 
 
@@ -188,6 +191,8 @@ class Monitor:
         self._hour = math.floor(time.time() / 3600.0)
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="antmet-batch")
         self._commands: list[tuple[str, dict[str, Any], asyncio.Future]] = []
+        self._roller: Any = None
+        self._rolled: Counter[str] = Counter()
 
     # ------------------------------------------------------------------ control
 
@@ -231,6 +236,8 @@ class Monitor:
         self.store.append({}, events=[(self.started_s, "start", "monitor", {})])
         for s in self.sources:
             await s.start()
+        if self.archive is not None:  # hours finished before a restart
+            self._roll(math.floor(time.time() / 3600.0) * 3600.0)
         deadline = None if self.duration_s is None else self.started_s + self.duration_s
         try:
             while True:
@@ -257,6 +264,8 @@ class Monitor:
             except Exception:  # pragma: no cover - the store itself failed
                 log.exception("could not record the stop")
             self._pool.shutdown(wait=True)
+            if self._roller is not None:
+                self._roller.join()  # a roll-over in progress finishes its chunk and the rest
         return self.summary()
 
     async def _run_commands(self, loop: asyncio.AbstractEventLoop) -> None:
@@ -371,9 +380,31 @@ class Monitor:
             (self.readings if stream in INPUT_STREAMS else self.outputs)[stream] += len(cols["seq"])
         hour = math.floor(now / 3600.0)
         if self.archive is not None and hour > self._hour:
-            self.store.roll_over(self.archive, before_s=hour * 3600.0)
+            self._roll(hour * 3600.0)
             self._hour = hour
         return step
+
+    def _roll(self, before_s: float) -> None:
+        """Roll the store's past hours into the archive in a thread of its own (its own
+        connection, short transactions), so the batches are not held up."""
+        import threading
+
+        if self._roller is not None and self._roller.is_alive():
+            return  # the last one is still at it; the next hour change takes the rest
+
+        def work() -> None:
+            try:
+                store = Store(self.store.path, self.store.streams)
+                try:
+                    moved = store.roll_over(self.archive, before_s=before_s)
+                finally:
+                    store.close()
+                self._rolled.update(moved)
+            except Exception:  # logged: the rows stay in the store, the next roll takes them
+                log.exception("roll-over into %s failed", self.archive)
+
+        self._roller = threading.Thread(target=work, name="antmet-roll-over", daemon=True)
+        self._roller.start()
 
     # ------------------------------------------------------------------ reporting
 
@@ -418,6 +449,7 @@ class Monitor:
             latency_p50_ms=self.latency.quantile_ms(0.5),
             latency_p99_ms=self.latency.quantile_ms(0.99),
             stopped_by=self._stopped_by,
+            archived=dict(self._rolled),
             snapshot=self.snapshot,
         )
 

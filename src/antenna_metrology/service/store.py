@@ -498,20 +498,27 @@ class Store:
 
     # ------------------------------------------------------------------ archive
 
-    def roll_over(self, archive: str | Path, *, before_s: float) -> dict[str, int]:
+    def roll_over(
+        self, archive: str | Path, *, before_s: float, chunk_rows: int = 200_000
+    ) -> dict[str, int]:
         """Move every row with ``t_s`` before ``before_s`` (an hour boundary) to the archive.
 
-        Each stream's rows go to its Hive partitions (``stream=/date=/hour=``) as part
-        files named by the rows' first time and rowid range; the rows are then deleted
-        and ``rolled`` remembers the largest ``seq`` per source, in one transaction.
-        Interrupted before that transaction, a second run writes the same part files
-        again (same names: replaced, not duplicated).
+        Rows go, ``chunk_rows`` at a time in rowid order (memory is one chunk), to
+        their stream's Hive partitions (``stream=/date=/hour=``) as part files named
+        by the chunk's rowid range; each chunk is then deleted and ``rolled`` updated
+        with the largest ``seq`` per source, in one short transaction. Interrupted
+        before that transaction, a second run selects the same chunk and writes the
+        same part files again (same names: replaced, not duplicated). The monitor
+        runs it in a thread of its own, on a connection of its own, so that the
+        batches go on meanwhile.
 
         Parameters
         ----------
         archive : str or Path
         before_s : float
             Unix seconds; normally the start of the current hour.
+        chunk_rows : int
+            Rows per part file and per transaction.
 
         Returns
         -------
@@ -523,42 +530,46 @@ class Store:
         moved: dict[str, int] = {}
         for stream, schema in self.streams.items():
             names = [c.name for c in schema.columns]
+            kinds = {c.name: c.kind for c in schema.columns}
             q = (
                 f"SELECT rowid, source, seq, {', '.join(map(_ident, names))} FROM "
-                f"{_ident(stream)} WHERE t_s < ? ORDER BY rowid"
+                f"{_ident(stream)} WHERE t_s < ? ORDER BY rowid LIMIT ?"
             )
-            rows = self._con.execute(q, (float(before_s),)).fetchall()
-            if not rows:
-                continue
-            kinds = {c.name: c.kind for c in schema.columns}
-            cols = {
-                n: _typed([r[3 + j] for r in rows], kinds[n])
-                for j, n in enumerate(names)
-                if not all(r[3 + j] is None for r in rows)  # optional columns never filled
-            }
-            lo, hi = rows[0][0], rows[-1][0]
-            write_part(archive, stream, schema, cols, tag=f"store-{lo}-{hi}")
-            tops: dict[str, int] = {}
-            for r in rows:
-                tops[r[1]] = max(tops.get(r[1], -1), int(r[2]))
-            c = self._con
-            c.execute("BEGIN IMMEDIATE")
-            try:
-                c.execute(
-                    f"DELETE FROM {_ident(stream)} WHERE rowid BETWEEN ? AND ? AND t_s < ?",
-                    (lo, hi, float(before_s)),
+            while True:
+                rows = self._con.execute(q, (float(before_s), int(chunk_rows))).fetchall()
+                if not rows:
+                    break
+                cols = {
+                    n: _typed([r[3 + j] for r in rows], kinds[n])
+                    for j, n in enumerate(names)
+                    if not all(r[3 + j] is None for r in rows)  # optional columns never filled
+                }
+                lo, hi = rows[0][0], rows[-1][0]
+                write_part(archive, stream, schema, cols, tag=f"store-{lo}-{hi}")
+                tops: dict[str, int] = {}
+                for r in rows:
+                    tops[r[1]] = max(tops.get(r[1], -1), int(r[2]))
+                c = self._con
+                c.execute("BEGIN IMMEDIATE")
+                try:
+                    c.execute(
+                        f"DELETE FROM {_ident(stream)} WHERE rowid BETWEEN ? AND ? AND t_s < ?",
+                        (lo, hi, float(before_s)),
+                    )
+                    c.executemany(
+                        "INSERT INTO rolled (stream, source, seq) VALUES (?, ?, ?) "
+                        "ON CONFLICT(stream, source) DO UPDATE SET seq = max(seq, excluded.seq)",
+                        [(stream, s, q) for s, q in tops.items()],
+                    )
+                    c.execute("COMMIT")
+                except BaseException:
+                    c.execute("ROLLBACK")
+                    raise
+                moved[stream] = moved.get(stream, 0) + len(rows)
+            if stream in moved:
+                log.info(
+                    "rolled %d %s rows before %s into %s", moved[stream], stream, before_s, archive
                 )
-                c.executemany(
-                    "INSERT INTO rolled (stream, source, seq) VALUES (?, ?, ?) "
-                    "ON CONFLICT(stream, source) DO UPDATE SET seq = max(seq, excluded.seq)",
-                    [(stream, s, q) for s, q in tops.items()],
-                )
-                c.execute("COMMIT")
-            except BaseException:
-                c.execute("ROLLBACK")
-                raise
-            moved[stream] = len(rows)
-            log.info("rolled %d %s rows before %s into %s", len(rows), stream, before_s, archive)
         return moved
 
     def close(self) -> None:
