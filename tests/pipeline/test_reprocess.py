@@ -152,7 +152,9 @@ def test_fbg_same_rows_in_process_and_on_dask_and_as_the_cli(fbg_night):
         np.testing.assert_allclose(a[name], b[name], rtol=1e-12, atol=1e-15)
 
 
-def test_encoders_one_document_per_hour(tmp_path):
+def test_encoders_one_analysis_over_the_hours_equal_to_the_whole_log(tmp_path):
+    """The reference and the segments carry from hour to hour (a new user found each
+    hour referenced to its own first second: 150 sigma off by the fourth hour)."""
     import json
 
     from antenna_metrology import encoders as E
@@ -162,17 +164,50 @@ def test_encoders_one_document_per_hour(tmp_path):
     cfg_path = tmp_path / "seed-elevation-lab.toml"
     cfg_path.write_text(example_text("seed-elevation-lab"))
     enc = E.EncoderSet.from_config(am.load_example("seed-elevation-lab").encoders)
-    log, _ = E.simulate_log(enc, seed=1)
+    log, _ = E.simulate_log(enc, cycles=3, seed=1)
     cols = {k: np.asarray(v) for k, v in log.items()}
-    cols["t_s"] = dt.datetime(2026, 12, 12, 21, 0, tzinfo=dt.UTC).timestamp() + cols["t_s"]
+    span = float(cols["t_s"][-1] - cols["t_s"][0])
+    # start so that the hour boundary falls in the middle of the log, mid-motion
+    start = dt.datetime(2026, 12, 12, 22, tzinfo=dt.UTC).timestamp() - span / 2
+    cols["t_s"] = start + cols["t_s"]
     arch = tmp_path / "archive"
     write_table(tmp_path / "log.parquet", ENCODER_LOG, cols)
     import_table(arch, "encoders", read_table(tmp_path / "log.parquet", ENCODER_LOG))
-    res = reprocess(arch, cfg_path, "encoders", tmp_path / "enc.json", workers=0)
+    res = reprocess(arch, cfg_path, "encoders", tmp_path / "enc.json", workers=2)
     doc = json.loads((tmp_path / "enc.json").read_text())
-    assert res.partitions == len(doc["hours"]) >= 1
+    assert doc["hours"] == 2 and res.workers == 0  # one task, here: the state is sequential
     whole = E.analyze_stream([cols], enc).as_dict()
-    first = doc["hours"][0]
-    assert first["hour_start"] == "2026-12-12T21:00:00Z"
-    if res.partitions == 1:  # the whole log in one hour: the whole-log statistics
-        assert first["samples"] == whole["samples"]
+    for error, stats in whole["statistics"].items() if "statistics" in whole else []:
+        assert doc["summary"]["statistics"][error] == stats
+    assert doc["summary"]["samples"] == whole["samples"]
+    for key in ("up", "down", "cycle"):
+        if key in whole:
+            assert doc["summary"][key] == whole[key], key
+
+
+def test_psd_frame_across_the_hour_is_kept_whole(tmp_path):
+    """A frame whose spots straddle 22:00 belongs to the hour of its first spot."""
+    from antenna_metrology.config.examples import example_text
+
+    cfg = tmp_path / "telescope-110m.toml"
+    cfg.write_text(example_text("telescope-110m"))
+    layout = psd.Layout.from_config(am.load_example("telescope-110m").psd)
+    n = 20
+    boundary = dt.datetime(2026, 12, 12, 22, tzinfo=dt.UTC).timestamp()
+    truth = compose(layout.body_nominal, np.zeros((n, 6)))
+    spots = psd.simulate_spots(layout, truth, boundary - 10.0 + np.arange(n), seed=3)
+    t = np.asarray(spots["t_s"], dtype=float).copy()
+    f = np.asarray(spots["frame"])
+    # frame 10 (at 22:00:00) takes its spots over 1 ms, from 0.5 ms before the hour
+    t[f == 10] = boundary - 5e-4 + np.linspace(0, 1e-3, int((f == 10).sum()))
+    spots = {**spots, "t_s": t}
+    write_table(tmp_path / "s.parquet", SPOTS, spots)
+    arch = tmp_path / "archive"
+    import_table(arch, "spots", read_table(tmp_path / "s.parquet", SPOTS))
+    assert len(partitions(arch, "spots", since_s=None, until_s=None)) == 2
+    reprocess(arch, cfg, "psd", tmp_path / "r.parquet", workers=0)
+    r = read_table(tmp_path / "r.parquet", POSES)
+    assert list(r["frame"]) == list(range(n))  # every frame once
+    frames = psd.SpotFrames.from_columns(layout, spots)
+    ref = psd.PoseProcessor(layout, method="ml", init="track").process_all(frames).columns()
+    assert list(r["dof"]) == list(ref["dof"])  # frame 10 solved from all its spots

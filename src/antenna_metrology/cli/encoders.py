@@ -61,10 +61,21 @@ def _stream_log(log: Path, enc, chunk_rows: int = CHUNK_ROWS):
     from ..encoders import EncoderStream
 
     proc = EncoderStream(enc, source=str(log))
+    rows = 0
     for columns in _iter_log(log, chunk_rows):
+        rows += len(columns["t_s"])
         proc.process(columns)
+    _no_rows(log, rows)
     proc.finish()
     return proc.summary()
+
+
+def _no_rows(log: Path, rows: int) -> None:
+    """A header-only log is bad input (exit 2), not a refused analysis."""
+    from ..errors import InputError
+
+    if rows == 0:
+        raise InputError(f"{log}: no samples (header only?); nothing to analyse")
 
 
 _CHUNK_OPTION = click.option(
@@ -282,8 +293,11 @@ def model(log, config, which, harmonics, output, plot, as_json, chunk_rows):
                     acc.add(el, errors[which], segment)
 
             proc = EncoderStream(enc, source=str(log), on_commit=feed)
+            rows = 0
             for columns in _iter_log(log, chunk_rows):
+                rows += len(columns["t_s"])
                 proc.process(columns)
+            _no_rows(log, rows)
             proc.finish()
             summary = proc.summary()
             if which not in summary.errors:

@@ -291,18 +291,40 @@ def archive_query(archive_dir, stream, since, until, every, output, as_json):
 
 def _write_query(path: Path, columns: dict) -> None:
     import pyarrow as pa
-    import pyarrow.csv as pacsv
     import pyarrow.parquet as pq
 
-    from ..io import atomic_write
+    import numpy as np
 
-    table = pa.table({k: pa.array(list(v) if v.dtype == object else v) for k, v in columns.items()})
+    from ..io import atomic_write
+    from ..io.tables import _csv_header, _csv_lines
+
     if path.suffix.lower() in (".parquet", ".pq"):
+        table = pa.table(
+            {k: pa.array(list(v) if v.dtype == object else v) for k, v in columns.items()}
+        )
         atomic_write(path, lambda tmp: pq.write_table(table, tmp))
-    else:
-        # quoted only where needed, like every other writer of the project
-        opts = pacsv.WriteOptions(quoting_style="needed")
-        atomic_write(path, lambda tmp: pacsv.write_csv(table, tmp, write_options=opts))
+        return
+    # the project's CSV: shortest round-trip numbers, text quoted only where it must be
+    names = list(columns)
+    columns = {
+        k: (
+            np.array(["" if x is None else str(x) for x in v], dtype=object)
+            if v.dtype == object
+            else v
+        )
+        for k, v in columns.items()
+    }
+    kinds = [
+        "str" if v.dtype == object else "int" if v.dtype.kind in "iu" else "float"
+        for v in columns.values()
+    ]
+
+    def write(tmp) -> None:
+        with open(tmp, "w", encoding="utf-8", newline="") as fh:
+            fh.write(_csv_header(names))
+            fh.write(_csv_lines(names, kinds, columns))
+
+    atomic_write(path, write)
 
 
 # --------------------------------------------------------------------------- demo

@@ -317,6 +317,17 @@ class ArchiveQuery:
         }
 
 
+def _hour_overlaps(f: Path, lo: float | None, hi: float | None) -> bool:
+    """Whether the hour partition holding part file ``f`` overlaps ``[lo, hi)``."""
+    try:
+        day = f.parent.parent.name.removeprefix("date=")
+        hour = int(f.parent.name.removeprefix("hour="))
+        start = _dt.datetime.fromisoformat(day).replace(hour=hour, tzinfo=_dt.UTC).timestamp()
+    except ValueError:
+        return True  # not in the layout: let the query say what is wrong with it
+    return (lo is None or start + 3600.0 > lo) and (hi is None or start < hi)
+
+
 def query_archive(
     archive: str | Path,
     stream: str,
@@ -358,7 +369,10 @@ def query_archive(
         raise InputError(f"since ({_iso(lo)}) must be before until ({_iso(hi)})")
     if every_s is not None and not (math.isfinite(every_s) and every_s > 0):
         raise InputError(f"every: expected a positive finite bucket width (s), got {every_s}")
-    files = sorted(root.glob("date=*/hour=*/*.parquet"))
+    every = sorted(root.glob("date=*/hour=*/*.parquet"))
+    # only the partitions the range touches are opened (a damaged part elsewhere does not
+    # matter, and DuckDB reads no file it does not need)
+    files = [f for f in every if _hour_overlaps(f, lo, hi)]
     names = [c.name for c in schema.columns]
     if not files:
         return ArchiveQuery(stream, {k: np.empty(0) for k in names}, lo, hi, every_s, 0)
@@ -380,9 +394,9 @@ def query_archive(
         d = _dt.datetime.fromtimestamp(hi, _dt.UTC)
         params += [f"{d:%Y-%m-%d}", f"{d:%Y-%m-%d}", d.hour, hi]
     cond = " AND ".join(where) or "TRUE"
-    glob = f"{root.as_posix()}/date=*/hour=*/*.parquet".replace("'", "''")
+    listed = ", ".join("'" + f.as_posix().replace("'", "''") + "'" for f in files)
     src = (
-        f"read_parquet('{glob}', hive_partitioning = true, "
+        f"read_parquet([{listed}], hive_partitioning = true, "
         "hive_types = {'date': VARCHAR, 'hour': INTEGER}, union_by_name = true)"
     )
     con = duckdb.connect()

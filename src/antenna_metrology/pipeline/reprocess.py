@@ -64,20 +64,34 @@ class _Chain:
     output: str  # the output format (SCHEMAS key)
     run: Callable[[Any, dict[str, dict[str, np.ndarray]]], dict[str, np.ndarray]]
     renumber: bool = False  # the chain numbers its frames from 0: continue across hours
+    frames_cross: bool = False  # a frame's rows may straddle the hour: read the next hour too
+    sequential: bool = False  # state carries from hour to hour: one task over all of them
 
 
-def _run_psd(cfg: Any, data: dict[str, dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
-    """The defaults of ``antmet psd solve``: ML, tracking (rigid candidates at the first frame)."""
+def _run_psd(
+    cfg: Any, data: dict[str, dict[str, np.ndarray]], start_s: float = -np.inf
+) -> dict[str, np.ndarray]:
+    """The defaults of ``antmet psd solve``: ML, tracking (rigid candidates at the first frame).
+
+    A frame belongs to the hour of its first spot: the task holds the next hour's first
+    rows too, keeps the frames that start in its hour, whole, and leaves the frames
+    that started before it to the previous hour's task.
+    """
     from ..psd import Layout, PoseProcessor, SpotFrames
 
     if cfg.psd is None:
         raise InputError("reprocess --chain psd: the configuration has no [psd] section")
     layout = Layout.from_config(cfg.psd)
     spots = data["spots"]
-    # frames in order, each whole (the archive keeps a frame in one hour unless it
-    # straddles the boundary: then each hour solves the spots it holds)
     order = np.lexsort((spots["t_s"], spots["frame"]))
     cols = {k: v[order] for k, v in spots.items()}
+    frame = cols["frame"]
+    first = np.r_[True, frame[1:] != frame[:-1]]
+    begins = cols["t_s"][first][np.cumsum(first) - 1]  # each row's frame start time
+    keep = (begins >= start_s) & (begins < start_s + 3600.0)
+    cols = {k: v[keep] for k, v in cols.items()}
+    if cols["frame"].size == 0:
+        return None  # type: ignore[return-value]
     frames = SpotFrames.from_columns(layout, cols, source="archive")
     res = PoseProcessor(layout, method="ml", init="track").process_all(frames)
     return res.columns()
@@ -134,26 +148,33 @@ def _run_fbg(cfg: Any, data: dict[str, dict[str, np.ndarray]]) -> dict[str, np.n
     return {k: np.concatenate([t[k] for t in tables]) for k in tables[0]}
 
 
-def _run_encoders(cfg: Any, data: dict[str, dict[str, np.ndarray]]) -> dict[str, Any]:
-    """``antmet encoders analyze`` on one hour: its statistics document."""
+def _run_encoders(cfg: Any, hours: Any) -> dict[str, Any]:
+    """``antmet encoders analyze`` over every hour in order, one EncoderStream: the
+    reference and the segments carry across hours, as in one analysis of the whole log."""
     from ..encoders import EncoderSet
     from ..encoders.stream import EncoderStream
 
     if cfg.encoders is None:
         raise InputError("reprocess --chain encoders: the configuration has no [encoders] section")
     stream = EncoderStream(EncoderSet.from_config(cfg.encoders), source="archive")
-    stream.process(data["encoders"])
+    first = None
+    for cols in hours:
+        if first is None and len(cols["t_s"]):
+            first = float(cols["t_s"][0])
+        stream.process(cols)
+    if first is None:
+        return None  # type: ignore[return-value]
     stream.finish()
     doc = stream.summary().as_dict()
-    doc["t_s"] = float(data["encoders"]["t_s"][0])
+    doc["t_s"] = first
     return doc
 
 
 CHAINS: dict[str, _Chain] = {
-    "psd": _Chain(("spots",), "poses", _run_psd),
+    "psd": _Chain(("spots",), "poses", _run_psd, frames_cross=True),
     "fbg": _Chain(("wavelengths", "temperatures", "elevations"), "poses", _run_fbg, True),
-    # one statistics document per hour (JSON), not a table
-    "encoders": _Chain(("encoders",), "json", _run_encoders),
+    # the whole range's statistics document (JSON); its state carries from hour to hour
+    "encoders": _Chain(("encoders",), "json", _run_encoders, sequential=True),
 }
 
 
@@ -242,12 +263,58 @@ def run_partition(
     data = {}
     for stream in spec.inputs:
         files = list(part.files) if stream == part.stream else list(companions.get(stream, ()))
-        got = _read(files, SCHEMAS[stream], since_s, until_s)
+        lo, hi = since_s, until_s
+        if stream == part.stream and spec.frames_cross:
+            # the frames that end in the next hour, and those that began in the previous
+            # one (to leave them to it): a frame lasts well under a minute
+            files += list(companions.get("next", ())) + list(companions.get("prev", ()))
+            cap_hi, cap_lo = part.start_s + 3600.0 + 60.0, part.start_s - 60.0
+            hi = cap_hi if until_s is None else min(until_s, cap_hi)
+            lo = cap_lo if since_s is None else max(since_s, cap_lo)
+        got = _read(files, SCHEMAS[stream], lo, hi)
         if got is not None:
             data[stream] = got
     if spec.inputs[0] not in data or len(data[spec.inputs[0]]["t_s"]) == 0:
         return None
+    if spec.frames_cross:
+        return spec.run(cfg, data, part.start_s)
     return spec.run(cfg, data)
+
+
+def run_sequential(
+    config_path: str,
+    chain: str,
+    parts: list[Partition],
+    since_s: float | None,
+    until_s: float | None,
+) -> dict[str, Any] | None:
+    """One task over every hour in order (a chain whose state carries across hours).
+
+    Parameters
+    ----------
+    config_path : str
+    chain : str
+    parts : list of Partition
+        In time order.
+    since_s, until_s : float or None
+
+    Returns
+    -------
+    dict or None
+    """
+    from ..config import load_config
+
+    spec = CHAINS[chain]
+    cfg = load_config(config_path)
+    schema = SCHEMAS[spec.inputs[0]]
+
+    def hours():
+        for p in parts:
+            got = _read(list(p.files), schema, since_s, until_s)
+            if got is not None and len(got["t_s"]):
+                yield got
+
+    return spec.run(cfg, hours())
 
 
 @dataclass
@@ -334,17 +401,25 @@ def reprocess(
             f"{archive}: no {spec.inputs[0]} partitions in the range: nothing to reprocess"
         )
     companions = []
-    for p in parts:
-        extra = {}
+    for k, p in enumerate(parts):
+        extra: dict[str, tuple[str, ...]] = {}
         for s in spec.inputs[1:]:
             same = partitions(archive, s, since_s=p.start_s, until_s=p.start_s + 3600.0)
             extra[s] = same[0].files if same else ()
+        if spec.frames_cross and k + 1 < len(parts) and parts[k + 1].start_s == p.start_s + 3600:
+            extra["next"] = parts[k + 1].files
+        if spec.frames_cross and k > 0 and parts[k - 1].start_s == p.start_s - 3600:
+            extra["prev"] = parts[k - 1].files
         companions.append(extra)
     cfg_path = str(Path(config_path).resolve())
     t0 = time.perf_counter()
     args = [(cfg_path, chain, p, c, lo, hi) for p, c in zip(parts, companions, strict=True)]
     address = None
-    if scheduler is None and workers <= 0:
+    if spec.sequential:
+        # the state of one hour is the start of the next: one task, here (no Dask)
+        results = [run_sequential(cfg_path, chain, parts, lo, hi)]
+        scheduler, workers = None, 0
+    elif scheduler is None and workers <= 0:
         results = [run_partition(*a) for a in args]
     else:
         try:
@@ -354,6 +429,7 @@ def reprocess(
                 "reprocessing on Dask needs the extra: pip install 'antenna-metrology[reprocess]'"
                 " (or --workers 0 to run here without it)"
             ) from None
+        logging.getLogger("distributed").setLevel(logging.WARNING)  # no INFO chatter on stderr
         if scheduler is not None:
             client = Client(scheduler, timeout="10s")
             cluster = None
@@ -363,6 +439,7 @@ def reprocess(
                 threads_per_worker=1,
                 processes=True,
                 dashboard_address=":0",  # a free port: never a clash with another run
+                silence_logs=logging.WARNING,
                 host="127.0.0.1",
             )
             client = Client(cluster)
@@ -381,13 +458,20 @@ def reprocess(
         from ..io.tables import atomic_write
         from ..results import jsonable
 
-        docs = [
-            {"hour_start": _iso(p.start_s), **r}
-            for p, r in zip(parts, results, strict=True)
-            if r is not None
-        ]
-        counts = [0 if r is None else 1 for r in results]
-        text = json.dumps(jsonable({"chain": chain, "hours": docs}), indent=1)
+        doc = results[0]
+        counts = [0 if doc is None else 1]
+        text = json.dumps(
+            jsonable(
+                {
+                    "chain": chain,
+                    "hours": len(parts),
+                    "first_hour": _iso(parts[0].start_s),
+                    "last_hour": _iso(parts[-1].start_s),
+                    "summary": doc,
+                }
+            ),
+            indent=1,
+        )
         atomic_write(output, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
     else:
         out_schema = SCHEMAS[spec.output]
