@@ -290,10 +290,9 @@ def archive_query(archive_dir, stream, since, until, every, output, as_json):
 
 
 def _write_query(path: Path, columns: dict) -> None:
+    import numpy as np
     import pyarrow as pa
     import pyarrow.parquet as pq
-
-    import numpy as np
 
     from ..io import atomic_write
     from ..io.tables import _csv_header, _csv_lines
