@@ -273,3 +273,103 @@ SCHEMAS: dict[str, TableSchema] = {
     "elevations": ELEVATIONS,
     "legs": LEG_DISPLACEMENTS,
 }
+
+
+# ---------------------------------------------------------------------------
+# The monitor's output streams (antenna_metrology.pipeline.chains, docs/monitor.md
+# "Pipeline"): every row carries its status and one-sigma columns.
+
+_SIGMA_FIELDS = tuple(
+    n.replace("_mm", "_sigma_mm").replace("_deg", "_sigma_deg") for n in POSE_FIELDS
+)
+
+
+def _pose_columns(sigma: bool = True) -> tuple[Column, ...]:
+    cols = tuple(Column(n, "float", nullable=True) for n in POSE_FIELDS)
+    if sigma:
+        cols += tuple(Column(n, "float", nullable=True) for n in _SIGMA_FIELDS)
+    return cols
+
+
+MONITOR_PSD_POSES = TableSchema(
+    "psd poses",
+    (
+        _FRAME,
+        _T,
+        *_pose_columns(),
+        Column("status", "str", description="the PSD solve's status (poses table)"),
+        Column("chi2", "float", nullable=True),
+        Column("dof", "int", minimum=0),
+        Column("p_value", "float", nullable=True),
+        Column("rejected", "str", nullable=True, description="spots dropped, detector/beam;..."),
+    ),
+    key=("frame",),
+)
+
+MONITOR_PLATFORM_POSES = TableSchema(
+    "platform poses",
+    (
+        _T,
+        *_pose_columns(),
+        Column("status", "str", description="the FBG platform solve's status"),
+        Column("samples", "int", minimum=0, description="1 kHz samples averaged per grating"),
+        Column("pitch_deg", "float", nullable=True, description="pitch for gravity, 90 - el"),
+        Column("pitch_from", "str", description="encoders or static"),
+        Column("excluded", "str", nullable=True, description="gratings left out; ;-joined"),
+    ),
+    key=("t_s",),
+)
+
+MONITOR_SUBREFLECTOR_POSES = TableSchema(
+    "subreflector poses",
+    (
+        _T,
+        *_pose_columns(),
+        Column("status", "str", description="ok, degraded, inconsistent, no-data"),
+        Column("fusion", "str", description="fuse_poses status: ok, inconsistent, single, none"),
+        Column("estimate", "str", description="fused, psd or fbg"),
+        Column("chi2", "float", nullable=True, description="PSD - FBG agreement chi2"),
+        Column("dof", "int", minimum=0),
+        Column("p_value", "float", nullable=True),
+        Column("fbg_dt_s", "float", nullable=True, description="FBG time - PSD frame time"),
+    ),
+    key=("t_s",),
+)
+
+MONITOR_STRUTS = TableSchema(
+    "struts",
+    (
+        _T,
+        *(Column(f"l{i}_mm", "float", nullable=True) for i in range(1, 7)),
+        *(Column(f"l{i}_target_mm", "float", nullable=True) for i in range(1, 7)),
+        *(Column(f"l{i}_sigma_mm", "float", nullable=True) for i in range(1, 7)),
+        Column("status", "str", description="ok, degraded, fault"),
+        Column("command", "str", description="StrutCommander status (moved, dead-band, ...)"),
+        Column("applied", "int", minimum=0, description="1: corrections applied"),
+        Column("estimate", "str", description="estimate used: fused, psd, fbg or none"),
+    ),
+    key=("t_s",),
+)
+
+MONITOR_ELEVATION = TableSchema(
+    "elevation",
+    (
+        _T,
+        Column("elevation_deg", "float", nullable=True, description="from the scale D (C)"),
+        Column("correction_deg", "float", nullable=True, description="modelled D - C error"),
+        Column("sigma_deg", "float", nullable=True, description="its one-sigma"),
+        Column("status", "str", description="ok, degraded, fault, no-data (of the correction)"),
+        Column("direction", "int", description="+1 up, -1 down, 0 unknown"),
+    ),
+    key=("t_s",),
+)
+
+#: the monitor's output streams, by store table name
+MONITOR_OUTPUTS: dict[str, TableSchema] = {
+    "psd_poses": MONITOR_PSD_POSES,
+    "platform_poses": MONITOR_PLATFORM_POSES,
+    "subreflector_poses": MONITOR_SUBREFLECTOR_POSES,
+    "struts": MONITOR_STRUTS,
+    "elevation": MONITOR_ELEVATION,
+}
+SCHEMAS.update(MONITOR_OUTPUTS)

@@ -519,6 +519,9 @@ class TwinSource:
             self._s2f_nominal = self.hexapod.subreflector2platform_nominal
         self._cmd_mm: np.ndarray | None = None
         self._s2f = self._s2f_nominal.copy()
+        # (since_s, subreflector2platform): the commands in force, for readings made later
+        # than their time (a PSD frame is given one period after it was taken)
+        self._s2f_hist: list[tuple[float, np.ndarray]] = []
         if self.structure is None:
             self._f2a0 = np.zeros(6)
         from ..frames import compose
@@ -584,12 +587,17 @@ class TwinSource:
         fit = umeyama(np.broadcast_to(p0, (n, *p0.shape)), p0 + shift)
         return pose_from_rt(fit.rotation, fit.translation_mm)
 
-    def subreflector(self, platform_displacement: np.ndarray) -> np.ndarray:
+    def subreflector(
+        self, platform_displacement: np.ndarray, t_s: np.ndarray | None = None
+    ) -> np.ndarray:
         """The true subreflector pose: platform motion composed with the applied command.
 
         Parameters
         ----------
         platform_displacement : ndarray, shape (n, 6)
+        t_s : ndarray, shape (n,), optional
+            The samples' times: each takes the command in force then (default: the
+            command in force now).
 
         Returns
         -------
@@ -598,9 +606,28 @@ class TwinSource:
         """
         from ..frames import compose
 
-        return compose(compose(platform_displacement, self._f2a0), self._s2f)
+        s2f = self._s2f
+        if t_s is not None and self._s2f_hist:
+            s2f = np.broadcast_to(self._s2f, (len(t_s), 6)).copy()
+            times = np.array([h[0] for h in self._s2f_hist])
+            k = np.searchsorted(times, np.asarray(t_s), side="left") - 1
+            # entry (since, pose): in force for t > since; before the first, its predecessor
+            for j, kk in enumerate(k.tolist()):
+                s2f[j] = self._s2f_hist[kk][1] if kk >= 0 else self._s2f_before
+        return compose(compose(platform_displacement, self._f2a0), s2f)
 
-    def _read_command(self) -> None:
+    def _read_command(self, since_s: float | None = None) -> None:
+        old = self._s2f.copy()
+        self._read_command_now()
+        if since_s is None or np.array_equal(old, self._s2f):
+            return
+        if not self._s2f_hist:
+            self._s2f_before = old
+        self._s2f_hist.append((float(since_s), self._s2f.copy()))
+        while len(self._s2f_hist) > 1 and self._s2f_hist[1][0] < since_s - 10.0:
+            self._s2f_before = self._s2f_hist.pop(0)[1]
+
+    def _read_command_now(self) -> None:
         get = getattr(self.pipeline, "applied_command", None)
         cmd = None
         if callable(get):
@@ -810,7 +837,7 @@ class TwinSource:
         now = float(self.clock())
         prev = self._now_s
         self._now_s = now
-        self._read_command()
+        self._read_command(prev)
         readings: dict[str, dict[str, np.ndarray]] = {}
         spans = {}
         for stream, rate in self.rates.items():
@@ -932,7 +959,7 @@ class TwinSource:
         rate = self.rates["spots"]
         t = np.arange(i0, i1, dtype=np.int64) / rate
         _, pitch, temp = self._conditions(t)
-        s2a = self.subreflector(self.platform_displacement(pitch, temp))
+        s2a = self.subreflector(self.platform_displacement(pitch, temp), t)
         body = compose(self.layout.body_nominal, pose_difference(self._s2a0, s2a))
         parts = []
         for k in range(t.size):
