@@ -37,6 +37,7 @@ statuses and the measured cost.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import deque
 from dataclasses import replace
@@ -965,7 +966,7 @@ class Pipeline:
         # one solve per run of equal averaging count (its noise model), in time order
         cnt = np.asarray(counts)
         cuts = [0, *(np.flatnonzero(np.diff(cnt) != 0) + 1).tolist(), cnt.size]
-        for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+        for a, b in itertools.pairwise(cuts):
             sel = np.arange(a, b)
             n = int(cnt[a])
             tt, pp = t[sel], np.asarray([pitch[i][0] for i in sel])
@@ -1377,7 +1378,7 @@ class Pipeline:
             el, i = got[1], got[2]
             out["elevation"] = {
                 "elevation_deg": _f(el["elevation_deg"][i]),
-                "bearing_deg": _f(el["bearing_deg"][i]) if "bearing_deg" in el else nan,
+                "bearing_deg": _f(el["bearing_deg"][i]) if "bearing_deg" in el else math.nan,
                 "t_s": float(t),
             }
         last = self._truth[-1][1]
