@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InputError, ShapeError
-from ..frames import POSE_FIELDS, compose, pose_from_rt, umeyama
+from ..frames import POSE_FIELDS, compose, pose_from_rt
 from ..results import Result, jsonable
 from .model import COND_UNOBSERVABLE, PlatformModel
 from .sensors import (
@@ -145,6 +145,8 @@ class PlatformResult(Result):
         within :data:`IDENTIFY_MARGIN_CHI2` of the best, best first, space
         separated; a temperature sensor's name means a common-mode apparent
         strain on its gratings (a wrong thermometer). "" for none.
+    first_frame : int
+        Number of the first frame (chunked runs: the frames before this batch).
     """
 
     t_s: FloatArray
@@ -172,6 +174,7 @@ class PlatformResult(Result):
     thermal: str = "not modelled"
     notes: list[str] = field(default_factory=list)
     suspect_sensor: NDArray[np.object_] | None = None
+    first_frame: int = 0
 
     @property
     def n_frames(self) -> int:
@@ -187,7 +190,10 @@ class PlatformResult(Result):
         ``frame, t_s, x_mm..rz_deg, status``, the one-sigma columns ``sx_mm..srz_deg``
         and the Eq. 18 mean ``mean_end_shift_{x,y,z}_mm`` with ``smean_end_shift_*``
         (what ``antmet fbg solve -o`` writes)."""
-        cols: dict[str, np.ndarray] = {"frame": np.arange(self.n_frames), "t_s": self.t_s}
+        cols: dict[str, np.ndarray] = {
+            "frame": self.first_frame + np.arange(self.n_frames),
+            "t_s": self.t_s,
+        }
         for i, k in enumerate(POSE_FIELDS):
             cols[k] = self.platform_displacement[:, i]
         cols["status"] = self.status
@@ -287,6 +293,43 @@ def _gravity(gravity_change_m_s2: ArrayLike | None, n: int, times: FloatArray) -
     return dg
 
 
+def _row_patterns(mask: NDArray[np.bool_]) -> tuple[NDArray[np.bool_], NDArray[np.int64]]:
+    """The distinct rows of a boolean matrix and each row's index into them.
+
+    ``np.unique(mask, axis=0, return_inverse=True)`` by integer codes of the
+    rows (a sort of n integers, not of n byte strings; one pattern, the clean
+    case, costs one comparison): 30x faster on 1e5 frames.
+    """
+    n, k = mask.shape
+    if n == 0 or k > 62:
+        u, inv = np.unique(mask, axis=0, return_inverse=True)
+        return u, inv.ravel()
+    code = mask.astype(np.int64) @ (np.int64(1) << np.arange(k, dtype=np.int64))
+    if (code == code[0]).all():
+        return mask[:1].copy(), np.zeros(n, np.int64)
+    _, first, inv = np.unique(code, return_index=True, return_inverse=True)
+    return mask[first], inv.ravel()
+
+
+def _rigid_fit(src: FloatArray, dst: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Umeyama's rigid fit (:func:`~antenna_metrology.frames.umeyama`, Eq. 34-43)
+    of one fixed source point set to many displaced ones: the source's centroid
+    and spread once, one batched 3 x 3 SVD, no residual or spread diagnostics
+    (the layout's rank is checked once per leg pattern, :func:`_rank6`).
+
+    src (k, 3), dst (r, k, 3) in mm -> rotation (r, 3, 3), translation (r, 3) mm.
+    """
+    mu_s = src.mean(axis=0)
+    xs = src - mu_s
+    mu_d = dst.mean(axis=1)
+    cov = np.einsum("rni,nj->rij", dst - mu_d[:, None, :], xs) / src.shape[0]
+    u, _, vt = np.linalg.svd(cov)
+    sign = np.sign(np.linalg.det(u @ vt))
+    u[..., :, 2] *= np.where(sign == 0, 1.0, sign)[:, None]  # no reflections (Eq. 39-40)
+    rot = u @ vt
+    return rot, mu_d - rot @ mu_s
+
+
 def _rank6(points: FloatArray) -> bool:
     """Do these end points (k, 3) fix a rigid motion (3 non-collinear points)?"""
     if points.shape[0] < 3:
@@ -376,66 +419,123 @@ def _suspect_notes(model, leg_status, suspect, run_ex, excluded, temp_names) -> 
     return out
 
 
-def _run_test(leg, finite, chi2_of, groups, chi2_p_value, chi2_dist):
-    """The run's chi2: the per-leg chi2 of the frames with every grating, summed.
+def _run_eligible(leg, finite) -> bool:
+    pat = np.ones(finite.shape[1], bool)
+    return leg.redundancy(pat) >= 2 and leg.condition(None) <= COND_UNOBSERVABLE
+
+
+def _run_stats(leg, finite, chi2_of, groups, chi2_p_value, chi2_dist) -> dict:
+    """The run test's sums over these frames (one leg): additive across chunks.
+
+    Over the frames with every grating (``full``) and those that pass alone
+    (``ok``): their count, the summed chi2 and the summed leave-one-out and
+    common-mode chi2 of every candidate (inf where the candidate leaves the
+    leg unobservable).
+    """
+    n_g = finite.shape[1]
+    k_c = n_g + len(groups)
+    out = {"n_full": 0, "n_ok": 0, "c2_full": 0.0, "c2_ok": 0.0,
+           "loo_full": [0.0] * k_c, "loo_ok": [0.0] * k_c}  # fmt: skip
+    if not _run_eligible(leg, finite):
+        return out
+    full = np.flatnonzero(finite.all(axis=1))
+    if full.size == 0:
+        return out
+    pat = np.ones(n_g, bool)
+    nd = leg.redundancy(pat)
+    c2 = chi2_of(full, pat)
+    ok = c2 <= chi2_dist.isf(chi2_p_value, nd)
+    loo = np.full((full.size, k_c), np.inf)
+    for i in range(n_g):
+        p2 = pat.copy()
+        p2[i] = False
+        if leg.condition(p2) <= COND_UNOBSERVABLE:
+            loo[:, i] = chi2_of(full, p2)
+    for g_i, (_, ind) in enumerate(groups):
+        loo[:, n_g + g_i] = chi2_of(full, pat, ind)
+    out.update(
+        n_full=int(full.size), n_ok=int(ok.sum()), c2_full=float(c2.sum()),
+        c2_ok=float(c2[ok].sum()), loo_full=loo.sum(axis=0).tolist(),
+        loo_ok=loo[ok].sum(axis=0).tolist(),
+    )  # fmt: skip
+    return out
+
+
+def _run_merge(a: dict, b: dict) -> dict:
+    """Two chunks' :func:`_run_stats` of one leg, added."""
+    return {
+        "n_full": a["n_full"] + b["n_full"],
+        "n_ok": a["n_ok"] + b["n_ok"],
+        "c2_full": a["c2_full"] + b["c2_full"],
+        "c2_ok": a["c2_ok"] + b["c2_ok"],
+        "loo_full": [x + y for x, y in zip(a["loo_full"], b["loo_full"], strict=True)],
+        "loo_ok": [x + y for x, y in zip(a["loo_ok"], b["loo_ok"], strict=True)],
+    }
+
+
+def _run_decide(leg, stats: dict, groups_names, chi2_p_value, chi2_dist):
+    """The run test's verdict from its sums: None, or (kind, value, rows rule).
 
     A persistent fault (a calibration bias, a slow drift) too small for one frame
     adds its noncentrality once per frame: over N frames the sum's noncentrality
-    is N times a frame's. First over every such frame: if the sum fails and
-    leave-one-out on the sums names one grating (beating every other grating and
-    the common-mode candidate by :data:`IDENTIFY_MARGIN_CHI2`), it is excluded
-    from the frames that failed alone, from those that passed when their own
-    sum fails, else from those whose chi2 its removal lowers beyond chi2(1) at
-    :data:`PERSISTENT_DROP_P`. Else over the frames that passed alone: if their sum fails,
-    they are inconsistent with the candidates as suspects. Returns the rows and
-    ``("grating", index)`` or ``("suspect", names)``; no rows and None when the
-    run passes.
+    is N times a frame's. First over every frame with all gratings: if the sum
+    fails and leave-one-out on the sums names one grating (beating every other
+    grating and the common-mode candidate by :data:`IDENTIFY_MARGIN_CHI2`), it is
+    excluded from the frames that failed alone, from those that passed when their
+    own sum fails, else from those whose chi2 its removal lowers beyond chi2(1) at
+    :data:`PERSISTENT_DROP_P`. Else over the frames that passed alone: if their
+    sum fails, they are inconsistent with the candidates as suspects. Rules:
+    ``"full"`` (every frame with all gratings), ``"ok"`` (those that passed
+    alone), ``"fail-or-drop"`` (failed alone, or the removal's drop is significant).
     """
-    full = np.flatnonzero(finite.all(axis=1))
-    pat = np.ones(finite.shape[1], bool)
-    nd = leg.redundancy(pat)
-    none = (np.zeros(0, np.int64), None)
-    if full.size < 2 or nd < 2 or leg.condition(None) > COND_UNOBSERVABLE:
-        return none
-    n_g = pat.size
-    names = [*leg.sensor_names, *(g for g, _ in groups)]
+    n_full, n_ok = stats["n_full"], stats["n_ok"]
+    if n_full < 2:
+        return None
+    n_g = len(leg.sensor_names)
+    nd = leg.redundancy(np.ones(n_g, bool))
+    names = [*leg.sensor_names, *groups_names]
 
-    def decide(rows):
-        sums = np.full((1, n_g + len(groups)), np.inf)
-        for i in range(n_g):
-            p2 = pat.copy()
-            p2[i] = False
-            if leg.condition(p2) <= COND_UNOBSERVABLE:
-                sums[0, i] = chi2_of(rows, p2).sum()
-        for g_i, (_, ind) in enumerate(groups):
-            sums[0, n_g + g_i] = chi2_of(rows, pat, ind).sum()
-        passes = sums <= chi2_dist.isf(chi2_p_value, (nd - 1) * rows.size)
+    def decide(sums, n):
+        sums = np.asarray(sums, dtype=float)[None, :]
+        passes = sums <= chi2_dist.isf(chi2_p_value, (nd - 1) * n)
         return _identify(sums, passes, names, n_g)
 
+    ok_fails = n_ok >= 2 and stats["c2_ok"] > chi2_dist.isf(chi2_p_value, nd * n_ok)
+    if stats["c2_full"] > chi2_dist.isf(chi2_p_value, nd * n_full):
+        best, one, _ = decide(stats["loo_full"], n_full)
+        if one[0] and best[0] < n_g:
+            return ("grating", int(best[0]), "full" if ok_fails else "fail-or-drop")
+    if not ok_fails:
+        return None
+    best, one, sus = decide(stats["loo_ok"], n_ok)
+    if one[0] and best[0] < n_g:
+        return ("grating", int(best[0]), "ok")
+    return ("suspect", sus[0], "ok")
+
+
+def _run_rows(leg, finite, chi2_of, decision, chi2_p_value, chi2_dist):
+    """The frames (of these) that the run test's verdict applies to."""
+    full = np.flatnonzero(finite.all(axis=1))
+    if decision is None or full.size == 0:
+        return np.zeros(0, np.int64)
+    rule = decision[2]
+    if rule == "full":
+        return full
+    pat = np.ones(finite.shape[1], bool)
+    nd = leg.redundancy(pat)
     c2 = chi2_of(full, pat)
     ok = c2 <= chi2_dist.isf(chi2_p_value, nd)
+    if rule == "ok":
+        return full[ok]
+    # the run names the grating: in a frame that passed alone it is left out too
+    # when its removal lowers that frame's chi2 significantly (chi2(1) at
+    # PERSISTENT_DROP_P: the fault is there, just small)
     rows = full[ok]
-    # the frames that passed alone are suspect only if their own sum fails
-    ok_fails = rows.size >= 2 and c2[ok].sum() > chi2_dist.isf(chi2_p_value, nd * rows.size)
-    if c2.sum() > chi2_dist.isf(chi2_p_value, nd * full.size):
-        best, one, _ = decide(full)
-        if one[0] and best[0] < n_g:
-            if ok_fails:
-                return full, ("grating", int(best[0]))
-            # the run names the grating: in a frame that passed alone it is left
-            # out too when its removal lowers that frame's chi2 significantly
-            # (chi2(1) at PERSISTENT_DROP_P: the fault is there, just small)
-            p2 = pat.copy()
-            p2[best[0]] = False
-            drop = c2[ok] - chi2_of(rows, p2)
-            also = rows[drop > chi2_dist.isf(PERSISTENT_DROP_P, 1)]
-            return np.union1d(full[~ok], also), ("grating", int(best[0]))
-    if not ok_fails:
-        return none
-    best, one, sus = decide(rows)
-    if one[0] and best[0] < n_g:
-        return rows, ("grating", int(best[0]))
-    return rows, ("suspect", sus[0])
+    p2 = pat.copy()
+    p2[decision[1]] = False
+    drop = c2[ok] - chi2_of(rows, p2) if rows.size else np.zeros(0)
+    also = rows[drop > chi2_dist.isf(PERSISTENT_DROP_P, 1)]
+    return np.union1d(full[~ok], also)
 
 
 def solve_platform(
@@ -449,6 +549,8 @@ def solve_platform(
     chi2_p_value: float = 1e-4,
     strain_abs_max: float = 5e-3,
     run_chi2: bool = True,
+    run_decision: Mapping[str, tuple | None] | None = None,
+    stats_only: bool = False,
 ) -> PlatformResult:
     """Solve every frame of sensor strains (Zhao et al. Eq. 8-15, 18, A1).
 
@@ -498,10 +600,17 @@ def solve_platform(
         faults (a calibration bias, a slow drift) too small for one frame; the
         leave-one-out and common-mode candidates then decide on the sums.
         Off for runs whose frames are not one steady set-up (docs/fbg.md).
+    run_decision : mapping, optional
+        The run test's verdict per leg name, from the sums of every chunk of a
+        run (:class:`~.stream.PlatformStream`'s first pass); default: decided from
+        these frames alone.
+    stats_only : bool
+        Return only the run test's sums per leg name (a dict; the first pass).
 
     Returns
     -------
     PlatformResult
+        (a dict of the run test's sums per leg with ``stats_only``)
 
     Raises
     ------
@@ -552,6 +661,7 @@ def solve_platform(
     run_suspect = np.full((n, n_legs), "", dtype=object)
     run_inconsistent = np.zeros((n, n_legs), bool)
     used = np.isfinite(eps)
+    run_stats: dict[str, dict] = {}
     end_noise = np.zeros((n, n_legs, 3, n_src)) if noise is not None else None
     for j, leg in enumerate(model.legs):
         cols = np.flatnonzero(model.sensor_leg == j)
@@ -564,7 +674,8 @@ def solve_platform(
         def fit(rows, pat, e=e, leg=leg, cols=cols):
             """End node of these rows from the sensors of ``pat``; (rows, 6)."""
             mask = None if pat.all() else pat
-            out = e[np.ix_(rows, np.flatnonzero(pat))] @ leg.end_operator(mask).T
+            sub = e if rows.size == e.shape[0] else e[rows]  # rows: sorted, distinct
+            out = (sub if mask is None else sub[:, pat]) @ leg.end_operator(mask).T
             if dg is not None:
                 out += leg.self_weight_load(dg[rows]) @ leg.load_operator(mask).T
             return out
@@ -597,8 +708,16 @@ def solve_platform(
         # its thermometer compensates (xi/(1-p_e) dT, and alpha_s dT through the
         # thermal removal): a candidate explanation beside each single grating
         groups = _common_mode_groups(noise, cols)
+        if noise is not None and run_chi2 and stats_only:
+            run_stats[leg.name] = _run_stats(leg, finite, chi2_of, groups, chi2_p_value, chi2_dist)
+            continue
         if noise is not None and run_chi2:
-            run_bad, run_cand = _run_test(leg, finite, chi2_of, groups, chi2_p_value, chi2_dist)
+            if run_decision is None:
+                st_leg = _run_stats(leg, finite, chi2_of, groups, chi2_p_value, chi2_dist)
+                run_cand = _run_decide(leg, st_leg, [g for g, _ in groups], chi2_p_value, chi2_dist)
+            else:
+                run_cand = run_decision.get(leg.name)
+            run_bad = _run_rows(leg, finite, chi2_of, run_cand, chi2_p_value, chi2_dist)
             if run_cand is not None and run_cand[0] == "grating":
                 i_run = run_cand[1]
                 finite[run_bad, i_run] = False
@@ -608,7 +727,7 @@ def solve_platform(
             elif run_bad.size:
                 run_suspect[run_bad, j] = "" if run_cand is None else run_cand[1]
                 run_inconsistent[run_bad, j] = True
-        patterns, inv = np.unique(finite, axis=0, return_inverse=True)
+        patterns, inv = _row_patterns(finite)
         for k, pat in enumerate(patterns):
             rows = np.flatnonzero(inv.ravel() == k)
 
@@ -670,7 +789,7 @@ def solve_platform(
                 elong = alpha * np.where(np.isfinite(mean_dt), mean_dt, 0.0) * leg.length_mm
                 end[rows, j, :3] += elong[:, None] * leg.local2global[:, 0][None, :]
             if noise is not None:
-                for u in np.unique(final_pat, axis=0):
+                for u in _row_patterns(final_pat)[0]:
                     sel = rows[(final_pat == u).all(axis=1)]
                     sel = sel[leg_status[sel, j] != "inconsistent"]
                     if sel.size == 0:
@@ -688,6 +807,8 @@ def solve_platform(
         end[ri, j] = np.nan
         suspect[ri, j] = run_suspect[ri, j]
         used[np.ix_(ri, cols)] = False
+    if stats_only:
+        return run_stats  # type: ignore[return-value]
     # gratings the run test excluded (a persistent fault): named where the leg is solved
     run_ex = (run_excluded != "") & (excluded == "") & np.isin(leg_status, ("ok", "degraded"))
     excluded[run_ex] = run_excluded[run_ex]
@@ -704,7 +825,7 @@ def solve_platform(
     disp_sigma = np.full((n, 6), np.nan)
     disp_cov = np.full((n, 6, 6), np.nan)
     shift_cov = np.full((n, 3, 3), np.nan)
-    leg_patterns, linv = np.unique(solved, axis=0, return_inverse=True)
+    leg_patterns, linv = _row_patterns(solved)
     for k, lp in enumerate(leg_patterns):
         rows = np.flatnonzero(linv.ravel() == k)
         if not _rank6(p0[lp]):
@@ -712,10 +833,8 @@ def solve_platform(
         if not lp.all():
             status[rows] = "degraded"
         pts = p0[lp]
-        fit_ = umeyama(
-            np.broadcast_to(pts, (rows.size, *pts.shape)), pts + end[np.ix_(rows, lp)][..., :3]
-        )
-        disp[rows] = pose_from_rt(fit_.rotation, fit_.translation_mm)
+        rot, trans = _rigid_fit(pts, pts + end[np.ix_(rows, lp)][..., :3])
+        disp[rows] = pose_from_rt(rot, trans)
         if end_noise is not None:
             g = _pose_operator(pts)  # (6, 3k)
             fac = end_noise[np.ix_(rows, lp)].reshape(rows.size, -1, n_src)  # (r, 3k, src)
@@ -916,6 +1035,8 @@ def solve_strain_table(
     source: str = "strains",
     elevation_source: str = "elevations",
     run_chi2: bool = True,
+    run_decision: Mapping[str, tuple | None] | None = None,
+    stats_only: bool = False,
 ) -> PlatformResult:
     """The ``strains`` table (long rows) to the platform, one frame per time.
 
@@ -946,6 +1067,8 @@ def solve_strain_table(
         Named in error messages.
     run_chi2 : bool
         The run test for persistent faults (:func:`solve_platform`).
+    run_decision, stats_only
+        As :func:`solve_platform` (chunked runs).
 
     Returns
     -------
@@ -979,6 +1102,20 @@ def solve_strain_table(
         _, d_t = pivot_strains(
             model, t_s, sensor, vals, st, strict=True, source=source, values=delta_t_k
         )
+    return _solve_pivoted(
+        model, times, eps, d_t, notes, elevation_t_s=elevation_t_s,
+        elevation_deg=elevation_deg, noise=noise, chi2_p_value=chi2_p_value,
+        strain_abs_max=strain_abs_max, elevation_bounds_deg=elevation_bounds_deg,
+        elevation_source=elevation_source, run_chi2=run_chi2, run_decision=run_decision,
+        stats_only=stats_only,
+    )  # fmt: skip
+
+
+def _solve_pivoted(
+    model, times, eps, d_t, notes, *, elevation_t_s, elevation_deg, noise, chi2_p_value,
+    strain_abs_max, elevation_bounds_deg, elevation_source, run_chi2, run_decision, stats_only,
+):  # fmt: skip
+    """:func:`solve_strain_table` after the pivot (frames of sensor strains)."""
     dg = None
     bad_el = np.zeros(times.size, bool)
     if elevation_t_s is not None or elevation_deg is not None:
@@ -998,7 +1135,11 @@ def solve_strain_table(
         chi2_p_value=chi2_p_value,
         strain_abs_max=strain_abs_max,
         run_chi2=run_chi2,
+        run_decision=run_decision,
+        stats_only=stats_only,
     )
+    if stats_only:
+        return res
     if bad_el.any():
         res.status[bad_el] = "implausible"
         for a in (
