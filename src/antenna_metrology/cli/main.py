@@ -11,7 +11,7 @@ import click
 
 from .. import __version__
 from ..errors import InputError
-from .common import EXIT_BAD_INPUT, bad_input_exits, emit_json, progress
+from .common import EXIT_BAD_INPUT, Number, bad_input_exits, emit_json, progress
 from .encoders import encoders as encoders_group
 from .fbg import fbg as fbg_group
 from .hexapod import hexapod as hexapod_group
@@ -313,32 +313,151 @@ def _write_query(path: Path, columns: dict) -> None:
     "--workdir",
     type=click.Path(file_okay=False, path_type=Path),
     default=None,
-    help="Where to write configurations and tables (default: a temporary folder).",
+    help="Where to write the store (or, --validation, the tables; default: a temporary folder).",
+)
+@click.option(
+    "--duration",
+    type=Number(0, lo_open=True, unit="s"),
+    default=30.0,
+    show_default=True,
+    help="Length of the monitor's run on the twin (s).",
+)
+@click.option(
+    "--no-fault", "no_fault", is_flag=True, help="Do not inject the stuck grating half-way."
+)
+@click.option(
+    "--validation",
+    is_flag=True,
+    help="Instead: the per-chain validation summary (Table 2, Monte Carlo, compensation, "
+    "encoders, round trip).",
 )
 @click.option(
     "--frames",
     type=click.IntRange(1, 10_000_000),
     default=20000,
     show_default=True,
-    help="Monte Carlo frames.",
+    help="--validation: Monte Carlo frames.",
 )
 @click.option("--seed", type=int, default=1, show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON document.")
-def demo(workdir: Path | None, frames: int, seed: int, as_json: bool) -> None:
-    """Run what exists end to end on the built-in digital twin."""
-    from ..twin.demo import run_demo
+def demo(
+    workdir: Path | None,
+    duration: float,
+    no_fault: bool,
+    validation: bool,
+    frames: int,
+    seed: int,
+    as_json: bool,
+) -> None:
+    """Run the monitor on the digital twin (a sensor fault half-way) and sum it up.
 
+    The store goes to a temporary folder unless --workdir; per chain it prints the
+    samples, solves, statuses, RMS against the twin's truth beside the reported
+    sigma, and the fault and how it was handled. --validation: the per-chain
+    validation summary instead.
+    """
+    if validation:
+        from ..twin.demo import run_demo
+
+        with bad_input_exits():
+            if workdir is None:
+                with tempfile.TemporaryDirectory(prefix="antmet-demo-") as tmp:
+                    res = run_demo(tmp, n_frames=frames, seed=seed, progress=progress(not as_json))
+                    res["roundtrip"]["file"] = "(temporary)"
+            else:
+                res = run_demo(workdir, n_frames=frames, seed=seed, progress=progress(not as_json))
+        if as_json:
+            emit_json(res)
+            return
+        _print_demo(res)
+        return
+    from ..service.demo import run_monitor_demo
+
+    fault = None if no_fault else ("stuck", "leg1-a")
+    if not as_json:
+        click.echo(
+            f"antmet demo: the monitor on the telescope-110m twin for {duration:g} s"
+            + ("" if no_fault else f", grating leg1-a stuck from {duration / 2:g} s")
+            + " ...",
+            err=True,
+        )
     with bad_input_exits():
         if workdir is None:
             with tempfile.TemporaryDirectory(prefix="antmet-demo-") as tmp:
-                res = run_demo(tmp, n_frames=frames, seed=seed, progress=progress(not as_json))
-                res["roundtrip"]["file"] = "(temporary)"
+                res = run_monitor_demo(tmp, duration_s=duration, seed=seed, fault=fault)
+                res["store"] = "(temporary)"
         else:
-            res = run_demo(workdir, n_frames=frames, seed=seed, progress=progress(not as_json))
+            workdir.mkdir(parents=True, exist_ok=True)
+            res = run_monitor_demo(workdir, duration_s=duration, seed=seed, fault=fault)
     if as_json:
         emit_json(res)
         return
-    _print_demo(res)
+    _print_monitor_demo(res)
+
+
+def _g(v, digits: int = 4) -> str:
+    return "-" if v is None or v != v else f"{v:.{digits}g}"
+
+
+def _print_monitor_demo(res: dict) -> None:
+    echo = click.echo
+    echo(
+        f"monitor on the twin: {res['duration_s']:.1f} s, {res['batches']} batches, "
+        f"latency p50 {_g(res['latency_p50_ms'])} ms / p99 {_g(res['latency_p99_ms'])} ms, "
+        f"pipeline {res['step_cpu_s_per_s']:.2f} s CPU per s; store {res['store']}"
+    )
+    fields = res["pose_fields"]
+    for name, c in res["chains"].items():
+        samples = "" if c.get("samples") is None else f"{c['samples']} samples, "
+        st = ", ".join(f"{k} {v}" for k, v in sorted(c["statuses"].items()))
+        echo(
+            f"{name:9s} {samples}{c['solves']} solves ({c['stream']}): {st}; "
+            f"now {c['final_status']}"
+        )
+        if "fusion" in c:
+            echo("          fusion: " + ", ".join(f"{k} {v}" for k, v in c["fusion"].items()))
+        if "commands" in c:
+            echo(
+                "          commands: "
+                + ", ".join(f"{k} {v}" for k, v in c["commands"].items())
+                + "; struts now "
+                + " ".join(f"{v:+.3f}" for v in c["last_correction_mm"])
+                + " mm"
+            )
+        if "rms" in c:
+            echo(f"          vs truth ({c['compared']} rows)  RMS / mean sigma:")
+            echo(
+                "            "
+                + "  ".join(
+                    f"{f} {_g(r, 2)}/{_g(s, 2)}"
+                    for f, r, s in zip(fields, c["rms"], c["mean_sigma"], strict=True)
+                )
+            )
+        if name == "encoders":
+            echo(
+                f"          elevation vs truth RMS {_g(c.get('elevation_deg_rms'))} deg; "
+                f"correction: {c.get('correction_note')}"
+                + (
+                    f", RMS about the mean {_g(c.get('correction_deg_std'))} deg / sigma "
+                    f"{_g(c.get('correction_deg_mean_sigma'))} deg"
+                    if c.get("correction_deg_std") is not None
+                    else ""
+                )
+            )
+    f = res.get("fault") or {}
+    if f:
+        echo(f"fault: {f['kind']} {f['sensor']} injected at t = {_g(f.get('injected_t_s'), 13)}")
+        for d in f.get("detected", [])[:3]:
+            echo(f"  detected by {d['source']} at {_g(d['t_s'], 13)}: {d['detail']}")
+        for s in f.get("status_changes", [])[:8]:
+            echo(f"  {s['chain']}: {s.get('from')} -> {s.get('to')} at {_g(s['t_s'], 13)}")
+        for chain, st in (f.get("statuses_after") or {}).items():
+            echo(f"  after it, {chain}: " + ", ".join(f"{k} {v}" for k, v in st.items()))
+        if f.get("excluded_after"):
+            echo(
+                "  FBG gratings left out after it: "
+                + ", ".join(f"{k or 'none'} x{v}" for k, v in f["excluded_after"].items())
+            )
 
 
 def _fmt_pose(p: dict[str, float], digits: int = 6) -> str:

@@ -38,6 +38,7 @@ statuses and the measured cost.
 from __future__ import annotations
 
 import itertools
+import json
 import math
 from collections import deque
 from dataclasses import replace
@@ -205,7 +206,8 @@ class Pipeline:
         self.static_elevation_deg = float(static_elevation_deg)
         self.encoder_block_s = float(encoder_block_s)
         self.stale_after_s = float(stale_after_s)
-        st = dict((state or {}).get(STATE_KEY) or {})
+        raw = (state or {}).get(STATE_KEY) or {}
+        st = dict(json.loads(raw) if isinstance(raw, str) else raw)
         if st and st.get("version") != STATE_VERSION:
             raise InputError(
                 f"pipeline state: version {st.get('version')!r}, expected {STATE_VERSION}"
@@ -295,7 +297,11 @@ class Pipeline:
         if self._ref_override:
             sensors = self._with_references(sensors, self._ref_override)
         self.sensors = sensors
-        self._strain = StrainStream(sensors, reference="config", state=st.get("strain"))
+        ss = st.get("strain")
+        self._strain = StrainStream(
+            sensors, reference="config", state=json.loads(ss) if isinstance(ss, str) else ss
+        )
+        self._strain_cache: str | None = None
         self._plat_state = st.get("platform")
         self._fbg_kw = dict(
             chi2_p_value=sec.screening.chi2_p_value,
@@ -314,12 +320,19 @@ class Pipeline:
             self._win[int(k)] = {
                 key: np.array([np.nan if v is None else v for v in val], dtype=float)
                 for key, val in w.items()
-            }
+            }  # JSON null (a NaN through strict JSON) back to NaN
         self._win_done = int(st.get("win_done", -(2**62)))
-        self._fbg_recent: deque = deque(st.get("recent", []), maxlen=64)
+        # the FBG windows a PSD frame may be fused with: fusion_wait_s and a margin
+        self._fbg_recent: deque = deque(st.get("recent", []), maxlen=16)
         self._fbg_buf: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self._stuck: set[str] = set(st.get("stuck", []))
         self._strain_flags: set[str] = set(st.get("flags", []))
+
+    def _strain_json(self) -> str:
+        # the strain stream changes only when fed (every fbg_chunk_s): encoded once then
+        if self._strain_cache is None:
+            self._strain_cache = json.dumps(self._strain.state(), default=_json_default)
+        return self._strain_cache
 
     @staticmethod
     def _with_references(sensors: Any, ref: dict[str, float]) -> Any:
@@ -488,6 +501,7 @@ class Pipeline:
                         SensorModel.from_config(self.cfg.fbg), self._ref_override
                     )
                     self._strain = StrainStream(self.sensors, reference="config")
+                    self._strain_cache = None
                     self._plat_state = None
                     self._win.clear()
                     done.append("fbg reference wavelengths (the last window's means)")
@@ -514,7 +528,9 @@ class Pipeline:
         Returns
         -------
         dict
-            ``{"pipeline": {...}}``: the processors' states (PSD tracker, FBG
+            ``{"pipeline": "<JSON text>"}`` (one string, so that the monitor's
+            per-batch serialisation does not walk it; :meth:`from_config` takes
+            the string or the decoded dict): the processors' states (PSD tracker, FBG
             strain and platform streams, the open FBG windows, the reference
             wavelengths, the strut command, the encoder stream's references and
             the fitted correction), the pending frames, the statuses and the
@@ -546,15 +562,11 @@ class Pipeline:
             }
         if self.platform_model is not None:
             st["fbg"] = {
-                "strain": self._strain.state(),
+                "strain": self._strain_json(),
                 "platform": self._plat_state,
                 "reference_nm": self._ref_override,
                 "windows": {
-                    str(k): {
-                        key: [None if not np.isfinite(v) else float(v) for v in val]
-                        for key, val in w.items()
-                    }
-                    for k, w in self._win.items()
+                    str(k): {key: v.tolist() for key, v in w.items()} for k, w in self._win.items()
                 },
                 "win_done": self._win_done,
                 "recent": list(self._fbg_recent),
@@ -582,7 +594,7 @@ class Pipeline:
                 "model_note": self._model_note,
                 "span": {str(k): v for k, v in self._span.items()},
             }
-        return {STATE_KEY: st}
+        return {STATE_KEY: json.dumps(st, default=_json_default, separators=(",", ":"))}
 
     # ------------------------------------------------------------------ the step
 
@@ -620,7 +632,10 @@ class Pipeline:
             if t is not None and len(t):
                 self._t_data = max(self._t_data, float(np.nanmax(t)))
         if truth:
+            from .twin_source import fault_events
+
             self._take_truth(truth)
+            events += fault_events(truth)
         if self.encoders is not None:
             self._step_encoders(readings.get("encoders"), out, events)
         if self.platform_model is not None:
@@ -865,6 +880,7 @@ class Pipeline:
         if not self._fbg_buf:
             return
         parts, self._fbg_buf = self._fbg_buf, []
+        self._strain_cache = None
         t = np.concatenate([p[0] for p in parts])
         res = self._strain.process(
             t, np.concatenate([p[1] for p in parts]), np.concatenate([p[2] for p in parts])
@@ -940,7 +956,7 @@ class Pipeline:
             for s in sorted(names_stuck - self._stuck):
                 events.append((t_c, "fault-detected", "fbg", {"sensor": s, "kind": "stuck"}))
             for s in sorted(self._stuck - names_stuck):
-                events.append((t_c, "fault-cleared", "fbg", {"sensor": s, "kind": "stuck"}))
+                events.append((t_c, "fault-gone", "fbg", {"sensor": s, "kind": "stuck"}))
             self._stuck = names_stuck
             e = mean[self._scol].copy()
             d = dtm[self._scol].copy()
@@ -1384,6 +1400,16 @@ class Pipeline:
         last = self._truth[-1][1]
         out["struts"] = {"correction_mm": _lst(last["strut_command_mm"][-1])}
         return out
+
+
+def _json_default(x: Any) -> Any:
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.floating):
+        return float(x)
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    raise TypeError(f"not JSON-serialisable: {type(x).__name__}")
 
 
 def _window_index(t_s: np.ndarray, width_s: float) -> np.ndarray:
