@@ -172,6 +172,9 @@ class Pipeline:
     correction_min_span_deg : float, optional
         The elevation correction is published once each direction's samples span
         this much (deg); default 80 % of the configured ``elevation_range_deg``.
+    correction_harmonics : int
+        Harmonics of the correction model (fewer when the arc covered does not
+        support them: the design's condition number).
     stale_after_s : float
         A published quantity older than this in data time (s) is ``no-data`` (NaN).
     dead_band_mm, rate_mm_s : float
@@ -192,6 +195,7 @@ class Pipeline:
         static_elevation_deg: float = 90.0,
         encoder_block_s: float = 20.0,
         correction_min_span_deg: float | None = None,
+        correction_harmonics: int = 3,
         stale_after_s: float = 1.0,
         dead_band_mm: float = 0.005,
         rate_mm_s: float = 0.5,
@@ -205,6 +209,7 @@ class Pipeline:
         self.fusion_wait_s = float(fusion_wait_s)
         self.static_elevation_deg = float(static_elevation_deg)
         self.encoder_block_s = float(encoder_block_s)
+        self.harmonics = int(correction_harmonics)
         self.stale_after_s = float(stale_after_s)
         raw = (state or {}).get(STATE_KEY) or {}
         st = dict(json.loads(raw) if isinstance(raw, str) else raw)
@@ -394,7 +399,7 @@ class Pipeline:
             stream_state["start_counts"] = None
             stream_state["next_sample"] = stream_state["output_start"] = int(st.get("samples", 0))
             stream_state["columns"] = None
-        self._acc = CorrectionAccumulator("bearing", 3)
+        self._accs = [CorrectionAccumulator("bearing", k) for k in range(self.harmonics, 0, -1)]
         self._span = {int(k): v for k, v in (st.get("span") or {}).items()}
         self._enc_stream = EncoderStream(
             es,
@@ -516,7 +521,9 @@ class Pipeline:
                 )
                 self._enc_samples = 0
                 self._enc_columns = None
-                self._acc = CorrectionAccumulator("bearing", 3)
+                self._accs = [
+                    CorrectionAccumulator("bearing", k) for k in range(self.harmonics, 0, -1)
+                ]
                 self._span = {}
                 done.append("encoder reference (the next rest) and the correction fit")
             return {"ok": True, "reset": done}
@@ -689,7 +696,8 @@ class Pipeline:
         e = errors.get("bearing")
         if e is None:
             return
-        self._acc.add(el, e, seg)
+        for acc in self._accs:
+            acc.add(el, e, seg)
         for sgn in (1, -1):
             m = (seg == sgn) & np.isfinite(el) & np.isfinite(e)
             if m.any():
@@ -724,8 +732,8 @@ class Pipeline:
                 batch = None
             self._enc_samples += t.size
             if batch is not None:
-                for iss in batch.issues:
-                    events.append((float(t[-1]), "fault-detected", "encoders", iss.as_dict()))
+                for iss in batch.issues:  # the analysis' findings (delays, jumps, ...)
+                    events.append((float(t[-1]), "encoder-issue", "encoders", iss.as_dict()))
                 if self._enc_committed:
                     self._refit()
         else:
@@ -804,10 +812,15 @@ class Pipeline:
             )
             return
         ref = (self._enc_stream.state().get("reference_deg") or {}).get("bearing", 0.0)
-        try:
-            cm = self._acc.result(reference_deg=ref)
-        except InputError as exc:
-            self._model_note = f"fit refused: {exc}"
+        cm, why = None, ""
+        for acc in self._accs:  # the most harmonics the arc supports, up to correction_harmonics
+            try:
+                cm = acc.result(reference_deg=ref)
+                break
+            except InputError as exc:
+                why = why or str(exc)
+        if cm is None:
+            self._model_note = f"fit refused: {why}"
             return
         r = cm.residual_rms_deg
         lo = max(self._span[1][0], self._span[-1][0])
@@ -819,7 +832,7 @@ class Pipeline:
             "range_deg": [lo, hi],
             "reference_deg": float(ref),
         }
-        self._model_note = "fitted"
+        self._model_note = f"fitted ({cm.harmonics} harmonics)"
 
     def _pitch_at(self, t_s: float) -> tuple[float, str]:
         if self._el_recent:
