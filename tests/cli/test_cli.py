@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from antenna_metrology import __version__
 
 
@@ -59,11 +61,28 @@ def test_data_check(run, tmp_path):
     assert "line 2 (row 1), column 'z_mm': expected a number, got 'oops'" in r.stderr
 
 
-def test_demo_json(run, tmp_path):
-    r = run("demo", "--json", "--frames", "200", "--workdir", str(tmp_path))
+def test_demo_validation_json(run, tmp_path):
+    r = run("demo", "--validation", "--json", "--frames", "200", "--workdir", str(tmp_path))
     doc = json.loads(r.output)
     assert doc["table2"]["rigid"]["translation_error_mm"] < 1e-9
     assert doc["roundtrip"]["identical"] is True
+
+
+@pytest.mark.slow
+def test_demo_runs_the_monitor_with_a_fault(run, tmp_path):
+    # 6 s instead of 30: the grating stuck from 3 s on
+    r = run("demo", "--json", "--duration", "6", "--workdir", str(tmp_path))
+    doc = json.loads(r.output)
+    assert (tmp_path / "monitor.db").exists()
+    ch = doc["chains"]
+    assert set(ch) == {"psd", "fbg", "fusion", "hexapod", "encoders"}
+    assert ch["psd"]["samples"] > 0 and ch["psd"]["solves"] > 0
+    assert len(ch["psd"]["rms"]) == 6 and len(ch["psd"]["mean_sigma"]) == 6
+    f = doc["fault"]
+    assert f["sensor"] == "leg1-a" and f["injected_t_s"] is not None
+    assert any(d["detail"] == {"sensor": "leg1-a", "kind": "stuck"} for d in f["detected"])
+    assert set(f["statuses_after"]["fbg"]) == {"degraded"}
+    assert set(f["statuses_after"]["psd"]) == {"ok"}
 
 
 def test_console_script_installed(tmp_path):

@@ -247,9 +247,11 @@ def test_elevation_correction_once_the_arc_is_covered(cfg):
     ok = el["status"] == "ok"
     assert ok.any(), got["snapshot"]["elevation"]
     c = got["snapshot"]["comparison"]["correction_deg"]
-    # the correction against the true D - C error, about its mean (the error is
-    # referenced to the first rest, the truth is not): within 3 sigma of the fit's
-    # residual RMS (observed: see the assertion message)
+    # the correction against the true D - C error: its mean differs by D's own scale
+    # eccentricity at the reference rest (observed 6.6e-5 deg; the truth's D - C is of the
+    # mechanism alone), so compared about the mean: within 3 of the fit's residual RMS
+    # sigma (observed 1.5e-6 deg against 6.2e-7: 2 harmonics on a 30 deg arc)
+    assert abs(c["mean"][0]) < 2e-4, c
     assert c["std"][0] < 3 * c["mean_sigma"][0], c
 
 

@@ -800,7 +800,9 @@ class Pipeline:
             a += [math.cos(j * x), math.sin(j * x)]
         lo, hi = m["range_deg"]
         st = "ok" if lo - 1.0 <= el <= hi + 1.0 else "degraded"  # outside the fitted arc
-        return float(np.dot(a, c)), float(m["sigma_deg"][key]), st
+        # the model is of the referenced error: its reference added, the raw D - C
+        corr = float(np.dot(a, c)) + float(m.get("reference_deg", 0.0))
+        return corr, float(m["sigma_deg"][key]), st
 
     def _refit(self) -> None:
         span = {s: (v[1] - v[0]) for s, v in self._span.items()}
