@@ -257,19 +257,13 @@ def test_elevation_correction_once_the_arc_is_covered(cfg):
 
 @pytest.mark.slow
 def test_monitor_cli_end_to_end_then_export(tmp_path):
-    cfg_path = "src/antenna_metrology/config/examples/telescope-110m.toml"
     from importlib.resources import files
 
     cfg_path = str(files("antenna_metrology.config") / "examples" / "telescope-110m.toml")
     store = tmp_path / "m.db"
     cmd = [sys.executable, "-m", "antenna_metrology.cli.main"]
-    r = subprocess.run(
-        [*cmd, "monitor", cfg_path, "--source", "twin", "--duration", "3", "--store", str(store)]
-        + ["--json"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    run = [*cmd, "monitor", cfg_path, "--source", "twin", "--duration", "3", "--json"]
+    r = subprocess.run([*run, "--store", str(store)], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr[-2000:]
     doc = json.loads(r.stdout)
     for name in OUTPUT_STREAMS:
