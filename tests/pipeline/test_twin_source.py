@@ -425,7 +425,16 @@ def test_applied_corrections_move_the_subreflector(cfg):
     # at nominal to 1e-9 mm / deg (observed 1e-11)
     np.testing.assert_allclose(after, 0.0, atol=1e-9)
     np.testing.assert_allclose(truth["poses"]["strut_command_mm"][-1], pipe.cmd)
-    assert np.isfinite(r["spots"]["u_mm"]).all()  # corrected: every beam on its detector
+    # a PSD frame is given one period after it was taken, with the command in force then:
+    # those taken after the first drain that read the command (at T0 + 11.6, in force
+    # since the previous drain, T0 + 11.5) have every beam on its detector; the one
+    # taken before (at 11.5, given at 11.6) still sees the sagged subreflector
+    frames, first = np.unique(r["spots"]["frame"], return_inverse=True)
+    frame_t = np.array([r["spots"]["t_s"][first == i].min() for i in range(frames.size)])
+    after_cmd = frame_t[first] > T0 + 11.5  # spots are spread over their frame's period
+    assert after_cmd.any() and (~after_cmd).any()
+    assert np.isfinite(r["spots"]["u_mm"][after_cmd]).all()
+    assert not np.isfinite(r["spots"]["u_mm"][~after_cmd]).all()
     pipe.cmd = None  # corrections withdrawn: sagged again
     _, truth = run_from(src, clock, T0 + 11.95, step_s=0.05)
     np.testing.assert_allclose(truth["poses"]["subreflector_displacement"][-1], before, atol=1e-9)
