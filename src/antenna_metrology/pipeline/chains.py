@@ -948,6 +948,12 @@ class Pipeline:
         if not self._win:
             return
         w = self.fbg_window_s
+        if final_t is not None:  # bounded: a window whose strains never came is dropped
+            for k in [k for k in self._win if (k + 1) * w < final_t - 5.0]:
+                del self._win[k]
+                self._win_done = max(self._win_done, k)
+        if not self._win:
+            return
         newest = max(float(a["t_max"][0]) for a in self._win.values())
         ready = sorted(k for k in self._win if (k + 2) * w <= newest + 1e-9)
         if not ready:
