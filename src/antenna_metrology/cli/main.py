@@ -446,11 +446,16 @@ def _print_monitor_demo(res: dict) -> None:
             )
     f = res.get("fault") or {}
     if f:
-        echo(f"fault: {f['kind']} {f['sensor']} injected at t = {_g(f.get('injected_t_s'), 13)}")
+        t0 = f.get("run_start_t_s") or 0.0
+
+        def rel(t) -> str:
+            return "-" if t is None else f"+{t - t0:.2f} s"
+
+        echo(f"fault: {f['kind']} {f['sensor']} injected at {rel(f.get('injected_t_s'))}")
         for d in f.get("detected", [])[:3]:
-            echo(f"  detected by {d['source']} at {_g(d['t_s'], 13)}: {d['detail']}")
+            echo(f"  detected by {d['source']} at {rel(d['t_s'])}: {d['detail']}")
         for s in f.get("status_changes", [])[:8]:
-            echo(f"  {s['chain']}: {s.get('from')} -> {s.get('to')} at {_g(s['t_s'], 13)}")
+            echo(f"  {s['chain']}: {s.get('from')} -> {s.get('to')} at {rel(s['t_s'])}")
         for chain, st in (f.get("statuses_after") or {}).items():
             echo(f"  after it, {chain}: " + ", ".join(f"{k} {v}" for k, v in st.items()))
         if f.get("excluded_after"):

@@ -135,10 +135,13 @@ def _summarise(store, pipe, summary, fault, t_start: float) -> dict[str, Any]:
             c["final_status"] = (snap.get("subreflector") or {}).get("status")
         chains[chain] = c
     fault_doc: dict[str, Any] = {}
+    starts = [e["t_s"] for e in events if e["kind"] == "start"]
+    t_run = starts[-1] if starts else 0.0
     if fault is not None:
         inj = [e for e in events if e["kind"] == "fault-injected"]
         det = [e for e in events if e["kind"] == "fault-detected"]
         fault_doc = {
+            "run_start_t_s": t_run,
             "kind": fault[0],
             "sensor": fault[1],
             "injected_t_s": inj[0]["t_s"] if inj else None,
