@@ -158,8 +158,9 @@ def main() -> None:
         print(f"== soak: the twin at its default rates for {args.minutes:g} min ({time.ctime()})")
         s = soak(config, args.minutes, work)
         print(
-            f"  stored {s['readings_per_s']:.0f} readings/s; latency p50 {s['latency_p50_ms']} ms,"
-            f" p99 {s['latency_p99_ms']} ms (target < 20 ms)"
+            f"  stored {s['readings_per_s']:.0f} readings/s; "
+            f"latency p50 {s['latency_p50_ms']:.1f} ms, "
+            f"p99 {s['latency_p99_ms']:.1f} ms (target < 20 ms)"
         )
         print(
             f"  RSS {s['rss_mb_early']:.0f} MB early, {s['rss_mb_late']:.0f} MB late "
