@@ -138,3 +138,27 @@ def test_config_check_compiles_each_section(run, tmp_path, monkeypatch):
     p.write_text(example_text("seed-hexapod-lab"))
     r = run("config", "check", p, code=2)
     assert r.stderr == f"antmet: error: {p}: [hexapod] platform joints coincide\n"
+
+
+def test_monitor_refuses_a_store_another_monitor_holds(tmp_path):
+    """One writer per store: the lock file, held by a live monitor process."""
+    import fcntl
+
+    store = tmp_path / "m.db"
+    lock = open(tmp_path / "m.db.lock", "a+")  # what a running monitor holds
+    fcntl.flock(lock.fileno(), fcntl.LOCK_EX)
+    lock.write("4242")
+    lock.flush()
+    from antenna_metrology.config.examples import example_text
+
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(example_text("seed-elevation-lab"))
+    from click.testing import CliRunner
+
+    from antenna_metrology.cli.main import cli
+
+    r = CliRunner().invoke(
+        cli, ["monitor", str(cfg), "--source", "tcp", "--store", str(store), "--duration", "1"]
+    )
+    lock.close()
+    assert r.exit_code == 2 and "another monitor (pid 4242)" in r.output

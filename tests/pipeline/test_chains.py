@@ -281,3 +281,28 @@ def test_monitor_cli_end_to_end_then_export(tmp_path):
     t = pq.read_table(out)
     assert t.num_rows == doc["outputs"]["subreflector_poses"]
     assert "fusion" in t.column_names
+
+
+def test_thermometer_compensated_fbg_gives_platform_poses():
+    """seed-fbg-lab compensates with thermometers (1 Hz): a new user found no FBG output at
+    all because the pipeline never read the temperatures stream."""
+    import asyncio
+
+    import antenna_metrology as am
+    from antenna_metrology.pipeline.chains import Pipeline
+    from antenna_metrology.pipeline.twin_source import TwinSource
+
+    cfg = am.load_example("seed-fbg-lab")
+    pipe = Pipeline.from_config(cfg)
+    clock = [1.8e9]
+    src = TwinSource.from_config(cfg, pipeline=pipe, clock=lambda: clock[0], seed=1)
+    asyncio.run(src.start())
+    rows = 0
+    for _ in range(300):  # 6 s of data
+        clock[0] += 0.02
+        a = src.drain_batch()
+        step = pipe.step(a.readings, truth=a.truth, now_s=clock[0])
+        rows += len(step.outputs.get("platform_poses", {}).get("t_s", ()))
+    # 100 ms windows: none before the first thermometer reading (no extrapolation), and
+    # the last second waits for the next one: about 40 of the 60 (observed 38)
+    assert rows >= 30

@@ -89,7 +89,7 @@ def test_roll_over_moves_past_hours_once_even_when_repeated(tmp_path):
     boundary = dt.datetime(2026, 12, 12, 22, tzinfo=dt.UTC).timestamp()
     arch = tmp_path / "archive"
 
-    class Killed(Exception):
+    class Killed(BaseException):  # a kill is not an error the roll-over handles
         pass
 
     real = s._con

@@ -126,21 +126,19 @@ def test_random_lines_are_each_answered_and_only_valid_ones_stored(server, items
             valid.append(seq)
         else:
             lines.append(it.encode() if isinstance(it, str) else it)
-    n_answers = sum(1 for ln in lines if not ln.startswith(b"hello "))
+    # every line after the first hello is answered once (a later hello is refused)
+    n_answers = len(lines)
     payload = f"hello {name}\n".encode() + b"".join(ln + b"\n" for ln in lines)
     answers = _exchange(server.src.address, payload, n_answers)
-    # one answer per reading line (a valid hello renames the client and is not answered)
-    renamed = any(ln.startswith(b"hello ") and len(ln.split(b" ")) == 2 for ln in lines)
-    if not renamed:
-        assert len(answers) == n_answers, (answers, lines)
-        acked = [int(a.split()[1]) for a in answers if a.startswith("ack")]
-        assert acked == valid  # every valid reading, and nothing else, acknowledged
-        time.sleep(0.02)
-        got = []
-        for stream in INPUT_STREAMS:
-            cols = server.reader.read(stream, meta=True)
-            got += [int(q) for s, q in zip(cols["source"], cols["seq"], strict=True) if s == name]
-        assert sorted(got) == valid  # stored exactly once, nothing else
+    assert len(answers) == n_answers, (answers, lines)
+    acked = [int(a.split()[1]) for a in answers if a.startswith("ack")]
+    assert acked == valid  # every valid reading, and nothing else, acknowledged
+    time.sleep(0.02)
+    got = []
+    for stream in INPUT_STREAMS:
+        cols = server.reader.read(stream, meta=True)
+        got += [int(q) for s, q in zip(cols["source"], cols["seq"], strict=True) if s == name]
+    assert sorted(got) == valid  # stored exactly once, nothing else
     assert all(a.startswith(("ack ", "nak ")) for a in answers)
 
 
@@ -180,3 +178,14 @@ def test_a_client_that_disconnects_mid_line_loses_only_that_line(tmp_path):
         assert list(s.reader.read("wavelengths", meta=True)["seq"]) == [1]
     finally:
         s.stop()
+
+
+def test_hello_only_as_the_first_line(server):
+    """A second hello would rename the client mid-stream and defeat its seq rules."""
+    answers = _exchange(
+        server.src.address,
+        f"hello first-{uuid.uuid4().hex[:6]}\nwl 1 {T0!r} L1 1550.0\nhello other\n".encode(),
+        2,
+    )
+    # the refusal is immediate, the ack waits for the commit: any order
+    assert sorted(answers) == ["ack 1", "nak - hello only as the first line"]

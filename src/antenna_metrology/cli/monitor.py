@@ -162,6 +162,7 @@ def monitor(
         sys.exit(EXIT_BAD_INPUT)
     with bad_input_exits():
         cfg = load_config(config_path)
+        lock = _lock_store(store_path)  # held until the process ends (kill -9 releases it)
         probe = Store(store_path, INPUT_STREAMS)  # the stored state, before the pipeline
         state = probe.state()
         probe.close()
@@ -205,7 +206,14 @@ def monitor(
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, mon.stop, "signal")
         if source == "tcp":
-            await src.start()
+            try:
+                await src.start()
+            except OSError as exc:
+                from ..errors import InputError
+
+                raise InputError(
+                    f"--listen {listen}: cannot listen there ({exc.strerror or exc})"
+                ) from None
             log.warning("listening on %s:%d", *src.address)
             src.start = _noop  # the monitor's own start call
         return await mon.run()
@@ -227,8 +235,37 @@ def monitor(
         emit_json(doc)
     else:
         click.echo(_summary_text(doc))
+    del lock
+    if str(summary.stopped_by).startswith("bad input"):
+        click.echo(f"antmet: error: {summary.stopped_by.removeprefix('bad input: ')}", err=True)
+        sys.exit(EXIT_BAD_INPUT)
     if str(summary.stopped_by).startswith("error"):
         sys.exit(1)
+
+
+def _lock_store(store_path: Path):
+    """One monitor per store: an exclusive lock on ``STORE.lock`` (released at exit)."""
+    import fcntl
+    import os
+
+    from ..errors import InputError
+
+    store_path.parent.mkdir(parents=True, exist_ok=True)
+    fh = open(store_path.with_name(store_path.name + ".lock"), "a+")
+    try:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        fh.seek(0)
+        other = fh.read().strip() or "?"
+        fh.close()
+        raise InputError(
+            f"{store_path}: another monitor (pid {other}) is writing this store; stop it first "
+            "or give another --store"
+        ) from None
+    fh.truncate(0)
+    fh.write(str(os.getpid()))
+    fh.flush()
+    return fh
 
 
 async def _noop() -> None:
@@ -325,8 +362,11 @@ def export(store_path, stream, since, until, output, as_json):
     else:
         for name, w in written.items():
             click.echo(f"{name}: {w['rows']} rows -> {w['file']}")
-        if not written:
-            click.echo("no rows in that range")
+        if not written or not any(w["rows"] for w in written.values()):
+            click.echo(
+                "no rows in that range in the store (finished hours are rolled into the "
+                "archive: antmet archive query ARCHIVE --stream ...)"
+            )
 
 
 def _output_schemas() -> dict[str, Any]:

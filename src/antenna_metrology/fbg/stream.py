@@ -238,6 +238,51 @@ class StrainStream:
         code = np.tile(cols, t.size)
         return self._process(np.repeat(t, len(names)), code, lam.ravel(), eof=False)
 
+    def add_temperatures(
+        self, t_s: ArrayLike, sensor: ArrayLike, temperature_c: ArrayLike, *, keep_s: float = 600.0
+    ) -> None:
+        """Append thermometer readings as they arrive (live use).
+
+        A strain sample is compensated with the temperature interpolated at its time,
+        never extrapolated: feed the wavelengths up to the last thermometer reading
+        (:attr:`thermometers_until_s`) and hold the rest. Readings outside the
+        plausible range are kept out, as in the constructor.
+
+        Parameters
+        ----------
+        t_s, sensor, temperature_c : array_like, shape (n,)
+            Thermometer readings (s, name, deg C), in time order per sensor.
+        keep_s : float
+            History kept per sensor (s) behind its newest reading (memory).
+        """
+        t = np.asarray(t_s, dtype=float)
+        names = np.asarray(sensor, dtype=object)
+        v = np.asarray(temperature_c, dtype=float)
+        lo_t, hi_t = self.sensors.temperature_range_c
+        for name in set(names.tolist()) & self._thermo:
+            m = names == name
+            tt, vv = t[m], v[m]
+            with np.errstate(invalid="ignore"):
+                bad = np.isfinite(vv) & ((vv < lo_t) | (vv > hi_t))
+            ot, ov = self._thermo_hist.get(name, (np.zeros(0), np.zeros(0)))
+            nt, nv = np.concatenate([ot, tt[~bad]]), np.concatenate([ov, vv[~bad]])
+            if nt.size:
+                keep = nt >= nt[-1] - keep_s
+                nt, nv = nt[keep], nv[keep]
+            self._thermo_hist[name] = (nt, nv)
+            ob = self._thermo_bad.get(name, np.zeros(0))
+            self._thermo_bad[name] = np.concatenate([ob, tt[bad]])[-1000:]
+
+    @property
+    def thermometers_until_s(self) -> float:
+        """Latest time every thermometer a strain sensor needs has a reading for (s);
+        +inf when none is needed, -inf while one has none yet."""
+        needed = {c.temperature_sensor for c in self._strain if c.temperature_sensor} & self._thermo
+        if not needed:
+            return np.inf
+        last = [self._thermo_hist.get(n, (np.zeros(0), None))[0] for n in needed]
+        return float(min((x[-1] if x.size else -np.inf) for x in last))
+
     def finish(self) -> StrainSamples:
         """End of input: every remaining row, with all notes.
 

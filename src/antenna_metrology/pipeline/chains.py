@@ -357,6 +357,7 @@ class Pipeline:
         self, cfg: Any, st: dict[str, Any] | None, enabled: bool, dead_band: float, rate: float
     ) -> None:
         self.hexapod = None
+        self._fbg_jac_for = None
         if cfg.hexapod is None:
             return
         from ..hexapod import StrutCommander
@@ -382,6 +383,7 @@ class Pipeline:
 
     def _build_encoders(self, cfg: Any, st: dict[str, Any] | None, span: float | None) -> None:
         self.encoders = None
+        self._el_recent = deque(maxlen=200)  # no encoders: the FBG pitch is the static one
         if cfg.encoders is None:
             return
         from ..encoders import CorrectionAccumulator, EncoderSet, EncoderStream
@@ -646,6 +648,9 @@ class Pipeline:
         if self.encoders is not None:
             self._step_encoders(readings.get("encoders"), out, events)
         if self.platform_model is not None:
+            temps = readings.get("temperatures")
+            if temps is not None and len(temps.get("t_s", ())):
+                self._strain.add_temperatures(temps["t_s"], temps["sensor"], temps["temperature_c"])
             self._step_fbg(readings.get("wavelengths"), out, events)
         if self.layout is not None:
             self._step_psd(readings.get("spots"), out, events)
@@ -895,11 +900,21 @@ class Pipeline:
         if not self._fbg_buf:
             return
         parts, self._fbg_buf = self._fbg_buf, []
-        self._strain_cache = None
         t = np.concatenate([p[0] for p in parts])
-        res = self._strain.process(
-            t, np.concatenate([p[1] for p in parts]), np.concatenate([p[2] for p in parts])
-        )
+        sensor = np.concatenate([p[1] for p in parts])
+        lam = np.concatenate([p[2] for p in parts])
+        # thermometers compensate by interpolation, never extrapolation: hold the
+        # wavelengths newer than the last reading of every thermometer needed
+        until = self._strain.thermometers_until_s
+        if until < np.inf:
+            later = t > until
+            if later.any():
+                self._fbg_buf = [(t[later], sensor[later], lam[later])]
+                t, sensor, lam = t[~later], sensor[~later], lam[~later]
+            if t.size == 0:
+                return
+        self._strain_cache = None
+        res = self._strain.process(t, sensor, lam)
         self._add_strains(res)
 
     def _window(self, k: int, g: int) -> dict[str, np.ndarray]:
@@ -950,8 +965,14 @@ class Pipeline:
         w = self.fbg_window_s
         if final_t is not None:  # bounded: a window whose strains never came is dropped
             for k in [k for k in self._win if (k + 1) * w < final_t - 5.0]:
-                del self._win[k]
+                acc = self._win.pop(k)
                 self._win_done = max(self._win_done, k)
+                # said, never silent: a gap in the platform poses has a reason in the events
+                events.append(
+                    ((k + 0.5) * w, "fbg-window-dropped", "fbg",
+                     {"wavelengths": int(acc["nlam"].sum()), "strains": int(acc["n"].sum()),
+                      "why": "its strains did not come within 5 s of data"})
+                )  # fmt: skip
         if not self._win:
             return
         newest = max(float(a["t_max"][0]) for a in self._win.values())

@@ -117,6 +117,17 @@ class _File:
     def first_t(self) -> float | None:
         return None if self.buf is None else float(self.buf["t_s"][0])
 
+    def last_t(self) -> float:
+        """The shifted time of the last row held (the end of the chunk)."""
+        assert self.buf is not None
+        t = self.buf["t_s"]
+        shift = self.shift_s
+        if shift is None:
+            shift = 0.0 if t[0] >= _EARLIEST_S else None
+        if shift is None:
+            return np.inf  # relative times: shifted at the first take
+        return float(t[-1]) + shift
+
     def take(self, until_s: float | None, start_s: float) -> dict[str, np.ndarray] | None:
         """Rows with shifted t_s <= until_s from the buffered chunk (None: the whole chunk)."""
         if self.buf is None:
@@ -203,9 +214,13 @@ class ReplaySource:
         Arrival
         """
         now = time.time()
-        until = (
-            None if self.speed is None else self._start_t + (now - self._start_wall) * self.speed
-        )
+        if self.speed is None:
+            # as fast as possible, yet in time order across the files: up to the earliest
+            # end of the chunks they hold (that file is then emptied and reads its next)
+            ends = [f.last_t() for f in self._files if f.buf is not None]
+            until = min(ends) if ends else None
+        else:
+            until = self._start_t + (now - self._start_wall) * self.speed
         parts: dict[str, list[dict[str, np.ndarray]]] = {}
         for f in self._files:
             got = f.take(until, self._start_wall)
@@ -221,8 +236,8 @@ class ReplaySource:
                 got["source"] = np.full(len(got["t_s"]), name, dtype=object)
                 got["arrived_s"] = np.full(len(got["t_s"]), now)
                 parts.setdefault(f.stream, []).append(got)
-                if until is None:
-                    break  # one chunk per file per batch when running flat out
+                if self.speed is None:
+                    break  # one chunk's worth per file per batch when running flat out
                 got = f.take(until, self._start_wall)
         self.finished = all(f.done for f in self._files)
         readings = {}

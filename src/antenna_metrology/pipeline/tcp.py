@@ -51,6 +51,7 @@ class _Client:
     peer: str
     name: str = "tcp"
     inflight: int = 0
+    spoke: bool = False  # a line was read: too late for a hello
     resume: asyncio.Event = field(default_factory=asyncio.Event)
     closed: bool = False
 
@@ -179,8 +180,13 @@ class TcpSource:
             self._refuse(client, exc.seq, exc.reason, "malformed")
             return
         if isinstance(parsed, str):
+            if client.spoke:  # a name changed mid-stream would defeat the seq rules
+                self._refuse(client, None, "hello only as the first line", "malformed")
+                return
             client.name = parsed
+            client.spoke = True
             return
+        client.spoke = True
         r = parsed
         stream = KINDS[r.kind]
         key = (stream, client.name)

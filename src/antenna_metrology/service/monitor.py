@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import InputError
 from ..io.formats import ENCODER_LOG, FBG_WAVELENGTHS, SPOTS, TEMPERATURES
 from ..io.tables import TableSchema
 from ..pipeline.base import PipelineLike, Step
@@ -36,7 +37,7 @@ from ..pipeline.sources import Arrival, Source
 from ..results import Result, jsonable
 from .store import Store
 
-__all__ = ["INPUT_STREAMS", "LatencyHistogram", "Monitor", "MonitorSummary"]
+__all__ = ["INPUT_STREAMS", "BadBatch", "LatencyHistogram", "Monitor", "MonitorSummary"]
 
 log = logging.getLogger(__name__)
 
@@ -47,6 +48,10 @@ INPUT_STREAMS: dict[str, TableSchema] = {
     "temperatures": TEMPERATURES,
     "encoders": ENCODER_LOG,
 }
+
+
+class BadBatch(InputError):
+    """A batch refused for its input (a replayed file naming a sensor not configured)."""
 
 
 class LatencyHistogram:
@@ -253,6 +258,9 @@ class Monitor:
                 await self._batch(loop, arrivals)
                 if done:
                     break
+        except BadBatch as exc:  # bad input in a source (a replayed file): one line, exit 2
+            log.error("monitor stopped: %s", exc)
+            self._stopped_by = f"bad input: {exc}"
         except Exception as exc:  # a bug or a dead store: flushed what it could, say so
             log.exception("monitor stopped by an error")
             self._stopped_by = f"error: {exc}"
@@ -320,9 +328,11 @@ class Monitor:
                 self._pool, self._process, merged, truth or None, source_states
             )
         except Exception as exc:
-            log.exception("batch not stored")
             for s, a in zip(self.sources, arrivals, strict=True):
                 s.confirm(a, False, "not stored")
+            if isinstance(exc, InputError):
+                raise BadBatch(str(exc)) from exc
+            log.exception("batch not stored")
             raise RuntimeError(f"batch not stored: {exc}") from exc
         for s, a in zip(self.sources, arrivals, strict=True):
             s.confirm(a, True)

@@ -525,51 +525,74 @@ class Store:
         dict of str -> int
             Rows moved per stream.
         """
-        from ..io.archive import write_part
 
         moved: dict[str, int] = {}
+        failed: list[str] = []
         for stream, schema in self.streams.items():
-            names = [c.name for c in schema.columns]
-            kinds = {c.name: c.kind for c in schema.columns}
-            q = (
-                f"SELECT rowid, source, seq, {', '.join(map(_ident, names))} FROM "
-                f"{_ident(stream)} WHERE t_s < ? ORDER BY rowid LIMIT ?"
-            )
-            while True:
-                rows = self._con.execute(q, (float(before_s), int(chunk_rows))).fetchall()
-                if not rows:
-                    break
-                cols = {
-                    n: _typed([r[3 + j] for r in rows], kinds[n])
-                    for j, n in enumerate(names)
-                    if not all(r[3 + j] is None for r in rows)  # optional columns never filled
-                }
-                lo, hi = rows[0][0], rows[-1][0]
-                write_part(archive, stream, schema, cols, tag=f"store-{lo}-{hi}")
-                tops: dict[str, int] = {}
-                for r in rows:
-                    tops[r[1]] = max(tops.get(r[1], -1), int(r[2]))
-                c = self._con
-                c.execute("BEGIN IMMEDIATE")
-                try:
-                    c.execute(
-                        f"DELETE FROM {_ident(stream)} WHERE rowid BETWEEN ? AND ? AND t_s < ?",
-                        (lo, hi, float(before_s)),
-                    )
-                    c.executemany(
-                        "INSERT INTO rolled (stream, source, seq) VALUES (?, ?, ?) "
-                        "ON CONFLICT(stream, source) DO UPDATE SET seq = max(seq, excluded.seq)",
-                        [(stream, s, q) for s, q in tops.items()],
-                    )
-                    c.execute("COMMIT")
-                except BaseException:
-                    c.execute("ROLLBACK")
-                    raise
-                moved[stream] = moved.get(stream, 0) + len(rows)
-            if stream in moved:
-                log.info(
-                    "rolled %d %s rows before %s into %s", moved[stream], stream, before_s, archive
+            try:
+                self._roll_stream(archive, stream, schema, before_s, chunk_rows, moved)
+            except Exception as exc:  # the others still go; this one stays in the store
+                log.error("roll-over of %s into %s failed: %s", stream, archive, exc)
+                failed.append(f"{stream}: {exc}")
+        if failed:
+            raise StoreError("roll-over incomplete: " + "; ".join(failed))
+        return moved
+
+    def _roll_stream(
+        self,
+        archive: str | Path,
+        stream: str,
+        schema: TableSchema,
+        before_s: float,
+        chunk_rows: int,
+        moved: dict[str, int],
+    ) -> None:
+        from ..io.archive import write_part
+
+        names = [c.name for c in schema.columns]
+        kinds = {c.name: c.kind for c in schema.columns}
+        q = (
+            f"SELECT rowid, source, seq, {', '.join(map(_ident, names))} FROM "
+            f"{_ident(stream)} WHERE t_s < ? ORDER BY rowid LIMIT ?"
+        )
+        while True:
+            rows = self._con.execute(q, (float(before_s), int(chunk_rows))).fetchall()
+            if not rows:
+                break
+            optional = {c.name for c in schema.columns if not c.required}
+            cols = {
+                n: _typed([r[3 + j] for r in rows], kinds[n])
+                for j, n in enumerate(names)
+                # an optional column never filled is left out; a required one all
+                # NULL (a quantity not yet measured: NaN) is kept
+                if n not in optional or not all(r[3 + j] is None for r in rows)
+            }
+            lo, hi = rows[0][0], rows[-1][0]
+            write_part(archive, stream, schema, cols, tag=f"store-{lo}-{hi}")
+            tops: dict[str, int] = {}
+            for r in rows:
+                tops[r[1]] = max(tops.get(r[1], -1), int(r[2]))
+            c = self._con
+            c.execute("BEGIN IMMEDIATE")
+            try:
+                c.execute(
+                    f"DELETE FROM {_ident(stream)} WHERE rowid BETWEEN ? AND ? AND t_s < ?",
+                    (lo, hi, float(before_s)),
                 )
+                c.executemany(
+                    "INSERT INTO rolled (stream, source, seq) VALUES (?, ?, ?) "
+                    "ON CONFLICT(stream, source) DO UPDATE SET seq = max(seq, excluded.seq)",
+                    [(stream, s, q) for s, q in tops.items()],
+                )
+                c.execute("COMMIT")
+            except BaseException:
+                c.execute("ROLLBACK")
+                raise
+            moved[stream] = moved.get(stream, 0) + len(rows)
+        if stream in moved:
+            log.info(
+                "rolled %d %s rows before %s into %s", moved[stream], stream, before_s, archive
+            )
         return moved
 
     def close(self) -> None:
