@@ -180,7 +180,12 @@ def monitor(
                 last_seq=store.last_seq(),
             )
         elif source == "replay":
-            src = ReplaySource(files, speed=None if flat_out else speed, last_seq=store.last_seq())
+            src = ReplaySource(
+                files,
+                speed=None if flat_out else speed,
+                last_seq=store.last_seq(),
+                vocabulary=Vocabulary.from_config(cfg),
+            )
         else:
             from ..pipeline.twin_source import TwinSource
 

@@ -173,6 +173,10 @@ class ReplaySource:
         ``(stream, source) -> seq`` already stored (a restart): those rows are
         skipped, so a replay interrupted and started again stores every row once.
         A file's ``source`` is ``replay:<file name>`` and ``seq`` its row index.
+    vocabulary : antenna_metrology.pipeline.protocol.Vocabulary, optional
+        The configured names: a file of a stream the configuration has no chain for,
+        or a row naming a sensor it does not have, is refused (``InputError``) rather
+        than stored.
     """
 
     def __init__(
@@ -182,6 +186,7 @@ class ReplaySource:
         speed: float | None = 1.0,
         chunk_rows: int = 65536,
         last_seq: dict[tuple[str, str], int] | None = None,
+        vocabulary: Any = None,
     ):
         if not files:
             raise InputError("replay: give at least one recorded file")
@@ -196,15 +201,45 @@ class ReplaySource:
         self.finished = False
         self.counters: dict[str, int] = {}
         self._last_seq = dict(last_seq or {})
+        self.vocabulary = vocabulary
 
     async def start(self) -> None:
         """Open every file (its first chunk is read and checked now)."""
         self._files = [_File(p, self.chunk_rows) for p in self.paths]
+        if self.vocabulary is not None:
+            for f in self._files:
+                if not self._known(f.stream):
+                    raise InputError(
+                        f"{f.path}: {f.stream}, but the configuration has no chain that reads "
+                        "them (no names for them): nothing to replay it into"
+                    )
         self._start_wall = time.time()
         firsts = [f.first_t() for f in self._files if f.first_t() is not None]
         absolute = [t for t in firsts if t >= _EARLIEST_S]
         self._start_t = min(absolute) if absolute else self._start_wall
         self.finished = all(f.done for f in self._files)
+
+    def _known(self, stream: str) -> frozenset[str]:
+        v = self.vocabulary
+        return {
+            "spots": v.detectors,
+            "wavelengths": v.gratings,
+            "temperatures": v.temperature_sensors,
+            "encoders": v.encoder_channels,
+        }[stream]
+
+    def _check_names(self, f: _File, cols: dict[str, np.ndarray]) -> None:
+        if self.vocabulary is None or f.stream == "encoders":
+            return
+        col = "detector" if f.stream == "spots" else "sensor"
+        names = cols[col]
+        bad = ~np.isin(names, np.array(sorted(self._known(f.stream)), dtype=object))
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise InputError(
+                f"{f.path}: row {int(cols['seq'][i]) + 1}, column {col!r}: {names[i]!r} is not "
+                f"in the configuration (expected one of {sorted(self._known(f.stream))})"
+            )
 
     def drain_batch(self) -> Arrival:
         """The rows whose time the replay clock has passed (all files, per stream).
@@ -233,6 +268,7 @@ class ReplaySource:
                         (~keep).sum()
                     )
                     got = {k: v[keep] for k, v in got.items()}
+                self._check_names(f, got)
                 got["source"] = np.full(len(got["t_s"]), name, dtype=object)
                 got["arrived_s"] = np.full(len(got["t_s"]), now)
                 parts.setdefault(f.stream, []).append(got)

@@ -258,7 +258,7 @@ class Monitor:
                 await self._batch(loop, arrivals)
                 if done:
                     break
-        except BadBatch as exc:  # bad input in a source (a replayed file): one line, exit 2
+        except InputError as exc:  # bad input in a source (a replayed file): one line, exit 2
             log.error("monitor stopped: %s", exc)
             self._stopped_by = f"bad input: {exc}"
         except Exception as exc:  # a bug or a dead store: flushed what it could, say so
