@@ -1410,7 +1410,14 @@ class Pipeline:
         if self.encoders is not None:
             e = sec(
                 "elevation",
-                {"elevation_deg": nan, "correction_deg": nan, "sigma_deg": nan},
+                # status: the correction's; elevation_status: the measured angle's (a new
+                # user found the angle shown invalid for minutes while the arc was covered)
+                {
+                    "elevation_deg": nan,
+                    "correction_deg": nan,
+                    "sigma_deg": nan,
+                    "elevation_status": "no-data",
+                },
             )
             e["correction_note"] = self._model_note
             snap["elevation"] = e

@@ -147,7 +147,7 @@ ATTRIBUTES: tuple[PublishedAttribute, ...] = (
     ),
     PublishedAttribute(
         "ElevationDeg", "float", "deg", "Elevation angle from the encoders", "elevation",
-        "elevation_deg", "status",
+        "elevation_deg", "finite",
     ),
     PublishedAttribute(
         "ElevationCorrection", "float", "deg", "Elevation-axis correction (encoder model)",
