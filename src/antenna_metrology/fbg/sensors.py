@@ -511,31 +511,41 @@ def _screen_codes(
     if n < 3:
         return out, np.full(n, bool(eof and origin))
     h = max(1, window // 2)
-    win = _windows(v, h, h)  # (n, 2h+1), NaN outside the series
-    # v is finite: NaN only in the padding of the first and last h windows
-    med_all = _median_rows(win, h, h)
-    mad = _median_rows(np.abs(win - med_all[:, None]), h, h)
-    med = _median_rows(np.delete(win, h, axis=1), h, h)  # the others of each window
-    thr = threshold_sigma * np.maximum(1.4826 * mad, noise)
-    dev = np.abs(v - med)
     left = np.r_[np.inf, np.abs(np.diff(v))]  # |v_i - v_{i-1}|
     right = np.r_[np.abs(np.diff(v)), np.inf]  # |v_i - v_{i+1}|
-    corroborated = (left <= thr) | (right <= thr)
-    out[(dev > thr) & ~corroborated] = _S_SPIKE
+    # a sample within the noise floor's threshold of a neighbour is corroborated
+    # whatever its window (thr >= threshold_sigma * noise): the medians only where
+    # it is not (few samples on clean data; the same verdicts, bit for bit)
+    floor = threshold_sigma * noise
+    if np.isfinite(floor) and threshold_sigma >= 0 and noise >= 0:
+        cand = np.flatnonzero((left > floor) & (right > floor))
+    else:
+        cand = np.arange(n)
+    if cand.size:
+        win = _windows(v, h, h)[cand]  # (k, 2h+1), NaN outside the series
+        # v is finite: NaN only in the padding of the first and last h windows
+        med_all = _median_some(win)
+        mad = _median_some(np.abs(win - med_all[:, None]))
+        med = _median_some(np.delete(win, h, axis=1))  # the others of each window
+        thr = threshold_sigma * np.maximum(1.4826 * mad, noise)
+        dev = np.abs(v[cand] - med)
+        corroborated = (left[cand] <= thr) | (right[cand] <= thr)
+        out[cand[(dev > thr) & ~corroborated]] = _S_SPIKE
     good = np.flatnonzero(out == _S_OK)
     g = v[good]
     m = g.size
     if m >= 2:
-        before = _median_rows(_windows(g, h, -1), h, 0)  # g[k-h : k]
-        after = _median_rows(_windows(g, 0, h - 1), 0, h)  # g[k : k+h]
         d = np.r_[0.0, np.abs(np.diff(g))]  # d[k] = |g_k - g_{k-1}|
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             local = np.nanmax(_windows(d, h - 1, h), axis=1)
-        is_step = np.abs(after - before) > step
-        is_step &= d >= local
-        is_step[0] = False
-        out[good[is_step]] = _S_STEP
+        # a step is a local maximum of the change: the half-window medians only there
+        ks = np.flatnonzero(d >= local)
+        ks = ks[ks > 0]
+        if ks.size:
+            before = _median_some(_windows(g, h, -1)[ks])  # g[k-h : k]
+            after = _median_some(_windows(g, 0, h - 1)[ks])  # g[k : k+h]
+            out[good[ks[np.abs(after - before) > step]]] = _S_STEP
     pos = np.arange(n)
     a, b = (0 if origin else h), (n - 1 if eof else n - 1 - h)
     final = (pos >= a) & (pos <= b)
@@ -560,6 +570,28 @@ def _row_median(win: NDArray[np.float64]) -> NDArray[np.float64]:
     lo = s[r, np.maximum(c // 2 - 1, 0)]
     out = np.where(c % 2 == 1, hi, (lo + hi) / 2)
     out[c == 0] = np.nan
+    return out
+
+
+def _median_some(win: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`_row_median` of some windows: the rows without NaN by one partition at
+    a fixed rank (the same order statistics, the same values bit for bit)."""
+    n, w = win.shape
+    out = np.empty(n)
+    pad = np.isnan(win).any(axis=1)
+    if pad.any():
+        out[pad] = _row_median(win[pad])
+    mid = win[~pad] if pad.any() else win
+    if mid.shape[0]:
+        if w % 2:
+            res = np.partition(mid, w // 2, axis=1)[:, w // 2]
+        else:
+            part = np.partition(mid, (w // 2 - 1, w // 2), axis=1)
+            res = (part[:, w // 2 - 1] + part[:, w // 2]) / 2
+        if pad.any():
+            out[~pad] = res
+        else:
+            out = res
     return out
 
 
