@@ -240,9 +240,17 @@ def _convert_text(values: list[str], col: Column, where: _Where) -> np.ndarray:
 
 
 def _validate(
-    schema: TableSchema, cols: dict[str, np.ndarray], where: _Where, present: list[str]
+    schema: TableSchema,
+    cols: dict[str, np.ndarray],
+    where: _Where,
+    present: list[str],
+    encoded: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> None:
-    """Value rules of each column, then the key, then the cross-column checks."""
+    """Value rules of each column, then the key, then the cross-column checks.
+
+    ``encoded``: str columns already known as distinct values and indices
+    (:func:`_str_encode`'s form, from the Parquet reader).
+    """
     for name in present:
         col = schema.column(name)
         assert col is not None
@@ -261,7 +269,9 @@ def _validate(
                 i = int(np.argmax(inf))
                 raise where.fail(i, name, f"expected a finite number, got {a[i]}")
         if col.kind == "str" and (not col.nullable or col.choices is not None):
-            enc = _str_encode(a)
+            enc = encoded.get(name) if encoded else None
+            if enc is None:
+                enc = _str_encode(a)
             if not col.nullable:
                 empty = _blank(a) if enc is None else _blank(enc[0])[enc[1]]
                 if empty.any():
@@ -707,15 +717,27 @@ def _read_parquet(p: Path, schema: TableSchema) -> Table:
         raise DataFormatError(f"{p}: not a readable Parquet file ({_short(str(exc))})") from None
     _header(schema, header, str(p))
     where = _Where(str(p), None)
-    cols = _parquet_columns(t, header, schema, where)
-    _validate(schema, cols, where, header)
+    enc: dict = {}
+    cols = _parquet_columns(t, header, schema, where, enc)
+    _validate(schema, cols, where, header, enc)
     order = _order(schema, header)
     return Table(schema, {k: cols[k] for k in order}, str(p))
 
 
-def _parquet_columns(t: Any, header: list[str], schema: TableSchema, where: _Where) -> dict:
-    """Columns of an Arrow table or record batch -> numpy, checking each column's type."""
-    pa, _ = _arrow_compute()
+def _parquet_columns(
+    t: Any,
+    header: list[str],
+    schema: TableSchema,
+    where: _Where,
+    encoded: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
+) -> dict:
+    """Columns of an Arrow table or record batch -> numpy, checking each column's type.
+
+    A str column is built from its dictionary encoding (its distinct values once
+    as Python strings, then taken by index: equal cells, far fewer objects made);
+    ``encoded`` receives those encodings for :func:`_validate`.
+    """
+    pa, pc = _arrow_compute()
     cols: dict[str, np.ndarray] = {}
     for name in header:
         col = schema.column(name)
@@ -749,7 +771,15 @@ def _parquet_columns(t: Any, header: list[str], schema: TableSchema, where: _Whe
             except pa.ArrowInvalid:
                 i = _first_non_utf8(arr.cast(pa.binary()).to_pylist())
                 raise where.fail(i, name, "expected UTF-8 text, got invalid bytes") from None
-            cols[name] = arr.to_numpy(zero_copy_only=False).astype(object, copy=False)
+            if isinstance(arr, pa.ChunkedArray):
+                arr = arr.combine_chunks()
+            enc = pc.dictionary_encode(arr)
+            values = np.empty(len(enc.dictionary), dtype=object)
+            values[:] = enc.dictionary.to_pylist()
+            idx = enc.indices.to_numpy(zero_copy_only=False).astype(np.intp)
+            cols[name] = values[idx]
+            if encoded is not None:
+                encoded[name] = (values, idx)
     return cols
 
 
@@ -849,8 +879,9 @@ def _iter_parquet(p: Path, schema: TableSchema, chunk_rows: int) -> Iterator[tup
         if batch.num_rows == 0:
             continue
         where = _Where(str(p), None, row0)
-        cols = _parquet_columns(batch, header, schema, where)
-        _validate(schema, cols, where, header)
+        enc: dict = {}
+        cols = _parquet_columns(batch, header, schema, where, enc)
+        _validate(schema, cols, where, header, enc)
         yield Table(schema, {k: cols[k] for k in order}, str(p), row0), None
         row0 += batch.num_rows
 
