@@ -324,6 +324,15 @@ def _solved(leg_status: NDArray[np.object_]) -> NDArray[np.bool_]:
     return (leg_status == "ok") | (leg_status == "degraded")
 
 
+def _row_patterns_int(ids: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The distinct rows of a small non-negative integer matrix (r, k) and each
+    row's index into them (one comparison when every row is the same)."""
+    if ids.shape[0] == 0 or (ids == ids[0]).all():
+        return ids[:1].copy(), np.zeros(ids.shape[0], np.int64)
+    u, inv = np.unique(ids, axis=0, return_inverse=True)
+    return u, inv.ravel()
+
+
 def _rigid_fit(src: FloatArray, dst: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Umeyama's rigid fit (:func:`~antenna_metrology.frames.umeyama`, Eq. 34-43)
     of one fixed source point set to many displaced ones: the source's centroid
@@ -675,7 +684,12 @@ def solve_platform(
     run_inconsistent = np.zeros((n, n_legs), bool)
     used = np.isfinite(eps)
     run_stats: dict[str, dict] = {}
-    end_noise = np.zeros((n, n_legs, 3, n_src)) if noise is not None else None
+    # each leg's end-node noise factor (3, sources) is one of a few per chunk (one per
+    # sensor pattern): kept once, with each frame's index into them (0: zero)
+    end_noise = None
+    if noise is not None:
+        end_noise = [[np.zeros((3, n_src))] for _ in range(n_legs)]
+        noise_id = np.zeros((n, n_legs), dtype=np.int64)
     for j, leg in enumerate(model.legs):
         cols = np.flatnonzero(model.sensor_leg == j)
         e = eps[:, cols].copy()
@@ -813,7 +827,8 @@ def solve_platform(
                     if thermal:
                         ax = leg.local2global[:, 0] * leg.length_mm
                         fac = fac + alpha * np.outer(ax, bt_src[idx].mean(axis=0))
-                    end_noise[sel, j] = fac
+                    end_noise[j].append(fac)
+                    noise_id[sel, j] = len(end_noise[j]) - 1
         # the run test found a persistent fault no single grating explains
         ri = np.flatnonzero(run_inconsistent[:, j] & _solved(leg_status[:, j]))
         leg_status[ri, j] = "inconsistent"
@@ -850,14 +865,20 @@ def solve_platform(
         disp[rows] = pose_from_rt(rot, trans)
         if end_noise is not None:
             g = _pose_operator(pts)  # (6, 3k)
-            fac = end_noise[np.ix_(rows, lp)].reshape(rows.size, -1, n_src)  # (r, 3k, src)
-            pf = np.einsum("ak,rks->ras", g, fac)
-            disp_sigma[rows] = np.sqrt((pf**2).sum(-1))
-            disp_cov[rows] = np.einsum("ras,rbs->rab", pf, pf)
-            if lp.all():
-                mf = end_noise[rows].mean(axis=1)  # (r, 3, src)
-                shift_sigma[rows] = np.sqrt((mf**2).sum(-1))
-                shift_cov[rows] = np.einsum("ras,rbs->rab", mf, mf)
+            # the same factors, the same figures: once per distinct combination
+            keys, kinv = _row_patterns_int(noise_id[rows])
+            legs_k = np.flatnonzero(lp)
+            for q, key in enumerate(keys):
+                sel = rows if keys.shape[0] == 1 else rows[kinv == q]
+                per_leg = np.stack([end_noise[j][key[j]] for j in range(n_legs)])[None]
+                fac = per_leg[:, legs_k].reshape(1, -1, n_src)  # (1, 3k, src)
+                pf = np.einsum("ak,rks->ras", g, fac)
+                disp_sigma[sel] = np.sqrt((pf**2).sum(-1))
+                disp_cov[sel] = np.einsum("ras,rbs->rab", pf, pf)
+                if lp.all():
+                    mf = per_leg.mean(axis=1)  # (1, 3, src)
+                    shift_sigma[sel] = np.sqrt((mf**2).sum(-1))
+                    shift_cov[sel] = np.einsum("ras,rbs->rab", mf, mf)
     nominal = model.platform2antenna_nominal
     groups_t = set(noise.sources[m_all:]) if noise is not None else set()
     notes: list[str] = pre_notes
