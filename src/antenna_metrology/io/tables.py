@@ -317,12 +317,12 @@ def _all_str(a: np.ndarray) -> bool:
     return set(map(type, a.tolist())) <= {str}
 
 
-def _str_encode(a: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+def _str_encode(a: np.ndarray, known_str: bool = False) -> tuple[np.ndarray, np.ndarray] | None:
     """A str column as its distinct values (object array) and each cell's index
     into them, when every cell is a ``str`` (else None): the per-value checks
     (:func:`_blank`, the choices) then run on the few distinct values, the same
     verdicts cell by cell (a status column: 10-20x faster)."""
-    if a.dtype != object or len(a) == 0 or not _all_str(a):
+    if a.dtype != object or len(a) == 0 or not (known_str or _all_str(a)):
         return None
     pa, pc = _arrow_compute()
     try:
@@ -1112,9 +1112,17 @@ def _format_cell(v: Any, kind: Kind) -> str:
 
 
 def _prepare(
-    schema: TableSchema, columns: Mapping[str, Any], source: str
+    schema: TableSchema,
+    columns: Mapping[str, Any],
+    source: str,
+    encoded: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> tuple[list[str], list[Kind], dict[str, np.ndarray]]:
-    """Columns to write -> validated numpy columns in output order, with their kinds."""
+    """Columns to write -> validated numpy columns in output order, with their kinds.
+
+    ``encoded`` receives the str columns' dictionary encodings (:func:`_str_encode`).
+    """
+    if encoded is None:
+        encoded = {}
     names = list(columns)
     _header(schema, names, source)
     lengths = {len(np.asarray(columns[n])) for n in names}
@@ -1137,20 +1145,41 @@ def _prepare(
             a = a.copy()  # str(v) is v for a str: the same cells
         else:
             a = np.array(["" if v is None else str(v) for v in a], dtype=object)
+        if col.kind == "str":
+            enc = _str_encode(a, known_str=True)  # every cell a str, by now
+            if enc is not None:
+                encoded[n] = enc
         cols[n] = a
-    _validate(schema, cols, _Where(source, None), names)
+    _validate(schema, cols, _Where(source, None), names, encoded)
     order = _order(schema, names)
     kinds: list[Kind] = [schema.column(n).kind for n in order]  # type: ignore[union-attr]
     return order, kinds, cols
 
 
-def _arrow_table(order: list[str], kinds: list[Kind], cols: Mapping[str, np.ndarray]) -> Any:
-    pa, _ = _arrow_compute()
-    arrays = {
-        n: pa.array(cols[n], type=pa.string()) if k == "str" else pa.array(cols[n])
-        for n, k in zip(order, kinds, strict=True)
-    }
+def _arrow_table(
+    order: list[str],
+    kinds: list[Kind],
+    cols: Mapping[str, np.ndarray],
+    encoded: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None,
+) -> Any:
+    """The Arrow table of prepared columns (a str column from its encoding, if known)."""
+    pa, pc = _arrow_compute()
+    arrays = {}
+    for n, k in zip(order, kinds, strict=True):
+        if k != "str":
+            arrays[n] = pa.array(cols[n])
+        elif encoded and n in encoded:
+            values, idx = encoded[n]
+            arrays[n] = pc.take(pa.array(values, type=pa.string()), pa.array(idx))
+        else:
+            arrays[n] = pa.array(cols[n], type=pa.string())
     return pa.table(arrays)
+
+
+def _parquet_options(kinds: list[Kind], order: list[str]) -> dict:
+    """Dictionary pages for the str columns only: on floats Arrow tries and gives up
+    per page (2.6x slower writing of a wide strains chunk, and a larger file)."""
+    return {"use_dictionary": [n for n, k in zip(order, kinds, strict=True) if k == "str"]}
 
 
 def _csv_lines(order: list[str], kinds: list[Kind], cols: Mapping[str, np.ndarray]) -> str:
@@ -1209,13 +1238,16 @@ def write_table(path: str | Path, schema: TableSchema, columns: Mapping[str, Any
         If the columns do not follow the schema (nothing is written).
     """
     p = Path(path)
-    order, kinds, cols = _prepare(schema, columns, f"{p} (writing)")
+    enc: dict = {}
+    order, kinds, cols = _prepare(schema, columns, f"{p} (writing)", enc)
 
     def write(tmp: Path) -> None:
         if _is_parquet(p):
             import pyarrow.parquet as pq
 
-            pq.write_table(_arrow_table(order, kinds, cols), tmp)
+            pq.write_table(
+                _arrow_table(order, kinds, cols, enc), tmp, **_parquet_options(kinds, order)
+            )
         else:
             with open(tmp, "w", encoding="utf-8", newline="") as fh:
                 fh.write(_csv_header(order))
@@ -1290,7 +1322,8 @@ class TableWriter:
             raise DataFormatError(
                 f"{source}: columns {list(columns)} differ from the first chunk's {self._names}"
             )
-        order, kinds, cols = _prepare(self.schema, columns, source)
+        enc: dict = {}
+        order, kinds, cols = _prepare(self.schema, columns, source, enc)
         self._names = list(columns)
         self._order, self._kinds = order, kinds
         n = len(cols[order[0]]) if order else 0
@@ -1298,9 +1331,11 @@ class TableWriter:
             if _is_parquet(self.path):
                 import pyarrow.parquet as pq
 
-                table = _arrow_table(order, kinds, cols)
+                table = _arrow_table(order, kinds, cols, enc)
                 if self._pq is None:
-                    self._pq = pq.ParquetWriter(self._tmp, table.schema)
+                    self._pq = pq.ParquetWriter(
+                        self._tmp, table.schema, **_parquet_options(kinds, order)
+                    )
                 self._pq.write_table(table)
             else:
                 if self._fh is None:
@@ -1338,11 +1373,14 @@ class TableWriter:
         names = self._names or [c.name for c in self.schema.columns if c.required]
         empty = {"int": np.int64, "float": np.float64, "str": object}
         cols = {n: np.empty(0, dtype=empty[self.schema.column(n).kind]) for n in names}  # type: ignore[union-attr]
-        order, kinds, cols = _prepare(self.schema, cols, f"{self.path} (writing)")
+        enc: dict = {}
+        order, kinds, cols = _prepare(self.schema, cols, f"{self.path} (writing)", enc)
         if _is_parquet(self.path):
             import pyarrow.parquet as pq
 
-            pq.write_table(_arrow_table(order, kinds, cols), tmp)
+            pq.write_table(
+                _arrow_table(order, kinds, cols, enc), tmp, **_parquet_options(kinds, order)
+            )
         else:
             with open(tmp, "w", encoding="utf-8", newline="") as fh:
                 fh.write(_csv_header(order))
