@@ -810,7 +810,7 @@ def solve_platform(
                     bad = leg_status[fail, j] == "inconsistent"
                     used[np.ix_(fail[bad], cols)] = False
             if thermal:
-                dt_leg = d_t[np.ix_(rows, cols)]
+                dt_leg = d_t[:, cols] if rows.size == n else d_t[np.ix_(rows, cols)]
                 with np.errstate(invalid="ignore"):
                     mean_dt = np.nanmean(np.where(final_pat, dt_leg, np.nan), axis=1)
                 elong = alpha * np.where(np.isfinite(mean_dt), mean_dt, 0.0) * leg.length_mm
@@ -861,7 +861,9 @@ def solve_platform(
         if not lp.all():
             status[rows] = "degraded"
         pts = p0[lp]
-        rot, trans = _rigid_fit(pts, pts + end[np.ix_(rows, lp)][..., :3])
+        sub = end if rows.size == n else end[rows]  # rows: sorted, distinct
+        sub = sub[:, :, :3] if lp.all() else sub[:, lp, :3]
+        rot, trans = _rigid_fit(pts, pts + sub)
         disp[rows] = pose_from_rt(rot, trans)
         if end_noise is not None:
             g = _pose_operator(pts)  # (6, 3k)

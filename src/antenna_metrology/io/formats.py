@@ -324,7 +324,10 @@ def fbg_strains_wide_schema(names) -> TableSchema:
 
     def usable_needs_strain(cols: Mapping[str, np.ndarray]):
         for n in tuple(names):
-            bad = np.isin(cols[f"{n}_status"], ("ok", "step")) & np.isnan(cols[f"{n}_strain"])
+            bad = np.isnan(cols[f"{n}_strain"])
+            if not bad.any():  # the status test (object cells: slow) only where needed
+                continue
+            bad &= np.isin(cols[f"{n}_status"], ("ok", "step"))
             if bad.any():
                 return (
                     bad,

@@ -744,7 +744,11 @@ def _parquet_columns(
         assert col is not None
         arr = t.column(name)
         typ = arr.type
-        nulls = arr.is_null().to_numpy(zero_copy_only=False)
+        nulls = (
+            np.zeros(len(arr), dtype=bool)
+            if arr.null_count == 0
+            else arr.is_null().to_numpy(zero_copy_only=False)
+        )
         if col.kind == "int":
             if not pa.types.is_integer(typ):
                 raise where.fail(None, name, f"expected an integer column, got type {typ}")
