@@ -730,12 +730,15 @@ def _parquet_columns(
     schema: TableSchema,
     where: _Where,
     encoded: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
+    as_dict: frozenset[str] = frozenset(),
 ) -> dict:
     """Columns of an Arrow table or record batch -> numpy, checking each column's type.
 
     A str column is built from its dictionary encoding (its distinct values once
     as Python strings, then taken by index: equal cells, far fewer objects made);
-    ``encoded`` receives those encodings for :func:`_validate`.
+    ``encoded`` receives those encodings for :func:`_validate`. ``as_dict``: str
+    columns whose string cells the reader was asked to return as Arrow's
+    dictionary (``read_dictionary``): taken as they are, no decoding and re-encoding.
     """
     pa, pc = _arrow_compute()
     cols: dict[str, np.ndarray] = {}
@@ -767,9 +770,18 @@ def _parquet_columns(
             a[nulls] = np.nan
             cols[name] = a
         else:
+            if name in as_dict and pa.types.is_dictionary(typ):
+                got = _dictionary_cells(arr)
+                if got is not None:
+                    cols[name] = got[0][got[1]]
+                    if encoded is not None:
+                        encoded[name] = got
+                    continue
+                arr, typ = arr.cast(typ.value_type), typ.value_type  # decoded: as before
             if not (pa.types.is_string(typ) or pa.types.is_large_string(typ)):
                 raise where.fail(None, name, f"expected a string column, got type {typ}")
-            arr = arr.fill_null("")
+            if arr.null_count:
+                arr = arr.fill_null("")
             try:
                 arr.validate(full=True)  # a damaged file can hold bytes that are not UTF-8
             except pa.ArrowInvalid:
@@ -785,6 +797,21 @@ def _parquet_columns(
             if encoded is not None:
                 encoded[name] = (values, idx)
     return cols
+
+
+def _dictionary_cells(arr: Any) -> tuple[np.ndarray, np.ndarray] | None:
+    """A dictionary-encoded string column -> (distinct values, indices), or None
+    (nulls, chunks, text that is not UTF-8: the caller decodes and checks as usual)."""
+    pa, _ = _arrow_compute()
+    if isinstance(arr, pa.ChunkedArray) or arr.null_count:
+        return None
+    try:
+        arr.dictionary.validate(full=True)
+    except pa.ArrowInvalid:
+        return None
+    values = np.empty(len(arr.dictionary), dtype=object)
+    values[:] = arr.dictionary.to_pylist()
+    return values, arr.indices.to_numpy(zero_copy_only=False).astype(np.intp)
 
 
 # --------------------------------------------------------------------------- chunked reading
@@ -865,6 +892,19 @@ def _iter_parquet(p: Path, schema: TableSchema, chunk_rows: int) -> Iterator[tup
     except (pa.ArrowException, OSError, UnicodeDecodeError, ValueError) as exc:
         raise unreadable(exc) from None
     _header(schema, header, str(p))
+    # str columns stored as strings come as Arrow dictionaries (the pages' own
+    # encoding; a status column: a handful of values), not as a string per cell
+    as_dict = frozenset(
+        n
+        for n in header
+        if schema.column(n).kind == "str"  # type: ignore[union-attr]
+        and pa.types.is_string(pf.schema_arrow.field(n).type)
+    )
+    if as_dict:
+        try:
+            pf = pq.ParquetFile(p, pre_buffer=False, read_dictionary=sorted(as_dict))
+        except (pa.ArrowException, OSError, UnicodeDecodeError, ValueError) as exc:
+            raise unreadable(exc) from None
     order = _order(schema, header)
     row0 = 0
     batches = pf.iter_batches(batch_size=chunk_rows, columns=header)
@@ -877,14 +917,14 @@ def _iter_parquet(p: Path, schema: TableSchema, chunk_rows: int) -> Iterator[tup
             if row0 == 0:  # no rows: one empty table with the file's columns and types
                 t = pf.schema_arrow.empty_table()
                 where = _Where(str(p), None)
-                cols = _parquet_columns(t, header, schema, where)
+                cols = _parquet_columns(t, header, schema, where, None, as_dict)
                 yield Table(schema, {k: cols[k] for k in order}, str(p)), None
             return
         if batch.num_rows == 0:
             continue
         where = _Where(str(p), None, row0)
         enc: dict = {}
-        cols = _parquet_columns(batch, header, schema, where, enc)
+        cols = _parquet_columns(batch, header, schema, where, enc, as_dict)
         _validate(schema, cols, where, header, enc)
         yield Table(schema, {k: cols[k] for k in order}, str(p), row0), None
         row0 += batch.num_rows
