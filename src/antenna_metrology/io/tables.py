@@ -900,7 +900,10 @@ def _iter_parquet(p: Path, schema: TableSchema, chunk_rows: int) -> Iterator[tup
         if schema.column(n).kind == "str"  # type: ignore[union-attr]
         and pa.types.is_string(pf.schema_arrow.field(n).type)
     )
-    if as_dict:
+    # (Arrow then ends a batch at each row group: only for row groups of a chunk or more)
+    md = pf.metadata
+    groups = [md.row_group(i).num_rows for i in range(md.num_row_groups - 1)]
+    if as_dict and min(groups, default=chunk_rows) >= chunk_rows:
         try:
             pf = pq.ParquetFile(p, pre_buffer=False, read_dictionary=sorted(as_dict))
         except (pa.ArrowException, OSError, UnicodeDecodeError, ValueError) as exc:
