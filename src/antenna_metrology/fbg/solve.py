@@ -346,10 +346,20 @@ def _rigid_fit(src: FloatArray, dst: FloatArray) -> tuple[FloatArray, FloatArray
     mu_d = dst.mean(axis=1)
     cov = np.einsum("rni,nj->rij", dst - mu_d[:, None, :], xs) / src.shape[0]
     u, _, vt = np.linalg.svd(cov)
-    sign = np.sign(np.linalg.det(u @ vt))
+    sign = np.sign(_det3(u @ vt))  # an orthogonal matrix: det = +-1, the sign is sure
     u[..., :, 2] *= np.where(sign == 0, 1.0, sign)[:, None]  # no reflections (Eq. 39-40)
     rot = u @ vt
     return rot, mu_d - rot @ mu_s
+
+
+def _det3(m: FloatArray) -> FloatArray:
+    """Determinants of (r, 3, 3) matrices by the rule of Sarrus (``np.linalg.det``
+    factorises each one: 5x slower for 3 x 3)."""
+    return (
+        m[:, 0, 0] * (m[:, 1, 1] * m[:, 2, 2] - m[:, 1, 2] * m[:, 2, 1])
+        - m[:, 0, 1] * (m[:, 1, 0] * m[:, 2, 2] - m[:, 1, 2] * m[:, 2, 0])
+        + m[:, 0, 2] * (m[:, 1, 0] * m[:, 2, 1] - m[:, 1, 1] * m[:, 2, 0])
+    )
 
 
 def _rank6(points: FloatArray) -> bool:
@@ -692,7 +702,8 @@ def solve_platform(
         noise_id = np.zeros((n, n_legs), dtype=np.int64)
     for j, leg in enumerate(model.legs):
         cols = np.flatnonzero(model.sensor_leg == j)
-        e = eps[:, cols].copy()
+        contiguous = cols.size and cols[-1] - cols[0] == cols.size - 1
+        e = (eps[:, cols[0] : cols[-1] + 1] if contiguous else eps[:, cols]).copy()
         if thermal:
             dt_leg = d_t[:, cols]
             e = e - alpha * np.where(np.isfinite(dt_leg), dt_leg, 0.0)
@@ -766,7 +777,10 @@ def solve_platform(
                 used[np.ix_(rows, cols)] = False
                 continue
             final_pat = np.broadcast_to(pat, (rows.size, pat.size)).copy()
-            end[rows, j] = fit(rows, pat)
+            if rows.size == n:
+                end[:, j] = fit(rows, pat)
+            else:
+                end[rows, j] = fit(rows, pat)
             if not pat.all():
                 leg_status[rows, j] = "degraded"
             c2 = chi2_of(rows, pat)
@@ -846,7 +860,8 @@ def solve_platform(
     status = _full_obj(n, "unobservable")
     status[every] = "ok"
     shift = np.full((n, 3), np.nan)
-    shift[every] = end[every, :, :3].mean(axis=1)  # Eq. 18, frames with every leg
+    # Eq. 18, frames with every leg
+    shift[every] = (end if every.all() else end[every])[:, :, :3].mean(axis=1)
     shift_sigma = np.full((n, 3), np.nan)
     p0 = model.end_points_mm
     disp = np.full((n, 6), np.nan)
