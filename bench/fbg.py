@@ -25,7 +25,6 @@ from pathlib import Path
 
 import numpy as np
 
-from _timing import best_of
 from antenna_metrology.fbg import (
     PlatformModel,
     SensorModel,
@@ -33,6 +32,7 @@ from antenna_metrology.fbg import (
     solve_platform,
     solve_structure,
 )
+from antenna_metrology.fbg import solve as fbg_solve
 from antenna_metrology.frames import pose_from_rt, umeyama
 from antenna_metrology.twin.fbg_validation import seed_fbg
 
@@ -53,15 +53,38 @@ def kernels(n: int = 200_000) -> None:
         return pose_from_rt(fit.rotation, fit.translation_mm)
 
     g = model.linear_operator()
-    t_base = best_of(baseline)
-    t_lib = best_of(lambda: solve_platform(model, eps))
-    t_lin = best_of(lambda: eps @ g.T)
+
+    def one_thread():
+        keep, fbg_solve.SVD_THREAD_MIN = fbg_solve.SVD_THREAD_MIN, 1 << 62
+        try:
+            solve_platform(model, eps)
+        finally:
+            fbg_solve.SVD_THREAD_MIN = keep
+
+    # interleaved repeats (a shared machine: load drifts), best and median of each
+    fns = {
+        "base": baseline,
+        "lib": lambda: solve_platform(model, eps),
+        "lib1": one_thread,
+        "lin": lambda: eps @ g.T,
+    }
+    times: dict[str, list[float]] = {k: [] for k in fns}
+    for _ in range(5):
+        for k, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            times[k].append(time.perf_counter() - t0)
+    t_base, t_lib, t_lib1, t_lin = (min(times[k]) for k in fns)
+    med = {k: float(np.median(v)) for k, v in times.items()}
     r_base, r_lib = n / t_base, n / t_lib
     print(f"kernels, {n} frames of {len(model.sensor_names)} gratings:")
     print(f"  baseline: numpy, cached operators : {r_base:12,.0f} frames/s")
     print(f"  solve_platform (library)          : {r_lib:12,.0f} frames/s")
+    print(f"  solve_platform, SVD in one thread : {n / t_lib1:12,.0f} frames/s")
     print(f"  linear map (library, 6 x m)       : {n / t_lin:12,.0f} frames/s")
-    print(f"  ratio library / baseline          : {r_lib / r_base:12.2f} x")
+    print(f"  ratio library / baseline          : {r_lib / r_base:12.2f} x (best of 5 interleaved)")
+    print(f"                                      {med['base'] / med['lib']:12.2f} x (medians)")
+    print(f"  ratio one-thread library / base   : {t_base / t_lib1:12.2f} x")
 
 
 def _config() -> Path:
@@ -117,8 +140,8 @@ def make_data(n: int) -> tuple[Path, Path, Path]:
     return cfg, w, tp
 
 
-def _child(args: list[str]) -> tuple[float, float]:
-    """Wall time (s) and peak RSS (MB) of one CLI run."""
+def _child(args: list[str]) -> tuple[float, float, float]:
+    """Wall time (s), CPU time (user + system, s) and peak RSS (MB) of one CLI run."""
     exe = str(Path(sys.executable).with_name("antmet"))
     t0 = time.perf_counter()
     p = subprocess.Popen([exe, *args], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
@@ -128,21 +151,22 @@ def _child(args: list[str]) -> tuple[float, float]:
     p.returncode = os.waitstatus_to_exitcode(status)
     if p.returncode not in (0, 3):
         raise SystemExit(f"antmet {' '.join(args)} failed ({p.returncode}): {err[-2000:]}")
-    return wall, ru.ru_maxrss / 1024.0
+    return wall, ru.ru_utime + ru.ru_stime, ru.ru_maxrss / 1024.0
 
 
 def end_to_end(n: int) -> None:
     cfg, w, tp = make_data(n)
     s, p = OUT / f"s{n}.parquet", OUT / f"p{n}.parquet"
-    wall_s, rss_s = _child(["fbg", "strain", str(cfg), str(w), "--temperatures", str(tp),
-                            "-o", str(s)])  # fmt: skip
-    wall_p, rss_p = _child(["fbg", "solve", str(cfg), str(s), "-o", str(p)])
+    wall_s, cpu_s, rss_s = _child(["fbg", "strain", str(cfg), str(w), "--temperatures", str(tp),
+                                   "-o", str(s)])  # fmt: skip
+    wall_p, cpu_p, rss_p = _child(["fbg", "solve", str(cfg), str(s), "-o", str(p)])
     size_mb = w.stat().st_size / 1e6
-    print(f"end to end, {n:,} instants of 24 gratings (wide Parquet, {size_mb:.0f} MB):")
-    print(f"  antmet fbg strain : {wall_s:7.1f} s, {n / wall_s:10,.0f} instants/s, "
-          f"peak RSS {rss_s:6.0f} MB")  # fmt: skip
-    print(f"  antmet fbg solve  : {wall_p:7.1f} s, {n / wall_p:10,.0f} instants/s, "
-          f"peak RSS {rss_p:6.0f} MB")  # fmt: skip
+    print(f"end to end, {n:,} instants of 24 gratings (wide Parquet, {size_mb:.0f} MB);")
+    print("  target (issue 12): >= 100,000 instants/s and <= 1024 MB peak RSS each")
+    print(f"  antmet fbg strain : {wall_s:7.1f} s, {n / wall_s:10,.0f} instants/s "
+          f"({cpu_s:.1f} s CPU: {n / cpu_s:,.0f} per CPU s), peak RSS {rss_s:6.0f} MB")  # fmt: skip
+    print(f"  antmet fbg solve  : {wall_p:7.1f} s, {n / wall_p:10,.0f} instants/s "
+          f"({cpu_p:.1f} s CPU: {n / cpu_p:,.0f} per CPU s), peak RSS {rss_p:6.0f} MB")  # fmt: skip
     tot = wall_s + wall_p
     print(f"  strain + solve    : {tot:7.1f} s, {n / tot:10,.0f} instants/s")
 

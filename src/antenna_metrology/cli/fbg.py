@@ -224,7 +224,12 @@ def strain(config, wavelengths, temperatures, reference, model, output, chunk_ro
         def put(s, w) -> None:
             from collections import Counter
 
-            for k, v in Counter(s.status[s.is_strain_sensor].tolist()).items():
+            st = s.status[s.is_strain_sensor]
+            ok = st == "ok"  # the common case by one comparison, the rest counted
+            n_ok = int(ok.sum())
+            if n_ok:
+                counts["ok"] = counts.get("ok", 0) + n_ok
+            for k, v in Counter(st[~ok].tolist()).items():
                 counts[k] = counts.get(k, 0) + v
             cols = collect.take(s) if collect is not None else s.strain_table()
             if cols is not None and len(cols["t_s"]):
@@ -352,7 +357,10 @@ def solve(
             if wide:
                 eps = np.column_stack([chunk[f"{g}_strain"] for g in names])
                 st = np.column_stack([chunk[f"{g}_status"] for g in names])
-                usable = (st == "ok") | (st == "step")
+                usable = st == "ok"
+                rest = ~usable
+                if rest.any():  # object cells: the second comparison only where needed
+                    usable[rest] = st[rest] == "step"
                 eps = np.where(usable, eps, np.nan)
                 dt = None
                 if f"{names[0]}_delta_t_k" in chunk:
