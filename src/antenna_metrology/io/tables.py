@@ -1189,7 +1189,7 @@ def _prepare(
         elif col.kind == "float":
             a = a.astype(np.float64)
         elif a.dtype == object and _all_str(a):
-            a = a.copy()  # str(v) is v for a str: the same cells
+            pass  # str(v) is v for a str: the same cells (not modified here: no copy)
         else:
             a = np.array(["" if v is None else str(v) for v in a], dtype=object)
         if col.kind == "str":
