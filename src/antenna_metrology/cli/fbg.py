@@ -221,7 +221,10 @@ def strain(config, wavelengths, temperatures, reference, model, output, chunk_ro
         hint_lam: list[float] = []
         collect = _WideStrains(len(gratings), sensors.strain_names) if wide else None
 
-        def put(s, w) -> None:
+        pending: list[dict] = []
+        pending_rows = [0]
+
+        def put(s, w, last_call: bool = False) -> None:
             from collections import Counter
 
             st = s.status[s.is_strain_sensor]
@@ -233,7 +236,18 @@ def strain(config, wavelengths, temperatures, reference, model, output, chunk_ro
                 counts[k] = counts.get(k, 0) + v
             cols = collect.take(s) if collect is not None else s.strain_table()
             if cols is not None and len(cols["t_s"]):
-                w.write(cols)
+                pending.append(cols)
+                pending_rows[0] += len(cols["t_s"])
+            if pending and (pending_rows[0] >= chunk_rows or last_call):
+                # row groups of a whole chunk (the stream emits uneven pieces): a
+                # reader's chunks then fill (iter_table reads the statuses as dictionaries)
+                w.write(
+                    pending[0]
+                    if len(pending) == 1
+                    else {k: np.concatenate([p[k] for p in pending]) for k in pending[0]}
+                )
+                pending.clear()
+                pending_rows[0] = 0
 
         with TableWriter(output, out_schema) as w:
             for chunk in iter_table(wavelengths, schema, chunk_rows=chunk_rows):
@@ -251,7 +265,7 @@ def strain(config, wavelengths, temperatures, reference, model, output, chunk_ro
             if n_rows == 0:
                 raise InputError(f"{wavelengths}: no rows (header only?); nothing to convert")
             last = stream.finish()
-            put(last, w)
+            put(last, w, last_call=True)
             if not (counts.get("ok", 0) or counts.get("step", 0)):
                 raise InputError(
                     f"{wavelengths}: no usable strain sample "
