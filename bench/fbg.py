@@ -10,7 +10,7 @@
    under /tmp from the forward model's strains at a slowly varying elevation
    plus 1 pm noise; thermometers at 1 Hz, wide) through ``antmet fbg strain``
    and ``antmet fbg solve`` in child processes: wall time, instants/s and the
-   child's peak RSS (``os.wait4``).
+   child's peak RSS (its VmHWM, polled).
 
 ``python bench/fbg.py [instants]`` (default 3.6e6).
 """
@@ -140,18 +140,41 @@ def make_data(n: int) -> tuple[Path, Path, Path]:
     return cfg, w, tp
 
 
+def _hwm_mb(pid: int) -> float:
+    """The process's own peak RSS (VmHWM, MB) from /proc, 0 where unavailable."""
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return 0.0
+
+
 def _child(args: list[str]) -> tuple[float, float, float]:
-    """Wall time (s), CPU time (user + system, s) and peak RSS (MB) of one CLI run."""
+    """Wall time (s), CPU time (user + system, s) and peak RSS (MB) of one CLI run.
+
+    The peak is the child's VmHWM read every 20 ms: ``ru_maxrss`` of a child on
+    Linux keeps the parent's high-water mark across fork + exec (this script holds
+    the kernels' arrays: it would report their 480 MB for any child).
+    """
     exe = str(Path(sys.executable).with_name("antmet"))
     t0 = time.perf_counter()
     p = subprocess.Popen([exe, *args], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _, status, ru = os.wait4(p.pid, 0)
+    peak = 0.0
+    while True:
+        pid, status, ru = os.wait4(p.pid, os.WNOHANG)
+        if pid:
+            break
+        peak = max(peak, _hwm_mb(p.pid))
+        time.sleep(0.02)
     wall = time.perf_counter() - t0
     err = p.stderr.read().decode() if p.stderr else ""
     p.returncode = os.waitstatus_to_exitcode(status)
     if p.returncode not in (0, 3):
         raise SystemExit(f"antmet {' '.join(args)} failed ({p.returncode}): {err[-2000:]}")
-    return wall, ru.ru_utime + ru.ru_stime, ru.ru_maxrss / 1024.0
+    return wall, ru.ru_utime + ru.ru_stime, peak
 
 
 def end_to_end(n: int) -> None:
