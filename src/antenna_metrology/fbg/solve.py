@@ -357,6 +357,8 @@ def _rigid_fit(src: FloatArray, dst: FloatArray) -> tuple[FloatArray, FloatArray
 #: (LAPACK releases the GIL; each matrix is factorised alone: the same bits).
 SVD_THREAD_MIN = 2048
 _POOL: list = []
+if hasattr(os, "register_at_fork"):  # a forked child has no pool threads: make its own
+    os.register_at_fork(after_in_child=_POOL.clear)
 
 
 def _svd_uv(cov: FloatArray) -> tuple[FloatArray, FloatArray]:
