@@ -240,9 +240,17 @@ def _convert_text(values: list[str], col: Column, where: _Where) -> np.ndarray:
 
 
 def _validate(
-    schema: TableSchema, cols: dict[str, np.ndarray], where: _Where, present: list[str]
+    schema: TableSchema,
+    cols: dict[str, np.ndarray],
+    where: _Where,
+    present: list[str],
+    encoded: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> None:
-    """Value rules of each column, then the key, then the cross-column checks."""
+    """Value rules of each column, then the key, then the cross-column checks.
+
+    ``encoded``: str columns already known as distinct values and indices
+    (:func:`_str_encode`'s form, from the Parquet reader).
+    """
     for name in present:
         col = schema.column(name)
         assert col is not None
@@ -260,14 +268,21 @@ def _validate(
             if col.finite and inf.any():
                 i = int(np.argmax(inf))
                 raise where.fail(i, name, f"expected a finite number, got {a[i]}")
-        if col.kind == "str":
+        if col.kind == "str" and (not col.nullable or col.choices is not None):
+            enc = encoded.get(name) if encoded else None
+            if enc is None:
+                enc = _str_encode(a)
             if not col.nullable:
-                empty = _blank(a)
+                empty = _blank(a) if enc is None else _blank(enc[0])[enc[1]]
                 if empty.any():
                     i = int(np.argmax(empty))
                     raise where.fail(i, name, "expected a value, got an empty cell")
             if col.choices is not None:
-                bad = ~np.isin(a, np.array(col.choices, dtype=object))
+                choices = np.array(col.choices, dtype=object)
+                if enc is None:
+                    bad = ~np.isin(a, choices)
+                else:
+                    bad = ~np.isin(enc[0], choices)[enc[1]]
                 if bad.any():
                     i = int(np.argmax(bad))
                     raise where.fail(
@@ -295,6 +310,28 @@ def _validate(
 
 def _item(v: Any) -> Any:
     return v.item() if isinstance(v, np.generic) else v
+
+
+def _all_str(a: np.ndarray) -> bool:
+    """Is every cell of this object array a ``str`` (exactly, no subclass)?"""
+    return set(map(type, a.tolist())) <= {str}
+
+
+def _str_encode(a: np.ndarray, known_str: bool = False) -> tuple[np.ndarray, np.ndarray] | None:
+    """A str column as its distinct values (object array) and each cell's index
+    into them, when every cell is a ``str`` (else None): the per-value checks
+    (:func:`_blank`, the choices) then run on the few distinct values, the same
+    verdicts cell by cell (a status column: 10-20x faster)."""
+    if a.dtype != object or len(a) == 0 or not (known_str or _all_str(a)):
+        return None
+    pa, pc = _arrow_compute()
+    try:
+        enc = pc.dictionary_encode(pa.array(a, type=pa.string()))
+    except (pa.ArrowException, UnicodeError):  # e.g. a lone surrogate: cell by cell
+        return None
+    values = np.empty(len(enc.dictionary), dtype=object)
+    values[:] = enc.dictionary.to_pylist()
+    return values, enc.indices.to_numpy(zero_copy_only=False).astype(np.intp)
 
 
 def _blank(a: np.ndarray) -> np.ndarray:
@@ -680,22 +717,41 @@ def _read_parquet(p: Path, schema: TableSchema) -> Table:
         raise DataFormatError(f"{p}: not a readable Parquet file ({_short(str(exc))})") from None
     _header(schema, header, str(p))
     where = _Where(str(p), None)
-    cols = _parquet_columns(t, header, schema, where)
-    _validate(schema, cols, where, header)
+    enc: dict = {}
+    cols = _parquet_columns(t, header, schema, where, enc)
+    _validate(schema, cols, where, header, enc)
     order = _order(schema, header)
     return Table(schema, {k: cols[k] for k in order}, str(p))
 
 
-def _parquet_columns(t: Any, header: list[str], schema: TableSchema, where: _Where) -> dict:
-    """Columns of an Arrow table or record batch -> numpy, checking each column's type."""
-    pa, _ = _arrow_compute()
+def _parquet_columns(
+    t: Any,
+    header: list[str],
+    schema: TableSchema,
+    where: _Where,
+    encoded: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
+    as_dict: frozenset[str] = frozenset(),
+) -> dict:
+    """Columns of an Arrow table or record batch -> numpy, checking each column's type.
+
+    A str column is built from its dictionary encoding (its distinct values once
+    as Python strings, then taken by index: equal cells, far fewer objects made);
+    ``encoded`` receives those encodings for :func:`_validate`. ``as_dict``: str
+    columns whose string cells the reader was asked to return as Arrow's
+    dictionary (``read_dictionary``): taken as they are, no decoding and re-encoding.
+    """
+    pa, pc = _arrow_compute()
     cols: dict[str, np.ndarray] = {}
     for name in header:
         col = schema.column(name)
         assert col is not None
         arr = t.column(name)
         typ = arr.type
-        nulls = arr.is_null().to_numpy(zero_copy_only=False)
+        nulls = (
+            np.zeros(len(arr), dtype=bool)
+            if arr.null_count == 0
+            else arr.is_null().to_numpy(zero_copy_only=False)
+        )
         if col.kind == "int":
             if not pa.types.is_integer(typ):
                 raise where.fail(None, name, f"expected an integer column, got type {typ}")
@@ -714,16 +770,48 @@ def _parquet_columns(t: Any, header: list[str], schema: TableSchema, where: _Whe
             a[nulls] = np.nan
             cols[name] = a
         else:
+            if name in as_dict and pa.types.is_dictionary(typ):
+                got = _dictionary_cells(arr)
+                if got is not None:
+                    cols[name] = got[0][got[1]]
+                    if encoded is not None:
+                        encoded[name] = got
+                    continue
+                arr, typ = arr.cast(typ.value_type), typ.value_type  # decoded: as before
             if not (pa.types.is_string(typ) or pa.types.is_large_string(typ)):
                 raise where.fail(None, name, f"expected a string column, got type {typ}")
-            arr = arr.fill_null("")
+            if arr.null_count:
+                arr = arr.fill_null("")
             try:
                 arr.validate(full=True)  # a damaged file can hold bytes that are not UTF-8
             except pa.ArrowInvalid:
                 i = _first_non_utf8(arr.cast(pa.binary()).to_pylist())
                 raise where.fail(i, name, "expected UTF-8 text, got invalid bytes") from None
-            cols[name] = arr.to_numpy(zero_copy_only=False).astype(object, copy=False)
+            if isinstance(arr, pa.ChunkedArray):
+                arr = arr.combine_chunks()
+            enc = pc.dictionary_encode(arr)
+            values = np.empty(len(enc.dictionary), dtype=object)
+            values[:] = enc.dictionary.to_pylist()
+            idx = enc.indices.to_numpy(zero_copy_only=False).astype(np.intp)
+            cols[name] = values[idx]
+            if encoded is not None:
+                encoded[name] = (values, idx)
     return cols
+
+
+def _dictionary_cells(arr: Any) -> tuple[np.ndarray, np.ndarray] | None:
+    """A dictionary-encoded string column -> (distinct values, indices), or None
+    (nulls, chunks, text that is not UTF-8: the caller decodes and checks as usual)."""
+    pa, _ = _arrow_compute()
+    if isinstance(arr, pa.ChunkedArray) or arr.null_count:
+        return None
+    try:
+        arr.dictionary.validate(full=True)
+    except pa.ArrowInvalid:
+        return None
+    values = np.empty(len(arr.dictionary), dtype=object)
+    values[:] = arr.dictionary.to_pylist()
+    return values, arr.indices.to_numpy(zero_copy_only=False).astype(np.intp)
 
 
 # --------------------------------------------------------------------------- chunked reading
@@ -804,6 +892,22 @@ def _iter_parquet(p: Path, schema: TableSchema, chunk_rows: int) -> Iterator[tup
     except (pa.ArrowException, OSError, UnicodeDecodeError, ValueError) as exc:
         raise unreadable(exc) from None
     _header(schema, header, str(p))
+    # str columns stored as strings come as Arrow dictionaries (the pages' own
+    # encoding; a status column: a handful of values), not as a string per cell
+    as_dict = frozenset(
+        n
+        for n in header
+        if schema.column(n).kind == "str"  # type: ignore[union-attr]
+        and pa.types.is_string(pf.schema_arrow.field(n).type)
+    )
+    # (Arrow then ends a batch at each row group: only for row groups of a chunk or more)
+    md = pf.metadata
+    groups = [md.row_group(i).num_rows for i in range(md.num_row_groups - 1)]
+    if as_dict and min(groups, default=chunk_rows) >= chunk_rows:
+        try:
+            pf = pq.ParquetFile(p, pre_buffer=False, read_dictionary=sorted(as_dict))
+        except (pa.ArrowException, OSError, UnicodeDecodeError, ValueError) as exc:
+            raise unreadable(exc) from None
     order = _order(schema, header)
     row0 = 0
     batches = pf.iter_batches(batch_size=chunk_rows, columns=header)
@@ -816,14 +920,15 @@ def _iter_parquet(p: Path, schema: TableSchema, chunk_rows: int) -> Iterator[tup
             if row0 == 0:  # no rows: one empty table with the file's columns and types
                 t = pf.schema_arrow.empty_table()
                 where = _Where(str(p), None)
-                cols = _parquet_columns(t, header, schema, where)
+                cols = _parquet_columns(t, header, schema, where, None, as_dict)
                 yield Table(schema, {k: cols[k] for k in order}, str(p)), None
             return
         if batch.num_rows == 0:
             continue
         where = _Where(str(p), None, row0)
-        cols = _parquet_columns(batch, header, schema, where)
-        _validate(schema, cols, where, header)
+        enc: dict = {}
+        cols = _parquet_columns(batch, header, schema, where, enc, as_dict)
+        _validate(schema, cols, where, header, enc)
         yield Table(schema, {k: cols[k] for k in order}, str(p), row0), None
         row0 += batch.num_rows
 
@@ -1054,9 +1159,17 @@ def _format_cell(v: Any, kind: Kind) -> str:
 
 
 def _prepare(
-    schema: TableSchema, columns: Mapping[str, Any], source: str
+    schema: TableSchema,
+    columns: Mapping[str, Any],
+    source: str,
+    encoded: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> tuple[list[str], list[Kind], dict[str, np.ndarray]]:
-    """Columns to write -> validated numpy columns in output order, with their kinds."""
+    """Columns to write -> validated numpy columns in output order, with their kinds.
+
+    ``encoded`` receives the str columns' dictionary encodings (:func:`_str_encode`).
+    """
+    if encoded is None:
+        encoded = {}
     names = list(columns)
     _header(schema, names, source)
     lengths = {len(np.asarray(columns[n])) for n in names}
@@ -1075,22 +1188,45 @@ def _prepare(
             a = a.astype(np.int64)
         elif col.kind == "float":
             a = a.astype(np.float64)
+        elif a.dtype == object and _all_str(a):
+            pass  # str(v) is v for a str: the same cells (not modified here: no copy)
         else:
             a = np.array(["" if v is None else str(v) for v in a], dtype=object)
+        if col.kind == "str":
+            enc = _str_encode(a, known_str=True)  # every cell a str, by now
+            if enc is not None:
+                encoded[n] = enc
         cols[n] = a
-    _validate(schema, cols, _Where(source, None), names)
+    _validate(schema, cols, _Where(source, None), names, encoded)
     order = _order(schema, names)
     kinds: list[Kind] = [schema.column(n).kind for n in order]  # type: ignore[union-attr]
     return order, kinds, cols
 
 
-def _arrow_table(order: list[str], kinds: list[Kind], cols: Mapping[str, np.ndarray]) -> Any:
-    pa, _ = _arrow_compute()
-    arrays = {
-        n: pa.array(list(cols[n]), type=pa.string()) if k == "str" else pa.array(cols[n])
-        for n, k in zip(order, kinds, strict=True)
-    }
+def _arrow_table(
+    order: list[str],
+    kinds: list[Kind],
+    cols: Mapping[str, np.ndarray],
+    encoded: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None,
+) -> Any:
+    """The Arrow table of prepared columns (a str column from its encoding, if known)."""
+    pa, pc = _arrow_compute()
+    arrays = {}
+    for n, k in zip(order, kinds, strict=True):
+        if k != "str":
+            arrays[n] = pa.array(cols[n])
+        elif encoded and n in encoded:
+            values, idx = encoded[n]
+            arrays[n] = pc.take(pa.array(values, type=pa.string()), pa.array(idx))
+        else:
+            arrays[n] = pa.array(cols[n], type=pa.string())
     return pa.table(arrays)
+
+
+def _parquet_options(kinds: list[Kind], order: list[str]) -> dict:
+    """Dictionary pages for the str columns only: on floats Arrow tries and gives up
+    per page (2.6x slower writing of a wide strains chunk, and a larger file)."""
+    return {"use_dictionary": [n for n, k in zip(order, kinds, strict=True) if k == "str"]}
 
 
 def _csv_lines(order: list[str], kinds: list[Kind], cols: Mapping[str, np.ndarray]) -> str:
@@ -1149,13 +1285,16 @@ def write_table(path: str | Path, schema: TableSchema, columns: Mapping[str, Any
         If the columns do not follow the schema (nothing is written).
     """
     p = Path(path)
-    order, kinds, cols = _prepare(schema, columns, f"{p} (writing)")
+    enc: dict = {}
+    order, kinds, cols = _prepare(schema, columns, f"{p} (writing)", enc)
 
     def write(tmp: Path) -> None:
         if _is_parquet(p):
             import pyarrow.parquet as pq
 
-            pq.write_table(_arrow_table(order, kinds, cols), tmp)
+            pq.write_table(
+                _arrow_table(order, kinds, cols, enc), tmp, **_parquet_options(kinds, order)
+            )
         else:
             with open(tmp, "w", encoding="utf-8", newline="") as fh:
                 fh.write(_csv_header(order))
@@ -1230,7 +1369,8 @@ class TableWriter:
             raise DataFormatError(
                 f"{source}: columns {list(columns)} differ from the first chunk's {self._names}"
             )
-        order, kinds, cols = _prepare(self.schema, columns, source)
+        enc: dict = {}
+        order, kinds, cols = _prepare(self.schema, columns, source, enc)
         self._names = list(columns)
         self._order, self._kinds = order, kinds
         n = len(cols[order[0]]) if order else 0
@@ -1238,9 +1378,11 @@ class TableWriter:
             if _is_parquet(self.path):
                 import pyarrow.parquet as pq
 
-                table = _arrow_table(order, kinds, cols)
+                table = _arrow_table(order, kinds, cols, enc)
                 if self._pq is None:
-                    self._pq = pq.ParquetWriter(self._tmp, table.schema)
+                    self._pq = pq.ParquetWriter(
+                        self._tmp, table.schema, **_parquet_options(kinds, order)
+                    )
                 self._pq.write_table(table)
             else:
                 if self._fh is None:
@@ -1278,11 +1420,14 @@ class TableWriter:
         names = self._names or [c.name for c in self.schema.columns if c.required]
         empty = {"int": np.int64, "float": np.float64, "str": object}
         cols = {n: np.empty(0, dtype=empty[self.schema.column(n).kind]) for n in names}  # type: ignore[union-attr]
-        order, kinds, cols = _prepare(self.schema, cols, f"{self.path} (writing)")
+        enc: dict = {}
+        order, kinds, cols = _prepare(self.schema, cols, f"{self.path} (writing)", enc)
         if _is_parquet(self.path):
             import pyarrow.parquet as pq
 
-            pq.write_table(_arrow_table(order, kinds, cols), tmp)
+            pq.write_table(
+                _arrow_table(order, kinds, cols, enc), tmp, **_parquet_options(kinds, order)
+            )
         else:
             with open(tmp, "w", encoding="utf-8", newline="") as fh:
                 fh.write(_csv_header(order))
