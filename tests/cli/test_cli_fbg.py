@@ -335,3 +335,29 @@ def test_chunked_and_wide_equal_whole_file(run, tmp_path):
     pq.write_table(pa.table(wide), ww)
     r = run("fbg", "strain", cfg, ww, "--temperatures", t, "-o", ws, code=2)
     assert "legX-z_nm" in r.output or "leg1-a_nm" in r.output
+
+
+def test_wide_strains_missing_one_delta_t_column_is_bad_input(tmp_path):
+    """The <grating>_delta_t_k columns are all or none: one missing is named, exit 2
+    (a new user got a KeyError traceback)."""
+    from click.testing import CliRunner
+
+    import antenna_metrology as am
+    from antenna_metrology.cli.main import cli
+    from antenna_metrology.config.examples import example_text
+    from antenna_metrology.fbg import PlatformModel
+
+    cfg = tmp_path / "lab.toml"
+    cfg.write_text(example_text("seed-fbg-lab"))
+    names = PlatformModel.from_config(am.load_example("seed-fbg-lab").fbg).sensor_names
+    header = ["t_s"]
+    for i, g in enumerate(names):
+        header += [f"{g}_strain", f"{g}_status"] + ([f"{g}_delta_t_k"] if i else [])
+    row = ["0.0"]
+    for i, _ in enumerate(names):
+        row += ["1e-6", "ok"] + (["0.0"] if i else [])
+    (tmp_path / "w.csv").write_text(",".join(header) + "\n" + ",".join(row) + "\n")
+    r = CliRunner().invoke(cli, ["fbg", "solve", str(cfg), str(tmp_path / "w.csv"), "-o",
+                                 str(tmp_path / "p.csv")])  # fmt: skip
+    assert r.exit_code == 2, r.output
+    assert f"{names[0]}_delta_t_k" in r.output and "all or none" in r.output

@@ -377,7 +377,14 @@ def solve(
                     usable[rest] = st[rest] == "step"
                 eps = np.where(usable, eps, np.nan)
                 dt = None
-                if f"{names[0]}_delta_t_k" in chunk:
+                have = [f"{g}_delta_t_k" in chunk for g in names]
+                if any(have) and not all(have):  # all or none (docs/formats.md)
+                    missing = [f"{g}_delta_t_k" for g, h in zip(names, have, strict=True) if not h]
+                    raise InputError(
+                        f"{strains}: the <grating>_delta_t_k columns are all or none; missing "
+                        f"{missing[:4]}{' ...' if len(missing) > 4 else ''}"
+                    )
+                if all(have):
                     dt = np.column_stack([chunk[f"{g}_delta_t_k"] for g in names])
                 return stream.process_frames(chunk["t_s"], eps, dt), bool(usable.any())
             ok = bool(np.isin(chunk["status"], ("ok", "step")).any())

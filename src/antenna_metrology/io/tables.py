@@ -1103,9 +1103,9 @@ class _KeyStream:
             raise where.fail(
                 j,
                 k0,
-                f"rows out of order ({_item(a[j])!r} after {_item(before)!r}): reading in "
-                f"chunks needs rows in non-decreasing {k0!r} order (sort the file, or read it "
-                "whole)",
+                f"rows out of order ({_item(a[j])!r} after {_item(before)!r}): this command "
+                f"reads the file in chunks and needs its rows in non-decreasing {k0!r} order; "
+                f"sort the file by {k0!r}",
             )
         # a key can repeat across the boundary only within the group of the last value
         if self.tail is not None:
