@@ -134,6 +134,15 @@ def serve(
         EventRateHz=event_rate_hz,
     )
     args = td.server_args(instance, listen=listen, port=port, nodb_device=nodb_device)
+    if port:
+        # omniORB reports a busy port and then returns normally (exit 0): check first
+        import socket
+
+        with socket.socket() as probe:
+            try:
+                probe.bind((listen or "127.0.0.1", int(port)))
+            except OSError as exc:
+                _fail(f"--port {port}: cannot listen there ({exc.strerror or exc})")
     try:
         run((cls,), args=args, green_mode=pytango.GreenMode.Synchronous)
     except pytango.DevFailed as exc:
