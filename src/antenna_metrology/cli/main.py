@@ -475,6 +475,13 @@ def _print_monitor_demo(res: dict) -> None:
         echo(f"fault: {f['kind']} {f['sensor']} injected at {rel(f.get('injected_t_s'))}")
         for d in f.get("detected", [])[:3]:
             echo(f"  detected by {d['source']} at {rel(d['t_s'])}: {d['detail']}")
+        if not f.get("detected"):
+            echo(f"  not detected as a fault of {f['sensor']}")
+        if f.get("other_detections"):
+            echo(
+                f"  ({f['other_detections']} other fault event(s) in the run, of other sensors: "
+                "the events table lists them)"
+            )
         for s in f.get("status_changes", [])[:8]:
             echo(f"  {s['chain']}: {s.get('from')} -> {s.get('to')} at {rel(s['t_s'])}")
         for chain, st in (f.get("statuses_after") or {}).items():

@@ -139,7 +139,11 @@ def _summarise(store, pipe, summary, fault, t_start: float) -> dict[str, Any]:
     t_run = starts[-1] if starts else 0.0
     if fault is not None:
         inj = [e for e in events if e["kind"] == "fault-injected"]
-        det = [e for e in events if e["kind"] == "fault-detected"]
+        # the detections of this fault (its sensor), apart from others the chains report
+        # meanwhile (a robust spot rejection of the PSD is a fault of another sensor)
+        det_all = [e for e in events if e["kind"] == "fault-detected"]
+        det = [e for e in det_all if (e["detail"] or {}).get("sensor") == fault[1]]
+        others = [e for e in det_all if e not in det]
         fault_doc = {
             "run_start_t_s": t_run,
             "kind": fault[0],
@@ -148,6 +152,7 @@ def _summarise(store, pipe, summary, fault, t_start: float) -> dict[str, Any]:
             "detected": [
                 {"t_s": e["t_s"], "source": e["source"], "detail": e["detail"]} for e in det
             ][:5],
+            "other_detections": len(others),
             "status_changes": [
                 {"t_s": e["t_s"], "chain": e["source"], **(e["detail"] or {})}
                 for e in events
