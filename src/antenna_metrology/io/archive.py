@@ -40,6 +40,7 @@ __all__ = [
     "ArchiveQuery",
     "import_table",
     "parse_time",
+    "partition_start_s",
     "query_archive",
     "write_part",
 ]
@@ -150,18 +151,10 @@ def import_table(
             f"{table.source}: t_s from {lo:.6g} to {hi:.6g} s is not a Unix time of this "
             "century (2000-2200); give the epoch of its t_s = 0 (--epoch 2026-12-12T21:00:00Z)"
         )
-    hour = np.floor(t / 3600.0).astype(np.int64)
-    order = np.argsort(t, kind="stable")
-    out = []
-    for h in np.unique(hour):
-        rows = order[hour[order] == h]
-        start = _dt.datetime.fromtimestamp(int(h) * 3600, _dt.UTC)
-        folder = Path(archive) / f"stream={stream}" / f"date={start:%Y-%m-%d}" / f"hour={start:%H}"
-        cols: dict[str, Any] = {k: np.asarray(v)[rows] for k, v in table.columns.items()}
-        cols["t_s"] = t[rows]
-        name = f"part-{t[rows[0]]:.6f}-{uuid.uuid4().hex[:8]}.parquet"
-        out.append(write_table(folder / name, schema, cols))
-    return out
+    order = np.argsort(t, kind="stable")  # each part in time order
+    cols: dict[str, Any] = {k: np.asarray(v)[order] for k, v in table.columns.items()}
+    cols["t_s"] = t[order]
+    return write_part(archive, stream, schema, cols, tag=uuid.uuid4().hex[:8])
 
 
 def write_part(
@@ -204,7 +197,7 @@ def write_part(
     hour = np.floor(t / 3600.0).astype(np.int64)
     out = []
     for h in np.unique(hour):
-        rows = np.flatnonzero(hour == h)
+        rows = np.flatnonzero(hour == h)  # in the given order
         start = _dt.datetime.fromtimestamp(int(h) * 3600, _dt.UTC)
         folder = Path(archive) / f"stream={stream}" / f"date={start:%Y-%m-%d}" / f"hour={start:%H}"
         cols = {k: np.asarray(v)[rows] for k, v in columns.items()}
@@ -317,12 +310,32 @@ class ArchiveQuery:
         }
 
 
+def partition_start_s(part: Path) -> float:
+    """Unix time of the start of the hour partition holding a part file.
+
+    Parameters
+    ----------
+    part : Path
+        ``.../stream=S/date=YYYY-MM-DD/hour=HH/part-....parquet``.
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    ValueError
+        A path not in the layout.
+    """
+    day = part.parent.parent.name.removeprefix("date=")
+    hour = int(part.parent.name.removeprefix("hour="))
+    return _dt.datetime.fromisoformat(day).replace(hour=hour, tzinfo=_dt.UTC).timestamp()
+
+
 def _hour_overlaps(f: Path, lo: float | None, hi: float | None) -> bool:
     """Whether the hour partition holding part file ``f`` overlaps ``[lo, hi)``."""
     try:
-        day = f.parent.parent.name.removeprefix("date=")
-        hour = int(f.parent.name.removeprefix("hour="))
-        start = _dt.datetime.fromisoformat(day).replace(hour=hour, tzinfo=_dt.UTC).timestamp()
+        start = partition_start_s(f)
     except ValueError:
         return True  # not in the layout: let the query say what is wrong with it
     return (lo is None or start + 3600.0 > lo) and (hi is None or start < hi)

@@ -19,7 +19,6 @@ difference is what an hour boundary changes (stated per chain in docs/monitor.md
 
 from __future__ import annotations
 
-import datetime as dt
 import logging
 import time
 from collections.abc import Callable
@@ -30,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..io.archive import parse_time
+from ..io.archive import _iso, parse_time, partition_start_s
 from ..io.formats import SCHEMAS
 from ..io.tables import TableSchema, TableWriter, read_table
 from ..results import Result
@@ -178,10 +177,6 @@ CHAINS: dict[str, _Chain] = {
 }
 
 
-def _iso(t: float) -> str:
-    return dt.datetime.fromtimestamp(t, dt.UTC).isoformat().replace("+00:00", "Z")
-
-
 def partitions(
     archive: str | Path, stream: str, *, since_s: float | None, until_s: float | None
 ) -> list[Partition]:
@@ -201,9 +196,7 @@ def partitions(
     by_hour: dict[float, list[str]] = {}
     for f in sorted(root.glob("date=*/hour=*/*.parquet")):
         try:
-            day = f.parent.parent.name.removeprefix("date=")
-            hour = int(f.parent.name.removeprefix("hour="))
-            start = dt.datetime.fromisoformat(day).replace(hour=hour, tzinfo=dt.UTC).timestamp()
+            start = partition_start_s(f)
         except ValueError:
             raise InputError(f"{f}: not in the archive layout stream=/date=/hour=") from None
         if until_s is not None and start >= until_s:
