@@ -195,7 +195,6 @@ class Monitor:
         }
         self._hour = math.floor(time.time() / 3600.0)
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="antmet-batch")
-        self._commands: list[tuple[str, dict[str, Any], asyncio.Future]] = []
         self._roller: Any = None
         self._rolled: Counter[str] = Counter()
 
@@ -206,25 +205,6 @@ class Monitor:
         self._stopped_by = reason
         if self._stop is not None:
             self._stop.set()
-
-    async def command(self, name: str, **kwargs: Any) -> dict[str, Any]:
-        """Run an operator command between batches (never during one).
-
-        Parameters
-        ----------
-        name : str
-            A pipeline command (``reset_reference``, ``apply_corrections``).
-        **kwargs
-            Its arguments.
-
-        Returns
-        -------
-        dict
-            The pipeline's answer.
-        """
-        fut: asyncio.Future = asyncio.get_running_loop().create_future()
-        self._commands.append((name, kwargs, fut))
-        return await fut
 
     # ------------------------------------------------------------------ the loop
 
@@ -290,18 +270,6 @@ class Monitor:
                 {},
                 events=[(time.time(), "command", origin, {"name": name, "args": args, **answer})],
             )
-        while self._commands:
-            name, kwargs, fut = self._commands.pop(0)
-            try:
-                answer = await loop.run_in_executor(
-                    self._pool, lambda n=name, k=kwargs: self.pipeline.command(n, **k)
-                )
-                self.store.append(
-                    {}, events=[(time.time(), "command", "operator", {"name": name, **answer})]
-                )
-                fut.set_result(answer)
-            except Exception as exc:
-                fut.set_exception(exc)
 
     async def _batch(self, loop: asyncio.AbstractEventLoop, arrivals: list[Arrival]) -> None:
         readings: dict[str, list[dict[str, np.ndarray]]] = {}
@@ -418,6 +386,13 @@ class Monitor:
 
     # ------------------------------------------------------------------ reporting
 
+    def _counters(self) -> Counter[str]:
+        """The sources' counters, summed (accepted, refused by reason, duplicates...)."""
+        total: Counter[str] = Counter()
+        for s in self.sources:
+            total.update(getattr(s, "counters", {}))
+        return total
+
     def rates(self) -> dict[str, Any]:
         """Counters for the status line and health: rates since the start, latency, refusals.
 
@@ -426,9 +401,6 @@ class Monitor:
         dict
         """
         el = max(time.time() - self.started_s, 1e-9)
-        refused: Counter[str] = Counter()
-        for s in self.sources:
-            refused.update(getattr(s, "counters", {}))
         return {
             "uptime_s": el,
             "readings_per_s": sum(self.readings.values()) / el,
@@ -436,7 +408,7 @@ class Monitor:
             "batches": self.batches,
             "latency_p50_ms": self.latency.quantile_ms(0.5),
             "latency_p99_ms": self.latency.quantile_ms(0.99),
-            "counters": dict(refused),
+            "counters": dict(self._counters()),
         }
 
     def summary(self) -> MonitorSummary:
@@ -446,9 +418,7 @@ class Monitor:
         -------
         MonitorSummary
         """
-        refused: Counter[str] = Counter()
-        for s in self.sources:
-            refused.update(getattr(s, "counters", {}))
+        refused = self._counters()
         return MonitorSummary(
             duration_s=time.time() - self.started_s,
             batches=self.batches,
