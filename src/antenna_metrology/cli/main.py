@@ -290,40 +290,24 @@ def archive_query(archive_dir, stream, since, until, every, output, as_json):
 
 
 def _write_query(path: Path, columns: dict) -> None:
-    import numpy as np
-    import pyarrow as pa
-    import pyarrow.parquet as pq
+    """The query's rows through the project's writer (atomic; CSV numbers in shortest
+    round-trip text, text quoted only where it must be), under a schema of their own:
+    a decimated query has columns (``n``) and NaN means no stored format has."""
+    from ..io.tables import Column, TableSchema, write_table
 
-    from ..io import atomic_write
-    from ..io.tables import _csv_header, _csv_lines
-
-    if path.suffix.lower() in (".parquet", ".pq"):
-        table = pa.table(
-            {k: pa.array(list(v) if v.dtype == object else v) for k, v in columns.items()}
-        )
-        atomic_write(path, lambda tmp: pq.write_table(table, tmp))
-        return
-    # the project's CSV: shortest round-trip numbers, text quoted only where it must be
-    names = list(columns)
-    columns = {
-        k: (
-            np.array(["" if x is None else str(x) for x in v], dtype=object)
-            if v.dtype == object
-            else v
-        )
-        for k, v in columns.items()
-    }
-    kinds = [
-        "str" if v.dtype == object else "int" if v.dtype.kind in "iu" else "float"
-        for v in columns.values()
-    ]
-
-    def write(tmp) -> None:
-        with open(tmp, "w", encoding="utf-8", newline="") as fh:
-            fh.write(_csv_header(names))
-            fh.write(_csv_lines(names, kinds, columns))
-
-    atomic_write(path, write)
+    schema = TableSchema(
+        "query result",
+        tuple(
+            Column(
+                k,
+                "str" if v.dtype == object else "int" if v.dtype.kind in "iu" else "float",
+                nullable=True,
+                finite=False,
+            )
+            for k, v in columns.items()
+        ),
+    )
+    write_table(path, schema, columns)
 
 
 # --------------------------------------------------------------------------- demo
