@@ -40,16 +40,11 @@ async def main(store_path: str, port_file: str) -> None:
     voc = Vocabulary.from_names(gratings=["L1", "L2", "L3"])
     src = TcpSource(voc, find=reader.find, last_seq=store.last_seq())
     mon = Monitor(Counting(store.state()), [src], store, batch_s=0.005)
-    await src.start()
-    src.start = _noop
+    await src.start()  # the monitor's own call returns the same address
     tmp = Path(port_file + ".tmp")
     tmp.write_text(str(src.address[1]))
     tmp.replace(port_file)
     await mon.run()
-
-
-async def _noop():
-    return None
 
 
 if __name__ == "__main__":

@@ -220,7 +220,6 @@ def monitor(
                     f"--listen {listen}: cannot listen there ({exc.strerror or exc})"
                 ) from None
             log.warning("listening on %s:%d", *src.address)
-            src.start = _noop  # the monitor's own start call
         return await mon.run()
 
     try:
@@ -271,10 +270,6 @@ def _lock_store(store_path: Path):
     fh.write(str(os.getpid()))
     fh.flush()
     return fh
-
-
-async def _noop() -> None:
-    return None
 
 
 def _spawn_tango(store_path: Path, instance: str, port: int):

@@ -143,8 +143,10 @@ class TcpSource:
         Returns
         -------
         (str, int)
-            The address bound (host, port).
+            The address bound (host, port); a second call returns it again.
         """
+        if self._server is not None and self.address is not None:
+            return self.address  # started already (the CLI does, to report a busy port)
         self._server = await asyncio.start_server(
             self._serve, self.host, self.port, limit=MAX_LINE_BYTES
         )

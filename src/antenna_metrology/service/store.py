@@ -530,7 +530,9 @@ class Store:
         failed: list[str] = []
         for stream, schema in self.streams.items():
             try:
-                self._roll_stream(archive, stream, schema, before_s, chunk_rows, moved)
+                n = self._roll_stream(archive, stream, schema, before_s, chunk_rows)
+                if n:
+                    moved[stream] = n
             except Exception as exc:  # the others still go; this one stays in the store
                 log.error("roll-over of %s into %s failed: %s", stream, archive, exc)
                 failed.append(f"{stream}: {exc}")
@@ -545,10 +547,11 @@ class Store:
         schema: TableSchema,
         before_s: float,
         chunk_rows: int,
-        moved: dict[str, int],
-    ) -> None:
+    ) -> int:
+        """One stream's rows before ``before_s`` into the archive, a chunk at a time: rows moved."""
         from ..io.archive import write_part
 
+        moved = 0
         names = [c.name for c in schema.columns]
         kinds = {c.name: c.kind for c in schema.columns}
         q = (
@@ -588,11 +591,9 @@ class Store:
             except BaseException:
                 c.execute("ROLLBACK")
                 raise
-            moved[stream] = moved.get(stream, 0) + len(rows)
-        if stream in moved:
-            log.info(
-                "rolled %d %s rows before %s into %s", moved[stream], stream, before_s, archive
-            )
+            moved += len(rows)
+        if moved:
+            log.info("rolled %d %s rows before %s into %s", moved, stream, before_s, archive)
         return moved
 
     def close(self) -> None:
