@@ -25,7 +25,7 @@ import numpy as np
 from ..errors import DataFormatError, InputError
 from ..io.formats import ENCODER_LOG, FBG_WAVELENGTHS, SPOTS, TEMPERATURES
 from ..io.tables import Table, TableSchema, iter_table
-from .sources import Arrival
+from .sources import Arrival, concat_columns
 
 __all__ = ["ReplaySource", "detect_stream"]
 
@@ -276,11 +276,7 @@ class ReplaySource:
                     break  # one chunk's worth per file per batch when running flat out
                 got = f.take(until, self._start_wall)
         self.finished = all(f.done for f in self._files)
-        readings = {}
-        for stream, ps in parts.items():
-            names = [n for n in ps[0] if all(n in p for p in ps)]
-            readings[stream] = {n: np.concatenate([p[n] for p in ps]) for n in names}
-        return Arrival(readings)
+        return Arrival({stream: concat_columns(ps) for stream, ps in parts.items()})
 
     def confirm(self, arrival: Arrival, ok: bool, reason: str = "store failed") -> None:
         """Nothing to acknowledge: a replay's rows are re-read from the files after a restart.

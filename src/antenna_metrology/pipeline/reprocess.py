@@ -33,6 +33,7 @@ from ..io.archive import _iso, parse_time, partition_start_s
 from ..io.formats import SCHEMAS
 from ..io.tables import TableSchema, TableWriter, read_table
 from ..results import Result
+from .sources import concat_columns
 
 __all__ = ["CHAINS", "Partition", "ReprocessResult", "partitions", "reprocess"]
 
@@ -211,8 +212,7 @@ def _read(files: list[str], schema: TableSchema, lo: float | None, hi: float | N
     parts = [read_table(f, schema).columns for f in files]
     if not parts:
         return None
-    names = [n for n in parts[0] if all(n in p for p in parts)]
-    cols = {n: np.concatenate([p[n] for p in parts]) for n in names}
+    cols = concat_columns(parts)
     keep = np.ones(len(cols["t_s"]), dtype=bool)
     if lo is not None:
         keep &= cols["t_s"] >= lo

@@ -14,7 +14,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-__all__ = ["Arrival", "Source"]
+__all__ = ["Arrival", "Source", "concat_columns"]
 
 
 @dataclass
@@ -56,3 +56,24 @@ class Source(Protocol):
 
     async def close(self) -> None:
         """Stop producing; release sockets and files."""
+
+
+def concat_columns(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """Join row batches of one stream: the columns every part has, in the first's order.
+
+    A column some parts lack (an encoder channel missing from some batches) is left out
+    rather than padded: nothing is invented.
+
+    Parameters
+    ----------
+    parts : list of dict of str -> ndarray, shape (n_i,)
+        At least one.
+
+    Returns
+    -------
+    dict of str -> ndarray
+    """
+    if len(parts) == 1:
+        return parts[0]
+    names = [n for n in parts[0] if all(n in p for p in parts)]
+    return {n: np.concatenate([p[n] for p in parts]) for n in names}

@@ -33,7 +33,7 @@ from ..errors import InputError
 from ..io.formats import ENCODER_LOG, FBG_WAVELENGTHS, SPOTS, TEMPERATURES
 from ..io.tables import TableSchema
 from ..pipeline.base import PipelineLike, Step
-from ..pipeline.sources import Arrival, Source
+from ..pipeline.sources import Arrival, Source, concat_columns
 from ..results import Result, jsonable
 from .store import Store
 
@@ -280,7 +280,7 @@ class Monitor:
                     readings.setdefault(stream, []).append(cols)
             if a.truth:
                 truth.update(a.truth)
-        merged = {k: _concat(v) for k, v in readings.items()}
+        merged = {k: concat_columns(v) for k, v in readings.items()}
         if not merged and not truth:
             for s, a in zip(self.sources, arrivals, strict=True):
                 s.confirm(a, True)
@@ -432,10 +432,3 @@ class Monitor:
             archived=dict(self._rolled),
             snapshot=self.snapshot,
         )
-
-
-def _concat(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
-    if len(parts) == 1:
-        return parts[0]
-    names = [n for n in parts[0] if all(n in p for p in parts)]
-    return {n: np.concatenate([p[n] for p in parts]) for n in names}
