@@ -174,3 +174,15 @@ def test_platform_stream_equals_whole_file(drift):
             got = np.concatenate([getattr(p, k) for p in parts])
             np.testing.assert_allclose(got, getattr(whole, k), rtol=1e-12, atol=1e-15,
                                        equal_nan=True, err_msg=f"{cs} {k}")  # fmt: skip
+
+
+def test_radians_rule_can_be_off_for_computed_elevations():
+    """Pitches near the zenith all lie within +-pi/2: the table rule flags them as
+    radians; a caller that computed them in degrees (the monitor) turns it off."""
+    from antenna_metrology.fbg import elevation_plausibility
+
+    near_zenith = np.array([0.3, 0.7, 1.2])  # deg
+    bad, notes = elevation_plausibility(near_zenith)
+    assert bad.all() and "radians?" in notes[0]
+    bad, notes = elevation_plausibility(near_zenith, unit_check=False)
+    assert not bad.any() and notes == []

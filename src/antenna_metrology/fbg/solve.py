@@ -1054,7 +1054,10 @@ def _elevation_at(
 
 
 def elevation_plausibility(
-    elevation_deg: ArrayLike, bounds_deg: tuple[float, float] = (-10.0, 100.0)
+    elevation_deg: ArrayLike,
+    bounds_deg: tuple[float, float] = (-10.0, 100.0),
+    *,
+    unit_check: bool = True,
 ) -> tuple[NDArray[np.bool_], list[str]]:
     """Which elevations are implausible, with a hint at the likely unit mistake.
 
@@ -1067,6 +1070,10 @@ def elevation_plausibility(
     elevation_deg : array_like, shape (k,)
     bounds_deg : tuple of float
         ``(low, high)`` (deg), ``[fbg.plausibility] elevation_deg``.
+    unit_check : bool
+        The "radians?" rule, for tables a user wrote; off for elevations the program
+        computed in degrees itself (the monitor's, from the encoders: near the zenith
+        every pitch lies within +-pi/2).
 
     Returns
     -------
@@ -1084,7 +1091,8 @@ def elevation_plausibility(
         )
     fin = ev[np.isfinite(ev)]
     if (
-        fin.size >= 2
+        unit_check
+        and fin.size >= 2
         and np.all(np.abs(fin) <= np.pi / 2 + 1e-9)
         and np.abs(fin).max() > 0.2
         and np.any(np.abs(fin - np.round(fin)) > 1e-6)
@@ -1116,6 +1124,7 @@ def solve_strain_table(
     run_chi2: bool = True,
     run_decision: Mapping[str, tuple | None] | None = None,
     stats_only: bool = False,
+    elevation_unit_check: bool = True,
 ) -> PlatformResult:
     """The ``strains`` table (long rows) to the platform, one frame per time.
 
@@ -1148,6 +1157,8 @@ def solve_strain_table(
         The run test for persistent faults (:func:`solve_platform`).
     run_decision, stats_only
         As :func:`solve_platform` (chunked runs).
+    elevation_unit_check : bool
+        :func:`elevation_plausibility`'s "radians?" rule (off for computed elevations).
 
     Returns
     -------
@@ -1186,13 +1197,14 @@ def solve_strain_table(
         elevation_deg=elevation_deg, noise=noise, chi2_p_value=chi2_p_value,
         strain_abs_max=strain_abs_max, elevation_bounds_deg=elevation_bounds_deg,
         elevation_source=elevation_source, run_chi2=run_chi2, run_decision=run_decision,
-        stats_only=stats_only,
+        stats_only=stats_only, elevation_unit_check=elevation_unit_check,
     )  # fmt: skip
 
 
 def _solve_pivoted(
     model, times, eps, d_t, notes, *, elevation_t_s, elevation_deg, noise, chi2_p_value,
     strain_abs_max, elevation_bounds_deg, elevation_source, run_chi2, run_decision, stats_only,
+    elevation_unit_check=True,
 ):  # fmt: skip
     """:func:`solve_strain_table` after the pivot (frames of sensor strains)."""
     dg = None
@@ -1201,7 +1213,9 @@ def _solve_pivoted(
         if elevation_t_s is None or elevation_deg is None:
             raise InputError("elevations: give both elevation_t_s and elevation_deg")
         el = _elevation_at(times, elevation_t_s, elevation_deg, elevation_source)
-        bad_el, el_notes = elevation_plausibility(el, elevation_bounds_deg)
+        bad_el, el_notes = elevation_plausibility(
+            el, elevation_bounds_deg, unit_check=elevation_unit_check
+        )
         notes += el_notes
         dg = model.gravity_change(np.where(bad_el, 0.0, el))
     res = solve_platform(

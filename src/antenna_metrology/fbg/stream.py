@@ -754,6 +754,9 @@ class PlatformStream:
         First pass: accumulate the run test's sums, return no frames.
     state : dict, optional
         :meth:`state` of an earlier stream: resume after its last batch.
+    elevation_unit_check : bool
+        :func:`.solve.elevation_plausibility`'s "radians?" rule; off for elevations
+        computed in degrees (the monitor's).
     """
 
     def __init__(
@@ -772,9 +775,11 @@ class PlatformStream:
         run_decision: Mapping[str, Any] | None = None,
         stats_only: bool = False,
         state: Mapping[str, Any] | None = None,
+        elevation_unit_check: bool = True,
     ) -> None:
         self.model = model
         self._kw = dict(
+            elevation_unit_check=elevation_unit_check,
             elevation_t_s=elevation_t_s, elevation_deg=elevation_deg, noise=noise,
             chi2_p_value=chi2_p_value, strain_abs_max=strain_abs_max,
             elevation_bounds_deg=elevation_bounds_deg, elevation_source=elevation_source,

@@ -313,6 +313,9 @@ class Pipeline:
             strain_abs_max=sensors.strain_abs_max,
             elevation_bounds_deg=tuple(sec.plausibility.elevation_deg),
             run_chi2=False,
+            # the pitch is computed here in degrees (90 - encoder elevation): the
+            # "radians?" rule for tables would refuse every pitch near the zenith
+            elevation_unit_check=False,
         )
         self._gratings = tuple(self._strain.names)
         self._gidx = {n: i for i, n in enumerate(self._gratings)}
@@ -1029,13 +1032,6 @@ class Pipeline:
             n = int(cnt[a])
             tt, pp = t[sel], np.asarray([pitch[i][0] for i in sel])
             ee, dd = eps[sel], dts[sel]
-            if np.all(np.abs(pp) <= np.pi / 2 + 1e-9):
-                # the elevation check's "radians?" rule (every value within +-pi/2, not
-                # whole degrees) refuses pitches near the zenith: one empty frame at a
-                # whole 45 deg after the last keeps it quiet (its result is dropped)
-                tt, pp = np.append(tt, tt[-1] + 1e-3), np.append(pp, 45.0)
-                ee = np.vstack([ee, np.full((1, ee.shape[1]), np.nan)])
-                dd = np.vstack([dd, np.full((1, dd.shape[1]), np.nan)])
             ps = PlatformStream(
                 self.platform_model,
                 noise=self._noise(n),
