@@ -15,7 +15,7 @@ PKG = Path(__file__).resolve().parents[1] / "src" / "antenna_metrology"
 # pointing (issue 16): chain level, from structure to sky (optics, budgets, pointing terms);
 # it combines no chain: the twin feeds it the chains' outputs
 CHAINS = ["psd", "fbg", "hexapod", "encoders", "pointing"]
-CORE = ["frames.py", "errors.py", "results.py", *CHAINS]
+CORE = ["frames.py", "errors.py", "results.py", "units.py", *CHAINS]
 FORBIDDEN = (
     "antenna_metrology.cli",
     "antenna_metrology.service",

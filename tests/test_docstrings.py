@@ -18,6 +18,7 @@ MODULES = [
     "antenna_metrology",
     "antenna_metrology.frames",
     "antenna_metrology.results",
+    "antenna_metrology.units",
     "antenna_metrology.testing",
     "antenna_metrology.psd",
     "antenna_metrology.fbg",

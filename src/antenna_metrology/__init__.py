@@ -43,7 +43,7 @@ _LAZY = {
     "DataFormatError": ("antenna_metrology.errors", "DataFormatError"),
 }
 _SUBPACKAGES = {"config", "encoders", "errors", "fbg", "frames", "hexapod", "io", "psd", "report"}
-_SUBPACKAGES |= {"testing", "twin"}
+_SUBPACKAGES |= {"testing", "twin", "units"}
 
 __all__ = ["__version__", *sorted(_LAZY), *sorted(_SUBPACKAGES)]
 
