@@ -2,7 +2,8 @@
 
 One module per chain, each with ``plot_*(result, ..., path=None) -> Figure``
 functions (matplotlib's object API, no pyplot state): :mod:`.psd`, :mod:`.fbg`,
-:mod:`.hexapod`, :mod:`.encoders` (also the HTML report). The modules load on
+:mod:`.hexapod`, :mod:`.encoders`, :mod:`.pointing`; :mod:`.html` builds the
+self-contained HTML reports (run metadata, tables, figures, data issues). The modules load on
 first use: ``am.report.psd.plot_pose_errors(...)``.
 """
 
@@ -11,7 +12,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-__all__ = ["encoders", "fbg", "hexapod", "psd"]
+__all__ = ["encoders", "fbg", "hexapod", "html", "pointing", "psd"]
 
 
 def __getattr__(name: str) -> Any:
