@@ -65,7 +65,8 @@ def test_demo_validation_json(run, tmp_path):
     r = run("demo", "--validation", "--json", "--frames", "200", "--workdir", str(tmp_path))
     doc = json.loads(r.output)
     assert doc["table2"]["rigid"]["translation_error_mm"] < 1e-9
-    assert doc["roundtrip"]["identical"] is True
+    assert doc["table2"]["solutions"]["status"] == "ambiguous"
+    assert "roundtrip" not in doc  # a developer self-check, not a result (issue 15 item 9)
 
 
 @pytest.mark.slow
@@ -162,3 +163,17 @@ def test_monitor_refuses_a_store_another_monitor_holds(tmp_path):
     )
     lock.close()
     assert r.exit_code == 2 and "another monitor (pid 4242)" in r.output
+
+
+def test_demo_validation_tells_the_story_in_engineering_units(run, tmp_path):
+    # issue 15 item 9: the Table 2 ambiguity said plainly, the paper fit's error measured on
+    # its printed angles (2.9968, 1.9996, 3.9547 vs 3, 2, 4 deg: 0.04528 deg = 163.0 arcsec,
+    # see tests/twin/test_demo.py for the scipy check), no developer self-check
+    r = run("demo", "--validation", "--frames", "200", "--workdir", str(tmp_path))
+    out = " ".join(r.output.split())  # the paragraphs are wrapped
+    assert "4 poses facing the beams fit the three spots exactly" in out
+    assert "163.0 arcsec from the truth" in out
+    assert "identical" not in out and "e-0" not in out.split("round-off")[-1]
+    # the Monte Carlo in µm / arcsec with 4 significant digits, beside the bound
+    line = next(x for x in r.output.splitlines() if x.strip().startswith("Cramer-Rao bound"))
+    assert line.split()[2:4] == ["0.3005", "µm"]  # sigma_x of the telescope-110m PSDs

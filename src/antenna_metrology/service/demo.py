@@ -64,8 +64,8 @@ def run_monitor_demo(
         ``latency_p50_ms``/``latency_p99_ms``, ``step_cpu_s_per_s`` (the pipeline's
         CPU per second of data), ``chains`` (per chain: ``samples``, ``solves``,
         ``statuses``, ``final_status``, ``rms``, ``mean_sigma`` (per component, mm
-        and deg), ``z2_mean``), ``fault`` (``injected``, ``detected``, what it
-        degraded) and ``events`` (counts by kind).
+        and deg), ``z2_mean``; the PSD's ``crlb_sigma``), ``fault`` (``injected``,
+        ``detected``, what it degraded) and ``events`` (counts by kind).
     """
     from ..config import load_example
     from ..pipeline.chains import Pipeline
@@ -86,6 +86,13 @@ def run_monitor_demo(
         doc = _summarise(store, pipe, summary, fault, t_start)
     finally:
         store.close()
+    if "psd" in doc["chains"] and cfg.psd is not None:
+        # the bound beside the RMS and the reported sigma: the Cramer-Rao bound at the
+        # nominal pose (the twin's subreflector moves a few mm about it)
+        from ..psd import Layout, crlb
+
+        lay = Layout.from_config(cfg.psd)
+        doc["chains"]["psd"]["crlb_sigma"] = [float(v) for v in crlb(lay, lay.body_nominal).sigma]
     doc["store"] = str(path)
     doc["wall_s"] = time.time() - t_start
     return doc

@@ -1,23 +1,22 @@
-"""The main job on the built-in digital twin (``make demo``, ``antmet demo``).
+"""The validation story on the built-in digital twin (``antmet demo``, ``make demo``).
 
-Until the monitoring service exists, the demo runs what the project has end to
-end on simulated data and returns real results (nothing here is canned):
+``antmet demo`` first runs the monitor on the twin (service/demo.py); then this
+module runs what an engineer checks the chains against, on simulated data with
+known truth (nothing here is canned):
 
-1. writes every bundled example configuration and validates it;
-2. optical chain, Lin et al. 2022 Table 2 set-up: moves the PSD by the paper's
-   pose, computes the exact spots from the beam/plane geometry, and recovers
-   the pose from the spots' 3D positions with the exact rigid fit (Umeyama) and
-   with the paper's linearised seven-parameter fit (Eq. 15-17), showing the
-   latter's small-angle bias;
-3. the optical chain end to end on the telescope-scale twin: simulated 2D
+1. optical chain, Lin et al. 2022 Table 2 set-up: moves the PSD by the paper's
+   pose and computes the exact spots from the beam/plane geometry; shows that
+   **four poses fit the three spots exactly** (the paper's case is ambiguous),
+   the exact rigid fit (Umeyama) and the paper's linearised seven-parameter fit
+   (Eq. 15-17), whose error is measured on the angles it prints;
+2. the optical chain end to end on the telescope-scale twin: simulated 2D
    spots of a sagging subreflector, maximum-likelihood poses, errors against
    the truth beside the Cramer-Rao bound;
-4. contact chain and hexapod: the lab structure sags with elevation (PyNite
+3. contact chain and hexapod: the lab structure sags with pitch (PyNite
    forward model), noisy FBG readings -> iFEM -> platform pose -> hexapod
    command; the subreflector's residual error against the uncorrected one;
-5. elevation mechanism: the twin's four count streams, single and dual drive,
-   backlash and bearing errors separated, the shaft encoder's correction;
-6. writes the poses through the validating writer and reads them back.
+4. elevation mechanism: the twin's four count streams, single and dual drive,
+   backlash and bearing errors separated, the shaft encoder's correction.
 """
 
 from __future__ import annotations
@@ -43,7 +42,6 @@ from ..frames import (
     transform_points,
     umeyama,
 )
-from ..io import POSES, read_table, write_table
 from ..psd import Layout, SpotFrames, crlb, simulate_spots, solve_poses
 
 __all__ = ["TABLE2_TRUTH", "run_demo"]
@@ -84,14 +82,17 @@ def run_demo(
         ``progress(iterable, label)`` wrapping the steps (a CLI progress bar).
     """
     wd = Path(workdir)
-    steps = ["configs", "table2", "montecarlo", "compensation", "encoders", "roundtrip"]
+    steps = ["configs", "table2", "montecarlo", "compensation", "encoders"]
     it = progress(steps, "demo") if progress else steps
     out: dict[str, Any] = {}
     for step in it:
         if step == "configs":
             paths = write_examples(wd / "configs", overwrite=True)
+            # the examples as files: the steps below read them as a user would
             out["configs"] = {p.stem: load_config(p).sections() for p in paths}
-            assert set(out["configs"]) == set(EXAMPLES)
+            missing = set(EXAMPLES) - set(out["configs"])
+            if missing:  # pragma: no cover - write_examples writes every example
+                raise RuntimeError(f"examples not written: {sorted(missing)}")
         elif step == "table2":
             out["table2"] = _table2(wd / "configs" / "seed-psd-table2.toml")
         elif step == "montecarlo":
@@ -100,8 +101,6 @@ def run_demo(
             out["compensation"] = _compensation(wd / "configs" / "seed-lab-compensation.toml", seed)
         elif step == "encoders":
             out["encoders"] = _encoders(wd / "configs" / "seed-elevation-lab.toml", seed)
-        elif step == "roundtrip":
-            out["roundtrip"] = _roundtrip(wd / "poses.csv", out["table2"])
     return out
 
 
@@ -134,7 +133,9 @@ def _table2(cfg_path: Path) -> dict[str, Any]:
     u, _, vt = np.linalg.svd(helmert_matrix(eps, "coordinate_frame"))
     paper_pose_proper = np.concatenate([hf.params[:3], euler_deg_from_rotation(u @ vt)])
     return {
+        "solutions": _exact_solutions(cfg, truth, uv),
         "truth": pose_to_dict(truth),
+        "truth_relative": pose_to_dict(TABLE2_TRUTH),
         "spots_uv_mm": {n: [float(a), float(b)] for n, (a, b) in zip(names, uv, strict=True)},
         "spots_antenna_mm": {n: [float(x) for x in p] for n, p in zip(names, p_ant, strict=True)},
         "rigid": {
@@ -145,9 +146,47 @@ def _table2(cfg_path: Path) -> dict[str, Any]:
         "paper_helmert": {
             "pose": pose_to_dict(paper_pose),
             "scale_k": float(hf.params[3]),
-            **_pose_error(paper_pose_proper, truth),
+            # the error of the pose as printed (its angles read as the pose's angles)
+            **_pose_error(paper_pose, truth),
+            # and of its matrix M(e), re-orthogonalised (what Eq. 17 actually fits)
+            "matrix_rotation_error_deg": _pose_error(paper_pose_proper, truth)[
+                "rotation_error_deg"
+            ],
             "rms_mm": float(hf.rms_mm),
         },
+    }
+
+
+def _exact_solutions(cfg, truth: np.ndarray, uv: np.ndarray) -> dict[str, Any]:
+    """Every pose facing the beams that reproduces the three exact spots.
+
+    The all-candidate solver (``init="rigid"``, Eq. 6-11 reconstruction of every
+    real root) on the noise-free spots; each solution's spots are recomputed by
+    the forward model and compared with the measured ones.
+    """
+    assert cfg.psd is not None
+    lay = Layout.from_config(cfg.psd)
+    frames = SpotFrames.from_columns(
+        lay, simulate_spots(lay, truth[None], np.zeros(1), noise_um=0.0, seed=0)
+    )
+    res = solve_poses(lay, frames, init="rigid")
+    poses = np.vstack([res.body2antenna[:1], res.alternatives.get(0, np.empty((0, 6)))])
+    rel = np.array([pose_difference(lay.body_nominal, p) for p in poses])
+    back = simulate_spots(lay, poses, np.zeros(len(poses)), noise_um=0.0, seed=0)
+    duv = np.hypot(
+        back["u_mm"] - np.tile(uv[:, 0], len(poses)), back["v_mm"] - np.tile(uv[:, 1], len(poses))
+    )
+    worst_um = duv.reshape(len(poses), -1).max(axis=1) * 1e3
+    # which one a tracker starting at the nominal pose settles on
+    start = solve_poses(lay, frames, init="start")
+    start_rel = pose_difference(lay.body_nominal, start.body2antenna[0])
+    return {
+        "status": str(res.status[0]),
+        "poses": [pose_to_dict(p) for p in rel],
+        "spot_error_max_um": [float(w) for w in worst_um],
+        "from_nominal": pose_to_dict(start_rel),
+        "from_nominal_status": str(start.status[0]),
+        "from_nominal_is_truth": bool(np.allclose(start_rel, TABLE2_TRUTH, atol=1e-6)),
     }
 
 
@@ -236,15 +275,3 @@ def _encoders(cfg_path: Path, seed: int) -> dict[str, Any]:
         "issues": {drive: len(an.issues) for drive, an in runs.items()},
         "residual_rms_arcsec": {k: v * 3600 for k, v in cm.residual_rms_deg.items()},
     }
-
-
-def _roundtrip(path: Path, table2: dict[str, Any]) -> dict[str, Any]:
-    rows = [table2["truth"], table2["rigid"]["pose"], table2["paper_helmert"]["pose"]]
-    cols: dict[str, Any] = {"frame": np.arange(3), "t_s": np.zeros(3)}
-    for k in rows[0]:
-        cols[k] = np.array([r[k] for r in rows])
-    cols["status"] = ["ok", "ok", "ok"]
-    write_table(path, POSES, cols)
-    back = read_table(path, POSES)
-    same = all(np.array_equal(back[k], cols[k]) for k in rows[0])
-    return {"file": str(path), "rows": len(back), "identical": bool(same)}
