@@ -177,3 +177,14 @@ def test_demo_validation_tells_the_story_in_engineering_units(run, tmp_path):
     # the Monte Carlo in µm / arcsec with 4 significant digits, beside the bound
     line = next(x for x in r.output.splitlines() if x.strip().startswith("Cramer-Rao bound"))
     assert line.split()[2:4] == ["0.3005", "µm"]  # sigma_x of the telescope-110m PSDs
+
+
+def test_data_check_applies_the_streaming_commands_order_rule(run, tmp_path):
+    # review of issue 11: data check accepted unsorted spots that psd solve refuses
+    head = "frame,t_s,detector,beam,u_mm,v_mm\n"
+    p = tmp_path / "s.csv"
+    p.write_text(head + "1,0.1,psd1,l1,0,0\n0,0,psd1,l1,0,0\n")
+    r = run("data", "check", "spots", str(p), code=2)
+    assert "line 3 (row 2), column 'frame': rows out of order (0 after 1)" in r.stderr
+    p.write_text(head + "0,0,psd1,l1,0,0\n")
+    assert "1 row," in run("data", "check", "spots", str(p)).output

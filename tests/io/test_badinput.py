@@ -73,8 +73,15 @@ def test_inf_written_as_inf_is_still_told_apart_from_an_overflow(tmp_path):
     ]
     with pytest.raises(DataFormatError, match="out of range"):
         read_table(_w(tmp_path, "t_s\ninf\n1e999\n"), free)
-    # tiny numbers underflow to zero (a value, not an error): read back unchanged
-    assert read_table(_w(tmp_path, "t_s\n1e-400\n"), free)["t_s"][0] == 0.0
+    # a number that underflows to zero is refused like one that overflows (review of issue
+    # 11: "1e-400 became 0" silently); a written zero with any exponent, and subnormals, are
+    # values
+    with pytest.raises(DataFormatError, match=r"'1e-400' is out of range \(it underflows"):
+        read_table(_w(tmp_path, "t_s\n1e-400\n"), free)
+    with pytest.raises(DataFormatError, match="underflows"):  # the fast path's plain digits
+        read_table(_w(tmp_path, "t_s\n0." + "0" * 400 + "1\n2\n"), free)
+    got = read_table(_w(tmp_path, "t_s\n0e-400\n-0.0\n1e-320\n"), free)["t_s"].tolist()
+    assert got == [0.0, 0.0, 1e-320]
 
 
 # --------------------------------------------------------------------------- Parquet
@@ -308,3 +315,28 @@ def test_the_tcp_protocol_agrees_on_lost_spots():
             parse_line(f"spot 1 {t} 2 D1 B1 {u} {v}", voc)
     with pytest.raises(ProtocolError, match="wavelength_nm: expected > 0"):
         parse_line(f"wl 1 {t} L1 0", Vocabulary(gratings=frozenset({"L1"})))
+
+
+def test_a_last_line_without_line_end_is_warned_about(tmp_path, caplog):
+    # review of issue 11: "9486,116508,62" cut from "...,6235" was read as a value. The
+    # file may be hand-typed, so it is a warning (naming the line), not a refusal
+    from antenna_metrology.io.formats import POSES
+
+    head = "frame,t_s,x_mm,y_mm,z_mm,rx_deg,ry_deg,rz_deg,status\n"
+    cut = _w(tmp_path, head + "0,0,1,0,0,0,0,0,ok\n1,1,0,0,0,0,0,0,6", "cut.csv")
+    with caplog.at_level("WARNING", logger="antenna_metrology.io.tables"):
+        with pytest.raises(DataFormatError):  # "6" is not a status
+            read_table(cut, POSES)
+    assert "the last line (line 3) has no line end" in caplog.text
+    for reader in (read_table, lambda p, s: list(iter_table(p, s, block_bytes=16))):
+        caplog.clear()
+        ok = _w(tmp_path, head + "0,0,1,0,0,0,0,0,ok\n1,1,0,0,0,0,0,0,ok", "ok.csv")
+        with caplog.at_level("WARNING", logger="antenna_metrology.io.tables"):
+            reader(ok, POSES)
+        assert caplog.text.count("the last line (line 3) has no line end") == 1
+        # one row typed by hand without a final line end: no warning
+        caplog.clear()
+        one = _w(tmp_path, head + "0,0,1,0,0,0,0,0,ok", "one.csv")
+        with caplog.at_level("WARNING", logger="antenna_metrology.io.tables"):
+            reader(one, POSES)
+        assert "no line end" not in caplog.text

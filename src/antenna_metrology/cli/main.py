@@ -187,25 +187,28 @@ def data() -> None:
 @click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON document.")
 def data_check(kind: str, file: Path, as_json: bool) -> None:
-    """Validate FILE (CSV or Parquet) as a table of KIND."""
-    from ..io import read_table
-    from ..io.formats import read_header, schema_for
+    """Validate FILE (CSV or Parquet) as a table of KIND.
 
+    The file is read in chunks, by the same rules as the commands that stream
+    it (rows in non-decreasing key order, e.g. ``frame`` or ``t_s``; duplicates
+    found across chunks), so a file that passes here is accepted by them.
+    """
+    from ..io.formats import read_header, schema_for
+    from ..io.tables import iter_table
+
+    rows, columns = 0, []
     with bad_input_exits():  # a wide FBG table (t_s, <grating>_nm, ...) by its header
-        table = read_table(file, schema_for(kind, read_header(file)))
+        for table in iter_table(file, schema_for(kind, read_header(file))):
+            rows += len(table)
+            columns = columns or list(table.columns)
     if as_json:
         emit_json(
-            {
-                "file": str(file),
-                "kind": kind,
-                "valid": True,
-                "rows": len(table),
-                "columns": list(table.columns),
-            }
+            {"file": str(file), "kind": kind, "valid": True, "rows": rows, "columns": columns}
         )
     else:
         click.echo(
-            f"{file}: valid {kind} table, {len(table)} rows, columns {', '.join(table.columns)}"
+            f"{file}: valid {kind} table, {rows} row{'' if rows == 1 else 's'}, "
+            f"columns {', '.join(columns)}"
         )
 
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import io
+import logging
 import math
 import os
 import re
@@ -46,6 +47,8 @@ __all__ = [
     "write_table",
 ]
 
+log = logging.getLogger(__name__)
+
 Kind = Literal["int", "float", "str"]
 _NAN_TEXT = {"", "nan", "NaN", "NAN"}
 # ASCII only: Python's int() and float() also take "1_000" and other scripts' digits.
@@ -55,6 +58,8 @@ _FLOAT_RE = re.compile(
     re.IGNORECASE,
 )
 _INT64_DIGITS = 19  # 2**63 - 1 has 19 digits: longer text cannot fit, whatever its value
+# a non-zero digit before any exponent: the text is not a zero ("1e-400" reads as 0.0)
+_NONZERO_MANTISSA = re.compile(r"^[^eE]*[1-9]")
 
 
 @dataclass(frozen=True)
@@ -242,6 +247,10 @@ def _convert_text(values: list[str], col: Column, where: _Where) -> np.ndarray:
         x = float(t)
         if math.isinf(x) and "n" not in t.lower():  # "1e400", not "inf" / "infinity"
             raise where.fail(i, col.name, f"number {_short(t)} is out of range (beyond +-1.8e308)")
+        if x == 0.0 and _NONZERO_MANTISSA.match(t):  # "1e-400": not silently made 0
+            raise where.fail(
+                i, col.name, f"number {_short(t)} is out of range (it underflows to 0 below 5e-324)"
+            )
         out[i] = x
     return out
 
@@ -473,6 +482,7 @@ def read_table(path: str | Path, schema: TableSchema) -> Table:
         raw = p.read_bytes()
     except OSError as exc:
         raise DataFormatError(f"{p}: cannot read ({exc.strerror})") from None
+    _warn_unterminated(p, raw.count(b"\n"), raw.endswith(b"\n") or not raw)
     fast = _read_csv_arrow(raw, schema, str(p))
     if fast is not None:
         return fast
@@ -481,6 +491,23 @@ def read_table(path: str | Path, schema: TableSchema) -> Table:
     except UnicodeDecodeError as exc:
         raise DataFormatError(f"{p}: not UTF-8 text (byte {exc.start})") from None
     return read_csv_text(text, schema, str(p))
+
+
+def _warn_unterminated(p: Path, newlines: int, terminated: bool) -> None:
+    """A warning when the last line has no line end and rows come before it.
+
+    Every writer ends its lines; a file cut while being written (a copy of a log
+    still open, a full disk) ends mid-line, and its last row's last cell may be a
+    prefix of the number that was being written (``62`` of ``6235``). A one-row
+    file typed by hand often has no final line end: no warning then.
+    """
+    if not terminated and newlines >= 2:
+        log.warning(
+            "%s: the last line (line %d) has no line end: if the file was cut while being "
+            "written its last row may be truncated; check that row, or remove it",
+            p,
+            newlines + 1,
+        )
 
 
 def _read_csv_arrow(raw: bytes, schema: TableSchema, source: str) -> Table | None:
@@ -693,8 +720,8 @@ def _convert_arrow(arr: Any, kind: Kind) -> np.ndarray | None:
             pass
         else:
             out = v.to_numpy(zero_copy_only=False).astype(np.float64, copy=False)
-            # plain digits that overflow ("9" * 400): the reference reader names them
-            return None if np.isinf(out).any() else out
+            # plain digits that overflow ("9" * 400) or underflow: the reference reader names them
+            return None if np.isinf(out).any() or _underflows(arr, out) else out
     s = pc.utf8_trim_whitespace(arr)
     if kind == "int":
         ok = pc.match_substring_regex(s, _ARROW_INT)
@@ -717,7 +744,17 @@ def _convert_arrow(arr: Any, kind: Kind) -> np.ndarray | None:
         named = pc.match_substring_regex(s, r"^[+-]?inf(inity)?$", ignore_case=True)
         if (inf & ~named.to_numpy(zero_copy_only=False)).any():
             return None
-    return out
+    return None if _underflows(s, out) else out
+
+
+def _underflows(text: Any, values: np.ndarray) -> bool:
+    """Whether a cell reads as 0.0 though its text is not a zero (``1e-400``)."""
+    zero = values == 0.0
+    if not zero.any():
+        return False
+    pa, pc = _arrow_compute()
+    cells = pc.filter(text, pa.array(zero))
+    return bool(pc.any(pc.match_substring_regex(cells, _NONZERO_MANTISSA.pattern)).as_py())
 
 
 def _arrow_compute():
@@ -1027,6 +1064,8 @@ def _iter_csv(
                 raise DataFormatError(f"{p}: cannot read ({exc.strerror})") from None
             if not block:
                 break
+            if not block.endswith(b"\n") and fh.peek(1) == b"":
+                _warn_unterminated(p, line_no + block.count(b"\n") - 1, False)
             if b'"' in block or b"\r" in block.replace(b"\r\n", b""):
                 fh.seek(start)
                 yield from _reference_from(
