@@ -417,6 +417,7 @@ def export(store_path, stream, since, until, output, as_json):
     With --stream, -o is a file; without, -o is a folder receiving one Parquet file
     per stream that has rows.
     """
+    from ..errors import InputError
     from ..io.archive import parse_time
     from ..io.formats import SCHEMAS
     from ..io.tables import write_table
@@ -426,6 +427,9 @@ def export(store_path, stream, since, until, output, as_json):
     with bad_input_exits():
         lo = None if since is None else parse_time(since, "--since")
         hi = None if until is None else parse_time(until, "--until")
+        if lo is not None and hi is not None and lo >= hi:
+            # as archive query: an empty range is a mistake, not an empty file to write
+            raise InputError(f"--since ({since}) must be before --until ({until})")
         known = {**SCHEMAS, **INPUT_STREAMS, **_output_schemas()}
         probe = Store(store_path, {}, readonly=True)
         tables = probe.tables()
