@@ -370,3 +370,11 @@ def test_leg_perpendicularity_check_survives_huge_components(tmp_path):
     y = [1e200 * c for c in leg0["y_axis"]]
     text = re.sub(r"y_axis = \[[^\]]*\]", f"y_axis = {y}", example_text("seed-fbg-lab"), count=1)
     assert load_config(_write(tmp_path, text)).fbg.legs[0].y_axis[0] == y[0]
+
+
+def test_a_byte_order_mark_is_accepted_as_in_csv(tmp_path):
+    # review of issue 11: a BOM (Windows editors) gave "TOML syntax error: invalid statement"
+    plain, bom = tmp_path / "a.toml", tmp_path / "b.toml"
+    plain.write_text(example_text("seed-psd-table2"), encoding="utf-8")
+    bom.write_bytes(b"\xef\xbb\xbf" + plain.read_bytes())
+    assert load_config(bom).psd == load_config(plain).psd

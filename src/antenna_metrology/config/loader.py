@@ -182,7 +182,9 @@ def load_config(path: str | Path) -> MetrologyConfig:
             "(is this a data file?)"
         )
     try:
-        text = raw.decode("utf-8")
+        # a byte-order mark, as some Windows editors write: accepted as in the CSV files
+        # (TOML itself forbids it; tomllib's message, "invalid statement at line 1", hid it)
+        text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise ConfigError(f"{p}: not UTF-8 text (byte {exc.start})") from None
     depth, line = _nesting(text)
