@@ -430,3 +430,22 @@ def test_rejected_spots_are_transient_and_restarts_forget_injected_faults(tmp_pa
         s.append({}, events=[(3.0, "start", "monitor", {})])
         assert c.get("/api/state").json()["faults"] == {"detected": [], "injected": []}
     s.close()
+
+
+@pytest.mark.parametrize(
+    "query",
+    [
+        "since=1_0&until=20",  # int()/float() take digit separators
+        "since=10&until=20&max_points=1_000",
+        "since=%200&until=20",  # a leading space
+        "since=nan&until=20",
+        "since=\u0661&until=20",  # Arabic-Indic digit one
+    ],
+)
+def test_numbers_in_queries_are_plain_ascii(client, query):
+    # review of issue 11: FastAPI's int/float parsing took "1_0" as 10
+    r = client.get(f"/api/series/psd_poses?{query}")
+    assert r.status_code == 422, r.text
+    assert "plain ASCII digits" in r.text
+    ok = client.get("/api/series/psd_poses?since=1e9&until=2.5e9&max_points=10")
+    assert ok.status_code == 200

@@ -34,6 +34,7 @@ import hmac
 import json
 import logging
 import math
+import re
 import threading
 import time
 from collections.abc import Callable
@@ -46,6 +47,7 @@ from fastapi import Path as FastPath
 from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse, StreamingResponse
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from fastapi.staticfiles import StaticFiles
+from pydantic import BeforeValidator
 from starlette.concurrency import run_in_threadpool
 
 from ..errors import InputError
@@ -57,6 +59,25 @@ from .store import Store, StoreError
 __all__ = ["COMMANDS", "STATIC_DIR", "create_app"]
 
 log = logging.getLogger(__name__)
+
+_NUMBER_TEXT = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+_INT_TEXT = re.compile(r"[+-]?[0-9]+")
+
+
+def _plain(pattern: re.Pattern[str], what: str) -> BeforeValidator:
+    """Refuse what Python's int()/float() also take: ``1_0``, other scripts' digits,
+    surrounding spaces, ``nan``/``inf`` (the same grammar as the data files, docs/formats.md)."""
+
+    def check(v: Any) -> Any:
+        if isinstance(v, str) and not pattern.fullmatch(v):
+            raise ValueError(f"expected {what} in plain ASCII digits, got {v[:40]!r}")
+        return v
+
+    return BeforeValidator(check)
+
+
+_Num = _plain(_NUMBER_TEXT, "a number")
+_Int = _plain(_INT_TEXT, "an integer")
 
 #: the dashboard's files (HTML, JS, CSS, vendored uPlot)
 STATIC_DIR = Path(__file__).with_name("static")
@@ -417,9 +438,9 @@ def create_app(
     @app.get("/api/series/{stream}", summary="A stream over a range, decimated if long")
     async def series(
         stream: Annotated[StreamName, FastPath(description="a stream of the store")],
-        since: Annotated[float, Query(description="Unix seconds")],
-        until: Annotated[float, Query(description="Unix seconds, exclusive")],
-        max_points: Annotated[int, Query(ge=1, le=100_000)] = 2000,
+        since: Annotated[float, Query(description="Unix seconds"), _Num],
+        until: Annotated[float, Query(description="Unix seconds, exclusive"), _Num],
+        max_points: Annotated[int, Query(ge=1, le=100_000), _Int] = 2000,
         columns: Annotated[str | None, Query(description="comma-separated")] = None,
         sensor: str | None = None,
         leg: str | None = None,
@@ -448,9 +469,11 @@ def create_app(
 
     @app.get("/api/hysteresis", summary="Elevation correction against elevation, per direction")
     async def hysteresis(
-        since: Annotated[float, Query(description="Unix seconds")],
-        until: Annotated[float, Query(description="Unix seconds, exclusive")],
-        bin_deg: Annotated[float, Query(ge=0.01, le=90.0, description="bin width (deg)")] = 1.0,
+        since: Annotated[float, Query(description="Unix seconds"), _Num],
+        until: Annotated[float, Query(description="Unix seconds, exclusive"), _Num],
+        bin_deg: Annotated[
+            float, Query(ge=0.01, le=90.0, description="bin width (deg)"), _Num
+        ] = 1.0,
     ) -> JSONResponse:
         if not math.isfinite(bin_deg):
             raise InputError(f"bin_deg: expected a finite width (deg), got {bin_deg}")
@@ -465,8 +488,8 @@ def create_app(
 
     @app.get("/api/events", summary="The latest events (faults, commands, starts, stops)")
     async def events(
-        since: Annotated[float | None, Query(description="Unix seconds")] = None,
-        limit: Annotated[int, Query(ge=1, le=10_000)] = 200,
+        since: Annotated[float | None, Query(description="Unix seconds"), _Num] = None,
+        limit: Annotated[int, Query(ge=1, le=10_000), _Int] = 200,
     ) -> JSONResponse:
         if since is not None and not math.isfinite(since):
             raise InputError(f"since: expected finite Unix seconds, got {since}")
