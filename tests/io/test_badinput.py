@@ -340,3 +340,24 @@ def test_a_last_line_without_line_end_is_warned_about(tmp_path, caplog):
         with caplog.at_level("WARNING", logger="antenna_metrology.io.tables"):
             reader(one, POSES)
         assert "no line end" not in caplog.text
+
+
+def test_a_dictionary_encoded_string_column_is_read(tmp_path):
+    # review of issue 11: pandas' categorical (a dictionary-encoded Parquet column) was refused
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from antenna_metrology.io.formats import POSES
+
+    names = [c.name for c in POSES.columns if c.required]
+    cols = {k: pa.array([0.0, 1.0]) for k in names if k not in ("frame", "status")}
+    status = pa.array(["ok", "degraded"]).dictionary_encode()
+    path = tmp_path / "cat.parquet"
+    pq.write_table(pa.table({"frame": pa.array([0, 1]), **cols, "status": status}), path)
+    assert read_table(path, POSES)["status"].tolist() == ["ok", "degraded"]
+    assert [t["status"].tolist() for t in iter_table(path, POSES)] == [["ok", "degraded"]]
+    bad = tmp_path / "bad.parquet"
+    status = pa.array(["ok", "nonsense"]).dictionary_encode()
+    pq.write_table(pa.table({"frame": pa.array([0, 1]), **cols, "status": status}), bad)
+    with pytest.raises(DataFormatError, match="'nonsense'"):  # the values are still checked
+        read_table(bad, POSES)

@@ -859,14 +859,16 @@ def _parquet_columns(
                     )
             cols[name] = a
         else:
-            if name in as_dict and pa.types.is_dictionary(typ):
-                got = _dictionary_cells(arr)
+            if pa.types.is_dictionary(typ):
+                got = _dictionary_cells(arr) if name in as_dict else None
                 if got is not None:
                     cols[name] = got[0][got[1]]
                     if encoded is not None:
                         encoded[name] = got
                     continue
-                arr, typ = arr.cast(typ.value_type), typ.value_type  # decoded: as before
+                # decoded, then checked as a plain column: also a column stored
+                # dictionary-encoded (pandas' categorical), a standard Parquet encoding
+                arr, typ = arr.cast(typ.value_type), typ.value_type
             if not (pa.types.is_string(typ) or pa.types.is_large_string(typ)):
                 raise where.fail(None, name, f"expected a string column, got type {typ}")
             if arr.null_count:
