@@ -296,8 +296,10 @@ def test_mutated_parquet_tables_are_read_unchanged_or_refused(kind, seed, parque
 def test_read_header_of_damaged_files(tmp_path):
     p = tmp_path / "x.parquet"
     p.write_bytes(b"PAR1 not really")
-    with pytest.raises(DataFormatError, match="cannot read the header"):
+    # pyarrow's reason whole (review of issue 11: it was cut at 80 characters mid-word)
+    with pytest.raises(DataFormatError, match=r"not a readable Parquet file: .*\S\)?$") as e:
         read_header(p)
+    assert "[...]" not in str(e.value)
     with pytest.raises(DataFormatError, match="no such file"):
         read_header(tmp_path / "none.csv")
     assert read_header(_w(tmp_path, "\ufefft_s,elevation_deg\n0,1\n")) == ["t_s", "elevation_deg"]

@@ -411,12 +411,18 @@ def read_header(path) -> list[str]:
             import pyarrow as pa
             import pyarrow.parquet as pq
 
+            from .tables import _arrow_message
+
             try:
                 return [str(n) for n in pq.read_schema(p).names]
             except pa.ArrowException as exc:
-                raise ValueError(str(exc)[:80]) from None
+                raise DataFormatError(
+                    f"{p}: not a readable Parquet file: {_arrow_message(exc)}"
+                ) from None
         with p.open("r", encoding="utf-8-sig", newline="") as f:
             return [h.strip().strip('"') for h in f.readline().rstrip("\r\n").split(",")]
+    except DataFormatError:
+        raise
     except (OSError, UnicodeDecodeError, ValueError) as exc:
         raise DataFormatError(f"{p}: cannot read the header ({exc})") from None
 

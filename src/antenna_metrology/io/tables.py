@@ -213,6 +213,15 @@ class _Where:
         return DataFormatError(f"{prefix}: {msg}")
 
 
+def _arrow_message(exc: BaseException, limit: int = 200) -> str:
+    """pyarrow's message, first line, whole up to ``limit`` characters (cut at a word,
+    and said to be cut), so an error never ends mid-word."""
+    text = (str(exc).strip().splitlines() or [type(exc).__name__])[0].strip()
+    if len(text) <= limit:
+        return text
+    return text[:limit].rsplit(" ", 1)[0] + " [...]"
+
+
 def _short(text: Any) -> str:
     s = repr(text)
     return s if len(s) <= 40 else s[:37] + "..."
@@ -789,7 +798,7 @@ def _read_parquet(p: Path, schema: TableSchema) -> Table:
     except (pa.ArrowException, OSError, ValueError) as exc:
         if isinstance(exc, DataFormatError):
             raise
-        raise DataFormatError(f"{p}: not a readable Parquet file ({_short(str(exc))})") from None
+        raise DataFormatError(f"{p}: not a readable Parquet file: {_arrow_message(exc)}") from None
     _header(schema, header, str(p))
     where = _Where(str(p), None)
     enc: dict = {}
@@ -973,7 +982,7 @@ def _iter_parquet(p: Path, schema: TableSchema, chunk_rows: int) -> Iterator[tup
     import pyarrow.parquet as pq
 
     def unreadable(exc: Exception) -> DataFormatError:
-        return DataFormatError(f"{p}: not a readable Parquet file ({_short(str(exc))})")
+        return DataFormatError(f"{p}: not a readable Parquet file: {_arrow_message(exc)}")
 
     try:
         # no pre-buffering: Arrow would read a whole row group's columns ahead (1.3 GB
