@@ -347,8 +347,8 @@ def test_toml_dates_are_refused_with_their_key(tmp_path):
     text = MINIMAL_PSD.replace('name = "t"', "name = 1979-05-27")
     with pytest.raises(
         ConfigError,
-        match=r"\[telescope\.name\] expected a number, string or list; "
-        r"got the TOML date/time 1979-05-27",
+        match=r"\[telescope\.name\] got the TOML date/time 1979-05-27, which no key of a "
+        r"configuration takes: write the number, or quote the text",
     ):
         load_config(_write(tmp_path, text))
 

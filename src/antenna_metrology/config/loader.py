@@ -89,8 +89,8 @@ def parse_config(data: dict[str, Any], source: str = "<config>") -> MetrologyCon
     if dates:
         raise ConfigError(
             "\n".join(
-                f"{source}: [{format_location(loc)}] expected a number, string or list; got the "
-                f"TOML date/time {value}"
+                f"{source}: [{format_location(loc)}] got the TOML date/time {value}, which no "
+                "key of a configuration takes: write the number, or quote the text"
                 for loc, value in dates
             )
         )
