@@ -267,12 +267,7 @@ def length_mm(value_mm: Any, sigma_mm: Any = None, digits: int = DIGITS) -> str:
     -------
     str
     """
-    v = float("nan") if value_mm is None else float(value_mm)
-    out = length_scale(v)(v, digits)
-    if sigma_mm is not None:
-        s = float(sigma_mm)
-        out += f" ± {length_scale(s)(s, digits)}"
-    return out
+    return _each_own_unit(length_scale, value_mm, sigma_mm, digits)
 
 
 def angle_deg(value_deg: Any, sigma_deg: Any = None, digits: int = DIGITS) -> str:
@@ -291,11 +286,16 @@ def angle_deg(value_deg: Any, sigma_deg: Any = None, digits: int = DIGITS) -> st
     -------
     str
     """
-    v = float("nan") if value_deg is None else float(value_deg)
-    out = angle_scale(v)(v, digits)
-    if sigma_deg is not None:
-        s = float(sigma_deg)
-        out += f" ± {angle_scale(s)(s, digits)}"
+    return _each_own_unit(angle_scale, value_deg, sigma_deg, digits)
+
+
+def _each_own_unit(scale_of, value: Any, sigma: Any, digits: int) -> str:
+    # the value and its sigma each in the unit their own magnitude calls for
+    v = float("nan") if value is None else float(value)
+    out = scale_of(v)(v, digits)
+    if sigma is not None:
+        s = float(sigma)
+        out += f" ± {scale_of(s)(s, digits)}"
     return out
 
 
