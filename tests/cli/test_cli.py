@@ -188,3 +188,48 @@ def test_data_check_applies_the_streaming_commands_order_rule(run, tmp_path):
     assert "line 3 (row 2), column 'frame': rows out of order (0 after 1)" in r.stderr
     p.write_text(head + "0,0,psd1,l1,0,0\n")
     assert "1 row," in run("data", "check", "spots", str(p)).output
+
+
+def test_an_output_naming_an_input_is_refused_before_any_work(run, tmp_path):
+    # review of issue 11: "-o equal to the input overwrites the input"
+    from antenna_metrology.config import example_text
+
+    cfg = tmp_path / "t.toml"
+    cfg.write_text(example_text("telescope-110m"))
+    spots = tmp_path / "s.csv"
+    spots.write_text("frame,t_s,detector,beam,u_mm,v_mm\n")
+    before = spots.read_bytes()
+    alias = tmp_path / "sub" / ".." / "s.csv"
+    (tmp_path / "sub").mkdir()
+    r = run("psd", "solve", str(cfg), str(spots), "-o", str(alias), code=2)
+    assert f"-o {alias} is also the input {spots}: it would be overwritten" in r.stderr
+    assert spots.read_bytes() == before
+
+
+def test_every_command_with_file_inputs_and_outputs_is_guarded():
+    import click
+
+    from antenna_metrology.cli.common import OutputFile
+    from antenna_metrology.cli.main import cli
+
+    def walk(cmd, path):
+        if isinstance(cmd, click.Group):
+            for name, sub in cmd.commands.items():
+                yield from walk(sub, [*path, name])
+        else:
+            yield " ".join(path), cmd
+
+    guarded = 0
+    for name, cmd in walk(cli, []):
+        outs = [p for p in cmd.params if isinstance(p.type, OutputFile)]
+        ins = [
+            p
+            for p in cmd.params
+            if isinstance(p.type, click.Path)
+            and not isinstance(p.type, OutputFile)
+            and p.type.file_okay  # a folder (an archive) cannot be a file output
+        ]
+        if outs and ins:
+            assert hasattr(cmd.callback, "__wrapped__"), name
+            guarded += 1
+    assert guarded >= 10  # psd, fbg, hexapod, encoders, pointing, twin, export ...

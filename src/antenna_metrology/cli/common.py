@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
 import sys
 from collections.abc import Iterable, Iterator
@@ -169,6 +170,74 @@ class OutputFile(click.Path):
                 ctx,
             )
         return path
+
+
+def _same_file(a: Any, b: Any) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:  # one does not exist (yet): compare the paths
+        return Path(a).resolve() == Path(b).resolve()
+
+
+def guard_outputs(root: click.Command) -> None:
+    """Refuse, before any work, an output file that is one of the command's inputs.
+
+    Walks every command under ``root``; where a command has both file inputs
+    (``click.Path`` parameters) and :class:`OutputFile` outputs, its callback
+    first checks that no output names an input (``-o spots.csv`` beside the
+    input ``spots.csv`` would replace the data by the result). Exit 2 with both
+    names.
+
+    Parameters
+    ----------
+    root : click.Command
+        The top-level group (or one command).
+    """
+    import functools
+
+    stack = [root]
+    while stack:
+        cmd = stack.pop()
+        if isinstance(cmd, click.Group):
+            stack.extend(cmd.commands.values())
+            continue
+        outs = [p for p in cmd.params if isinstance(p.type, OutputFile)]
+        ins = [
+            p
+            for p in cmd.params
+            if isinstance(p.type, click.Path)
+            and not isinstance(p.type, OutputFile)
+            and p.type.file_okay
+        ]
+        if not outs or not ins or cmd.callback is None:
+            continue
+
+        def check(kw: dict, outs=outs, ins=ins) -> None:
+            for o in outs:
+                out = kw.get(o.name)
+                if not out:
+                    continue
+                for i in ins:
+                    vals = kw.get(i.name)
+                    for v in vals if isinstance(vals, tuple | list) else [vals]:
+                        if v and _same_file(out, v):
+                            name = (o.opts or [o.name])[0]
+                            click.echo(
+                                f"antmet: error: {name} {out} is also the input {v}: it would "
+                                "be overwritten; write the result to another file",
+                                err=True,
+                            )
+                            sys.exit(EXIT_BAD_INPUT)
+
+        def wrap(cb, check=check):
+            @functools.wraps(cb)
+            def guarded(*args, **kw):
+                check(kw)
+                return cb(*args, **kw)
+
+            return guarded
+
+        cmd.callback = wrap(cmd.callback)
 
 
 #: suffixes of the table files (io.read_table / write_table refuse the others)

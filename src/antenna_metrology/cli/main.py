@@ -15,6 +15,7 @@ from .common import (
     TABLE_OUT,
     bad_input_exits,
     emit_json,
+    guard_outputs,
     internal_error,
 )
 from .dashboard import dashboard as dashboard_command
@@ -336,6 +337,7 @@ cli.add_command(hexapod_group)
 cli.add_command(encoders_group)
 cli.add_command(pointing_group)
 cli.add_command(tango_group)
+guard_outputs(cli)  # no -o may name one of the command's inputs
 
 
 def main(argv: list[str] | None = None) -> None:
