@@ -305,8 +305,25 @@ def archive_query(archive_dir, stream, since, until, every, output, as_json):
         f"{doc['rows']} rows of {stream} from {doc['files']} file(s)"
         + (f", {q.every_s:g} s buckets" if q.every_s else "")
     )
-    for row in doc["first_rows"][:5]:
-        click.echo("  " + ", ".join(f"{k}={v}" for k, v in row.items()))
+    rows = doc["first_rows"]
+    for row in rows[:5]:
+        click.echo("  " + ", ".join(_cell(k, v) for k, v in row.items()))
+    if doc["rows"] > 5:
+        click.echo(f"  ... {doc['rows'] - 5} more (-o FILE writes them all)")
+
+
+def _cell(name: str, value) -> str:
+    """One cell of a row on screen: times as UTC dates, numbers in engineering units."""
+    import datetime as dt
+
+    from .. import units
+
+    if name == "t_s" and isinstance(value, int | float) and value == value:
+        t = dt.datetime.fromtimestamp(float(value), dt.UTC)
+        return f"t {t.isoformat(timespec='milliseconds').replace('+00:00', 'Z')}"
+    if isinstance(value, float) and units.unit_of(name):
+        return f"{name.rsplit('_', 1)[0]} {units.quantity(name, value)}"
+    return f"{name}={value}"
 
 
 def _write_query(path: Path, columns: dict) -> None:
