@@ -37,6 +37,24 @@ def test_table2_exact_recovery(table2, method):
     assert len(res.alternatives[0]) == 3
 
 
+@pytest.mark.parametrize("init", ["start", "track"])
+def test_exactly_determined_frames_are_never_ok_from_one_start(table2, init):
+    # Three spots on one detector (dof 0): every root of Eq. 9-11 fits exactly, so a
+    # solve from one start cannot tell which basin it is in. It used to say "ok" of the
+    # root nearest the nominal start, (3.15, 2.26, 4.01) deg, not the true (3, 2, 4).
+    # The four roots are those of docs/psd.md (an independent 400-start fsolve search).
+    truth = compose(table2.body_nominal, TABLE2)
+    sd, sb, uv = _exact(table2, truth)
+    uv = np.repeat(uv, 3, axis=0)
+    res = solve_poses(table2, sd, sb, uv, method="ml", init=init)
+    assert list(res.status) == ["ambiguous"] * 3
+    for f in range(3):
+        found = np.vstack([res.body2antenna[f], res.alternatives[f]])
+        rel = np.array([pose_difference(table2.body_nominal, q) for q in found])
+        got = sorted(tuple(np.round(r[3:5], 2)) for r in rel)
+        assert got == sorted([(3.0, 2.0), (3.15, 2.26), (-6.11, 0.68), (4.24, -5.23)])
+
+
 def test_table2_paper_method_shows_small_angle_deviation(table2):
     truth = compose(table2.body_nominal, TABLE2)
     sd, sb, uv = _exact(table2, truth)

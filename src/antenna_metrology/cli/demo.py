@@ -295,14 +295,15 @@ def _print_validation(res: dict, first: int) -> None:
         )
     pick = s["from_nominal"]
     _say(
-        "three spots (6 numbers) for 6 unknowns: the pose is ambiguous, and a solver "
-        "started at the nominal pose settles on rx "
+        "three spots (6 numbers) for 6 unknowns: the spots do not determine the pose. "
+        f"Every solver says so (status {s['from_nominal_status']}, the other poses listed); "
+        "from the nominal start it gives rx "
         + u.angle_deg(pick["rx_deg"])
         + ", ry "
         + u.angle_deg(pick["ry_deg"])
-        + (" (the truth)" if s["from_nominal_is_truth"] else " (not the truth)")
+        + (" (here the truth: the root nearest the start)" if s["from_nominal_is_truth"] else "")
         + ". The paper reports one solution without saying how it was chosen; a telescope "
-        "needs more beams (telescope-110m: 12 beams on 4 PSDs)."
+        "needs more beams (telescope-110m: 12 beams on 4 PSDs, 18 degrees of freedom to spare)."
     )
     r, h = t["rigid"], t["paper_helmert"]
     _say(

@@ -901,8 +901,38 @@ def _ml_track(
     )
     jtj[rows] = tracker.jtj[rows]
     predicted[rows], inside[rows] = tracker.uv_mm[rows], tracker.inside[rows]
+    _flag_exact_tracked(p, rows[_dof(p)[rows] == 0], pose, alternatives)
     solved = _Solved(pose, chi2, iters, jtj, alternatives, (predicted, inside))
     return solved, fell_back, (seed, seed_frame)
+
+
+def _flag_exact_tracked(p: _Frames, rows, pose: FloatArray, alternatives: dict) -> None:
+    """Tracked frames with dof 0: the pose nearest the previous frame is kept (the
+    subreflector does not jump between roots), but the other roots that fit the spots
+    as exactly are listed and the frame is ``ambiguous``, not ``ok``."""
+    rows = [int(f) for f in rows if np.isfinite(pose[f]).all() and p.status[f] == "ok"]
+    if not rows:
+        return
+    sub = _subset(p, rows)
+    s = _ml_from_candidates(sub)
+    for j, f in enumerate(rows):
+        found = [s.pose[j], *s.alternatives.get(j, [])]
+        others = [
+            q
+            for q in found
+            if np.isfinite(q).all()
+            and (
+                np.abs(q[:3] - pose[f, :3]).max() > _SAME_MM * 1e3
+                or np.abs(wrap_deg(q[3:] - pose[f, 3:])).max() > _SAME_DEG * 1e3
+            )
+        ]
+        if others:
+            alternatives[f] = np.array(others)
+            p.status[f] = "ambiguous"
+            p.message[f] = (
+                f"{len(others) + 1} poses fit the spots exactly (3 spots, dof 0); the one "
+                "nearest the previous frame is given"
+            )
 
 
 def _ml_from_start(p: _Frames) -> _Solved:
@@ -926,7 +956,27 @@ def _ml_from_start(p: _Frames) -> _Solved:
         lost = rows[~fine]
         p.status[lost] = "outside"
         p.message[lost] = "no pose near the start puts every measured beam on its detector"
-    return _Solved(pose, chi2, iters, jtj, {}, (predicted, pred_inside))
+    alternatives: dict[int, FloatArray] = {}
+    # An exactly determined frame (dof 0: three spots on one detector, the paper's case)
+    # fits every root of Eq. 9-11 exactly, so the fit cannot tell the start's basin from
+    # another: those frames get the candidate search, which names the alternatives
+    # (docs/psd.md: Table 2 has four). Otherwise "ok" would be said of whichever root
+    # lies nearest the start (on Table 2, (3.15, 2.26) deg instead of the true (3, 2)).
+    exact = np.flatnonzero(p.solvable & (_dof(p) == 0) & np.isfinite(chi2))
+    if exact.size:
+        sub = _subset(p, exact)
+        s = _ml_from_candidates(sub)
+        for j, f in enumerate(exact):
+            if j not in s.alternatives or not np.isfinite(s.pose[j]).all():
+                continue
+            # the search's own pick (ties: nearest the start) with the others beside it
+            alternatives[int(f)] = s.alternatives[j]
+            p.status[f], p.message[f] = sub.status[j], sub.message[j]
+            pose[f], chi2[f], iters[f], jtj[f] = s.pose[j], s.chi2[j], s.iterations[j], s.jtj[j]
+            pr, _, ins, _ = p.layout.predict(s.pose[j : j + 1], p.sd, p.sb)
+            predicted[f] = np.where(p.valid[f][:, None], pr[0], np.nan)
+            pred_inside[f] = ins[0] & p.valid[f]
+    return _Solved(pose, chi2, iters, jtj, alternatives, (predicted, pred_inside))
 
 
 def _ml_from_candidates(p: _Frames) -> _Solved:

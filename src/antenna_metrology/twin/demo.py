@@ -177,7 +177,7 @@ def _exact_solutions(cfg, truth: np.ndarray, uv: np.ndarray) -> dict[str, Any]:
         back["u_mm"] - np.tile(uv[:, 0], len(poses)), back["v_mm"] - np.tile(uv[:, 1], len(poses))
     )
     worst_um = duv.reshape(len(poses), -1).max(axis=1) * 1e3
-    # which one a tracker starting at the nominal pose settles on
+    # what a solve from the nominal pose gives, and says (init="start": one LM start)
     start = solve_poses(lay, frames, init="start")
     start_rel = pose_difference(lay.body_nominal, start.body2antenna[0])
     return {
