@@ -387,21 +387,48 @@ def emit_json(obj: Any) -> None:
     click.echo(json.dumps(_plain(obj), indent=2, allow_nan=False))
 
 
-def progress(enabled: bool):
-    """A ``progress(iterable, label)`` wrapper: a bar on an interactive stderr
-    when ``enabled``, else the iterable unchanged (never in --json mode)."""
+class _Progress:
+    """What :func:`progress` returns: call it on an iterable for a bar, or use
+    :meth:`stage` around one long call; both silent unless shown."""
 
-    show = enabled and sys.stderr.isatty()
+    def __init__(self, show: bool) -> None:
+        self.show = show
 
-    def wrap(items: Iterable[T], label: str) -> Iterator[T]:
-        if not show:
+    def __call__(self, items: Iterable[T], label: str) -> Iterator[T]:
+        if not self.show:
             yield from items
             return
         seq = list(items)
         with click.progressbar(seq, label=label, file=sys.stderr) as bar:
             yield from bar
 
-    return wrap
+    @contextmanager
+    def stage(self, label: str):
+        """``label ...`` on stderr before a long step, ``done in 2.31 s`` after it."""
+        if not self.show:
+            yield
+            return
+        import time
+
+        from ..units import duration_s
+
+        t0 = time.perf_counter()
+        click.echo(f"{label} ...", file=sys.stderr, nl=False)
+        try:
+            yield
+        finally:
+            click.echo(f" done in {duration_s(time.perf_counter() - t0)}", file=sys.stderr)
+
+
+def progress(enabled: bool) -> _Progress:
+    """A ``progress(iterable, label)`` wrapper: a bar on an interactive stderr
+    when ``enabled``, else the iterable unchanged (never in --json mode).
+
+    ``progress(enabled).stage(label)`` is a context manager for one long step
+    without an iterable (``label ... done in 4.62 s`` on the terminal).
+    Commands that can run longer than about 2 s use one or the other (issue 15).
+    """
+    return _Progress(bool(enabled) and sys.stderr.isatty())
 
 
 def parse_numbers(text: str, n: int, what: str) -> np.ndarray:

@@ -60,17 +60,30 @@ def psd() -> None:
 )
 @click.option("--outlier-sigma", type=Number(0, 1e3, lo_open=True), default=4.0, show_default=True)
 @click.option(
+    "--config",
+    "config_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="The configuration these beams belong to: the fragment keeps each beam's "
+    "'detector' (from CONFIG, else the detector the fitted beam reaches at body_nominal), "
+    "so that it replaces CONFIG's [[psd.beams]] as it is.",
+)
+@click.option(
     "-o",
     "--output",
     type=TOML_OUT,
-    help="Write the beams as a TOML [[psd.beams]] fragment.",
+    help="Write the beams as a TOML [[psd.beams]] fragment (replaces a configuration's "
+    "[[psd.beams]] tables).",
 )
 @click.option("--json", "as_json", is_flag=True)
-def fit_beams(calibration, method, towards, upstream_mm, outlier_sigma, output, as_json):
+def fit_beams(
+    calibration, method, towards, upstream_mm, outlier_sigma, config_path, output, as_json
+):
     """Fit a 3D line to each beam's calibration points (beam, x_mm, y_mm, z_mm)."""
     from ..io import BEAM_CALIBRATION, read_table
     from ..psd import fit_beams as fit
+    from ..units import angle_deg, length_mm, number
 
+    warnings: list[str] = []
     with bad_input_exits():
         table = read_table(calibration, BEAM_CALIBRATION)
         ref = parse_numbers(towards, 3, "--towards")
@@ -80,33 +93,96 @@ def fit_beams(calibration, method, towards, upstream_mm, outlier_sigma, output, 
         fits = fit(
             table["beam"], pts, method=method, reference_direction=ref, outlier_sigma=outlier_sigma
         )
+        detectors = _beam_detectors(config_path, fits, upstream_mm, warnings) if config_path else {}
     doc = {"method": method, "beams": {name: f.as_dict() for name, f in fits.items()}}
+    for name, d in detectors.items():
+        doc["beams"][name]["detector"] = d
     if output:
+        beams = []
+        for n, f in fits.items():
+            b = {
+                "name": n,
+                "origin_mm": f.emitter_point(upstream_mm).tolist(),
+                "direction": f.direction.tolist(),
+            }
+            if detectors.get(n):
+                b["detector"] = detectors[n]
+            beams.append(b)
         write_toml(
             output,
-            {
-                "psd": {
-                    "beams": [
-                        {
-                            "name": n,
-                            "origin_mm": f.emitter_point(upstream_mm).tolist(),
-                            "direction": f.direction.tolist(),
-                        }
-                        for n, f in fits.items()
-                    ]
-                }
-            },
+            {"psd": {"beams": beams}},
             header=f"Beams fitted ({method}) from {calibration}; origins {upstream_mm} mm "
-            "upstream of the calibration points.",
+            "upstream of the calibration points.\nReplace the configuration's [[psd.beams]] "
+            "tables with these (same names"
+            + (f", detectors as in {config_path}" if config_path else "")
+            + ").",
         )
+        doc["output"] = str(output)
+        if not config_path:
+            warnings.append(
+                f"{output} has no 'detector' keys (which detector each beam is aimed at): "
+                "give --config CONFIG to keep them"
+            )
     if as_json:
         emit_json(doc)
-        return
-    for name, b in doc["beams"].items():
-        click.echo(
-            f"{name}: rms {b['rms_mm'] * 1e3:.2f} um over {b['points']} points, "
-            f"{b['outliers']} outliers; direction " + ", ".join(f"{v:+.6f}" for v in b["direction"])
+    else:
+        for name, b in doc["beams"].items():
+            # the direction's one-sigma as an angle: |sigma of the unit vector| (rad)
+            ang = float(np.degrees(np.sqrt(np.sum(np.square(b["sigma_direction"])))))
+            click.echo(
+                f"{name}: rms {length_mm(b['rms_mm'])} over {b['points']} points, "
+                f"{b['outliers']} outliers; direction ("
+                + ", ".join(number(v, 6) for v in b["direction"])
+                + f") ± {angle_deg(ang)}"
+                + (f", aimed at {b['detector']}" if b.get("detector") else "")
+            )
+        if output:
+            click.echo(f"fragment: {output}")
+    for w in warnings:
+        click.echo(f"antmet: warning: {w}", err=True)
+
+
+def _beam_detectors(config_path, fits, upstream_mm, warnings) -> dict[str, str]:
+    """Each fitted beam's detector: the configuration's, else the one it reaches at the
+    nominal pose (front face, on the active area), else none (with a warning)."""
+    from dataclasses import replace
+
+    from ..psd import Layout
+
+    section = config_section(config_path, "psd")
+    lay = Layout.from_config(section)
+    known = {b.name: b.detector for b in section.beams}
+    names = list(fits)
+    fitted = replace(
+        lay,
+        beam_names=tuple(names),
+        origins_mm=np.array([fits[n].emitter_point(upstream_mm) for n in names]),
+        directions=np.array([fits[n].direction for n in names]),
+        beam_detectors=(),
+    )
+    sd, sb = fitted.all_slots()
+    _, _, inside, _ = fitted.predict(fitted.body_nominal, sd, sb)
+    out: dict[str, str] = {}
+    for j, n in enumerate(names):
+        hits = [fitted.detector_names[d] for d in sd[(sb == j) & inside]]
+        if known.get(n):
+            out[n] = known[n]
+            if hits and known[n] not in hits:
+                warnings.append(
+                    f"beam {n}: aimed at {known[n]} in {config_path}, but the fitted line "
+                    f"reaches {', '.join(hits)} at body_nominal"
+                )
+        elif len(hits) == 1:
+            out[n] = hits[0]
+        elif n not in known:
+            warnings.append(f"beam {n} is not in {config_path}: no detector written for it")
+    missing = [n for n in known if n not in fits]
+    if missing:
+        warnings.append(
+            f"{config_path} has beams without calibration points: {', '.join(missing)} "
+            "(keep their tables when replacing)"
         )
+    return out
 
 
 @psd.command()

@@ -31,7 +31,7 @@ from .design import (
     design_array,
     evaluate_layout,
 )
-from .model import Layout, unit_direction
+from .model import Layout, relative_poses, unit_direction
 from .reconstruct import SpotSolutions, reconstruct_three
 from .simulate import simulate_spots
 from .solve import METHODS, PoseResult, solve_poses
@@ -56,6 +56,7 @@ __all__ = [
     "fit_beam",
     "fit_beams",
     "reconstruct_three",
+    "relative_poses",
     "simulate_spots",
     "solve_chunked",
     "solve_poses",

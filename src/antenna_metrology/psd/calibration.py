@@ -26,6 +26,9 @@ from ..results import Result
 __all__ = ["BeamFit", "fit_beam", "fit_beams"]
 
 FloatArray = NDArray[np.float64]
+#: calibration coordinates beyond this (mm, 1000 km) are refused: a unit or parse error,
+#: and their squares would overflow the fit's sums
+MAX_COORDINATE_MM = 1e9
 #: median of a 2D Rayleigh |r| is sigma * sqrt(2 ln 2)
 _RAYLEIGH_MEDIAN = np.sqrt(2.0 * np.log(2.0))
 
@@ -190,7 +193,8 @@ def fit_beam(
     ShapeError
         Points not of shape (N, 3).
     InputError
-        Fewer than 3 points, non-finite points, or points that are not a line.
+        Fewer than 3 points, non-finite points, a coordinate beyond
+        :data:`MAX_COORDINATE_MM`, points that all coincide, or points that are not a line.
     """
     p = np.asarray(points_mm, dtype=float)
     what = f"beam {name!r}" if name else "beam"
@@ -200,6 +204,22 @@ def fit_beam(
         raise InputError(f"{what}: need at least 3 calibration points, got {p.shape[0]}")
     if not np.isfinite(p).all():
         raise InputError(f"{what}: calibration points must be finite")
+    big = float(np.abs(p).max())
+    if big > MAX_COORDINATE_MM:
+        row = int(np.argmax(np.abs(p).max(1)))
+        raise InputError(
+            f"{what}: calibration point {row} has a coordinate of {big:.4g} mm, beyond "
+            f"{MAX_COORDINATE_MM:.0e} mm (1000 km): not a point on a bench or an antenna; "
+            "check the table's units (mm) and that the number was read correctly"
+        )
+    centre = p.mean(0)
+    spread = float(np.max(np.abs(p - centre)))
+    if spread <= 1e-9 * max(1.0, float(np.abs(centre).max())):
+        raise InputError(
+            f"{what}: all {p.shape[0]} calibration points are the same point (spread "
+            f"{spread:.3g} mm): a line needs points spread along the beam (measure the "
+            "spot at several distances)"
+        )
     fit = _tls if method == "tls" else _paper if method == "paper" else None
     if fit is None:
         raise InputError(f"method: expected 'tls' or 'paper', got {method!r}")

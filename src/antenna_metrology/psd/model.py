@@ -27,12 +27,18 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InputError, ShapeError
-from ..frames import POSE_FIELDS, rotation_from_euler_deg, rt_from_pose, transform_points
+from ..frames import (
+    POSE_FIELDS,
+    pose_difference,
+    rotation_from_euler_deg,
+    rt_from_pose,
+    transform_points,
+)
 
 if TYPE_CHECKING:  # the schema is read by duck typing only (no pydantic at run time)
     from ..config.models import PsdSection
 
-__all__ = ["Layout", "check_slots", "euler_rate_matrix", "unit_direction"]
+__all__ = ["Layout", "check_slots", "euler_rate_matrix", "relative_poses", "unit_direction"]
 
 FloatArray = NDArray[np.float64]
 _GRAZING = np.cos(np.deg2rad(89.9))
@@ -91,12 +97,66 @@ def unit_direction(
         d = np.asarray(through_mm, dtype=float) - np.asarray(origin_mm, dtype=float)
     else:
         raise InputError("a beam needs 'direction' or 'through_mm'")
-    n = np.linalg.norm(d)
     if d.shape != (3,):
         raise ShapeError(f"beam direction: expected shape (3,), got {d.shape}")
-    if not n > 0:
+    if not np.isfinite(d).all():
+        raise InputError(f"a beam direction must be finite, got {d.tolist()}")
+    # scaled norm: |d| = m |d / m| with m the largest component, so components
+    # above ~1e154 (whose squares overflow) and below ~1e-162 (underflow) still work
+    m = float(np.max(np.abs(d)))
+    if not m > 0:
         raise InputError("a beam direction must not be the zero vector")
-    return d / n
+    s = d / m
+    return s / np.sqrt(float(s @ s))
+
+
+#: central-difference steps (mm, deg) of :func:`relative_poses`' covariance Jacobian
+_REL_STEPS = np.array([1e-4] * 3 + [1e-5] * 3)
+
+
+def relative_poses(
+    nominal: ArrayLike, body2antenna: ArrayLike, covariance: ArrayLike | None = None
+) -> tuple[FloatArray, FloatArray | None]:
+    """Body poses as displacements from the nominal pose, with their covariance.
+
+    The displacement is ``pose_difference(nominal, body2antenna)`` (docs/conventions.md:
+    the motion in the nominal body's own axes), what ``psd simulate --relative`` and
+    ``antmet twin poses`` take; ``compose(nominal, displacement)`` gives the pose back.
+
+    Parameters
+    ----------
+    nominal : array_like, shape (6,)
+        ``body_nominal`` (mm, deg).
+    body2antenna : array_like, shape (N, 6)
+        Body poses (mm, deg); NaN rows stay NaN.
+    covariance : array_like, shape (N, 6, 6), optional
+        Their covariance in (mm, deg); propagated to first order through the
+        displacement (central differences; exact for the translations, which
+        only turn by the nominal rotation).
+
+    Returns
+    -------
+    displacement : ndarray, shape (N, 6)
+    covariance : ndarray, shape (N, 6, 6) or None
+        None when no covariance was given.
+    """
+    n0 = np.asarray(nominal, dtype=float)
+    p = np.asarray(body2antenna, dtype=float)
+    if n0.shape != (6,) or p.ndim != 2 or p.shape[1] != 6:
+        raise ShapeError(
+            f"relative_poses: expected nominal (6,) and poses (N, 6), got {n0.shape} and {p.shape}"
+        )
+    d = pose_difference(n0, p)
+    if covariance is None:
+        return d, None
+    c = np.asarray(covariance, dtype=float)
+    if c.shape != (p.shape[0], 6, 6):
+        raise ShapeError(f"relative_poses: expected covariance (N, 6, 6), got {c.shape}")
+    e = np.eye(6) * _REL_STEPS
+    x = np.concatenate([p[:, None, :] + e, p[:, None, :] - e], axis=1)  # (N, 12, 6)
+    y = pose_difference(n0, x)
+    jac = np.swapaxes((y[:, :6] - y[:, 6:]) / (2.0 * _REL_STEPS)[:, None], 1, 2)  # (N, 6, 6)
+    return d, jac @ c @ np.swapaxes(jac, 1, 2)
 
 
 def _pose_of(spec: Any) -> FloatArray:
@@ -201,11 +261,14 @@ class Layout:
         Raises
         ------
         InputError
-            ``psd`` is None (the configuration has no ``[psd]`` section).
+            ``psd`` is None (the configuration has no ``[psd]`` section), or at the
+            nominal pose no beam lands on the front of a detector while some land
+            on a back face (the mounts face away from the beams: nothing can be
+            measured; :meth:`face_counts`).
         """
         if psd is None:
             raise InputError("the configuration has no [psd] section")
-        return cls(
+        lay = cls(
             beam_names=tuple(b.name for b in psd.beams),
             detector_names=tuple(d.name for d in psd.detectors),
             origins_mm=np.array([b.origin_mm for b in psd.beams], dtype=float),
@@ -222,6 +285,43 @@ class Layout:
             beam_detectors=tuple(b.detector or "" for b in psd.beams),
             poor_fit_p_value=float(getattr(psd, "poor_fit_p_value", 1e-3)),
         )
+        front, back = lay.face_counts()
+        if front.sum() == 0 and back.sum() > 0:
+            names = ", ".join(
+                f"{n} ({int(k)})" for n, k in zip(lay.detector_names, back, strict=True) if k
+            )
+            raise InputError(
+                "at the nominal pose every beam that reaches a detector arrives on its back "
+                f"face (spots on the back: {names}), so no spot can be measured: the detector "
+                "mounts face away from the beams (a detector's active side is its local +z, "
+                "facing the oncoming light); turn the mounts by rx_deg = 180 or reverse the "
+                "beam directions"
+            )
+        return lay
+
+    def face_counts(self, body2antenna: ArrayLike | None = None):
+        """Spots on each detector's front and back face at one body pose.
+
+        Parameters
+        ----------
+        body2antenna : array_like, shape (6,), optional
+            The body pose (mm, deg); default ``body_nominal``.
+
+        Returns
+        -------
+        front, back : ndarray of int, shape (D,)
+            Beams whose spot lies on the active area, arriving on the front face
+            (measured) or on the back face (not measured).
+        """
+        pose = self.body_nominal if body2antenna is None else np.asarray(body2antenna, float)
+        sd, sb = self.all_slots()
+        uv, hit, inside, _ = self.predict(pose, sd, sb)
+        with np.errstate(invalid="ignore"):
+            in_area = hit & np.all(np.abs(uv) <= self.half_size_mm[sd], axis=-1)
+        n = len(self.detector_names)
+        front = np.bincount(sd[inside], minlength=n)
+        back = np.bincount(sd[in_area & ~inside], minlength=n)
+        return front, back
 
     def to_config(self) -> dict[str, Any]:
         """The layout as a plain ``[psd]`` section (TOML-ready, docs/config.md).
