@@ -394,9 +394,25 @@ class _Progress:
     def __init__(self, show: bool) -> None:
         self.show = show
 
-    def __call__(self, items: Iterable[T], label: str) -> Iterator[T]:
+    def __call__(self, items: Iterable[T], label: str, *, stream: bool = False) -> Iterator[T]:
         if not self.show:
             yield from items
+            return
+        if stream:  # of unknown length, read as it comes (not listed first): a counter
+            import time
+
+            t0 = time.perf_counter()
+            n = 0
+            for item in items:
+                yield item
+                n += 1
+                click.echo(
+                    f"\r{label}: {n} done, {time.perf_counter() - t0:.1f} s",
+                    file=sys.stderr,
+                    nl=False,
+                )
+            if n:
+                click.echo("", file=sys.stderr)
             return
         seq = list(items)
         with click.progressbar(seq, label=label, file=sys.stderr) as bar:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import click
@@ -21,6 +22,7 @@ from .common import (
     emit_json,
     parse_integers,
     parse_numbers,
+    progress,
     write_toml,
 )
 
@@ -244,19 +246,68 @@ def simulate(config, poses_file, relative, noise_um, dropout, seed, output, plot
             plot_spots(lay, frames, poses[frames.frame], path=plot)
         cols["frame"] = table["frame"][cols["frame"]]
         write_table(output, SPOTS, cols)
+    counts = _spot_counts(lay, poses, cols)
     doc = {
         "output": str(output),
         "frames": len(table),
         "readings": len(cols["frame"]),
-        "lost": int(np.isnan(cols["u_mm"]).sum()),
+        "lost": counts["lost"],
+        "off_detector": counts["off_detector"],
+        "frames_off_detector": counts["frames_off_detector"],
+        "spots_at_nominal": counts["spots_at_nominal"],
         "plot": str(plot) if plot else None,
     }
     if as_json:
         emit_json(doc)
     else:
         click.echo(
-            f"{output}: {doc['readings']} readings for {doc['frames']} frames ({doc['lost']} lost)"
+            f"{output}: {doc['readings']} readings for {doc['frames']} frames; "
+            f"{doc['lost']} lost (dropout), {doc['off_detector']} spots off their detector "
+            f"in {doc['frames_off_detector']} frames"
         )
+    if doc["off_detector"]:
+        hint = (
+            "; are the poses displacements from nominal (give --relative)?"
+            if not relative and counts["frames_off_detector"] == len(table)
+            else ""
+        )
+        click.echo(
+            f"antmet: warning: {doc['off_detector']} of {doc['spots_at_nominal'] * doc['frames']}"
+            f" spots ({doc['spots_at_nominal']} per frame on the detectors at the nominal pose) "
+            f"fell off the active area in {doc['frames_off_detector']} of {doc['frames']} "
+            "frames: those poses lie "
+            "outside the layout's measuring range and frames left with too few spots "
+            f"cannot be solved (keep the poses within the range, or widen it){hint}",
+            err=True,
+        )
+
+
+def _spot_counts(lay, poses: np.ndarray, cols: dict) -> dict[str, int]:
+    """Readings lost to dropout, and spots the pose moved off their detector.
+
+    A spot is off its detector when its (detector, beam) pair lands on the active
+    area at the nominal pose but not at the frame's pose: the pose is outside the
+    measuring range (not a lost reading, which dropout models).
+    """
+    sd, sb = lay.all_slots()
+    _, _, inside, _ = lay.predict(poses, sd, sb)
+    _, _, at_nominal, _ = lay.predict(lay.body_nominal, sd, sb)
+    off = at_nominal[None, :] & ~inside
+    # multiplexed firing writes an aimed beam that missed its detector as a NaN row:
+    # those are off the detector, not lost
+    missed = 0
+    if lay.multiplexed and lay.beam_detectors:
+        index = {n: i for i, n in enumerate(lay.detector_names)}
+        aim = np.array([index.get(n, -1) for n in lay.beam_detectors])
+        aimed = (aim[sb] == sd) & ~lay.imaging[sd]
+        missed = int((aimed[None, :] & ~inside).sum())
+    nan_rows = int(np.isnan(np.asarray(cols["u_mm"], dtype=float)).sum())
+    return {
+        "lost": max(nan_rows - missed, 0),
+        "off_detector": int(off.sum()),
+        "frames_off_detector": int(off.any(1).sum()),
+        "spots_at_nominal": int(at_nominal.sum()),
+    }
 
 
 @psd.command()
@@ -322,7 +373,14 @@ def simulate(config, poses_file, relative, noise_um, dropout, seed, output, plot
 @click.option(
     "--relative",
     is_flag=True,
-    help="The --truth poses are displacements from body_nominal (as simulate --relative).",
+    help="Poses relative to the nominal: the poses written (-o, with their one-sigma) and "
+    "the --truth read are displacements from body_nominal, as psd simulate --relative and "
+    "antmet twin poses take them (default: body2antenna).",
+)
+@click.option(
+    "--report",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Write a self-contained HTML report (metadata, per-DOF table, plots, issues).",
 )
 @click.option("--json", "as_json", is_flag=True)
 def solve(
@@ -338,6 +396,7 @@ def solve(
     plot,
     truth,
     relative,
+    report,
     as_json,
 ):
     """Solve the subreflector pose of every frame in SPOTS.
@@ -347,14 +406,16 @@ def solve(
     """
     from ..io import POSES, SPOTS
     from ..io.tables import TableWriter, iter_table
-    from ..psd import PoseProcessor, PoseResult, RunSummary
+    from ..psd import PoseProcessor, PoseResult, RunSummary, relative_poses
     from ..psd.lm import prefer_compiled
 
     with bad_input_exits():
         if fix and method != "ml":
             raise InputError(f"--fix applies to --method ml only, not {method}")
-        if relative and not truth:
-            raise InputError("--relative applies to --truth: give --truth POSES.csv")
+        if report is not None and report.suffix.lower() not in (".html", ".htm"):
+            raise InputError(f"--report: expected a file ending in .html, got {str(report)!r}")
+        if report is not None and not (report.parent if str(report.parent) else Path(".")).is_dir():
+            raise InputError(f"--report: the folder {str(report.parent)!r} does not exist")
         lay = _layout(config)
         # the compiled kernel is loaded up front when the whole file is worth it,
         # so that every chunk takes the same path (docs/psd.md)
@@ -368,14 +429,21 @@ def solve(
             propagate_sigma=not no_sigma,
         )
         summary = RunSummary()
+        stats = _SigmaStats()
         kept: list[PoseResult] = []
-        keep = bool(plot or truth)
+        keep = bool(plot or truth or report)
+        show = progress(not as_json)
         with TableWriter(output, POSES) if output else _NoWriter() as writer:
             chunks = _spot_chunks(lay, spots, SPOTS, iter_table, chunk_rows)
-            for frames in _read_ahead(chunks):
+            for frames in show(_read_ahead(chunks), "solving (chunks)", stream=True):
                 res = proc.process_all(frames, chunk_frames=chunk)
-                writer.write(res.columns())
+                out = res
+                if relative:
+                    d, c = relative_poses(lay.body_nominal, res.body2antenna, res.covariance_mm_deg)
+                    out = replace(res, body2antenna=d, covariance_mm_deg=c)
+                writer.write(out.columns())
                 summary.add(res)
+                stats.add(out)
                 if keep:
                     kept.append(res)
             if summary.frames == 0:
@@ -391,28 +459,68 @@ def solve(
 
         with bad_input_exits():
             plot.parent.mkdir(parents=True, exist_ok=True)
-            plot_pose_errors(res, true_poses, path=plot)
+            res_plot = res
+            if relative:
+                d, c = relative_poses(lay.body_nominal, res.body2antenna, res.covariance_mm_deg)
+                res_plot = replace(res, body2antenna=d, covariance_mm_deg=c)
+            t_plot = (
+                None
+                if true_poses is None
+                else (relative_poses(lay.body_nominal, true_poses)[0] if relative else true_poses)
+            )
+            plot_pose_errors(res_plot, t_plot, path=plot)
+    if report:
+        from ..report.html import run_metadata
+        from ..report.psd import solve_report
+
+        with bad_input_exits():
+            meta = run_metadata(
+                config,
+                parameters={
+                    "spots": str(spots),
+                    "method": method,
+                    "init": init,
+                    "truth": str(truth) if truth else "(none)",
+                    "poses": "relative to body_nominal" if relative else "body2antenna",
+                },
+            )
+            solve_report(
+                res,
+                meta,
+                truth=true_poses,
+                relative_to=lay.body_nominal if relative else None,
+                path=report,
+            )
     doc_all = summary.as_dict()
     doc = {
         **{k: doc_all.pop(k) for k in ("frames", "method", "statuses")},
         "output": str(output) if output else None,
         "plot": str(plot) if plot else None,
+        "report": str(report) if report else None,
+        "relative": bool(relative),
+        "sigma_ok": stats.as_dict(),
         **doc_all,
     }
     if as_json:
         emit_json(doc)
     else:
+        from ..units import limited
+
         click.echo(
             f"{doc['frames']} frames solved ({method}, sigma {doc['sigma_source']}): "
             + ", ".join(f"{k} {v}" for k, v in doc["statuses"].items())
         )
+        for line in stats.lines(relative):
+            click.echo(f"  {line}")
         if doc["rejected"]:
             click.echo(f"  {len(doc['rejected'])} frame(s) with rejected spots (robust re-solve)")
-        problems = list(doc["problems"].items())
-        for f, m in problems[:10]:
-            click.echo(f"  frame {f}: {m}")
-        if len(problems) > 10:
-            click.echo(f"  ... {len(problems) - 10} more frames with a message (--json lists all)")
+        problems = [f"  frame {f}: {m}" for f, m in doc["problems"].items()]
+        for line in limited(problems, 10, what="more frames with a message (--json lists all)"):
+            click.echo(line if line.startswith("  ") else f"  {line}")
+        if report:
+            click.echo(f"report: {report}")
+    from ..units import length_mm
+
     if true_poses is not None and not relative:
         # a truth table of displacements (simulate --relative) read as absolute poses:
         # the whole body_nominal offset shows up as an "error"
@@ -422,7 +530,8 @@ def solve(
             nom = float(np.linalg.norm(lay.body_nominal[:3]))
             if nom > 0 and abs(off - nom) < 0.1 * nom:
                 doc["warnings"].append(
-                    f"the estimates differ from --truth by {off:.4g} mm, the size of body_nominal: "
+                    f"the estimates differ from --truth by {length_mm(off)}, the size of "
+                    "body_nominal: "
                     "is the truth relative to nominal (give --relative)?"
                 )
     for w in doc["warnings"]:
@@ -433,6 +542,54 @@ def solve(
         first = next(iter(doc["problems"].values()), "")
         click.echo(f"antmet: error: {spots}: every frame is bad input; first: {first}", err=True)
         sys.exit(EXIT_BAD_INPUT)
+
+
+class _SigmaStats:
+    """Mean and largest one-sigma per DOF over the ok frames of a run, chunk by chunk."""
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.total = np.zeros(6)
+        self.largest = np.zeros(6)
+
+    def add(self, res) -> None:
+        ok = (np.asarray(res.status) == "ok") & np.isfinite(res.body2antenna).all(1)
+        if not ok.any():
+            return
+        sig = np.sqrt(np.clip(np.diagonal(res.covariance_mm_deg[ok], axis1=-2, axis2=-1), 0, None))
+        good = np.isfinite(sig).all(1)
+        if not good.any():
+            return
+        self.n += int(good.sum())
+        self.total += sig[good].sum(0)
+        self.largest = np.maximum(self.largest, sig[good].max(0))
+
+    def as_dict(self) -> dict:
+        from ..frames import POSE_FIELDS
+
+        if self.n == 0:
+            return {"frames": 0}
+        mean = self.total / self.n
+        return {
+            "frames": self.n,
+            "mean": dict(zip(POSE_FIELDS, mean.tolist(), strict=True)),
+            "largest": dict(zip(POSE_FIELDS, self.largest.tolist(), strict=True)),
+        }
+
+    def lines(self, relative: bool) -> list[str]:
+        from ..units import POSE_FIELDS, quantity
+
+        if self.n == 0:
+            return []
+        mean = self.total / self.n
+        return [
+            f"one-sigma over the {self.n} ok frames (mean, largest): "
+            + ", ".join(
+                f"{k.split('_')[0]} {quantity(k, m)} ({quantity(k, b)})"
+                for k, m, b in zip(POSE_FIELDS, mean, self.largest, strict=True)
+            )
+            + ("; poses written relative to body_nominal" if relative else "")
+        ]
 
 
 class _NoWriter:
@@ -551,7 +708,12 @@ def _truth_poses(path: Path, frame: np.ndarray) -> np.ndarray:
 @psd.command()
 @click.argument("config", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--pose", "pose_text", required=True, help=POSE_HELP)
-@click.option("--relative", is_flag=True, help="--pose is a displacement from body_nominal.")
+@click.option(
+    "--relative",
+    is_flag=True,
+    help="Poses relative to the nominal: --pose is a displacement from body_nominal and "
+    "the bound is that of the displacement's components (as psd solve --relative writes).",
+)
 @click.option(
     "--noise-um",
     type=Number(0, 1e4, lo_open=True, unit="um"),
@@ -563,7 +725,10 @@ def _truth_poses(path: Path, frame: np.ndarray) -> np.ndarray:
 @click.option("--json", "as_json", is_flag=True)
 def crlb(config, pose_text, relative, noise_um, fix, as_json):
     """Cramer-Rao lower bound of each pose DOF at POSE."""
+    from ..frames import POSE_FIELDS
     from ..psd import crlb as bound
+    from ..psd import relative_poses
+    from ..units import number, quantity
 
     with bad_input_exits():
         lay = _layout(config)
@@ -574,15 +739,37 @@ def crlb(config, pose_text, relative, noise_um, fix, as_json):
             pose = compose(lay.body_nominal, pose)
         b = bound(lay, pose, noise_um=noise_um, fixed=[f for f in fix.split(",") if f])
     doc = b.as_dict()
+    hint = (
+        "Likely cause: too few spots on the detectors at this pose (outside the measuring "
+        "range, or the beams miss the detectors); check --pose"
+        + ("" if relative else " (a displacement from body_nominal needs --relative)")
+    )
+    if all(v is None for v in doc["sigma"].values()):
+        click.echo(f"antmet: error: no pose component is observable: {doc['reason']}. {hint}",
+                   err=True)  # fmt: skip
+        sys.exit(EXIT_BAD_INPUT)
+    doc["relative"] = bool(relative)
+    if relative and doc["status"] == "ok":
+        _, cov = relative_poses(lay.body_nominal, pose[None], np.asarray(b.covariance)[None])
+        sig = np.sqrt(np.clip(np.diag(cov[0]), 0, None))
+        doc["sigma"] = {k: float(v) for k, v in zip(POSE_FIELDS, sig, strict=True)}
     if as_json:
         emit_json(doc)
-        return
+    else:
+        kind = "displacement from body_nominal" if relative else "body2antenna"
+        click.echo(f"one-sigma lower bound ({kind}), {doc['n_spots']} spots:")
+        for k, v in doc["sigma"].items():
+            click.echo(
+                f"  {k.split('_')[0]:3s} " + ("not observable" if v is None else quantity(k, v))
+            )
+        cond = "inf" if doc["condition"] is None else number(doc["condition"])
+        click.echo(f"  condition number {cond} (1: DOFs independent)")
     if doc["status"] != "ok":
-        click.echo(f"  unobservable: {doc['reason']}")
-    for k, v in doc["sigma"].items():
-        click.echo(f"  sigma {k:7s} " + ("unobservable" if v is None else f"{v:.3e}"))
-    cond = "inf" if doc["condition"] is None else f"{doc['condition']:.3g}"
-    click.echo(f"  condition {cond}, spots {doc['n_spots']}")
+        click.echo(
+            f"antmet: warning: not observable at this pose: {doc['reason']}. {hint}, or hold "
+            "those components with --fix",
+            err=True,
+        )
 
 
 @psd.command()

@@ -15,6 +15,7 @@ from numpy.typing import ArrayLike
 
 from ..errors import ShapeError
 from ..frames import POSE_FIELDS
+from ..units import axis_label, scale_for, unit_of
 from ._figures import new_figure, save_figure
 
 if TYPE_CHECKING:
@@ -22,9 +23,7 @@ if TYPE_CHECKING:
 
     from ..psd import Layout, PoseResult, SpotFrames
 
-__all__ = ["plot_pose_errors", "plot_spots"]
-
-_ARCSEC_PER_DEG = 3600.0
+__all__ = ["plot_pose_errors", "plot_spots", "solve_report"]
 
 
 def _time_axis(result: PoseResult) -> tuple[np.ndarray, str]:
@@ -79,19 +78,20 @@ def plot_pose_errors(
     axes = fig.subplots(3, 2, sharex=True)
     for k, name in enumerate(POSE_FIELDS):
         ax = axes[k % 3, k // 3]
-        angle = k >= 3
-        scale = _ARCSEC_PER_DEG if (angle and truth is not None) else 1.0
-        unit = ("arcsec" if truth is not None else "deg") if angle else "mm"
+        # one unit per panel, by its largest magnitude (µm or mm, arcsec or deg)
+        big = val[:, k] if truth is None else np.concatenate([val[:, k], sig[:, k]])
+        us = scale_for(unit_of(name), big)
+        unit, scale = us.unit, us.factor
         y, s = val[:, k] * scale, sig[:, k] * scale
         if truth is not None:
             ax.fill_between(t, -s, s, color="tab:blue", alpha=0.25, lw=0, label="+-1 sigma")
             ax.axhline(0.0, color="k", lw=0.5)
             ax.plot(t, y, ".", ms=3, color="tab:red", label="error")
-            ax.set_ylabel(f"{name.split('_')[0]} error ({unit})")
+            ax.set_ylabel(axis_label(f"{name.split('_')[0]} error", unit))
         else:
             ax.fill_between(t, y - s, y + s, color="tab:blue", alpha=0.25, lw=0, label="+-1 sigma")
             ax.plot(t, y, "-", lw=1, color="tab:blue", label="pose")
-            ax.set_ylabel(f"{name.split('_')[0]} ({unit})")
+            ax.set_ylabel(axis_label(name.split("_")[0], unit))
         if k % 3 == 2:
             ax.set_xlabel(t_label)
         if k == 0:
@@ -154,8 +154,8 @@ def plot_spots(
             p = pred[:, sel].reshape(-1, 2)
             ax.plot(p[:, 0], p[:, 1], "+", ms=5, color="tab:red", label="predicted")
         ax.set_title(name)
-        ax.set_xlabel("u (mm)")
-        ax.set_ylabel("v (mm)")
+        ax.set_xlabel(axis_label("u", "mm"))
+        ax.set_ylabel(axis_label("v", "mm"))
         ax.set_aspect("equal", adjustable="datalim")
         if d == 0:
             ax.legend(loc="upper right", fontsize="small")
@@ -163,3 +163,110 @@ def plot_spots(
         ax.set_visible(False)
     fig.suptitle(title or f"spots on the detectors ({len(frames)} frames)")
     return save_figure(fig, path)
+
+
+def solve_report(
+    result: PoseResult,
+    metadata,
+    *,
+    truth: ArrayLike | None = None,
+    relative_to: ArrayLike | None = None,
+    path: str | Path | None = None,
+):
+    """The self-contained HTML report of ``antmet psd solve --report``.
+
+    Run metadata, the frames per status, a per-DOF table in engineering units
+    (mean pose, mean and largest one-sigma over the ``ok`` frames; with ``truth``
+    the bias, RMS and largest error), the pose (error) plots, and the frames with a
+    message or rejected spots as a table with their times.
+
+    Parameters
+    ----------
+    result : PoseResult
+        Every frame of the run (body2antenna, mm and deg).
+    metadata : RunMetadata
+        :func:`.html.run_metadata` of the run.
+    truth : array_like, shape (F, 6), optional
+        True body2antenna per frame (mm, deg).
+    relative_to : array_like, shape (6,), optional
+        ``body_nominal``: the table shows displacements from it (as ``--relative``).
+    path : str or Path, optional
+        Write the page there.
+
+    Returns
+    -------
+    Page
+    """
+    from ..psd import relative_poses
+    from ..units import POSE_FIELDS as FIELDS
+    from ..units import quantity
+    from .html import Page
+
+    est = np.asarray(result.body2antenna, dtype=float)
+    cov = np.asarray(result.covariance_mm_deg, dtype=float)
+    tr = None if truth is None else np.asarray(truth, dtype=float)
+    if relative_to is not None:
+        est, cov = relative_poses(relative_to, est, cov)
+        if tr is not None:
+            tr, _ = relative_poses(relative_to, tr)
+    sig = np.sqrt(np.clip(np.diagonal(cov, axis1=-2, axis2=-1), 0, None))
+    ok = (np.asarray(result.status) == "ok") & np.isfinite(est).all(1)
+    kind = "displacement from body_nominal" if relative_to is not None else "body2antenna"
+    page = Page(f"PSD subreflector pose: {len(est)} frames ({result.method})", metadata)
+    page.heading("Frames per status")
+    page.table(["status", "frames"], [[k, str(v)] for k, v in result.status_counts().items()])
+    page.heading(f"Pose per DOF ({kind}; over the {int(ok.sum())} ok frames)")
+    headers = ["DOF", "mean", "mean one-sigma", "largest one-sigma"]
+    if tr is not None:
+        headers += ["bias (estimate - truth)", "RMS error", "largest |error|"]
+    rows = []
+    for k, name in enumerate(FIELDS):
+        v, s_ = est[ok, k], sig[ok, k]
+        row = [name.split("_")[0]]
+        if not ok.any():
+            rows.append(row + ["-"] * (len(headers) - 1))
+            continue
+        row += [quantity(name, v.mean()), quantity(name, s_.mean()), quantity(name, s_.max())]
+        if tr is not None:
+            e = v - tr[ok, k]
+            if k >= 3:
+                e = (e + 180.0) % 360.0 - 180.0
+            row += [
+                quantity(name, e.mean()),
+                quantity(name, float(np.sqrt(np.mean(e**2)))),
+                quantity(name, float(np.abs(e).max())),
+            ]
+        rows.append(row)
+    page.table(headers, rows)
+    page.paragraph(
+        "One-sigma from the solver's covariance (" + result.sigma_source + "); "
+        "angles in arcsec below 0.1 deg; files keep full precision.",
+        note=True,
+    )
+    if est.shape[0]:
+        page.heading("Pose against time" if tr is None else "Pose error against time")
+        res_plot = result
+        if relative_to is not None:
+            from dataclasses import replace
+
+            res_plot = replace(result, body2antenna=est, covariance_mm_deg=cov)
+        page.figure(plot_pose_errors(res_plot, tr), "one-sigma band from the covariance")
+    issues = []
+    msg = result.message if result.message is not None else np.full(len(est), "", object)
+    rej = result.rejected if result.rejected is not None else np.full(len(est), "", object)
+    t = np.asarray(result.t_s, dtype=float)
+    for i in range(len(est)):
+        if rej[i]:
+            issues.append(
+                {"t_s": float(t[i]), "frame": int(result.frame[i]), "kind": "rejected spots",
+                 "detail": f"{rej[i]} (robust re-solve; status {result.status[i]})"}
+            )  # fmt: skip
+        elif msg[i]:
+            issues.append(
+                {"t_s": float(t[i]), "frame": int(result.frame[i]),
+                 "kind": str(result.status[i]), "detail": str(msg[i])}
+            )  # fmt: skip
+    page.issues(issues, columns=(("t_s", "time (s)"), ("frame", "frame"), ("kind", "kind")))
+    if path is not None:
+        page.write(path)
+    return page
