@@ -737,7 +737,8 @@ def crlb(config, pose_text, relative, noise_um, fix, as_json):
             from ..frames import compose
 
             pose = compose(lay.body_nominal, pose)
-        b = bound(lay, pose, noise_um=noise_um, fixed=[f for f in fix.split(",") if f])
+        fixed = [f for f in fix.split(",") if f]
+        b = bound(lay, pose, noise_um=noise_um, fixed=fixed)
     doc = b.as_dict()
     hint = (
         "Likely cause: too few spots on the detectors at this pose (outside the measuring "
@@ -759,9 +760,8 @@ def crlb(config, pose_text, relative, noise_um, fix, as_json):
         kind = "displacement from body_nominal" if relative else "body2antenna"
         click.echo(f"one-sigma lower bound ({kind}), {doc['n_spots']} spots:")
         for k, v in doc["sigma"].items():
-            click.echo(
-                f"  {k.split('_')[0]:3s} " + ("not observable" if v is None else quantity(k, v))
-            )
+            text = "not observable" if v is None else quantity(k, v)
+            click.echo(f"  {k.split('_')[0]:3s} " + ("held fixed (--fix)" if k in fixed else text))
         cond = "inf" if doc["condition"] is None else number(doc["condition"])
         click.echo(f"  condition number {cond} (1: DOFs independent)")
     if doc["status"] != "ok":
@@ -784,6 +784,14 @@ def crlb(config, pose_text, relative, noise_um, fix, as_json):
 )
 @click.option(
     "--noise-um", type=Number(0, 1e4, lo_open=True, unit="um"), default=1.0, show_default=True
+)
+@click.option(
+    "--resolution-um",
+    type=Number(0, 1e4, unit="um"),
+    default=1.0,
+    show_default=True,
+    help="The PSDs' read-out resolution (its q^2/12 adds to the noise, as in the solvers; "
+    "written to the layout). 0: no quantisation.",
 )
 @click.option(
     "--detector-mm", type=Number(0, 1e3, lo_open=True, unit="mm"), default=10.0, show_default=True
@@ -848,6 +856,7 @@ def design(
     range_mm,
     range_deg,
     noise_um,
+    resolution_um,
     detector_mm,
     detectors,
     mount_radius_mm,
@@ -876,6 +885,7 @@ def design(
             range_mm=range_mm,
             range_deg=range_deg,
             noise_um=noise_um,
+            resolution_um=resolution_um,
             detector_size_mm=detector_mm,
             n_detectors=counts,
             mount_radius_mm=mount_radius_mm,
@@ -892,7 +902,7 @@ def design(
                 f"--spot-radius-mm {spot_radius_mm}: leaves no usable area on a "
                 f"{detector_mm} mm detector"
             )
-        res = design_array(spec)
+        res = design_array(spec, progress=progress(not as_json))
     if output and res.layout is not None and res.met:
         write_toml(
             output,
@@ -903,29 +913,30 @@ def design(
             },
             header="PSD laser array from antmet psd design",
         )
-    doc = {**res.as_dict(), "output": str(output) if output else None}
+    targets = {
+        "sigma_mm": target_mm,
+        "sigma_deg": target_deg,
+        "covered_fraction": 1.0,
+        "min_spots_per_detector": spec.min_beams,
+        "pose_rate_hz": pose_rate_hz,
+        "plan_misses": 0,
+    }
+    doc = {**res.as_dict(), "targets": targets, "output": str(output) if output else None}
     c = doc["chosen"]
+    default_samples = DesignSpec().n_samples
+    if samples < default_samples:
+        click.echo(
+            f"antmet: warning: --samples {samples}: the claim is checked at {samples + 1} poses "
+            f"only (default {default_samples + 1}); a worst case between them is less likely "
+            "to be found, so the claim is weaker (use the default for a design to build)",
+            err=True,
+        )
     if as_json:
         emit_json(doc)
     elif c is None:
         click.echo("no layout covers the range with the given hardware")
     else:
-        click.echo(
-            f"{'meets' if doc['met'] else 'does NOT meet'} the target: {c['n_detectors']} "
-            f"detectors, {c['beams']} beams, inclination {c['inclination_deg']} deg, "
-            f">= {c['min_spots_per_detector']} spots per detector ({c['spot_radius_mm']} mm "
-            f"inside the edge) at {c['samples']} poses"
-        )
-        click.echo(
-            f"  covered {100 * c['covered_fraction']:.2f} % of the range; worst sigma: "
-            + ", ".join(f"{k}={v:.2e}" for k, v in c["worst_sigma"].items())
-        )
-        click.echo(
-            f"  firing planned from the previous pose: <= {c['readings_per_psd_per_pose']} "
-            f"readings per PSD per pose (mean {c['mean_readings_per_psd_per_pose']:.1f}), "
-            f"{c['plan_misses']} misses; {c['pose_rate_hz']:.0f} poses/s at "
-            f"{c['psd_reading_rate_hz']:.0f} readings/s (required {c['required_pose_rate_hz']:.0f})"
-        )
+        _print_design(c, targets, spec)
     if not doc["met"]:
         from .common import exit_refused
 
@@ -937,6 +948,63 @@ def design(
             )
             + (f"; {output} not written" if output else "")
         )
+
+
+def _print_design(c: dict, targets: dict, spec) -> None:
+    """The chosen layout with every target next to what it achieved."""
+    from ..units import POSE_FIELDS, angle_deg, length_mm, number, quantity
+
+    def mark(ok: bool) -> str:
+        return "ok" if ok else "NOT MET"
+
+    click.echo(
+        f"{'meets' if c['meets_target'] else 'does NOT meet'} the targets: {c['n_detectors']} "
+        f"detectors, {c['beams']} beams, inclination {angle_deg(c['inclination_deg'])}; "
+        f"checked at {c['samples']} poses (the 64 corners of the range, "
+        f"{max(c['samples'] - 65, 0)} random inner ones and the nominal pose)"
+    )
+    click.echo(
+        f"  range ± {length_mm(spec.range_mm)} and ± {angle_deg(spec.range_deg)} at "
+        f"{length_mm(spec.distance_mm)}; noise {length_mm(spec.noise_um * 1e-3)}, resolution "
+        f"{length_mm(spec.resolution_um * 1e-3)}; spots counted "
+        f"{length_mm(c['spot_radius_mm'])} inside the edge"
+    )
+    click.echo(f"  {'':28s} {'target':>16s} {'achieved':>16s}")
+    for k in POSE_FIELDS:
+        t = targets["sigma_mm"] if k.endswith("_mm") else targets["sigma_deg"]
+        v = c["worst_sigma"][k]
+        click.echo(
+            f"  {'worst one-sigma ' + k.split('_')[0]:28s} {'<= ' + quantity(k, t):>16s} "
+            f"{quantity(k, v):>16s}  {mark(v <= t)}"
+        )
+    rows = [
+        (
+            "range covered",
+            "100 %",
+            f"{number(100 * c['covered_fraction'])} %",
+            c["covered_fraction"] >= 1.0,
+        ),
+        (
+            "spots per detector (fewest)",
+            f">= {targets['min_spots_per_detector']}",
+            str(c["min_spots_per_detector"]),
+            c["min_spots_per_detector"] >= targets["min_spots_per_detector"],
+        ),
+        (
+            "pose rate",
+            f">= {number(c['required_pose_rate_hz'])} Hz",
+            f"{number(c['pose_rate_hz'])} Hz",
+            c["pose_rate_hz"] >= c["required_pose_rate_hz"],
+        ),
+        ("firing-plan misses", "0", str(c["plan_misses"]), c["plan_misses"] == 0),
+    ]
+    for name, t, v, ok in rows:
+        click.echo(f"  {name:28s} {t:>16s} {v:>16s}  {mark(ok)}")
+    click.echo(
+        f"  firing planned from the previous pose: <= {c['readings_per_psd_per_pose']} readings "
+        f"per PSD per pose (mean {number(c['mean_readings_per_psd_per_pose'])}) at "
+        f"{number(c['psd_reading_rate_hz'])} readings/s"
+    )
 
 
 @psd.command()

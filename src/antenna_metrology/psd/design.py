@@ -69,6 +69,10 @@ class DesignSpec:
         The motion range to cover: +- per translation (mm) and rotation (deg).
     noise_um : float
         Spot noise per coordinate (um).
+    resolution_um : float
+        The detectors' read-out resolution (um, >= 0; 0: no quantisation). The bound
+        uses ``noise_um`` with the resolution's ``q^2 / 12``, as the solvers do, and the
+        designed layout carries it.
     detector_size_mm : float
         Side of the square active area (mm).
     n_detectors : tuple of int
@@ -105,6 +109,7 @@ class DesignSpec:
     range_mm: float = 5.0
     range_deg: float = 0.1
     noise_um: float = 1.0
+    resolution_um: float = 0.0
     detector_size_mm: float = 10.0
     n_detectors: tuple[int, ...] = (3, 4, 6)
     mount_radius_mm: float = 600.0
@@ -238,8 +243,8 @@ def build_layout(
     Returns
     -------
     Layout
-        Noise ``spec.noise_um``, no quantisation, ``body_nominal`` at
-        ``z = spec.distance_mm``.
+        Noise ``spec.noise_um``, resolution ``spec.resolution_um``, ``body_nominal``
+        at ``z = spec.distance_mm``.
     """
     usable = spec.detector_size_mm - 2.0 * spec.spot_radius_mm
     pitch = usable / 2.0 * _PITCH_FRACTION if pitch_mm is None else pitch_mm
@@ -273,7 +278,7 @@ def build_layout(
         mounts=np.array(mounts),
         half_size_mm=np.full((n_det, 2), spec.detector_size_mm / 2.0),
         noise_mm=np.full(n_det, spec.noise_um * 1e-3),
-        resolution_mm=np.zeros(n_det),
+        resolution_mm=np.full(n_det, spec.resolution_um * 1e-3),
         imaging=np.zeros(n_det, dtype=bool),
         body_nominal=np.array([0.0, 0.0, spec.distance_mm, 0.0, 0.0, 0.0]),
         multiplexed=True,
@@ -317,6 +322,8 @@ def evaluate_layout(lay: Layout, spec: DesignSpec) -> LayoutEvaluation:
     """
     deltas = _range_samples(spec)
     poses = compose(lay.body_nominal, deltas)
+    # the solvers' noise: the spot noise with the resolution's quantisation q^2 / 12
+    noise_um = float(np.hypot(spec.noise_um, spec.resolution_um / np.sqrt(12.0)))
     sd, sb = _own_slots(lay)
     n_det = len(lay.detector_names)
     target = np.array([spec.target_sigma_mm] * 3 + [spec.target_sigma_deg] * 3)
@@ -345,7 +352,7 @@ def evaluate_layout(lay: Layout, spec: DesignSpec) -> LayoutEvaluation:
             usable = inside & np.all(np.abs(uv) <= margin, axis=-1)
         per_det = np.stack([usable[:, sd == d].sum(1) for d in range(n_det)], 1)
         min_spots = min(min_spots, int(per_det.min()))
-        bound = crlb(lay, p, noise_um=spec.noise_um, slots=(sd, sb), _observed=usable)
+        bound = crlb(lay, p, noise_um=noise_um, slots=(sd, sb), _observed=usable)
         sig = bound.sigma
         ok = (per_det >= spec.min_beams).all(1) & np.all(sig <= target, axis=1)
         covered += int(ok.sum())
@@ -392,7 +399,7 @@ def evaluate_layout(lay: Layout, spec: DesignSpec) -> LayoutEvaluation:
     )
 
 
-def design_array(spec: DesignSpec | None = None) -> DesignResult:
+def design_array(spec: DesignSpec | None = None, *, progress=None) -> DesignResult:
     """Search detector count and inclination for a laser array covering the range.
 
     The first layout (fewest detectors at the smallest inclination) that meets
@@ -405,6 +412,8 @@ def design_array(spec: DesignSpec | None = None) -> DesignResult:
     spec : DesignSpec, optional
         Default: the issue's target (+-5 mm / +-0.1 deg at 6 m, 1 um noise,
         10 x 10 mm detectors, 0.005 mm / 0.0005 deg).
+    progress : callable, optional
+        ``progress(iterable, label)`` wrapping the candidates (a progress bar).
 
     Returns
     -------
@@ -413,21 +422,27 @@ def design_array(spec: DesignSpec | None = None) -> DesignResult:
     spec = DesignSpec() if spec is None else spec
     tried: list[LayoutEvaluation] = []
     best = None
-    for alpha in sorted(a for a in spec.inclinations_deg if a <= spec.max_inclination_deg):
-        for n_det in sorted(spec.n_detectors):
-            lay = build_layout(spec, n_det, alpha)
-            ev = evaluate_layout(lay, spec)
-            ev.inclination_deg, ev.n_detectors = alpha, n_det
-            tried.append(ev)
-            score = max(
-                ev.worst_sigma[k]
-                / (spec.target_sigma_mm if k.endswith("_mm") else spec.target_sigma_deg)
-                for k in POSE_FIELDS
-            )
-            if ev.coverage_ok and (best is None or score < best[0]):
-                best = (score, ev, lay)
-            if ev.meets_target:
-                return DesignResult(met=True, chosen=ev, tried=tried, layout=lay)
+    candidates = [
+        (alpha, n_det)
+        for alpha in sorted(a for a in spec.inclinations_deg if a <= spec.max_inclination_deg)
+        for n_det in sorted(spec.n_detectors)
+    ]
+    if progress is not None:
+        candidates = progress(candidates, "layouts")
+    for alpha, n_det in candidates:
+        lay = build_layout(spec, n_det, alpha)
+        ev = evaluate_layout(lay, spec)
+        ev.inclination_deg, ev.n_detectors = alpha, n_det
+        tried.append(ev)
+        score = max(
+            ev.worst_sigma[k]
+            / (spec.target_sigma_mm if k.endswith("_mm") else spec.target_sigma_deg)
+            for k in POSE_FIELDS
+        )
+        if ev.coverage_ok and (best is None or score < best[0]):
+            best = (score, ev, lay)
+        if ev.meets_target:
+            return DesignResult(met=True, chosen=ev, tried=tried, layout=lay)
     if best is None:
         return DesignResult(met=False, chosen=None, tried=tried, layout=None)
     return DesignResult(met=False, chosen=best[1], tried=tried, layout=best[2])
