@@ -50,7 +50,16 @@ def _simulate(run, cfg, tmp_path, *extra):
 def test_simulate_solve_round_trip(run, cfg, tmp_path, telescope):
     spots, sim = _simulate(run, cfg, tmp_path)
     # telescope-110m: 4 detectors see 3 beams each at these poses, exact spots
-    assert sim == {"output": str(spots), "frames": 2, "readings": 24, "lost": 0, "plot": None}
+    assert sim == {
+        "output": str(spots),
+        "frames": 2,
+        "readings": 24,
+        "lost": 0,
+        "off_detector": 0,
+        "frames_off_detector": 0,
+        "spots_at_nominal": 12,
+        "plot": None,
+    }
     out = tmp_path / "out.csv"
     r = run("psd", "solve", cfg / "telescope-110m.toml", spots, "-o", out, "--json")
     doc = json.loads(r.output)
@@ -133,7 +142,9 @@ def test_fit_beams_writes_loadable_fragment(run, tmp_path):
     cal.write_text("\n".join(rows) + "\n")
     frag = tmp_path / "beams.toml"
     r = run("psd", "fit-beams", cal, "-o", frag, "--json", "--upstream-mm", "100")
-    doc = json.loads(r.output)
+    doc = json.loads(r.stdout)
+    # without --config the beams' detectors are unknown: said on stderr
+    assert "has no 'detector' keys" in r.stderr and "--config" in r.stderr
     assert doc["method"] == "tls"
     for name, d in (("l1", [0.01, -0.02, 1.0]), ("l2", [0.03, 0.0, 1.0])):
         b = doc["beams"][name]
@@ -153,7 +164,9 @@ def test_design_writes_valid_config(run, tmp_path):
     out = tmp_path / "array.toml"
     # fewer samples than the default 10 064 to keep the test short
     r = run("psd", "design", "--detectors", "4", "--samples", "2000", "-o", out, "--json")
-    doc = json.loads(r.output)
+    doc = json.loads(r.stdout)
+    # fewer samples than the default weaken the claim: said, not silent
+    assert "--samples 2000: the claim is checked at 2001 poses only" in r.stderr
     assert doc["met"] is True and doc["output"] == str(out)
     c = doc["chosen"]
     # docs/psd.md: 4 detectors, 196 beams at 5 deg; 2 deg was tried first and missed
@@ -191,8 +204,12 @@ def test_plots_create_their_folder_and_truth_relative(run, cfg, tmp_path):
     # the same relative truth without --relative: the whole 6 m offset reads as an error
     r = run("psd", "solve", cfg / "telescope-110m.toml", spots, "--truth", truth)
     assert "is the truth relative to nominal (give --relative)?" in r.stderr
-    r = run("psd", "solve", cfg / "telescope-110m.toml", spots, "--relative", code=2)
-    assert "--relative applies to --truth" in r.stderr
+    # --relative alone: the written poses are displacements (simulate's input back)
+    out = tmp_path / "rel.csv"
+    run("psd", "solve", cfg / "telescope-110m.toml", spots, "--relative", "-o", out)
+    got = np.array([[float(r[k]) for k in POSE_FIELDS] for r in _read_csv(out)])
+    # exact spots: the displacements to the solver's round-off (observed ~1e-9)
+    np.testing.assert_allclose(got, DISPLACEMENTS, atol=1e-7)
 
 
 def test_header_only_files_exit_2(run, cfg, tmp_path):
@@ -236,9 +253,12 @@ def test_crlb_relative_and_unobservable(run, cfg, telescope):
     nominal = ",".join(str(v) for v in telescope.body_nominal)
     b = json.loads(run("psd", "crlb", cfg / "telescope-110m.toml", "--pose", nominal,
                        "--json").output)  # fmt: skip
+    # body_nominal does not rotate: the displacement's bound is the absolute one
+    assert a.pop("relative") is True and b.pop("relative") is False
     assert a == b and a["status"] == "ok"
-    r = run("psd", "crlb", cfg / "telescope-110m.toml", "--pose", "100,0,6000,0,0,0")
-    assert "unobservable" in r.output
+    # 100 mm off: no spot on any detector, nothing observable -> exit 2 with the reason
+    r = run("psd", "crlb", cfg / "telescope-110m.toml", "--pose", "100,0,6000,0,0,0", code=2)
+    assert "no pose component is observable: 0 spot(s)" in r.stderr
 
 
 def test_every_frame_bad_input_exits_2(run, tmp_path):

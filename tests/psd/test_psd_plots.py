@@ -48,16 +48,22 @@ def test_pose_plot(run, tmp_path, with_truth):
     assert path.stat().st_size > 10_000 and path.read_bytes()[:4] == b"\x89PNG"
     assert len(fig.axes) == 6
     _labels_have_units(fig)
-    labels = " ".join(ax.get_ylabel() for ax in fig.axes)
-    assert ("arcsec" in labels) == with_truth and "mm" in labels
-    # the plotted values are the errors (mm, arcsec) or the poses
+    labels = [ax.get_ylabel() for ax in fig.axes]
+    # one unit per panel by its magnitude (units.py): the errors are sub-mm and
+    # sub-0.1 deg (µm, arcsec); the pose itself is z ~ 6000 mm, the others small
+    # (rx, rz ~ 0.005 deg -> arcsec, x ~ 0.2 mm -> µm)
+    if with_truth:
+        assert labels[0] == "x error (µm)" and labels[5] == "rz error (arcsec)"
+    else:
+        assert labels[0] == "x (µm)" and labels[4] == "z (mm)" and labels[5] == "rz (arcsec)"
+    # the plotted values are the errors or the poses, in the label's unit
     ax_x, ax_rz = fig.axes[0], fig.axes[5]
     y = ax_x.lines[-1].get_ydata()
     want = res.body2antenna[:, 0] - truth[:, 0] if with_truth else res.body2antenna[:, 0]
-    np.testing.assert_allclose(y, want)
+    np.testing.assert_allclose(y, want * 1e3)  # mm -> µm
     y = ax_rz.lines[-1].get_ydata()
-    want = (res.body2antenna[:, 5] - truth[:, 5]) * 3600 if with_truth else res.body2antenna[:, 5]
-    np.testing.assert_allclose(y, want)
+    want = res.body2antenna[:, 5] - truth[:, 5] if with_truth else res.body2antenna[:, 5]
+    np.testing.assert_allclose(y, want * 3600)  # deg -> arcsec
 
 
 def test_spots_plot(telescope, run, tmp_path):

@@ -1013,26 +1013,31 @@ def _print_design(c: dict, targets: dict, spec) -> None:
 def validate(repeats, as_json):
     """Reproduce the paper's Table 2 simulation and its 41-position experiment."""
     from ..twin.psd_validation import experiment_protocol, table2_case
+    from ..units import angle_deg, length_mm, quantity
 
-    doc = {
-        "table2": table2_case().as_dict(),
-        "experiment": experiment_protocol(repeats=repeats).as_dict(),
-    }
+    show = progress(not as_json)
+    with show.stage("Table 2 case"):
+        t2 = table2_case().as_dict()
+    with show.stage(f"experiment ({repeats} repeats)"):
+        ex = experiment_protocol(repeats=repeats).as_dict()
+    doc = {"table2": t2, "experiment": ex}
     if as_json:
         emit_json(doc)
         return
     t = doc["table2"]
-    click.echo("Table 2 (exact spots):")
+    click.echo("Table 2 (exact spots): largest error of each method against the truth")
     for m in ("paper", "rigid", "ml"):
         e = t[m]["error"]
         click.echo(
-            f"  {m:6s} {t[m]['status']:10s} max error "
-            f"{max(abs(e[k]) for k in ('x_mm', 'y_mm', 'z_mm')):.2e} mm, "
-            f"{max(abs(e[k]) for k in ('rx_deg', 'ry_deg', 'rz_deg')):.2e} deg, "
+            f"  {m:6s} {t[m]['status']:10s} translation "
+            f"{length_mm(max(abs(e[k]) for k in ('x_mm', 'y_mm', 'z_mm')))}, rotation "
+            f"{angle_deg(max(abs(e[k]) for k in ('rx_deg', 'ry_deg', 'rz_deg')))}, "
             f"{len(t[m]['alternatives'])} other solutions"
         )
-    click.echo(f"Experiment ({repeats} repeats, 1 um noise), RMS over the last 10 positions:")
+    click.echo(f"Experiment ({repeats} repeats, 1 µm noise), RMS error over the last 10 positions:")
     for k, v in doc["experiment"].items():
         if isinstance(v, dict) and "rms" in v:
             r = v["rms"]
-            click.echo(f"  {k:26s} " + " ".join(f"{n}={r[n]:.2e}" for n in r))
+            click.echo(
+                f"  {k:26s} " + ", ".join(f"{n.split('_')[0]} {quantity(n, r[n])}" for n in r)
+            )

@@ -110,8 +110,8 @@ def unit_direction(
     return s / np.sqrt(float(s @ s))
 
 
-#: central-difference steps (mm, deg) of :func:`relative_poses`' covariance Jacobian
-_REL_STEPS = np.array([1e-4] * 3 + [1e-5] * 3)
+#: central-difference steps (deg) of :func:`relative_poses`' angle Jacobian (index 3-5)
+_REL_STEPS = np.array([0.0] * 3 + [1e-5] * 3)
 
 
 def relative_poses(
@@ -131,8 +131,8 @@ def relative_poses(
         Body poses (mm, deg); NaN rows stay NaN.
     covariance : array_like, shape (N, 6, 6), optional
         Their covariance in (mm, deg); propagated to first order through the
-        displacement (central differences; exact for the translations, which
-        only turn by the nominal rotation).
+        displacement (exact for the translations, which only turn by the nominal
+        rotation; central differences for the angles unless the nominal pose has none).
 
     Returns
     -------
@@ -152,10 +152,18 @@ def relative_poses(
     c = np.asarray(covariance, dtype=float)
     if c.shape != (p.shape[0], 6, 6):
         raise ShapeError(f"relative_poses: expected covariance (N, 6, 6), got {c.shape}")
-    e = np.eye(6) * _REL_STEPS
-    x = np.concatenate([p[:, None, :] + e, p[:, None, :] - e], axis=1)  # (N, 12, 6)
-    y = pose_difference(n0, x)
-    jac = np.swapaxes((y[:, :6] - y[:, 6:]) / (2.0 * _REL_STEPS)[:, None], 1, 2)  # (N, 6, 6)
+    # the translation turns by the nominal rotation (exact, R_n^T) and does not depend on
+    # the angles; the angles do not depend on the translation; angles by central
+    # differences, or exactly the identity when the nominal pose does not rotate
+    jac = np.zeros((p.shape[0], 6, 6))
+    jac[:, :3, :3] = rotation_from_euler_deg(n0[3:]).T
+    if np.any(n0[3:]):
+        e = np.eye(6)[3:] * _REL_STEPS
+        x = np.concatenate([p[:, None, :] + e, p[:, None, :] - e], axis=1)  # (N, 6, 6)
+        y = pose_difference(n0, x)[..., 3:]
+        jac[:, 3:, 3:] = np.swapaxes((y[:, :3] - y[:, 3:]) / (2.0 * _REL_STEPS[3:])[:, None], 1, 2)
+    else:
+        jac[:, 3:, 3:] = np.eye(3)
     return d, jac @ c @ np.swapaxes(jac, 1, 2)
 
 

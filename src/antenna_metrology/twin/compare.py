@@ -25,6 +25,7 @@ import numpy as np
 from ..errors import InputError
 from ..frames import POSE_FIELDS, compose, pose_difference
 from ..results import Result
+from ..units import scale_for
 
 __all__ = ["DofComparison", "PoseComparison", "compare_poses"]
 
@@ -87,20 +88,16 @@ class PoseComparison(Result):
         head = f"{'':3} {'bias':>15} {'rms':>15} {'max':>15} {'sigma':>15} {'coverage':>13}"
         lines.append(head)
         for d in self.dofs:
-            # one unit per row, by its largest number: µm or mm, arcsec or deg
-            big = np.nanmax(np.abs([d.bias, d.rms, d.max_abs, d.mean_sigma, 0.0]))
-            if d.unit == "um":
-                f, u = (1e-3, "mm") if big >= 1000 else (1.0, "µm")
-            else:
-                f, u = (1 / 3600, "deg") if big >= 3600 else (1.0, "arcsec")
+            # one unit per row, by its largest number (antenna_metrology.units)
+            us = scale_for(d.unit, [d.bias, d.rms, d.max_abs, d.mean_sigma])
             cov = (
                 "-"
                 if not np.isfinite(d.coverage)
                 else f"{100 * d.coverage:.1f}±{100 * d.coverage_se:.1f} %"
             )
 
-            def q(v: float, f: float = f, u: str = u) -> str:
-                return "-" if not np.isfinite(v) else f"{v * f:.4g} {u}"
+            def q(v: float, us=us) -> str:
+                return "-" if not np.isfinite(v) else us(v)
 
             lines.append(
                 f"{d.name.split('_')[0]:3} {q(d.bias):>15} {q(d.rms):>15} {q(d.max_abs):>15} "
