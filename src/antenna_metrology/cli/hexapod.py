@@ -63,40 +63,37 @@ def ik(config, pose_text, relative, as_json):
         _print_ik(cmd, doc)
     if not cmd.ok:
         worst = max(cmd.violations, key=lambda v: v.excess, default=None)
-        what = (
-            f"worst: strut L{worst.strut + 1} {worst.limit} by {_excess(worst)}"
-            if worst is not None
-            else "not finite"
-        )
+        what = f"worst: {worst.text()}" if worst is not None else "not finite"
         exit_refused(
             f"pose out-of-range ({len(cmd.violations)} limit violation(s), {what}); "
             "no lengths commanded"
         )
 
 
-def _excess(v) -> str:
-    """A violation's excess with its unit (the limit's name ends in it); struts are
-    named L1..L6 on screen as in --lengths (the JSON keeps the index 0-5)."""
-    unit = "mm" if v.limit.endswith("_mm") else "deg" if v.limit.endswith("_deg") else ""
-    return f"{v.excess:.4g} {unit}".rstrip()
-
-
 def _print_ik(cmd, doc) -> None:
+    from ..units import length_mm, limited, number, pose, strut_names
+
     cond = doc["condition"]
     click.echo(
-        f"status {doc['status']}, condition "
-        + (f"{cond:.3g}" if cond is not None else "not finite (degenerate strut)")
+        f"status {doc['status']}, condition number "
+        + (number(cond) if cond is not None else "not finite (degenerate strut)")
         + (" (near a singularity)" if doc["near_singular"] else "")
     )
     if cmd.ok:
-        click.echo("lengths_mm " + ", ".join(f"{v:.6f}" for v in cmd.requested_lengths_mm))
+        click.echo(f"  {'strut':5s} {'length':>14s} {'change from nominal':>20s}")
+        for name, ln, dl in zip(
+            strut_names(), cmd.requested_lengths_mm, cmd.delta_lengths_mm, strict=True
+        ):
+            # the length to 7 digits (a commanded length: 0.1 µm of a metre strut shows);
+            # the change in its own unit
+            click.echo(f"  {name:5s} {length_mm(ln, digits=7):>14s} {length_mm(dl):>20s}")
     else:
-        for v in cmd.violations:
-            click.echo(f"  strut L{v.strut + 1}: {v.limit} exceeded by {_excess(v)}")
+        for line in limited([f"  {v.text()}" for v in cmd.violations], 10, what="more violations"):
+            click.echo(line if line.startswith("  ") else f"  {line}")
         near = doc["nearest_reachable"]
         click.echo(
-            f"  nearest reachable on the way: fraction {near['fraction']:.4f}, pose "
-            + ", ".join(f"{k}={v:.6f}" for k, v in near["pose"].items())
+            f"  nearest reachable on the way: {number(100 * near['fraction'])} % of the way, "
+            "pose " + pose(list(near["pose"].values()))
         )
 
 
@@ -117,15 +114,28 @@ def fk(config, lengths_text, as_json):
     if as_json:
         emit_json(doc)
     else:
+        from ..frames import pose_difference
+        from ..units import length_mm, pose
+
+        p = np.array(list(doc["pose"].values()), dtype=float)
         click.echo(
             f"status {sol.status} after {sol.iterations} iterations, "
-            f"residual {sol.residual_mm:.2e} mm"
+            f"largest strut-length mismatch {length_mm(sol.residual_mm)}"
         )
-        click.echo("pose " + ", ".join(f"{k}={v:.6f}" for k, v in doc["pose"].items()))
+        click.echo("pose (subreflector2platform): " + pose(p))
+        click.echo(
+            "change from nominal (in the nominal subreflector's axes): "
+            + pose(pose_difference(hx.subreflector2platform_nominal, p))
+        )
+        for v in sol.violations:
+            click.echo(f"  {v.text()}")
     if sol.status == "no-convergence":
+        from ..units import length_mm
+
         exit_refused(
             f"forward kinematics did not converge after {sol.iterations} iterations "
-            f"(residual {sol.residual_mm:.3g} mm): no pose has these strut lengths"
+            f"(strut-length mismatch {length_mm(sol.residual_mm)}): no pose has these strut "
+            "lengths"
         )
     if sol.status != "ok":
         exit_refused(
@@ -157,8 +167,11 @@ def workspace_cmd(config, plot, as_json):
     if as_json:
         emit_json(doc)
         return
+    from ..units import quantity
+
+    click.echo("reachable range of each DOF alone (about the pivot):")
     for k, (lo, hi) in ws.ranges.items():
-        click.echo(f"  {k:7s} {lo:+10.3f} .. {hi:+10.3f}")
+        click.echo(f"  {k.split('_')[0]:3s} {quantity(k, lo):>14s} .. {quantity(k, hi):>14s}")
 
 
 @hexapod.command()
@@ -174,19 +187,31 @@ def workspace_cmd(config, plot, as_json):
     help="Noisy samples per pitch (the noisy run).",
 )
 @click.option("--seed", type=Integer(0), default=0, show_default=True)
+@click.option(
+    "--report",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Write a self-contained HTML report (metadata, residuals, strut lengths L1-L6 "
+    "with the limits, violations, plots).",
+)
 @click.option("--json", "as_json", is_flag=True)
-def compensate(config, pitch, repeats, seed, as_json):
+def compensate(config, pitch, repeats, seed, report, as_json):
     """Closed loop in the twin: sag with elevation, measure, correct, report the residual.
 
     Runs noise-free and with 1 pm / 0.1 K FBG noise (and the PSDs' configured
-    noise when the configuration has [psd]).
+    noise when the configuration has [psd]). Where correcting leaves more error than
+    no correction (at pitch 0 the twin's sag is zero), a note says why.
     """
     from ..config import load_config
     from ..errors import InputError
     from ..twin.closed_loop import closed_loop
+    from .common import progress
     from .fbg import _angles
 
     with bad_input_exits():
+        if report is not None and report.suffix.lower() not in (".html", ".htm"):
+            raise InputError(f"--report: expected a file ending in .html, got {str(report)!r}")
+        if report is not None and not (report.parent if str(report.parent) else Path(".")).is_dir():
+            raise InputError(f"--report: the folder {str(report.parent)!r} does not exist")
         cfg = load_config(config)
         angles = _angles(pitch)
         if angles.size > MAX_PITCHES or np.any((angles < -90.0) | (angles > 180.0)):
@@ -194,32 +219,60 @@ def compensate(config, pitch, repeats, seed, as_json):
                 f"--pitch-deg: expected at most {MAX_PITCHES} pitches within -90..180 deg, "
                 f"got {angles.size} from {angles.min():g} to {angles.max():g} deg ({pitch!r})"
             )
-        runs = {
-            "noise-free": closed_loop(cfg, angles, noise=False, seed=seed).as_dict(),
-            "noisy": closed_loop(cfg, angles, noise=True, repeats=repeats, seed=seed).as_dict(),
-        }
+        results = {}
+        show = progress(not as_json)
+        for label in show(["noise-free", "noisy"], "closed loop"):
+            results[label] = closed_loop(
+                cfg, angles, noise=label == "noisy", repeats=repeats, seed=seed
+            )
+        runs = {k: v.as_dict() for k, v in results.items()}
+        if report is not None:
+            from ..hexapod import Hexapod
+            from ..report.hexapod import compensate_report
+            from ..report.html import run_metadata
+
+            meta = run_metadata(
+                config,
+                parameters={"pitch (deg)": pitch, "repeats (noisy)": repeats, "seed": seed},
+            )
+            compensate_report(results, Hexapod.from_config(cfg.hexapod), meta, path=report)
     if as_json:
         emit_json(runs)
         return
+    _print_compensate(runs, results)
+    if report is not None:
+        click.echo(f"report: {report}")
+
+
+def _print_compensate(runs, results) -> None:
+    from ..units import angle_deg, length_mm, number
+
+    def cell(t_mm, r_arcsec) -> str:
+        return f"{length_mm(t_mm)} / {angle_deg(r_arcsec / 3600.0)}"
+
     chains = [k for k in runs["noise-free"]["rows"][0] if k not in ("pitch_deg", "uncorrected")]
     for label, run in runs.items():
         click.echo(
-            f"{label}: residual subreflector error after correction "
-            "(translation mm / rotation arcsec)"
+            f"{label}: subreflector error (translation / rotation), uncorrected and left "
+            "after each chain's correction ('!': a strut beyond its limits)"
         )
-        click.echo("  pitch   uncorrected        " + "".join(f"{c:>22s}" for c in chains))
+        click.echo(
+            f"  {'pitch':>10s}  {'uncorrected':>26s}" + "".join(f"  {c:>26s}" for c in chains)
+        )
         for row in run["rows"]:
             u = row["uncorrected"]
             line = (
-                f"  {row['pitch_deg']:5.1f}  {u['translation_mm']:8.4f} / "
-                f"{u['rotation_arcsec']:7.1f}"
+                f"  {number(row['pitch_deg']) + ' deg':>10s}  "
+                f"{cell(u['translation_mm'], u['rotation_arcsec']):>26s}"
             )
             for c in chains:
                 r = row[c]
                 line += (
-                    "        not measured  "
+                    f"  {'not measured':>26s}"
                     if r["translation_mm"] is None
-                    else f"   {r['translation_mm']:8.4f} / {r['rotation_arcsec']:7.2f}"
+                    else f"  {cell(r['translation_mm'], r['rotation_arcsec']):>26s}"
                     + ("" if r["in_range"] else " !")
                 )
             click.echo(line)
+        for note in results[label].notes:
+            click.echo(f"  note: {note}")

@@ -462,14 +462,14 @@ class HexapodSection(_Model):
             d = np.linalg.norm(pts[:, None] - pts[None], axis=-1) + np.eye(6)
             if np.any(d < 1e-6):
                 i, j = np.argwhere(d < 1e-6)[0]
-                raise ValueError(f"{key}: joints {i} and {j} coincide")
+                raise ValueError(f"{key}: joints {i + 1} and {j + 1} (of 6) coincide")
         p = transform_points(self.nominal.as_array(), np.asarray(self.platform_joints_mm, float))
         lengths = np.linalg.norm(p - np.asarray(self.base_joints_mm, float), axis=-1)
         lim = self.limits
         for i, length in enumerate(lengths):
             if not lim.strut_min_mm <= length <= lim.strut_max_mm:
                 raise ValueError(
-                    f"strut {i}: nominal length {length:.3f} mm lies outside limits "
+                    f"strut L{i + 1}: nominal length {length:.3f} mm lies outside limits "
                     f"[{lim.strut_min_mm}, {lim.strut_max_mm}] mm"
                 )
         return self

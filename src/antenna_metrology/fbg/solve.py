@@ -1261,6 +1261,7 @@ def solve_readings(
     noise: NoisePropagation | bool | None = True,
     chi2_p_value: float | None = None,
     run_chi2: bool = True,
+    elevation_unit_check: bool = True,
 ) -> PlatformResult:
     """Wavelengths (and temperatures, elevations) straight to the platform.
 
@@ -1290,6 +1291,9 @@ def solve_readings(
         Default the configured ``sensors.chi2_p_value``.
     run_chi2 : bool
         The run test for persistent faults (:func:`solve_platform`).
+    elevation_unit_check : bool
+        :func:`elevation_plausibility`'s "radians?" rule; off for elevations the
+        program computed in degrees (the twin's pitches, 0.1-0.3 deg near the zenith).
 
     Returns
     -------
@@ -1338,6 +1342,7 @@ def solve_readings(
         chi2_p_value=sensors.chi2_p_value if chi2_p_value is None else chi2_p_value,
         strain_abs_max=sensors.strain_abs_max,
         run_chi2=run_chi2,
+        elevation_unit_check=elevation_unit_check,
         **kw,
     )
     res.notes = ss.notes + res.notes

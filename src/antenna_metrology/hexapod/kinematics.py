@@ -36,6 +36,7 @@ from ..frames import (
     so3_log,
 )
 from ..results import Result, jsonable
+from ..units import quantity, strut_name
 from . import _kernel
 
 if TYPE_CHECKING:  # the schema is read by duck typing, never imported at run time
@@ -135,7 +136,7 @@ class Violation(Result):
     limit : str
         One of :data:`LIMITS` (the unit of ``excess`` is in its name).
     strut : int
-        Strut index 0-5.
+        Strut index 0-5 (strut ``L{strut + 1}`` on screen, :meth:`text`).
     excess : float
         By how much the limit is exceeded (mm or deg, > 0).
     """
@@ -143,6 +144,18 @@ class Violation(Result):
     limit: str
     strut: int
     excess: float
+
+    def text(self) -> str:
+        """``"strut L3: strut_min_mm exceeded by 99.96 mm"``: struts named L1-L6 as in
+        ``--lengths`` (``strut`` stays 0-based in arrays and JSON), the excess with its unit.
+
+        Returns
+        -------
+        str
+        """
+        return f"strut {strut_name(self.strut)}: {self.limit} exceeded by " + quantity(
+            self.limit, self.excess
+        )
 
 
 @dataclass(frozen=True)

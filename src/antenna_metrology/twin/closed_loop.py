@@ -27,10 +27,15 @@ import numpy as np
 from ..config.models import MetrologyConfig
 from ..errors import ConfigError, InputError
 from ..frames import compose, pose_difference, rotation_angle_deg, rotation_from_euler_deg
-from ..hexapod.kinematics import Hexapod, command_from_measured_subreflector, compensation_command
+from ..hexapod.kinematics import (
+    Hexapod,
+    Violation,
+    command_from_measured_subreflector,
+    compensation_command,
+)
 from ..results import Result
 
-__all__ = ["ChainResidual", "ClosedLoopResult", "ClosedLoopRow", "closed_loop"]
+__all__ = ["ChainResidual", "ClosedLoopResult", "ClosedLoopRow", "closed_loop", "growth_notes"]
 
 
 @dataclass
@@ -50,6 +55,10 @@ class ChainResidual(Result):
         Every commanded strut length within the hexapod's limits.
     max_strut_change_mm : float or None
         Largest commanded change of a strut length from nominal (mm).
+    lengths_mm : list of float or None
+        The commanded strut lengths L1-L6, mean over the measured repeats (mm).
+    violations : list of Violation
+        Each limit a commanded strut exceeded in some repeat, with the largest excess.
     """
 
     status: str
@@ -57,6 +66,8 @@ class ChainResidual(Result):
     rotation_arcsec: float | None
     in_range: bool | None = None
     max_strut_change_mm: float | None = None
+    lengths_mm: list[float] | None = None
+    violations: list = field(default_factory=list)
 
 
 @dataclass
@@ -101,11 +112,15 @@ class ClosedLoopResult(Result):
         Noisy repeats per elevation (1 without noise).
     rows : list of ClosedLoopRow
         One per elevation, in the order asked.
+    notes : list of str
+        Why a residual is larger than the uncorrected error where it is
+        (:func:`growth_notes`).
     """
 
     noise: bool
     repeats: int
     rows: list[ClosedLoopRow] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
 
     def row(self, pitch_deg: float) -> ClosedLoopRow:
         """The row of one elevation.
@@ -197,7 +212,11 @@ def closed_loop(
     )
     true_disp = np.repeat(sim.truth.platform_displacement, reps, axis=0)  # (A*reps, 6)
     s2a_uncorrected = compose(compose(true_disp, f2a0), hx.subreflector2platform_nominal)
-    meas = solve_readings(sensors, model, sim.wavelengths, sim.temperatures, sim.elevations)
+    # the pitches are the program's own degrees: no "radians?" guess on them
+    meas = solve_readings(
+        sensors, model, sim.wavelengths, sim.temperatures, sim.elevations,
+        elevation_unit_check=False,
+    )  # fmt: skip
     cmd_fbg = compensation_command(hx, f2a0, meas.platform_displacement)
     chk = hx.check(cmd_fbg)
     s2a_fbg = compose(compose(true_disp, f2a0), cmd_fbg)
@@ -244,12 +263,82 @@ def closed_loop(
             if not measured_ok.any():
                 residuals[name] = ChainResidual("not measured", None, None)
                 continue
+            lengths = hx.lengths(cmd[sl][measured_ok])
+            worst: dict[tuple[str, int], Violation] = {}
+            for i in np.flatnonzero(measured_ok) + a * reps:
+                for v in chk_c.violations(int(i)):
+                    key = (v.limit, v.strut)
+                    if key not in worst or v.excess > worst[key].excess:
+                        worst[key] = v
             residuals[name] = ChainResidual(
                 "ok" if measured_ok.all() else "partly measured",
                 float(np.sqrt(np.mean(e_t[measured_ok] ** 2))),
                 float(np.sqrt(np.mean(e_r[measured_ok] ** 2))),
                 bool(chk_c.ok[sl][measured_ok].all()),
-                float(np.nanmax(np.abs(hx.lengths(cmd[sl][measured_ok]) - hx.nominal_lengths))),
+                float(np.nanmax(np.abs(lengths - hx.nominal_lengths))),
+                lengths.mean(0).tolist(),
+                sorted(worst.values(), key=lambda v: (v.strut, v.limit)),
             )
         out.rows.append(ClosedLoopRow(float(pitch), uncorrected, residuals))
+    out.notes = growth_notes(out)
     return out
+
+
+def growth_notes(result: ClosedLoopResult) -> list[str]:
+    """Why "correcting" leaves a larger error than no correction, where it does.
+
+    The hexapod applies what the chain measured: the true sag plus the chain's
+    measurement error (the sensors' noise, and the model's error). Where the sag is
+    smaller than that error, the correction adds more than it removes; at pitch 0
+    the twin's sag is zero by construction (its reference, docs/conventions.md),
+    so there the residual is the measurement error alone: the chain's noise floor.
+
+    Parameters
+    ----------
+    result : ClosedLoopResult
+
+    Returns
+    -------
+    list of str
+        One line per chain whose residual exceeds the uncorrected error somewhere.
+    """
+    from ..units import angle_deg, length_mm
+
+    notes = []
+    chains = dict.fromkeys(k for r in result.rows for k in r.chains)
+    for name in chains:
+        noise = {"fbg": "1 pm / 0.1 K FBG noise", "psd": "the PSDs' configured spot noise"}
+        noise["fbg+psd"] = f"{noise['fbg']}, then {noise['psd']}"
+        cause = (
+            f"the measurement's noise ({noise.get(name, 'the sensors')})"
+            if result.noise
+            else "the chain's model error (noise-free sensors)"
+        )
+        worse = []
+        for r in result.rows:
+            c, u = r.chains.get(name), r.uncorrected
+            if c is None or c.translation_mm is None:
+                continue
+            if c.translation_mm > u.translation_mm or c.rotation_arcsec > u.rotation_arcsec:
+                worse.append((r, c))
+        if not worse:
+            continue
+        r, c = worse[0]
+        u = r.uncorrected
+        pitches = ", ".join(f"{w.pitch_deg:g}" for w, _ in worse)
+        zero = u.translation_mm < 1e-9 and u.rotation_arcsec < 1e-6
+        why = (
+            "the twin's sag is zero at pitch 0 (its reference: no deformation there), so "
+            "nothing needs correcting and the command is the measurement error alone"
+            if zero
+            else "the sag there is smaller than the measurement error the command carries"
+        )
+        notes.append(
+            f"{name}: the correction increases the error at pitch {pitches} deg (at "
+            f"{r.pitch_deg:g} deg: {length_mm(u.translation_mm)} / "
+            f"{angle_deg(u.rotation_arcsec / 3600.0)} uncorrected -> "
+            f"{length_mm(c.translation_mm)} / {angle_deg(c.rotation_arcsec / 3600.0)}): {why}, "
+            f"i.e. {cause}; that residual is the chain's floor. Correct only where the "
+            "uncorrected error exceeds it (or average more readings to lower it)."
+        )
+    return notes

@@ -384,9 +384,12 @@ def _fbg_twin(cfg, pitch: np.ndarray, repeats: int, seed: int):
         repeats=repeats,
         seed=seed,
     )
+    # the pitches are the program's own degrees: no "radians?" guess (pitches of 0.1-0.3 deg
+    # near the zenith were all refused as radians, and the budget failed "not finite")
     meas = solve_readings(
-        sensors, structure.platform, sim.wavelengths, sim.temperatures, sim.elevations
-    )
+        sensors, structure.platform, sim.wavelengths, sim.temperatures, sim.elevations,
+        elevation_unit_check=False,
+    )  # fmt: skip
     return optics, hx, f2a0, s2p0, compose(f2a0, s2p0), sim, meas
 
 
