@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from .common import Integer, bad_input_exits, config_section, emit_json, parse_range
+from .common import Integer, bad_input_exits, config_section, emit_json, parse_range, progress
 
 #: most elevations ``antmet pointing budget --pitch-deg`` runs
 MAX_PITCHES = 200
@@ -97,18 +97,26 @@ def optics(config, as_json):
     if as_json:
         emit_json(doc)
         return
+    from ..units import number, quantity
+
     for k, v in o.summary().items():
-        click.echo(f"{k:28s} {v if isinstance(v, str) else f'{v:.6g}'}")
-    click.echo(f"{'displacement':12s} {'ray trace':>22s} {'closed form':>22s} {'Lo BDF':>10s}")
+        click.echo(f"{k:28s} {v if isinstance(v, str) else quantity(k, v)}")
+    click.echo("beam offset per unit displacement (arcsec per mm or per deg of the displacement):")
+    click.echo(f"  {'displacement':12s} {'ray trace':>24s} {'closed form':>24s} {'Lo BDF':>24s}")
     for j, name in enumerate(rt.columns):
         i = 0 if name.endswith(("x_mm", "ry_deg")) else 1
+        unit = f"arcsec/{name.rsplit('_', 1)[1]}"
+
+        def q(v: float, unit: str = unit) -> str:
+            return f"{number(v)} {unit}"
+
         click.echo(
-            f"{name:12s} {rt.matrix[i, j]:+10.4f} ({'xel' if i == 0 else 'el '}) arcsec "
-            f"{cf.matrix[i, j]:+10.4f} {'':9s}{lo.matrix[i, j]:+10.4f}"
+            f"  {name:12s} {q(rt.matrix[i, j]) + (' (xel)' if i == 0 else ' (el) '):>24s} "
+            f"{q(cf.matrix[i, j]):>24s} {q(lo.matrix[i, j]):>24s}"
         )
     click.echo(
         f"ray trace against closed form: largest relative difference "
-        f"{agree['max_rel_diff']:.2g} (accuracy {agree['rtol']:g}): {agree['status']}"
+        f"{number(agree['max_rel_diff'])} (accuracy {number(agree['rtol'])}): {agree['status']}"
     )
 
 
@@ -153,9 +161,10 @@ def budget(config, pitch, seed, as_json, plot):
                     "--plot needs matplotlib: pip install 'antenna-metrology[report]'"
                 ) from None
         cfg = load_config(config)
-        b = pointing_budget(cfg, pitches, seed=seed)
-        if plot is not None:
-            plot_budget(b, path=plot)
+        with progress(not as_json).stage(f"pointing budget at {pitches.size} pitches"):
+            b = pointing_budget(cfg, pitches, seed=seed)
+            if plot is not None:
+                plot_budget(b, path=plot)
     _warn(b.warnings)
     doc = b.as_dict()
     doc["rows"] = b.rows()
@@ -165,38 +174,46 @@ def budget(config, pitch, seed, as_json, plot):
     if as_json:
         emit_json(doc)
         return
+    from ..units import angle_deg, number, quantity
+
+    def el(e: float) -> str:
+        return f"{number(e)} deg"
+
+    def pm(name: str, v: float, sig: float) -> str:
+        return quantity(name, v) + (f" ± {quantity(name, sig)}" if np.isfinite(sig) else " ± -")
+
     click.echo(
-        "beam offset (arcsec) +- one-sigma; gain loss after re-pointing at "
-        f"{b.frequency_ghz:g} GHz (%); elevation = 90 - pitch"
+        "beam offset ± one-sigma; gain loss after re-pointing at "
+        f"{number(b.frequency_ghz)} GHz; elevation = 90 deg - pitch"
     )
-    click.echo(f"{'el':>4s} {'stage':7s} {'term':38s} {'xel':>16s} {'el':>16s} {'gain loss':>14s}")
+    click.echo(
+        f"{'elevation':>10s} {'stage':9s} {'term':38s} {'cross-elevation':>30s} "
+        f"{'elevation':>30s} {'gain loss':>20s}"
+    )
     for r in b.rows():
         if not np.isfinite(r["xel_arcsec"]):
             continue
         click.echo(
-            f"{r['elevation_deg']:4.0f} {r['stage']:7s} {r['name']:38s} "
-            f"{r['xel_arcsec']:+8.2f} +- {_s(r['sigma_xel_arcsec'])} "
-            f"{r['el_arcsec']:+8.2f} +- {_s(r['sigma_el_arcsec'])} "
-            f"{r['gain_loss_pct']:6.2f} +- {_s(r['sigma_gain_loss_pct'])}"
+            f"{el(r['elevation_deg']):>10s} {r['stage']:9s} {r['name']:38s} "
+            f"{pm('xel_arcsec', r['xel_arcsec'], r['sigma_xel_arcsec']):>30s} "
+            f"{pm('el_arcsec', r['el_arcsec'], r['sigma_el_arcsec']):>30s} "
+            f"{pm('loss_pct', r['gain_loss_pct'], r['sigma_gain_loss_pct']):>20s}"
         )
     click.echo(
-        f"{'el':>4s} {'total':7s} {'radial (arcsec) +- 2-D sigma':>30s}  meets "
-        f"{b.requirement_arcsec:g} arcsec (value + sigma)"
+        f"{'elevation':>10s} {'total':9s} {'radial ± 2-D sigma':>30s}  meets "
+        f"{angle_deg(b.requirement_arcsec / 3600.0)} (value + sigma)"
     )
     for stage, t in b.totals.items():
         for i, e in enumerate(b.elevation_deg):
             click.echo(
-                f"{e:4.0f} {stage:7s} {t['radial_arcsec'][i]:18.2f} +- "
-                f"{t['sigma_radial_arcsec'][i]:6.2f}   {t['verdict'][i]}"
+                f"{el(e):>10s} {stage:9s} "
+                f"{pm('r_arcsec', t['radial_arcsec'][i], t['sigma_radial_arcsec'][i]):>30s}  "
+                f"{t['verdict'][i]}"
             )
     for line in b.summary_lines() + b.notes:
         click.echo(line)
     if plot is not None:
         click.echo(f"plot: {plot}")
-
-
-def _s(v: float) -> str:
-    return f"{v:5.2f}" if np.isfinite(v) else "  -  "
 
 
 @pointing.command()
@@ -252,14 +269,16 @@ def export(model_file, katpoint_file, with_8el, as_json):
     if as_json:
         emit_json(out)
         return
+    from ..units import number, quantity
+
     for p in model.parameters:
         click.echo(
-            f"{p:4s} ({model.tpoint_names[p]:5s}) {model.values_arcsec[p]:+10.3f} +- "
-            f"{model.sigma_arcsec[p]:.3f} arcsec"
+            f"{p:4s} ({model.tpoint_names[p]:5s}) "
+            f"{quantity('v_arcsec', model.values_arcsec[p], model.sigma_arcsec[p])}"
         )
     click.echo(
         f"condition number over {model.arc_deg[0]:g}-{model.arc_deg[1]:g} deg: "
-        f"{model.condition:.3g}"
+        f"{number(model.condition)}"
     )
     click.echo(f"katpoint model: {katpoint_file}")
 
@@ -302,7 +321,8 @@ def gravity(config, fit_pitch, test_pitch, repeats, seed, katpoint_file, as_json
         _output(katpoint_file, "--katpoint")
         cfg = load_config(config)
         try:
-            g = gravity_terms(cfg, fit_p, test_p, repeats=repeats, seed=seed)
+            with progress(not as_json).stage("fitting the gravity terms"):
+                g = gravity_terms(cfg, fit_p, test_p, repeats=repeats, seed=seed)
         except InputError as exc:
             if str(exc).startswith("fit:"):
                 raise InputError(f"--fit-pitch-deg {fit_pitch!r}: {exc}") from None
@@ -326,25 +346,33 @@ def gravity(config, fit_pitch, test_pitch, repeats, seed, katpoint_file, as_json
     if as_json:
         emit_json(g.as_dict())
         return
+    from ..units import number, quantity
+
     m = g.model
     for p in m.parameters:
         click.echo(
-            f"{p:4s} ({m.tpoint_names[p]:5s}) {m.values_arcsec[p]:+10.3f} +- "
-            f"{m.sigma_arcsec[p]:.3f} arcsec"
+            f"{p:4s} ({m.tpoint_names[p]:5s}) "
+            f"{quantity('v_arcsec', m.values_arcsec[p], m.sigma_arcsec[p])}"
         )
     kept = m.significant_azimuth_terms()
     for p, v in m.azimuth_arcsec.items():
         click.echo(
-            f"{p:4s} {v:+10.3f} +- {m.azimuth_sigma_arcsec[p]:.3f} arcsec"
+            f"{p:4s} {quantity('v_arcsec', v, m.azimuth_sigma_arcsec[p])}"
             + ("" if p in kept else "  (consistent with zero: not written to --katpoint)")
         )
     click.echo(
-        "elevation correction to command (arcsec; minus the sag's beam offset): fitted "
-        "terms against the twin's truth"
+        "elevation correction to command (minus the sag's beam offset): fitted terms against "
+        "the twin's truth"
     )
-    click.echo(f"{'el':>4s} {'correction':>10s} {'sigma':>7s} {'true corr.':>10s} {'(c-t)/s':>8s}")
+    click.echo(
+        f"{'elevation':>10s} {'correction':>16s} {'sigma':>16s} {'true correction':>16s} "
+        f"{'(c - t) / sigma':>16s}"
+    )
     for i, e in enumerate(g.test_elevation_deg):
         click.echo(
-            f"{e:4.0f} {g.predicted_delta_el_arcsec[i]:+10.2f} {g.sigma_predicted_arcsec[i]:7.2f} "
-            f"{g.true_delta_el_arcsec[i]:+10.2f} {g.normalised_error[i]:+8.2f}"
+            f"{number(e) + ' deg':>10s} "
+            f"{quantity('c_arcsec', g.predicted_delta_el_arcsec[i]):>16s} "
+            f"{quantity('s_arcsec', g.sigma_predicted_arcsec[i]):>16s} "
+            f"{quantity('t_arcsec', g.true_delta_el_arcsec[i]):>16s} "
+            f"{number(g.normalised_error[i]):>16s}"
         )
