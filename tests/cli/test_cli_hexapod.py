@@ -142,7 +142,8 @@ def test_ik_text_with_a_degenerate_pose_exits_refused(run, lab):
     r = run("hexapod", "ik", cfg, "--pose", "0,0,0,0,0,0", code=3)
     assert "condition not finite" in r.stdout
     # review 30: the refused text gives the nearest pose, not only its fraction
-    assert "nearest reachable on the way: fraction" in r.stdout and "z_mm=" in r.stdout
+    assert "nearest reachable on the way: " in r.stdout and "% of the way, pose x " in r.stdout
+    assert " z " in r.stdout.split("nearest reachable", 1)[1]
 
 
 def test_compensate_refuses_absurd_pitch_ranges(run, tmp_path):

@@ -202,7 +202,7 @@ def test_hexapod_nominal_outside_limits(tmp_path):
     text = example_text("seed-hexapod-lab").replace(
         "nominal = { z_mm = 200.0 }", "nominal = { z_mm = 400.0 }"
     )
-    with pytest.raises(ConfigError, match=r"strut 0: nominal length .* outside limits"):
+    with pytest.raises(ConfigError, match=r"strut L1: nominal length .* outside limits"):
         load_config(_write(tmp_path, text))
 
 

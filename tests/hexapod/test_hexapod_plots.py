@@ -30,8 +30,18 @@ def test_workspace_figure(tmp_path):
     ws = workspace(LAB)
     fig = plot_workspace(ws, LAB, path=tmp_path / "w.png", n=21)
     _check(fig, tmp_path / "w.png")
-    assert len(fig.get_axes()) == 2
-    assert len(plot_workspace(ws).get_axes()) == 1  # the ranges alone
+    # one kind of quantity per axis: translations (mm), rotations (deg), the x-y region
+    axes = fig.get_axes()
+    assert len(axes) == 3
+    assert axes[0].get_xlabel() == "reachable translation (mm)"  # lab ranges are ~20-45 mm
+    assert axes[1].get_xlabel() == "reachable rotation (deg)"  # ~13-23 deg
+    assert [t.get_text() for t in axes[0].get_yticklabels()] == ["x", "y", "z"]
+    assert [t.get_text() for t in axes[1].get_yticklabels()] == ["rx", "ry", "rz"]
+    # the bars are the ranges in the axis' unit
+    bars = axes[1].patches
+    lo, hi = ws.ranges["rz_deg"]
+    assert bars[2].get_x() == pytest.approx(lo) and bars[2].get_width() == pytest.approx(hi - lo)
+    assert len(plot_workspace(ws).get_axes()) == 2  # the ranges alone
 
 
 def test_strut_lengths_figure(tmp_path):

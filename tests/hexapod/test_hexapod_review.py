@@ -116,7 +116,8 @@ def test_strut_plot_legend_matches_the_visible_curves():
     fig = plot_strut_lengths(ln, x=rz)
     labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
     assert len(labels) == len(fig.axes[0].lines) == 2
-    assert labels == ["struts 0, 2, 4", "struts 1, 3, 5"]
+    # struts named as in --lengths (L1-L6), not by their 0-based index
+    assert labels == ["struts L1, L3, L5", "struts L2, L4, L6"]
     fig = plot_strut_lengths(
         LAB.lengths(LAB.pose_from_displacement(np.outer(rz, [1, 2, 0, 0, 0, 0])))
     )

@@ -119,6 +119,8 @@ def test_as_dict_is_the_cli_json(lab):
         "rotation_arcsec",
         "in_range",
         "max_strut_change_mm",
+        "lengths_mm",
+        "violations",
     }
     assert row["pitch_deg"] == 90.0 and row["fbg"]["status"] == "ok"
     assert row["uncorrected"]["translation_mm"] > 100 * row["fbg"]["translation_mm"]

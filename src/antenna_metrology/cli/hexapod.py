@@ -75,7 +75,7 @@ def _print_ik(cmd, doc) -> None:
 
     cond = doc["condition"]
     click.echo(
-        f"status {doc['status']}, condition number "
+        f"status {doc['status']}, condition "
         + (number(cond) if cond is not None else "not finite (degenerate strut)")
         + (" (near a singularity)" if doc["near_singular"] else "")
     )
