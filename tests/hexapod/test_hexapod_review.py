@@ -39,7 +39,7 @@ def test_forward_and_solve_pose_refuse_impossible_lengths(lengths):
 
 
 def test_forward_refuses_a_nan_row_in_a_batch_and_a_nan_start():
-    with pytest.raises(InputError, match=r"\[\[1, 5\]\]"):
+    with pytest.raises(InputError, match=r"pose \(1,\) L6 = nan"):  # row 1, strut L6
         LAB.forward(np.stack([L0, [*L0[:5], np.nan]]))
     with pytest.raises(InputError, match="start: the pose must be finite"):
         LAB.forward(L0 + 1, start=[np.nan] * 6)

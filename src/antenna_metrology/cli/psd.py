@@ -700,7 +700,11 @@ def _truth_poses(path: Path, frame: np.ndarray) -> np.ndarray:
     row = {int(f): i for i, f in enumerate(np.asarray(table["frame"]).tolist())}
     missing = [int(f) for f in frame if int(f) not in row]
     if missing:
-        raise InputError(f"{path}: no truth for frame(s) {missing[:10]}")
+        from ..units import limited
+
+        raise InputError(
+            f"{path}: no truth for frame(s) {', '.join(limited(map(str, missing), 10))}"
+        )
     poses = np.column_stack([np.asarray(table[k], dtype=float) for k in POSE_FIELDS])
     return poses[[row[int(f)] for f in frame]]
 

@@ -36,7 +36,7 @@ from ..frames import (
     so3_log,
 )
 from ..results import Result, jsonable
-from ..units import quantity, strut_name
+from ..units import limited, quantity, strut_name
 from . import _kernel
 
 if TYPE_CHECKING:  # the schema is read by duck typing, never imported at run time
@@ -680,12 +680,16 @@ class Hexapod:
         with np.errstate(invalid="ignore"):
             bad = ~np.isfinite(target) | (target <= 0) | (target > limit)
         if bad.any():
-            rows = np.argwhere(bad)[:6].tolist()
-            vals = target[bad][:6].tolist()
+            # struts by name (L1-L6, as in --lengths), with the pose index for a batch
+            got = [
+                (f"pose {tuple(i[:-1])} " if target.ndim > 1 else "")
+                + f"{strut_name(i[-1])} = {float(target[tuple(i)])!r}"
+                for i in np.argwhere(bad).tolist()
+            ]
             raise InputError(
                 f"lengths_mm: strut lengths must be finite, > 0 and at most {limit:.6g} mm "
-                f"({LENGTH_LIMIT_FACTOR:g} x the longest strut limit); got {vals} at "
-                f"{rows if target.ndim > 1 else [r[0] for r in rows]}"
+                f"({LENGTH_LIMIT_FACTOR:g} x the longest strut limit); got "
+                + ", ".join(limited(got, 6))
             )
 
     # ------------------------------------------------------------------ limits

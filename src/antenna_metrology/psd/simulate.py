@@ -27,9 +27,15 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..errors import InputError, ShapeError
+from ..units import limited
 from .model import Layout
 
 __all__ = ["simulate_spots"]
+
+
+def _listed(items) -> str:
+    """At most 10 items, then how many more (``units.limited``)."""
+    return "[" + ", ".join(limited([str(int(i)) for i in items], 10)) + "]"
 
 
 def _quantise(x: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -96,13 +102,12 @@ def simulate_spots(
     bad_pose = ~np.isfinite(pose).all(-1)
     if bad_pose.any():
         raise InputError(
-            f"simulate: pose of frame(s) {np.flatnonzero(bad_pose)[:10].tolist()} is not finite "
+            f"simulate: pose of frame(s) {_listed(np.flatnonzero(bad_pose))} is not finite "
             "(NaN/inf): every pose to simulate needs six numbers"
         )
     if not np.isfinite(t).all():
         raise InputError(
-            f"simulate: t_s of frame(s) {np.flatnonzero(~np.isfinite(t))[:10].tolist()} "
-            "is not finite"
+            f"simulate: t_s of frame(s) {_listed(np.flatnonzero(~np.isfinite(t)))} is not finite"
         )
     if noise_um is not None and not (np.isfinite(noise_um) and noise_um >= 0):
         raise InputError(f"simulate: noise_um must be >= 0, got {noise_um}")
