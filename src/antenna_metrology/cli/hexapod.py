@@ -157,11 +157,15 @@ def workspace_cmd(config, plot, as_json):
 
     with bad_input_exits():
         hx = _hexapod(config)
-    ws = workspace(hx)
+    from .common import progress
+
+    show = progress(not as_json)
+    with show.stage("workspace"):
+        ws = workspace(hx)
     if plot:
         from ..report.hexapod import plot_workspace
 
-        with bad_input_exits():
+        with bad_input_exits(), show.stage("workspace plot"):
             plot_workspace(ws, hx, path=plot)
     doc = {**ws.as_dict(), "plot": str(plot) if plot else None}
     if as_json:

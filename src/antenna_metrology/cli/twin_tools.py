@@ -63,8 +63,11 @@ def twin_poses(
         elif n_random is not None:
             poses = random_poses(n_random, parse_ranges(ranges, steps=False), seed)
         else:
+            from .common import progress
+
             pitch = parse_range(elevation, "--pitch-deg", unit="deg")
-            poses = elevation_poses(cfg, pitch)
+            with progress(not as_json).stage(f"gravity poses at {pitch.size} pitches"):
+                poses = elevation_poses(cfg, pitch)
         if absolute:
             if cfg.psd is None:
                 raise InputError("--absolute needs a configuration with [psd] (its body_nominal)")
@@ -89,8 +92,14 @@ def twin_poses(
     if as_json:
         emit_json(doc)
     else:
+        from ..units import quantity
+
         kind = "displacements from nominal" if not absolute else "absolute (body to antenna)"
         click.echo(f"{n} poses ({kind}) -> {output}")
+        for k in POSE_FIELDS:
+            lo, hi = doc["min"][k], doc["max"][k]
+            if lo != 0.0 or hi != 0.0:
+                click.echo(f"  {k.split('_')[0]:3s} {quantity(k, lo)} .. {quantity(k, hi)}")
 
 
 @click.command("compare")
