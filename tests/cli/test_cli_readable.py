@@ -313,3 +313,27 @@ def test_progress_only_on_a_terminal_and_never_with_json(monkeypatch, capsys):
     assert list(p(iter([1, 2, 3]), "chunks", stream=True)) == [1, 2, 3]
     err = capsys.readouterr().err
     assert "long step ... done in " in err and "chunks: 3 done" in err
+
+
+def test_solve_report_lists_rejected_spots_with_their_time(run, cfg, tmp_path):
+    tel = cfg / "telescope-110m.toml"
+    poses, spots = tmp_path / "p.csv", tmp_path / "s.csv"
+    poses.write_text(
+        "frame,t_s,x_mm,y_mm,z_mm,rx_deg,ry_deg,rz_deg,status\n"
+        "10,2.5,0,0,0,0,0,0,ok\n11,2.6,0.1,0,0,0,0,0,ok\n"
+    )
+    run("psd", "simulate", tel, "--poses", poses, "--relative", "-o", spots)
+    rows = _rows(spots)
+    rows[0]["u_mm"] = repr(float(rows[0]["u_mm"]) + 0.02)  # a 20 µm outlier in frame 10
+    bad = tmp_path / "bad.csv"
+    with open(bad, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    page = tmp_path / "r.html"
+    run("psd", "solve", tel, bad, "--report", page)
+    text = page.read_text(encoding="utf-8")
+    name = f"{rows[0]['detector']}/{rows[0]['beam']}"
+    # one row: time 2.5 s, frame 10, what was rejected
+    assert '<td class="num">2.5</td><td class="num">10</td><td>rejected spots</td>' in text
+    assert name in text and "None found" not in text

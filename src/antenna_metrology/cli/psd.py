@@ -703,7 +703,7 @@ def _truth_poses(path: Path, frame: np.ndarray) -> np.ndarray:
         from ..units import limited
 
         raise InputError(
-            f"{path}: no truth for frame(s) {', '.join(limited(map(str, missing), 10))}"
+            f"{path}: no truth for frame(s) [{', '.join(limited(map(str, missing), 10))}]"
         )
     poses = np.column_stack([np.asarray(table[k], dtype=float) for k in POSE_FIELDS])
     return poses[[row[int(f)] for f in frame]]
