@@ -545,11 +545,12 @@ def solve(
 
 
 class _SigmaStats:
-    """Mean and largest one-sigma per DOF over the ok frames of a run, chunk by chunk."""
+    """Smallest and largest one-sigma per DOF over the ok frames of a run, chunk by chunk
+    (order-independent: the same for any --chunk / --chunk-rows)."""
 
     def __init__(self) -> None:
         self.n = 0
-        self.total = np.zeros(6)
+        self.smallest = np.full(6, np.inf)
         self.largest = np.zeros(6)
 
     def add(self, res) -> None:
@@ -561,7 +562,7 @@ class _SigmaStats:
         if not good.any():
             return
         self.n += int(good.sum())
-        self.total += sig[good].sum(0)
+        self.smallest = np.minimum(self.smallest, sig[good].min(0))
         self.largest = np.maximum(self.largest, sig[good].max(0))
 
     def as_dict(self) -> dict:
@@ -569,10 +570,9 @@ class _SigmaStats:
 
         if self.n == 0:
             return {"frames": 0}
-        mean = self.total / self.n
         return {
             "frames": self.n,
-            "mean": dict(zip(POSE_FIELDS, mean.tolist(), strict=True)),
+            "smallest": dict(zip(POSE_FIELDS, self.smallest.tolist(), strict=True)),
             "largest": dict(zip(POSE_FIELDS, self.largest.tolist(), strict=True)),
         }
 
@@ -581,12 +581,17 @@ class _SigmaStats:
 
         if self.n == 0:
             return []
-        mean = self.total / self.n
+
+        def span(k: str, lo: float, hi: float) -> str:
+            # one value when every frame has the same sigma (to the 4 digits shown)
+            a, b = quantity(k, lo), quantity(k, hi)
+            return a if a == b else f"{a} to {b}"
+
         return [
-            f"one-sigma over the {self.n} ok frames (mean, largest): "
+            f"one-sigma over the {self.n} ok frames: "
             + ", ".join(
-                f"{k.split('_')[0]} {quantity(k, m)} ({quantity(k, b)})"
-                for k, m, b in zip(POSE_FIELDS, mean, self.largest, strict=True)
+                f"{k.split('_')[0]} {span(k, lo, hi)}"
+                for k, lo, hi in zip(POSE_FIELDS, self.smallest, self.largest, strict=True)
             )
             + ("; poses written relative to body_nominal" if relative else "")
         ]
