@@ -432,8 +432,10 @@ class _Progress:
         click.echo(f"{label} ...", file=sys.stderr, nl=False)
         try:
             yield
-        finally:
-            click.echo(f" done in {duration_s(time.perf_counter() - t0)}", file=sys.stderr)
+        except BaseException:
+            click.echo(" stopped", file=sys.stderr)
+            raise
+        click.echo(f" done in {duration_s(time.perf_counter() - t0)}", file=sys.stderr)
 
 
 def progress(enabled: bool) -> _Progress:

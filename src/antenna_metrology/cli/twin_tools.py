@@ -170,8 +170,11 @@ def compare(truth_path, estimate_path, config_path, truth_relative, estimate_rel
         if truth_relative == estimate_relative:
             off = max(abs(d.bias) for d in res.dofs[:3])
             if off > 1e5:  # > 100 mm: a relative table compared with an absolute one
+                from ..units import length_mm
+
                 click.echo(
-                    f"warning: a bias of {off / 1000:.4g} mm: is one table relative to nominal "
+                    f"antmet: warning: a bias of {length_mm(off / 1000)}: is one table relative "
+                    "to nominal "
                     "(--truth-relative / --estimate-relative with --config)?",
                     err=True,
                 )
