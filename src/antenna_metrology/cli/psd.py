@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import click
@@ -21,6 +22,7 @@ from .common import (
     emit_json,
     parse_integers,
     parse_numbers,
+    progress,
     write_toml,
 )
 
@@ -60,17 +62,30 @@ def psd() -> None:
 )
 @click.option("--outlier-sigma", type=Number(0, 1e3, lo_open=True), default=4.0, show_default=True)
 @click.option(
+    "--config",
+    "config_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="The configuration these beams belong to: the fragment keeps each beam's "
+    "'detector' (from CONFIG, else the detector the fitted beam reaches at body_nominal), "
+    "so that it replaces CONFIG's [[psd.beams]] as it is.",
+)
+@click.option(
     "-o",
     "--output",
     type=TOML_OUT,
-    help="Write the beams as a TOML [[psd.beams]] fragment.",
+    help="Write the beams as a TOML [[psd.beams]] fragment (replaces a configuration's "
+    "[[psd.beams]] tables).",
 )
 @click.option("--json", "as_json", is_flag=True)
-def fit_beams(calibration, method, towards, upstream_mm, outlier_sigma, output, as_json):
+def fit_beams(
+    calibration, method, towards, upstream_mm, outlier_sigma, config_path, output, as_json
+):
     """Fit a 3D line to each beam's calibration points (beam, x_mm, y_mm, z_mm)."""
     from ..io import BEAM_CALIBRATION, read_table
     from ..psd import fit_beams as fit
+    from ..units import angle_deg, length_mm, number
 
+    warnings: list[str] = []
     with bad_input_exits():
         table = read_table(calibration, BEAM_CALIBRATION)
         ref = parse_numbers(towards, 3, "--towards")
@@ -80,33 +95,96 @@ def fit_beams(calibration, method, towards, upstream_mm, outlier_sigma, output, 
         fits = fit(
             table["beam"], pts, method=method, reference_direction=ref, outlier_sigma=outlier_sigma
         )
+        detectors = _beam_detectors(config_path, fits, upstream_mm, warnings) if config_path else {}
     doc = {"method": method, "beams": {name: f.as_dict() for name, f in fits.items()}}
+    for name, d in detectors.items():
+        doc["beams"][name]["detector"] = d
     if output:
+        beams = []
+        for n, f in fits.items():
+            b = {
+                "name": n,
+                "origin_mm": f.emitter_point(upstream_mm).tolist(),
+                "direction": f.direction.tolist(),
+            }
+            if detectors.get(n):
+                b["detector"] = detectors[n]
+            beams.append(b)
         write_toml(
             output,
-            {
-                "psd": {
-                    "beams": [
-                        {
-                            "name": n,
-                            "origin_mm": f.emitter_point(upstream_mm).tolist(),
-                            "direction": f.direction.tolist(),
-                        }
-                        for n, f in fits.items()
-                    ]
-                }
-            },
+            {"psd": {"beams": beams}},
             header=f"Beams fitted ({method}) from {calibration}; origins {upstream_mm} mm "
-            "upstream of the calibration points.",
+            "upstream of the calibration points.\nReplace the configuration's [[psd.beams]] "
+            "tables with these (same names"
+            + (f", detectors as in {config_path}" if config_path else "")
+            + ").",
         )
+        doc["output"] = str(output)
+        if not config_path:
+            warnings.append(
+                f"{output} has no 'detector' keys (which detector each beam is aimed at): "
+                "give --config CONFIG to keep them"
+            )
     if as_json:
         emit_json(doc)
-        return
-    for name, b in doc["beams"].items():
-        click.echo(
-            f"{name}: rms {b['rms_mm'] * 1e3:.2f} um over {b['points']} points, "
-            f"{b['outliers']} outliers; direction " + ", ".join(f"{v:+.6f}" for v in b["direction"])
+    else:
+        for name, b in doc["beams"].items():
+            # the direction's one-sigma as an angle: |sigma of the unit vector| (rad)
+            ang = float(np.degrees(np.sqrt(np.sum(np.square(b["sigma_direction"])))))
+            click.echo(
+                f"{name}: rms {length_mm(b['rms_mm'])} over {b['points']} points, "
+                f"{b['outliers']} outliers; direction ("
+                + ", ".join(number(v, 6) for v in b["direction"])
+                + f") ± {angle_deg(ang)}"
+                + (f", aimed at {b['detector']}" if b.get("detector") else "")
+            )
+        if output:
+            click.echo(f"fragment: {output}")
+    for w in warnings:
+        click.echo(f"antmet: warning: {w}", err=True)
+
+
+def _beam_detectors(config_path, fits, upstream_mm, warnings) -> dict[str, str]:
+    """Each fitted beam's detector: the configuration's, else the one it reaches at the
+    nominal pose (front face, on the active area), else none (with a warning)."""
+    from dataclasses import replace
+
+    from ..psd import Layout
+
+    section = config_section(config_path, "psd")
+    lay = Layout.from_config(section)
+    known = {b.name: b.detector for b in section.beams}
+    names = list(fits)
+    fitted = replace(
+        lay,
+        beam_names=tuple(names),
+        origins_mm=np.array([fits[n].emitter_point(upstream_mm) for n in names]),
+        directions=np.array([fits[n].direction for n in names]),
+        beam_detectors=(),
+    )
+    sd, sb = fitted.all_slots()
+    _, _, inside, _ = fitted.predict(fitted.body_nominal, sd, sb)
+    out: dict[str, str] = {}
+    for j, n in enumerate(names):
+        hits = [fitted.detector_names[d] for d in sd[(sb == j) & inside]]
+        if known.get(n):
+            out[n] = known[n]
+            if hits and known[n] not in hits:
+                warnings.append(
+                    f"beam {n}: aimed at {known[n]} in {config_path}, but the fitted line "
+                    f"reaches {', '.join(hits)} at body_nominal"
+                )
+        elif len(hits) == 1:
+            out[n] = hits[0]
+        elif n not in known:
+            warnings.append(f"beam {n} is not in {config_path}: no detector written for it")
+    missing = [n for n in known if n not in fits]
+    if missing:
+        warnings.append(
+            f"{config_path} has beams without calibration points: {', '.join(missing)} "
+            "(keep their tables when replacing)"
         )
+    return out
 
 
 @psd.command()
@@ -168,19 +246,68 @@ def simulate(config, poses_file, relative, noise_um, dropout, seed, output, plot
             plot_spots(lay, frames, poses[frames.frame], path=plot)
         cols["frame"] = table["frame"][cols["frame"]]
         write_table(output, SPOTS, cols)
+    counts = _spot_counts(lay, poses, cols)
     doc = {
         "output": str(output),
         "frames": len(table),
         "readings": len(cols["frame"]),
-        "lost": int(np.isnan(cols["u_mm"]).sum()),
+        "lost": counts["lost"],
+        "off_detector": counts["off_detector"],
+        "frames_off_detector": counts["frames_off_detector"],
+        "spots_at_nominal": counts["spots_at_nominal"],
         "plot": str(plot) if plot else None,
     }
     if as_json:
         emit_json(doc)
     else:
         click.echo(
-            f"{output}: {doc['readings']} readings for {doc['frames']} frames ({doc['lost']} lost)"
+            f"{output}: {doc['readings']} readings for {doc['frames']} frames; "
+            f"{doc['lost']} lost (dropout), {doc['off_detector']} spots off their detector "
+            f"in {doc['frames_off_detector']} frames"
         )
+    if doc["off_detector"]:
+        hint = (
+            "; are the poses displacements from nominal (give --relative)?"
+            if not relative and counts["frames_off_detector"] == len(table)
+            else ""
+        )
+        click.echo(
+            f"antmet: warning: {doc['off_detector']} of {doc['spots_at_nominal'] * doc['frames']}"
+            f" spots ({doc['spots_at_nominal']} per frame on the detectors at the nominal pose) "
+            f"fell off the active area in {doc['frames_off_detector']} of {doc['frames']} "
+            "frames: those poses lie "
+            "outside the layout's measuring range and frames left with too few spots "
+            f"cannot be solved (keep the poses within the range, or widen it){hint}",
+            err=True,
+        )
+
+
+def _spot_counts(lay, poses: np.ndarray, cols: dict) -> dict[str, int]:
+    """Readings lost to dropout, and spots the pose moved off their detector.
+
+    A spot is off its detector when its (detector, beam) pair lands on the active
+    area at the nominal pose but not at the frame's pose: the pose is outside the
+    measuring range (not a lost reading, which dropout models).
+    """
+    sd, sb = lay.all_slots()
+    _, _, inside, _ = lay.predict(poses, sd, sb)
+    _, _, at_nominal, _ = lay.predict(lay.body_nominal, sd, sb)
+    off = at_nominal[None, :] & ~inside
+    # multiplexed firing writes an aimed beam that missed its detector as a NaN row:
+    # those are off the detector, not lost
+    missed = 0
+    if lay.multiplexed and lay.beam_detectors:
+        index = {n: i for i, n in enumerate(lay.detector_names)}
+        aim = np.array([index.get(n, -1) for n in lay.beam_detectors])
+        aimed = (aim[sb] == sd) & ~lay.imaging[sd]
+        missed = int((aimed[None, :] & ~inside).sum())
+    nan_rows = int(np.isnan(np.asarray(cols["u_mm"], dtype=float)).sum())
+    return {
+        "lost": max(nan_rows - missed, 0),
+        "off_detector": int(off.sum()),
+        "frames_off_detector": int(off.any(1).sum()),
+        "spots_at_nominal": int(at_nominal.sum()),
+    }
 
 
 @psd.command()
@@ -246,7 +373,14 @@ def simulate(config, poses_file, relative, noise_um, dropout, seed, output, plot
 @click.option(
     "--relative",
     is_flag=True,
-    help="The --truth poses are displacements from body_nominal (as simulate --relative).",
+    help="Poses relative to the nominal: the poses written (-o, with their one-sigma) and "
+    "the --truth read are displacements from body_nominal, as psd simulate --relative and "
+    "antmet twin poses take them (default: body2antenna).",
+)
+@click.option(
+    "--report",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Write a self-contained HTML report (metadata, per-DOF table, plots, issues).",
 )
 @click.option("--json", "as_json", is_flag=True)
 def solve(
@@ -262,6 +396,7 @@ def solve(
     plot,
     truth,
     relative,
+    report,
     as_json,
 ):
     """Solve the subreflector pose of every frame in SPOTS.
@@ -271,14 +406,16 @@ def solve(
     """
     from ..io import POSES, SPOTS
     from ..io.tables import TableWriter, iter_table
-    from ..psd import PoseProcessor, PoseResult, RunSummary
+    from ..psd import PoseProcessor, PoseResult, RunSummary, relative_poses
     from ..psd.lm import prefer_compiled
 
     with bad_input_exits():
         if fix and method != "ml":
             raise InputError(f"--fix applies to --method ml only, not {method}")
-        if relative and not truth:
-            raise InputError("--relative applies to --truth: give --truth POSES.csv")
+        if report is not None and report.suffix.lower() not in (".html", ".htm"):
+            raise InputError(f"--report: expected a file ending in .html, got {str(report)!r}")
+        if report is not None and not (report.parent if str(report.parent) else Path(".")).is_dir():
+            raise InputError(f"--report: the folder {str(report.parent)!r} does not exist")
         lay = _layout(config)
         # the compiled kernel is loaded up front when the whole file is worth it,
         # so that every chunk takes the same path (docs/psd.md)
@@ -292,14 +429,21 @@ def solve(
             propagate_sigma=not no_sigma,
         )
         summary = RunSummary()
+        stats = _SigmaStats()
         kept: list[PoseResult] = []
-        keep = bool(plot or truth)
+        keep = bool(plot or truth or report)
+        show = progress(not as_json)
         with TableWriter(output, POSES) if output else _NoWriter() as writer:
             chunks = _spot_chunks(lay, spots, SPOTS, iter_table, chunk_rows)
-            for frames in _read_ahead(chunks):
+            for frames in show(_read_ahead(chunks), "solving (chunks)", stream=True):
                 res = proc.process_all(frames, chunk_frames=chunk)
-                writer.write(res.columns())
+                out = res
+                if relative:
+                    d, c = relative_poses(lay.body_nominal, res.body2antenna, res.covariance_mm_deg)
+                    out = replace(res, body2antenna=d, covariance_mm_deg=c)
+                writer.write(out.columns())
                 summary.add(res)
+                stats.add(out)
                 if keep:
                     kept.append(res)
             if summary.frames == 0:
@@ -315,28 +459,68 @@ def solve(
 
         with bad_input_exits():
             plot.parent.mkdir(parents=True, exist_ok=True)
-            plot_pose_errors(res, true_poses, path=plot)
+            res_plot = res
+            if relative:
+                d, c = relative_poses(lay.body_nominal, res.body2antenna, res.covariance_mm_deg)
+                res_plot = replace(res, body2antenna=d, covariance_mm_deg=c)
+            t_plot = (
+                None
+                if true_poses is None
+                else (relative_poses(lay.body_nominal, true_poses)[0] if relative else true_poses)
+            )
+            plot_pose_errors(res_plot, t_plot, path=plot)
+    if report:
+        from ..report.html import run_metadata
+        from ..report.psd import solve_report
+
+        with bad_input_exits():
+            meta = run_metadata(
+                config,
+                parameters={
+                    "spots": str(spots),
+                    "method": method,
+                    "init": init,
+                    "truth": str(truth) if truth else "(none)",
+                    "poses": "relative to body_nominal" if relative else "body2antenna",
+                },
+            )
+            solve_report(
+                res,
+                meta,
+                truth=true_poses,
+                relative_to=lay.body_nominal if relative else None,
+                path=report,
+            )
     doc_all = summary.as_dict()
     doc = {
         **{k: doc_all.pop(k) for k in ("frames", "method", "statuses")},
         "output": str(output) if output else None,
         "plot": str(plot) if plot else None,
+        "report": str(report) if report else None,
+        "relative": bool(relative),
+        "sigma_ok": stats.as_dict(),
         **doc_all,
     }
     if as_json:
         emit_json(doc)
     else:
+        from ..units import limited
+
         click.echo(
             f"{doc['frames']} frames solved ({method}, sigma {doc['sigma_source']}): "
             + ", ".join(f"{k} {v}" for k, v in doc["statuses"].items())
         )
+        for line in stats.lines(relative):
+            click.echo(f"  {line}")
         if doc["rejected"]:
             click.echo(f"  {len(doc['rejected'])} frame(s) with rejected spots (robust re-solve)")
-        problems = list(doc["problems"].items())
-        for f, m in problems[:10]:
-            click.echo(f"  frame {f}: {m}")
-        if len(problems) > 10:
-            click.echo(f"  ... {len(problems) - 10} more frames with a message (--json lists all)")
+        problems = [f"  frame {f}: {m}" for f, m in doc["problems"].items()]
+        for line in limited(problems, 10, what="more frames with a message (--json lists all)"):
+            click.echo(line if line.startswith("  ") else f"  {line}")
+        if report:
+            click.echo(f"report: {report}")
+    from ..units import length_mm
+
     if true_poses is not None and not relative:
         # a truth table of displacements (simulate --relative) read as absolute poses:
         # the whole body_nominal offset shows up as an "error"
@@ -346,7 +530,8 @@ def solve(
             nom = float(np.linalg.norm(lay.body_nominal[:3]))
             if nom > 0 and abs(off - nom) < 0.1 * nom:
                 doc["warnings"].append(
-                    f"the estimates differ from --truth by {off:.4g} mm, the size of body_nominal: "
+                    f"the estimates differ from --truth by {length_mm(off)}, the size of "
+                    "body_nominal: "
                     "is the truth relative to nominal (give --relative)?"
                 )
     for w in doc["warnings"]:
@@ -357,6 +542,59 @@ def solve(
         first = next(iter(doc["problems"].values()), "")
         click.echo(f"antmet: error: {spots}: every frame is bad input; first: {first}", err=True)
         sys.exit(EXIT_BAD_INPUT)
+
+
+class _SigmaStats:
+    """Smallest and largest one-sigma per DOF over the ok frames of a run, chunk by chunk
+    (order-independent: the same for any --chunk / --chunk-rows)."""
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.smallest = np.full(6, np.inf)
+        self.largest = np.zeros(6)
+
+    def add(self, res) -> None:
+        ok = (np.asarray(res.status) == "ok") & np.isfinite(res.body2antenna).all(1)
+        if not ok.any():
+            return
+        sig = np.sqrt(np.clip(np.diagonal(res.covariance_mm_deg[ok], axis1=-2, axis2=-1), 0, None))
+        good = np.isfinite(sig).all(1)
+        if not good.any():
+            return
+        self.n += int(good.sum())
+        self.smallest = np.minimum(self.smallest, sig[good].min(0))
+        self.largest = np.maximum(self.largest, sig[good].max(0))
+
+    def as_dict(self) -> dict:
+        from ..frames import POSE_FIELDS
+
+        if self.n == 0:
+            return {"frames": 0}
+        return {
+            "frames": self.n,
+            "smallest": dict(zip(POSE_FIELDS, self.smallest.tolist(), strict=True)),
+            "largest": dict(zip(POSE_FIELDS, self.largest.tolist(), strict=True)),
+        }
+
+    def lines(self, relative: bool) -> list[str]:
+        from ..units import POSE_FIELDS, quantity
+
+        if self.n == 0:
+            return []
+
+        def span(k: str, lo: float, hi: float) -> str:
+            # one value when every frame has the same sigma (to the 4 digits shown)
+            a, b = quantity(k, lo), quantity(k, hi)
+            return a if a == b else f"{a} to {b}"
+
+        return [
+            f"one-sigma over the {self.n} ok frames: "
+            + ", ".join(
+                f"{k.split('_')[0]} {span(k, lo, hi)}"
+                for k, lo, hi in zip(POSE_FIELDS, self.smallest, self.largest, strict=True)
+            )
+            + ("; poses written relative to body_nominal" if relative else "")
+        ]
 
 
 class _NoWriter:
@@ -467,7 +705,11 @@ def _truth_poses(path: Path, frame: np.ndarray) -> np.ndarray:
     row = {int(f): i for i, f in enumerate(np.asarray(table["frame"]).tolist())}
     missing = [int(f) for f in frame if int(f) not in row]
     if missing:
-        raise InputError(f"{path}: no truth for frame(s) {missing[:10]}")
+        from ..units import limited
+
+        raise InputError(
+            f"{path}: no truth for frame(s) [{', '.join(limited(map(str, missing), 10))}]"
+        )
     poses = np.column_stack([np.asarray(table[k], dtype=float) for k in POSE_FIELDS])
     return poses[[row[int(f)] for f in frame]]
 
@@ -475,7 +717,12 @@ def _truth_poses(path: Path, frame: np.ndarray) -> np.ndarray:
 @psd.command()
 @click.argument("config", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--pose", "pose_text", required=True, help=POSE_HELP)
-@click.option("--relative", is_flag=True, help="--pose is a displacement from body_nominal.")
+@click.option(
+    "--relative",
+    is_flag=True,
+    help="Poses relative to the nominal: --pose is a displacement from body_nominal and "
+    "the bound is that of the displacement's components (as psd solve --relative writes).",
+)
 @click.option(
     "--noise-um",
     type=Number(0, 1e4, lo_open=True, unit="um"),
@@ -487,7 +734,10 @@ def _truth_poses(path: Path, frame: np.ndarray) -> np.ndarray:
 @click.option("--json", "as_json", is_flag=True)
 def crlb(config, pose_text, relative, noise_um, fix, as_json):
     """Cramer-Rao lower bound of each pose DOF at POSE."""
+    from ..frames import POSE_FIELDS
     from ..psd import crlb as bound
+    from ..psd import relative_poses
+    from ..units import number, quantity
 
     with bad_input_exits():
         lay = _layout(config)
@@ -496,17 +746,39 @@ def crlb(config, pose_text, relative, noise_um, fix, as_json):
             from ..frames import compose
 
             pose = compose(lay.body_nominal, pose)
-        b = bound(lay, pose, noise_um=noise_um, fixed=[f for f in fix.split(",") if f])
+        fixed = [f for f in fix.split(",") if f]
+        b = bound(lay, pose, noise_um=noise_um, fixed=fixed)
     doc = b.as_dict()
+    hint = (
+        "Likely cause: too few spots on the detectors at this pose (outside the measuring "
+        "range, or the beams miss the detectors); check --pose"
+        + ("" if relative else " (a displacement from body_nominal needs --relative)")
+    )
+    if all(v is None for v in doc["sigma"].values()):
+        click.echo(f"antmet: error: no pose component is observable: {doc['reason']}. {hint}",
+                   err=True)  # fmt: skip
+        sys.exit(EXIT_BAD_INPUT)
+    doc["relative"] = bool(relative)
+    if relative and doc["status"] == "ok":
+        _, cov = relative_poses(lay.body_nominal, pose[None], np.asarray(b.covariance)[None])
+        sig = np.sqrt(np.clip(np.diag(cov[0]), 0, None))
+        doc["sigma"] = {k: float(v) for k, v in zip(POSE_FIELDS, sig, strict=True)}
     if as_json:
         emit_json(doc)
-        return
+    else:
+        kind = "displacement from body_nominal" if relative else "body2antenna"
+        click.echo(f"one-sigma lower bound ({kind}), {doc['n_spots']} spots:")
+        for k, v in doc["sigma"].items():
+            text = "not observable" if v is None else quantity(k, v)
+            click.echo(f"  {k.split('_')[0]:3s} " + ("held fixed (--fix)" if k in fixed else text))
+        cond = "inf" if doc["condition"] is None else number(doc["condition"])
+        click.echo(f"  condition number {cond} (1: DOFs independent)")
     if doc["status"] != "ok":
-        click.echo(f"  unobservable: {doc['reason']}")
-    for k, v in doc["sigma"].items():
-        click.echo(f"  sigma {k:7s} " + ("unobservable" if v is None else f"{v:.3e}"))
-    cond = "inf" if doc["condition"] is None else f"{doc['condition']:.3g}"
-    click.echo(f"  condition {cond}, spots {doc['n_spots']}")
+        click.echo(
+            f"antmet: warning: not observable at this pose: {doc['reason']}. {hint}, or hold "
+            "those components with --fix",
+            err=True,
+        )
 
 
 @psd.command()
@@ -521,6 +793,14 @@ def crlb(config, pose_text, relative, noise_um, fix, as_json):
 )
 @click.option(
     "--noise-um", type=Number(0, 1e4, lo_open=True, unit="um"), default=1.0, show_default=True
+)
+@click.option(
+    "--resolution-um",
+    type=Number(0, 1e4, unit="um"),
+    default=1.0,
+    show_default=True,
+    help="The PSDs' read-out resolution (its q^2/12 adds to the noise, as in the solvers; "
+    "written to the layout). 0: no quantisation.",
 )
 @click.option(
     "--detector-mm", type=Number(0, 1e3, lo_open=True, unit="mm"), default=10.0, show_default=True
@@ -585,6 +865,7 @@ def design(
     range_mm,
     range_deg,
     noise_um,
+    resolution_um,
     detector_mm,
     detectors,
     mount_radius_mm,
@@ -613,6 +894,7 @@ def design(
             range_mm=range_mm,
             range_deg=range_deg,
             noise_um=noise_um,
+            resolution_um=resolution_um,
             detector_size_mm=detector_mm,
             n_detectors=counts,
             mount_radius_mm=mount_radius_mm,
@@ -629,7 +911,7 @@ def design(
                 f"--spot-radius-mm {spot_radius_mm}: leaves no usable area on a "
                 f"{detector_mm} mm detector"
             )
-        res = design_array(spec)
+        res = design_array(spec, progress=progress(not as_json))
     if output and res.layout is not None and res.met:
         write_toml(
             output,
@@ -640,29 +922,30 @@ def design(
             },
             header="PSD laser array from antmet psd design",
         )
-    doc = {**res.as_dict(), "output": str(output) if output else None}
+    targets = {
+        "sigma_mm": target_mm,
+        "sigma_deg": target_deg,
+        "covered_fraction": 1.0,
+        "min_spots_per_detector": spec.min_beams,
+        "pose_rate_hz": pose_rate_hz,
+        "plan_misses": 0,
+    }
+    doc = {**res.as_dict(), "targets": targets, "output": str(output) if output else None}
     c = doc["chosen"]
+    default_samples = DesignSpec().n_samples
+    if samples < default_samples:
+        click.echo(
+            f"antmet: warning: --samples {samples}: the claim is checked at {samples + 1} poses "
+            f"only (default {default_samples + 1}); a worst case between them is less likely "
+            "to be found, so the claim is weaker (use the default for a design to build)",
+            err=True,
+        )
     if as_json:
         emit_json(doc)
     elif c is None:
         click.echo("no layout covers the range with the given hardware")
     else:
-        click.echo(
-            f"{'meets' if doc['met'] else 'does NOT meet'} the target: {c['n_detectors']} "
-            f"detectors, {c['beams']} beams, inclination {c['inclination_deg']} deg, "
-            f">= {c['min_spots_per_detector']} spots per detector ({c['spot_radius_mm']} mm "
-            f"inside the edge) at {c['samples']} poses"
-        )
-        click.echo(
-            f"  covered {100 * c['covered_fraction']:.2f} % of the range; worst sigma: "
-            + ", ".join(f"{k}={v:.2e}" for k, v in c["worst_sigma"].items())
-        )
-        click.echo(
-            f"  firing planned from the previous pose: <= {c['readings_per_psd_per_pose']} "
-            f"readings per PSD per pose (mean {c['mean_readings_per_psd_per_pose']:.1f}), "
-            f"{c['plan_misses']} misses; {c['pose_rate_hz']:.0f} poses/s at "
-            f"{c['psd_reading_rate_hz']:.0f} readings/s (required {c['required_pose_rate_hz']:.0f})"
-        )
+        _print_design(c, targets, spec)
     if not doc["met"]:
         from .common import exit_refused
 
@@ -676,32 +959,94 @@ def design(
         )
 
 
+def _print_design(c: dict, targets: dict, spec) -> None:
+    """The chosen layout with every target next to what it achieved."""
+    from ..units import POSE_FIELDS, angle_deg, length_mm, number, quantity
+
+    def mark(ok: bool) -> str:
+        return "ok" if ok else "NOT MET"
+
+    click.echo(
+        f"{'meets' if c['meets_target'] else 'does NOT meet'} the targets: {c['n_detectors']} "
+        f"detectors, {c['beams']} beams, inclination {angle_deg(c['inclination_deg'])}; "
+        f"checked at {c['samples']} poses (the 64 corners of the range, "
+        f"{max(c['samples'] - 65, 0)} random inner ones and the nominal pose)"
+    )
+    click.echo(
+        f"  range ± {length_mm(spec.range_mm)} and ± {angle_deg(spec.range_deg)} at "
+        f"{length_mm(spec.distance_mm)}; noise {length_mm(spec.noise_um * 1e-3)}, resolution "
+        f"{length_mm(spec.resolution_um * 1e-3)}; spots counted "
+        f"{length_mm(c['spot_radius_mm'])} inside the edge"
+    )
+    click.echo(f"  {'':28s} {'target':>16s} {'achieved':>16s}")
+    for k in POSE_FIELDS:
+        t = targets["sigma_mm"] if k.endswith("_mm") else targets["sigma_deg"]
+        v = c["worst_sigma"][k]
+        click.echo(
+            f"  {'worst one-sigma ' + k.split('_')[0]:28s} {'<= ' + quantity(k, t):>16s} "
+            f"{quantity(k, v):>16s}  {mark(v <= t)}"
+        )
+    rows = [
+        (
+            "range covered",
+            "100 %",
+            f"{number(100 * c['covered_fraction'])} %",
+            c["covered_fraction"] >= 1.0,
+        ),
+        (
+            "spots per detector (fewest)",
+            f">= {targets['min_spots_per_detector']}",
+            str(c["min_spots_per_detector"]),
+            c["min_spots_per_detector"] >= targets["min_spots_per_detector"],
+        ),
+        (
+            "pose rate",
+            f">= {number(c['required_pose_rate_hz'])} Hz",
+            f"{number(c['pose_rate_hz'])} Hz",
+            c["pose_rate_hz"] >= c["required_pose_rate_hz"],
+        ),
+        ("firing-plan misses", "0", str(c["plan_misses"]), c["plan_misses"] == 0),
+    ]
+    for name, t, v, ok in rows:
+        click.echo(f"  {name:28s} {t:>16s} {v:>16s}  {mark(ok)}")
+    click.echo(
+        f"  firing planned from the previous pose: <= {c['readings_per_psd_per_pose']} readings "
+        f"per PSD per pose (mean {number(c['mean_readings_per_psd_per_pose'])}) at "
+        f"{number(c['psd_reading_rate_hz'])} readings/s"
+    )
+
+
 @psd.command()
 @click.option("--repeats", type=Integer(1), default=20, show_default=True)
 @click.option("--json", "as_json", is_flag=True)
 def validate(repeats, as_json):
     """Reproduce the paper's Table 2 simulation and its 41-position experiment."""
     from ..twin.psd_validation import experiment_protocol, table2_case
+    from ..units import angle_deg, length_mm, quantity
 
-    doc = {
-        "table2": table2_case().as_dict(),
-        "experiment": experiment_protocol(repeats=repeats).as_dict(),
-    }
+    show = progress(not as_json)
+    with show.stage("Table 2 case"):
+        t2 = table2_case().as_dict()
+    with show.stage(f"experiment ({repeats} repeats)"):
+        ex = experiment_protocol(repeats=repeats).as_dict()
+    doc = {"table2": t2, "experiment": ex}
     if as_json:
         emit_json(doc)
         return
     t = doc["table2"]
-    click.echo("Table 2 (exact spots):")
+    click.echo("Table 2 (exact spots): largest error of each method against the truth")
     for m in ("paper", "rigid", "ml"):
         e = t[m]["error"]
         click.echo(
-            f"  {m:6s} {t[m]['status']:10s} max error "
-            f"{max(abs(e[k]) for k in ('x_mm', 'y_mm', 'z_mm')):.2e} mm, "
-            f"{max(abs(e[k]) for k in ('rx_deg', 'ry_deg', 'rz_deg')):.2e} deg, "
+            f"  {m:6s} {t[m]['status']:10s} translation "
+            f"{length_mm(max(abs(e[k]) for k in ('x_mm', 'y_mm', 'z_mm')))}, rotation "
+            f"{angle_deg(max(abs(e[k]) for k in ('rx_deg', 'ry_deg', 'rz_deg')))}, "
             f"{len(t[m]['alternatives'])} other solutions"
         )
-    click.echo(f"Experiment ({repeats} repeats, 1 um noise), RMS over the last 10 positions:")
+    click.echo(f"Experiment ({repeats} repeats, 1 µm noise), RMS error over the last 10 positions:")
     for k, v in doc["experiment"].items():
         if isinstance(v, dict) and "rms" in v:
             r = v["rms"]
-            click.echo(f"  {k:26s} " + " ".join(f"{n}={r[n]:.2e}" for n in r))
+            click.echo(
+                f"  {k:26s} " + ", ".join(f"{n.split('_')[0]} {quantity(n, r[n])}" for n in r)
+            )

@@ -63,8 +63,11 @@ def twin_poses(
         elif n_random is not None:
             poses = random_poses(n_random, parse_ranges(ranges, steps=False), seed)
         else:
+            from .common import progress
+
             pitch = parse_range(elevation, "--pitch-deg", unit="deg")
-            poses = elevation_poses(cfg, pitch)
+            with progress(not as_json).stage(f"gravity poses at {pitch.size} pitches"):
+                poses = elevation_poses(cfg, pitch)
         if absolute:
             if cfg.psd is None:
                 raise InputError("--absolute needs a configuration with [psd] (its body_nominal)")
@@ -89,8 +92,14 @@ def twin_poses(
     if as_json:
         emit_json(doc)
     else:
+        from ..units import quantity
+
         kind = "displacements from nominal" if not absolute else "absolute (body to antenna)"
         click.echo(f"{n} poses ({kind}) -> {output}")
+        for k in POSE_FIELDS:
+            lo, hi = doc["min"][k], doc["max"][k]
+            if lo != 0.0 or hi != 0.0:
+                click.echo(f"  {k.split('_')[0]:3s} {quantity(k, lo)} .. {quantity(k, hi)}")
 
 
 @click.command("compare")
@@ -161,8 +170,11 @@ def compare(truth_path, estimate_path, config_path, truth_relative, estimate_rel
         if truth_relative == estimate_relative:
             off = max(abs(d.bias) for d in res.dofs[:3])
             if off > 1e5:  # > 100 mm: a relative table compared with an absolute one
+                from ..units import length_mm
+
                 click.echo(
-                    f"warning: a bias of {off / 1000:.4g} mm: is one table relative to nominal "
+                    f"antmet: warning: a bias of {length_mm(off / 1000)}: is one table relative "
+                    "to nominal "
                     "(--truth-relative / --estimate-relative with --config)?",
                     err=True,
                 )

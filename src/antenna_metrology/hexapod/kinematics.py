@@ -36,6 +36,7 @@ from ..frames import (
     so3_log,
 )
 from ..results import Result, jsonable
+from ..units import limited, quantity, strut_name
 from . import _kernel
 
 if TYPE_CHECKING:  # the schema is read by duck typing, never imported at run time
@@ -135,7 +136,7 @@ class Violation(Result):
     limit : str
         One of :data:`LIMITS` (the unit of ``excess`` is in its name).
     strut : int
-        Strut index 0-5.
+        Strut index 0-5 (strut ``L{strut + 1}`` on screen, :meth:`text`).
     excess : float
         By how much the limit is exceeded (mm or deg, > 0).
     """
@@ -143,6 +144,18 @@ class Violation(Result):
     limit: str
     strut: int
     excess: float
+
+    def text(self) -> str:
+        """``"strut L3: strut_min_mm exceeded by 99.96 mm"``: struts named L1-L6 as in
+        ``--lengths`` (``strut`` stays 0-based in arrays and JSON), the excess with its unit.
+
+        Returns
+        -------
+        str
+        """
+        return f"strut {strut_name(self.strut)}: {self.limit} exceeded by " + quantity(
+            self.limit, self.excess
+        )
 
 
 @dataclass(frozen=True)
@@ -667,12 +680,16 @@ class Hexapod:
         with np.errstate(invalid="ignore"):
             bad = ~np.isfinite(target) | (target <= 0) | (target > limit)
         if bad.any():
-            rows = np.argwhere(bad)[:6].tolist()
-            vals = target[bad][:6].tolist()
+            # struts by name (L1-L6, as in --lengths), with the pose index for a batch
+            got = [
+                (f"pose {tuple(i[:-1])} " if target.ndim > 1 else "")
+                + f"{strut_name(i[-1])} = {float(target[tuple(i)])!r}"
+                for i in np.argwhere(bad).tolist()
+            ]
             raise InputError(
                 f"lengths_mm: strut lengths must be finite, > 0 and at most {limit:.6g} mm "
-                f"({LENGTH_LIMIT_FACTOR:g} x the longest strut limit); got {vals} at "
-                f"{rows if target.ndim > 1 else [r[0] for r in rows]}"
+                f"({LENGTH_LIMIT_FACTOR:g} x the longest strut limit); got "
+                + ", ".join(limited(got, 6))
             )
 
     # ------------------------------------------------------------------ limits
