@@ -403,4 +403,4 @@ def _print_pointing(p: dict, number: int) -> None:
         "against QiTai's 2.5 arcsec"
     )
     for line in p["lines"]:
-        echo("   " + line)
+        _say(line)

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .. import units
 from ..errors import InputError, ShapeError
 from ..results import Result
 from .optics import DualReflector
@@ -460,22 +461,26 @@ class PointingBudget(Result):
             upper = r + t["sigma_radial_arcsec"]
             sure = bool(np.all(t["meets_requirement"]))
             j = int(np.nanargmax(upper))
+
+            def a(v: float) -> str:  # arcsec on the sky, through the one formatter
+                return units.angle_deg(float(v) / 3600.0)
+
             verdict = (
                 "met"
                 if sure
-                else f"met by the estimate but not at one sigma ({upper[j]:.2f} arcsec at "
+                else f"met by the estimate but not at one sigma ({a(upper[j])} at "
                 f"elevation {self.elevation_deg[j]:.0f} deg)"
                 if ok
                 else "NOT met"
             )
+            worst = units.angle_deg(r[i] / 3600.0, t["sigma_radial_arcsec"][i] / 3600.0)
             lines.append(
-                f"pointing {stage} correction: worst {r[i]:.2f} +- "
-                f"{t['sigma_radial_arcsec'][i]:.2f} arcsec at elevation "
+                f"pointing {stage} correction: worst {worst} at elevation "
                 f"{self.elevation_deg[i]:.0f} deg, RMS over elevations "
-                f"{float(np.sqrt(np.nanmean(r**2))):.2f} arcsec; requirement "
+                f"{a(np.sqrt(np.nanmean(r**2)))}; requirement "
                 f"{self.requirement_arcsec:g} arcsec: {verdict}; "
-                f"gain loss up to {float(np.nanmax(t['gain_loss_pct'])):.2f} % "
-                f"(+ pointing {float(np.nanmax(t['pointing_loss_pct'])):.1f} %) "
+                f"gain loss up to {units.number(np.nanmax(t['gain_loss_pct']))} % "
+                f"(+ pointing {units.number(np.nanmax(t['pointing_loss_pct']))} %) "
                 f"at {self.frequency_ghz:g} GHz"
             )
         return lines
