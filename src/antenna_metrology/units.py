@@ -451,17 +451,22 @@ def strut_names(n: int = 6) -> list[str]:
     return [strut_name(i) for i in range(n)]
 
 
-def limited(lines: Iterable[str], limit: int = 10, *, what: str = "more") -> list[str]:
+def limited(
+    lines: Iterable[str], limit: int = 10, *, what: str = "more", total: int | None = None
+) -> list[str]:
     """At most ``limit`` lines, then ``"... N more"`` saying how many were left out.
 
     Parameters
     ----------
     lines : iterable of str
-        The full list.
+        The full list, or (with ``total``) its first entries.
     limit : int
         Lines shown.
     what : str
         The word after the count (``"... 17 more issues"``).
+    total : int, optional
+        The full list's length when ``lines`` holds only its first ``limit + 1``
+        or more (a stream that keeps only what it prints); default ``len(lines)``.
 
     Returns
     -------
@@ -470,6 +475,7 @@ def limited(lines: Iterable[str], limit: int = 10, *, what: str = "more") -> lis
         (a "1 more" line would hide no more than it costs).
     """
     items = list(lines)
-    if len(items) <= limit + 1:
+    n = len(items) if total is None else max(int(total), len(items))
+    if n <= limit + 1:
         return items
-    return [*items[:limit], f"... {len(items) - limit} {what}"]
+    return [*items[:limit], f"... {n - limit} {what}"]

@@ -42,6 +42,22 @@ def test_leg_frame_is_right_handed(section):
         F.leg_frame([0, 0], [0, 0, 1], [1, 0, 0])
 
 
+def test_leg_frame_is_scale_free_to_the_float_range():
+    # np.linalg.norm squares: above ~1.3e154 mm it overflowed (a NaN frame), below
+    # ~1e-162 it underflowed (refused as "base equals end"). The frame of a leg
+    # depends only on directions: the same at any scale, exactly as at 1 mm.
+    want = F.leg_frame([0, 0, 0], [3.0, 4.0, 0.0], [0.0, 0.0, 2.0])
+    # independent: x = (3, 4, 0) / 5, y = e_z, z = x cross y = (0.8, -0.6, 0)
+    np.testing.assert_allclose(want, [[0.6, 0, 0.8], [0.8, 0, -0.6], [0, 1, 0]], atol=1e-15)
+    for scale in (1e-300, 1e-170, 1e160, 1e300):
+        got = F.leg_frame([0, 0, 0], [3.0 * scale, 4.0 * scale, 0.0], [0.0, 0.0, 2.0 * scale])
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-15)
+    with pytest.raises(InputError, match="finite"):
+        F.leg_frame([-1e308, 0, 0], [1e308, 0, 0], [0, 0, 1])  # the difference overflows
+    with pytest.raises(InputError, match="differ"):
+        F.leg_frame([1, 2, 3], [1, 2, 3], [0, 0, 1])
+
+
 def test_platform_model_compiles_the_section(section, model):
     assert model.sensor_names == tuple(s.name for s in section.sensors)
     assert model.leg_names == ("leg1", "leg2", "leg3", "leg4")

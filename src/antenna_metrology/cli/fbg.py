@@ -8,6 +8,7 @@ import click
 import numpy as np
 
 from ..errors import InputError
+from ..units import limited
 from .common import (
     PLOT_OUT,
     TABLE_OUT,
@@ -120,6 +121,23 @@ def _read_temperatures(path: Path, sensors, chunk_rows: int):
     return temperature_histories(cols["t_s"], cols["sensor"], cols["temperature_c"])
 
 
+def _check_thermometers(path: Path, temps: dict, sensors) -> None:
+    """A thermometer id the configuration does not know is bad input (exit 2), as an
+    unknown grating is: its rows were dropped silently and its gratings then had no
+    temperature ("no-temperature" samples, NaN poses downstream)."""
+    known = [c.name for c in sensors.temperature if c.kind == "thermometer"]
+    unknown = [n for n in temps if n not in known]
+    if unknown:
+        wanted = sorted({c.temperature_sensor for c in sensors.strain if c.temperature_sensor})
+        missing = [n for n in wanted if n in known and n not in temps]
+        raise InputError(
+            f"{path}: thermometer(s) {unknown} are not in the configuration (configured "
+            f"thermometers: {known or 'none'})"
+            + (f"; no readings of {missing}: misspelt ids?" if missing else "")
+            + "; rename them in the file or add them to [[fbg.temperature_sensors]]"
+        )
+
+
 class _WideStrains:
     """Collects emitted long rows into whole instants of the wide strains table."""
 
@@ -197,6 +215,8 @@ def strain(config, wavelengths, temperatures, reference, model, output, chunk_ro
         schema = fbg_wide_schema(gratings) if wide else FBG_WAVELENGTHS
         chunk_rows = _chunk_rows(chunk_rows, len(schema.columns))
         temps = _read_temperatures(temperatures, sensors, chunk_rows) if temperatures else None
+        if temps:
+            _check_thermometers(temperatures, temps, sensors)
         needs = sorted(
             {c.temperature_sensor for c in sensors.strain if c.temperature_sensor}
             - {c.name for c in sensors.temperature if c.kind == "fbg"}
@@ -465,7 +485,12 @@ def solve(
         click.echo(
             f"{summary.n_frames} frames: " + ", ".join(f"{k} {v}" for k, v in counts.items())
         )
-        for line in summary.lines:
+        for line in limited(
+            summary.lines,
+            SHOWN_FRAMES,
+            what="more frames (-o writes every frame, --json the first 100)",
+            total=summary.n_frames,
+        ):
             click.echo(line)
         if plot:
             click.echo(f"plot: {plot}")
@@ -475,6 +500,26 @@ def solve(
 
         legs = "; ".join(f"{k}: {', '.join(sorted(v))}" for k, v in summary.bad_legs.items() if v)
         exit_refused(f"no frame gave a platform pose ({legs or 'see the statuses'})")
+
+
+#: frames ``fbg solve`` prints (the rest are counted: "... N more frames")
+SHOWN_FRAMES = 10
+
+_SHIFT_FIELDS = ("x_mm", "y_mm", "z_mm")
+
+
+def frame_lines(res, i: int) -> str:
+    """One frame of ``fbg solve`` for a person: the Eq. 18 mean end-node shift and the
+    platform's 6-DOF pose, each with its one-sigma, in engineering units (two lines)."""
+    from ..units import pose, quantity
+
+    shift = pose(res.mean_end_shift_mm[i], res.mean_end_shift_sigma_mm[i], fields=_SHIFT_FIELDS)
+    rigid = pose(res.platform_displacement[i], res.platform_displacement_sigma[i])
+    return (
+        f"  t {quantity('t_s', res.t_s[i])} ({res.status[i]}): mean end-node shift "
+        f"(Eq. 18) {shift}\n"
+        f"    platform pose (6-DOF rigid displacement about the antenna origin): {rigid}"
+    )
 
 
 class _SolveSummary:
@@ -505,17 +550,9 @@ class _SolveSummary:
                 break
             self.frames.append(res.frame_summary(i))
         for i in range(res.n_frames):
-            if len(self.lines) >= 10:
+            if len(self.lines) > SHOWN_FRAMES:  # one more than shown: units.limited
                 break
-            m, sm = res.mean_end_shift_mm[i], res.mean_end_shift_sigma_mm[i]
-            pd, sp = res.platform_displacement[i], res.platform_displacement_sigma[i]
-            self.lines.append(
-                f"  t={res.t_s[i]:g}: Eq. 18 mean end shift "
-                + ", ".join(f"{v:+.4f}+-{e:.4f}" for v, e in zip(m, sm, strict=True))
-                + " mm; rigid pose "
-                + ", ".join(f"{v:+.4f}+-{e:.4f}" for v, e in zip(pd[:3], sp[:3], strict=True))
-                + f" mm, rx={pd[3]:+.4f}+-{sp[3]:.4f} deg ({res.status[i]})"
-            )
+            self.lines.append(frame_lines(res, i))
         self.n_frames += res.n_frames
         self.any_pose |= bool(np.isin(res.status, ("ok", "degraded")).any())
         for j, name in enumerate(res.leg_names):

@@ -150,12 +150,28 @@ def leg_frame(base_mm: ArrayLike, end_mm: ArrayLike, y_axis: ArrayLike) -> Float
     for name, v in (("base_mm", base), ("end_mm", end), ("y_axis", y)):
         if v.shape != (3,):
             raise ShapeError(f"{name}: expected shape (3,), got {v.shape}")
-    x = end - base
-    if np.linalg.norm(x) == 0 or np.linalg.norm(y) == 0:
+    with np.errstate(over="ignore"):  # an overflowing difference is refused below
+        x = end - base
+    if not (np.isfinite(x).all() and np.isfinite(y).all()):
+        raise InputError(
+            f"leg frame: expected finite nodes and y_axis, got end - base {x.tolist()} and "
+            f"y_axis {y.tolist()} (a difference beyond 1.8e308 mm overflows)"
+        )
+    x, y = _unit(x), _unit(y)
+    if x is None or y is None:
         raise InputError("leg frame: end_mm must differ from base_mm and y_axis be non-zero")
-    x = x / np.linalg.norm(x)
-    y = y / np.linalg.norm(y)
     return np.column_stack([x, y, np.cross(x, y)])
+
+
+def _unit(v: FloatArray) -> FloatArray | None:
+    """``v / |v|`` with the norm taken of ``v`` scaled by its largest component: exact for
+    any finite vector (``np.linalg.norm`` squares, overflowing above ~1.3e154 and
+    underflowing below ~1e-162); None for the zero vector."""
+    big = float(np.max(np.abs(v)))
+    if big == 0.0:
+        return None
+    w = v / big
+    return w / np.sqrt(w @ w)
 
 
 @dataclass(frozen=True, eq=False)
