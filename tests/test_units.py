@@ -122,5 +122,5 @@ def test_limited_says_how_many_more():
     assert len(out) == 11
     assert u.limited(lines[:11], 10) == lines[:11]  # one more is shown, not summarised
     # a stream keeps only its first 11 lines and says how many there were in all
-    assert u.limited(lines[:11], 10, total=25) == out
+    assert u.limited(lines[:11], 10, what="more issues", total=25) == out
     assert u.limited(lines[:11], 10, total=11) == lines[:11]
