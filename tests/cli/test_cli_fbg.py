@@ -5,11 +5,13 @@ from __future__ import annotations
 import csv
 import json
 import re
+import tomllib
 
 import numpy as np
 import pytest
 
 from antenna_metrology import fbg as F
+from antenna_metrology.config import parse_config
 from antenna_metrology.twin.fbg_validation import seed_fbg
 
 
@@ -190,6 +192,47 @@ def test_placement_without_redundancy(run, tmp_path):
     r = run("fbg", "placement", cfg, "--propose", "--add-redundant", "2", "--json")
     legs = json.loads(r.output)["legs"]
     assert all(len(v["proposed"]["layout"]) == 8 for v in legs.values())
+    # the proposal as a configuration fragment: overlaid on the configuration without
+    # editing, it loads, and its legs' condition numbers are the printed ones
+    frag = tmp_path / "layout.toml"
+    r = run("fbg", "placement", cfg, "--propose", "--add-redundant", "2", "-o", frag)
+    merged = _overlay(tomllib.loads(six), tomllib.loads(frag.read_text()))
+    model = F.PlatformModel.from_config(parse_config(merged).fbg)
+    printed = dict(
+        re.findall(r"^(leg\d):.*\n(?:  .*\n)*?  proposed: condition (\S+)", r.output, re.M)
+    )
+    assert sorted(printed) == ["leg1", "leg2", "leg3", "leg4"]
+    for leg in model.legs:
+        assert len(leg.sensor_names) == 8
+        # 4 significant digits printed: equal to half a unit of the last digit
+        assert leg.condition() == pytest.approx(float(printed[leg.name]), rel=5e-4)
+        assert leg.condition() == pytest.approx(legs[leg.name]["proposed"]["condition"], rel=1e-9)
+    # the table: one row per grating with its station in mm and angles in deg
+    table = r.output[r.output.index("proposed layout:") :].splitlines()
+    assert "station x" in table[1] and "gauge angle beta" in table[1]
+    assert len(table) == 2 + 32 + 1 and table[-1].startswith(f"written: {frag}")
+    for line, want in zip(table[2:-1], _layout_of(legs), strict=True):
+        leg, g, x, x_unit, xf, th, th_unit, be, be_unit = line.split()
+        assert (leg, g, x_unit, th_unit, be_unit) == (want[0], want[1], "mm", "deg", "deg")
+        assert float(x) == pytest.approx(want[2] * 1000.0, rel=5e-4)  # the legs are 1 m long
+        assert float(th) == pytest.approx(want[3], abs=5e-4 * max(abs(want[3]), 1))
+        assert float(be) == pytest.approx(want[4], abs=5e-4 * max(abs(want[4]), 1))
+
+
+def _overlay(base: dict, top: dict) -> dict:
+    """A TOML overlay: tables merge key by key, anything else (arrays) is replaced."""
+    out = dict(base)
+    for k, v in top.items():
+        out[k] = _overlay(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _layout_of(legs: dict) -> list[tuple]:
+    return [
+        (name, g, *row)
+        for name, v in legs.items()
+        for g, row in zip(v["proposed"]["sensors"], v["proposed"]["layout"], strict=True)
+    ]
 
 
 def test_wavelengths_in_micrometres_hint(run, tmp_path):
@@ -361,3 +404,23 @@ def test_wide_strains_missing_one_delta_t_column_is_bad_input(tmp_path):
                                  str(tmp_path / "p.csv")])  # fmt: skip
     assert r.exit_code == 2, r.output
     assert f"{names[0]}_delta_t_k" in r.output and "all or none" in r.output
+
+
+def test_singular_layout_and_unknown_thermometer_are_named(run, tmp_path):
+    run("twin", "init", tmp_path)
+    src = (tmp_path / "seed-fbg-lab.toml").read_text()
+    axial = tmp_path / "axial.toml"
+    axial.write_text(re.sub(r"^beta_deg = .*$", "beta_deg = 0", src, flags=re.M))
+    r = run("fbg", "placement", axial)
+    # every grating along the axis: the torsion a6 is invisible on all four legs
+    assert r.stderr.count("singular layout, the gratings cannot see a6 (torsion)") == 4
+    assert r.output.count("(SINGULAR)") == 4
+    # a thermometer id the configuration does not know: exit 2 naming it (its rows
+    # were dropped and its gratings then had no temperature, with exit 0)
+    cfg = tmp_path / "seed-fbg-lab.toml"
+    w, t, s = (tmp_path / n for n in ("w.csv", "t.csv", "s.csv"))
+    run("fbg", "simulate", cfg, "--pitch-deg", "0", "-o", w, "--temperatures-out", t)
+    t.write_text(t.read_text().replace("leg1-t", "leg1-T"))
+    r = run("fbg", "strain", cfg, w, "--temperatures", t, "-o", s, code=2)
+    assert "thermometer(s) ['leg1-T'] are not in the configuration" in r.stderr
+    assert "no readings of ['leg1-t']: misspelt ids?" in r.stderr and not s.exists()

@@ -75,6 +75,28 @@ def test_axial_only_layout_is_singular(model):
     assert np.linalg.matrix_rank(a) == 5 and np.abs(a[:, 5]).max() == 0.0
 
 
+def test_a_singular_layout_names_what_it_cannot_see(model):
+    from antenna_metrology.fbg.placement import PARAMETER_NAMES, identifiability
+
+    leg = model.legs[0]
+    for x_frac, beta in ((None, 0.0), (0.2, 0.0)):
+        x = leg.x_mm if x_frac is None else np.full(6, x_frac * leg.length_mm)
+        lay = replace(leg, x_mm=x, beta_deg=np.full(6, beta), _ops={})
+        rep = F.report(lay)
+        # independent: the parameters with a component in the null space of the map above
+        a = _strain_map(rep.layout, leg.length_mm, leg.radius_mm, leg.poisson, leg.m_mm2)
+        a = a / np.where(np.linalg.norm(a, axis=0) > 0, np.linalg.norm(a, axis=0), 1)
+        _, sv, vt = np.linalg.svd(a)
+        rank = int((sv > 1e-10 * sv[0]).sum())
+        want = tuple(PARAMETER_NAMES[k] for k in np.flatnonzero(np.abs(vt[rank:]).max(0) > 1e-6))
+        none, unseen = identifiability(lay)
+        assert none == () and unseen == want
+        # axial only: the torsion; all at one station as well: the bending gradients
+        # and the bending at the base cannot be told apart (a2 x + a4 at one x)
+        assert unseen[-1] == "a6 (torsion)" and len(unseen) == (1 if x_frac is None else 5)
+    assert identifiability(leg) == ((), ())
+
+
 def test_proposed_layout_is_a_local_optimum_of_the_independent_map(model):
     leg = model.legs[0]
     stations, thetas, betas = (0.2, 0.8), tuple(range(-165, 181, 15)), (0.0, 30.0, 45.0, -45.0)

@@ -8,16 +8,18 @@ import click
 import numpy as np
 
 from ..errors import InputError
-from ..units import limited
+from ..units import limited, number
 from .common import (
     PLOT_OUT,
     TABLE_OUT,
+    TOML_OUT,
     Integer,
     Number,
     bad_input_exits,
     config_section,
     emit_json,
     parse_range,
+    progress,
 )
 
 
@@ -679,30 +681,155 @@ def simulate(
     show_default=True,
     help="With --propose: gratings to add per leg (2 make faults identifiable).",
 )
+@click.option(
+    "-o",
+    "--output",
+    type=TOML_OUT,
+    help="With --propose: the proposed layout as a [[fbg.sensors]] fragment that replaces "
+    "the configuration's (docs/fbg.md 'Sensor placement').",
+)
 @click.option("--json", "as_json", is_flag=True)
-def placement(config, do_propose, add_redundant, as_json):
-    """Per-leg conditioning of the sensor layout; optionally a proposed layout."""
-    from ..fbg import PlatformModel, placement
+def placement(config, do_propose, add_redundant, output, as_json):
+    """Per-leg conditioning of the sensor layout; optionally a proposed layout.
+
+    Warns (stderr) of a grating whose strain carries no information and of a
+    singular layout, naming the parameters it cannot see.
+    """
+    from dataclasses import replace
+
+    from ..fbg import PlatformModel, placement, propose
+    from ..fbg.placement import ALIKE_COS
 
     with bad_input_exits():
-        model = PlatformModel.from_config(_fbg(config))
-    if add_redundant and not do_propose:
-        click.echo("error: --add-redundant needs --propose", err=True)
-        raise SystemExit(2)
-    summary = placement(model, propose_layout=do_propose, add_redundant=add_redundant)
+        section = _fbg(config)
+        model = PlatformModel.from_config(section)
+        if add_redundant and not do_propose:
+            raise InputError("--add-redundant needs --propose")
+        if output and not do_propose:
+            raise InputError("-o/--output writes the proposed layout: it needs --propose")
+    summary = placement(model)
+    if do_propose:  # leg by leg, with a progress bar (4-7 s a leg on the lab model)
+        step = progress(not as_json)
+        legs = dict(summary.legs)
+        for leg in step(model.legs, "proposing layouts (per leg)"):
+            legs[leg.name] = replace(
+                legs[leg.name], proposed=propose(leg, add_redundant=add_redundant)
+            )
+        summary = replace(summary, legs=legs)
+    for name, e in summary.legs.items():
+        if e.uninformative:
+            _warn([
+                f"{name}: grating(s) {', '.join(e.uninformative)} measure nothing (their strain "
+                "depends on none of the six parameters: a gauge angle where the axial and "
+                "Poisson strains cancel?); move or re-angle them (--propose)"
+            ])  # fmt: skip
+        if e.singular:
+            _warn([
+                f"{name}: singular layout, the gratings cannot see "
+                + (", ".join(e.unobservable) or "every parameter")
+                + "; e.g. all gratings parallel to the axis miss the torsion a6: angle some "
+                "(beta != 0) or run --propose"
+            ])  # fmt: skip
+    if do_propose and output:
+        with bad_input_exits():
+            _write_layout(output, config, section, model, summary)
     if as_json:
-        emit_json(summary.as_dict())
+        doc = summary.as_dict()
+        if output:
+            doc["output"] = str(output)
+        emit_json(doc)
         return
     for name, e in summary.legs.items():
         flag = "SINGULAR" if e.singular else "ok"
         click.echo(
-            f"{name}: condition {e.condition:.3g} ({flag}); {e.fault_note}"
-            + (
-                f"; proposed {e.proposed.condition:.3g} with {len(e.proposed.layout)} gratings"
-                if e.proposed is not None
-                else ""
+            f"{name}: condition {number(e.condition)} ({flag}); {e.fault_note.split('; residuals alike')[0]}"
+        )
+        alike = [f"{g} like {o} (|cos| {c:.3f})" for g, (o, c) in e.alike.items() if c > ALIKE_COS]
+        if alike and e.redundancy >= 2:
+            click.echo("  residuals alike (a fault there cannot always be identified):")
+            for line in limited(alike, 4, what="more gratings (--json lists all)"):
+                click.echo(f"    {line}")
+        if e.proposed is not None:
+            click.echo(
+                f"  proposed: condition {number(e.proposed.condition)} with "
+                f"{len(e.proposed.layout)} gratings"
+            )
+    if do_propose:
+        click.echo("proposed layout:")
+        for line in _layout_table(model, summary):
+            click.echo(f"  {line}")
+        if output:
+            click.echo(f"written: {output} (replaces the [[fbg.sensors]] of {config})")
+
+
+def _layout_rows(model, summary) -> list[tuple[str, str, float, float, float, float]]:
+    """(leg, grating, x_frac, x_mm, theta_deg, beta_deg) of every proposed grating."""
+    rows = []
+    for leg in model.legs:
+        rep = summary.legs[leg.name].proposed
+        for g, (xf, th, be) in zip(rep.sensor_names, rep.layout, strict=True):
+            rows.append((leg.name, g, xf, xf * leg.length_mm, th, be))
+    return rows
+
+
+def _layout_table(model, summary) -> list[str]:
+    """The proposal as aligned text: leg, grating, station, angle, gauge angle (units)."""
+    from ..units import angle_scale, length_scale
+
+    rows = _layout_rows(model, summary)
+    # one unit per column (a table), chosen by the column's largest magnitude
+    ux = length_scale([r[3] for r in rows])
+    ut, ub = angle_scale([r[4] for r in rows]), angle_scale([r[5] for r in rows])
+    head = ("leg", "grating", "station x", "x / length", "angle theta", "gauge angle beta")
+    body = [(leg, g, ux(x), number(xf), ut(th), ub(be)) for leg, g, xf, x, th, be in rows]
+    widths = [max(len(r[i]) for r in [head, *body]) for i in range(len(head))]
+    out = ["  ".join(h.ljust(w) for h, w in zip(head, widths, strict=True))]
+    for r in body:
+        out.append(
+            "  ".join(
+                c.ljust(w) if i < 2 else c.rjust(w)
+                for i, (c, w) in enumerate(zip(r, widths, strict=True))
             )
         )
+    return out
+
+
+def _write_layout(output: Path, config: Path, section, model, summary) -> None:
+    """The proposal as a TOML fragment: the whole ``[[fbg.sensors]]`` array, every key
+    of an existing grating kept (wavelength, band, thermometer) and its position and
+    angles replaced; an added grating gets a free 5 nm wavelength slot."""
+    from .common import write_toml
+
+    cfg = {s.name: s for s in section.sensors}
+    used = [s.wavelength_ref_nm for s in section.sensors]
+    next_nm = max(used) + 5.0 if used else 1530.0
+    sensors, added = [], []
+    for leg_name, g, xf, _x, th, be in _layout_rows(model, summary):
+        if g in cfg:
+            entry = cfg[g].model_dump(exclude_none=True)
+            entry.pop("x_mm", None)
+        else:
+            like = next((s for s in section.sensors if s.leg == leg_name), None)
+            entry = {"name": g, "leg": leg_name, "wavelength_ref_nm": next_nm,
+                     "band_nm": [next_nm - 2.0, next_nm + 2.0]}  # fmt: skip
+            if like is not None and like.temperature_sensor:
+                entry["temperature_sensor"] = like.temperature_sensor
+            added.append(g)
+            next_nm += 5.0
+        entry.update(x_frac=float(xf), theta_deg=float(th), beta_deg=float(be))
+        sensors.append({k: (list(v) if isinstance(v, tuple) else v) for k, v in entry.items()})
+    conds = ", ".join(f"{n} {number(e.proposed.condition)}" for n, e in summary.legs.items())
+    header = (
+        f"Proposed FBG layout for {config} (antmet fbg placement --propose): condition "
+        f"{conds}.\nThis [[fbg.sensors]] array replaces the configuration's: overlay it "
+        "(the fragment's keys replace the configuration's) or paste it over that array."
+    )
+    if added:
+        header += (
+            f"\nAdded gratings {', '.join(added)}: wavelength_ref_nm and band_nm are free "
+            "5 nm slots above the configured ones; set the installed gratings' values."
+        )
+    write_toml(output, {"fbg": {"sensors": sensors}}, header=header)
 
 
 @fbg.command()

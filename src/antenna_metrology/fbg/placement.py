@@ -23,10 +23,12 @@ from .model import LegModel, PlatformModel
 
 __all__ = [
     "ALIKE_COS",
+    "PARAMETER_NAMES",
     "SINGULAR_CONDITION",
     "LegPlacement",
     "PlacementReport",
     "PlacementSummary",
+    "identifiability",
     "placement",
     "propose",
     "redundancy_warnings",
@@ -53,6 +55,9 @@ class PlacementReport(Result):
         ``condition`` not finite or above :data:`SINGULAR_CONDITION`.
     layout : list of tuple
         ``(x_frac, theta_deg, beta_deg)`` per sensor.
+    sensor_names : tuple of str
+        The gratings of ``layout``, in its order (a proposal's added ones are
+        ``<leg>-new1``, ...).
     """
 
     leg: str
@@ -60,6 +65,7 @@ class PlacementReport(Result):
     smallest_singular_value: float
     singular: bool
     layout: list[tuple[float, float, float]]
+    sensor_names: tuple[str, ...] = ()
 
 
 def _metrics(leg: LegModel) -> tuple[float, float]:
@@ -89,7 +95,12 @@ def report(leg: LegModel) -> PlacementReport:
         for x, t, b in zip(leg.x_mm, leg.theta_deg, leg.beta_deg, strict=True)
     ]
     return PlacementReport(
-        leg.name, cond, smin, not np.isfinite(cond) or cond > SINGULAR_CONDITION, layout
+        leg.name,
+        cond,
+        smin,
+        not np.isfinite(cond) or cond > SINGULAR_CONDITION,
+        layout,
+        tuple(leg.sensor_names),
     )
 
 
@@ -188,6 +199,12 @@ class LegPlacement(Result):
         another grating, or ``"temperature"`` (a common-mode strain, a wrong
         thermometer). Near 1 the fault cannot be identified: the leg becomes
         ``inconsistent`` (never a wrong grating excluded).
+    uninformative : tuple of str
+        Gratings whose strain depends on none of the six parameters
+        (:func:`identifiability`): they measure nothing about the leg.
+    unobservable : tuple of str
+        With a singular layout, the parameters (``a1 (axial)`` ...) that make up the
+        combination the gratings cannot see; empty otherwise.
     """
 
     condition: float
@@ -197,6 +214,8 @@ class LegPlacement(Result):
     proposed: PlacementReport | None = None
     redundancy: int = 0
     alike: dict = field(default_factory=dict)
+    uninformative: tuple[str, ...] = ()
+    unobservable: tuple[str, ...] = ()
 
     @property
     def fault_note(self) -> str:
@@ -228,6 +247,7 @@ class LegPlacement(Result):
             out["proposed"] = {
                 "condition": out["proposed"]["condition"],
                 "layout": out["proposed"]["layout"],
+                "sensors": list(out["proposed"]["sensor_names"]),
             }
 
         return out
@@ -265,6 +285,7 @@ def placement(
     legs = {}
     for leg in model.legs:
         rep = report(leg)
+        uninformative, unobservable = identifiability(leg)
         legs[leg.name] = LegPlacement(
             rep.condition,
             rep.smallest_singular_value,
@@ -273,8 +294,63 @@ def placement(
             propose(leg, add_redundant=add_redundant) if propose_layout else None,
             leg.redundancy(),
             residual_alikeness(leg),
+            uninformative,
+            unobservable,
         )
     return PlacementSummary(legs)
+
+
+#: The end-load parameters of Eq. 11-12 by what they are (``T1(x)``: the section's
+#: strains are ``e1 = a1``, ``e2 = a2 x + a4``, ``e3 = a3 x + a5``, ``e6 = a6``).
+PARAMETER_NAMES = (
+    "a1 (axial strain)",
+    "a2 (bending about z: change along the leg)",
+    "a3 (bending about y: change along the leg)",
+    "a4 (bending about z at the base)",
+    "a5 (bending about y at the base)",
+    "a6 (torsion)",
+)
+
+#: A grating's row of the unit-column strain map below this (relative to the largest
+#: row) carries no information; a null-space component above this names a parameter.
+_NEGLIGIBLE = 1e-9
+
+
+def identifiability(leg: LegModel) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """Which gratings measure nothing, and which parameters a singular layout cannot see.
+
+    Parameters
+    ----------
+    leg : LegModel
+
+    Returns
+    -------
+    uninformative : tuple of str
+        Gratings whose row of the strain map (``LegModel.sensor_matrix``, columns
+        scaled to unit norm) is zero to 1e-9 of the largest row: their strain
+        carries no information about any of the six parameters.
+    unobservable : tuple of str
+        When the map has rank below 6 (or fewer than six gratings): the
+        parameters of :data:`PARAMETER_NAMES` in its null space (the combinations
+        no strain responds to); empty for a full-rank layout.
+    """
+    m = leg.sensor_matrix()
+    norms = np.linalg.norm(m, axis=0)
+    scaled = m / np.where(norms > 0, norms, 1.0)
+    rows = np.linalg.norm(scaled, axis=1)
+    top = float(rows.max()) if rows.size else 0.0
+    uninformative = tuple(
+        str(n) for n, r in zip(leg.sensor_names, rows, strict=True) if r <= _NEGLIGIBLE * top
+    )
+    if m.shape[0] == 0:
+        return uninformative, PARAMETER_NAMES
+    _, sv, vt = np.linalg.svd(scaled, full_matrices=True)
+    rank = int(np.sum(sv > 1e-10 * sv[0])) if sv.size and sv[0] > 0 else 0
+    if rank >= 6:
+        return uninformative, ()
+    null = np.abs(vt[rank:])  # rows spanning the null space, unit norm
+    seen = null.max(axis=0) > 1e-6
+    return uninformative, tuple(n for n, s in zip(PARAMETER_NAMES, seen, strict=True) if s)
 
 
 #: Above this ``|cos|`` of two residual signatures a grating's fault is reported
