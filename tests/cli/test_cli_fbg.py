@@ -215,6 +215,7 @@ def test_placement_without_redundancy(run, tmp_path):
         leg, g, x, x_unit, xf, th, th_unit, be, be_unit = line.split()
         assert (leg, g, x_unit, th_unit, be_unit) == (want[0], want[1], "mm", "deg", "deg")
         assert float(x) == pytest.approx(want[2] * 1000.0, rel=5e-4)  # the legs are 1 m long
+        assert float(xf) == pytest.approx(want[2], rel=5e-4)
         assert float(th) == pytest.approx(want[3], abs=5e-4 * max(abs(want[3]), 1))
         assert float(be) == pytest.approx(want[4], abs=5e-4 * max(abs(want[4]), 1))
 

@@ -741,9 +741,8 @@ def placement(config, do_propose, add_redundant, output, as_json):
         return
     for name, e in summary.legs.items():
         flag = "SINGULAR" if e.singular else "ok"
-        click.echo(
-            f"{name}: condition {number(e.condition)} ({flag}); {e.fault_note.split('; residuals alike')[0]}"
-        )
+        note = e.fault_note.split("; residuals alike")[0]  # the list follows, limited
+        click.echo(f"{name}: condition {number(e.condition)} ({flag}); {note}")
         alike = [f"{g} like {o} (|cos| {c:.3f})" for g, (o, c) in e.alike.items() if c > ALIKE_COS]
         if alike and e.redundancy >= 2:
             click.echo("  residuals alike (a fault there cannot always be identified):")
