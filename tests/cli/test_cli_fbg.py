@@ -425,3 +425,23 @@ def test_singular_layout_and_unknown_thermometer_are_named(run, tmp_path):
     r = run("fbg", "strain", cfg, w, "--temperatures", t, "-o", s, code=2)
     assert "thermometer(s) ['leg1-T'] are not in the configuration" in r.stderr
     assert "no readings of ['leg1-t']: misspelt ids?" in r.stderr and not s.exists()
+
+
+def test_pitches_are_named_pitch_and_the_old_column_name_still_reads(run, tmp_path):
+    run("twin", "init", tmp_path)
+    cfg = tmp_path / "seed-fbg-lab.toml"
+    w, t, p, s = (tmp_path / n for n in ("w.csv", "t.csv", "p.csv", "s.csv"))
+    run("fbg", "simulate", cfg, "--pitch-deg", "0,45", "-o", w, "--temperatures-out", t,
+        "--pitches-out", p)  # fmt: skip
+    rows = _rows(p)
+    # the column holds what --pitch-deg gave: the pitch, and says so
+    assert list(rows[0]) == ["t_s", "pitch_deg"]
+    assert [float(r["pitch_deg"]) for r in rows] == [0.0, 45.0]
+    run("fbg", "strain", cfg, w, "--temperatures", t, "-o", s)
+    new = run("fbg", "solve", cfg, s, "--pitches", p, "--json")
+    assert "deprecated" not in new.stderr and "self-weight" not in new.stderr
+    old = tmp_path / "old.csv"
+    old.write_text(p.read_text().replace("pitch_deg", "elevation_deg"))
+    r = run("fbg", "solve", cfg, s, "--elevations", old, "--json")
+    assert "column elevation_deg is read as the pitch" in r.stderr and "deprecated" in r.stderr
+    assert json.loads(r.stdout)["platform"] == json.loads(new.stdout)["platform"]

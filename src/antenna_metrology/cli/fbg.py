@@ -317,9 +317,13 @@ def strain(config, wavelengths, temperatures, reference, model, output, chunk_ro
     help="End-node displacement of every leg.",
 )
 @click.option(
+    "--pitches",
     "--elevations",
+    "elevations",
     type=click.Path(dir_okay=False, path_type=Path),
-    help="t_s, elevation_deg: accounts for the legs' own weight (docs/fbg.md).",
+    help="t_s, pitch_deg (from the zenith: 90 - elevation; docs/conventions.md): accounts "
+    "for the legs' own weight (docs/fbg.md). A file with the old column name "
+    "elevation_deg (which held the pitch) is read as before, with a warning.",
 )
 @click.option(
     "--strain-model",
@@ -355,13 +359,7 @@ def solve(
 
     from ..fbg import PlatformModel, PlatformStream, SensorModel, propagate_noise
     from ..fbg.solve import _run_eligible
-    from ..io import (
-        ELEVATIONS,
-        LEG_DISPLACEMENTS,
-        POSES,
-        STRAINS,
-        read_table,
-    )
+    from ..io import LEG_DISPLACEMENTS, POSES, STRAINS
     from ..io.formats import fbg_strains_wide_schema, is_wide
     from ..io.tables import TableWriter, iter_table
 
@@ -373,13 +371,13 @@ def solve(
         names = model.sensor_names
         schema = fbg_strains_wide_schema(names) if wide else STRAINS
         chunk_rows = _chunk_rows(chunk_rows, len(schema.columns))
-        el = read_table(elevations, ELEVATIONS) if elevations else None
+        el = _read_pitches(elevations) if elevations else None
         noise = propagate_noise(sensors, model)
         kw = dict(
             noise=noise, chi2_p_value=section.screening.chi2_p_value,
             strain_abs_max=sensors.strain_abs_max,
             elevation_t_s=None if el is None else el["t_s"],
-            elevation_deg=None if el is None else el["elevation_deg"],
+            elevation_deg=None if el is None else el["pitch_deg"],
             elevation_bounds_deg=tuple(section.plausibility.elevation_deg),
             source=str(strains), elevation_source=str(elevations), run_chi2=not no_run_chi2,
         )  # fmt: skip
@@ -460,8 +458,8 @@ def solve(
             if el is not None:
                 from ..fbg.solve import _elevation_at
 
-                el_at = _elevation_at(res.t_s, el["t_s"], el["elevation_deg"], str(elevations))
-            kw_p = {} if el_at is None else {"x": el_at, "x_label": "elevation (deg)"}
+                el_at = _elevation_at(res.t_s, el["t_s"], el["pitch_deg"], str(elevations))
+            kw_p = {} if el_at is None else {"x": el_at, "x_label": "pitch (deg)"}
             plot_solution(model, res, path=_plot_path(plot), **kw_p)
     notes = stream.notes()
     _warn(notes)
@@ -522,6 +520,24 @@ def frame_lines(res, i: int) -> str:
         f"(Eq. 18) {shift}\n"
         f"    platform pose (6-DOF rigid displacement about the antenna origin): {rigid}"
     )
+
+
+def _read_pitches(path: Path) -> dict:
+    """``t_s``, ``pitch_deg`` from a ``pitches`` table, or from an ``elevations`` table of
+    before, whose ``elevation_deg`` held the pitch (read as the pitch, with a warning)."""
+    from ..io import ELEVATIONS, read_table
+    from ..io.formats import PITCHES
+
+    if "pitch_deg" in _header_of(path) or "elevation_deg" not in _header_of(path):
+        return dict(read_table(path, PITCHES).columns)
+    old = read_table(path, ELEVATIONS)
+    _warn([
+        f"{path}: column elevation_deg is read as the pitch (deg from the zenith, "
+        "elevation = 90 - pitch; docs/conventions.md), as before: the name is deprecated "
+        "(it held the pitch); rename the column pitch_deg, and if it holds true "
+        "elevations write 90 - elevation"
+    ])  # fmt: skip
+    return {"t_s": old["t_s"], "pitch_deg": old["elevation_deg"]}
 
 
 class _SolveSummary:
@@ -604,7 +620,14 @@ class _SolveSummary:
 @click.option("--seed", type=Integer(0), default=0, show_default=True)
 @click.option("-o", "--output", type=TABLE_OUT, required=True)
 @click.option("--temperatures-out", type=TABLE_OUT)
-@click.option("--elevations-out", type=TABLE_OUT)
+@click.option(
+    "--pitches-out",
+    "--elevations-out",
+    "elevations_out",
+    type=TABLE_OUT,
+    help="t_s, pitch_deg of every sample (for fbg solve --pitches); --elevations-out is "
+    "its old name.",
+)
 @click.option(
     "--truth-out",
     type=TABLE_OUT,
@@ -628,7 +651,8 @@ def simulate(
     """Wavelengths from the forward model (PyNite) at the given pitch angles."""
     from ..fbg import SensorModel, StructureModel, simulate_readings
     from ..frames import POSE_FIELDS
-    from ..io import ELEVATIONS, FBG_WAVELENGTHS, POSES, TEMPERATURES, write_table
+    from ..io import FBG_WAVELENGTHS, POSES, TEMPERATURES, write_table
+    from ..io.formats import PITCHES
 
     with bad_input_exits():
         cfg = _fbg(config)
@@ -647,7 +671,7 @@ def simulate(
         if temperatures_out:
             write_table(temperatures_out, TEMPERATURES, sim.temperatures)
         if elevations_out:
-            write_table(elevations_out, ELEVATIONS, sim.elevations)
+            write_table(elevations_out, PITCHES, sim.pitches)
         if truth_out:
             n = sim.elevations["t_s"].size
             cols = {"frame": np.arange(n), "t_s": sim.elevations["t_s"]}
@@ -667,7 +691,7 @@ def simulate(
         click.echo(
             f"{output}: {len(sim.wavelengths['t_s'])} wavelengths at "
             f"{angles.size} pitch angles (peak strain "
-            f"{doc['peak_strain_microstrain']:.1f} microstrain)"
+            f"{quantity('strain_ue', doc['peak_strain_microstrain'])})"
         )
 
 

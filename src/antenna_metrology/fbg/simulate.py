@@ -41,7 +41,9 @@ class FbgSimulation(Result):
     temperatures : dict of ndarray
         The ``temperatures`` table: ``t_s``, ``sensor``, ``temperature_c`` (thermometers).
     elevations : dict of ndarray
-        The ``elevations`` table: ``t_s``, ``elevation_deg`` (one row per sample).
+        ``t_s`` and ``elevation_deg`` (one row per sample): the key
+        :func:`~.solve.solve_readings` reads, but it holds the **pitch** (deg from
+        the zenith, docs/conventions.md); :attr:`pitches` names it for what it is.
     gravity_change_m_s2 : ndarray, shape (A * repeats, 3)
         Gravity change since pitch 0 at each sample (m/s^2).
     """
@@ -51,6 +53,17 @@ class FbgSimulation(Result):
     temperatures: dict[str, np.ndarray]
     elevations: dict[str, np.ndarray]
     gravity_change_m_s2: NDArray[np.float64]
+
+    @property
+    def pitches(self) -> dict[str, np.ndarray]:
+        """The ``pitches`` table (docs/formats.md): ``t_s``, ``pitch_deg`` per sample.
+
+        Returns
+        -------
+        dict of ndarray
+            ``pitch_deg`` from the zenith (``elevation = 90 - pitch``).
+        """
+        return {"t_s": self.elevations["t_s"], "pitch_deg": self.elevations["elevation_deg"]}
 
 
 def simulate_readings(

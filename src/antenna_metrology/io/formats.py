@@ -22,6 +22,7 @@ __all__ = [
     "ENCODER_LOG",
     "FBG_WAVELENGTHS",
     "LEG_DISPLACEMENTS",
+    "PITCHES",
     "POSES",
     "POSE_STATUSES",
     "SCHEMAS",
@@ -460,6 +461,16 @@ ELEVATIONS = TableSchema(
     key=("t_s",),
 )
 
+#: The FBG twin's pitch per time (``antmet fbg simulate --pitches-out``, read by
+#: ``fbg solve --pitches``): measured from the zenith, ``elevation = 90 - pitch``
+#: (docs/conventions.md). ``elevations`` files from before named this column
+#: ``elevation_deg``; ``fbg solve`` still reads them, with a deprecation warning.
+PITCHES = TableSchema(
+    "pitches",
+    (_T, Column("pitch_deg", "float", description="from the zenith: 90 - elevation")),
+    key=("t_s",),
+)
+
 LEG_DISPLACEMENTS = TableSchema(
     "leg displacements",
     (
@@ -498,6 +509,7 @@ SCHEMAS: dict[str, TableSchema] = {
     "encoders": ENCODER_LOG,
     "strains": STRAINS,
     "elevations": ELEVATIONS,
+    "pitches": PITCHES,
     "legs": LEG_DISPLACEMENTS,
 }
 
