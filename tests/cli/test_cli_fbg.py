@@ -445,3 +445,59 @@ def test_pitches_are_named_pitch_and_the_old_column_name_still_reads(run, tmp_pa
     r = run("fbg", "solve", cfg, s, "--elevations", old, "--json")
     assert "column elevation_deg is read as the pitch" in r.stderr and "deprecated" in r.stderr
     assert json.loads(r.stdout)["platform"] == json.loads(new.stdout)["platform"]
+
+
+_QTY = r"(-?[0-9.]+(?:e[+-]?\d+)?) (µm|mm|nm|m|arcsec|deg)"
+_TO = {"nm": 1e-6, "µm": 1e-3, "mm": 1.0, "m": 1e3, "arcsec": 1 / 3600, "deg": 1.0}
+
+
+def _value(text: str) -> tuple[float, str]:
+    """A printed '<number> <unit>' in mm or deg, and its unit."""
+    m = re.fullmatch(_QTY, text.strip())
+    assert m, text
+    return float(m.group(1)) * _TO[m.group(2)], m.group(2)
+
+
+def test_solve_prints_both_quantities_named_in_engineering_units(run, tmp_path):
+    import hashlib
+
+    run("twin", "init", tmp_path)
+    cfg = tmp_path / "seed-fbg-lab.toml"
+    w, t, p, s, poses = (tmp_path / n for n in ("w.csv", "t.csv", "p.csv", "s.csv", "o.csv"))
+    run("fbg", "simulate", cfg, "--pitch-deg", "0,15", "-o", w, "--temperatures-out", t,
+        "--pitches-out", p)  # fmt: skip
+    run("fbg", "strain", cfg, w, "--temperatures", t, "-o", s)
+    html = tmp_path / "rep" / "solve.html"
+    r = run("fbg", "solve", cfg, s, "--pitches", p, "-o", poses, "--report", html)
+    row = _rows(poses)[1]  # pitch 15 deg: the file keeps full precision
+    out = r.stdout
+    m = re.search(r"t 1\.000 s \(ok\): mean end-node shift \(Eq\. 18\) x (.+?) ± (.+?), y (.+?) ± "
+                  r"(.+?), z (.+?) ± (.+?)\n\s+platform pose \(6-DOF rigid displacement about the "
+                  r"antenna origin\): (.+)\n", out)  # fmt: skip
+    assert m, out
+    # the Eq. 18 shift: y about -0.34 mm, shown in µm (below 1 mm), 4 significant digits
+    y, unit = _value(m.group(3))
+    assert unit == "µm" and len(m.group(3).split()[0].lstrip("-").replace(".", "")) == 4
+    want = float(row["mean_end_shift_y_mm"])
+    assert y == pytest.approx(want, abs=0.05e-3)  # half a unit of the last digit (0.1 µm)
+    assert _value(m.group(4))[0] == pytest.approx(float(row["smean_end_shift_y_mm"]), rel=5e-4)
+    # the platform pose: all six components with their sigma, y -1.48 mm in mm, rx in arcsec
+    parts = dict(c.split(" ", 1) for c in m.group(7).split(", "))
+    assert list(parts) == ["x", "y", "z", "rx", "ry", "rz"]
+    for k, name in zip(parts, ("x_mm", "y_mm", "z_mm", "rx_deg", "ry_deg", "rz_deg"), strict=True):
+        val, sig = parts[k].split(" ± ")
+        v, _ = _value(val)
+        wv, ws = float(row[name]), float(row["s" + name])
+        assert v == pytest.approx(wv, rel=5e-4, abs=1e-12)
+        assert _value(sig)[0] == pytest.approx(ws, rel=5e-4)
+    assert parts["y"].split(" ± ")[0].endswith(" mm") and -1.6 < float(row["y_mm"]) < -1.4
+    rx_arcsec = float(row["rx_deg"]) * 3600.0  # about -252 arcsec: below 0.1 deg
+    assert parts["rx"].startswith(f"{rx_arcsec:.4g} arcsec")
+    # the report: self-contained, the run's metadata, one row per frame, the plots
+    text = html.read_text()
+    assert hashlib.sha256(cfg.read_bytes()).hexdigest() in text
+    # (the command row is sys.argv: the test runner's here, the shell's in use)
+    assert "<td>command</td>" in text and "<th>status</th><th>frames</th>" in text
+    assert text.count("data:image/png;base64,") == 1 and "http" not in text.split("<body>")[1]
+    assert text.count('<td class="num">1.000 s</td>') == 1
+    assert f"{float(row['y_mm']):.4g} mm ± " in text and "None found." in text

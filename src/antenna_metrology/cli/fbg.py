@@ -8,13 +8,14 @@ import click
 import numpy as np
 
 from ..errors import InputError
-from ..units import limited, number
+from ..units import limited, number, quantity
 from .common import (
     PLOT_OUT,
     TABLE_OUT,
     TOML_OUT,
     Integer,
     Number,
+    OutputFile,
     bad_input_exits,
     config_section,
     emit_json,
@@ -338,6 +339,12 @@ def strain(config, wavelengths, temperatures, reference, model, output, chunk_ro
     "keeps every frame in memory.",
 )
 @click.option(
+    "--report",
+    type=OutputFile((".html",)),
+    help="Self-contained HTML report: run metadata, the pose per frame with sigma, status "
+    "counts, strain and deflection plots, data issues; keeps every frame in memory.",
+)
+@click.option(
     "--no-run-chi2",
     "no_run_chi2",
     is_flag=True,
@@ -347,8 +354,8 @@ def strain(config, wavelengths, temperatures, reference, model, output, chunk_ro
 @_CHUNK
 @click.option("--json", "as_json", is_flag=True)
 def solve(
-    config, strains, output, legs_out, elevations, strain_model, plot, no_run_chi2, chunk_rows,
-    as_json,
+    config, strains, output, legs_out, elevations, strain_model, plot, report, no_run_chi2,
+    chunk_rows, as_json,
 ):  # fmt: skip
     """Strains -> legs' end nodes -> the fixed platform's shift (Eq. 18) and 6-DOF pose.
 
@@ -418,7 +425,7 @@ def solve(
             first.finish()
             decision = first.decision()
         stream = PlatformStream(model, run_decision=decision, **kw)
-        summary = _SolveSummary(model, keep_all=bool(plot))
+        summary = _SolveSummary(model, keep_all=bool(plot or report))
         n_rows, any_usable = 0, False
         with contextlib.ExitStack() as stack:
             w_pose = stack.enter_context(TableWriter(output, POSES)) if output else None
@@ -451,8 +458,9 @@ def solve(
                 )
             put(stream.finish())
         res = summary.result()
-        if plot:
-            from ..report.fbg import plot_solution
+        notes = stream.notes()
+        if (plot or report) and res is not None:
+            from ..report.fbg import plot_solution, write_report
 
             el_at = None
             if el is not None:
@@ -460,8 +468,23 @@ def solve(
 
                 el_at = _elevation_at(res.t_s, el["t_s"], el["pitch_deg"], str(elevations))
             kw_p = {} if el_at is None else {"x": el_at, "x_label": "pitch (deg)"}
-            plot_solution(model, res, path=_plot_path(plot), **kw_p)
-    notes = stream.notes()
+            if plot:
+                plot_solution(model, res, path=_plot_path(plot), **kw_p)
+            if report:
+                from ..report.html import run_metadata
+
+                meta = run_metadata(
+                    config,
+                    parameters={
+                        "strains": str(strains),
+                        "pitches": str(elevations)
+                        if elevations
+                        else "none (self-weight not modelled)",
+                        "strain model": strain_model,
+                        "run chi2": "off" if no_run_chi2 else "on",
+                    },
+                )
+                write_report(model, res, _plot_path(report), metadata=meta, notes=notes, **kw_p)
     _warn(notes)
     counts = summary.counts
     doc = {
@@ -479,6 +502,8 @@ def solve(
         doc["platform"] = summary.frames
     if plot:
         doc["plot"] = str(plot)
+    if report:
+        doc["report"] = str(report)
     if as_json:
         emit_json(doc)
     else:
@@ -494,6 +519,8 @@ def solve(
             click.echo(line)
         if plot:
             click.echo(f"plot: {plot}")
+        if report:
+            click.echo(f"report: {report}")
     if summary.n_frames and not summary.any_pose:
         # computed, but no frame gave a pose: say which legs failed, as a refusal
         from .common import exit_refused

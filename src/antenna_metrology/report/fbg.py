@@ -16,15 +16,19 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..errors import InputError, ShapeError
+from ..units import angle_scale, axis_label, length_scale, number
 from ._figures import new_figure, save_figure
 
 if TYPE_CHECKING:
+    from collections.abc import Sequence
+
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
     from ..fbg import LegDeflection, PlatformModel, PlatformResult
+    from .html import RunMetadata
 
-__all__ = ["plot_leg_deflection", "plot_platform", "plot_solution", "plot_strains"]
+__all__ = ["plot_leg_deflection", "plot_platform", "plot_solution", "plot_strains", "write_report"]
 
 #: Frames drawn at most in a deflection panel (evenly chosen).
 MAX_DEFLECTION_FRAMES = 6
@@ -56,7 +60,7 @@ def _draw_strains(
         ax.plot(xv, result.strain[:, i] * 1e6, ".-", lw=0.8, ms=3, label=str(names[i]))
     ax.set_title(f"{leg}: strains")
     ax.set_xlabel(xl)
-    ax.set_ylabel("strain (microstrain)")
+    ax.set_ylabel(axis_label("strain", "µε"))
     ax.legend(fontsize=6)
     ax.grid(alpha=0.3)
 
@@ -67,42 +71,49 @@ def _draw_deflection(
     unit = xl[xl.rfind("(") + 1 : xl.rfind(")")] if "(" in xl else ""
     name = xl[: xl.rfind("(")].strip() if "(" in xl else xl
     colors = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown"]
+    u = length_scale(defl.shift_mm[frames][:, j, :, 1:])
     for c, f in zip(colors, frames, strict=False):
-        v = defl.shift_mm[f, j, :, 1]
-        w = defl.shift_mm[f, j, :, 2]
-        lab = f"{name} {xv[f]:g} {unit}".strip()
+        v = u.values(defl.shift_mm[f, j, :, 1])
+        w = u.values(defl.shift_mm[f, j, :, 2])
+        lab = f"{name} {number(xv[f])} {unit}".strip()
         ax.plot(defl.x_mm[j], v, "-", color=c, lw=1, label=f"v, {lab}")
         ax.plot(defl.x_mm[j], w, "--", color=c, lw=1, label=f"w, {lab}")
     ax.set_title(f"{defl.leg_names[j]}: deflection (v solid, w dashed)")
     ax.set_xlabel("position along the leg (mm)")
-    ax.set_ylabel("lateral displacement, leg axes (mm)")
+    ax.set_ylabel(axis_label("lateral displacement, leg axes", u.unit))
     ax.legend(fontsize=5, ncol=2)
     ax.grid(alpha=0.3)
 
 
 def _draw_translation(ax: Axes, result: PlatformResult, xv: np.ndarray, xl: str) -> None:
+    u = length_scale(
+        np.r_[result.platform_displacement[:, :3].ravel(), result.mean_end_shift_mm.ravel()]
+    )
     for i, k in enumerate(("x", "y", "z")):
-        ax.plot(xv, result.platform_displacement[:, i], ".-", label=f"d{k} (rigid fit)")
+        ax.plot(
+            xv, u.values(result.platform_displacement[:, i]), ".-", label=f"d{k} (platform pose)"
+        )
         ax.plot(
             xv,
-            result.mean_end_shift_mm[:, i],
+            u.values(result.mean_end_shift_mm[:, i]),
             ":",
             color=ax.lines[-1].get_color(),
-            label=f"d{k} (Eq. 18 mean end shift)",
+            label=f"d{k} (mean end-node shift, Eq. 18)",
         )
     ax.set_title("platform displacement: translation (antenna frame)")
     ax.set_xlabel(xl)
-    ax.set_ylabel("translation (mm)")
+    ax.set_ylabel(axis_label("translation", u.unit))
     ax.legend(fontsize=6, ncol=2)
     ax.grid(alpha=0.3)
 
 
 def _draw_rotation(ax: Axes, result: PlatformResult, xv: np.ndarray, xl: str) -> None:
+    u = angle_scale(result.platform_displacement[:, 3:])
     for i, k in enumerate(("rx", "ry", "rz")):
-        ax.plot(xv, result.platform_displacement[:, 3 + i] * 3600.0, ".-", label=k)
+        ax.plot(xv, u.values(result.platform_displacement[:, 3 + i]), ".-", label=k)
     ax.set_title("platform displacement: rotation (antenna frame)")
     ax.set_xlabel(xl)
-    ax.set_ylabel("rotation (arcsec)")
+    ax.set_ylabel(axis_label("rotation", u.unit))
     ax.legend(fontsize=6)
     ax.grid(alpha=0.3)
 
@@ -222,7 +233,7 @@ def plot_platform(
     _draw_rotation(a2, result, xv, xl)
     if truth is not None:
         _draw_truth(a1, a2, result, xv, truth)
-    fig.suptitle("fixed platform displacement (dU, R1)")
+    fig.suptitle("fixed platform pose (6-DOF rigid displacement dU, R1)")
     return save_figure(fig, path)
 
 
@@ -230,9 +241,14 @@ def _draw_truth(a1: Axes, a2: Axes, result: PlatformResult, xv: np.ndarray, trut
     t = np.asarray(truth, dtype=float)
     if t.shape != (result.n_frames, 6):
         raise ShapeError(f"truth: expected shape ({result.n_frames}, 6), got {t.shape}")
+    # on the panels' own scales (those of the estimate)
+    ut = length_scale(
+        np.r_[result.platform_displacement[:, :3].ravel(), result.mean_end_shift_mm.ravel()]
+    )
+    ur = angle_scale(result.platform_displacement[:, 3:])
     for i in range(3):
-        a1.plot(xv, t[:, i], "kx", ms=5, label="truth" if i == 0 else None)
-        a2.plot(xv, t[:, 3 + i] * 3600.0, "kx", ms=5, label="truth" if i == 0 else None)
+        a1.plot(xv, ut.values(t[:, i]), "kx", ms=5, label="truth" if i == 0 else None)
+        a2.plot(xv, ur.values(t[:, 3 + i]), "kx", ms=5, label="truth" if i == 0 else None)
     a1.legend(fontsize=6, ncol=2)
     a2.legend(fontsize=6)
 
@@ -288,3 +304,90 @@ def plot_solution(
         _draw_truth(a1, a2, result, xv, truth)
     fig.suptitle("FBG chain: strains, leg deflection, fixed-platform displacement")
     return save_figure(fig, path)
+
+
+def write_report(
+    model: PlatformModel,
+    result: PlatformResult,
+    path: str | Path,
+    *,
+    metadata: RunMetadata,
+    notes: Sequence[str] = (),
+    x: ArrayLike | None = None,
+    x_label: str | None = None,
+    title: str = "FBG contact chain: fixed-platform pose",
+    max_rows: int = 200,
+) -> Path:
+    """One self-contained HTML page of an ``fbg solve`` run (:class:`..html.Page`).
+
+    Run metadata, the status counts, the platform pose per frame with its
+    one-sigma and the Eq. 18 mean end-node shift (engineering units), the
+    strain and deflection plots (:func:`plot_solution`) and the data issues:
+    every frame not ``ok`` (time, status, the legs' statuses) and the run's notes.
+
+    Parameters
+    ----------
+    model : PlatformModel
+    result : PlatformResult
+        Every frame of the run.
+    path : str or Path
+        The HTML file written.
+    metadata : RunMetadata
+        From :func:`..html.run_metadata`.
+    notes : sequence of str
+        The run's warnings (``PlatformStream.notes()``), listed as issues without a time.
+    x, x_label : optional
+        Horizontal axis of the plots (e.g. the pitch per frame, ``"pitch (deg)"``).
+    title : str
+    max_rows : int
+        Frames listed in the pose table (the first; the rest are counted).
+
+    Returns
+    -------
+    Path
+    """
+    from ..frames import POSE_FIELDS
+    from ..units import limited, quantity
+    from .html import Page
+
+    page = Page(title, metadata)
+    counts = result.status_counts()
+    page.heading("Frames")
+    page.table(["status", "frames"], [[k, str(v)] for k, v in counts.items()])
+    page.paragraph(
+        "platform pose: the 6-DOF rigid displacement of the fixed platform about the antenna "
+        "origin (what the hexapod compensates); mean end-node shift (Eq. 18): the mean of the "
+        "legs' end-node shifts, which leaves out the tilt times the platform's height.",
+        note=True,
+    )
+    pd, sp = result.platform_displacement, result.platform_displacement_sigma
+    heads = ["t", "status", *(k.rsplit("_", 1)[0] for k in POSE_FIELDS)]
+    heads += ["mean end-node shift (Eq. 18) x, y, z"]
+    rows = []
+    for i in range(min(result.n_frames, max_rows)):
+        cells = [quantity("t_s", result.t_s[i]), str(result.status[i])]
+        cells += [quantity(k, pd[i, j], sp[i, j]) for j, k in enumerate(POSE_FIELDS)]
+        cells.append(
+            ", ".join(
+                quantity("x_mm", v, e)
+                for v, e in zip(
+                    result.mean_end_shift_mm[i], result.mean_end_shift_sigma_mm[i], strict=True
+                )
+            )
+        )
+        rows.append(cells)
+    page.heading("Platform pose per frame (one-sigma after ±)")
+    page.table(heads, rows)
+    if result.n_frames > max_rows:
+        page.paragraph(limited([""] * max_rows, max_rows, what="more frames (-o writes all)",
+                               total=result.n_frames)[-1], note=True)  # fmt: skip
+    page.heading("Strains, leg deflection and platform pose")
+    page.figure(plot_solution(model, result, x=x, x_label=x_label), "FBG chain")
+    issues = [
+        {"t_s": float(result.t_s[i]), "kind": str(result.status[i]),
+         "detail": "; ".join(f"{n}: {v}" for n, v in result.frame_summary(i)["legs"].items())}
+        for i in np.flatnonzero(result.status != "ok")
+    ]  # fmt: skip
+    issues += [{"kind": "note", "detail": n} for n in notes]
+    page.issues(issues)
+    return page.write(path)
