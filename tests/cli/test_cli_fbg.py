@@ -501,3 +501,21 @@ def test_solve_prints_both_quantities_named_in_engineering_units(run, tmp_path):
     assert text.count("data:image/png;base64,") == 1 and "http" not in text.split("<body>")[1]
     assert text.count('<td class="num">1.000 s</td>') == 1
     assert f"{float(row['y_mm']):.4g} mm ± " in text and "None found." in text
+
+
+def test_validate_prints_engineering_units(run):
+    doc = json.loads(run("fbg", "validate", "--repeats", "20", "--json").stdout)
+    out = run("fbg", "validate", "--repeats", "20").stdout  # seeded: the same numbers
+    z_um = doc["wrong_temperature"]["all_legs"]["mean_end_shift_mm"][2] * 1e3
+    assert f"z shift error {z_um:#.4g} µm" in out  # about -8.2 µm: µm below 1 mm
+    big = doc["noise_free"]["largest_end_shift_mm"]
+    assert f"largest end-node shift {big:#.4g} mm" in out  # 1.31 mm: mm above 1 mm
+    rows = [ln for ln in out.splitlines() if ln.startswith("  pitch ")]
+    assert len(rows) == len(doc["monte_carlo"]["per_pitch"])
+    for line, v in zip(rows, doc["monte_carlo"]["per_pitch"], strict=True):
+        shifts = [f"{s * 1e3:#.4g} µm" for s in v["mean_end_shift_error_std_mm"]]
+        rots = [
+            f"{v['displacement_error_std'][k] * 3600:#.4g} arcsec"
+            for k in ("rx_deg", "ry_deg", "rz_deg")
+        ]
+        assert ", ".join(shifts) in line and ", ".join(rots) in line, line

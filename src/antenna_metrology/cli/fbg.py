@@ -888,43 +888,50 @@ def _write_layout(output: Path, config: Path, section, model, summary) -> None:
 def validate(repeats, as_json):
     """iFEM against the forward model, Monte Carlo, wrong temperature, the paper's Table 2."""
     from ..twin.fbg_validation import monte_carlo, noise_free, paper_table2, wrong_temperature
+    from ..units import angle_scale, length_mm, length_scale
 
-    nf, mc = noise_free(), monte_carlo(repeats=repeats)
-    wt, t2 = wrong_temperature(), paper_table2()
+    steps = {
+        "noise_free": noise_free,
+        "monte_carlo": lambda: monte_carlo(repeats=repeats),
+        "wrong_temperature": wrong_temperature,
+        "paper_table2": paper_table2,
+    }
+    done = {k: f() for k, f in progress(not as_json)(list(steps.items()), "validating (4 cases)")}
+    nf, mc, wt = done["noise_free"], done["monte_carlo"], done["wrong_temperature"]
     if as_json:
-        emit_json(
-            {
-                "noise_free": nf.as_dict(),
-                "monte_carlo": mc.as_dict(),
-                "wrong_temperature": wt.as_dict(),
-                "paper_table2": t2.as_dict(),
-            }
-        )
+        emit_json({k: v.as_dict() for k, v in done.items()})
         return
-    click.echo(f"noise-free, largest end shift {nf.largest_end_shift_mm:.3f} mm:")
+    click.echo(f"noise-free, largest end-node shift {length_mm(nf.largest_end_shift_mm)}:")
     for label, case in (
         ("end-load model", nf.end_load_model),
         ("with self-weight term", nf.with_self_weight),
     ):
         click.echo(
-            f"  {label:22s} max end-node error {case.max_end_error_mm:.4f} mm "
-            f"({100 * case.relative_to_largest:.2f} % of the largest)"
+            f"  {label:22s} max end-node error {length_mm(case.max_end_error_mm)} "
+            f"({quantity('r_pct', 100 * case.relative_to_largest)} of the largest)"
         )
     click.echo(
-        f"Monte Carlo, {mc.wavelength_noise_pm} pm and {mc.temperature_noise_k} K, "
-        f"{mc.repeats} repeats, peak strain {mc.peak_strain_microstrain:.0f} ue:"
+        f"Monte Carlo, {quantity('n_pm', mc.wavelength_noise_pm)} and "
+        f"{number(mc.temperature_noise_k)} K, {mc.repeats} repeats, peak strain "
+        f"{quantity('e_ue', mc.peak_strain_microstrain)}:"
     )
+    # one unit per column over the pitches (a table)
+    ul = length_scale([v.mean_end_shift_error_std_mm for v in mc.per_pitch])
+    rot = ("rx_deg", "ry_deg", "rz_deg")
+    ua = angle_scale([[v.displacement_error_std[k] for k in rot] for v in mc.per_pitch])
     for v in mc.per_pitch:
         click.echo(
-            f"  {v.pitch_deg:4.0f} deg: mean end shift sigma "
-            + ", ".join(f"{s * 1e3:.1f}" for s in v.mean_end_shift_error_std_mm)
-            + " um; rotation sigma "
-            + ", ".join(
-                f"{v.displacement_error_std[k] * 3600:.1f}" for k in ("rx_deg", "ry_deg", "rz_deg")
-            )
-            + " arcsec"
+            f"  pitch {_pitch_text(v.pitch_deg)}: sigma of the mean end-node shift "
+            + ", ".join(ul(s) for s in v.mean_end_shift_error_std_mm)
+            + "; of the platform rotation "
+            + ", ".join(ua(v.displacement_error_std[k]) for k in rot)
         )
     click.echo(
-        f"temperature {wt.error_k:g} K wrong on all legs: z shift error "
-        f"{wt.all_legs.mean_end_shift_mm[2] * 1e3:.1f} um"
+        f"temperature {number(wt.error_k)} K wrong on all legs: z shift error "
+        f"{length_mm(wt.all_legs.mean_end_shift_mm[2])}"
     )
+
+
+def _pitch_text(value_deg: float) -> str:
+    """A pitch angle as set (deg), not rescaled by magnitude: ``15.00 deg``, ``0 deg``."""
+    return f"{number(value_deg)} deg"
