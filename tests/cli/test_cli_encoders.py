@@ -198,9 +198,12 @@ def test_analyze_text_without_a_cycle_and_without_c(run, lab, tmp_path):
     cols, _ = simulate_log(enc, MechanismTwin(drive="dual"), seed=1)
     up = _write_log(tmp_path / "up.csv", {k: v[:8600] for k, v in cols.items() if k != "c_counts"})
     r = run("encoders", "analyze", up, "--config", cfg)
-    assert "backlash  no complete cycle: up mean +0.05" in r.stdout
-    assert "bearing   not separated (c_counts not in the log" in r.stdout
     doc = json.loads(run("encoders", "analyze", up, "--config", cfg, "--json").stdout)
+    # the way-up mean (about 0.058 deg = 208 arcsec) in arcsec, 4 significant digits
+    mean_up = doc["backlash"]["up"]["mean_deg"]
+    assert 0.05 < mean_up < 0.1  # (below 0.1 deg: shown in arcsec)
+    assert f"backlash  no complete cycle: up mean {mean_up * 3600:#.4g} arcsec" in r.stdout
+    assert "bearing   not separated (c_counts not in the log" in r.stdout
     assert doc["backlash"]["cycle"]["mean_deg"] is None
 
 

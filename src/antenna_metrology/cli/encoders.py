@@ -7,6 +7,7 @@ from pathlib import Path
 
 import click
 
+from ..units import angle_deg, duration_s, limited, number, quantity
 from .common import (
     PLOT_OUT,
     TABLE_OUT,
@@ -201,46 +202,103 @@ def analyze(log, config, report, plot, as_json, chunk_rows):
         emit_json(doc)
         _refuse_if_empty(an)
         return
+    for line in analysis_lines(doc, enc):
+        click.echo(line)
+    _refuse_if_empty(an)
+
+
+def _stats(k: dict) -> str:
+    """mean, std, max of one segment, each in arcsec or deg by its magnitude."""
+    return (
+        f"mean {angle_deg(k['mean_deg'])}  std {angle_deg(k['std_deg'])}  "
+        f"max {angle_deg(k['max_deg'])}"
+    )
+
+
+def excluded_line(doc: dict) -> str:
+    """How many samples the statistics left out, per error, and why (the issues' kinds)."""
+    n, ex = doc["samples"], doc["excluded_samples"]
+    if not ex:
+        return f"{n} samples, none excluded"
+    by_err = ", ".join(f"{k} {v}" for k, v in doc.get("excluded_samples_by_error", {}).items() if v)
+    why: dict[str, int] = {}
+    for i in doc["issues"]:
+        if i.get("action") == "excluded":
+            key = f"{i['kind']} on {i['channel']}"
+            why[key] = why.get(key, 0) + int(i["samples"])
+    reason = ", ".join(f"{k} {v}" for k, v in why.items()) or "their time or D is not usable"
+    return (
+        f"{n} samples, {ex} ({number(100.0 * ex / max(n, 1))} %) excluded from the statistics"
+        + (f" (by error: {by_err})" if by_err else "")
+        + f"; why (samples per issue): {reason}"
+    )
+
+
+def time_text(t_s: float, rate_hz: float) -> str:
+    """A time in s to the sample (digits for one sample period, at least 4 significant)."""
+    import math
+
+    t, r = abs(float(t_s)), float(rate_hz)
+    if not (math.isfinite(t) and t > 0 and math.isfinite(r) and r > 0):
+        return quantity("t_s", t_s)
+    # integer digits of t, plus the decimals of one sample period (0.01 s at 100 Hz)
+    digits = math.floor(math.log10(t)) + 1 + max(math.ceil(math.log10(r) - 1e-9), 0)
+    return quantity("t_s", t_s, digits=max(4, digits))
+
+
+def issue_line(i: dict, rate_hz: float) -> str:
+    """One issue for a person: kind, channel, times (s), samples, size, action."""
+    if i.get("start_s") is None:
+        when = f"samples {i['first_sample']}-{i['last_sample']}"
+    elif i["end_s"] is None or i["end_s"] == i["start_s"]:
+        when = time_text(i["start_s"], rate_hz)
+    else:
+        when = f"{time_text(i['start_s'], rate_hz)} - {time_text(i['end_s'], rate_hz)}"
+    size = ""
+    if i.get("size_counts") is not None:
+        v = float(i["size_counts"])
+        size = f", {int(v):+d} counts" if v.is_integer() else f", {number(v)} counts"
+    delay = f", delay {duration_s(i['delay_s'])}" if i.get("delay_s") is not None else ""
+    n = f"{i['samples']} sample{'s' if i['samples'] != 1 else ''}{size}{delay}"
+    return f"  {i['kind']} on {i['channel']}: {when} ({n}), {i['action']}"
+
+
+def analysis_lines(doc: dict, enc) -> list[str]:
+    """What ``encoders analyze`` prints: each error's cycle statistics, the excluded
+    samples with their reasons, the issues (the first 10, then "... N more") and notes."""
     from ..encoders import ERRORS
 
+    out = []
     for name, (ch, _) in ERRORS.items():
         if name not in doc:
             if getattr(enc, ch) is not None:
-                click.echo(
+                out.append(
                     f"{name:9s} not separated ({ch}_counts not in the log or no good sample)"
                 )
             continue
         c = doc[name]["cycle"]
         if c["mean_deg"] is None:
-            parts = []
-            for kind in ("up", "down"):
-                k = doc[name][kind]
-                if k["mean_deg"] is not None:
-                    parts.append(f"{kind} mean {k['mean_deg']:+.4f} max {k['max_deg']:.4f}")
-            click.echo(
+            parts = [
+                f"{kind} mean {angle_deg(doc[name][kind]['mean_deg'])} max "
+                f"{angle_deg(doc[name][kind]['max_deg'])}"
+                for kind in ("up", "down")
+                if doc[name][kind]["mean_deg"] is not None
+            ]
+            out.append(
                 f"{name:9s} no complete cycle"
-                + (": " + ", ".join(parts) + " deg" if parts else ": no moving sample")
+                + (": " + ", ".join(parts) if parts else ": no moving sample")
             )
             continue
-        click.echo(
-            f"{name:9s} mean {c['mean_deg']:+.4f}  std {c['std_deg']:.4f}  max "
-            f"{c['max_deg']:.4f} deg"
-        )
-    click.echo(
-        f"{doc['samples']} samples, {doc['excluded_samples']} excluded, {len(doc['issues'])} issues"
+        out.append(f"{name:9s} {_stats(c)}")
+    out.append(excluded_line(doc) + f"; {len(doc['issues'])} issues")
+    shown = limited(
+        [issue_line(i, enc.sample_rate_hz) for i in doc["issues"]],
+        10,
+        what="more issues (--json lists all)",
     )
-    for i in doc["issues"][:10]:
-        when = f", {i['start_s']:.2f}-{i['end_s']:.2f} s" if i.get("start_s") is not None else ""
-        size = f", {i['size_counts']:+.6g} counts" if i.get("size_counts") is not None else ""
-        click.echo(
-            f"  {i['kind']} on {i['channel']}: samples {i['first_sample']}-"
-            f"{i['last_sample']} ({i['samples']}{when}{size}), {i['action']}"
-        )
-    if len(doc["issues"]) > 10:
-        click.echo(f"  ... {len(doc['issues']) - 10} more (--json lists all)")
-    for note in doc["notes"]:
-        click.echo(f"  note: {note}")
-    _refuse_if_empty(an)
+    out += [x if x.startswith("  ") else f"  {x}" for x in shown]
+    out += [f"  note: {note}" for note in doc["notes"]]
+    return out
 
 
 def _refuse_if_empty(an) -> None:
@@ -326,19 +384,17 @@ def model(log, config, which, harmonics, output, plot, as_json, chunk_rows):
     if as_json:
         emit_json(doc)
     else:
-        tp = cm.tpoint_arcsec
-        click.echo(
-            f'{output}: IE {tp["IE"]:+.1f}"  ECEC {tp["ECEC"]:+.1f}"  ECES '
-            f'{tp["ECES"]:+.1f}"; residual RMS after the harmonic model '
-            f'{cm.residual_rms_deg["harmonic_up"] * 3600:.2f}" up, '
-            f'{cm.residual_rms_deg["harmonic_down"] * 3600:.2f}" down'
+        tp, sg = cm.tpoint_arcsec, cm.tpoint_sigma_arcsec
+        rms, rt = cm.residual_rms_deg, cm.round_trip_rms_arcsec
+        terms = "  ".join(
+            f"{k} {quantity('t_arcsec', tp[k], sg[k])}" for k in ("IE", "ECEC", "ECES")
         )
-        sg = cm.tpoint_sigma_arcsec
+        click.echo(f"{output}: {terms} (± one standard error)")
         click.echo(
-            f'  standard errors IE {sg["IE"]:.2f}"  ECEC {sg["ECEC"]:.2f}"  ECES '
-            f'{sg["ECES"]:.2f}"; the formula applied to the log: RMS '
-            f'{cm.round_trip_rms_arcsec["uncorrected"]:.1f}" -> '
-            f'{cm.round_trip_rms_arcsec["tpoint_applied"]:.1f}"'
+            f"  residual RMS after the harmonic model {angle_deg(rms['harmonic_up'])} up, "
+            f"{angle_deg(rms['harmonic_down'])} down; the TPOINT formula applied to the log: "
+            f"RMS {quantity('r_arcsec', rt['uncorrected'])} -> "
+            f"{quantity('r_arcsec', rt['tpoint_applied'])}"
         )
     for w in cm.warnings:
         click.echo(f"antmet: warning: {w}", err=True)
@@ -401,4 +457,9 @@ def compare(logs, config, baseline, plot, as_json):
         emit_json(table.as_dict())
         return
     for r in table.rows:
-        click.echo(f"{r['run']}: " + ", ".join(f"{k}={v:.4g}" for k, v in r.items() if k != "run"))
+        click.echo(
+            f"{r['run']}: "
+            + ", ".join(
+                f"{k.rsplit('_', 1)[0]} {quantity(k, v)}" for k, v in r.items() if k != "run"
+            )
+        )
