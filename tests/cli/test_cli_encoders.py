@@ -241,11 +241,14 @@ def test_preset_takes_the_example_name_and_report_is_readable(run, lab, tmp_path
     html_path = tmp_path / "r.html"
     run("encoders", "analyze", log, "--config", cfg, "--report", html_path)
     text = html_path.read_text()
-    assert "<h2>Data issues</h2><p>None found.</p>" in text and "[]" not in text
+    assert '<h2>Data issues</h2><p class="none">None found.</p>' in text and "[]" not in text
     import re
 
-    cells = re.findall(r"<td>(-?[0-9.e+-]+)</td>", text)
-    assert cells and max(len(c.lstrip("-").replace(".", "")) for c in cells) <= 12
+    # every statistic with its unit and 4 significant digits (issue 15)
+    cells = re.findall(r'<td class="num">(-?[0-9.e+-]+) (deg|arcsec)</td>', text)
+    assert len(cells) == 2 * 3 * 3  # backlash, bearing x up, down, cycle x mean, std, max
+    assert all(len(c.lstrip("-").replace(".", "").lstrip("0")) <= 4 for c, _ in cells)
+    assert "<td>configuration SHA-256</td>" in text and str(cfg) in text
 
 
 def test_simulate_warns_of_a_large_log(run, tmp_path, monkeypatch):
@@ -355,3 +358,35 @@ def test_model_refuses_non_finite_terms_before_writing(run, lab, tmp_path, monke
     r = run("encoders", "model", log, "--config", cfg, "-o", out, code=2)
     assert "does not determine tpoint_sigma_arcsec.ECES" in r.stderr
     assert not out.exists()
+
+
+def test_analyze_names_issue_times_and_why_samples_are_excluded(run, lab, tmp_path):
+    import re
+
+    from antenna_metrology.encoders import simulate_log
+
+    cfg, enc = lab
+    cols, _ = simulate_log(enc, MechanismTwin(), seed=2)
+    first, last = 3000, 3199  # a 200-sample glitch of C: its times from the log itself
+    cols["c_counts"] = cols["c_counts"].copy()
+    cols["c_counts"][first : last + 1] += 50_000
+    log = _write_log(tmp_path / "glitch.csv", cols)
+    html_path = tmp_path / "r.html"
+    r = run("encoders", "analyze", log, "--config", cfg, "--report", html_path)
+    t0, t1 = cols["t_s"][first], cols["t_s"][last]
+    # at 100 Hz a time to the sample has two decimals
+    assert enc.sample_rate_hz == 100.0
+    want = f"glitch on c: {t0:.2f} s - {t1:.2f} s (200 samples, "
+    m = re.search(re.escape(want) + r"\+(\d+) counts\), excluded", r.stdout)
+    # the jump's size in counts: 50000 plus the count noise of two samples (0.5 counts each)
+    assert m and abs(int(m.group(1)) - 50_000) <= 3, r.stdout
+    n = cols["t_s"].size
+    assert f"{n} samples, 200 ({200 / n * 100:#.4g} %) excluded from the statistics" in r.stdout
+    assert (
+        "(by error: bearing 200)" in r.stdout
+        and "why (samples per issue): glitch on c 200" in r.stdout
+    )
+    text = html_path.read_text()
+    row = re.search(r"<tr><td class=\"num\">([0-9.]+)</td><td class=\"num\">([0-9.]+)</td>"
+                    r"<td>glitch</td><td>c</td><td class=\"num\">200</td>", text)  # fmt: skip
+    assert row and (float(row.group(1)), float(row.group(2))) == (round(t0, 2), round(t1, 2))

@@ -194,7 +194,16 @@ def analyze(log, config, report, plot, as_json, chunk_rows):
 
         with bad_input_exits():
             if report:
-                write_report(an, report, title=f"Elevation mechanism errors: {log.name}")
+                from ..report.html import run_metadata
+
+                meta = run_metadata(config, parameters={"log": str(log)})
+                write_report(
+                    an,
+                    report,
+                    title=f"Elevation mechanism errors: {log.name}",
+                    metadata=meta,
+                    rate_hz=enc.sample_rate_hz,
+                )
             if plot:
                 plot_hysteresis(an, path=plot)
     doc = an.as_dict()
