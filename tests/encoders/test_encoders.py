@@ -9,6 +9,7 @@ import tomllib
 import numpy as np
 import pytest
 
+import antenna_metrology as am
 from antenna_metrology.config import example_text, parse_config
 from antenna_metrology.encoders import (
     EncoderSet,
@@ -390,3 +391,33 @@ def test_streaming_matches_whole_log(enc):
     assert st2.errors["backlash"]["up"].mean_deg == pytest.approx(
         whole["backlash"].up.mean_deg, rel=0.01
     )
+
+
+def test_twin_laws_come_from_the_configuration_at_telescope_scale():
+    # issue 15: the telescope example's twin used the lab's laws (0.70 deg mean backlash on a
+    # 7.5 m bull gear); [encoders.twin] now sets them, an explicit argument still wins
+    from antenna_metrology.encoders.twin import LAB_LAWS
+
+    tel = EncoderSet.from_config(am.load_example("telescope-110m").encoders)
+    lab = EncoderSet.from_config(am.load_example("seed-elevation-lab").encoders)
+    cfg = dict(tel.twin_laws)
+    assert MechanismTwin().laws(lab) == LAB_LAWS  # no [encoders.twin]: the lab's calibration
+    laws = MechanismTwin().laws(tel)
+    assert (
+        laws["amp_single_deg"] == cfg["amp_single_deg"] and laws["p_single"] == LAB_LAWS["p_single"]
+    )
+    assert MechanismTwin(amp_single_deg=0.5).laws(tel)["amp_single_deg"] == 0.5
+    cols, _ = simulate_log(tel, MechanismTwin(), seed=4)
+    st = analyze_log(cols, tel).statistics()
+    # the law's top value amp * 1^p at 90 deg, to D's eccentricity (10 um on the 7 m ring:
+    # 0.29 arcsec) and the count noise: 0.5 arcsec (observed 60.45 against 60.00)
+    assert st["backlash"].cycle.max_deg * 3600 == pytest.approx(
+        cfg["amp_single_deg"] * 3600, abs=0.5
+    )
+    assert st["bearing"].cycle.max_deg * 3600 == pytest.approx(
+        cfg["amp_bearing_deg"] * 3600, abs=0.5
+    )
+    # tens of arcsec, not the lab law's 0.7 deg mean: the mean of amp s^p over the arc is
+    # amp / (1 + p) (30.66 arcsec), plus the way-down hysteresis (observed 31.86)
+    mean = st["backlash"].cycle.mean_deg * 3600
+    assert cfg["amp_single_deg"] * 3600 / (1 + LAB_LAWS["p_single"]) < mean < 33.0

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import antenna_metrology as am
+from antenna_metrology.encoders import EncoderSet, MechanismTwin
 from antenna_metrology.errors import ConfigError, ShapeError
 from antenna_metrology.pointing import (
     DualReflector,
@@ -187,8 +188,21 @@ def test_review_direction_dependent_axis_term_in_the_budget(cfg):
     b = pointing_budget(cfg.model_copy(update={"psd": None}), [45.0], seed=0)
     d = b.contribution(TERMS["axis_dir"])
     assert d.direction_dependent and d.stage == "both"
-    # the dual-drive log's up-minus-down half: of arcsec order (RMS 2.7 over the arc)
-    assert 0.5 < abs(float(d.el_arcsec[0])) < 10.0
+    # the dual-drive log's up-minus-down half of the bearing error D - C, from the twin's
+    # law in the configuration ([encoders.twin]): e = amp s^q on the way up and
+    # e (1 + h 4 s (1 - s)) on the way down, so (up - down) / 2 = -amp s^q h 2 s (1 - s);
+    # at 45 deg on the telescope (amp 3 arcsec) -0.051 arcsec (observed -0.0508; with the
+    # seed lab's law, 186 arcsec, it was of arcsec order). 5 %: the 1-deg table, the
+    # count noise and D's eccentricity (0.3 arcsec on the 7 m ring, the same both ways).
+    enc = EncoderSet.from_config(cfg.encoders)
+    tw = MechanismTwin(drive="dual")
+    law = tw.laws(enc)
+    lo, hi = enc.elevation_range_deg
+    s_ = (45.0 - lo) / (hi - lo)
+    want = (
+        -law["amp_bearing_deg"] * 3600 * s_ ** law["q_bearing"] * tw.hysteresis * 2 * s_ * (1 - s_)
+    )
+    assert float(d.el_arcsec[0]) == pytest.approx(want, rel=0.05)
     for stage in ("before", "after"):
         assert TERMS["axis_dir"] in b.total_terms[stage]
     # added in the worse direction: |total el| = |sum of the others| + |d|

@@ -519,6 +519,26 @@ class Gears(_Model):
     module_mm: PositiveFloat
 
 
+class EncoderTwinLaws(_Model):
+    """``[encoders.twin]``: the mechanism twin's transmission-error laws at this scale.
+
+    Each key overrides the seed-lab calibration of
+    :class:`antenna_metrology.encoders.MechanismTwin` (docs/encoders.md "Twin"); a
+    key left out keeps it. The errors are ``amp s^p`` over the arc (``s`` from 0 at
+    the low end to 1 at the high end), in degrees at the elevation axis.
+    """
+
+    amp_single_deg: Annotated[float, Field(ge=0, le=10)] | None = None
+    p_single: Annotated[float, Field(gt=0, le=10)] | None = None
+    backlash_gain_per_mm: Annotated[float, Field(ge=0, le=100)] | None = None
+    amp_dual_deg: Annotated[float, Field(ge=0, le=10)] | None = None
+    p_dual: Annotated[float, Field(gt=0, le=10)] | None = None
+    amp_bearing_deg: Annotated[float, Field(ge=0, le=10)] | None = None
+    amp_bearing_per_mm: Annotated[float, Field(ge=-10, le=10)] | None = None
+    q_bearing: Annotated[float, Field(gt=0, le=10)] | None = None
+    q_bearing_per_mm: Annotated[float, Field(ge=-10, le=10)] | None = None
+
+
 class EncodersSection(_Model):
     """The elevation mechanism's four encoders.
 
@@ -542,6 +562,8 @@ class EncodersSection(_Model):
     max_axis_speed_deg_s: PositiveFloat = 5.0
     #: the errors are referenced to their mean over this window of the first rest (s)
     reference_window_s: PositiveFloat = 1.0
+    #: the mechanism twin's laws at this scale (default: the seed lab's calibration)
+    twin: EncoderTwinLaws | None = None
 
     @model_validator(mode="after")
     def _check(self) -> EncodersSection:

@@ -152,6 +152,10 @@ class EncoderSet:
     reference_window_s : float
         Length of the window the errors are referenced to (s): the first rest of the
         log, averaged (not one sample).
+    twin_laws : tuple of (str, float)
+        ``[encoders.twin]``: the mechanism twin's law parameters at this scale
+        (:class:`~.twin.MechanismTwin` takes any it is not given); empty: the
+        seed lab's calibration.
     """
 
     gears: GearTrain
@@ -164,6 +168,7 @@ class EncoderSet:
     d: EncoderChannel | None = None
     max_axis_speed_deg_s: float = 5.0
     reference_window_s: float = 1.0
+    twin_laws: tuple[tuple[str, float], ...] = ()
 
     @classmethod
     def from_config(cls, section: EncodersSection) -> EncoderSet:
@@ -178,6 +183,8 @@ class EncoderSet:
                 else EncoderChannel.from_config(ch, x, gears.ratio if ch in "ab" else 1.0)
             )
         lo, hi = section.elevation_range_deg
+        tw = getattr(section, "twin", None)
+        laws = tw.model_dump(exclude_none=True) if tw is not None else {}
         return cls(
             gears=gears,
             bearing_span_mm=float(section.bearing_span_mm),
@@ -186,6 +193,7 @@ class EncoderSet:
             **chans,
             max_axis_speed_deg_s=float(getattr(section, "max_axis_speed_deg_s", 5.0)),
             reference_window_s=float(getattr(section, "reference_window_s", 1.0)),
+            twin_laws=tuple((k, float(v)) for k, v in laws.items()),
         )
 
     def rate_limit_counts(self, name: str, dt_s: ArrayLike) -> NDArray[np.float64]:

@@ -47,7 +47,14 @@ from ..results import Result
 from .mechanism import eccentricity_error_exact_deg, jmin_from_y2_mm, minimum_backlash_mm
 from .model import EncoderChannel, EncoderSet
 
-__all__ = ["MechanismTwin", "TwinTruth", "counts_from_angle", "motion_profile", "simulate_log"]
+__all__ = [
+    "LAB_LAWS",
+    "MechanismTwin",
+    "TwinTruth",
+    "counts_from_angle",
+    "motion_profile",
+    "simulate_log",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -108,6 +115,22 @@ def motion_profile(
 #: largest bearing deviation / motor base shift the twin accepts (mm)
 MAX_OFFSET_MM = 100.0
 
+#: The seed lab's calibrated law parameters (:class:`MechanismTwin`), calibrated so that
+#: the analysis of the twin's own log (eccentricity, hysteresis, noise included) returns
+#: the seed's figures (docs/encoders.md): the first-guess values of the table above,
+#: refined by six fixed-point rounds. ``[encoders.twin]`` overrides them per configuration.
+LAB_LAWS = {
+    "amp_single_deg": 0.38853,
+    "p_single": 0.95680,
+    "backlash_gain_per_mm": 0.79625,
+    "amp_dual_deg": 0.11788,
+    "p_dual": 1.25936,
+    "amp_bearing_deg": 0.051617,
+    "amp_bearing_per_mm": 0.12940,
+    "q_bearing": 1.13422,
+    "q_bearing_per_mm": -0.25833,
+}
+
 
 @dataclass(frozen=True)
 class MechanismTwin:
@@ -130,15 +153,17 @@ class MechanismTwin:
         Relative extra error on the way down (dimensionless).
     speed_deg_s : float
         Slew speed (deg/s).
-    amp_single_deg, p_single, backlash_gain_per_mm : float
+    amp_single_deg, p_single, backlash_gain_per_mm : float or None
         Single-drive backlash law ``amp (1 + gain (J - 0.1)) s^p`` (deg, -, 1/mm).
-    amp_dual_deg, p_dual : float
+    amp_dual_deg, p_dual : float or None
         Dual-drive backlash law ``amp s^p`` (deg, -).
-    amp_bearing_deg, amp_bearing_per_mm, q_bearing, q_bearing_per_mm : float
+    amp_bearing_deg, amp_bearing_per_mm, q_bearing, q_bearing_per_mm : float or None
         Bearing law ``(amp + k y1) s^(q + k' y1)`` (deg, deg/mm, -, 1/mm).
 
-    The law parameters are calibrated (module docstring; docs/encoders.md): the
-    analysis of the twin's log returns the seed's figures by construction.
+    A law parameter left None takes the configuration's ``[encoders.twin]`` value
+    (:meth:`laws`), else :data:`LAB_LAWS`, the seed lab's calibration (module
+    docstring; docs/encoders.md): with it the analysis of the twin's log returns
+    the seed's figures by construction.
     """
 
     drive: Literal["single", "dual"] = "single"
@@ -149,19 +174,17 @@ class MechanismTwin:
     noise_counts: float = 0.5
     hysteresis: float = 0.08
     speed_deg_s: float = 1.0
-    # Law parameters, calibrated so that the analysis of the twin's own log
-    # (eccentricity, hysteresis, noise included) returns the seed's figures
-    # (docs/encoders.md): the first-guess values of the table above, refined by
-    # six fixed-point rounds.
-    amp_single_deg: float = 0.38853
-    p_single: float = 0.95680
-    backlash_gain_per_mm: float = 0.79625
-    amp_dual_deg: float = 0.11788
-    p_dual: float = 1.25936
-    amp_bearing_deg: float = 0.051617
-    amp_bearing_per_mm: float = 0.12940
-    q_bearing: float = 1.13422
-    q_bearing_per_mm: float = -0.25833
+    # Law parameters: None takes the configuration's [encoders.twin] value (the
+    # EncoderSet's ``twin_laws``), else the seed lab's calibration (LAB_LAWS).
+    amp_single_deg: float | None = None
+    p_single: float | None = None
+    backlash_gain_per_mm: float | None = None
+    amp_dual_deg: float | None = None
+    p_dual: float | None = None
+    amp_bearing_deg: float | None = None
+    amp_bearing_per_mm: float | None = None
+    q_bearing: float | None = None
+    q_bearing_per_mm: float | None = None
 
     def __post_init__(self) -> None:
         if self.drive not in ("single", "dual"):
@@ -170,6 +193,8 @@ class MechanismTwin:
             if f.name == "drive":
                 continue
             v = getattr(self, f.name)
+            if v is None and f.name in LAB_LAWS:
+                continue
             if not (isinstance(v, numbers.Real) and np.isfinite(v)):
                 raise InputError(f"MechanismTwin: {f.name} must be a finite number, got {v!r}")
         for name in ("y1_mm", "y2_mm"):
@@ -183,6 +208,26 @@ class MechanismTwin:
                 "MechanismTwin: speed_deg_s must be > 0 and noise_counts >= 0, got "
                 f"{self.speed_deg_s!r} and {self.noise_counts!r}"
             )
+
+    def laws(self, encoders: EncoderSet) -> dict[str, float]:
+        """The law parameters in use: this twin's, else the configuration's, else the lab's.
+
+        Parameters
+        ----------
+        encoders : EncoderSet
+            Its ``twin_laws`` (``[encoders.twin]``).
+
+        Returns
+        -------
+        dict of str to float
+            Every key of :data:`LAB_LAWS`.
+        """
+        cfg = dict(getattr(encoders, "twin_laws", ()))
+        out = {}
+        for k, lab in LAB_LAWS.items():
+            v = getattr(self, k)
+            out[k] = float(v) if v is not None else float(cfg.get(k, lab))
+        return out
 
     def backlash_mm(self, encoders: EncoderSet) -> float:
         """Minimum backlash ``J_min`` at this ``y2_mm`` (mm): Eq. 6 at y2 = 0, Eq. 7 above.
@@ -220,18 +265,19 @@ class MechanismTwin:
             Backlash, second motor and bearing errors (deg).
         """
         lo, hi = encoders.elevation_range_deg
+        law = self.laws(encoders)
         s = np.clip((e_deg - lo) / (hi - lo), 0.0, 1.0)
         hyst = 1.0 + self.hysteresis * going_down * (1.0 - s) * 4 * s
         if self.drive == "single":
             j = self.backlash_mm(encoders)
-            amp = self.amp_single_deg * (1.0 + self.backlash_gain_per_mm * (j - 0.1))
-            p = self.p_single
+            amp = law["amp_single_deg"] * (1.0 + law["backlash_gain_per_mm"] * (j - 0.1))
+            p = law["p_single"]
         else:
-            amp, p = self.amp_dual_deg, self.p_dual
+            amp, p = law["amp_dual_deg"], law["p_dual"]
         e_a = amp * s**p * hyst
         e_b = -0.9 * e_a if self.drive == "dual" else np.zeros_like(e_a)
-        amp_c = self.amp_bearing_deg + self.amp_bearing_per_mm * self.y1_mm
-        q = self.q_bearing + self.q_bearing_per_mm * self.y1_mm
+        amp_c = law["amp_bearing_deg"] + law["amp_bearing_per_mm"] * self.y1_mm
+        q = law["q_bearing"] + law["q_bearing_per_mm"] * self.y1_mm
         e_c = amp_c * s**q * hyst
         return e_a, e_b, e_c
 
