@@ -2,7 +2,8 @@
 
 At pitch ``a`` gravity is ``-g Rot(axis, -a) e_z``: it points down -z at
 ``a = 0`` and turns about ``elevation_axis`` as the antenna tips (Zhao et al.
-2019, Sec. 4: the lab structure is pitched from 0 to 90 deg).
+2019, Sec. 4: the lab structure is pitched from 0 to 90 deg). The pitch is
+measured from the zenith, ``elevation = 90 - pitch`` (docs/conventions.md).
 """
 
 from __future__ import annotations
@@ -38,7 +39,8 @@ def gravity_vector(
     Parameters
     ----------
     pitch_deg : array_like, shape (...)
-        Elevation (pitch) angles (deg); 0 = antenna pointing at the zenith.
+        Pitch angles (deg) from the zenith: 0 = antenna pointing at the zenith,
+        ``elevation = 90 - pitch`` (docs/conventions.md).
     elevation_axis : array_like, shape (3,)
         Axis the structure pitches about, global frame (any length).
     gravity_m_s2 : float

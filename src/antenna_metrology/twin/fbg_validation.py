@@ -124,7 +124,7 @@ class NoiseFreeResult(Result):
     end_load_model : NoiseFreeCase
         The end-load strain model alone (Eq. 11-13).
     with_self_weight : NoiseFreeCase
-        With the legs' self-weight term (elevation known).
+        With the legs' self-weight term (pitch known).
     truth_platform_displacement : ndarray, shape (A, 6)
     truth_mean_end_shift_mm : ndarray, shape (A, 3)
     """
