@@ -519,3 +519,17 @@ def test_validate_prints_engineering_units(run):
             for k in ("rx_deg", "ry_deg", "rz_deg")
         ]
         assert ", ".join(shifts) in line and ", ".join(rots) in line, line
+
+
+def test_simulate_in_forward_blocks_gives_the_same_truth(run, tmp_path):
+    # more pitch angles than one forward block: solved block by block (a progress bar on a
+    # terminal), bit for bit the one-call solve (each angle's solve is independent)
+    from antenna_metrology.cli.fbg import FORWARD_BLOCK
+
+    run("twin", "init", tmp_path)
+    cfg = tmp_path / "seed-fbg-lab.toml"
+    angles = np.arange(0.0, 91.0, 6.0)
+    assert angles.size > FORWARD_BLOCK
+    r = run("fbg", "simulate", cfg, "--pitch-deg", "0:90:6", "-o", tmp_path / "w.csv", "--json")
+    want = F.solve_structure(F.StructureModel.from_config(seed_fbg()), angles)
+    np.testing.assert_array_equal(json.loads(r.stdout)["mean_end_shift_mm"], want.mean_end_shift_mm)

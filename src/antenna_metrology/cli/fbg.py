@@ -630,6 +630,28 @@ class _SolveSummary:
         return replace(first, **cat)
 
 
+#: pitch angles solved by PyNite at once in ``fbg simulate`` (about 33 ms an angle on the
+#: lab model: a progress step every ~0.4 s; each block solves the reference pitch again)
+FORWARD_BLOCK = 12
+
+
+def _forward(structure, angles: np.ndarray, step):
+    """The forward model at ``angles``, in blocks with a progress bar when there are many
+    (the same numbers: each angle's solve is independent of the others)."""
+    from dataclasses import fields
+
+    from ..fbg import solve_structure
+    from ..fbg.forward import ForwardResult
+
+    if angles.size <= FORWARD_BLOCK:
+        return solve_structure(structure, angles)
+    blocks = [angles[i : i + FORWARD_BLOCK] for i in range(0, angles.size, FORWARD_BLOCK)]
+    parts = [solve_structure(structure, b) for b in step(blocks, "forward model (PyNite)")]
+    return ForwardResult(
+        **{f.name: np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(parts[0])}
+    )
+
+
 @fbg.command()
 @click.argument("config", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--pitch-deg", "pitch", required=True, help="A,B,... or START:STOP:STEP.")
@@ -684,10 +706,12 @@ def simulate(
     with bad_input_exits():
         cfg = _fbg(config)
         angles = _angles(pitch)
+        structure = StructureModel.from_config(cfg)
         sim = simulate_readings(
-            StructureModel.from_config(cfg),
+            structure,
             SensorModel.from_config(cfg),
             angles,
+            truth=_forward(structure, angles, progress(not as_json)),
             wavelength_noise_pm=noise_pm,
             temperature_noise_k=temperature_noise_k,
             temperature_c=temperature_c,
