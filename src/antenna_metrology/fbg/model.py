@@ -164,12 +164,18 @@ def leg_frame(base_mm: ArrayLike, end_mm: ArrayLike, y_axis: ArrayLike) -> Float
 
 
 def _unit(v: FloatArray) -> FloatArray | None:
-    """``v / |v|`` with the norm taken of ``v`` scaled by its largest component: exact for
-    any finite vector (``np.linalg.norm`` squares, overflowing above ~1.3e154 and
-    underflowing below ~1e-162); None for the zero vector."""
+    """``v / |v|`` for any finite vector; None for the zero vector.
+
+    ``np.linalg.norm`` squares: it overflows above ~1.3e154 and underflows below
+    ~1e-154. Outside ``[1e-150, 1e150]`` the norm is taken of ``v`` scaled by its
+    largest component; inside, ``np.linalg.norm`` as before (the same bits: the
+    models' numbers do not move).
+    """
     big = float(np.max(np.abs(v)))
     if big == 0.0:
         return None
+    if 1e-150 <= big <= 1e150:
+        return v / np.linalg.norm(v)
     w = v / big
     return w / np.sqrt(w @ w)
 
