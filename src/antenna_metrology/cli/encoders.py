@@ -374,7 +374,7 @@ def model(log, config, which, harmonics, output, plot, as_json, chunk_rows):
             # review of issue 11: a NaN became None and tomli_w refused the file
             raise InputError(
                 f"{log}: the log does not determine {', '.join(missing[:6])}"
-                + (" ..." if len(missing) > 6 else "")
+                + (f" ... {len(missing) - 6} more" if len(missing) > 6 else "")
                 + " (not finite): a correction needs both directions over the arc; "
                 "no file written"
             )

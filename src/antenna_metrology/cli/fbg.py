@@ -402,9 +402,10 @@ def solve(
                 have = [f"{g}_delta_t_k" in chunk for g in names]
                 if any(have) and not all(have):  # all or none (docs/formats.md)
                     missing = [f"{g}_delta_t_k" for g, h in zip(names, have, strict=True) if not h]
+                    more = f" ... {len(missing) - 4} more" if len(missing) > 4 else ""
                     raise InputError(
                         f"{strains}: the <grating>_delta_t_k columns are all or none; missing "
-                        f"{missing[:4]}{' ...' if len(missing) > 4 else ''}"
+                        f"{missing[:4]}{more}"
                     )
                 if all(have):
                     dt = np.column_stack([chunk[f"{g}_delta_t_k"] for g in names])

@@ -603,7 +603,7 @@ def check_time(t_s: ArrayLike, sample_rate_hz: float) -> TimeCheck:
         where = np.flatnonzero(bad_t)
         raise InputError(
             f"t_s: {where.size} time stamp(s) not finite, at samples {where[:10].tolist()}"
-            + (" ..." if where.size > 10 else "")
+            + (f" ... {where.size - 10} more" if where.size > 10 else "")
         )
     dt = np.diff(t)
     if dt.size and (dt <= 0).mean() > 0.5:
@@ -2436,7 +2436,8 @@ def _check_log_columns(columns: Mapping[str, ArrayLike], encoders: EncoderSet, s
             where = np.flatnonzero(bad)
             raise InputError(
                 f"{source}: {col}: {where.size} value(s) not finite integer counts, at "
-                f"samples {where[:10].tolist()}" + (" ..." if where.size > 10 else "")
+                f"samples {where[:10].tolist()}"
+                + (f" ... {where.size - 10} more" if where.size > 10 else "")
             )
 
 
