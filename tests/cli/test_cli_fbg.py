@@ -501,6 +501,7 @@ def test_solve_prints_both_quantities_named_in_engineering_units(run, tmp_path):
     assert text.count("data:image/png;base64,") == 1 and "http" not in text.split("<body>")[1]
     assert text.count('<td class="num">1.000 s</td>') == 1
     assert f"{float(row['y_mm']):.4g} mm ± " in text and "None found." in text
+    assert "<th>pitch (deg)</th>" in text and '<td class="num">15.00</td>' in text
 
 
 def test_validate_prints_engineering_units(run):

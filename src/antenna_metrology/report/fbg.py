@@ -361,11 +361,15 @@ def write_report(
         note=True,
     )
     pd, sp = result.platform_displacement, result.platform_displacement_sigma
-    heads = ["t", "status", *(k.rsplit("_", 1)[0] for k in POSE_FIELDS)]
+    xv = None if x is None else _x(result, x, x_label)[0]
+    heads = ["t", *([] if xv is None else [str(x_label)]), "status"]
+    heads += [k.rsplit("_", 1)[0] for k in POSE_FIELDS]
     heads += ["mean end-node shift (Eq. 18) x, y, z"]
     rows = []
     for i in range(min(result.n_frames, max_rows)):
-        cells = [quantity("t_s", result.t_s[i]), str(result.status[i])]
+        cells = [quantity("t_s", result.t_s[i])]
+        cells += [] if xv is None else [number(xv[i])]
+        cells += [str(result.status[i])]
         cells += [quantity(k, pd[i, j], sp[i, j]) for j, k in enumerate(POSE_FIELDS)]
         cells.append(
             ", ".join(
