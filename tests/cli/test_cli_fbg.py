@@ -534,3 +534,18 @@ def test_simulate_in_forward_blocks_gives_the_same_truth(run, tmp_path):
     r = run("fbg", "simulate", cfg, "--pitch-deg", "0:90:6", "-o", tmp_path / "w.csv", "--json")
     want = F.solve_structure(F.StructureModel.from_config(seed_fbg()), angles)
     np.testing.assert_array_equal(json.loads(r.stdout)["mean_end_shift_mm"], want.mean_end_shift_mm)
+
+
+def test_rows_are_counted_ahead_for_the_progress_bar(tmp_path):
+    from antenna_metrology.cli.common import progress_steps, table_rows
+    from antenna_metrology.io import ELEVATIONS, write_table
+
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    a.write_text("t_s,pitch_deg\n0,1\n1,2\n2,3\n")
+    b.write_text("t_s,pitch_deg\n0,1\n1,2\n2,3")  # no newline at the end
+    assert table_rows(a) == table_rows(b) == 3
+    pq = tmp_path / "c.parquet"
+    write_table(pq, ELEVATIONS, {"t_s": np.arange(7.0), "elevation_deg": np.zeros(7)})
+    assert table_rows(pq) == 7 and table_rows(tmp_path / "missing.csv") == 0
+    with progress_steps(True, 10, "x") as bar:  # not a terminal here: a no-op
+        bar.update(3)

@@ -404,6 +404,44 @@ def progress(enabled: bool):
     return wrap
 
 
+class _NoBar:
+    """What :func:`progress_steps` yields off a terminal: ``update`` does nothing."""
+
+    def update(self, n_steps: int) -> None:
+        """Ignore ``n_steps``."""
+
+
+@contextmanager
+def progress_steps(enabled: bool, total: int, label: str):
+    """A bar advanced by hand, ``bar.update(n)``, for a loop that cannot hand its items to
+    :func:`progress` (a streamed file's chunks, whose rows are counted ahead); on an
+    interactive stderr when ``enabled`` and ``total > 0``, else a no-op (never in --json)."""
+    if not (enabled and total > 0 and sys.stderr.isatty()):
+        yield _NoBar()
+        return
+    with click.progressbar(length=int(total), label=label, file=sys.stderr) as bar:
+        yield bar
+
+
+def table_rows(path) -> int:
+    """Rows of a CSV (lines after the header, counted in blocks) or Parquet table (from
+    its metadata); 0 when they cannot be counted (the bar is then not shown)."""
+    p = Path(path)
+    try:
+        if p.suffix.lower() in (".parquet", ".pq"):
+            import pyarrow.parquet as pq
+
+            return int(pq.ParquetFile(p).metadata.num_rows)
+        n, last = 0, b"\n"
+        with p.open("rb") as f:
+            while block := f.read(1 << 22):
+                n += block.count(b"\n")
+                last = block[-1:]
+        return max(n - 1 + (last != b"\n"), 0)
+    except (OSError, ValueError, ImportError):
+        return 0
+
+
 def parse_numbers(text: str, n: int, what: str) -> np.ndarray:
     """``"1,2,3"`` -> array of exactly ``n`` finite numbers, else an InputError naming ``what``."""
     from ..errors import InputError

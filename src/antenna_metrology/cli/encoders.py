@@ -19,6 +19,8 @@ from .common import (
     config_section,
     emit_json,
     exit_refused,
+    progress_steps,
+    table_rows,
     write_toml,
 )
 
@@ -62,16 +64,20 @@ def _iter_log(log: Path, chunk_rows: int = CHUNK_ROWS):
         yield table.columns
 
 
-def _stream_log(log: Path, enc, chunk_rows: int = CHUNK_ROWS, on_commit=None):
+def _stream_log(log: Path, enc, chunk_rows: int = CHUNK_ROWS, on_commit=None, show=False):
     """The log analysed in chunks by an EncoderStream (bounded memory): its summary.
-    ``on_commit`` receives each committed block's errors (a correction's accumulator)."""
+    ``on_commit`` receives each committed block's errors (a correction's accumulator);
+    ``show``: a progress bar on a terminal over the log's rows."""
     from ..encoders import EncoderStream
 
     proc = EncoderStream(enc, source=str(log), on_commit=on_commit)
     rows = 0
-    for columns in _iter_log(log, chunk_rows):
-        rows += len(columns["t_s"])
-        proc.process(columns)
+    total = table_rows(log) if show else 0
+    with progress_steps(show, total, "analysing (rows read)") as bar:
+        for columns in _iter_log(log, chunk_rows):
+            rows += len(columns["t_s"])
+            proc.process(columns)
+            bar.update(len(columns["t_s"]))
     _no_rows(log, rows)
     proc.finish()
     return proc.summary()
@@ -188,7 +194,7 @@ def analyze(log, config, report, plot, as_json, chunk_rows):
         if report or plot:
             an = analyze_log(_read_log(log).columns, enc, source=str(log))
         else:
-            an = _stream_log(log, enc, chunk_rows)
+            an = _stream_log(log, enc, chunk_rows, show=not as_json)
     if report or plot:
         from ..report.encoders import plot_hysteresis, write_report
 
@@ -361,7 +367,7 @@ def model(log, config, which, harmonics, output, plot, as_json, chunk_rows):
                 if which in errors:
                     acc.add(el, errors[which], segment)
 
-            summary = _stream_log(log, enc, chunk_rows, on_commit=feed)
+            summary = _stream_log(log, enc, chunk_rows, on_commit=feed, show=not as_json)
             if which not in summary.errors:
                 raise InputError(f"{log}: the log has no {which} error (channel missing)")
             ref = (summary.reference or {}).get("reference_deg", {}).get(which, 0.0)

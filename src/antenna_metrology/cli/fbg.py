@@ -21,6 +21,8 @@ from .common import (
     emit_json,
     parse_range,
     progress,
+    progress_steps,
+    table_rows,
 )
 
 
@@ -267,9 +269,14 @@ def strain(config, wavelengths, temperatures, reference, model, output, chunk_ro
                 pending.clear()
                 pending_rows[0] = 0
 
-        with TableWriter(output, out_schema) as w:
+        total = table_rows(wavelengths) if not as_json else 0
+        with (
+            TableWriter(output, out_schema) as w,
+            progress_steps(not as_json, total, "converting (rows read)") as bar,
+        ):
             for chunk in iter_table(wavelengths, schema, chunk_rows=chunk_rows):
                 n_rows += len(chunk)
+                bar.update(len(chunk))
                 if wide:
                     lam = np.column_stack([chunk[f"{g}_nm"] for g in gratings])
                     res = stream.process_wide(chunk["t_s"], lam, gratings)
@@ -417,18 +424,25 @@ def solve(
             ), ok  # fmt: skip
 
         decision = None
-        if not no_run_chi2 and any(
+        two_pass = not no_run_chi2 and any(
             _run_eligible(leg, np.ones((1, len(leg.sensor_names)), bool)) for leg in model.legs
-        ):
+        )
+        show = not as_json
+        stack_bar = contextlib.ExitStack()  # closed with the writers below
+        total = table_rows(strains) * (2 if two_pass else 1) if show else 0
+        bar = stack_bar.enter_context(progress_steps(show, total, "solving (rows read)"))
+        if two_pass:
             first = PlatformStream(model, stats_only=True, **kw)
             for chunk in iter_table(strains, schema, chunk_rows=chunk_rows):
                 feed(first, chunk)
+                bar.update(len(chunk))
             first.finish()
             decision = first.decision()
         stream = PlatformStream(model, run_decision=decision, **kw)
         summary = _SolveSummary(model, keep_all=bool(plot or report))
         n_rows, any_usable = 0, False
         with contextlib.ExitStack() as stack:
+            stack.enter_context(stack_bar)
             w_pose = stack.enter_context(TableWriter(output, POSES)) if output else None
             w_legs = (
                 stack.enter_context(TableWriter(legs_out, LEG_DISPLACEMENTS)) if legs_out else None
@@ -445,6 +459,7 @@ def solve(
 
             for chunk in iter_table(strains, schema, chunk_rows=chunk_rows):
                 n_rows += len(chunk)
+                bar.update(len(chunk))
                 res, ok = feed(stream, chunk)
                 any_usable |= ok
                 put(res)
