@@ -387,6 +387,7 @@ def test_analyze_names_issue_times_and_why_samples_are_excluded(run, lab, tmp_pa
         and "why (samples per issue): glitch on c 200" in r.stdout
     )
     text = html_path.read_text()
+    assert "200 excluded from the statistics (by error: bearing 200); why (samples per " in text
     row = re.search(r"<tr><td class=\"num\">([0-9.]+)</td><td class=\"num\">([0-9.]+)</td>"
                     r"<td>glitch</td><td>c</td><td class=\"num\">200</td>", text)  # fmt: skip
     assert row and (float(row.group(1)), float(row.group(2))) == (round(t0, 2), round(t1, 2))

@@ -364,10 +364,17 @@ def write_report(
     doc = analysis.as_dict()
     n, ex = doc["samples"], doc["excluded_samples"]
     page.heading("Samples")
-    by = ", ".join(f"{k} {v}" for k, v in doc.get("excluded_samples_by_error", {}).items())
+    by = ", ".join(f"{k} {v}" for k, v in doc.get("excluded_samples_by_error", {}).items() if v)
+    why: dict[str, int] = {}
+    for i in doc["issues"]:
+        if i.get("action") == "excluded":
+            key = f"{i['kind']} on {i['channel']}"
+            why[key] = why.get(key, 0) + int(i["samples"])
+    reasons = ", ".join(f"{k} {v}" for k, v in why.items())
     page.paragraph(
         f"{n} samples" + (f" at {rate_hz:g} Hz" if rate_hz else "")
         + f"; {ex} excluded from the statistics" + (f" (by error: {by})" if ex and by else "")
+        + (f"; why (samples per issue): {reasons}" if ex and reasons else "")
         + f"; {len(doc['issues'])} data issues."
     )  # fmt: skip
     st = analysis.statistics()
