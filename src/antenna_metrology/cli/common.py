@@ -412,14 +412,20 @@ class _NoBar:
 
 
 @contextmanager
-def progress_steps(enabled: bool, total: int, label: str):
+def progress_steps(enabled: bool, total, label: str):
     """A bar advanced by hand, ``bar.update(n)``, for a loop that cannot hand its items to
     :func:`progress` (a streamed file's chunks, whose rows are counted ahead); on an
-    interactive stderr when ``enabled`` and ``total > 0``, else a no-op (never in --json)."""
-    if not (enabled and total > 0 and sys.stderr.isatty()):
+    interactive stderr when ``enabled`` and the total is > 0, else a no-op (never in
+    --json). ``total``: an int, or a function giving it, called only when a bar is shown
+    (counting a file's rows costs a read)."""
+    if not (enabled and sys.stderr.isatty()):
         yield _NoBar()
         return
-    with click.progressbar(length=int(total), label=label, file=sys.stderr) as bar:
+    n = int(total() if callable(total) else total)
+    if n <= 0:
+        yield _NoBar()
+        return
+    with click.progressbar(length=n, label=label, file=sys.stderr) as bar:
         yield bar
 
 

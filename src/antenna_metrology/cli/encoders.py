@@ -72,8 +72,7 @@ def _stream_log(log: Path, enc, chunk_rows: int = CHUNK_ROWS, on_commit=None, sh
 
     proc = EncoderStream(enc, source=str(log), on_commit=on_commit)
     rows = 0
-    total = table_rows(log) if show else 0
-    with progress_steps(show, total, "analysing (rows read)") as bar:
+    with progress_steps(show, lambda: table_rows(log), "analysing (rows read)") as bar:
         for columns in _iter_log(log, chunk_rows):
             rows += len(columns["t_s"])
             proc.process(columns)

@@ -269,10 +269,11 @@ def strain(config, wavelengths, temperatures, reference, model, output, chunk_ro
                 pending.clear()
                 pending_rows[0] = 0
 
-        total = table_rows(wavelengths) if not as_json else 0
         with (
             TableWriter(output, out_schema) as w,
-            progress_steps(not as_json, total, "converting (rows read)") as bar,
+            progress_steps(
+                not as_json, lambda: table_rows(wavelengths), "converting (rows read)"
+            ) as bar,
         ):
             for chunk in iter_table(wavelengths, schema, chunk_rows=chunk_rows):
                 n_rows += len(chunk)
@@ -427,10 +428,14 @@ def solve(
         two_pass = not no_run_chi2 and any(
             _run_eligible(leg, np.ones((1, len(leg.sensor_names)), bool)) for leg in model.legs
         )
-        show = not as_json
         stack_bar = contextlib.ExitStack()  # closed with the writers below
-        total = table_rows(strains) * (2 if two_pass else 1) if show else 0
-        bar = stack_bar.enter_context(progress_steps(show, total, "solving (rows read)"))
+        bar = stack_bar.enter_context(
+            progress_steps(
+                not as_json,
+                lambda: table_rows(strains) * (2 if two_pass else 1),
+                "solving (rows read)",
+            )
+        )
         if two_pass:
             first = PlatformStream(model, stats_only=True, **kw)
             for chunk in iter_table(strains, schema, chunk_rows=chunk_rows):
