@@ -5,11 +5,13 @@ from __future__ import annotations
 import csv
 import json
 import re
+import tomllib
 
 import numpy as np
 import pytest
 
 from antenna_metrology import fbg as F
+from antenna_metrology.config import parse_config
 from antenna_metrology.twin.fbg_validation import seed_fbg
 
 
@@ -190,6 +192,48 @@ def test_placement_without_redundancy(run, tmp_path):
     r = run("fbg", "placement", cfg, "--propose", "--add-redundant", "2", "--json")
     legs = json.loads(r.output)["legs"]
     assert all(len(v["proposed"]["layout"]) == 8 for v in legs.values())
+    # the proposal as a configuration fragment: overlaid on the configuration without
+    # editing, it loads, and its legs' condition numbers are the printed ones
+    frag = tmp_path / "layout.toml"
+    r = run("fbg", "placement", cfg, "--propose", "--add-redundant", "2", "-o", frag)
+    merged = _overlay(tomllib.loads(six), tomllib.loads(frag.read_text()))
+    model = F.PlatformModel.from_config(parse_config(merged).fbg)
+    printed = dict(
+        re.findall(r"^(leg\d):.*\n(?:  .*\n)*?  proposed: condition (\S+)", r.output, re.M)
+    )
+    assert sorted(printed) == ["leg1", "leg2", "leg3", "leg4"]
+    for leg in model.legs:
+        assert len(leg.sensor_names) == 8
+        # 4 significant digits printed: equal to half a unit of the last digit
+        assert leg.condition() == pytest.approx(float(printed[leg.name]), rel=5e-4)
+        assert leg.condition() == pytest.approx(legs[leg.name]["proposed"]["condition"], rel=1e-9)
+    # the table: one row per grating with its station in mm and angles in deg
+    table = r.output[r.output.index("proposed layout:") :].splitlines()
+    assert "station x" in table[1] and "gauge angle beta" in table[1]
+    assert len(table) == 2 + 32 + 1 and table[-1].startswith(f"written: {frag}")
+    for line, want in zip(table[2:-1], _layout_of(legs), strict=True):
+        leg, g, x, x_unit, xf, th, th_unit, be, be_unit = line.split()
+        assert (leg, g, x_unit, th_unit, be_unit) == (want[0], want[1], "mm", "deg", "deg")
+        assert float(x) == pytest.approx(want[2] * 1000.0, rel=5e-4)  # the legs are 1 m long
+        assert float(xf) == pytest.approx(want[2], rel=5e-4)
+        assert float(th) == pytest.approx(want[3], abs=5e-4 * max(abs(want[3]), 1))
+        assert float(be) == pytest.approx(want[4], abs=5e-4 * max(abs(want[4]), 1))
+
+
+def _overlay(base: dict, top: dict) -> dict:
+    """A TOML overlay: tables merge key by key, anything else (arrays) is replaced."""
+    out = dict(base)
+    for k, v in top.items():
+        out[k] = _overlay(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _layout_of(legs: dict) -> list[tuple]:
+    return [
+        (name, g, *row)
+        for name, v in legs.items()
+        for g, row in zip(v["proposed"]["sensors"], v["proposed"]["layout"], strict=True)
+    ]
 
 
 def test_wavelengths_in_micrometres_hint(run, tmp_path):
@@ -361,3 +405,147 @@ def test_wide_strains_missing_one_delta_t_column_is_bad_input(tmp_path):
                                  str(tmp_path / "p.csv")])  # fmt: skip
     assert r.exit_code == 2, r.output
     assert f"{names[0]}_delta_t_k" in r.output and "all or none" in r.output
+
+
+def test_singular_layout_and_unknown_thermometer_are_named(run, tmp_path):
+    run("twin", "init", tmp_path)
+    src = (tmp_path / "seed-fbg-lab.toml").read_text()
+    axial = tmp_path / "axial.toml"
+    axial.write_text(re.sub(r"^beta_deg = .*$", "beta_deg = 0", src, flags=re.M))
+    r = run("fbg", "placement", axial)
+    # every grating along the axis: the torsion a6 is invisible on all four legs
+    assert r.stderr.count("singular layout, the gratings cannot see a6 (torsion)") == 4
+    assert r.output.count("(SINGULAR)") == 4
+    # a thermometer id the configuration does not know: exit 2 naming it (its rows
+    # were dropped and its gratings then had no temperature, with exit 0)
+    cfg = tmp_path / "seed-fbg-lab.toml"
+    w, t, s = (tmp_path / n for n in ("w.csv", "t.csv", "s.csv"))
+    run("fbg", "simulate", cfg, "--pitch-deg", "0", "-o", w, "--temperatures-out", t)
+    t.write_text(t.read_text().replace("leg1-t", "leg1-T"))
+    r = run("fbg", "strain", cfg, w, "--temperatures", t, "-o", s, code=2)
+    assert "thermometer(s) ['leg1-T'] are not in the configuration" in r.stderr
+    assert "no readings of ['leg1-t']: misspelt ids?" in r.stderr and not s.exists()
+
+
+def test_pitches_are_named_pitch_and_the_old_column_name_still_reads(run, tmp_path):
+    run("twin", "init", tmp_path)
+    cfg = tmp_path / "seed-fbg-lab.toml"
+    w, t, p, s = (tmp_path / n for n in ("w.csv", "t.csv", "p.csv", "s.csv"))
+    run("fbg", "simulate", cfg, "--pitch-deg", "0,45", "-o", w, "--temperatures-out", t,
+        "--pitches-out", p)  # fmt: skip
+    rows = _rows(p)
+    # the column holds what --pitch-deg gave: the pitch, and says so
+    assert list(rows[0]) == ["t_s", "pitch_deg"]
+    assert [float(r["pitch_deg"]) for r in rows] == [0.0, 45.0]
+    run("fbg", "strain", cfg, w, "--temperatures", t, "-o", s)
+    new = run("fbg", "solve", cfg, s, "--pitches", p, "--json")
+    assert "deprecated" not in new.stderr and "self-weight" not in new.stderr
+    old = tmp_path / "old.csv"
+    old.write_text(p.read_text().replace("pitch_deg", "elevation_deg"))
+    r = run("fbg", "solve", cfg, s, "--elevations", old, "--json")
+    assert "column elevation_deg is read as the pitch" in r.stderr and "deprecated" in r.stderr
+    assert json.loads(r.stdout)["platform"] == json.loads(new.stdout)["platform"]
+
+
+_QTY = r"(-?[0-9.]+(?:e[+-]?\d+)?) (µm|mm|nm|m|arcsec|deg)"
+_TO = {"nm": 1e-6, "µm": 1e-3, "mm": 1.0, "m": 1e3, "arcsec": 1 / 3600, "deg": 1.0}
+
+
+def _value(text: str) -> tuple[float, str]:
+    """A printed '<number> <unit>' in mm or deg, and its unit."""
+    m = re.fullmatch(_QTY, text.strip())
+    assert m, text
+    return float(m.group(1)) * _TO[m.group(2)], m.group(2)
+
+
+def test_solve_prints_both_quantities_named_in_engineering_units(run, tmp_path):
+    import hashlib
+
+    run("twin", "init", tmp_path)
+    cfg = tmp_path / "seed-fbg-lab.toml"
+    w, t, p, s, poses = (tmp_path / n for n in ("w.csv", "t.csv", "p.csv", "s.csv", "o.csv"))
+    run("fbg", "simulate", cfg, "--pitch-deg", "0,15", "-o", w, "--temperatures-out", t,
+        "--pitches-out", p)  # fmt: skip
+    run("fbg", "strain", cfg, w, "--temperatures", t, "-o", s)
+    html = tmp_path / "rep" / "solve.html"
+    r = run("fbg", "solve", cfg, s, "--pitches", p, "-o", poses, "--report", html)
+    row = _rows(poses)[1]  # pitch 15 deg: the file keeps full precision
+    out = r.stdout
+    m = re.search(r"t 1\.000 s \(ok\): mean end-node shift \(Eq\. 18\) x (.+?) ± (.+?), y (.+?) ± "
+                  r"(.+?), z (.+?) ± (.+?)\n\s+platform pose \(6-DOF rigid displacement about the "
+                  r"antenna origin\): (.+)\n", out)  # fmt: skip
+    assert m, out
+    # the Eq. 18 shift: y about -0.34 mm, shown in µm (below 1 mm), 4 significant digits
+    y, unit = _value(m.group(3))
+    assert unit == "µm" and len(m.group(3).split()[0].lstrip("-").replace(".", "")) == 4
+    want = float(row["mean_end_shift_y_mm"])
+    assert y == pytest.approx(want, abs=0.05e-3)  # half a unit of the last digit (0.1 µm)
+    assert _value(m.group(4))[0] == pytest.approx(float(row["smean_end_shift_y_mm"]), rel=5e-4)
+    # the platform pose: all six components with their sigma, y -1.48 mm in mm, rx in arcsec
+    parts = dict(c.split(" ", 1) for c in m.group(7).split(", "))
+    assert list(parts) == ["x", "y", "z", "rx", "ry", "rz"]
+    for k, name in zip(parts, ("x_mm", "y_mm", "z_mm", "rx_deg", "ry_deg", "rz_deg"), strict=True):
+        val, sig = parts[k].split(" ± ")
+        v, _ = _value(val)
+        wv, ws = float(row[name]), float(row["s" + name])
+        assert v == pytest.approx(wv, rel=5e-4, abs=1e-12)
+        assert _value(sig)[0] == pytest.approx(ws, rel=5e-4)
+    assert parts["y"].split(" ± ")[0].endswith(" mm") and -1.6 < float(row["y_mm"]) < -1.4
+    rx_arcsec = float(row["rx_deg"]) * 3600.0  # about -252 arcsec: below 0.1 deg
+    assert parts["rx"].startswith(f"{rx_arcsec:.4g} arcsec")
+    # the report: self-contained, the run's metadata, one row per frame, the plots
+    text = html.read_text()
+    assert hashlib.sha256(cfg.read_bytes()).hexdigest() in text
+    # (the command row is sys.argv: the test runner's here, the shell's in use)
+    assert "<td>command</td>" in text and "<th>status</th><th>frames</th>" in text
+    assert text.count("data:image/png;base64,") == 1 and "http" not in text.split("<body>")[1]
+    assert text.count('<td class="num">1.000 s</td>') == 1
+    assert f"{float(row['y_mm']):.4g} mm ± " in text and "None found." in text
+    assert "<th>pitch (deg)</th>" in text and '<td class="num">15.00</td>' in text
+
+
+def test_validate_prints_engineering_units(run):
+    doc = json.loads(run("fbg", "validate", "--repeats", "20", "--json").stdout)
+    out = run("fbg", "validate", "--repeats", "20").stdout  # seeded: the same numbers
+    z_um = doc["wrong_temperature"]["all_legs"]["mean_end_shift_mm"][2] * 1e3
+    assert f"z shift error {z_um:#.4g} µm" in out  # about -8.2 µm: µm below 1 mm
+    big = doc["noise_free"]["largest_end_shift_mm"]
+    assert f"largest end-node shift {big:#.4g} mm" in out  # 1.31 mm: mm above 1 mm
+    rows = [ln for ln in out.splitlines() if ln.startswith("  pitch ")]
+    assert len(rows) == len(doc["monte_carlo"]["per_pitch"])
+    for line, v in zip(rows, doc["monte_carlo"]["per_pitch"], strict=True):
+        shifts = [f"{s * 1e3:#.4g} µm" for s in v["mean_end_shift_error_std_mm"]]
+        rots = [
+            f"{v['displacement_error_std'][k] * 3600:#.4g} arcsec"
+            for k in ("rx_deg", "ry_deg", "rz_deg")
+        ]
+        assert ", ".join(shifts) in line and ", ".join(rots) in line, line
+
+
+def test_simulate_in_forward_blocks_gives_the_same_truth(run, tmp_path):
+    # more pitch angles than one forward block: solved block by block (a progress bar on a
+    # terminal), bit for bit the one-call solve (each angle's solve is independent)
+    from antenna_metrology.cli.fbg import FORWARD_BLOCK
+
+    run("twin", "init", tmp_path)
+    cfg = tmp_path / "seed-fbg-lab.toml"
+    angles = np.arange(0.0, 91.0, 6.0)
+    assert angles.size > FORWARD_BLOCK
+    r = run("fbg", "simulate", cfg, "--pitch-deg", "0:90:6", "-o", tmp_path / "w.csv", "--json")
+    want = F.solve_structure(F.StructureModel.from_config(seed_fbg()), angles)
+    np.testing.assert_array_equal(json.loads(r.stdout)["mean_end_shift_mm"], want.mean_end_shift_mm)
+
+
+def test_rows_are_counted_ahead_for_the_progress_bar(tmp_path):
+    from antenna_metrology.cli.common import progress_steps, table_rows
+    from antenna_metrology.io import ELEVATIONS, write_table
+
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    a.write_text("t_s,pitch_deg\n0,1\n1,2\n2,3\n")
+    b.write_text("t_s,pitch_deg\n0,1\n1,2\n2,3")  # no newline at the end
+    assert table_rows(a) == table_rows(b) == 3
+    pq = tmp_path / "c.parquet"
+    write_table(pq, ELEVATIONS, {"t_s": np.arange(7.0), "elevation_deg": np.zeros(7)})
+    assert table_rows(pq) == 7 and table_rows(tmp_path / "missing.csv") == 0
+    with progress_steps(True, 10, "x") as bar:  # not a terminal here: a no-op
+        bar.update(3)

@@ -518,6 +518,50 @@ def progress(enabled: bool) -> _Progress:
     return _Progress(bool(enabled) and sys.stderr.isatty())
 
 
+class _NoBar:
+    """What :func:`progress_steps` yields off a terminal: ``update`` does nothing."""
+
+    def update(self, n_steps: int) -> None:
+        """Ignore ``n_steps``."""
+
+
+@contextmanager
+def progress_steps(enabled: bool, total, label: str):
+    """A bar advanced by hand, ``bar.update(n)``, for a loop that cannot hand its items to
+    :func:`progress` (a streamed file's chunks, whose rows are counted ahead); on an
+    interactive stderr when ``enabled`` and the total is > 0, else a no-op (never in
+    --json). ``total``: an int, or a function giving it, called only when a bar is shown
+    (counting a file's rows costs a read)."""
+    if not (enabled and sys.stderr.isatty()):
+        yield _NoBar()
+        return
+    n = int(total() if callable(total) else total)
+    if n <= 0:
+        yield _NoBar()
+        return
+    with click.progressbar(length=n, label=label, file=sys.stderr) as bar:
+        yield bar
+
+
+def table_rows(path) -> int:
+    """Rows of a CSV (lines after the header, counted in blocks) or Parquet table (from
+    its metadata); 0 when they cannot be counted (the bar is then not shown)."""
+    p = Path(path)
+    try:
+        if p.suffix.lower() in (".parquet", ".pq"):
+            import pyarrow.parquet as pq
+
+            return int(pq.ParquetFile(p).metadata.num_rows)
+        n, last = 0, b"\n"
+        with p.open("rb") as f:
+            while block := f.read(1 << 22):
+                n += block.count(b"\n")
+                last = block[-1:]
+        return max(n - 1 + (last != b"\n"), 0)
+    except (OSError, ValueError, ImportError):
+        return 0
+
+
 def parse_numbers(text: str, n: int, what: str) -> np.ndarray:
     """``"1,2,3"`` -> array of exactly ``n`` finite numbers, else an InputError naming ``what``."""
     from ..errors import InputError

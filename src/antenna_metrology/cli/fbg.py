@@ -8,15 +8,21 @@ import click
 import numpy as np
 
 from ..errors import InputError
+from ..units import limited, number, quantity
 from .common import (
     PLOT_OUT,
     TABLE_OUT,
+    TOML_OUT,
     Integer,
     Number,
+    OutputFile,
     bad_input_exits,
     config_section,
     emit_json,
     parse_range,
+    progress,
+    progress_steps,
+    table_rows,
 )
 
 
@@ -120,6 +126,23 @@ def _read_temperatures(path: Path, sensors, chunk_rows: int):
     return temperature_histories(cols["t_s"], cols["sensor"], cols["temperature_c"])
 
 
+def _check_thermometers(path: Path, temps: dict, sensors) -> None:
+    """A thermometer id the configuration does not know is bad input (exit 2), as an
+    unknown grating is: its rows were dropped silently and its gratings then had no
+    temperature ("no-temperature" samples, NaN poses downstream)."""
+    known = [c.name for c in sensors.temperature if c.kind == "thermometer"]
+    unknown = [n for n in temps if n not in known]
+    if unknown:
+        wanted = sorted({c.temperature_sensor for c in sensors.strain if c.temperature_sensor})
+        missing = [n for n in wanted if n in known and n not in temps]
+        raise InputError(
+            f"{path}: thermometer(s) {unknown} are not in the configuration (configured "
+            f"thermometers: {known or 'none'})"
+            + (f"; no readings of {missing}: misspelt ids?" if missing else "")
+            + "; rename them in the file or add them to [[fbg.temperature_sensors]]"
+        )
+
+
 class _WideStrains:
     """Collects emitted long rows into whole instants of the wide strains table."""
 
@@ -197,6 +220,8 @@ def strain(config, wavelengths, temperatures, reference, model, output, chunk_ro
         schema = fbg_wide_schema(gratings) if wide else FBG_WAVELENGTHS
         chunk_rows = _chunk_rows(chunk_rows, len(schema.columns))
         temps = _read_temperatures(temperatures, sensors, chunk_rows) if temperatures else None
+        if temps:
+            _check_thermometers(temperatures, temps, sensors)
         needs = sorted(
             {c.temperature_sensor for c in sensors.strain if c.temperature_sensor}
             - {c.name for c in sensors.temperature if c.kind == "fbg"}
@@ -244,9 +269,15 @@ def strain(config, wavelengths, temperatures, reference, model, output, chunk_ro
                 pending.clear()
                 pending_rows[0] = 0
 
-        with TableWriter(output, out_schema) as w:
+        with (
+            TableWriter(output, out_schema) as w,
+            progress_steps(
+                not as_json, lambda: table_rows(wavelengths), "converting (rows read)"
+            ) as bar,
+        ):
             for chunk in iter_table(wavelengths, schema, chunk_rows=chunk_rows):
                 n_rows += len(chunk)
+                bar.update(len(chunk))
                 if wide:
                     lam = np.column_stack([chunk[f"{g}_nm"] for g in gratings])
                     res = stream.process_wide(chunk["t_s"], lam, gratings)
@@ -295,9 +326,13 @@ def strain(config, wavelengths, temperatures, reference, model, output, chunk_ro
     help="End-node displacement of every leg.",
 )
 @click.option(
+    "--pitches",
     "--elevations",
+    "elevations",
     type=click.Path(dir_okay=False, path_type=Path),
-    help="t_s, elevation_deg: accounts for the legs' own weight (docs/fbg.md).",
+    help="t_s, pitch_deg (from the zenith: 90 - elevation; docs/conventions.md): accounts "
+    "for the legs' own weight (docs/fbg.md). A file with the old column name "
+    "elevation_deg (which held the pitch) is read as before, with a warning.",
 )
 @click.option(
     "--strain-model",
@@ -312,6 +347,12 @@ def strain(config, wavelengths, temperatures, reference, model, output, chunk_ro
     "keeps every frame in memory.",
 )
 @click.option(
+    "--report",
+    type=OutputFile((".html",)),
+    help="Self-contained HTML report: run metadata, the pose per frame with sigma, status "
+    "counts, strain and deflection plots, data issues; keeps every frame in memory.",
+)
+@click.option(
     "--no-run-chi2",
     "no_run_chi2",
     is_flag=True,
@@ -321,8 +362,8 @@ def strain(config, wavelengths, temperatures, reference, model, output, chunk_ro
 @_CHUNK
 @click.option("--json", "as_json", is_flag=True)
 def solve(
-    config, strains, output, legs_out, elevations, strain_model, plot, no_run_chi2, chunk_rows,
-    as_json,
+    config, strains, output, legs_out, elevations, strain_model, plot, report, no_run_chi2,
+    chunk_rows, as_json,
 ):  # fmt: skip
     """Strains -> legs' end nodes -> the fixed platform's shift (Eq. 18) and 6-DOF pose.
 
@@ -333,13 +374,7 @@ def solve(
 
     from ..fbg import PlatformModel, PlatformStream, SensorModel, propagate_noise
     from ..fbg.solve import _run_eligible
-    from ..io import (
-        ELEVATIONS,
-        LEG_DISPLACEMENTS,
-        POSES,
-        STRAINS,
-        read_table,
-    )
+    from ..io import LEG_DISPLACEMENTS, POSES, STRAINS
     from ..io.formats import fbg_strains_wide_schema, is_wide
     from ..io.tables import TableWriter, iter_table
 
@@ -351,13 +386,13 @@ def solve(
         names = model.sensor_names
         schema = fbg_strains_wide_schema(names) if wide else STRAINS
         chunk_rows = _chunk_rows(chunk_rows, len(schema.columns))
-        el = read_table(elevations, ELEVATIONS) if elevations else None
+        el = _read_pitches(elevations) if elevations else None
         noise = propagate_noise(sensors, model)
         kw = dict(
             noise=noise, chi2_p_value=section.screening.chi2_p_value,
             strain_abs_max=sensors.strain_abs_max,
             elevation_t_s=None if el is None else el["t_s"],
-            elevation_deg=None if el is None else el["elevation_deg"],
+            elevation_deg=None if el is None else el["pitch_deg"],
             elevation_bounds_deg=tuple(section.plausibility.elevation_deg),
             source=str(strains), elevation_source=str(elevations), run_chi2=not no_run_chi2,
         )  # fmt: skip
@@ -375,9 +410,10 @@ def solve(
                 have = [f"{g}_delta_t_k" in chunk for g in names]
                 if any(have) and not all(have):  # all or none (docs/formats.md)
                     missing = [f"{g}_delta_t_k" for g, h in zip(names, have, strict=True) if not h]
+                    more = f" ... {len(missing) - 4} more" if len(missing) > 4 else ""
                     raise InputError(
                         f"{strains}: the <grating>_delta_t_k columns are all or none; missing "
-                        f"{missing[:4]}{' ...' if len(missing) > 4 else ''}"
+                        f"{missing[:4]}{more}"
                     )
                 if all(have):
                     dt = np.column_stack([chunk[f"{g}_delta_t_k"] for g in names])
@@ -389,18 +425,29 @@ def solve(
             ), ok  # fmt: skip
 
         decision = None
-        if not no_run_chi2 and any(
+        two_pass = not no_run_chi2 and any(
             _run_eligible(leg, np.ones((1, len(leg.sensor_names)), bool)) for leg in model.legs
-        ):
+        )
+        stack_bar = contextlib.ExitStack()  # closed with the writers below
+        bar = stack_bar.enter_context(
+            progress_steps(
+                not as_json,
+                lambda: table_rows(strains) * (2 if two_pass else 1),
+                "solving (rows read)",
+            )
+        )
+        if two_pass:
             first = PlatformStream(model, stats_only=True, **kw)
             for chunk in iter_table(strains, schema, chunk_rows=chunk_rows):
                 feed(first, chunk)
+                bar.update(len(chunk))
             first.finish()
             decision = first.decision()
         stream = PlatformStream(model, run_decision=decision, **kw)
-        summary = _SolveSummary(model, keep_all=bool(plot))
+        summary = _SolveSummary(model, keep_all=bool(plot or report))
         n_rows, any_usable = 0, False
         with contextlib.ExitStack() as stack:
+            stack.enter_context(stack_bar)
             w_pose = stack.enter_context(TableWriter(output, POSES)) if output else None
             w_legs = (
                 stack.enter_context(TableWriter(legs_out, LEG_DISPLACEMENTS)) if legs_out else None
@@ -417,6 +464,7 @@ def solve(
 
             for chunk in iter_table(strains, schema, chunk_rows=chunk_rows):
                 n_rows += len(chunk)
+                bar.update(len(chunk))
                 res, ok = feed(stream, chunk)
                 any_usable |= ok
                 put(res)
@@ -431,17 +479,33 @@ def solve(
                 )
             put(stream.finish())
         res = summary.result()
-        if plot:
-            from ..report.fbg import plot_solution
+        notes = stream.notes()
+        if (plot or report) and res is not None:
+            from ..report.fbg import plot_solution, write_report
 
             el_at = None
             if el is not None:
                 from ..fbg.solve import _elevation_at
 
-                el_at = _elevation_at(res.t_s, el["t_s"], el["elevation_deg"], str(elevations))
-            kw_p = {} if el_at is None else {"x": el_at, "x_label": "elevation (deg)"}
-            plot_solution(model, res, path=_plot_path(plot), **kw_p)
-    notes = stream.notes()
+                el_at = _elevation_at(res.t_s, el["t_s"], el["pitch_deg"], str(elevations))
+            kw_p = {} if el_at is None else {"x": el_at, "x_label": "pitch (deg)"}
+            if plot:
+                plot_solution(model, res, path=_plot_path(plot), **kw_p)
+            if report:
+                from ..report.html import run_metadata
+
+                meta = run_metadata(
+                    config,
+                    parameters={
+                        "strains": str(strains),
+                        "pitches": str(elevations)
+                        if elevations
+                        else "none (self-weight not modelled)",
+                        "strain model": strain_model,
+                        "run chi2": "off" if no_run_chi2 else "on",
+                    },
+                )
+                write_report(model, res, _plot_path(report), metadata=meta, notes=notes, **kw_p)
     _warn(notes)
     counts = summary.counts
     doc = {
@@ -459,22 +523,69 @@ def solve(
         doc["platform"] = summary.frames
     if plot:
         doc["plot"] = str(plot)
+    if report:
+        doc["report"] = str(report)
     if as_json:
         emit_json(doc)
     else:
         click.echo(
             f"{summary.n_frames} frames: " + ", ".join(f"{k} {v}" for k, v in counts.items())
         )
-        for line in summary.lines:
+        for line in limited(
+            summary.lines,
+            SHOWN_FRAMES,
+            what="more frames (-o writes every frame, --json the first 100)",
+            total=summary.n_frames,
+        ):
             click.echo(line)
         if plot:
             click.echo(f"plot: {plot}")
+        if report:
+            click.echo(f"report: {report}")
     if summary.n_frames and not summary.any_pose:
         # computed, but no frame gave a pose: say which legs failed, as a refusal
         from .common import exit_refused
 
         legs = "; ".join(f"{k}: {', '.join(sorted(v))}" for k, v in summary.bad_legs.items() if v)
         exit_refused(f"no frame gave a platform pose ({legs or 'see the statuses'})")
+
+
+#: frames ``fbg solve`` prints (the rest are counted: "... N more frames")
+SHOWN_FRAMES = 10
+
+_SHIFT_FIELDS = ("x_mm", "y_mm", "z_mm")
+
+
+def frame_lines(res, i: int) -> str:
+    """One frame of ``fbg solve`` for a person: the Eq. 18 mean end-node shift and the
+    platform's 6-DOF pose, each with its one-sigma, in engineering units (two lines)."""
+    from ..units import pose, quantity
+
+    shift = pose(res.mean_end_shift_mm[i], res.mean_end_shift_sigma_mm[i], fields=_SHIFT_FIELDS)
+    rigid = pose(res.platform_displacement[i], res.platform_displacement_sigma[i])
+    return (
+        f"  t {quantity('t_s', res.t_s[i])} ({res.status[i]}): mean end-node shift "
+        f"(Eq. 18) {shift}\n"
+        f"    platform pose (6-DOF rigid displacement about the antenna origin): {rigid}"
+    )
+
+
+def _read_pitches(path: Path) -> dict:
+    """``t_s``, ``pitch_deg`` from a ``pitches`` table, or from an ``elevations`` table of
+    before, whose ``elevation_deg`` held the pitch (read as the pitch, with a warning)."""
+    from ..io import ELEVATIONS, read_table
+    from ..io.formats import PITCHES
+
+    if "pitch_deg" in _header_of(path) or "elevation_deg" not in _header_of(path):
+        return dict(read_table(path, PITCHES).columns)
+    old = read_table(path, ELEVATIONS)
+    _warn([
+        f"{path}: column elevation_deg is read as the pitch (deg from the zenith, "
+        "elevation = 90 - pitch; docs/conventions.md), as before: the name is deprecated "
+        "(it held the pitch); rename the column pitch_deg, and if it holds true "
+        "elevations write 90 - elevation"
+    ])  # fmt: skip
+    return {"t_s": old["t_s"], "pitch_deg": old["elevation_deg"]}
 
 
 class _SolveSummary:
@@ -505,17 +616,9 @@ class _SolveSummary:
                 break
             self.frames.append(res.frame_summary(i))
         for i in range(res.n_frames):
-            if len(self.lines) >= 10:
+            if len(self.lines) > SHOWN_FRAMES:  # one more than shown: units.limited
                 break
-            m, sm = res.mean_end_shift_mm[i], res.mean_end_shift_sigma_mm[i]
-            pd, sp = res.platform_displacement[i], res.platform_displacement_sigma[i]
-            self.lines.append(
-                f"  t={res.t_s[i]:g}: Eq. 18 mean end shift "
-                + ", ".join(f"{v:+.4f}+-{e:.4f}" for v, e in zip(m, sm, strict=True))
-                + " mm; rigid pose "
-                + ", ".join(f"{v:+.4f}+-{e:.4f}" for v, e in zip(pd[:3], sp[:3], strict=True))
-                + f" mm, rx={pd[3]:+.4f}+-{sp[3]:.4f} deg ({res.status[i]})"
-            )
+            self.lines.append(frame_lines(res, i))
         self.n_frames += res.n_frames
         self.any_pose |= bool(np.isin(res.status, ("ok", "degraded")).any())
         for j, name in enumerate(res.leg_names):
@@ -548,6 +651,28 @@ class _SolveSummary:
         return replace(first, **cat)
 
 
+#: pitch angles solved by PyNite at once in ``fbg simulate`` (about 33 ms an angle on the
+#: lab model: a progress step every ~0.4 s; each block solves the reference pitch again)
+FORWARD_BLOCK = 12
+
+
+def _forward(structure, angles: np.ndarray, step):
+    """The forward model at ``angles``, in blocks with a progress bar when there are many
+    (the same numbers: each angle's solve is independent of the others)."""
+    from dataclasses import fields
+
+    from ..fbg import solve_structure
+    from ..fbg.forward import ForwardResult
+
+    if angles.size <= FORWARD_BLOCK:
+        return solve_structure(structure, angles)
+    blocks = [angles[i : i + FORWARD_BLOCK] for i in range(0, angles.size, FORWARD_BLOCK)]
+    parts = [solve_structure(structure, b) for b in step(blocks, "forward model (PyNite)")]
+    return ForwardResult(
+        **{f.name: np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(parts[0])}
+    )
+
+
 @fbg.command()
 @click.argument("config", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--pitch-deg", "pitch", required=True, help="A,B,... or START:STOP:STEP.")
@@ -565,7 +690,14 @@ class _SolveSummary:
 @click.option("--seed", type=Integer(0), default=0, show_default=True)
 @click.option("-o", "--output", type=TABLE_OUT, required=True)
 @click.option("--temperatures-out", type=TABLE_OUT)
-@click.option("--elevations-out", type=TABLE_OUT)
+@click.option(
+    "--pitches-out",
+    "--elevations-out",
+    "elevations_out",
+    type=TABLE_OUT,
+    help="t_s, pitch_deg of every sample (for fbg solve --pitches); --elevations-out is "
+    "its old name.",
+)
 @click.option(
     "--truth-out",
     type=TABLE_OUT,
@@ -589,15 +721,18 @@ def simulate(
     """Wavelengths from the forward model (PyNite) at the given pitch angles."""
     from ..fbg import SensorModel, StructureModel, simulate_readings
     from ..frames import POSE_FIELDS
-    from ..io import ELEVATIONS, FBG_WAVELENGTHS, POSES, TEMPERATURES, write_table
+    from ..io import FBG_WAVELENGTHS, POSES, TEMPERATURES, write_table
+    from ..io.formats import PITCHES
 
     with bad_input_exits():
         cfg = _fbg(config)
         angles = _angles(pitch)
+        structure = StructureModel.from_config(cfg)
         sim = simulate_readings(
-            StructureModel.from_config(cfg),
+            structure,
             SensorModel.from_config(cfg),
             angles,
+            truth=_forward(structure, angles, progress(not as_json)),
             wavelength_noise_pm=noise_pm,
             temperature_noise_k=temperature_noise_k,
             temperature_c=temperature_c,
@@ -608,7 +743,7 @@ def simulate(
         if temperatures_out:
             write_table(temperatures_out, TEMPERATURES, sim.temperatures)
         if elevations_out:
-            write_table(elevations_out, ELEVATIONS, sim.elevations)
+            write_table(elevations_out, PITCHES, sim.pitches)
         if truth_out:
             n = sim.elevations["t_s"].size
             cols = {"frame": np.arange(n), "t_s": sim.elevations["t_s"]}
@@ -628,7 +763,7 @@ def simulate(
         click.echo(
             f"{output}: {len(sim.wavelengths['t_s'])} wavelengths at "
             f"{angles.size} pitch angles (peak strain "
-            f"{doc['peak_strain_microstrain']:.1f} microstrain)"
+            f"{quantity('strain_ue', doc['peak_strain_microstrain'])})"
         )
 
 
@@ -642,30 +777,154 @@ def simulate(
     show_default=True,
     help="With --propose: gratings to add per leg (2 make faults identifiable).",
 )
+@click.option(
+    "-o",
+    "--output",
+    type=TOML_OUT,
+    help="With --propose: the proposed layout as a [[fbg.sensors]] fragment that replaces "
+    "the configuration's (docs/fbg.md 'Sensor placement').",
+)
 @click.option("--json", "as_json", is_flag=True)
-def placement(config, do_propose, add_redundant, as_json):
-    """Per-leg conditioning of the sensor layout; optionally a proposed layout."""
-    from ..fbg import PlatformModel, placement
+def placement(config, do_propose, add_redundant, output, as_json):
+    """Per-leg conditioning of the sensor layout; optionally a proposed layout.
+
+    Warns (stderr) of a grating whose strain carries no information and of a
+    singular layout, naming the parameters it cannot see.
+    """
+    from dataclasses import replace
+
+    from ..fbg import PlatformModel, placement, propose
+    from ..fbg.placement import ALIKE_COS
 
     with bad_input_exits():
-        model = PlatformModel.from_config(_fbg(config))
-    if add_redundant and not do_propose:
-        click.echo("error: --add-redundant needs --propose", err=True)
-        raise SystemExit(2)
-    summary = placement(model, propose_layout=do_propose, add_redundant=add_redundant)
+        section = _fbg(config)
+        model = PlatformModel.from_config(section)
+        if add_redundant and not do_propose:
+            raise InputError("--add-redundant needs --propose")
+        if output and not do_propose:
+            raise InputError("-o/--output writes the proposed layout: it needs --propose")
+    summary = placement(model)
+    if do_propose:  # leg by leg, with a progress bar (4-7 s a leg on the lab model)
+        step = progress(not as_json)
+        legs = dict(summary.legs)
+        for leg in step(model.legs, "proposing layouts (per leg)"):
+            legs[leg.name] = replace(
+                legs[leg.name], proposed=propose(leg, add_redundant=add_redundant)
+            )
+        summary = replace(summary, legs=legs)
+    for name, e in summary.legs.items():
+        if e.uninformative:
+            _warn([
+                f"{name}: grating(s) {', '.join(e.uninformative)} measure nothing (their strain "
+                "depends on none of the six parameters: a gauge angle where the axial and "
+                "Poisson strains cancel?); move or re-angle them (--propose)"
+            ])  # fmt: skip
+        if e.singular:
+            _warn([
+                f"{name}: singular layout, the gratings cannot see "
+                + (", ".join(e.unobservable) or "every parameter")
+                + "; e.g. all gratings parallel to the axis miss the torsion a6: angle some "
+                "(beta != 0) or run --propose"
+            ])  # fmt: skip
+    if do_propose and output:
+        with bad_input_exits():
+            _write_layout(output, config, section, model, summary)
     if as_json:
-        emit_json(summary.as_dict())
+        doc = summary.as_dict()
+        if output:
+            doc["output"] = str(output)
+        emit_json(doc)
         return
     for name, e in summary.legs.items():
         flag = "SINGULAR" if e.singular else "ok"
-        click.echo(
-            f"{name}: condition {e.condition:.3g} ({flag}); {e.fault_note}"
-            + (
-                f"; proposed {e.proposed.condition:.3g} with {len(e.proposed.layout)} gratings"
-                if e.proposed is not None
-                else ""
+        note = e.fault_note.split("; residuals alike")[0]  # the list follows, limited
+        click.echo(f"{name}: condition {number(e.condition)} ({flag}); {note}")
+        alike = [f"{g} like {o} (|cos| {c:.3f})" for g, (o, c) in e.alike.items() if c > ALIKE_COS]
+        if alike and e.redundancy >= 2:
+            click.echo("  residuals alike (a fault there cannot always be identified):")
+            for line in limited(alike, 4, what="more gratings (--json lists all)"):
+                click.echo(f"    {line}")
+        if e.proposed is not None:
+            click.echo(
+                f"  proposed: condition {number(e.proposed.condition)} with "
+                f"{len(e.proposed.layout)} gratings"
+            )
+    if do_propose:
+        click.echo("proposed layout:")
+        for line in _layout_table(model, summary):
+            click.echo(f"  {line}")
+        if output:
+            click.echo(f"written: {output} (replaces the [[fbg.sensors]] of {config})")
+
+
+def _layout_rows(model, summary) -> list[tuple[str, str, float, float, float, float]]:
+    """(leg, grating, x_frac, x_mm, theta_deg, beta_deg) of every proposed grating."""
+    rows = []
+    for leg in model.legs:
+        rep = summary.legs[leg.name].proposed
+        for g, (xf, th, be) in zip(rep.sensor_names, rep.layout, strict=True):
+            rows.append((leg.name, g, xf, xf * leg.length_mm, th, be))
+    return rows
+
+
+def _layout_table(model, summary) -> list[str]:
+    """The proposal as aligned text: leg, grating, station, angle, gauge angle (units)."""
+    from ..units import angle_scale, length_scale
+
+    rows = _layout_rows(model, summary)
+    # one unit per column (a table), chosen by the column's largest magnitude
+    ux = length_scale([r[3] for r in rows])
+    ut, ub = angle_scale([r[4] for r in rows]), angle_scale([r[5] for r in rows])
+    head = ("leg", "grating", "station x", "x / length", "angle theta", "gauge angle beta")
+    body = [(leg, g, ux(x), number(xf), ut(th), ub(be)) for leg, g, xf, x, th, be in rows]
+    widths = [max(len(r[i]) for r in [head, *body]) for i in range(len(head))]
+    out = ["  ".join(h.ljust(w) for h, w in zip(head, widths, strict=True))]
+    for r in body:
+        out.append(
+            "  ".join(
+                c.ljust(w) if i < 2 else c.rjust(w)
+                for i, (c, w) in enumerate(zip(r, widths, strict=True))
             )
         )
+    return out
+
+
+def _write_layout(output: Path, config: Path, section, model, summary) -> None:
+    """The proposal as a TOML fragment: the whole ``[[fbg.sensors]]`` array, every key
+    of an existing grating kept (wavelength, band, thermometer) and its position and
+    angles replaced; an added grating gets a free 5 nm wavelength slot."""
+    from .common import write_toml
+
+    cfg = {s.name: s for s in section.sensors}
+    used = [s.wavelength_ref_nm for s in section.sensors]
+    next_nm = max(used) + 5.0 if used else 1530.0
+    sensors, added = [], []
+    for leg_name, g, xf, _x, th, be in _layout_rows(model, summary):
+        if g in cfg:
+            entry = cfg[g].model_dump(exclude_none=True)
+            entry.pop("x_mm", None)
+        else:
+            like = next((s for s in section.sensors if s.leg == leg_name), None)
+            entry = {"name": g, "leg": leg_name, "wavelength_ref_nm": next_nm,
+                     "band_nm": [next_nm - 2.0, next_nm + 2.0]}  # fmt: skip
+            if like is not None and like.temperature_sensor:
+                entry["temperature_sensor"] = like.temperature_sensor
+            added.append(g)
+            next_nm += 5.0
+        entry.update(x_frac=float(xf), theta_deg=float(th), beta_deg=float(be))
+        sensors.append({k: (list(v) if isinstance(v, tuple) else v) for k, v in entry.items()})
+    conds = ", ".join(f"{n} {number(e.proposed.condition)}" for n, e in summary.legs.items())
+    header = (
+        f"Proposed FBG layout for {config} (antmet fbg placement --propose): condition "
+        f"{conds}.\nThis [[fbg.sensors]] array replaces the configuration's: overlay it "
+        "(the fragment's keys replace the configuration's) or paste it over that array."
+    )
+    if added:
+        header += (
+            f"\nAdded gratings {', '.join(added)}: wavelength_ref_nm and band_nm are free "
+            "5 nm slots above the configured ones; set the installed gratings' values."
+        )
+    write_toml(output, {"fbg": {"sensors": sensors}}, header=header)
 
 
 @fbg.command()
@@ -674,43 +933,50 @@ def placement(config, do_propose, add_redundant, as_json):
 def validate(repeats, as_json):
     """iFEM against the forward model, Monte Carlo, wrong temperature, the paper's Table 2."""
     from ..twin.fbg_validation import monte_carlo, noise_free, paper_table2, wrong_temperature
+    from ..units import angle_scale, length_mm, length_scale
 
-    nf, mc = noise_free(), monte_carlo(repeats=repeats)
-    wt, t2 = wrong_temperature(), paper_table2()
+    steps = {
+        "noise_free": noise_free,
+        "monte_carlo": lambda: monte_carlo(repeats=repeats),
+        "wrong_temperature": wrong_temperature,
+        "paper_table2": paper_table2,
+    }
+    done = {k: f() for k, f in progress(not as_json)(list(steps.items()), "validating (4 cases)")}
+    nf, mc, wt = done["noise_free"], done["monte_carlo"], done["wrong_temperature"]
     if as_json:
-        emit_json(
-            {
-                "noise_free": nf.as_dict(),
-                "monte_carlo": mc.as_dict(),
-                "wrong_temperature": wt.as_dict(),
-                "paper_table2": t2.as_dict(),
-            }
-        )
+        emit_json({k: v.as_dict() for k, v in done.items()})
         return
-    click.echo(f"noise-free, largest end shift {nf.largest_end_shift_mm:.3f} mm:")
+    click.echo(f"noise-free, largest end-node shift {length_mm(nf.largest_end_shift_mm)}:")
     for label, case in (
         ("end-load model", nf.end_load_model),
         ("with self-weight term", nf.with_self_weight),
     ):
         click.echo(
-            f"  {label:22s} max end-node error {case.max_end_error_mm:.4f} mm "
-            f"({100 * case.relative_to_largest:.2f} % of the largest)"
+            f"  {label:22s} max end-node error {length_mm(case.max_end_error_mm)} "
+            f"({quantity('r_pct', 100 * case.relative_to_largest)} of the largest)"
         )
     click.echo(
-        f"Monte Carlo, {mc.wavelength_noise_pm} pm and {mc.temperature_noise_k} K, "
-        f"{mc.repeats} repeats, peak strain {mc.peak_strain_microstrain:.0f} ue:"
+        f"Monte Carlo, {quantity('n_pm', mc.wavelength_noise_pm)} and "
+        f"{number(mc.temperature_noise_k)} K, {mc.repeats} repeats, peak strain "
+        f"{quantity('e_ue', mc.peak_strain_microstrain)}:"
     )
+    # one unit per column over the pitches (a table)
+    ul = length_scale([v.mean_end_shift_error_std_mm for v in mc.per_pitch])
+    rot = ("rx_deg", "ry_deg", "rz_deg")
+    ua = angle_scale([[v.displacement_error_std[k] for k in rot] for v in mc.per_pitch])
     for v in mc.per_pitch:
         click.echo(
-            f"  {v.pitch_deg:4.0f} deg: mean end shift sigma "
-            + ", ".join(f"{s * 1e3:.1f}" for s in v.mean_end_shift_error_std_mm)
-            + " um; rotation sigma "
-            + ", ".join(
-                f"{v.displacement_error_std[k] * 3600:.1f}" for k in ("rx_deg", "ry_deg", "rz_deg")
-            )
-            + " arcsec"
+            f"  pitch {_pitch_text(v.pitch_deg)}: sigma of the mean end-node shift "
+            + ", ".join(ul(s) for s in v.mean_end_shift_error_std_mm)
+            + "; of the platform rotation "
+            + ", ".join(ua(v.displacement_error_std[k]) for k in rot)
         )
     click.echo(
-        f"temperature {wt.error_k:g} K wrong on all legs: z shift error "
-        f"{wt.all_legs.mean_end_shift_mm[2] * 1e3:.1f} um"
+        f"temperature {number(wt.error_k)} K wrong on all legs: z shift error "
+        f"{length_mm(wt.all_legs.mean_end_shift_mm[2])}"
     )
+
+
+def _pitch_text(value_deg: float) -> str:
+    """A pitch angle as set (deg), not rescaled by magnitude: ``15.00 deg``, ``0 deg``."""
+    return f"{number(value_deg)} deg"
