@@ -404,3 +404,8 @@ def _print_pointing(p: dict, number: int) -> None:
     )
     for line in p["lines"]:
         _say(line)
+    _say(
+        "the elevation mechanism in this budget is the twin's telescope-scale estimate "
+        "([encoders.twin]: 60 arcsec backlash, 3 arcsec bearing error; docs/encoders.md), not a "
+        "measurement: with the lab-scale mechanism the requirement is not met (docs/pointing.md)"
+    )
