@@ -124,3 +124,12 @@ def test_limited_says_how_many_more():
     # a stream keeps only its first 11 lines and says how many there were in all
     assert u.limited(lines[:11], 10, what="more issues", total=25) == out
     assert u.limited(lines[:11], 10, total=11) == lines[:11]
+
+
+def test_round_off_is_said_so():
+    # review 5: "7.120e-09 nm, 1.462e-10 arcsec (round-off)" on screen
+    assert u.length_mm(7.12e-15) == "< 1 pm"
+    assert u.angle_deg(1.462e-10 / 3600) == "< 1 µas"
+    assert u.length_mm(-2e-12, 3e-13) == "< 1 pm ± < 1 pm"
+    assert u.length_mm(2e-9) == "0.002000 nm"  # 2 pm is a number
+    assert u.length_mm(0.0) == "0 µm"

@@ -29,6 +29,8 @@ import numpy as np
 __all__ = [
     "DIGITS",
     "POSE_FIELDS",
+    "ROUND_OFF_DEG",
+    "ROUND_OFF_MM",
     "UnitScale",
     "angle_deg",
     "angle_scale",
@@ -48,6 +50,11 @@ __all__ = [
 
 #: Significant digits shown on screen (issue 15: "4 significant digits").
 DIGITS = 4
+
+#: Below these a length (1 pm) or an angle (1 micro-arcsecond) is round-off in this field:
+#: shown as "< 1 pm" / "< 1 µas", not as "7.120e-09 nm".
+ROUND_OFF_MM = 1e-9
+ROUND_OFF_DEG = 1e-6 / 3600.0
 
 #: The six pose components in the project's order (docs/conventions.md).
 POSE_FIELDS = ("x_mm", "y_mm", "z_mm", "rx_deg", "ry_deg", "rz_deg")
@@ -267,7 +274,7 @@ def length_mm(value_mm: Any, sigma_mm: Any = None, digits: int = DIGITS) -> str:
     -------
     str
     """
-    return _each_own_unit(length_scale, value_mm, sigma_mm, digits)
+    return _each_own_unit(length_scale, value_mm, sigma_mm, digits, ROUND_OFF_MM, "< 1 pm")
 
 
 def angle_deg(value_deg: Any, sigma_deg: Any = None, digits: int = DIGITS) -> str:
@@ -286,16 +293,19 @@ def angle_deg(value_deg: Any, sigma_deg: Any = None, digits: int = DIGITS) -> st
     -------
     str
     """
-    return _each_own_unit(angle_scale, value_deg, sigma_deg, digits)
+    return _each_own_unit(angle_scale, value_deg, sigma_deg, digits, ROUND_OFF_DEG, "< 1 µas")
 
 
-def _each_own_unit(scale_of, value: Any, sigma: Any, digits: int) -> str:
-    # the value and its sigma each in the unit their own magnitude calls for
+def _each_own_unit(scale_of, value: Any, sigma: Any, digits: int, floor: float, tiny: str) -> str:
+    # the value and its sigma each in the unit their own magnitude calls for; below the
+    # floor a number is round-off, said so rather than printed as "7.120e-09 nm"
+    def one(x: float) -> str:
+        return tiny if 0.0 < abs(x) < floor else scale_of(x)(x, digits)
+
     v = float("nan") if value is None else float(value)
-    out = scale_of(v)(v, digits)
+    out = one(v)
     if sigma is not None:
-        s = float(sigma)
-        out += f" ± {scale_of(s)(s, digits)}"
+        out += f" ± {one(float(sigma))}"
     return out
 
 

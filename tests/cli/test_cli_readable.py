@@ -337,3 +337,36 @@ def test_solve_report_lists_rejected_spots_with_their_time(run, cfg, tmp_path):
     # one row: time 2.5 s, frame 10, what was rejected
     assert '<td class="num">2.5</td><td class="num">10</td><td>rejected spots</td>' in text
     assert name in text and "None found" not in text
+
+
+def test_fbg_solve_counts_frames_with_a_degraded_leg_and_reports_them(run, tmp_path):
+    # review 5: "20 frames: ok 20" while 11 frames had a leg solved without a grating, and
+    # the report's data issues had no times; one warning per batch for the same exclusion
+    import csv
+
+    from antenna_metrology.config import example_text
+
+    cfg = tmp_path / "lab.toml"
+    cfg.write_text(example_text("seed-fbg-lab"))
+    wl, t, p = (tmp_path / n for n in ("wl.csv", "t.csv", "p.csv"))
+    run("fbg", "simulate", cfg, "--pitch-deg", "30", "--repeats", "20", "--noise-pm", "1",
+        "-o", wl, "--temperatures-out", t, "--pitches-out", p)  # fmt: skip
+    with wl.open() as fh:
+        rows = list(csv.reader(fh))
+    for r in rows[1:]:
+        if r[1] == "leg1-a" and float(r[0]) >= 10:
+            r[2] = str(float(r[2]) + 0.3)  # a 300 pm step: far beyond 1 pm noise
+        if r[1] == "leg2-b" and float(r[0]) == 5:
+            r[2] = "nan"
+    with wl.open("w", newline="") as fh:
+        csv.writer(fh).writerows(rows)
+    sr = tmp_path / "sr.csv"
+    run("fbg", "strain", cfg, wl, "--temperatures", t, "-o", sr)
+    r = run("fbg", "solve", cfg, sr, "--pitches", p, "--report", tmp_path / "r.html")
+    first = r.stdout.splitlines()[0]
+    assert first.startswith("20 frames: ok 20 (11 of them with a leg solved without")
+    assert "leg1 10, leg2 1" in first
+    assert r.stderr.count("leg1-a excluded in") == 1 and "excluded in 10 frame(s)" in r.stderr
+    html = (tmp_path / "r.html").read_text()
+    assert html.count("leg degraded") == 11  # one row per frame, with its time
+    assert '<td class="num">5</td>' in html or ">5 s<" in html or "<td>5</td>" in html

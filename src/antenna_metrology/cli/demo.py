@@ -160,7 +160,7 @@ def _say(text: str, indent: str = "   ") -> None:
     )
 
 
-def _row(label: str, values, width: int = 14) -> str:
+def _row(label: str, values, width: int = 15) -> str:
     cells = "".join(
         f"{u.quantity(f, v):>{width}s}" if v is not None else f"{'-':>{width}s}"
         for f, v in zip(_FIELDS, values, strict=True)
@@ -187,7 +187,7 @@ def _print_monitor(res: dict) -> None:
         "   accuracy against the twin's truth: RMS of (estimate - truth), then the mean sigma "
         "the chain reported"
     )
-    echo("   " + " " * 26 + "".join(f"{f.rsplit('_', 1)[0]:>14s}" for f in _FIELDS))
+    echo("   " + " " * 26 + "".join(f"{f.rsplit('_', 1)[0]:>15s}" for f in _FIELDS))
     for name, c in res["chains"].items():
         if "rms" not in c:
             continue
@@ -199,8 +199,8 @@ def _print_monitor(res: dict) -> None:
         st = ", ".join(f"{k} {v}" for k, v in sorted(c["statuses"].items()))
         samples = "" if c.get("samples") is None else f"{c['samples']:,} readings, "
         echo(
-            f"   {'':26s}{samples}{c['solves']} poses compared on {c['compared']} rows; "
-            f"statuses {st}"
+            f"   {'':26s}{samples}{c['solves']} poses ({c['compared']} of them at a time the "
+            f"truth was sampled); statuses {st}"
         )
         if "fusion" in c:
             echo(f"   {'':26s}fused by covariance: " + _counts(c["fusion"]))
@@ -214,7 +214,7 @@ def _print_monitor(res: dict) -> None:
         _say(
             f"hexapod: {hx['solves']} strut commands ("
             + _counts(cmd, {"moved": "moved", "dead-band": "in the dead band"})
-            + f"); struts now {struts}"
+            + f"); strut length changes from nominal now {struts}"
         )
     en = res["chains"].get("encoders")
     if en:
@@ -222,8 +222,15 @@ def _print_monitor(res: dict) -> None:
         _say(
             f"encoders: {en['samples']:,} readings, elevation RMS against the truth "
             f"{u.angle_deg(rms) if rms is not None else 'n/a'}; elevation correction: "
-            f"{en.get('correction_note') or 'none'}"
+            f"{en.get('correction_note') or 'none'} (the elevation rows' status is the "
+            "correction's: no-data until the run has covered the arc; the elevation itself is "
+            "measured)"
         )
+    _say(
+        "the FBG and fused rows have no separate bound: their reported sigma is the noise "
+        "propagated through the linear estimator (iFEM + least squares), which is its bound; "
+        "RMS and sigma agreeing is the check"
+    )
     _print_fault(res.get("fault") or {})
 
 
@@ -326,7 +333,7 @@ def _print_validation(res: dict, first: int) -> None:
         f"{m['beams']} beams at 6 m, {m['frames']:,} frames of a sagging subreflector, "
         "1 µm spot noise"
     )
-    echo("   " + " " * 26 + "".join(f"{f.rsplit('_', 1)[0]:>14s}" for f in _FIELDS))
+    echo("   " + " " * 26 + "".join(f"{f.rsplit('_', 1)[0]:>15s}" for f in _FIELDS))
     echo(_row("RMS of ML poses - truth", [m["rms"][k] for k in _FIELDS]))
     echo(_row("Cramer-Rao bound", [m["crlb"][k] for k in _FIELDS]))
     echo("   statuses: " + _counts(m["statuses"]))
@@ -373,21 +380,26 @@ def _print_validation(res: dict, first: int) -> None:
         f"{n}. Elevation mechanism, the seed lab twin (5 -> 90 -> 5 deg at 1 deg/s), "
         "encoders A, B, C, D"
     )
-    for row in e["runs"]:
+    runs = e["runs"]
+    # one unit per quantity across the runs (the largest value chooses it)
+    bl = u.scale_for("deg", [r[k] for r in runs for k in ("backlash_mean_deg", "backlash_max_deg")])
+    br = u.scale_for("deg", [r["bearing_mean_deg"] for r in runs])
+    for row in runs:
         line = (
-            f"   {row['run']:6s} drive: backlash D-A mean {u.angle_deg(row['backlash_mean_deg'])}, "
-            f"max {u.angle_deg(row['backlash_max_deg'])}; bearing D-C mean "
-            f"{u.angle_deg(row['bearing_mean_deg'])}"
+            f"   {row['run']:6s} drive: backlash D-A mean {bl(row['backlash_mean_deg'])}, "
+            f"max {bl(row['backlash_max_deg'])}; bearing D-C mean {br(row['bearing_mean_deg'])}"
         )
         if row["run"] != "single":
             line += f" (backlash {row['backlash_mean_change_pct']:+.1f} % of the single drive's)"
         echo(line)
-    tp, rr = e["tpoint_arcsec"], e["residual_rms_arcsec"]
+    tp, rt, rr = e["tpoint_arcsec"], e["round_trip_rms_arcsec"], e["residual_rms_arcsec"]
     _say(
         "shaft-encoder correction (TPOINT terms): "
         + ", ".join(f"{k} {u.angle_deg(tp[k] / 3600)}" for k in ("IE", "ECEC", "ECES"))
-        + f"; residual RMS {u.angle_deg(rr['uncorrected_up'] / 3600)} -> "
-        + f"{u.angle_deg(rr['harmonic_up'] / 3600)} (harmonic model, going up)"
+        + f"; residual RMS over both directions {u.angle_deg(rt['uncorrected'] / 3600)} -> "
+        + f"{u.angle_deg(rt['tpoint_applied'] / 3600)} with the three terms "
+        + f"({u.angle_deg(rr['harmonic_up'] / 3600)} going up with the harmonic model; the "
+        + "rest is the direction-dependent part no term removes)"
     )
 
 

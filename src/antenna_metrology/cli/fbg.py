@@ -511,6 +511,8 @@ def solve(
     doc = {
         "frames": summary.n_frames,
         "statuses": counts,
+        "frames_with_degraded_leg": summary.degraded_leg_frames,
+        "degraded_legs": summary.degraded_legs,
         "self_weight": summary.self_weight,
         "thermal": summary.thermal,
         "notes": notes,
@@ -528,9 +530,7 @@ def solve(
     if as_json:
         emit_json(doc)
     else:
-        click.echo(
-            f"{summary.n_frames} frames: " + ", ".join(f"{k} {v}" for k, v in counts.items())
-        )
+        click.echo(summary.count_text())
         for line in limited(
             summary.lines,
             SHOWN_FRAMES,
@@ -600,6 +600,10 @@ class _SolveSummary:
         self.lines: list[str] = []
         self.any_pose = False
         self.bad_legs = {name: set() for name in model.leg_names}
+        # frames whose pose is "ok" though a leg was solved without a sensor ("degraded"):
+        # said beside the counts, or 'ok 20' hides a lost or excluded grating
+        self.degraded_leg_frames = 0
+        self.degraded_legs = dict.fromkeys(model.leg_names, 0)
         self.self_weight = self.thermal = None
 
     def add(self, res) -> None:
@@ -623,6 +627,19 @@ class _SolveSummary:
         self.any_pose |= bool(np.isin(res.status, ("ok", "degraded")).any())
         for j, name in enumerate(res.leg_names):
             self.bad_legs[name] |= {str(x) for x in res.leg_status[:, j]} - {"ok", "degraded"}
+            self.degraded_legs[name] += int((res.leg_status[:, j] == "degraded").sum())
+        self.degraded_leg_frames += int((res.leg_status == "degraded").any(axis=1).sum())
+
+    def count_text(self) -> str:
+        """``20 frames: ok 20 (11 with a leg solved without a sensor: leg1 10, leg2 1)``."""
+        text = f"{self.n_frames} frames: " + ", ".join(f"{k} {v}" for k, v in self.counts.items())
+        if self.degraded_leg_frames:
+            legs = ", ".join(f"{k} {v}" for k, v in self.degraded_legs.items() if v)
+            text += (
+                f" ({self.degraded_leg_frames} of them with a leg solved without one of its "
+                f"gratings, leg status degraded: {legs})"
+            )
+        return text
 
     def input_statuses(self, path, schema) -> list[str]:
         from ..io.tables import iter_table

@@ -21,6 +21,7 @@ usable sample yet) holds its rows until one arrives or :meth:`StrainStream.finis
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping
 from typing import Any, Literal
 
@@ -1095,8 +1096,7 @@ class PlatformStream:
         res.first_frame = self._frames
         self._frames += res.n_frames
         for line in res.notes:
-            if line not in self._notes:
-                self._notes.append(line)
+            _add_note(self._notes, line)
         return res
 
     def finish(self):
@@ -1180,3 +1180,21 @@ def _concat(parts: list[StrainSamples]) -> StrainSamples:
         is_strain_sensor=np.concatenate([p.is_strain_sensor for p in parts]),
         notes=list(parts[-1].notes),
     )
+
+
+_FRAMES_NOTE = re.compile(r"^(.*) in (\d+) frame\(s\)(.*)$")
+
+
+def _add_note(notes: list[str], line: str) -> None:
+    """Add a batch's note: a note counting frames ("... excluded in 9 frame(s) by ...")
+    is summed with the same note of earlier batches, not listed once per batch."""
+    m = _FRAMES_NOTE.match(line)
+    if m:
+        for i, old in enumerate(notes):
+            o = _FRAMES_NOTE.match(old)
+            if o and (o.group(1), o.group(3)) == (m.group(1), m.group(3)):
+                total = int(o.group(2)) + int(m.group(2))
+                notes[i] = f"{m.group(1)} in {total} frame(s){m.group(3)}"
+                return
+    if line not in notes:
+        notes.append(line)

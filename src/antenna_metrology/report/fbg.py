@@ -387,10 +387,16 @@ def write_report(
                                total=result.n_frames)[-1], note=True)  # fmt: skip
     page.heading("Strains, leg deflection and platform pose")
     page.figure(plot_solution(model, result, x=x, x_label=x_label), "FBG chain")
+    # every frame whose pose or any leg is not plainly ok: a leg solved without a lost or
+    # excluded grating ("degraded without leg1-a") is an issue at its time even when the
+    # pose itself is "ok" (review 5: a stuck grating and a lost sample were not listed)
+    legs_bad = (np.asarray(result.leg_status) != "ok").any(axis=1)
     issues = [
-        {"t_s": float(result.t_s[i]), "kind": str(result.status[i]),
-         "detail": "; ".join(f"{n}: {v}" for n, v in result.frame_summary(i)["legs"].items())}
-        for i in np.flatnonzero(result.status != "ok")
+        {"t_s": float(result.t_s[i]),
+         "kind": str(result.status[i]) if result.status[i] != "ok" else "leg degraded",
+         "detail": "; ".join(f"{n}: {v}" for n, v in result.frame_summary(i)["legs"].items()
+                             if v != "ok")}
+        for i in np.flatnonzero((result.status != "ok") | legs_bad)
     ]  # fmt: skip
     issues += [{"kind": "note", "detail": n} for n in notes]
     page.issues(issues)
