@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -161,4 +162,17 @@ def test_ik_violations_name_struts_l1_to_l6_with_units(run, examples_dir):
     )  # fmt: skip
     lines = [x for x in r.stdout.splitlines() if x.strip().startswith("strut ")]
     assert lines and all(x.split()[1].rstrip(":") in {f"L{i}" for i in range(1, 7)} for x in lines)
-    assert all(x.rstrip().endswith((" mm", " deg")) for x in lines)
+    # "strut L3: 99.96 mm beyond strut_max_mm": the excess with its unit, then the limit
+    assert all(re.search(r": \S+ (mm|deg) (below|beyond) \w+$", x.rstrip()) for x in lines), lines
+
+
+def test_violations_json_names_the_strut_as_printed(run, examples_dir):
+    # review 5: the JSON numbered struts 0-5 while the text says L1-L6
+    r = run(
+        "hexapod", "ik", examples_dir / "seed-hexapod-lab.toml",
+        "--pose", "0,0,200,0,0,0", "--relative", "--json", code=3,
+    )  # fmt: skip
+    import json
+
+    vio = json.loads(r.stdout)["violations"]
+    assert vio and all(v["strut_name"] == f"L{v['strut'] + 1}" for v in vio)

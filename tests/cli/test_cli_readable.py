@@ -237,7 +237,7 @@ def test_ik_violations_name_struts_l1_l6_with_units(run, cfg):
     d[2] = 30.0
     excess = hx.lengths(hx.pose_from_displacement(d)) - hx.strut_max_mm
     for i in np.flatnonzero(excess > 0):
-        assert f"strut L{i + 1}: strut_max_mm exceeded by {_g4(excess[i])} mm" in r.stdout
+        assert f"strut L{i + 1}: {_g4(excess[i])} mm beyond strut_max_mm" in r.stdout
     assert "strut 0" not in r.stdout + r.stderr and "L0" not in r.stdout
 
 

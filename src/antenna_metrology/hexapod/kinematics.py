@@ -146,16 +146,28 @@ class Violation(Result):
     excess: float
 
     def text(self) -> str:
-        """``"strut L3: strut_min_mm exceeded by 99.96 mm"``: struts named L1-L6 as in
-        ``--lengths`` (``strut`` stays 0-based in arrays and JSON), the excess with its unit.
+        """``"strut L3: 99.96 mm below strut_min_mm"``: struts named L1-L6 as in
+        ``--lengths`` (``strut`` stays 0-based in arrays; the JSON has both), the
+        excess with its unit, "below" a minimum and "beyond" a maximum.
 
         Returns
         -------
         str
         """
-        return f"strut {strut_name(self.strut)}: {self.limit} exceeded by " + quantity(
-            self.limit, self.excess
+        side = "below" if "_min_" in self.limit else "beyond"
+        return f"strut {strut_name(self.strut)}: {quantity(self.limit, self.excess)} {side} " + (
+            self.limit
         )
+
+    def as_dict(self) -> dict[str, Any]:
+        """The JSON: ``limit``, ``strut`` (0-based index), ``strut_name`` (``L1``-``L6``,
+        as printed) and ``excess``.
+
+        Returns
+        -------
+        dict
+        """
+        return {**super().as_dict(), "strut_name": strut_name(self.strut)}
 
 
 @dataclass(frozen=True)
