@@ -24,6 +24,10 @@ def test_cli_twin_poses_simulate_solve_compare(run, tmp_path, examples_dir):
         # the ML solver's sigma is the CRLB and it reaches it: 68 % +- 4 SE (3.3 % each)
         assert abs(d["coverage"] - GAUSS_1SIGMA) < 4 * d["coverage_se"], d
         assert d["rms"] < 2 * d["mean_sigma"]
+    # review 5: a key never names another unit than the numbers' ("x_mm" beside "um")
+    assert [(d["name"], d["column"], d["unit"]) for d in doc["dofs"][:4]] == [
+        ("x", "x_mm", "um"), ("y", "y_mm", "um"), ("z", "z_mm", "um"), ("rx", "rx_deg", "arcsec")
+    ]  # fmt: skip
     # relative truth against absolute estimates, not said: the nominal 6 m shows, with a hint
     r = run("compare", truth, est)
     assert "is one table relative to nominal" in r.stderr

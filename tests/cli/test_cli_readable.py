@@ -63,7 +63,7 @@ def test_round_trip_simulate_solve_relative_compare(run, cfg, tmp_path):
     r = run("compare", truth, est, "--truth-relative", "--estimate-relative", "--json")
     doc = json.loads(r.stdout)
     assert doc["n"] == 40
-    dofs = {d["name"]: d for d in doc["dofs"]}
+    dofs = {d["column"]: d for d in doc["dofs"]}
     # an honest sigma covers 68 % of the errors; 40 frames: +- 3 x 7.4 % (observed 58-76 %)
     for d in dofs.values():
         assert 0.45 <= d["coverage"] <= 0.92, d

@@ -62,6 +62,20 @@ class DofComparison(Result):
     coverage: float
     coverage_se: float
 
+    def as_dict(self) -> dict[str, Any]:
+        """The JSON: ``name`` is the component (``x`` .. ``rz``) and ``column`` the
+        table's column (``x_mm``), so a key never names another unit than ``unit``'s
+        (review 5: ``"name": "x_mm", "unit": "um"`` read as millimetres).
+
+        Returns
+        -------
+        dict
+        """
+        d = super().as_dict()
+        d["column"] = self.name
+        d["name"] = self.name.rsplit("_", 1)[0]
+        return d
+
 
 @dataclass
 class PoseComparison(Result):
