@@ -229,7 +229,20 @@ def test_every_command_with_file_inputs_and_outputs_is_guarded():
             and not isinstance(p.type, OutputFile)
             and p.type.file_okay  # a folder (an archive) cannot be a file output
         ]
-        if outs and ins:
+        if outs and (ins or len(outs) > 1):
             assert hasattr(cmd.callback, "__wrapped__"), name
             guarded += 1
     assert guarded >= 10  # psd, fbg, hexapod, encoders, pointing, twin, export ...
+
+
+def test_two_outputs_naming_one_file_are_refused(run, tmp_path):
+    # review 5: "-o w.csv --pitches-out w.csv" exited 0 with the wavelengths lost
+    from antenna_metrology.config import example_text
+
+    cfg = tmp_path / "lab.toml"
+    cfg.write_text(example_text("seed-fbg-lab"))
+    w = tmp_path / "w.csv"
+    r = run("fbg", "simulate", cfg, "--pitch-deg", "0:90:45", "-o", w, "--pitches-out",
+            tmp_path / "." / "w.csv", code=2)  # fmt: skip
+    assert "-o" in r.stderr and "--pitches-out" in r.stderr and "name the same file" in r.stderr
+    assert not w.exists()  # refused before any work

@@ -182,11 +182,12 @@ def _same_file(a: Any, b: Any) -> bool:
 def guard_outputs(root: click.Command) -> None:
     """Refuse, before any work, an output file that is one of the command's inputs.
 
-    Walks every command under ``root``; where a command has both file inputs
-    (``click.Path`` parameters) and :class:`OutputFile` outputs, its callback
-    first checks that no output names an input (``-o spots.csv`` beside the
-    input ``spots.csv`` would replace the data by the result). Exit 2 with both
-    names.
+    Walks every command under ``root``; where a command has file inputs
+    (``click.Path`` parameters) or several :class:`OutputFile` outputs, its
+    callback first checks that no output names an input (``-o spots.csv`` beside
+    the input ``spots.csv`` would replace the data by the result) and that no
+    two outputs name the same file (``-o x.csv --legs x.csv`` kept only one of
+    the tables). Exit 2 with both names.
 
     Parameters
     ----------
@@ -209,10 +210,22 @@ def guard_outputs(root: click.Command) -> None:
             and not isinstance(p.type, OutputFile)
             and p.type.file_okay
         ]
-        if not outs or not ins or cmd.callback is None:
+        if not outs or (not ins and len(outs) < 2) or cmd.callback is None:
             continue
 
         def check(kw: dict, outs=outs, ins=ins) -> None:
+            given = [(o, kw.get(o.name)) for o in outs if kw.get(o.name)]
+            for a in range(len(given)):
+                for b in range(a + 1, len(given)):
+                    (oa, va), (ob, vb) = given[a], given[b]
+                    if _same_file(va, vb):
+                        click.echo(
+                            f"antmet: error: {(oa.opts or [oa.name])[0]} {va} and "
+                            f"{(ob.opts or [ob.name])[0]} {vb} name the same file: one would "
+                            "overwrite the other; give each its own file",
+                            err=True,
+                        )
+                        sys.exit(EXIT_BAD_INPUT)
             for o in outs:
                 out = kw.get(o.name)
                 if not out:

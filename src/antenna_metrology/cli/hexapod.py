@@ -10,6 +10,7 @@ import numpy as np
 from .common import (
     PLOT_OUT,
     Integer,
+    OutputFile,
     bad_input_exits,
     config_section,
     emit_json,
@@ -193,7 +194,7 @@ def workspace_cmd(config, plot, as_json):
 @click.option("--seed", type=Integer(0), default=0, show_default=True)
 @click.option(
     "--report",
-    type=click.Path(dir_okay=False, path_type=Path),
+    type=OutputFile((".html",)),
     help="Write a self-contained HTML report (metadata, residuals, strut lengths L1-L6 "
     "with the limits, violations, plots).",
 )

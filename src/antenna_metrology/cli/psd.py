@@ -17,6 +17,7 @@ from .common import (
     TOML_OUT,
     Integer,
     Number,
+    OutputFile,
     bad_input_exits,
     config_section,
     emit_json,
@@ -379,7 +380,7 @@ def _spot_counts(lay, poses: np.ndarray, cols: dict) -> dict[str, int]:
 )
 @click.option(
     "--report",
-    type=click.Path(dir_okay=False, path_type=Path),
+    type=OutputFile((".html",)),
     help="Write a self-contained HTML report (metadata, per-DOF table, plots, issues).",
 )
 @click.option("--json", "as_json", is_flag=True)
@@ -833,7 +834,7 @@ def crlb(config, pose_text, relative, noise_um, fix, as_json):
 )
 @click.option(
     "--samples",
-    type=Integer(65),
+    type=Integer(65, 1_000_000),  # the bound of every pose is held at once: ~0.5 kB each
     default=10_064,
     show_default=True,
     help="Poses checked: the 64 corners of the range plus random inner poses "
