@@ -124,3 +124,20 @@ def test_as_dict_is_the_cli_json(lab):
     }
     assert row["pitch_deg"] == 90.0 and row["fbg"]["status"] == "ok"
     assert row["uncorrected"]["translation_mm"] > 100 * row["fbg"]["translation_mm"]
+
+
+def test_a_command_beyond_the_limits_is_refused_not_scored_as_applied():
+    # review 5: with a 1 mm stroke every strut command at pitch 90 is out of range; the
+    # commander never sends it, so the residual is the uncorrected error (not 1e-12 mm)
+    import tomllib
+
+    from antenna_metrology.config import example_text, parse_config
+
+    doc = tomllib.loads(example_text("telescope-110m"))
+    doc["hexapod"]["limits"]["stroke_mm"] = 1.0
+    cfg = parse_config(doc)
+    row = closed_loop(cfg, [90.0], noise=False).rows[0]
+    for name in ("fbg", "fbg+psd"):
+        r = row.chains[name]
+        assert r.status == "refused (out of range)" and r.in_range is False
+        assert r.translation_mm == pytest.approx(row.uncorrected.translation_mm, rel=1e-12)

@@ -259,7 +259,8 @@ def _print_compensate(runs, results) -> None:
     for label, run in runs.items():
         click.echo(
             f"{label}: subreflector error (translation / rotation), uncorrected and left "
-            "after each chain's correction ('!': a strut beyond its limits)"
+            "after each chain's correction ('!': a strut beyond its limits: the command is "
+            "refused and the error stays)"
         )
         click.echo(
             f"  {'pitch':>10s}  {'uncorrected':>26s}" + "".join(f"  {c:>26s}" for c in chains)

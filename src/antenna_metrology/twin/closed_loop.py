@@ -44,8 +44,12 @@ class ChainResidual(Result):
 
     Attributes
     ----------
-    status : {"ok", "partly measured", "not measured", "uncorrected"}
-        ``not measured``: the chain saw nothing (e.g. the PSD outside its range).
+    status : str
+        ``ok``, ``partly measured``, ``not measured``, ``uncorrected``,
+        ``refused (out of range)`` or ``partly refused (out of range)``.
+        ``not measured``: the chain saw nothing (e.g. the PSD outside its range);
+        ``refused``: the command exceeded the hexapod's limits and was not sent, so
+        the residual is the uncorrected error (in the repeats where it was refused).
     translation_mm : float or None
         RMS over the repeats of the translation error's norm (mm); the mean for
         ``uncorrected``.
@@ -270,8 +274,20 @@ def closed_loop(
                     key = (v.limit, v.strut)
                     if key not in worst or v.excess > worst[key].excess:
                         worst[key] = v
+            # a command beyond the hexapod's limits is refused, never sent (docs/hexapod.md):
+            # the subreflector then keeps its uncorrected error (review 5: it was scored as
+            # applied, "ok" with a 1e-12 mm residual while every strut was past its stroke)
+            sent = np.asarray(chk_c.ok[sl], dtype=bool)
+            e_t = np.where(sent, e_t, e_t0[sl])
+            e_r = np.where(sent, e_r, e_r0[sl])
+            if not sent[measured_ok].any():
+                status = "refused (out of range)"
+            elif not sent[measured_ok].all():
+                status = "partly refused (out of range)"
+            else:
+                status = "ok" if measured_ok.all() else "partly measured"
             residuals[name] = ChainResidual(
-                "ok" if measured_ok.all() else "partly measured",
+                status,
                 float(np.sqrt(np.mean(e_t[measured_ok] ** 2))),
                 float(np.sqrt(np.mean(e_r[measured_ok] ** 2))),
                 bool(chk_c.ok[sl][measured_ok].all()),
