@@ -50,3 +50,21 @@ def test_elevation_profile_has_no_sag_at_pitch_zero_and_grows(run, tmp_path, exa
     sag = np.hypot(t["y_mm"], t["z_mm"])
     assert sag[0] < 1e-9  # docs/conventions.md: the twin's sag is zero at pitch 0
     assert np.all(np.diff(sag) > 0)  # and grows with the pitch
+
+
+def test_a_unit_slip_is_warned_whichever_sign_and_statuses_are_checked(run, tmp_path):
+    # review 5: the relative/absolute warning fired only for +6000 mm, and --status bogus
+    # was "every matched estimate was left out"
+    from antenna_metrology.config import example_text
+
+    cfg = tmp_path / "t.toml"
+    cfg.write_text(example_text("telescope-110m"))
+    truth, spots, est = tmp_path / "truth.csv", tmp_path / "spots.csv", tmp_path / "est.csv"
+    run("twin", "poses", "--random", 5, "--range", "x_mm=-1:1", "-o", truth)
+    run("psd", "simulate", cfg, "--poses", truth, "--relative", "-o", spots)
+    run("psd", "solve", cfg, spots, "-o", est, "--relative")  # both relative ...
+    # ... but the estimate declared absolute: z bias -6000 mm
+    r = run("compare", truth, est, "--truth-relative", "--config", cfg)
+    assert "a bias of" in r.stderr and "(given: --truth-relative)" in r.stderr
+    r = run("compare", truth, est, "--status", "ok,bogus", code=2)
+    assert "unknown: ['bogus']" in r.stderr

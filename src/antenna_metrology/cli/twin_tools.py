@@ -155,7 +155,7 @@ def compare(truth_path, estimate_path, config_path, truth_relative, estimate_rel
         res = compare_poses(
             truth.columns,
             est.columns,
-            statuses=[s.strip() for s in statuses.split(",") if s.strip()],
+            statuses=_statuses(statuses),
             truth_nominal=nominal if truth_relative else None,
             estimate_nominal=nominal if estimate_relative else None,
         )
@@ -163,18 +163,38 @@ def compare(truth_path, estimate_path, config_path, truth_relative, estimate_rel
             raise InputError(
                 f"no pose to compare: every matched estimate was left out {res.excluded}"
             )
+    off = max((abs(d.bias) for d in res.dofs[:3] if d.bias == d.bias), default=0.0)
+    if off > 1e5:  # > 100 mm (the biases are in µm): a relative table beside an absolute one
+        from ..units import length_mm
+
+        flags = []
+        if truth_relative:
+            flags.append("--truth-relative")
+        if estimate_relative:
+            flags.append("--estimate-relative")
+        given = ", ".join(flags) if flags else "neither --truth-relative nor --estimate-relative"
+        click.echo(
+            f"antmet: warning: a bias of {length_mm(off / 1000)} (given: {given}): is one "
+            "table relative to nominal and the other absolute? (--truth-relative / "
+            "--estimate-relative with --config)",
+            err=True,
+        )
     if as_json:
         emit_json(res.as_dict())
     else:
         click.echo(res.text())
-        if truth_relative == estimate_relative:
-            off = max(abs(d.bias) for d in res.dofs[:3])
-            if off > 1e5:  # > 100 mm: a relative table compared with an absolute one
-                from ..units import length_mm
 
-                click.echo(
-                    f"antmet: warning: a bias of {length_mm(off / 1000)}: is one table relative "
-                    "to nominal "
-                    "(--truth-relative / --estimate-relative with --config)?",
-                    err=True,
-                )
+
+def _statuses(text: str) -> list[str]:
+    """``--status``: known pose statuses only (a misspelt one matched nothing, silently)."""
+    from ..errors import InputError
+    from ..io.formats import POSE_STATUSES
+
+    got = [x.strip() for x in text.split(",") if x.strip()]
+    bad = [x for x in got if x not in POSE_STATUSES]
+    if bad or not got:
+        raise InputError(
+            f"--status {text!r}: expected statuses of the poses format, comma-separated, from "
+            f"{list(POSE_STATUSES)}" + (f"; unknown: {bad}" if bad else "")
+        )
+    return got
