@@ -252,3 +252,16 @@ def test_review_plot_single_elevation_and_fixed_colours(cfg, tmp_path):
     assert all(ln.get_color() != red for k, ln in lines.items() if k != "requirement")
     # the legend sits outside the axes (below them)
     assert ax.get_legend().get_bbox_to_anchor().y0 < ax.get_window_extent().y0
+
+
+def test_a_budget_without_encoders_says_the_axis_is_left_out():
+    # review 5: "requirement met" with no axis row and no word about it
+    import tomllib
+
+    from antenna_metrology.config import example_text, parse_config
+
+    doc = tomllib.loads(example_text("telescope-110m"))
+    del doc["encoders"]
+    b = pointing_budget(parse_config(doc), np.array([45.0]))
+    assert any("not in this budget" in w for w in b.warnings)
+    assert not any(c.name.startswith("elevation axis") for c in b.contributions)

@@ -182,6 +182,14 @@ def pointing_budget(
                 "IE/ECEC/ECES terms extrapolate (use --pitch-deg within "
                 f"{90 - arc[1]:g}:{90 - arc[0]:g})"
             )
+    else:
+        # the budget covers what the configuration measures; a verdict without the
+        # axis term must say it is left out (review 5: "met" with no axis row, silently)
+        warnings.append(
+            "elevation axis: not in this budget (the configuration has no [encoders]): the "
+            "totals and the verdict leave out the axis error, which on a telescope can "
+            "exceed the requirement by itself (docs/pointing.md)"
+        )
     return PointingBudget(
         elevation_deg=elev,
         pitch_deg=pitch,
