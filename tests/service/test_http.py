@@ -440,12 +440,26 @@ def test_rejected_spots_are_transient_and_restarts_forget_injected_faults(tmp_pa
         "since=%200&until=20",  # a leading space
         "since=nan&until=20",
         "since=\u0661&until=20",  # Arabic-Indic digit one
+        "since=1e-400&until=20",  # underflows to 0, as the files refuse it
     ],
 )
 def test_numbers_in_queries_are_plain_ascii(client, query):
     # review of issue 11: FastAPI's int/float parsing took "1_0" as 10
     r = client.get(f"/api/series/psd_poses?{query}")
     assert r.status_code == 422, r.text
-    assert "plain ASCII digits" in r.text
+    assert "plain ASCII digits" in r.text or "underflows" in r.text
     ok = client.get("/api/series/psd_poses?since=1e9&until=2.5e9&max_points=10")
     assert ok.status_code == 200
+
+
+@pytest.mark.parametrize("max_points", [1, 2, 5, 7])
+def test_series_never_answers_more_than_max_points(client, max_points):
+    # review 5: buckets aligned to whole widths touched one more than span / width
+    r = client.get(
+        "/api/series/subreflector_poses",
+        params={"since": 0, "until": 2e9, "max_points": max_points},
+    )
+    assert r.status_code == 200
+    doc = r.json()
+    assert 1 <= len(doc["columns"]["t_s"]) <= max_points
+    assert sum(doc["columns"]["n"]) == doc["rows"]["archive"] + doc["rows"]["store"]

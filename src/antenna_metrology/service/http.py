@@ -71,6 +71,8 @@ def _plain(pattern: re.Pattern[str], what: str) -> BeforeValidator:
     def check(v: Any) -> Any:
         if isinstance(v, str) and not pattern.fullmatch(v):
             raise ValueError(f"expected {what} in plain ASCII digits, got {v[:40]!r}")
+        if isinstance(v, str) and float(v) == 0.0 and re.match(r"^[^eE]*[1-9]", v):
+            raise ValueError(f"number {v[:40]!r} is out of range (it underflows to 0)")
         return v
 
     return BeforeValidator(check)

@@ -36,7 +36,7 @@ BUCKETS_S: tuple[float, ...] = (
 )  # fmt: skip
 
 
-def bucket_width_s(span_s: float, max_points: int) -> float:
+def bucket_width_s(span_s: float, max_points: int, since_s: float | None = None) -> float:
     """The narrowest bucket of :data:`BUCKETS_S` giving at most ``max_points`` buckets.
 
     Parameters
@@ -45,17 +45,34 @@ def bucket_width_s(span_s: float, max_points: int) -> float:
         Length of the range (s), > 0.
     max_points : int
         Buckets wanted at most, >= 1.
+    since_s : float, optional
+        The range's start (Unix s). The buckets are aligned to whole multiples of
+        their width, so a range can touch one more bucket than ``span / width``:
+        given the start, the buckets the range actually touches are counted
+        (review 5: ``max_points=1`` answered 2 points).
 
     Returns
     -------
     float
         Width (s); a whole number of days beyond :data:`BUCKETS_S`.
     """
-    need = span_s / max(int(max_points), 1)
+    k = max(int(max_points), 1)
+    need = span_s / k
+
+    def fits(w: float) -> bool:
+        if since_s is None:
+            return w >= need
+        first = math.floor(since_s / w)
+        last = math.ceil((since_s + span_s) / w) - 1  # the bucket holding the last instant
+        return last - first + 1 <= k
+
     for w in BUCKETS_S:
-        if w >= need:
+        if fits(w):
             return w
-    return 86400.0 * math.ceil(need / 86400.0)
+    days = max(1, math.ceil(need / 86400.0))
+    while not fits(86400.0 * days):
+        days += 1
+    return 86400.0 * days
 
 
 @dataclass(frozen=True)
@@ -240,7 +257,7 @@ def query_series(
         groups = max(1, len(store.distinct(stream, ident, match=match)))
     limit = int(max_points) * groups
     decimate = n_store + n_arch > limit
-    every = bucket_width_s(hi - lo, max_points) if decimate else None
+    every = bucket_width_s(hi - lo, max_points, since_s=lo) if decimate else None
     since_s, until_s = lo, hi
     parts, rows = [], {"store": 0, "archive": 0}
     if arch is not None:
