@@ -181,6 +181,7 @@ def data() -> None:
             "encoders",
             "strains",
             "elevations",
+            "pitches",
             "legs",
         ]
     ),
