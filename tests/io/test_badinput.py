@@ -363,3 +363,13 @@ def test_a_dictionary_encoded_string_column_is_read(tmp_path):
     pq.write_table(pa.table({"frame": pa.array([0, 1]), **cols, "status": status}), bad)
     with pytest.raises(DataFormatError, match="'nonsense'"):  # the values are still checked
         read_table(bad, POSES)
+
+
+def test_magnitudes_beyond_1e100_are_refused_by_row_and_column(tmp_path):
+    # review 5: a pose with x_mm = 1e300 was valid, and compare overflowed in its squares
+    from antenna_metrology.io.formats import POSES
+
+    head = "frame,t_s,x_mm,y_mm,z_mm,rx_deg,ry_deg,rz_deg,status\n"
+    p = _w(tmp_path, head + "0,0,1e100,0,0,0,0,0,ok\n1,1,1e300,0,0,0,0,0,ok\n")
+    with pytest.raises(DataFormatError, match=r"row 2\), column 'x_mm': number 1e\+300 is out"):
+        read_table(p, POSES)

@@ -190,7 +190,10 @@ def test_fuzzed_files_are_refused_exactly_when_read_table_refuses_them(tmp_path)
 def test_float_text_reads_back_bit_for_bit(tmp_path):
     rng = np.random.default_rng(1)
     x = rng.integers(0, 2**64, 20000, dtype=np.uint64).view(np.float64)
-    x = np.concatenate([x[np.isfinite(x)], [0.0, -0.0, 5e-324, 1e-7, 1e22]])  # t_s: finite
+    # every bit pattern within the allowed magnitude (1e100, io.tables.MAX_MAGNITUDE): the
+    # exponents -324..100 exercise every path of the shortest-repr text
+    x = x[np.isfinite(x) & (np.abs(x) <= 1e100)]
+    x = np.concatenate([x, [0.0, -0.0, 5e-324, 1e-7, 1e22, 1e100, -1e100]])
     p = tmp_path / "x.csv"
     write_table(p, ENCODER_LOG, {"t_s": x, "a_counts": np.arange(x.size)})
     y = read_table(p, ENCODER_LOG)["t_s"]

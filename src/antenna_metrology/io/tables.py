@@ -57,6 +57,8 @@ _FLOAT_RE = re.compile(
     r"[+-]?(?:(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|inf|infinity|nan)",
     re.IGNORECASE,
 )
+#: largest magnitude of a float cell (the configuration's bound too)
+MAX_MAGNITUDE = 1e100
 _INT64_DIGITS = 19  # 2**63 - 1 has 19 digits: longer text cannot fit, whatever its value
 # a non-zero digit before any exponent: the text is not a zero ("1e-400" reads as 0.0)
 _NONZERO_MANTISSA = re.compile(r"^[^eE]*[1-9]")
@@ -293,6 +295,15 @@ def _validate(
             if col.finite and inf.any():
                 i = int(np.argmax(inf))
                 raise where.fail(i, name, f"expected a finite number, got {a[i]}")
+            with np.errstate(invalid="ignore"):
+                huge = np.abs(a) > MAX_MAGNITUDE
+            if col.finite and huge.any():
+                # as in the configuration: nothing this field measures is near it, and a
+                # square of it overflows (review 5: compare printed overflow warnings)
+                i = int(np.argmax(huge))
+                raise where.fail(
+                    i, name, f"number {a[i]:g} is out of range (at most {MAX_MAGNITUDE:g})"
+                )
         if col.kind == "str" and (not col.nullable or col.choices is not None):
             enc = encoded.get(name) if encoded else None
             if enc is None:
