@@ -131,9 +131,11 @@ def test_workspace_plot_into_a_missing_folder(run, lab, tmp_path, monkeypatch):
 def test_fk_refuses_zero_and_nan_lengths_exit_2(run, lab):
     # review 3 and 2: zero / huge lengths ran Newton and exited 0
     cfg, _ = lab
-    for text in ("0,0,0,0,0,0", "1e308,1e308,1e308,1e308,1e308,1e308"):
-        r = run("hexapod", "fk", cfg, "--lengths", text, "--json", code=2)
-        assert "finite, > 0" in r.stderr
+    r = run("hexapod", "fk", cfg, "--lengths", "0,0,0,0,0,0", "--json", code=2)
+    assert "finite, > 0" in r.stderr
+    # huge lengths: refused as out of range by the command line's numbers (1e100 bound)
+    r = run("hexapod", "fk", cfg, "--lengths", ",".join(["1e308"] * 6), "--json", code=2)
+    assert "out of range" in r.stderr
 
 
 def test_ik_text_with_a_degenerate_pose_exits_refused(run, lab):

@@ -136,7 +136,7 @@ def test_fit_beams_refuses_degenerate_and_overflowing_points(run, tmp_path):
     huge.write_text("beam,x_mm,y_mm,z_mm\nb1,1,2,3\nb1,1,2,4\nb1,1,2,1e300\n")
     with _no_warnings():
         r = run("psd", "fit-beams", huge, code=2)
-    assert "calibration point 2 has a coordinate of 1e+300 mm" in r.stderr
+    assert "column 'z_mm': number 1e+300 is out of range" in r.stderr  # the reader (1e100)
     assert "RuntimeWarning" not in r.stderr and "inf" not in r.stdout
 
 

@@ -262,6 +262,10 @@ TOML_OUT = OutputFile((".toml",))
 PLOT_OUT = OutputFile(PLOT_SUFFIXES)
 
 
+#: largest magnitude of a number on the command line (the files' and configuration's bound)
+MAX_MAGNITUDE = 1e100
+
+
 def parse_number(text: str, what: str) -> float:
     """One finite number in plain ASCII decimal or scientific notation, else an InputError.
 
@@ -281,8 +285,11 @@ def parse_number(text: str, what: str) -> float:
     if not _NUMBER.fullmatch(t):
         raise InputError(f"{what}: expected a finite number, got {text!r}")
     x = float(t)
-    if not math.isfinite(x):
-        raise InputError(f"{what}: {text!r} is out of range (beyond +-1.8e308)")
+    if not math.isfinite(x) or abs(x) > MAX_MAGNITUDE:
+        raise InputError(
+            f"{what}: {text!r} is out of range (at most {MAX_MAGNITUDE:g} in magnitude, as in "
+            "the files and the configuration)"
+        )
     return x
 
 
@@ -586,8 +593,11 @@ def parse_numbers(text: str, n: int, what: str) -> np.ndarray:
             f"scientific notation), got {text!r}"
         )
     vals = np.array([float(v) for v in items])
-    if not np.isfinite(vals).all():
-        raise InputError(f"{what}: expected {n} finite numbers, got {text!r} (out of range)")
+    if not np.isfinite(vals).all() or (np.abs(vals) > MAX_MAGNITUDE).any():
+        raise InputError(
+            f"{what}: expected {n} finite numbers of at most {MAX_MAGNITUDE:g} in magnitude, "
+            f"got {text!r} (out of range)"
+        )
     return vals
 
 
