@@ -246,3 +246,38 @@ def test_two_outputs_naming_one_file_are_refused(run, tmp_path):
             tmp_path / "." / "w.csv", code=2)  # fmt: skip
     assert "-o" in r.stderr and "--pitches-out" in r.stderr and "name the same file" in r.stderr
     assert not w.exists()  # refused before any work
+
+
+def test_config_merge_puts_fragments_in_without_editing(run, tmp_path):
+    # review 5 (#15 item 5): "overlay it" had no command; a user pasted 32 tables by hand
+    import tomllib
+
+    from antenna_metrology.config import example_text, load_config
+
+    cfg = tmp_path / "exp.toml"
+    cfg.write_text(example_text("seed-psd-experiment"))
+    base = load_config(cfg)
+    frag = tmp_path / "beams.toml"
+    beams = [
+        {"name": b.name, "origin_mm": [float(v) + 1.0 for v in b.origin_mm],
+         "direction": [float(v) for v in b.direction], "detector": b.detector}
+        for b in base.psd.beams[:2]
+    ]  # fmt: skip
+    import tomli_w
+
+    frag.write_text(tomli_w.dumps({"psd": {"beams": beams}}))
+    out = tmp_path / "new.toml"
+    r = run("config", "merge", cfg, frag, "-o", out)
+    assert "from the fragments: psd.beams" in r.output
+    merged = load_config(out)
+    assert [b.name for b in merged.psd.beams] == [b["name"] for b in beams]  # replaced whole
+    assert merged.psd.detectors == base.psd.detectors  # the rest kept
+    assert (
+        tomllib.loads(out.read_text())["telescope"] == tomllib.loads(cfg.read_text())["telescope"]
+    )
+    # a fragment that breaks the configuration is refused and nothing is written
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[psd]\nnoise_um = -1\n")
+    r = run("config", "merge", cfg, bad, "-o", tmp_path / "no.toml", code=2)
+    assert "noise_um" in r.stderr and not (tmp_path / "no.toml").exists()
+    run("config", "merge", cfg, frag, "-o", cfg, code=2)  # never over its own input

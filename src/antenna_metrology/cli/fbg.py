@@ -933,8 +933,8 @@ def _write_layout(output: Path, config: Path, section, model, summary) -> None:
     conds = ", ".join(f"{n} {number(e.proposed.condition)}" for n, e in summary.legs.items())
     header = (
         f"Proposed FBG layout for {config} (antmet fbg placement --propose): condition "
-        f"{conds}.\nThis [[fbg.sensors]] array replaces the configuration's: overlay it "
-        "(the fragment's keys replace the configuration's) or paste it over that array."
+        f"{conds}.\nThis [[fbg.sensors]] array replaces the configuration's: "
+        f"antmet config merge {config} {output} -o NEW.toml"
     )
     if added:
         header += (

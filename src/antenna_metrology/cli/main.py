@@ -13,10 +13,12 @@ from ..errors import InputError
 from .common import (
     EXIT_BAD_INPUT,
     TABLE_OUT,
+    TOML_OUT,
     bad_input_exits,
     emit_json,
     guard_outputs,
     internal_error,
+    write_toml,
 )
 from .dashboard import dashboard as dashboard_command
 from .demo import demo as demo_command
@@ -95,6 +97,47 @@ def config_check(file: Path, as_json: bool) -> None:
         for w in warnings:
             click.echo(f"antmet: warning: {file}: {w}", err=True)
         click.echo(f"{file}: valid ({cfg.telescope.name}; sections: {', '.join(cfg.sections())})")
+
+
+@config.command("merge")
+@click.argument("base", type=click.Path(dir_okay=False, path_type=Path))
+@click.argument(
+    "fragments", nargs=-1, required=True, type=click.Path(dir_okay=False, path_type=Path)
+)
+@click.option("-o", "--output", required=True, type=TOML_OUT, help="The merged configuration.")
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON document.")
+def config_merge(base: Path, fragments: tuple[Path, ...], output: Path, as_json: bool) -> None:
+    """Overlay FRAGMENTS (e.g. from fbg placement --propose -o, psd fit-beams -o) on BASE.
+
+    Tables merge key by key; any other value of a fragment, arrays of tables such as
+    [[fbg.sensors]] or [[psd.beams]] included, replaces the base's whole. The result is
+    validated and compiled as by `config check` before it is written; comments of BASE
+    are not kept (the fragments' header comments say where they came from).
+    """
+    from ..config.loader import merge_documents, parse_config, read_document
+
+    with bad_input_exits():
+        doc = merge_documents(read_document(base), *(read_document(f) for f in fragments))
+        source = f"{base} + {', '.join(map(str, fragments))}"
+        cfg = parse_config(doc, source)
+        warnings = _compile_sections(cfg, output)
+        replaced = sorted(
+            {f"{k}.{j}" if isinstance(v, dict) else k for f in fragments
+             for k, v in read_document(f).items() for j in (v if isinstance(v, dict) else [k])}
+        )  # fmt: skip
+        write_toml(
+            output, doc, header=f"merged by antmet config merge: {base} + "
+            + ", ".join(map(str, fragments))
+        )  # fmt: skip
+    if as_json:
+        emit_json({"output": str(output), "replaced": replaced, "warnings": warnings})
+        return
+    for w in warnings:
+        click.echo(f"antmet: warning: {output}: {w}", err=True)
+    click.echo(
+        f"{output}: valid ({cfg.telescope.name}; sections: {', '.join(cfg.sections())}); "
+        f"from the fragments: {', '.join(replaced)}"
+    )
 
 
 def _compile_sections(cfg, file: Path) -> list[str]:

@@ -140,7 +140,15 @@ def fit_beams(
                 + (f", aimed at {b['detector']}" if b.get("detector") else "")
             )
         if output:
-            click.echo(f"fragment: {output}")
+            click.echo(
+                f"fragment: {output}"
+                + (
+                    f" (into the configuration: antmet config merge {config_path} {output} "
+                    "-o NEW.toml)"
+                    if config_path
+                    else ""
+                )
+            )
     for w in warnings:
         click.echo(f"antmet: warning: {w}", err=True)
 

@@ -23,7 +23,9 @@ __all__ = [
     "list_examples",
     "load_config",
     "load_example",
+    "merge_documents",
     "parse_config",
+    "read_document",
 ]
 
 
@@ -169,6 +171,28 @@ def load_config(path: str | Path) -> MetrologyConfig:
     ConfigError
         The file is missing, is not valid TOML, or fails validation.
     """
+    data = read_document(path)
+    return parse_config(data, str(Path(path)))
+
+
+def read_document(path: str | Path) -> dict[str, Any]:
+    """A configuration file's TOML document, read with every guard of :func:`load_config`
+    (size, UTF-8, nesting, digit runs, emptiness) but not validated against the schema.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    dict
+        The parsed document.
+
+    Raises
+    ------
+    ConfigError
+        Naming the file and what is wrong.
+    """
     p = Path(path)
     try:
         raw = p.read_bytes()
@@ -218,7 +242,44 @@ def load_config(path: str | Path) -> MetrologyConfig:
             "one of [psd], [fbg], [hexapod], [encoders] (docs/config.md; `antmet twin init` "
             "writes commented examples)"
         )
-    return parse_config(data, str(p))
+    return data
+
+
+def merge_documents(base: dict[str, Any], *fragments: dict[str, Any]) -> dict[str, Any]:
+    """Overlay configuration fragments on a document: what ``--propose -o`` and
+    ``fit-beams -o`` write merges without editing (``antmet config merge``).
+
+    Tables merge key by key; any other value in a fragment, an array of tables
+    (``[[fbg.sensors]]``, ``[[psd.beams]]``) included, replaces the base's whole.
+
+    Parameters
+    ----------
+    base : dict
+        The configuration document (not modified).
+    *fragments : dict
+        Applied in order.
+
+    Returns
+    -------
+    dict
+        A new document.
+    """
+    import copy
+
+    out = copy.deepcopy(base)
+    for frag in fragments:
+        _merge_into(out, frag)
+    return out
+
+
+def _merge_into(dst: dict[str, Any], src: dict[str, Any]) -> None:
+    for k, v in src.items():
+        if isinstance(v, dict) and isinstance(dst.get(k), dict):
+            _merge_into(dst[k], v)
+        else:
+            import copy
+
+            dst[k] = copy.deepcopy(v)
 
 
 #: Largest configuration file read (a real one is a few kB; a data file given by mistake is not).
