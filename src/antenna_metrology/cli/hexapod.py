@@ -182,7 +182,12 @@ def workspace_cmd(config, plot, as_json):
 @hexapod.command()
 @click.argument("config", type=click.Path(dir_okay=False, path_type=Path))
 @click.option(
-    "--pitch-deg", "pitch", default="0:90:5", show_default=True, help="A,B,... or START:STOP:STEP."
+    "--pitch-deg",
+    "pitch",
+    default="0:90:5",
+    show_default=True,
+    help="Pitch (deg from the zenith: elevation = 90 - pitch; docs/conventions.md): A,B,... "
+    "or START:STOP:STEP.",
 )
 @click.option(
     "--repeats",

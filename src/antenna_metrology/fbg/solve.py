@@ -932,8 +932,8 @@ def solve_platform(
     elif model.density_kg_m3 > 0:
         self_weight = "not modelled"
         notes.append(
-            "self-weight not modelled: no elevations given, so the legs' own weight is "
-            "model error (give the elevations; docs/fbg.md)"
+            "self-weight not modelled: no pitches given, so the legs' own weight is "
+            "model error (give the pitches, --pitches; docs/fbg.md)"
         )
     else:
         self_weight = "none"
