@@ -370,3 +370,18 @@ def test_fbg_solve_counts_frames_with_a_degraded_leg_and_reports_them(run, tmp_p
     html = (tmp_path / "r.html").read_text()
     assert html.count("leg degraded") == 11  # one row per frame, with its time
     assert '<td class="num">5</td>' in html or ">5 s<" in html or "<td>5</td>" in html
+
+
+def test_crlb_warns_of_weakly_observable_components(run, tmp_path):
+    # review 5: seed-psd-experiment at its nominal pose: rx 279 deg one-sigma, exit 0, silent.
+    # docs/psd.md: that layout's rx, ry are essentially unobservable
+    from antenna_metrology.config import example_text
+
+    cfg = tmp_path / "exp.toml"
+    cfg.write_text(example_text("seed-psd-experiment"))
+    r = run("psd", "crlb", cfg, "--pose", "0,0,0,0,0,0", "--relative")
+    assert "weakly observable" in r.stderr and "rx " in r.stderr and "ry " in r.stderr
+    cfg2 = tmp_path / "t.toml"
+    cfg2.write_text(example_text("telescope-110m"))
+    r = run("psd", "crlb", cfg2, "--pose", "0,0,0,0,0,0", "--relative")
+    assert "weakly" not in r.stderr  # 0.3 µm / 2.2 arcsec: well observed

@@ -788,6 +788,21 @@ def crlb(config, pose_text, relative, noise_um, fix, as_json):
             "those components with --fix",
             err=True,
         )
+    else:
+        # formally observable, but a one-sigma beyond what a subreflector moves (10 mm, 1 deg)
+        # measures nothing (review 5: rx 279.4 deg, condition 1.7e6, said nowhere)
+        weak = [
+            f"{k.split('_')[0]} {quantity(k, v)}"
+            for k, v in doc["sigma"].items()
+            if v is not None and k not in fixed and v > (10.0 if k.endswith("_mm") else 1.0)
+        ]
+        if weak:
+            click.echo(
+                f"antmet: warning: weakly observable at this pose: one-sigma {', '.join(weak)} "
+                f"(condition number {number(doc['condition'])}): the layout hardly sees these "
+                "components (more beams or detectors, or hold them with --fix; docs/psd.md)",
+                err=True,
+            )
 
 
 @psd.command()
