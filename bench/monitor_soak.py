@@ -70,11 +70,12 @@ def soak(config: Path, minutes: float, work: Path) -> dict:
     t0 = time.time()
     with open(out, "w") as fh, open(work / "soak.err", "w") as err:
         proc = subprocess.Popen(cmd, stdout=fh, stderr=err, env={**os.environ})
-        samples, lags = [], []
+        samples, lags, loads = [], [], []
         while proc.poll() is None:
             rss = _rss_mb(proc.pid)
             if rss is not None:
                 samples.append((time.time() - t0, rss))
+            loads.append(os.getloadavg()[0])
             lag = _lag_s(store)
             if lag is not None:
                 lags.append(lag)
@@ -102,7 +103,15 @@ def soak(config: Path, minutes: float, work: Path) -> dict:
         "rss_mb_late": sum(last) / len(last),
         "rss_growth_pct": 100 * (sum(last) / len(last) / (sum(first) / len(first)) - 1),
         "rss_peak_mb": max(r for _, r in samples),
+        "load1_min": min(loads),
+        "load1_max": max(loads),
+        "load1_mean": sum(loads) / len(loads),
         "refused": doc["refused"],
+        "archived": doc.get("archived", {}),
+        "rollover_s": doc.get("rollover_s", 0.0),
+        "rollover_latency_p50_ms": doc.get("rollover_latency_p50_ms"),
+        "rollover_latency_p99_ms": doc.get("rollover_latency_p99_ms"),
+        "loadavg_end": os.getloadavg(),
         "store": str(store),
         "duration_s": doc["duration_s"],
     }
@@ -124,6 +133,11 @@ def replay(
         for p in exported.glob("*.parquet")
         if p.stem in ("spots", "wavelengths", "temperatures", "encoders")
     )
+    import pyarrow.parquet as pq
+
+    # the data span replayed: the export holds what the roll-over left in the store
+    spans = [pq.read_table(f, columns=["t_s"]).column("t_s").to_numpy() for f in files]
+    recorded_s = max(float(x.max()) for x in spans) - min(float(x.min()) for x in spans)
     t0 = time.time()
     r = subprocess.run(
         _antmet(
@@ -146,9 +160,10 @@ def replay(
         raise SystemExit(f"replay failed: {r.stderr[-2000:]}")
     doc = json.loads(r.stdout)
     return {
-        "recorded_s": soak_s,
+        "recorded_s": recorded_s,
+        "soak_s": soak_s,
         "wall_s": wall,
-        "times_real_time": soak_s / wall,
+        "times_real_time": recorded_s / wall,
         "readings": sum(doc["readings"].values()),
         "store_inputs": store_inputs,
     }
@@ -184,6 +199,18 @@ def main() -> None:
             f"{s['lag_s_late']:.3f} s late (no growth expected)"
         )
         print(f"  outputs {s['outputs']}, refused {s['refused']}")
+        print(
+            f"  load average (1 min) during the soak: {s['load1_min']:.2f}-{s['load1_max']:.2f}, "
+            f"mean {s['load1_mean']:.2f}"
+        )
+        if s["rollover_s"]:
+            print(
+                f"  roll-over into the archive: {sum(s['archived'].values())} rows in "
+                f"{s['rollover_s']:.1f} s; latency meanwhile p50 "
+                f"{s['rollover_latency_p50_ms']} ms, p99 {s['rollover_latency_p99_ms']} ms"
+            )
+        else:
+            print("  no roll-over in this run (start it shortly before a UTC hour to have one)")
         print(f"  load average at the end: {os.getloadavg()}")
         reps = []
         for store_inputs in (False, True):

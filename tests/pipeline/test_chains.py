@@ -376,3 +376,50 @@ def test_a_stored_state_with_no_data_time_resumes(cfg):
     st["t_data"] = None
     pipe = Pipeline.from_config(cfg, state={STATE_KEY: st})
     assert pipe._t_data == -math.inf
+
+
+def test_encoder_lane_results_apply_at_a_data_time_whatever_the_batches(cfg):
+    # the block analysis and the refit run in the encoder lane's thread; what they give
+    # takes effect at the block's last sample's data time + encoder_apply_delay_s, so
+    # the elevation rows are the same bit for bit: in the lane or inline, in 20 ms or
+    # 1 s batches (a batch that reaches that time waits for the lane)
+    from antenna_metrology.pipeline.sources import concat_columns
+
+    enc_only = cfg.model_copy(update={"fbg": None, "psd": None, "hexapod": None})
+    clock = Clock()
+    twin = TwinSource.from_config(
+        enc_only, clock=clock, elevation_limits_deg=(60.0, 90.0), speed_deg_s=3.0, pause_s=1.0
+    )
+    asyncio.run(twin.start())
+    drains = []
+    for _ in range(round(26.0 / 0.02)):
+        clock.t += 0.02
+        drains.append(twin.drain_batch().readings["encoders"])
+
+    def run(lane, per_batch):
+        pipe = Pipeline.from_config(
+            enc_only,
+            encoder_lane=lane,
+            encoder_block_s=5.0,
+            correction_min_span_deg=25.0,
+        )
+        rows, events = [], []
+        for k in range(0, len(drains), per_batch):
+            st = pipe.step({"encoders": concat_columns(drains[k : k + per_batch])})
+            if "elevation" in st.outputs:
+                rows.append(st.outputs["elevation"])
+            events += st.events
+        el = {c: np.concatenate([r[c] for r in rows]) for c in rows[0]}
+        return el, [e for e in events if e[1] == "encoder-issue"], pipe
+
+    ref, ref_ev, pipe = run(False, 1)
+    ok = ref["status"] == "ok"
+    assert ok.any()  # the correction was fitted within the run (observed from 22.1 s)
+    # it takes effect at a block's end + 1 s: never in the first block's 6 s
+    t_first_ok = ref["t_s"][ok][0]
+    assert t_first_ok - T0 > 5.0 + pipe.encoder_apply_delay_s
+    for lane, per_batch in ((True, 1), (True, 50), (False, 50)):
+        got, ev, _ = run(lane, per_batch)
+        for c in ref:
+            np.testing.assert_array_equal(got[c], ref[c], err_msg=f"{c} {lane} {per_batch}")
+        assert ev == ref_ev

@@ -239,6 +239,9 @@ class EncoderStream:
         self._notes: list[str] = list(st.get("notes", []))
         self._excluded: dict[str, int] = dict(st.get("excluded", {}))
         self._finished = False
+        #: data time (s) of the last sample of the block committed last (None before
+        #: any): a time the data decide, not the chunking (set before ``on_commit``)
+        self.block_end_s: float | None = None
 
     @classmethod
     def from_config(
@@ -366,6 +369,7 @@ class EncoderStream:
                     continue  # look for a pause in a longer block
                 # no complete pause: cut where the block ends (an edge there may move)
                 cut = (end - self._ctx, end - 2 * self._ctx)
+            self.block_end_s = float(cols["t_s"][end - 1])
             self._commit(an, counts, steps, cut, end, batch)
             self._size = self._block
             if whole:

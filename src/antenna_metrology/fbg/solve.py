@@ -24,6 +24,7 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -479,9 +480,45 @@ def _suspect_notes(model, leg_status, suspect, run_ex, excluded, temp_names) -> 
     return out
 
 
+# Per-pattern operators of the solve, cached across calls (the live monitor solves one
+# frame at a time, 10 a second, with the same few sensor patterns): the same arrays as
+# computed afresh, so the results are bit for bit those of the uncached code. Keys hold
+# the objects' ids; the values keep the objects, checked by identity (no id reuse).
+_CACHE_MAX = 4096
+_COND_CACHE: dict[tuple, tuple[Any, float]] = {}
+_CHI2_CACHE: dict[tuple, tuple[Any, Any, tuple]] = {}
+_ISF_CACHE: dict[tuple, Any] = {}
+
+
+def _condition(leg, mask) -> float:
+    """``leg.condition(mask)``, cached per leg and sensor pattern."""
+    key = (id(leg), None if mask is None else np.asarray(mask, bool).tobytes())
+    hit = _COND_CACHE.get(key)
+    if hit is not None and hit[0] is leg:
+        return hit[1]
+    if len(_COND_CACHE) >= _CACHE_MAX:
+        _COND_CACHE.clear()
+    c = leg.condition(mask)
+    _COND_CACHE[key] = (leg, c)
+    return c
+
+
+def _isf(chi2_dist, p: float, dof):
+    """``chi2_dist.isf(p, dof)``, cached for a scalar ``dof`` (scipy's is 0.2 ms a call)."""
+    if np.ndim(dof) or np.ndim(p):
+        return chi2_dist.isf(p, dof)
+    key = (float(p), float(dof))
+    v = _ISF_CACHE.get(key)
+    if v is None:
+        if len(_ISF_CACHE) >= _CACHE_MAX:
+            _ISF_CACHE.clear()
+        v = _ISF_CACHE[key] = chi2_dist.isf(p, dof)
+    return v
+
+
 def _run_eligible(leg, finite) -> bool:
     pat = np.ones(finite.shape[1], bool)
-    return leg.redundancy(pat) >= 2 and leg.condition(None) <= COND_UNOBSERVABLE
+    return leg.redundancy(pat) >= 2 and _condition(leg, None) <= COND_UNOBSERVABLE
 
 
 def _run_stats(leg, finite, chi2_of, groups, chi2_p_value, chi2_dist) -> dict:
@@ -504,12 +541,12 @@ def _run_stats(leg, finite, chi2_of, groups, chi2_p_value, chi2_dist) -> dict:
     pat = np.ones(n_g, bool)
     nd = leg.redundancy(pat)
     c2 = chi2_of(full, pat)
-    ok = c2 <= chi2_dist.isf(chi2_p_value, nd)
+    ok = c2 <= _isf(chi2_dist, chi2_p_value, nd)
     loo = np.full((full.size, k_c), np.inf)
     for i in range(n_g):
         p2 = pat.copy()
         p2[i] = False
-        if leg.condition(p2) <= COND_UNOBSERVABLE:
+        if _condition(leg, p2) <= COND_UNOBSERVABLE:
             loo[:, i] = chi2_of(full, p2)
     for g_i, (_, ind) in enumerate(groups):
         loo[:, n_g + g_i] = chi2_of(full, pat, ind)
@@ -557,11 +594,11 @@ def _run_decide(leg, stats: dict, groups_names, chi2_p_value, chi2_dist):
 
     def decide(sums, n):
         sums = np.asarray(sums, dtype=float)[None, :]
-        passes = sums <= chi2_dist.isf(chi2_p_value, (nd - 1) * n)
+        passes = sums <= _isf(chi2_dist, chi2_p_value, (nd - 1) * n)
         return _identify(sums, passes, names, n_g)
 
-    ok_fails = n_ok >= 2 and stats["c2_ok"] > chi2_dist.isf(chi2_p_value, nd * n_ok)
-    if stats["c2_full"] > chi2_dist.isf(chi2_p_value, nd * n_full):
+    ok_fails = n_ok >= 2 and stats["c2_ok"] > _isf(chi2_dist, chi2_p_value, nd * n_ok)
+    if stats["c2_full"] > _isf(chi2_dist, chi2_p_value, nd * n_full):
         best, one, _ = decide(stats["loo_full"], n_full)
         if one[0] and best[0] < n_g:
             return ("grating", int(best[0]), "full" if ok_fails else "fail-or-drop")
@@ -584,7 +621,7 @@ def _run_rows(leg, finite, chi2_of, decision, chi2_p_value, chi2_dist):
     pat = np.ones(finite.shape[1], bool)
     nd = leg.redundancy(pat)
     c2 = chi2_of(full, pat)
-    ok = c2 <= chi2_dist.isf(chi2_p_value, nd)
+    ok = c2 <= _isf(chi2_dist, chi2_p_value, nd)
     if rule == "ok":
         return full[ok]
     # the run names the grating: in a frame that passed alone it is left out too
@@ -594,7 +631,7 @@ def _run_rows(leg, finite, chi2_of, decision, chi2_p_value, chi2_dist):
     p2 = pat.copy()
     p2[decision[1]] = False
     drop = c2[ok] - chi2_of(rows, p2) if rows.size else np.zeros(0)
-    also = rows[drop > chi2_dist.isf(PERSISTENT_DROP_P, 1)]
+    also = rows[drop > _isf(chi2_dist, PERSISTENT_DROP_P, 1)]
     return np.union1d(full[~ok], also)
 
 
@@ -755,19 +792,32 @@ def solve_platform(
             """
             if noise is None or leg.redundancy(pat) == 0:
                 return None
-            idx = np.flatnonzero(pat)
-            fac = (b_src - alpha * bt_src)[cols[idx]]  # (m', n_src)
-            cov = fac @ fac.T
-            w = np.linalg.inv(np.linalg.cholesky(cov))
-            s_w = w @ leg.sensor_matrix(pat)
-            if extra is not None:
-                s_w = np.hstack([s_w, (w @ extra[idx])[:, None]])
+            # the pattern's whitening and projection: cached per noise model, leg,
+            # thermal removal, pattern and common-mode column (the same arrays)
+            key = (id(noise), id(leg), thermal, alpha, pat.tobytes(),
+                   None if extra is None else extra.tobytes())  # fmt: skip
+            hit = _CHI2_CACHE.get(key)
+            if hit is not None and hit[0] is noise and hit[1] is leg:
+                idx, w_t, pinv_t, s_w_t, pss_t = hit[2]
+            else:
+                idx = np.flatnonzero(pat)
+                fac = (b_src - alpha * bt_src)[cols[idx]]  # (m', n_src)
+                cov = fac @ fac.T
+                w = np.linalg.inv(np.linalg.cholesky(cov))
+                s_w = w @ leg.sensor_matrix(pat)
+                if extra is not None:
+                    s_w = np.hstack([s_w, (w @ extra[idx])[:, None]])
+                pss_t = leg.particular_sensor_strains(pat).T
+                w_t, pinv_t, s_w_t = w.T, np.linalg.pinv(s_w).T, s_w.T
+                if len(_CHI2_CACHE) >= _CACHE_MAX:
+                    _CHI2_CACHE.clear()
+                _CHI2_CACHE[key] = (noise, leg, (idx, w_t, pinv_t, s_w_t, pss_t))
             y = e[np.ix_(rows, idx)]
             if dg is not None:
                 q_loc = leg.self_weight_load(dg[rows]) @ leg.local2global
-                y = y - q_loc @ leg.particular_sensor_strains(pat).T
-            y_w = y @ w.T
-            r = y_w - (y_w @ np.linalg.pinv(s_w).T) @ s_w.T
+                y = y - q_loc @ pss_t
+            y_w = y @ w_t
+            r = y_w - (y_w @ pinv_t) @ s_w_t
             return (r**2).sum(axis=1)
 
         # a leg-wide temperature error: the same apparent strain on every grating
@@ -800,7 +850,7 @@ def solve_platform(
             # every pattern, the full one too: a layout that cannot give the six
             # section strains (the station form with < 6 sensors at a station,
             # all sensors axial, ...) is unobservable, never a least-norm guess
-            if pat.sum() < 6 or leg.condition(None if pat.all() else pat) > COND_UNOBSERVABLE:
+            if pat.sum() < 6 or _condition(leg, None if pat.all() else pat) > COND_UNOBSERVABLE:
                 leg_status[rows, j] = "unobservable"
                 used[np.ix_(rows, cols)] = False
                 continue
@@ -815,7 +865,7 @@ def solve_platform(
             if c2 is not None:
                 nd = leg.redundancy(pat)
                 chi2[rows, j], dof[rows, j] = c2, nd
-                fail = rows[c2 > chi2_dist.isf(chi2_p_value, nd)]
+                fail = rows[c2 > _isf(chi2_dist, chi2_p_value, nd)]
                 if fail.size:
                     leg_status[fail, j] = "inconsistent"
                     end[fail, j] = np.nan
@@ -825,13 +875,13 @@ def solve_platform(
                         for i in np.flatnonzero(pat):
                             p2 = pat.copy()
                             p2[i] = False
-                            if leg.condition(p2) > COND_UNOBSERVABLE:
+                            if _condition(leg, p2) > COND_UNOBSERVABLE:
                                 continue
                             c2_loo[:, i] = chi2_of(fail, p2)
                         for g_i, (_, ind) in enumerate(groups):
                             if ind[pat].any():
                                 c2_loo[:, n_g + g_i] = chi2_of(fail, pat, ind)
-                        passes = c2_loo <= chi2_dist.isf(chi2_p_value, nd - 1)
+                        passes = c2_loo <= _isf(chi2_dist, chi2_p_value, nd - 1)
                         names_c = [*leg.sensor_names, *(g for g, _ in groups)]
                         best, one, sus = _identify(c2_loo, passes, names_c, n_g)
                         for r_i, row in enumerate(fail):

@@ -189,6 +189,17 @@ class Pipeline:
         Elevation assumed for the FBG gravity term without an encoder elevation (deg).
     encoder_block_s : float
         :class:`~antenna_metrology.encoders.EncoderStream` block length (s).
+    encoder_apply_delay_s : float
+        The encoder stream's block analysis and the correction refit run in a thread
+        of their own (``encoder_lane``), beside the batches; what a block gives (the
+        refitted correction, its ``encoder-issue`` events) takes effect at the data
+        time of the block's last sample plus this delay (s), for the elevation rows
+        from that time on, however the batches cut the data and however long the
+        analysis took. A batch reaching that data time before the analysis is done
+        waits for it (live: only if the analysis takes longer than the delay).
+    encoder_lane : bool
+        Run the block analysis in that thread (the monitor); False: in the batch's
+        own thread (the same outputs, bit for bit).
     correction_min_span_deg : float, optional
         The elevation correction is published once each direction's samples span
         this much (deg); default 80 % of the configured ``elevation_range_deg``.
@@ -217,6 +228,8 @@ class Pipeline:
         fusion_wait_s: float = 1.0,
         static_elevation_deg: float = 90.0,
         encoder_block_s: float = 20.0,
+        encoder_apply_delay_s: float = 1.0,
+        encoder_lane: bool = True,
         correction_min_span_deg: float | None = None,
         correction_harmonics: int = 3,
         stale_after_s: float = 1.0,
@@ -235,6 +248,8 @@ class Pipeline:
         self.fusion_wait_s = float(fusion_wait_s)
         self.static_elevation_deg = float(static_elevation_deg)
         self.encoder_block_s = float(encoder_block_s)
+        self.encoder_apply_delay_s = float(encoder_apply_delay_s)
+        self.encoder_lane = bool(encoder_lane)
         self.harmonics = int(correction_harmonics)
         self.stale_after_s = float(stale_after_s)
         raw = (state or {}).get(STATE_KEY) or {}
@@ -480,6 +495,10 @@ class Pipeline:
         self._model: dict[str, Any] | None = st.get("model")
         self._model_note = str(st.get("model_note", "not enough coverage yet"))
         self._enc_committed = False
+        # what the lane's block analyses gave, applied at their data time t_apply
+        self._enc_pending: list[dict[str, Any]] = [dict(u) for u in st.get("pending", [])]
+        self._enc_jobs: deque = deque()  # (first t_s of the chunk, future), in order
+        self._enc_pool: Any = None
 
     # ------------------------------------------------------------------ interface
 
@@ -575,6 +594,7 @@ class Pipeline:
             if self.encoders is not None:
                 from ..encoders import CorrectionAccumulator, EncoderStream
 
+                self._enc_drain()  # the lane idle before its objects are replaced
                 self._enc_stream = EncoderStream(
                     self.encoders,
                     source="encoders",
@@ -714,7 +734,9 @@ class Pipeline:
                 "hooked": self._hooked,
             }
         if self.encoders is not None:
+            self._enc_drain()  # the lane's objects at rest (the monitor defers when busy)
             st["encoders"] = {
+                "pending": self._enc_pending,
                 "stream": self._enc_stream.state(),
                 "samples": self._enc_samples,
                 "columns": self._enc_columns,
@@ -879,30 +901,99 @@ class Pipeline:
             ch = getattr(es, use)
             raw = np.asarray(cols[f"{use}_counts"], dtype=np.int64)
             el = self._elevation(use, ch, raw)
-            self._enc_elevation(t, el, st, out)
         # the error analysis: blocks of the stream (a batch without a channel is skipped)
         names = sorted(f"{c}_counts" for c in chans)
         if self._enc_columns is None:
             self._enc_columns = names
         if names == sorted(self._enc_columns):
             chunk = {"t_s": t, **{n: np.asarray(cols[n]) for n in names}}
-            self._enc_committed = False
-            try:
-                batch = self._enc_stream.process(chunk)
-            except InputError as exc:
-                events.append((float(t[-1]), "fault-detected", "encoders", {"error": str(exc)}))
-                batch = None
+            self._enc_submit(chunk)
             self._enc_samples += t.size
-            if batch is not None:
-                for iss in batch.issues:  # the analysis' findings (delays, jumps, ...)
-                    events.append((float(t[-1]), "encoder-issue", "encoders", iss.as_dict()))
-                if self._enc_committed:
-                    self._refit()
         else:
             missing = sorted(set(self._enc_columns) - set(names))
             self._last["encoders_lost"] = {"t_s": float(t[-1]), "channels": missing}
             st = "degraded" if st == "ok" else st
+        # the block analyses whose results take effect by this batch's last sample
+        self._enc_collect(float(t[-1]) - self.encoder_apply_delay_s)
+        if use is not None:
+            self._enc_elevation(t, el, st, out, events)
         self._enc_status = st
+
+    # the encoder lane: EncoderStream.process, the correction accumulators and the refit
+    # run in a thread of their own (their objects touched by it alone while it runs);
+    # the batch thread applies what they give at data times
+
+    def _enc_submit(self, chunk: dict[str, np.ndarray]) -> None:
+        if not self.encoder_lane:
+            upd = self._enc_work(chunk)
+            if upd is not None:
+                self._enc_pending.append(upd)
+            return
+        if self._enc_pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._enc_pool = ThreadPoolExecutor(1, thread_name_prefix="antmet-encoders")
+        self._enc_jobs.append(
+            (float(chunk["t_s"][0]), self._enc_pool.submit(self._enc_work, chunk))
+        )
+
+    def _enc_collect(self, need_t: float) -> None:
+        """Results of the lane in order: every chunk starting at or before ``need_t``
+        waited for (a block's result applies at its last sample's time + the delay; that
+        sample is in the chunk that completed the block), the later ones taken if done."""
+        jobs = self._enc_jobs
+        while jobs and (jobs[0][0] <= need_t or jobs[0][1].done()):
+            upd = jobs.popleft()[1].result()  # the lane's exceptions raise here
+            if upd is not None:
+                self._enc_pending.append(upd)
+
+    def _enc_drain(self) -> None:
+        self._enc_collect(math.inf)
+
+    def busy(self) -> bool:
+        """True while the encoder lane is analysing: a checkpoint now would wait for it.
+
+        Returns
+        -------
+        bool
+        """
+        return any(not f.done() for _, f in self._enc_jobs)
+
+    def _enc_work(self, chunk: dict[str, np.ndarray]) -> dict[str, Any] | None:
+        """In the lane: one chunk into the encoder stream; what a committed block gave."""
+        t_last = float(chunk["t_s"][-1])
+        self._enc_committed = False
+        try:
+            batch = self._enc_stream.process(chunk)
+        except InputError as exc:
+            ev = [t_last, "fault-detected", "encoders", {"error": str(exc)}]
+            return {"t_apply": t_last + self.encoder_apply_delay_s, "events": [ev]}
+        if not (batch.issues or self._enc_committed):
+            return None
+        # the data time of the block's last sample: the chunking does not move it
+        t_ready = float(self._enc_stream.block_end_s or t_last)
+        upd: dict[str, Any] = {
+            "t_apply": t_ready + self.encoder_apply_delay_s,
+            "events": [  # the analysis' findings (delays, jumps, ...)
+                [t_ready, "encoder-issue", "encoders", iss.as_dict()] for iss in batch.issues
+            ],
+        }
+        if self._enc_committed:
+            model, note = self._refit()
+            upd["note"] = note
+            if model is not None:
+                upd["model"] = model
+        return upd
+
+    def _enc_apply(self, until_t: float, events) -> None:
+        """The lane's results due at or before ``until_t`` (data time) take effect."""
+        while self._enc_pending and self._enc_pending[0]["t_apply"] <= until_t:
+            upd = self._enc_pending.pop(0)
+            if "model" in upd:
+                self._model = upd["model"]
+            if "note" in upd:
+                self._model_note = upd["note"]
+            events += [tuple(e) for e in upd["events"]]
 
     def _elevation(self, name: str, ch: Any, raw: np.ndarray) -> np.ndarray:
         from ..encoders.analysis import unwrap_counts
@@ -921,11 +1012,13 @@ class Pipeline:
         self._unwrap[name] = [int(raw[-1]), int(u[-1])]
         return ch.sign * (u - ch.zero_offset_counts).astype(float) * 360.0 / ch.counts_per_rev
 
-    def _enc_elevation(self, t: np.ndarray, el: np.ndarray, st: str, out) -> None:
+    def _enc_elevation(self, t: np.ndarray, el: np.ndarray, st: str, out, events) -> None:
         bins = _window_index(t, 0.1)
         new = np.flatnonzero(bins != np.concatenate([[self._el_bin], bins[:-1]]))
         for i in new.tolist():
             ti, ei = float(t[i]), float(el[i])
+            if self._enc_pending:  # a block's result in force from its data time on
+                self._enc_apply(ti, events)
             if self._el_recent:
                 dv = ei - self._el_recent[-1][1]
                 if abs(dv) > 1e-5:  # 0.1 s at 0.5 deg/s is 0.05 deg; at rest: noise
@@ -966,15 +1059,15 @@ class Pipeline:
         corr = float(np.dot(a, c)) + float(m.get("reference_deg", 0.0))
         return corr, float(m["sigma_deg"][key]), st
 
-    def _refit(self) -> None:
+    def _refit(self) -> tuple[dict[str, Any] | None, str]:
+        """In the lane: the correction fitted to the blocks so far (None: not yet), its note."""
         span = {s: (v[1] - v[0]) for s, v in self._span.items()}
         need = self.correction_min_span_deg
         if min(span.get(1, 0.0), span.get(-1, 0.0)) < need:
-            self._model_note = (
+            return None, (
                 f"not enough coverage yet: up {span.get(1, 0.0):.1f} deg, down "
                 f"{span.get(-1, 0.0):.1f} deg of the {need:.1f} deg needed per direction"
             )
-            return
         ref = (self._enc_stream.state().get("reference_deg") or {}).get("bearing", 0.0)
         cm, why = None, ""
         for acc in self._accs:  # the most harmonics the arc supports, up to correction_harmonics
@@ -984,19 +1077,18 @@ class Pipeline:
             except InputError as exc:
                 why = why or str(exc)
         if cm is None:
-            self._model_note = f"fit refused: {why}"
-            return
+            return None, f"fit refused: {why}"
         r = cm.residual_rms_deg
         lo = max(self._span[1][0], self._span[-1][0])
         hi = min(self._span[1][1], self._span[-1][1])
-        self._model = {
+        model = {
             "harmonics": cm.harmonics,
             "coefficients_deg": {k: list(v) for k, v in cm.coefficients_deg.items()},
             "sigma_deg": {"up": r["harmonic_up"], "down": r["harmonic_down"]},
             "range_deg": [lo, hi],
             "reference_deg": float(ref),
         }
-        self._model_note = f"fitted ({cm.harmonics} harmonics)"
+        return model, f"fitted ({cm.harmonics} harmonics)"
 
     def _pitch_at(self, t_s: float) -> tuple[float, str]:
         if self._el_recent:

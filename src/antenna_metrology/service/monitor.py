@@ -153,6 +153,10 @@ class MonitorSummary(Result):
         ``duration``, ``signal``, ``sources`` (a replay ended) or ``error: ...``.
     archived : dict of str -> int
         Rows moved from the store into the archive per stream (hourly roll-over).
+    rollover_s : float
+        Wall time the roll-overs of the run took (s; 0: none ran).
+    rollover_latency_p50_ms, rollover_latency_p99_ms : float or None
+        The latency of the batches published while a roll-over ran (None: none did).
     snapshot : dict
         The last published snapshot.
     """
@@ -168,6 +172,9 @@ class MonitorSummary(Result):
     latency_p99_ms: float | None
     stopped_by: str
     archived: dict[str, int] = field(default_factory=dict)
+    rollover_s: float = 0.0
+    rollover_latency_p50_ms: float | None = None
+    rollover_latency_p99_ms: float | None = None
     snapshot: dict[str, Any] = field(default_factory=dict)
 
 
@@ -211,6 +218,8 @@ class Monitor:
         self.archive = None if archive is None else Path(archive)
         self.sinks = list(sinks)
         self.latency = LatencyHistogram()
+        self.latency_rollover = LatencyHistogram()  # the batches published during a roll-over
+        self.rollover_s = 0.0
         self.readings: Counter[str] = Counter()
         self.outputs: Counter[str] = Counter()
         self.batches = 0
@@ -280,6 +289,11 @@ class Monitor:
         if self.archive is not None:  # hours finished before a restart
             self._roll(math.floor(time.time() / 3600.0) * 3600.0)
         deadline = None if self.duration_s is None else self.started_s + self.duration_s
+        # the drains on a fixed cadence, every batch_s from the last one (not batch_s after
+        # the last batch was published: that made each batch carry batch_s plus the time
+        # the previous one took, and the larger batch took longer again); a batch that
+        # took longer than batch_s is followed by the next drain at once
+        next_drain = time.monotonic()
         try:
             while True:
                 flat_out = any(
@@ -289,10 +303,15 @@ class Monitor:
                 if flat_out:  # a replay without a clock: the next batch at once
                     await asyncio.sleep(0)
                 else:
-                    try:
-                        await asyncio.wait_for(self._stop.wait(), self.batch_s)
-                    except TimeoutError:
-                        pass
+                    next_drain = max(next_drain + self.batch_s, time.monotonic())
+                    wait = next_drain - time.monotonic()
+                    if wait > 0:
+                        try:
+                            await asyncio.wait_for(self._stop.wait(), wait)
+                        except TimeoutError:
+                            pass
+                    else:
+                        await asyncio.sleep(0)
                 done = self._stop.is_set() or (deadline is not None and time.time() >= deadline)
                 if not done and all(getattr(s, "finished", False) for s in self.sources):
                     self._stopped_by, done = "sources", True
@@ -390,8 +409,11 @@ class Monitor:
         for s, a in zip(self.sources, arrivals, strict=True):
             s.confirm(a, True)
         now = time.time()
+        rolling = self._roller is not None and self._roller.is_alive()
         for cols in merged.values():
             self.latency.add(now - cols["arrived_s"])
+            if rolling:
+                self.latency_rollover.add(now - cols["arrived_s"])
         self.snapshot = step.snapshot
         for sink in self.sinks:
             try:
@@ -475,9 +497,14 @@ class Monitor:
     # ------------------------------------------------------------------ checkpoints
 
     def _checkpoint_now(self, now: float) -> bool:
-        if self.checkpoint_s <= 0:
+        if self.checkpoint_s <= 0 or self._ck_due:
             return True
-        return self._ck_due or now - self._ck_wall >= self.checkpoint_s
+        if now - self._ck_wall < self.checkpoint_s:
+            return False
+        # a pipeline analysing beside the batches (the encoder lane) would make the
+        # checkpoint wait for it: the next batch's then (the replay log covers the gap)
+        busy = getattr(self.pipeline, "busy", None)
+        return not (callable(busy) and busy())
 
     def _log_entry(self, checkpoint: bool) -> Callable[[dict[str, int]], dict[str, Any]]:
         """The replay log's new value, computed inside the batch's transaction from the
@@ -571,6 +598,7 @@ class Monitor:
             return  # the last one is still at it; the next hour change takes the rest
 
         def work() -> None:
+            t0 = time.perf_counter()
             try:
                 store = Store(self.store.path, self.store.streams)
                 try:
@@ -580,6 +608,8 @@ class Monitor:
                 self._rolled.update(moved)
             except Exception:  # logged: the rows stay in the store, the next roll takes them
                 log.exception("roll-over into %s failed", self.archive)
+            finally:
+                self.rollover_s += time.perf_counter() - t0
 
         self._roller = threading.Thread(target=work, name="antmet-roll-over", daemon=True)
         self._roller.start()
@@ -631,5 +661,8 @@ class Monitor:
             latency_p99_ms=self.latency.quantile_ms(0.99),
             stopped_by=self._stopped_by,
             archived=dict(self._rolled),
+            rollover_s=self.rollover_s,
+            rollover_latency_p50_ms=self.latency_rollover.quantile_ms(0.5),
+            rollover_latency_p99_ms=self.latency_rollover.quantile_ms(0.99),
             snapshot=self.snapshot,
         )
