@@ -156,6 +156,53 @@ def _screen_segments(
     return out, final
 
 
+def name_codes(names: np.ndarray, lut: Mapping[str, int], memo: dict) -> np.ndarray:
+    """The codes of ``names`` in ``lut`` (-1 for a name not in it), fast for rows in a
+    repeating order.
+
+    A batch of rows, one per sensor and sample in a fixed sensor order (the twin, a
+    replayed file, a DAQ), is checked against the order learnt from an earlier batch
+    (``memo``) with one vectorised comparison instead of a dictionary look-up per row
+    (1 us a row); any other batch is looked up row by row and its order learnt. The
+    codes are the same either way.
+
+    Parameters
+    ----------
+    names : ndarray of object, shape (n,)
+    lut : mapping of str -> int
+        Code per name.
+    memo : dict
+        Kept by the caller between calls (empty at first).
+
+    Returns
+    -------
+    ndarray of int64, shape (n,)
+    """
+    n = names.size
+    pat = memo.get("pattern")
+    if pat is not None and n:
+        k = memo["index"].get(names[0])
+        if k is not None:
+            g = pat.size
+            rp, rc = np.roll(pat, -k), np.roll(memo["codes"], -k)
+            full = n // g
+            rem = n - full * g
+            if bool((names[: full * g].reshape(full, g) == rp).all()) and bool(
+                (names[full * g :] == rp[:rem]).all()
+            ):
+                return np.concatenate([np.tile(rc, full), rc[:rem]])
+    codes = np.fromiter((lut.get(s, -1) for s in names.tolist()), np.int64, n)
+    if n:
+        again = np.flatnonzero(codes[1:] == codes[0])
+        g = int(again[0]) + 1 if again.size else n
+        first = codes[:g]
+        if first.min() >= 0 and np.unique(first).size == g:
+            memo["pattern"] = names[:g].copy()
+            memo["codes"] = first.copy()
+            memo["index"] = {v: i for i, v in enumerate(names[:g].tolist())}
+    return codes
+
+
 class _Channel:
     """One grating's buffer: samples from ``start`` on, time order."""
 
@@ -216,6 +263,7 @@ class StrainStream:
         self.names = tuple(c.name for c in self._strain) + tuple(c.name for c in self._fbg_t)
         self._names_obj = np.array(self.names, dtype=object)
         self._code = {n: i for i, n in enumerate(self.names)}
+        self._code_memo: dict = {}  # name_codes' learnt row order
         self._n_strain = len(self._strain)
         self._h = max(1, sensors.window_samples // 2)
         self._pre_notes: list[str] = []
@@ -313,9 +361,8 @@ class StrainStream:
                 )
         names = names.astype(object)
         lut = self._code
-        try:
-            code = np.fromiter((lut[n] for n in names.tolist()), np.int16, names.size)
-        except KeyError:
+        code = name_codes(names, lut, self._code_memo)
+        if code.size and code.min() < 0:
             known = set(lut)
             unknown = sorted(set(names.tolist()) - known - self._thermo)
             if unknown:
@@ -327,7 +374,7 @@ class StrainStream:
                 f"{self.source}: {therm[0]} is a thermometer; its readings belong in "
                 "the temperatures table"
             ) from None
-        return self._process(t.astype(float), code, lam.astype(float), eof=False)
+        return self._process(t.astype(float), code.astype(np.int16), lam.astype(float), eof=False)
 
     def process_wide(self, t_s: ArrayLike, wavelength_nm: ArrayLike, names: tuple[str, ...]):
         """Take one batch of wide rows (one column per grating); return the final rows.

@@ -366,6 +366,8 @@ class Pipeline:
         )
         self._gratings = tuple(self._strain.names)
         self._gidx = {n: i for i, n in enumerate(self._gratings)}
+        self._gidx_memo: dict = {}  # name_codes' learnt row orders (wavelengths, strains)
+        self._gidx_memo_res: dict = {}
         self._snames = tuple(self.platform_model.sensor_names)
         self._scol = np.array([self._gidx[n] for n in self._snames], dtype=np.int64)
         legs = {s.name: s.leg for s in sec.sensors}
@@ -1116,6 +1118,8 @@ class Pipeline:
         return self._noise_cache[n]
 
     def _step_fbg(self, cols, out, events) -> None:
+        from ..fbg.stream import name_codes
+
         if cols is None or not len(cols.get("t_s", ())):
             self._close_windows(out, events, final_t=None)
             return
@@ -1123,7 +1127,7 @@ class Pipeline:
         sensor = np.asarray(cols["sensor"], dtype=object)
         lam = np.asarray(cols["wavelength_nm"], dtype=float)
         g = len(self._gratings)
-        code = np.fromiter((self._gidx.get(s, -1) for s in sensor.tolist()), np.int64, sensor.size)
+        code = name_codes(sensor, self._gidx, self._gidx_memo)
         keep = code >= 0
         w = self.fbg_window_s
         # raw wavelength extremes per window and grating (the stuck test)
@@ -1189,11 +1193,13 @@ class Pipeline:
         return acc
 
     def _add_strains(self, res: Any) -> None:
+        from ..fbg.stream import name_codes
+
         if res is None or len(res.t_s) == 0:
             return
         g = len(self._gratings)
         w = self.fbg_window_s
-        code = np.fromiter((self._gidx[s] for s in res.sensor.tolist()), np.int64, res.sensor.size)
+        code = name_codes(np.asarray(res.sensor, dtype=object), self._gidx, self._gidx_memo_res)
         st = np.asarray(res.status, dtype=object)
         usable = (st == "ok") | (st == "step")
         wi = _window_index(np.asarray(res.t_s), w)
