@@ -294,6 +294,7 @@ class Monitor:
         # the previous one took, and the larger batch took longer again); a batch that
         # took longer than batch_s is followed by the next drain at once
         next_drain = time.monotonic()
+        prefetched: list[Arrival] | None = None
         try:
             while True:
                 flat_out = any(
@@ -316,10 +317,24 @@ class Monitor:
                 if not done and all(getattr(s, "finished", False) for s in self.sources):
                     self._stopped_by, done = "sources", True
                 await self._run_commands(loop)
-                arrivals = [s.drain_batch() for s in self.sources]
+                if prefetched is not None:
+                    arrivals, prefetched = prefetched, None
+                else:
+                    arrivals = [s.drain_batch() for s in self.sources]
                 if done:
                     self._ck_due = True  # the last batch: everything checkpointed
-                await self._batch(loop, arrivals)
+                if flat_out and not done:
+                    # a replay flat out: its next rows are read while this batch is
+                    # processed (the batch has taken the sources' states first)
+                    task = asyncio.ensure_future(self._batch(loop, arrivals))
+                    await asyncio.sleep(0)
+                    try:
+                        if not task.done():
+                            prefetched = [s.drain_batch() for s in self.sources]
+                    finally:
+                        await task
+                else:
+                    await self._batch(loop, arrivals)
                 if done:
                     break
         except InputError as exc:  # bad input in a source (a replayed file): one line, exit 2
