@@ -232,3 +232,75 @@ def test_an_idle_monitor_keeps_publishing_its_snapshot(tmp_path):
     assert snap is not None and snap["idle"] is True
     assert snap["t_s"] > t0 + 1.5  # republished during the run, not only at its start
     assert snap["health"]["batches"] == 0
+
+
+def test_a_restart_resumes_the_encoder_block_and_the_correction_fit(cfg, tmp_path):
+    # the correction's accumulators (state entry pipeline_encoders, stored when a block
+    # changed them) and the block being filled (re-read from the store at recovery:
+    # the last n encoder rows before the checkpoint) are resumed, so a restart gives
+    # the elevation rows of the uninterrupted run bit for bit, the correction refit
+    # from every block; without either it does not (the test can fail)
+    from antenna_metrology.pipeline.chains import ENCODER_STATE_KEY
+
+    enc_only = cfg.model_copy(update={"fbg": None, "psd": None, "hexapod": None})
+    now = [T0]
+    twin = TwinSource.from_config(
+        enc_only, clock=lambda: now[0], elevation_limits_deg=(60.0, 90.0), speed_deg_s=3.0,
+        pause_s=1.0,
+    )  # fmt: skip
+    asyncio.run(twin.start())
+    drains = []
+    for _ in range(round(27.0 / 0.02)):
+        now[0] += 0.02
+        drains.append(_merged(twin.drain_batch()))
+    kw = {"encoder_block_s": 5.0, "correction_min_span_deg": 25.0, "checkpoint_s": 1e9}
+
+    def rows(steps):
+        el = [s.outputs["elevation"] for s in steps if "elevation" in s.outputs]
+        return {c: np.concatenate([r[c] for r in el]) for c in el[0]}
+
+    pipe = Pipeline.from_config(enc_only, **kw)
+    store = Store(tmp_path / "m.db", {**INPUT_STREAMS, **pipe.output_streams})
+    mon = Monitor(pipe, [], store)
+    cut, kill = 600, 700  # a checkpoint at 12 s of data (blocks committed, one filling)
+    for k in range(kill):
+        if k == cut:
+            mon._ck_due = True
+        mon._process(drains[k], None, {})
+    assert mon.checkpoints == 2
+    stored = store.state()
+    doc = json.loads(stored["pipeline"])["encoders"]
+    assert doc["buffer"]["n"] > 1000  # the block being filled: in the store, not the state
+    assert len(json.loads(stored[ENCODER_STATE_KEY])) == 3  # one per harmonic count tried
+    later = [pipe.step(d, truth=None) for d in drains[kill:]]
+    want = rows(later)
+    assert (want["status"] == "ok").any()  # the correction fitted after the restart
+
+    # the store as the kill left it, for the counter-checks below (a recovery writes)
+    import sqlite3
+
+    with sqlite3.connect(tmp_path / "m.db") as src, sqlite3.connect(tmp_path / "k.db") as dst:
+        src.backup(dst)
+    # the restart: from the store, recovered (the 99 logged batches fed again)
+    pipe2 = Pipeline.from_config(enc_only, state=stored, **kw)
+    assert pipe2.stored_inputs_needed()["encoders"]["n"] == doc["buffer"]["n"]
+    assert Monitor(pipe2, [], store).recover() == kill - cut - 1
+    got = rows([pipe2.step(d, truth=None) for d in drains[kill:]])
+    for c in want:
+        np.testing.assert_array_equal(got[c], want[c], err_msg=c)
+
+    # without the accumulators, or without the block's rows, the rows differ
+    for drop in ("accumulators", "block"):
+        st = dict(stored)
+        if drop == "accumulators":
+            del st[ENCODER_STATE_KEY]  # refit from the blocks after the restart only
+        pipe3 = Pipeline.from_config(enc_only, state=st, **kw)
+        if drop == "accumulators":  # the block re-read, as above
+            killed = Store(tmp_path / "k.db", {**INPUT_STREAMS, **pipe.output_streams})
+            assert Monitor(pipe3, [], killed).recover() == kill - cut - 1
+            assert pipe3.stored_inputs_needed() == {}  # given back
+        else:  # the logged batches fed without re-reading the block: it is lost
+            for d in drains[cut + 1 : kill]:
+                pipe3.step_stored(d)
+        bad = rows([pipe3.step(d, truth=None) for d in drains[kill:]])
+        assert not np.array_equal(bad["correction_deg"], want["correction_deg"], equal_nan=True)

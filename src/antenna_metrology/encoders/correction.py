@@ -489,6 +489,29 @@ def _tsqr(r: NDArray | None, block: NDArray) -> NDArray:
     return np.linalg.qr(stacked, mode="r")
 
 
+def _enc(a: NDArray | None) -> dict[str, Any] | None:
+    """An array as exact JSON: dtype, shape and its bytes, compressed, in base64 (the
+    degree bins are mostly zeros)."""
+    if a is None:
+        return None
+    import base64
+    import zlib
+
+    a = np.ascontiguousarray(a)
+    raw = base64.b64encode(zlib.compress(a.tobytes(), 1)).decode()
+    return {"dtype": a.dtype.str, "shape": list(a.shape), "z64": raw}
+
+
+def _dec(d: dict[str, Any] | None) -> NDArray | None:
+    if d is None:
+        return None
+    import base64
+    import zlib
+
+    raw = zlib.decompress(base64.b64decode(d["z64"]))
+    return np.frombuffer(raw, dtype=np.dtype(d["dtype"])).reshape(d["shape"]).copy()
+
+
 #: offset of the integer-degree bins of :class:`CorrectionAccumulator` (el in +-1000 deg)
 _BIN0 = 1024
 
@@ -587,6 +610,74 @@ class CorrectionAccumulator:
         starts, ends = [0, *cuts.tolist()], [*cuts.tolist(), seg.size]
         for a, b in zip(starts, ends, strict=True):
             self._extend_run(el[a:b], e[a:b], int(seg[a]))
+
+    def state(self) -> dict[str, Any]:
+        """Everything added so far, JSON-serialisable and exact (arrays as base64 bytes).
+
+        Its size is fixed but for the motion run still open (its samples: two floats
+        each) and the TPOINT blocks (four per ended run).
+
+        Returns
+        -------
+        dict
+            For :meth:`from_state`.
+        """
+        return {
+            "version": 1,
+            "error": self.error,
+            "harmonics": self.harmonics,
+            "r": {str(k): _enc(v) for k, v in self._r.items()},
+            "n": {str(k): int(v) for k, v in self._n.items()},
+            "bins": {str(k): _enc(v) for k, v in self._bins.items()},
+            "ints": {str(k): _enc(v) for k, v in self._ints.items()},
+            "r1": _enc(self._r1),
+            "ata": _enc(self._ata),
+            "ate": _enc(self._ate),
+            "se": self._se,
+            "se2": self._se2,
+            "blocks": [[_enc(m), _enc(v)] for m, v in self._blocks],
+            "run": [[_enc(el), _enc(e)] for el, e in self._run],
+            "run_sign": self._run_sign,
+            "lo": None if not np.isfinite(self._lo) else self._lo,
+            "hi": None if not np.isfinite(self._hi) else self._hi,
+        }
+
+    @classmethod
+    def from_state(cls, st: dict[str, Any]) -> CorrectionAccumulator:
+        """The accumulator of :meth:`state`: adding more gives what the first would give.
+
+        Parameters
+        ----------
+        st : dict
+            From :meth:`state`.
+
+        Returns
+        -------
+        CorrectionAccumulator
+
+        Raises
+        ------
+        InputError
+            A state of another version.
+        """
+        if st.get("version") != 1:
+            raise InputError(
+                f"CorrectionAccumulator state: version {st.get('version')!r}, expected 1"
+            )
+        acc = cls(str(st["error"]), int(st["harmonics"]))
+        acc._r = {int(k): _dec(v) for k, v in st["r"].items()}
+        acc._n = {int(k): int(v) for k, v in st["n"].items()}
+        acc._bins = {int(k): _dec(v) for k, v in st["bins"].items()}
+        acc._ints = {int(k): _dec(v) for k, v in st["ints"].items()}
+        acc._r1 = _dec(st["r1"])
+        acc._ata, acc._ate = _dec(st["ata"]), _dec(st["ate"])
+        acc._se, acc._se2 = float(st["se"]), float(st["se2"])
+        acc._blocks = [(_dec(m), _dec(v)) for m, v in st["blocks"]]
+        acc._run = [(_dec(el), _dec(e)) for el, e in st["run"]]
+        acc._run_sign = int(st["run_sign"])
+        acc._lo = np.inf if st["lo"] is None else float(st["lo"])
+        acc._hi = -np.inf if st["hi"] is None else float(st["hi"])
+        return acc
 
     def _extend_run(self, el: NDArray, e: NDArray, sgn: int) -> None:
         if self._run and sgn != self._run_sign:

@@ -346,6 +346,22 @@ class EncoderStream:
             "excluded": dict(self._excluded),
         }
 
+    def buffered(self) -> tuple[int, float | None]:
+        """The samples fed but not yet committed (those :meth:`state` leaves out).
+
+        A processor resumed from :meth:`state` and fed these samples again (the last
+        ``n`` fed, the first at ``t_s``), then the stream on, gives what this one gives.
+
+        Returns
+        -------
+        n : int
+        t_s : float or None
+            Time of the first of them (None when ``n`` is 0).
+        """
+        if not self._buffered:
+            return 0, None
+        return self._buffered, float(self._parts[0]["t_s"][0])
+
     # ------------------------------------------------------------------ blocks
 
     def _buffer(self) -> dict[str, np.ndarray]:

@@ -71,6 +71,8 @@ TRUTH_RATE_HZ = 10.0
 STATE_VERSION = 1
 #: the key of the pipeline's state in the monitor's stored state
 STATE_KEY = "pipeline"
+#: the state entry of the encoder correction's accumulators (stored when they change)
+ENCODER_STATE_KEY = "pipeline_encoders"
 
 _SIGMA = tuple(n.replace("_mm", "_sigma_mm").replace("_deg", "_sigma_deg") for n in POSE_FIELDS)
 _NAN6 = [math.nan] * 6
@@ -271,7 +273,9 @@ class Pipeline:
         self._build_psd(cfg, st.get("psd"))
         self._build_fbg(cfg, st.get("fbg"))
         self._build_hexapod(cfg, st.get("hexapod"), enabled, dead_band_mm, rate_mm_s)
-        self._build_encoders(cfg, st.get("encoders"), correction_min_span_deg)
+        self._build_encoders(
+            cfg, st.get("encoders"), correction_min_span_deg, (state or {}).get(ENCODER_STATE_KEY)
+        )
 
     @classmethod
     def from_config(
@@ -457,8 +461,11 @@ class Pipeline:
         self._hooked = bool(st.get("hooked", False))
         self._fbg_jac_for: np.ndarray | None = None
 
-    def _build_encoders(self, cfg: Any, st: dict[str, Any] | None, span: float | None) -> None:
+    def _build_encoders(
+        self, cfg: Any, st: dict[str, Any] | None, span: float | None, acc_doc: Any = None
+    ) -> None:
         self.encoders = None
+        self._enc_restore: dict[str, Any] | None = None
         self._el_recent = deque(maxlen=200)  # no encoders: the FBG pitch is the static one
         if cfg.encoders is None:
             return
@@ -470,14 +477,20 @@ class Pipeline:
         lo, hi = es.elevation_range_deg
         self.correction_min_span_deg = 0.8 * (hi - lo) if span is None else float(span)
         stream_state = st.get("stream")
-        if stream_state is not None:
-            # the samples buffered but not committed before a restart are not in the
-            # state (EncoderStream's own rule): continue at the next sample received
-            stream_state = dict(stream_state)
-            stream_state["start_counts"] = None
-            stream_state["next_sample"] = stream_state["output_start"] = int(st.get("samples", 0))
-            stream_state["columns"] = None
+        buf = st.get("buffer") or {}
+        if stream_state is not None and int(buf.get("n", 0)) > 0:
+            # the samples of the block being filled are not in the state (EncoderStream's
+            # own rule): the monitor gives them back from its store (restore_inputs);
+            # until it does, and if it cannot, continue at the next sample received
+            self._enc_restore = {"n": int(buf["n"]), "t_s": buf["t_s"], "state": stream_state}
+            stream_state = self._reset_stream_state(stream_state, int(st.get("samples", 0)))
         self._accs = [CorrectionAccumulator("bearing", k) for k in range(self.harmonics, 0, -1)]
+        self._acc_dirty = True  # the accumulators in the next state()
+        if acc_doc is not None and stream_state is not None:
+            docs = json.loads(acc_doc) if isinstance(acc_doc, str) else acc_doc
+            if len(docs) == len(self._accs):
+                self._accs = [CorrectionAccumulator.from_state(d) for d in docs]
+                self._acc_dirty = False
         self._span = {int(k): v for k, v in (st.get("span") or {}).items()}
         self._enc_stream = EncoderStream(
             es,
@@ -501,6 +514,70 @@ class Pipeline:
         self._enc_pending: list[dict[str, Any]] = [dict(u) for u in st.get("pending", [])]
         self._enc_jobs: deque = deque()  # (first t_s of the chunk, future), in order
         self._enc_pool: Any = None
+
+    @staticmethod
+    def _reset_stream_state(stream_state: dict[str, Any], samples: int) -> dict[str, Any]:
+        """The stream's state without its buffered samples: it continues at the next one."""
+        stream_state = dict(stream_state)
+        stream_state["start_counts"] = None
+        stream_state["next_sample"] = stream_state["output_start"] = samples
+        stream_state["columns"] = None
+        return stream_state
+
+    def stored_inputs_needed(self) -> dict[str, dict[str, Any]]:
+        """The readings fed before the state was taken that the state leaves out.
+
+        The encoder stream's block being filled: the last ``n`` encoder rows fed before
+        the checkpoint, the first at ``t_s``. The monitor reads them from its store and
+        gives them to :meth:`restore_inputs` before anything else.
+
+        Returns
+        -------
+        dict of stream -> {"n": int, "t_s": float}
+            Empty when nothing is missing.
+        """
+        if self._enc_restore is None:
+            return {}
+        return {"encoders": {"n": self._enc_restore["n"], "t_s": self._enc_restore["t_s"]}}
+
+    def restore_inputs(self, stream: str, cols: dict[str, np.ndarray] | None) -> bool:
+        """The rows asked for by :meth:`stored_inputs_needed` (None: not to be had).
+
+        Parameters
+        ----------
+        stream : str
+        cols : dict of column -> ndarray, optional
+            The rows as stored, in the order they were fed.
+
+        Returns
+        -------
+        bool
+            True when the state was completed (rows the count and first time asked for);
+            else the stream continues at the next sample received, as without them.
+        """
+        want = self._enc_restore
+        if stream != "encoders" or want is None:
+            return False
+        self._enc_restore = None
+        t = None if cols is None else np.asarray(cols.get("t_s", ()), dtype=float)
+        if t is None or t.size != want["n"] or float(t[0]) != want["t_s"]:
+            return False
+        from ..encoders import EncoderStream
+
+        stream_state = dict(want["state"])
+        order = list(stream_state.get("columns") or [])
+        if not order or any(k not in cols for k in order):
+            return False
+        chunk = {k: t if k == "t_s" else np.asarray(cols[k]) for k in order}
+        self._enc_stream = EncoderStream(
+            self.encoders,
+            source="encoders",
+            block_s=self.encoder_block_s,
+            state=stream_state,
+            on_commit=self._feed_correction,
+        )
+        self._enc_stream.process(chunk)
+        return True
 
     # ------------------------------------------------------------------ interface
 
@@ -608,6 +685,8 @@ class Pipeline:
                 self._accs = [
                     CorrectionAccumulator("bearing", k) for k in range(self.harmonics, 0, -1)
                 ]
+                self._acc_dirty = True
+                self._enc_restore = None
                 self._span = {}
                 done.append("encoder reference (the next rest) and the correction fit")
             return {"ok": True, "reset": done}
@@ -735,9 +814,17 @@ class Pipeline:
                 "force_base": self._force_base.tolist(),
                 "hooked": self._hooked,
             }
+        extra: dict[str, str] = {}
         if self.encoders is not None:
             self._enc_drain()  # the lane's objects at rest (the monitor defers when busy)
+            if self._enc_restore is not None:  # never given back: as restarted without
+                self.restore_inputs("encoders", None)
+            n_buf, t_buf = self._enc_stream.buffered()
+            if self._acc_dirty:  # tens of kB: only when a block changed them
+                extra[ENCODER_STATE_KEY] = json.dumps([a.state() for a in self._accs])
+                self._acc_dirty = False
             st["encoders"] = {
+                "buffer": {"n": n_buf, "t_s": t_buf},
                 "pending": self._enc_pending,
                 "stream": self._enc_stream.state(),
                 "samples": self._enc_samples,
@@ -750,7 +837,7 @@ class Pipeline:
                 "model_note": self._model_note,
                 "span": {str(k): v for k, v in self._span.items()},
             }
-        return {STATE_KEY: json.dumps(st, default=_json_default, separators=(",", ":"))}
+        return {STATE_KEY: json.dumps(st, default=_json_default, separators=(",", ":")), **extra}
 
     # ------------------------------------------------------------------ the step
 
@@ -879,6 +966,7 @@ class Pipeline:
 
     def _feed_correction(self, el: np.ndarray, errors: dict[str, np.ndarray], seg: np.ndarray):
         self._enc_committed = True
+        self._acc_dirty = True
         e = errors.get("bearing")
         if e is None:
             return
@@ -892,6 +980,7 @@ class Pipeline:
 
     def _step_encoders(self, cols, out, events) -> None:
         es = self.encoders
+        self._enc_restore = None  # not given back before the first batch: continue without
         if cols is None or not len(cols.get("t_s", ())):
             return
         t = np.asarray(cols["t_s"], dtype=float)

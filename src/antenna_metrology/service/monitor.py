@@ -574,6 +574,19 @@ class Monitor:
             batches = []
         again = getattr(self.pipeline, "step_stored", None)
         cur = {k: int(v) for k, v in marks.items()}
+        # the rows fed before the checkpoint that its state leaves out (the encoder
+        # stream's block being filled): the last n of each stream up to its mark
+        need = getattr(self.pipeline, "stored_inputs_needed", None)
+        for stream, want in (need() if callable(need) else {}).items():
+            last = cur.get(stream)
+            cols = None
+            if last is not None:
+                try:
+                    cols = self.store.read_rowids(stream, last - int(want["n"]), last)
+                except Exception:  # rolled into the archive, a damaged row: continue without
+                    log.exception("could not re-read the %s rows before the checkpoint", stream)
+            if not self.pipeline.restore_inputs(stream, cols):
+                log.warning("the %s rows before the checkpoint could not be re-read", stream)
         n = 0
         try:
             for b in batches:
