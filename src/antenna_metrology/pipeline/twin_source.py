@@ -906,7 +906,6 @@ class TwinSource:
             self._seq[stream] = s0 + n - 1
             cols["source"] = np.full(n, "twin", dtype=object)
             cols["seq"] = np.arange(s0, s0 + n, dtype=np.int64)
-            cols["arrived_s"] = np.full(n, now)
             readings[stream] = cols
         truth: dict[str, dict[str, np.ndarray]] = {}
         if "truth" in spans:
@@ -916,6 +915,11 @@ class TwinSource:
             truth["faults"] = events
         self.faults = [f for f in self.faults if f.end_s > now]
         self._drained = self._state_now()
+        # the readings arrive when the drain hands them over: the twin's own simulation
+        # (it stands for the sensors and their DAQ) is not the monitor's latency
+        handed = float(self.clock())
+        for cols in readings.values():
+            cols["arrived_s"] = np.full(len(cols["t_s"]), handed)
         return Arrival(readings, token=None, truth=truth or None)
 
     def confirm(self, arrival: Arrival, ok: bool, reason: str = "store failed") -> None:
