@@ -81,6 +81,14 @@ class BadBatch(InputError):
 class LatencyHistogram:
     """Arrival-to-publication latencies in 0.1 ms bins up to 10 s: O(1) memory.
 
+    What the monitor counts, once per reading: the wall time from the reading's
+    ``arrived_s`` (a TCP line: read from its socket; a twin or replayed row: handed
+    over by its source's drain) to the commit of the batch holding it and the
+    confirmation to its source (a TCP client's ``ack``), just before the snapshot
+    goes to the sinks. Not counted: the wait of a sample for its drain (up to one
+    batch period with the twin) and the time an output takes to be derived from it
+    (an FBG window is solved 0.2-0.4 s after its first sample).
+
     Parameters
     ----------
     width_ms : float
