@@ -96,6 +96,13 @@ def _jacobian(fun: Any, x0: np.ndarray, h: float = 1e-4) -> np.ndarray:
     return ((up - down) / (2 * h)).T
 
 
+def _value_and_jacobian(fun: Any, x0: np.ndarray, h: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
+    """fun(x0) and :func:`_jacobian` at x0 from one call of ``fun`` on 13 rows."""
+    steps = np.eye(6) * h
+    v = fun(np.concatenate([x0[None], x0[None] + steps, x0[None] - steps]))
+    return v[0], ((v[1:7] - v[7:13]) / (2 * h)).T
+
+
 class _Stats:
     """Running comparison of estimates with the twin's truth, per component."""
 
@@ -1685,8 +1692,7 @@ class Pipeline:
                 return command_from_measured_subreflector(self.hexapod, self._f2a0, s2a, cur)
 
             x = np.asarray(fp.pose, dtype=float)
-            target = fun(x[None])[0]
-            j = _jacobian(fun, x)
+            target, j = _value_and_jacobian(fun, x)
             cov = j @ fp.covariance @ j.T
         elif trusted and src == "fbg" and f is not None and f["pose"] is not None:
 
@@ -1694,8 +1700,7 @@ class Pipeline:
                 return compensation_command(self.hexapod, self._f2a0, q)
 
             q = np.asarray(f["pose"], dtype=float)
-            target = fun(q[None])[0]
-            j = _jacobian(fun, q)
+            target, j = _value_and_jacobian(fun, q)
             cov = j @ np.asarray(f["cov"]) @ j.T
         step = self.commander.update(t, target, cov, ok=target is not None)
         cstat = {"hold": "degraded", "out-of-range": "fault"}.get(step.status, "ok")
