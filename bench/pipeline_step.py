@@ -6,7 +6,8 @@ own ``Monitor._process`` (the pipeline's step, its checkpoint rule, the snapshot
 store's transaction with the background WAL checkpoints): CPU time of this thread
 (``time.thread_time``, so other jobs on the machine inflate it less than wall time) per
 part, per simulated second and per batch (p50, p99, worst), the step's own parts, and
-the batches above 10 ms.
+the batches above 10 ms. The encoder lane's CPU (the block analysis, in its own
+thread) is given apart (``encoder_lane``), not in the batches' times.
 
     PYTHONPATH=src python bench/pipeline_step.py [SECONDS]
 """
@@ -27,7 +28,7 @@ from antenna_metrology.pipeline.twin_source import TwinSource
 from antenna_metrology.service.monitor import INPUT_STREAMS, Monitor
 from antenna_metrology.service.store import Store
 
-PARTS = ("twin", "step", "state", "store")
+PARTS = ("twin", "step", "state", "store", "encoder_lane")
 STEP_PARTS = (
     "_step_encoders",
     "_step_fbg",
@@ -67,6 +68,8 @@ def main(seconds: float = 20.0, batch_s: float = 0.02) -> dict[str, float]:
     store.append = timed("store", store.append)
     for name in STEP_PARTS:
         setattr(pipe, name, timed(name, getattr(pipe, name)))
+    # the encoder block analysis runs in the lane's thread (its CPU, not the batch's)
+    pipe._enc_work = timed("encoder_lane", pipe._enc_work)
     total = []
     for _ in range(round(seconds / batch_s)):
         for v in cost.values():
@@ -77,7 +80,7 @@ def main(seconds: float = 20.0, batch_s: float = 0.02) -> dict[str, float]:
         cost["twin"][-1] = time.thread_time() - c
         merged = {s: cols for s, cols in a.readings.items() if len(cols["seq"])}
         mon._process(merged, a.truth, twin.state())
-        total.append(time.thread_time() - c)
+        total.append(time.thread_time() - c)  # this thread's: the lane's is apart
         time.sleep(batch_s / 2)  # the writer idle between batches, as live
     store.stop_checkpoints()
     t_ms = np.array(total[1:]) * 1e3  # the first batch: imports and the first checkpoint
