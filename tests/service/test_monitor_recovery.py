@@ -234,7 +234,8 @@ def test_an_idle_monitor_keeps_publishing_its_snapshot(tmp_path):
     assert snap["health"]["batches"] == 0
 
 
-def test_a_restart_resumes_the_encoder_block_and_the_correction_fit(cfg, tmp_path):
+@pytest.mark.parametrize("cut", [600, 1150])
+def test_a_restart_resumes_the_encoder_block_and_the_correction_fit(cfg, tmp_path, cut):
     # the correction's accumulators (state entry pipeline_encoders, stored when a block
     # changed them) and the block being filled (re-read from the store at recovery:
     # the last n encoder rows before the checkpoint) are resumed, so a restart gives
@@ -262,7 +263,9 @@ def test_a_restart_resumes_the_encoder_block_and_the_correction_fit(cfg, tmp_pat
     pipe = Pipeline.from_config(enc_only, **kw)
     store = Store(tmp_path / "m.db", {**INPUT_STREAMS, **pipe.output_streams})
     mon = Monitor(pipe, [], store)
-    cut, kill = 600, 700  # a checkpoint at 12 s of data (blocks committed, one filling)
+    # a checkpoint at 12 s of data (blocks committed, one filling), or at 23 s (the
+    # correction fitted since 22 s: its refits have closed the accumulators' open runs)
+    kill = cut + 100
     for k in range(kill):
         if k == cut:
             mon._ck_due = True
@@ -288,9 +291,12 @@ def test_a_restart_resumes_the_encoder_block_and_the_correction_fit(cfg, tmp_pat
     got = rows([pipe2.step(d, truth=None) for d in drains[kill:]])
     for c in want:
         np.testing.assert_array_equal(got[c], want[c], err_msg=c)
+    # and the accumulators themselves (the TPOINT blocks do not show in the rows)
+    pipe._enc_drain(), pipe2._enc_drain()
+    assert [a.state() for a in pipe2._accs] == [a.state() for a in pipe._accs]
 
     # without the accumulators, or without the block's rows, the rows differ
-    for drop in ("accumulators", "block"):
+    for drop in ("accumulators", "block") if cut == 600 else ():
         st = dict(stored)
         if drop == "accumulators":
             del st[ENCODER_STATE_KEY]  # refit from the blocks after the restart only

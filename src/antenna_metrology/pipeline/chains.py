@@ -493,6 +493,7 @@ class Pipeline:
             stream_state = self._reset_stream_state(stream_state, int(st.get("samples", 0)))
         self._accs = [CorrectionAccumulator("bearing", k) for k in range(self.harmonics, 0, -1)]
         self._acc_dirty = True  # the accumulators in the next state()
+        self._acc_text: str | None = None  # their JSON, made by the lane after a commit
         if acc_doc is not None and stream_state is not None:
             docs = json.loads(acc_doc) if isinstance(acc_doc, str) else acc_doc
             if len(docs) == len(self._accs):
@@ -693,6 +694,7 @@ class Pipeline:
                     CorrectionAccumulator("bearing", k) for k in range(self.harmonics, 0, -1)
                 ]
                 self._acc_dirty = True
+                self._acc_text = None
                 self._enc_restore = None
                 self._span = {}
                 done.append("encoder reference (the next rest) and the correction fit")
@@ -828,7 +830,8 @@ class Pipeline:
                 self.restore_inputs("encoders", None)
             n_buf, t_buf = self._enc_stream.buffered()
             if self._acc_dirty:  # tens of kB: only when a block changed them
-                extra[ENCODER_STATE_KEY] = json.dumps([a.state() for a in self._accs])
+                text = self._acc_text or json.dumps([a.state() for a in self._accs])
+                extra[ENCODER_STATE_KEY] = self._acc_text = text
                 self._acc_dirty = False
             st["encoders"] = {
                 "buffer": {"n": n_buf, "t_s": t_buf},
@@ -974,6 +977,7 @@ class Pipeline:
     def _feed_correction(self, el: np.ndarray, errors: dict[str, np.ndarray], seg: np.ndarray):
         self._enc_committed = True
         self._acc_dirty = True
+        self._acc_text = None
         e = errors.get("bearing")
         if e is None:
             return
@@ -1078,6 +1082,10 @@ class Pipeline:
         }
         if self._enc_committed:
             model, note = self._refit()
+            # the accumulators' JSON for the next checkpoint, made here (the open run's
+            # samples: up to 2.7 MB to compress), not in a batch; after the refit, which
+            # closes their open run (CorrectionAccumulator.result)
+            self._acc_text = json.dumps([a.state() for a in self._accs])
             upd["note"] = note
             if model is not None:
                 upd["model"] = model
