@@ -103,6 +103,7 @@ def soak(config: Path, minutes: float, work: Path) -> dict:
         "rss_mb_late": sum(last) / len(last),
         "rss_growth_pct": 100 * (sum(last) / len(last) / (sum(first) / len(first)) - 1),
         "rss_peak_mb": max(r for _, r in samples),
+        "rss_timeline_mb": [(round(t), round(r)) for t, r in samples[::30]],
         "load1_min": min(loads),
         "load1_max": max(loads),
         "load1_mean": sum(loads) / len(loads),
