@@ -239,6 +239,9 @@ class EncoderStream:
         self._notes: list[str] = list(st.get("notes", []))
         self._excluded: dict[str, int] = dict(st.get("excluded", {}))
         self._finished = False
+        #: data time (s) of the last sample of the block committed last (None before
+        #: any): a time the data decide, not the chunking (set before ``on_commit``)
+        self.block_end_s: float | None = None
 
     @classmethod
     def from_config(
@@ -343,6 +346,22 @@ class EncoderStream:
             "excluded": dict(self._excluded),
         }
 
+    def buffered(self) -> tuple[int, float | None]:
+        """The samples fed but not yet committed (those :meth:`state` leaves out).
+
+        A processor resumed from :meth:`state` and fed these samples again (the last
+        ``n`` fed, the first at ``t_s``), then the stream on, gives what this one gives.
+
+        Returns
+        -------
+        n : int
+        t_s : float or None
+            Time of the first of them (None when ``n`` is 0).
+        """
+        if not self._buffered:
+            return 0, None
+        return self._buffered, float(self._parts[0]["t_s"][0])
+
     # ------------------------------------------------------------------ blocks
 
     def _buffer(self) -> dict[str, np.ndarray]:
@@ -366,6 +385,7 @@ class EncoderStream:
                     continue  # look for a pause in a longer block
                 # no complete pause: cut where the block ends (an edge there may move)
                 cut = (end - self._ctx, end - 2 * self._ctx)
+            self.block_end_s = float(cols["t_s"][end - 1])
             self._commit(an, counts, steps, cut, end, batch)
             self._size = self._block
             if whole:

@@ -71,6 +71,8 @@ TRUTH_RATE_HZ = 10.0
 STATE_VERSION = 1
 #: the key of the pipeline's state in the monitor's stored state
 STATE_KEY = "pipeline"
+#: the state entry of the encoder correction's accumulators (stored when they change)
+ENCODER_STATE_KEY = "pipeline_encoders"
 
 _SIGMA = tuple(n.replace("_mm", "_sigma_mm").replace("_deg", "_sigma_deg") for n in POSE_FIELDS)
 _NAN6 = [math.nan] * 6
@@ -92,6 +94,13 @@ def _jacobian(fun: Any, x0: np.ndarray, h: float = 1e-4) -> np.ndarray:
     up = fun(x0[None] + steps)
     down = fun(x0[None] - steps)
     return ((up - down) / (2 * h)).T
+
+
+def _value_and_jacobian(fun: Any, x0: np.ndarray, h: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
+    """fun(x0) and :func:`_jacobian` at x0 from one call of ``fun`` on 13 rows."""
+    steps = np.eye(6) * h
+    v = fun(np.concatenate([x0[None], x0[None] + steps, x0[None] - steps]))
+    return v[0], ((v[1:7] - v[7:13]) / (2 * h)).T
 
 
 class _Stats:
@@ -189,6 +198,17 @@ class Pipeline:
         Elevation assumed for the FBG gravity term without an encoder elevation (deg).
     encoder_block_s : float
         :class:`~antenna_metrology.encoders.EncoderStream` block length (s).
+    encoder_apply_delay_s : float
+        The encoder stream's block analysis and the correction refit run in a thread
+        of their own (``encoder_lane``), beside the batches; what a block gives (the
+        refitted correction, its ``encoder-issue`` events) takes effect at the data
+        time of the block's last sample plus this delay (s), for the elevation rows
+        from that time on, however the batches cut the data and however long the
+        analysis took. A batch reaching that data time before the analysis is done
+        waits for it (live: only if the analysis takes longer than the delay).
+    encoder_lane : bool
+        Run the block analysis in that thread (the monitor); False: in the batch's
+        own thread (the same outputs, bit for bit).
     correction_min_span_deg : float, optional
         The elevation correction is published once each direction's samples span
         this much (deg); default 80 % of the configured ``elevation_range_deg``.
@@ -217,6 +237,8 @@ class Pipeline:
         fusion_wait_s: float = 1.0,
         static_elevation_deg: float = 90.0,
         encoder_block_s: float = 20.0,
+        encoder_apply_delay_s: float = 1.0,
+        encoder_lane: bool = True,
         correction_min_span_deg: float | None = None,
         correction_harmonics: int = 3,
         stale_after_s: float = 1.0,
@@ -235,6 +257,8 @@ class Pipeline:
         self.fusion_wait_s = float(fusion_wait_s)
         self.static_elevation_deg = float(static_elevation_deg)
         self.encoder_block_s = float(encoder_block_s)
+        self.encoder_apply_delay_s = float(encoder_apply_delay_s)
+        self.encoder_lane = bool(encoder_lane)
         self.harmonics = int(correction_harmonics)
         self.stale_after_s = float(stale_after_s)
         raw = (state or {}).get(STATE_KEY) or {}
@@ -256,7 +280,9 @@ class Pipeline:
         self._build_psd(cfg, st.get("psd"))
         self._build_fbg(cfg, st.get("fbg"))
         self._build_hexapod(cfg, st.get("hexapod"), enabled, dead_band_mm, rate_mm_s)
-        self._build_encoders(cfg, st.get("encoders"), correction_min_span_deg)
+        self._build_encoders(
+            cfg, st.get("encoders"), correction_min_span_deg, (state or {}).get(ENCODER_STATE_KEY)
+        )
 
     @classmethod
     def from_config(
@@ -351,6 +377,8 @@ class Pipeline:
         )
         self._gratings = tuple(self._strain.names)
         self._gidx = {n: i for i, n in enumerate(self._gratings)}
+        self._gidx_memo: dict = {}  # name_codes' learnt row orders (wavelengths, strains)
+        self._gidx_memo_res: dict = {}
         self._snames = tuple(self.platform_model.sensor_names)
         self._scol = np.array([self._gidx[n] for n in self._snames], dtype=np.int64)
         legs = {s.name: s.leg for s in sec.sensors}
@@ -440,8 +468,11 @@ class Pipeline:
         self._hooked = bool(st.get("hooked", False))
         self._fbg_jac_for: np.ndarray | None = None
 
-    def _build_encoders(self, cfg: Any, st: dict[str, Any] | None, span: float | None) -> None:
+    def _build_encoders(
+        self, cfg: Any, st: dict[str, Any] | None, span: float | None, acc_doc: Any = None
+    ) -> None:
         self.encoders = None
+        self._enc_restore: dict[str, Any] | None = None
         self._el_recent = deque(maxlen=200)  # no encoders: the FBG pitch is the static one
         if cfg.encoders is None:
             return
@@ -453,14 +484,21 @@ class Pipeline:
         lo, hi = es.elevation_range_deg
         self.correction_min_span_deg = 0.8 * (hi - lo) if span is None else float(span)
         stream_state = st.get("stream")
-        if stream_state is not None:
-            # the samples buffered but not committed before a restart are not in the
-            # state (EncoderStream's own rule): continue at the next sample received
-            stream_state = dict(stream_state)
-            stream_state["start_counts"] = None
-            stream_state["next_sample"] = stream_state["output_start"] = int(st.get("samples", 0))
-            stream_state["columns"] = None
+        buf = st.get("buffer") or {}
+        if stream_state is not None and int(buf.get("n", 0)) > 0:
+            # the samples of the block being filled are not in the state (EncoderStream's
+            # own rule): the monitor gives them back from its store (restore_inputs);
+            # until it does, and if it cannot, continue at the next sample received
+            self._enc_restore = {"n": int(buf["n"]), "t_s": buf["t_s"], "state": stream_state}
+            stream_state = self._reset_stream_state(stream_state, int(st.get("samples", 0)))
         self._accs = [CorrectionAccumulator("bearing", k) for k in range(self.harmonics, 0, -1)]
+        self._acc_dirty = True  # the accumulators in the next state()
+        self._acc_text: str | None = None  # their JSON, made by the lane after a commit
+        if acc_doc is not None and stream_state is not None:
+            docs = json.loads(acc_doc) if isinstance(acc_doc, str) else acc_doc
+            if len(docs) == len(self._accs):
+                self._accs = [CorrectionAccumulator.from_state(d) for d in docs]
+                self._acc_dirty = False
         self._span = {int(k): v for k, v in (st.get("span") or {}).items()}
         self._enc_stream = EncoderStream(
             es,
@@ -480,6 +518,74 @@ class Pipeline:
         self._model: dict[str, Any] | None = st.get("model")
         self._model_note = str(st.get("model_note", "not enough coverage yet"))
         self._enc_committed = False
+        # what the lane's block analyses gave, applied at their data time t_apply
+        self._enc_pending: list[dict[str, Any]] = [dict(u) for u in st.get("pending", [])]
+        self._enc_jobs: deque = deque()  # (first t_s of the chunk, future), in order
+        self._enc_pool: Any = None
+
+    @staticmethod
+    def _reset_stream_state(stream_state: dict[str, Any], samples: int) -> dict[str, Any]:
+        """The stream's state without its buffered samples: it continues at the next one."""
+        stream_state = dict(stream_state)
+        stream_state["start_counts"] = None
+        stream_state["next_sample"] = stream_state["output_start"] = samples
+        stream_state["columns"] = None
+        return stream_state
+
+    def stored_inputs_needed(self) -> dict[str, dict[str, Any]]:
+        """The readings fed before the state was taken that the state leaves out.
+
+        The encoder stream's block being filled: the last ``n`` encoder rows fed before
+        the checkpoint, the first at ``t_s``. The monitor reads them from its store and
+        gives them to :meth:`restore_inputs` before anything else.
+
+        Returns
+        -------
+        dict of stream -> {"n": int, "t_s": float}
+            Empty when nothing is missing.
+        """
+        if self._enc_restore is None:
+            return {}
+        return {"encoders": {"n": self._enc_restore["n"], "t_s": self._enc_restore["t_s"]}}
+
+    def restore_inputs(self, stream: str, cols: dict[str, np.ndarray] | None) -> bool:
+        """The rows asked for by :meth:`stored_inputs_needed` (None: not to be had).
+
+        Parameters
+        ----------
+        stream : str
+        cols : dict of column -> ndarray, optional
+            The rows as stored, in the order they were fed.
+
+        Returns
+        -------
+        bool
+            True when the state was completed (rows the count and first time asked for);
+            else the stream continues at the next sample received, as without them.
+        """
+        want = self._enc_restore
+        if stream != "encoders" or want is None:
+            return False
+        self._enc_restore = None
+        t = None if cols is None else np.asarray(cols.get("t_s", ()), dtype=float)
+        if t is None or t.size != want["n"] or float(t[0]) != want["t_s"]:
+            return False
+        from ..encoders import EncoderStream
+
+        stream_state = dict(want["state"])
+        order = list(stream_state.get("columns") or [])
+        if not order or any(k not in cols for k in order):
+            return False
+        chunk = {k: t if k == "t_s" else np.asarray(cols[k]) for k in order}
+        self._enc_stream = EncoderStream(
+            self.encoders,
+            source="encoders",
+            block_s=self.encoder_block_s,
+            state=stream_state,
+            on_commit=self._feed_correction,
+        )
+        self._enc_stream.process(chunk)
+        return True
 
     # ------------------------------------------------------------------ interface
 
@@ -575,6 +681,7 @@ class Pipeline:
             if self.encoders is not None:
                 from ..encoders import CorrectionAccumulator, EncoderStream
 
+                self._enc_drain()  # the lane idle before its objects are replaced
                 self._enc_stream = EncoderStream(
                     self.encoders,
                     source="encoders",
@@ -586,6 +693,9 @@ class Pipeline:
                 self._accs = [
                     CorrectionAccumulator("bearing", k) for k in range(self.harmonics, 0, -1)
                 ]
+                self._acc_dirty = True
+                self._acc_text = None
+                self._enc_restore = None
                 self._span = {}
                 done.append("encoder reference (the next rest) and the correction fit")
             return {"ok": True, "reset": done}
@@ -713,8 +823,19 @@ class Pipeline:
                 "force_base": self._force_base.tolist(),
                 "hooked": self._hooked,
             }
+        extra: dict[str, str] = {}
         if self.encoders is not None:
+            self._enc_drain()  # the lane's objects at rest (the monitor defers when busy)
+            if self._enc_restore is not None:  # never given back: as restarted without
+                self.restore_inputs("encoders", None)
+            n_buf, t_buf = self._enc_stream.buffered()
+            if self._acc_dirty:  # tens of kB: only when a block changed them
+                text = self._acc_text or json.dumps([a.state() for a in self._accs])
+                extra[ENCODER_STATE_KEY] = self._acc_text = text
+                self._acc_dirty = False
             st["encoders"] = {
+                "buffer": {"n": n_buf, "t_s": t_buf},
+                "pending": self._enc_pending,
                 "stream": self._enc_stream.state(),
                 "samples": self._enc_samples,
                 "columns": self._enc_columns,
@@ -726,7 +847,7 @@ class Pipeline:
                 "model_note": self._model_note,
                 "span": {str(k): v for k, v in self._span.items()},
             }
-        return {STATE_KEY: json.dumps(st, default=_json_default, separators=(",", ":"))}
+        return {STATE_KEY: json.dumps(st, default=_json_default, separators=(",", ":")), **extra}
 
     # ------------------------------------------------------------------ the step
 
@@ -855,6 +976,8 @@ class Pipeline:
 
     def _feed_correction(self, el: np.ndarray, errors: dict[str, np.ndarray], seg: np.ndarray):
         self._enc_committed = True
+        self._acc_dirty = True
+        self._acc_text = None
         e = errors.get("bearing")
         if e is None:
             return
@@ -868,6 +991,7 @@ class Pipeline:
 
     def _step_encoders(self, cols, out, events) -> None:
         es = self.encoders
+        self._enc_restore = None  # not given back before the first batch: continue without
         if cols is None or not len(cols.get("t_s", ())):
             return
         t = np.asarray(cols["t_s"], dtype=float)
@@ -879,30 +1003,103 @@ class Pipeline:
             ch = getattr(es, use)
             raw = np.asarray(cols[f"{use}_counts"], dtype=np.int64)
             el = self._elevation(use, ch, raw)
-            self._enc_elevation(t, el, st, out)
         # the error analysis: blocks of the stream (a batch without a channel is skipped)
         names = sorted(f"{c}_counts" for c in chans)
         if self._enc_columns is None:
             self._enc_columns = names
         if names == sorted(self._enc_columns):
             chunk = {"t_s": t, **{n: np.asarray(cols[n]) for n in names}}
-            self._enc_committed = False
-            try:
-                batch = self._enc_stream.process(chunk)
-            except InputError as exc:
-                events.append((float(t[-1]), "fault-detected", "encoders", {"error": str(exc)}))
-                batch = None
+            self._enc_submit(chunk)
             self._enc_samples += t.size
-            if batch is not None:
-                for iss in batch.issues:  # the analysis' findings (delays, jumps, ...)
-                    events.append((float(t[-1]), "encoder-issue", "encoders", iss.as_dict()))
-                if self._enc_committed:
-                    self._refit()
         else:
             missing = sorted(set(self._enc_columns) - set(names))
             self._last["encoders_lost"] = {"t_s": float(t[-1]), "channels": missing}
             st = "degraded" if st == "ok" else st
+        # the block analyses whose results take effect by this batch's last sample
+        self._enc_collect(float(t[-1]) - self.encoder_apply_delay_s)
+        if use is not None:
+            self._enc_elevation(t, el, st, out, events)
         self._enc_status = st
+
+    # the encoder lane: EncoderStream.process, the correction accumulators and the refit
+    # run in a thread of their own (their objects touched by it alone while it runs);
+    # the batch thread applies what they give at data times
+
+    def _enc_submit(self, chunk: dict[str, np.ndarray]) -> None:
+        if not self.encoder_lane:
+            upd = self._enc_work(chunk)
+            if upd is not None:
+                self._enc_pending.append(upd)
+            return
+        if self._enc_pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._enc_pool = ThreadPoolExecutor(1, thread_name_prefix="antmet-encoders")
+        self._enc_jobs.append(
+            (float(chunk["t_s"][0]), self._enc_pool.submit(self._enc_work, chunk))
+        )
+
+    def _enc_collect(self, need_t: float) -> None:
+        """Results of the lane in order: every chunk starting at or before ``need_t``
+        waited for (a block's result applies at its last sample's time + the delay; that
+        sample is in the chunk that completed the block), the later ones taken if done."""
+        jobs = self._enc_jobs
+        while jobs and (jobs[0][0] <= need_t or jobs[0][1].done()):
+            upd = jobs.popleft()[1].result()  # the lane's exceptions raise here
+            if upd is not None:
+                self._enc_pending.append(upd)
+
+    def _enc_drain(self) -> None:
+        self._enc_collect(math.inf)
+
+    def busy(self) -> bool:
+        """True while the encoder lane is analysing: a checkpoint now would wait for it.
+
+        Returns
+        -------
+        bool
+        """
+        return any(not f.done() for _, f in self._enc_jobs)
+
+    def _enc_work(self, chunk: dict[str, np.ndarray]) -> dict[str, Any] | None:
+        """In the lane: one chunk into the encoder stream; what a committed block gave."""
+        t_last = float(chunk["t_s"][-1])
+        self._enc_committed = False
+        try:
+            batch = self._enc_stream.process(chunk)
+        except InputError as exc:
+            ev = [t_last, "fault-detected", "encoders", {"error": str(exc)}]
+            return {"t_apply": t_last + self.encoder_apply_delay_s, "events": [ev]}
+        if not (batch.issues or self._enc_committed):
+            return None
+        # the data time of the block's last sample: the chunking does not move it
+        t_ready = float(self._enc_stream.block_end_s or t_last)
+        upd: dict[str, Any] = {
+            "t_apply": t_ready + self.encoder_apply_delay_s,
+            "events": [  # the analysis' findings (delays, jumps, ...)
+                [t_ready, "encoder-issue", "encoders", iss.as_dict()] for iss in batch.issues
+            ],
+        }
+        if self._enc_committed:
+            model, note = self._refit()
+            # the accumulators' JSON for the next checkpoint, made here (the open run's
+            # samples: up to 2.7 MB to compress), not in a batch; after the refit, which
+            # closes their open run (CorrectionAccumulator.result)
+            self._acc_text = json.dumps([a.state() for a in self._accs])
+            upd["note"] = note
+            if model is not None:
+                upd["model"] = model
+        return upd
+
+    def _enc_apply(self, until_t: float, events) -> None:
+        """The lane's results due at or before ``until_t`` (data time) take effect."""
+        while self._enc_pending and self._enc_pending[0]["t_apply"] <= until_t:
+            upd = self._enc_pending.pop(0)
+            if "model" in upd:
+                self._model = upd["model"]
+            if "note" in upd:
+                self._model_note = upd["note"]
+            events += [tuple(e) for e in upd["events"]]
 
     def _elevation(self, name: str, ch: Any, raw: np.ndarray) -> np.ndarray:
         from ..encoders.analysis import unwrap_counts
@@ -921,11 +1118,13 @@ class Pipeline:
         self._unwrap[name] = [int(raw[-1]), int(u[-1])]
         return ch.sign * (u - ch.zero_offset_counts).astype(float) * 360.0 / ch.counts_per_rev
 
-    def _enc_elevation(self, t: np.ndarray, el: np.ndarray, st: str, out) -> None:
+    def _enc_elevation(self, t: np.ndarray, el: np.ndarray, st: str, out, events) -> None:
         bins = _window_index(t, 0.1)
         new = np.flatnonzero(bins != np.concatenate([[self._el_bin], bins[:-1]]))
         for i in new.tolist():
             ti, ei = float(t[i]), float(el[i])
+            if self._enc_pending:  # a block's result in force from its data time on
+                self._enc_apply(ti, events)
             if self._el_recent:
                 dv = ei - self._el_recent[-1][1]
                 if abs(dv) > 1e-5:  # 0.1 s at 0.5 deg/s is 0.05 deg; at rest: noise
@@ -966,15 +1165,15 @@ class Pipeline:
         corr = float(np.dot(a, c)) + float(m.get("reference_deg", 0.0))
         return corr, float(m["sigma_deg"][key]), st
 
-    def _refit(self) -> None:
+    def _refit(self) -> tuple[dict[str, Any] | None, str]:
+        """In the lane: the correction fitted to the blocks so far (None: not yet), its note."""
         span = {s: (v[1] - v[0]) for s, v in self._span.items()}
         need = self.correction_min_span_deg
         if min(span.get(1, 0.0), span.get(-1, 0.0)) < need:
-            self._model_note = (
+            return None, (
                 f"not enough coverage yet: up {span.get(1, 0.0):.1f} deg, down "
                 f"{span.get(-1, 0.0):.1f} deg of the {need:.1f} deg needed per direction"
             )
-            return
         ref = (self._enc_stream.state().get("reference_deg") or {}).get("bearing", 0.0)
         cm, why = None, ""
         for acc in self._accs:  # the most harmonics the arc supports, up to correction_harmonics
@@ -984,19 +1183,18 @@ class Pipeline:
             except InputError as exc:
                 why = why or str(exc)
         if cm is None:
-            self._model_note = f"fit refused: {why}"
-            return
+            return None, f"fit refused: {why}"
         r = cm.residual_rms_deg
         lo = max(self._span[1][0], self._span[-1][0])
         hi = min(self._span[1][1], self._span[-1][1])
-        self._model = {
+        model = {
             "harmonics": cm.harmonics,
             "coefficients_deg": {k: list(v) for k, v in cm.coefficients_deg.items()},
             "sigma_deg": {"up": r["harmonic_up"], "down": r["harmonic_down"]},
             "range_deg": [lo, hi],
             "reference_deg": float(ref),
         }
-        self._model_note = f"fitted ({cm.harmonics} harmonics)"
+        return model, f"fitted ({cm.harmonics} harmonics)"
 
     def _pitch_at(self, t_s: float) -> tuple[float, str]:
         if self._el_recent:
@@ -1024,6 +1222,8 @@ class Pipeline:
         return self._noise_cache[n]
 
     def _step_fbg(self, cols, out, events) -> None:
+        from ..fbg.stream import name_codes
+
         if cols is None or not len(cols.get("t_s", ())):
             self._close_windows(out, events, final_t=None)
             return
@@ -1031,7 +1231,7 @@ class Pipeline:
         sensor = np.asarray(cols["sensor"], dtype=object)
         lam = np.asarray(cols["wavelength_nm"], dtype=float)
         g = len(self._gratings)
-        code = np.fromiter((self._gidx.get(s, -1) for s in sensor.tolist()), np.int64, sensor.size)
+        code = name_codes(sensor, self._gidx, self._gidx_memo)
         keep = code >= 0
         w = self.fbg_window_s
         # raw wavelength extremes per window and grating (the stuck test)
@@ -1097,11 +1297,13 @@ class Pipeline:
         return acc
 
     def _add_strains(self, res: Any) -> None:
+        from ..fbg.stream import name_codes
+
         if res is None or len(res.t_s) == 0:
             return
         g = len(self._gratings)
         w = self.fbg_window_s
-        code = np.fromiter((self._gidx[s] for s in res.sensor.tolist()), np.int64, res.sensor.size)
+        code = name_codes(np.asarray(res.sensor, dtype=object), self._gidx, self._gidx_memo_res)
         st = np.asarray(res.status, dtype=object)
         usable = (st == "ok") | (st == "step")
         wi = _window_index(np.asarray(res.t_s), w)
@@ -1498,8 +1700,7 @@ class Pipeline:
                 return command_from_measured_subreflector(self.hexapod, self._f2a0, s2a, cur)
 
             x = np.asarray(fp.pose, dtype=float)
-            target = fun(x[None])[0]
-            j = _jacobian(fun, x)
+            target, j = _value_and_jacobian(fun, x)
             cov = j @ fp.covariance @ j.T
         elif trusted and src == "fbg" and f is not None and f["pose"] is not None:
 
@@ -1507,8 +1708,7 @@ class Pipeline:
                 return compensation_command(self.hexapod, self._f2a0, q)
 
             q = np.asarray(f["pose"], dtype=float)
-            target = fun(q[None])[0]
-            j = _jacobian(fun, q)
+            target, j = _value_and_jacobian(fun, q)
             cov = j @ np.asarray(f["cov"]) @ j.T
         step = self.commander.update(t, target, cov, ok=target is not None)
         cstat = {"hold": "degraded", "out-of-range": "fault"}.get(step.status, "ok")
