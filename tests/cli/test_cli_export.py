@@ -41,3 +41,20 @@ def test_export_range_and_a_reversed_range_is_refused(run, tmp_path):
     r = run(*args, "--since", str(T0 + 2), "--until", str(T0), code=2)
     assert "--since" in r.stderr and "must be before --until" in r.stderr
     assert not out.exists()
+
+
+def test_an_empty_or_foreign_sqlite_file_is_not_a_store(run, tmp_path):
+    # review 5: a 0-byte file was opened as a store (export "no rows", dashboard 500s)
+    import sqlite3
+
+    empty = tmp_path / "empty.db"
+    empty.write_bytes(b"")
+    other = tmp_path / "other.db"
+    con = sqlite3.connect(other)
+    con.execute("CREATE TABLE x (a)")
+    con.commit()
+    con.close()
+    for db in (empty, other):
+        r = run("export", str(db), "-o", str(tmp_path / "out"), code=2)
+        assert f"{db}: not a monitor store" in r.stderr
+    assert not (tmp_path / "out").exists()

@@ -112,6 +112,19 @@ class Store:
             self._con.execute("SELECT count(*) FROM sqlite_master").fetchone()
             if not readonly:
                 self._create()
+            else:
+                # read-only readers (export, dashboard, TANGO) need the monitor's own tables:
+                # an empty file or another SQLite database is refused here, not as 500s
+                have = {
+                    r[0]
+                    for r in self._con.execute("SELECT name FROM sqlite_master WHERE type='table'")
+                }
+                missing = sorted({"state", "events", "commands"} - have)
+                if missing:
+                    raise StoreError(
+                        f"{self.path}: not a monitor store (no {', '.join(missing)} table"
+                        f"{'s' if len(missing) > 1 else ''}; antmet monitor --store writes one)"
+                    )
             self._columns = {s: self._table_columns(s) for s in self.streams}
         except sqlite3.DatabaseError as exc:
             raise StoreError(f"{self.path}: not a usable store ({exc})") from None
