@@ -8,7 +8,10 @@ pytest.importorskip("fastapi")
 
 
 def test_a_token_file_readable_by_others_or_too_short_is_refused(run, tmp_path):
-    (tmp_path / "m.db").write_bytes(b"")  # a store file (the token is checked after it)
+    from antenna_metrology.service.monitor import INPUT_STREAMS
+    from antenna_metrology.service.store import Store
+
+    Store(tmp_path / "m.db", INPUT_STREAMS).close()  # a store (the token is checked after it)
     tok = tmp_path / "token"
     tok.write_text("a-long-enough-token-here\n")
     tok.chmod(0o644)

@@ -470,10 +470,24 @@ def compare(logs, config, baseline, plot, as_json):
     if as_json:
         emit_json(table.as_dict())
         return
-    for r in table.rows:
-        click.echo(
-            f"{r['run']}: "
-            + ", ".join(
-                f"{k.rsplit('_', 1)[0]} {quantity(k, v)}" for k, v in r.items() if k != "run"
-            )
-        )
+    # one row per run, one column per statistic, one unit per column (the largest value
+    # of the column chooses it; review 5: 0.2104 deg above 214.3 arcsec, as a line of text)
+    from ..units import scale_for, unit_of
+
+    keys = list(dict.fromkeys(k for r in table.rows for k in r if k != "run"))
+    scales = {
+        k: scale_for(unit_of(k), [r[k] for r in table.rows if r.get(k) is not None]) for k in keys
+    }
+    heads = [f"{k.rsplit('_', 1)[0]} ({scales[k].unit})" for k in keys]
+    width = max(len(h) for h in heads) + 1
+
+    def cell(r, k):
+        v = r.get(k)
+        return "-" if v is None else number(scales[k].values(v).item())
+
+    # statistics as rows and runs as columns: ten statistics do not fit across a terminal
+    runs = [str(r["run"]) for r in table.rows]
+    col_w = max(12, *(len(x) + 2 for x in runs))
+    click.echo(f"{'':{width}s}" + "".join(f"{x:>{col_w}s}" for x in runs))
+    for k, h in zip(keys, heads, strict=True):
+        click.echo(f"{h:{width}s}" + "".join(f"{cell(r, k):>{col_w}s}" for r in table.rows))

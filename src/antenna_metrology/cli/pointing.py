@@ -97,10 +97,12 @@ def optics(config, as_json):
     if as_json:
         emit_json(doc)
         return
-    from ..units import number, quantity
+    from ..units import number, quantity, unit_of
 
     for k, v in o.summary().items():
-        click.echo(f"{k:28s} {v if isinstance(v, str) else quantity(k, v)}")
+        # the name without its unit: the value carries the unit it is shown in
+        label = k.rsplit("_", 1)[0] if unit_of(k) in ("mm", "deg", "arcsec", "m") else k
+        click.echo(f"{label:28s} {v if isinstance(v, str) else quantity(k, v)}")
     click.echo("beam offset per unit displacement (arcsec per mm or per deg of the displacement):")
     click.echo(f"  {'displacement':12s} {'ray trace':>24s} {'closed form':>24s} {'Lo BDF':>24s}")
     for j, name in enumerate(rt.columns):
