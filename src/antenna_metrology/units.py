@@ -108,19 +108,29 @@ class UnitScale:
         The unit shown (``µm``, ``arcsec`` ...).
     factor : float
         Multiplier from the stored unit to ``unit``.
+    floor : float
+        Below this magnitude (stored unit) a non-zero value is round-off ...
+    tiny : str
+        ... and is shown as this (``"< 1 pm"``); empty: never.
     """
 
-    __slots__ = ("factor", "unit")
+    __slots__ = ("factor", "floor", "tiny", "unit")
 
-    def __init__(self, unit: str, factor: float) -> None:
+    def __init__(self, unit: str, factor: float, floor: float = 0.0, tiny: str = "") -> None:
         self.unit = unit
         self.factor = float(factor)
+        # below ``floor`` (stored unit) a non-zero value is round-off, shown as ``tiny``
+        self.floor = float(floor)
+        self.tiny = tiny
 
     def __call__(self, value: Any, digits: int = DIGITS) -> str:
-        """``value`` (stored unit) as ``"<number> <unit>"``."""
+        """``value`` (stored unit) as ``"<number> <unit>"`` (``"< 1 pm"`` for round-off)."""
         if value is None:
             return f"nan {self.unit}"
-        return f"{number(float(value) * self.factor, digits)} {self.unit}"
+        v = float(value)
+        if self.tiny and 0.0 < abs(v) < self.floor:
+            return self.tiny
+        return f"{number(v * self.factor, digits)} {self.unit}"
 
     def values(self, values: Any) -> np.ndarray:
         """``values`` (stored unit) converted to this unit.
@@ -161,15 +171,16 @@ def length_scale(values_mm: Any) -> UnitScale:
         nm below 0.1 µm, µm below 1 mm, mm below 10 m, m above.
     """
     big = _largest(values_mm)
+    f = ROUND_OFF_MM, "< 1 pm"
     if big == 0.0:
-        return UnitScale(f"{_MU}m", 1e3)
+        return UnitScale(f"{_MU}m", 1e3, *f)
     if big < 1e-4:  # below 0.1 µm: "0.3005 µm" still reads well, "0.00420 µm" does not
-        return UnitScale("nm", 1e6)
+        return UnitScale("nm", 1e6, *f)
     if big < 1.0:
-        return UnitScale(f"{_MU}m", 1e3)
+        return UnitScale(f"{_MU}m", 1e3, *f)
     if big < 1e4:
-        return UnitScale("mm", 1.0)
-    return UnitScale("m", 1e-3)
+        return UnitScale("mm", 1.0, *f)
+    return UnitScale("m", 1e-3, *f)
 
 
 def angle_scale(values_deg: Any) -> UnitScale:
@@ -185,9 +196,10 @@ def angle_scale(values_deg: Any) -> UnitScale:
     UnitScale
     """
     big = _largest(values_deg)
+    f = ROUND_OFF_DEG, f"< 1 {_MU}as"
     if big < 0.1:
-        return UnitScale("arcsec", 3600.0)
-    return UnitScale("deg", 1.0)
+        return UnitScale("arcsec", 3600.0, *f)
+    return UnitScale("deg", 1.0, *f)
 
 
 # unit suffix of a column name -> (kind, factor to the base unit of that kind)
@@ -254,7 +266,7 @@ def scale_for(unit: str, values: Any) -> UnitScale:
         kind, f = _SUFFIX[u]
         base = np.asarray(values, dtype=float) * f
         s = length_scale(base) if kind == "length" else angle_scale(base)
-        return UnitScale(s.unit, s.factor * f)
+        return UnitScale(s.unit, s.factor * f, s.floor / f, s.tiny)
     return UnitScale(_PLAIN.get(u, unit), 1.0)
 
 
@@ -274,7 +286,7 @@ def length_mm(value_mm: Any, sigma_mm: Any = None, digits: int = DIGITS) -> str:
     -------
     str
     """
-    return _each_own_unit(length_scale, value_mm, sigma_mm, digits, ROUND_OFF_MM, "< 1 pm")
+    return _each_own_unit(length_scale, value_mm, sigma_mm, digits)
 
 
 def angle_deg(value_deg: Any, sigma_deg: Any = None, digits: int = DIGITS) -> str:
@@ -293,19 +305,17 @@ def angle_deg(value_deg: Any, sigma_deg: Any = None, digits: int = DIGITS) -> st
     -------
     str
     """
-    return _each_own_unit(angle_scale, value_deg, sigma_deg, digits, ROUND_OFF_DEG, "< 1 µas")
+    return _each_own_unit(angle_scale, value_deg, sigma_deg, digits)
 
 
-def _each_own_unit(scale_of, value: Any, sigma: Any, digits: int, floor: float, tiny: str) -> str:
-    # the value and its sigma each in the unit their own magnitude calls for; below the
-    # floor a number is round-off, said so rather than printed as "7.120e-09 nm"
-    def one(x: float) -> str:
-        return tiny if 0.0 < abs(x) < floor else scale_of(x)(x, digits)
-
+def _each_own_unit(scale_of, value: Any, sigma: Any, digits: int) -> str:
+    # the value and its sigma each in the unit their own magnitude calls for (the scale
+    # says "< 1 pm" / "< 1 µas" for round-off rather than "7.120e-09 nm")
     v = float("nan") if value is None else float(value)
-    out = one(v)
+    out = scale_of(v)(v, digits)
     if sigma is not None:
-        out += f" ± {one(float(sigma))}"
+        s = float(sigma)
+        out += f" ± {scale_of(s)(s, digits)}"
     return out
 
 

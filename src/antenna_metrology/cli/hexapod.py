@@ -255,35 +255,56 @@ def compensate(config, pitch, repeats, seed, report, as_json):
 
 
 def _print_compensate(runs, results) -> None:
-    from ..units import angle_deg, length_mm, number
-
-    def cell(t_mm, r_arcsec) -> str:
-        return f"{length_mm(t_mm)} / {angle_deg(r_arcsec / 3600.0)}"
+    from ..units import number, scale_for
 
     chains = [k for k in runs["noise-free"]["rows"][0] if k not in ("pitch_deg", "uncorrected")]
     for label, run in runs.items():
+        reps = results[label].repeats
+        what = "" if reps <= 1 else f" (RMS over {reps} repeats; uncorrected: their mean)"
         click.echo(
-            f"{label}: subreflector error (translation / rotation), uncorrected and left "
+            f"{label}: subreflector error (translation / rotation){what}, uncorrected and left "
             "after each chain's correction ('!': a strut beyond its limits: the command is "
             "refused and the error stays)"
         )
+        # one unit per column: the column's largest value chooses it (review 5: 251.2 arcsec
+        # above 0.1348 deg)
+        scales = {}
+        for c in ("uncorrected", *chains):
+            vals = [row[c] for row in run["rows"] if row[c]["translation_mm"] is not None]
+            scales[c] = (
+                scale_for("mm", [v["translation_mm"] for v in vals] or [0.0]),
+                scale_for("arcsec", [v["rotation_arcsec"] for v in vals] or [0.0]),
+            )
+
+        def cell(c, t_mm, r_arcsec, scales=scales) -> str:
+            st, sr = scales[c]
+            return f"{st(t_mm)} / {sr(r_arcsec)}"
+
         click.echo(
             f"  {'pitch':>10s}  {'uncorrected':>26s}" + "".join(f"  {c:>26s}" for c in chains)
         )
+        unmeasured = False
         for row in run["rows"]:
             u = row["uncorrected"]
             line = (
                 f"  {number(row['pitch_deg']) + ' deg':>10s}  "
-                f"{cell(u['translation_mm'], u['rotation_arcsec']):>26s}"
+                f"{cell('uncorrected', u['translation_mm'], u['rotation_arcsec']):>26s}"
             )
             for c in chains:
                 r = row[c]
+                unmeasured |= r["translation_mm"] is None
                 line += (
                     f"  {'not measured':>26s}"
                     if r["translation_mm"] is None
-                    else f"  {cell(r['translation_mm'], r['rotation_arcsec']):>26s}"
+                    else f"  {cell(c, r['translation_mm'], r['rotation_arcsec']):>26s}"
                     + ("" if r["in_range"] else " !")
                 )
             click.echo(line)
+        if unmeasured:
+            click.echo(
+                "  not measured: the chain saw nothing there (the PSDs see only a few mm about "
+                "the nominal pose, docs/psd.md: the uncorrected sag is beyond it; after the FBG "
+                "correction, fbg+psd is back in range)"
+            )
         for note in results[label].notes:
             click.echo(f"  note: {note}")

@@ -260,7 +260,11 @@ def compensate_report(results, hexapod: Hexapod, metadata, *, path: str | Path |
         for note in res.notes:
             page.paragraph(note, note=True)
         page.figure(plot_residuals(res), f"residual against pitch ({label})")
-        page.heading(f"Commanded strut lengths ({label}; mean over the repeats)")
+        page.heading(
+            f"Commanded strut lengths ({label}"
+            + ("" if res.repeats <= 1 else f"; mean over {res.repeats} repeats")
+            + ")"
+        )
         rows = []
         for r in res.rows:
             for c in chains:
