@@ -42,3 +42,12 @@ def test_bad_addresses_and_faults_are_refused_before_anything_starts(run, tmp_pa
     r = run("monitor", cfg, "--store", store, "--fault", "stuck:nope@5", code=2)
     assert "no sensor 'nope'" in r.stderr and "leg1-a" in r.stderr
     assert not store.exists()  # refused before the store was made
+
+
+def test_a_refused_store_leaves_no_lock_file(run, tmp_path, examples_dir):
+    # review 5: "monitor --store truth.csv" was refused but left truth.csv.lock behind
+    bad = tmp_path / "truth.csv"
+    bad.write_text("frame,t_s\n0,0\n")
+    r = run("monitor", examples_dir / "telescope-110m.toml", "--store", bad, code=2)
+    assert "not a usable store" in r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["truth.csv"]

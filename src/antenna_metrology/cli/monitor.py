@@ -207,8 +207,17 @@ def monitor(
                     raise InputError(
                         f"--fault: no sensor {sensor!r} in {config_path}; expected one of {known}"
                     )
+        lock_path = store_path.with_name(store_path.name + ".lock")
+        fresh_lock = not lock_path.exists()
         lock = _lock_store(store_path)  # held until the process ends (kill -9 releases it)
-        probe = Store(store_path, INPUT_STREAMS)  # the stored state, before the pipeline
+        try:
+            probe = Store(store_path, INPUT_STREAMS)  # the stored state, before the pipeline
+        except InputError:
+            # not a store (a CSV given as --store): leave no lock file beside it
+            lock.close()
+            if fresh_lock:
+                lock_path.unlink(missing_ok=True)
+            raise
         state = probe.state()
         probe.close()
         pipe = _pipeline(cfg, config_path, state)
