@@ -68,3 +68,21 @@ def test_a_unit_slip_is_warned_whichever_sign_and_statuses_are_checked(run, tmp_
     assert "a bias of" in r.stderr and "(given: --truth-relative)" in r.stderr
     r = run("compare", truth, est, "--status", "ok,bogus", code=2)
     assert "unknown: ['bogus']" in r.stderr
+
+
+def test_frames_whose_times_disagree_are_warned_about(run, tmp_path):
+    # review 5: an estimate with every t_s shifted by 100 s was compared silently
+    import csv
+
+    truth, est = tmp_path / "truth.csv", tmp_path / "est.csv"
+    run("twin", "poses", "--random", 4, "--range", "x_mm=-1:1", "-o", truth)
+    with truth.open() as fh:
+        rows = list(csv.reader(fh))
+    for r in rows[1:]:
+        r[1] = str(float(r[1]) + 100.0)
+    with est.open("w", newline="") as fh:
+        csv.writer(fh).writerows(rows)
+    r = run("compare", truth, est, "--truth-relative", "--estimate-relative")
+    assert "differs by up to 100 s" in r.stderr
+    r = run("compare", truth, truth, "--truth-relative", "--estimate-relative")
+    assert "differs" not in r.stderr

@@ -163,6 +163,15 @@ def compare(truth_path, estimate_path, config_path, truth_relative, estimate_rel
             raise InputError(
                 f"no pose to compare: every matched estimate was left out {res.excluded}"
             )
+    dt = res.max_time_difference_s
+    if dt is not None and dt > 1e-3:  # 1 ms: far beyond the writers' round-off of t_s
+        from ..units import duration_s
+
+        click.echo(
+            f"antmet: warning: frames are matched by number, but a frame's t_s differs by up "
+            f"to {duration_s(dt)} between the truth and the estimate: are they of the same run?",
+            err=True,
+        )
     off = max((abs(d.bias) for d in res.dofs[:3] if d.bias == d.bias), default=0.0)
     if off > 1e5:  # > 100 mm (the biases are in µm): a relative table beside an absolute one
         from ..units import length_mm

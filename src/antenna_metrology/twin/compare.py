@@ -90,11 +90,16 @@ class PoseComparison(Result):
         truth with no estimate, ``no-truth`` for an estimate of a frame the truth does
         not have, ``not-finite`` for NaN poses).
     dofs : list of DofComparison
+    max_time_difference_s : float or None
+        Largest ``|t_s|`` difference between a frame's truth and estimate (both tables
+        with ``t_s``): frames are matched by number, so a large one says the tables are
+        not of the same run (review 5).
     """
 
     n: int
     excluded: dict[str, int]
     dofs: list[DofComparison] = field(default_factory=list)
+    max_time_difference_s: float | None = None
 
     def text(self) -> str:
         """A table for the terminal (units on every number)."""
@@ -223,7 +228,14 @@ def compare_poses(
                 else np.nan,
             )
         )
-    return PoseComparison(n=n, excluded=dict(excluded), dofs=dofs)
+    dt = None
+    if "t_s" in truth and "t_s" in estimate and common.size:
+        d = np.abs(
+            np.asarray(estimate["t_s"], dtype=float)[ei] - np.asarray(truth["t_s"], dtype=float)[ti]
+        )
+        d = d[np.isfinite(d)]
+        dt = float(d.max()) if d.size else None
+    return PoseComparison(n=n, excluded=dict(excluded), dofs=dofs, max_time_difference_s=dt)
 
 
 def _unit(name: str) -> str:
