@@ -1058,7 +1058,10 @@ def validate(repeats, as_json):
         emit_json(doc)
         return
     t = doc["table2"]
-    click.echo("Table 2 (exact spots): largest error of each method against the truth")
+    click.echo(
+        "Table 2 (exact spots): largest component of each method's pose difference from the "
+        "truth (the demo's paper-fit figure is the rotation angle between them instead)"
+    )
     for m in ("paper", "rigid", "ml"):
         e = t[m]["error"]
         click.echo(
