@@ -520,6 +520,11 @@ def test_validate_prints_engineering_units(run):
             for k in ("rx_deg", "ry_deg", "rz_deg")
         ]
         assert ", ".join(shifts) in line and ", ".join(rots) in line, line
+    # review 5: all four cases are printed (one leg's thermometer, the paper's Table 2)
+    lo = doc["wrong_temperature"]["leg1_only"]["platform_displacement"]
+    assert f"wrong on leg1 only: platform shift x {lo['x_mm'] * 1e3:#.4g} µm" in out
+    t1 = doc["paper_table2"]["table1_placement"]["mean_end_shift_mm"]
+    assert f"mean end-node shift (Eq. 18) {t1[0] * 1e3:#.4g} µm" in out  # -745.3 µm
 
 
 def test_simulate_in_forward_blocks_gives_the_same_truth(run, tmp_path):

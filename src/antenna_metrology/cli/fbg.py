@@ -956,7 +956,7 @@ def _write_layout(output: Path, config: Path, section, model, summary) -> None:
 def validate(repeats, as_json):
     """iFEM against the forward model, Monte Carlo, wrong temperature, the paper's Table 2."""
     from ..twin.fbg_validation import monte_carlo, noise_free, paper_table2, wrong_temperature
-    from ..units import angle_scale, length_mm, length_scale
+    from ..units import angle_deg, angle_scale, length_mm, length_scale
 
     steps = {
         "noise_free": noise_free,
@@ -997,6 +997,24 @@ def validate(repeats, as_json):
     click.echo(
         f"temperature {number(wt.error_k)} K wrong on all legs: z shift error "
         f"{length_mm(wt.all_legs.mean_end_shift_mm[2])}"
+    )
+    lo = wt.leg1_only.platform_displacement
+    click.echo(
+        f"temperature {number(wt.error_k)} K wrong on leg1 only: platform shift x "
+        f"{length_mm(lo['x_mm'])}, y {length_mm(lo['y_mm'])}, z {length_mm(lo['z_mm'])}, "
+        f"tilt rx {angle_deg(lo['rx_deg'])}, ry {angle_deg(lo['ry_deg'])}"
+    )
+    pt = done["paper_table2"]
+    t1 = pt.table1_placement
+    click.echo(
+        "the paper's Table 2 strains (pitch 30 deg) with Table 1's placement: mean end-node "
+        "shift (Eq. 18) "
+        + ", ".join(length_mm(v) for v in t1.mean_end_shift_mm)
+        + f" (legs' condition {number(max(t1.condition))}); the paper prints "
+        + ", ".join(f"{v:g} mm" for v in pt.paper_table3_ifem_30deg_mm)
+        + " (Table 3): the paper's leg frames are unknown (docs/fbg.md); with the placement as "
+        f"Table 2's rows label it the legs are singular (condition "
+        f"{number(max(pt.table2_labels.condition))})"
     )
 
 
