@@ -97,3 +97,22 @@ def test_the_same_file_twice_is_refused(tmp_path):
     f.write_text("frame,t_s,detector,beam,u_mm,v_mm\n")
     with pytest.raises(InputError, match="given twice"):
         ReplaySource([f, tmp_path / "." / "spots.csv"])
+
+
+def test_an_encoder_log_at_another_rate_than_configured_is_refused(tmp_path):
+    # review of issue 11: a 100 Hz log replayed under a 1 kHz configuration gave wrong
+    # elevations and exit 0; encoders analyze refuses it, and so does the replay now
+    import pytest
+
+    from antenna_metrology.errors import InputError
+
+    n = 2000
+    for rate, ok in ((100.0, False), (1000.0, True)):
+        p = tmp_path / f"enc{int(rate)}.parquet"
+        write_table(p, ENCODER_LOG, {"t_s": T0 + np.arange(n) / rate, "d_counts": np.arange(n)})
+        src = ReplaySource([p], speed=None, encoder_rate_hz=1000.0)
+        if ok:
+            asyncio.run(src.start())
+        else:
+            with pytest.raises(InputError, match=r"enc100.parquet: t_s: log sampled at about 100"):
+                asyncio.run(src.start())

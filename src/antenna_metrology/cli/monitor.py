@@ -240,6 +240,7 @@ def monitor(
                 last_seq=store.last_seq(),
                 vocabulary=Vocabulary.from_config(cfg),
                 store_inputs=not no_store_inputs,
+                encoder_rate_hz=None if cfg.encoders is None else cfg.encoders.sample_rate_hz,
             )
         else:
             from ..pipeline.twin_source import TwinSource

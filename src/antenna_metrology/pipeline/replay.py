@@ -184,6 +184,10 @@ class ReplaySource:
         source's :meth:`state` (stored with every batch), so that a restart skips
         them (:meth:`resume`), and the monitor stores the pipeline's state with
         every batch (its recovery cannot re-read rows it did not store).
+    encoder_rate_hz : float, optional
+        The configured encoder sampling rate: an encoder log whose first chunk is
+        sampled at another rate (or reversed, or stamped in ms) is refused at
+        :meth:`start`, naming the file, as ``encoders analyze`` refuses it.
     """
 
     def __init__(
@@ -195,6 +199,7 @@ class ReplaySource:
         last_seq: dict[tuple[str, str], int] | None = None,
         vocabulary: Any = None,
         store_inputs: bool = True,
+        encoder_rate_hz: float | None = None,
     ):
         if not files:
             raise InputError("replay: give at least one recorded file")
@@ -217,6 +222,7 @@ class ReplaySource:
         self._last_seq = dict(last_seq or {})
         self.vocabulary = vocabulary
         self.store_inputs = bool(store_inputs)
+        self.encoder_rate_hz = encoder_rate_hz
         self._released: dict[str, int] = {}  # stream|source -> the last seq given
 
     @property
@@ -261,11 +267,31 @@ class ReplaySource:
                         f"{f.path}: {f.stream}, but the configuration has no chain that reads "
                         "them (no names for them): nothing to replay it into"
                     )
+        if self.encoder_rate_hz is not None:
+            self._check_encoder_rates()
         self._start_wall = time.time()
         firsts = [f.first_t() for f in self._files if f.first_t() is not None]
         absolute = [t for t in firsts if t >= _EARLIEST_S]
         self._start_t = min(absolute) if absolute else self._start_wall
         self.finished = all(f.done for f in self._files)
+
+    def _check_encoder_rates(self) -> None:
+        """An encoder log's sampling against the configuration, as ``encoders analyze``
+        checks it (a 100 Hz log under a 1 kHz configuration, a reversed log, t_s in ms).
+
+        Without it a replay gave elevations off by 0.005-0.09 deg and exit 0 (review of
+        issue 11): the pipeline's encoder stream counts samples at the configured rate.
+        The first chunk decides (its median step).
+        """
+        from ..encoders.analysis import check_time
+
+        for f in self._files:
+            if f.stream != "encoders" or f.buf is None or len(f.buf["t_s"]) < 3:
+                continue
+            try:
+                check_time(f.buf["t_s"], float(self.encoder_rate_hz))
+            except InputError as exc:
+                raise InputError(f"{f.path}: {exc}") from None
 
     def _known(self, stream: str) -> frozenset[str]:
         v = self.vocabulary
