@@ -385,3 +385,20 @@ def test_crlb_warns_of_weakly_observable_components(run, tmp_path):
     cfg2.write_text(example_text("telescope-110m"))
     r = run("psd", "crlb", cfg2, "--pose", "0,0,0,0,0,0", "--relative")
     assert "weakly" not in r.stderr  # 0.3 µm / 2.2 arcsec: well observed
+
+
+def test_solve_relative_warns_of_an_absolute_truth(run, tmp_path):
+    # review 5: psd solve --relative --truth <absolute table> reported a -6000 mm bias silently
+    from antenna_metrology.config import example_text
+
+    cfg = tmp_path / "t.toml"
+    cfg.write_text(example_text("telescope-110m"))
+    rel, ab, sp = tmp_path / "rel.csv", tmp_path / "abs.csv", tmp_path / "sp.csv"
+    run("twin", "poses", "--random", 5, "--range", "x_mm=-1:1", "-o", rel, "--seed", 4)
+    run("twin", "poses", "--random", 5, "--range", "x_mm=-1:1", "-o", ab, "--seed", 4,
+        "--absolute", "--config", cfg)  # fmt: skip
+    run("psd", "simulate", cfg, "--poses", rel, "--relative", "-o", sp)
+    r = run("psd", "solve", cfg, sp, "--relative", "--truth", ab, "-o", tmp_path / "o.csv")
+    assert "is the truth absolute (body2antenna)?" in r.stderr
+    r = run("psd", "solve", cfg, sp, "--relative", "--truth", rel, "-o", tmp_path / "o2.csv")
+    assert "body_nominal" not in r.stderr

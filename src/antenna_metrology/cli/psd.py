@@ -530,9 +530,10 @@ def solve(
             click.echo(f"report: {report}")
     from ..units import length_mm
 
-    if true_poses is not None and not relative:
-        # a truth table of displacements (simulate --relative) read as absolute poses:
-        # the whole body_nominal offset shows up as an "error"
+    if true_poses is not None:
+        # a truth table of displacements read as absolute poses, or (with --relative) an
+        # absolute one read as displacements: the whole body_nominal offset shows up as an
+        # "error" (review 5: the second case was silent, a -6000 mm bias in the report)
         ok = np.isfinite(res.body2antenna).all(1)
         if ok.any():
             off = np.median(np.linalg.norm(res.body2antenna[ok, :3] - true_poses[ok, :3], axis=1))
@@ -541,7 +542,12 @@ def solve(
                 doc["warnings"].append(
                     f"the estimates differ from --truth by {length_mm(off)}, the size of "
                     "body_nominal: "
-                    "is the truth relative to nominal (give --relative)?"
+                    + (
+                        "is the truth absolute (body2antenna)? --relative reads it as "
+                        "displacements from nominal"
+                        if relative
+                        else "is the truth relative to nominal (give --relative)?"
+                    )
                 )
     for w in doc["warnings"]:
         click.echo(f"antmet: warning: {w}", err=True)
