@@ -258,6 +258,23 @@ TABLE_SUFFIXES = _TABLE_SUFFIXES
 #: suffixes of the plots (matplotlib's formats that make sense for a figure)
 PLOT_SUFFIXES = (".png", ".pdf", ".svg")
 TABLE_OUT = OutputFile(TABLE_SUFFIXES)
+
+
+def pitch_option(dest: str = "pitch", what: str = "Pitches", **kw: Any):
+    """The ``--pitch-deg`` option of every command that takes the twin's pitches: one
+    help text saying what pitch is (docs/conventions.md), parsed later by
+    :func:`parse_range`. ``kw`` goes to :func:`click.option` (``default``, ``required``)."""
+    if "default" in kw:
+        kw.setdefault("show_default", True)
+    return click.option(
+        "--pitch-deg",
+        dest,
+        help=f"{what} (deg from the zenith: elevation = 90 - pitch; docs/conventions.md): "
+        "A,B,... or START:STOP:STEP.",
+        **kw,
+    )
+
+
 TOML_OUT = OutputFile((".toml",))
 PLOT_OUT = OutputFile(PLOT_SUFFIXES)
 

@@ -20,6 +20,7 @@ from .common import (
     config_section,
     emit_json,
     parse_range,
+    pitch_option,
     progress,
     progress_steps,
     table_rows,
@@ -692,13 +693,7 @@ def _forward(structure, angles: np.ndarray, step):
 
 @fbg.command()
 @click.argument("config", type=click.Path(dir_okay=False, path_type=Path))
-@click.option(
-    "--pitch-deg",
-    "pitch",
-    required=True,
-    help="Pitch (deg from the zenith: elevation = 90 - pitch; docs/conventions.md): A,B,... "
-    "or START:STOP:STEP.",
-)
+@pitch_option(required=True)
 @click.option("--noise-pm", type=Number(0, 1e6, unit="pm"), default=0.0, show_default=True)
 @click.option("--repeats", type=Integer(1), default=1, show_default=True)
 @click.option(

@@ -16,6 +16,7 @@ from .common import (
     emit_json,
     exit_refused,
     parse_numbers,
+    pitch_option,
 )
 
 #: most pitches ``antmet hexapod compensate --pitch-deg`` runs
@@ -181,14 +182,7 @@ def workspace_cmd(config, plot, as_json):
 
 @hexapod.command()
 @click.argument("config", type=click.Path(dir_okay=False, path_type=Path))
-@click.option(
-    "--pitch-deg",
-    "pitch",
-    default="0:90:5",
-    show_default=True,
-    help="Pitch (deg from the zenith: elevation = 90 - pitch; docs/conventions.md): A,B,... "
-    "or START:STOP:STEP.",
-)
+@pitch_option(default="0:90:5")
 @click.option(
     "--repeats",
     type=Integer(1),

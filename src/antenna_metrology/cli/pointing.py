@@ -8,7 +8,15 @@ from pathlib import Path
 import click
 import numpy as np
 
-from .common import Integer, bad_input_exits, config_section, emit_json, parse_range, progress
+from .common import (
+    Integer,
+    bad_input_exits,
+    config_section,
+    emit_json,
+    parse_range,
+    pitch_option,
+    progress,
+)
 
 #: most elevations ``antmet pointing budget --pitch-deg`` runs
 MAX_PITCHES = 200
@@ -124,14 +132,7 @@ def optics(config, as_json):
 
 @pointing.command()
 @click.argument("config", type=click.Path(dir_okay=False, path_type=Path))
-@click.option(
-    "--pitch-deg",
-    "pitch",
-    default="0:90:5",
-    show_default=True,
-    help="The twin's pitches from the zenith (deg; elevation = 90 - pitch): A,B,... or "
-    "START:STOP:STEP.",
-)
+@pitch_option(default="0:90:5", what="The twin's pitches")
 @click.option("--seed", type=SEED, default=0, show_default=True)
 @click.option("--json", "as_json", is_flag=True)
 @click.option(

@@ -8,19 +8,22 @@ from pathlib import Path
 import click
 import numpy as np
 
-from .common import TABLE_OUT, Integer, Number, bad_input_exits, emit_json, parse_range
+from .common import (
+    TABLE_OUT,
+    Integer,
+    Number,
+    bad_input_exits,
+    emit_json,
+    parse_range,
+    pitch_option,
+)
 
 
 @click.command("poses")
 @click.option("--grid", help="Every combination: NAME=LO:HI:STEP[,NAME=VALUE...] (x_mm .. rz_deg).")
 @click.option("--random", "n_random", type=Integer(1, 1_000_000), help="N uniform poses.")
 @click.option("--range", "ranges", help="--random: NAME=LO:HI[,NAME=VALUE...].")
-@click.option(
-    "--pitch-deg",
-    "elevation",
-    help="The gravity profile at these pitches (deg from the zenith: elevation = 90 - "
-    "pitch): A,B,... or START:STOP:STEP.",
-)
+@pitch_option("elevation", what="The gravity profile at these pitches")
 @click.option(
     "--config",
     "config_path",
