@@ -26,6 +26,37 @@ def examples_dir() -> Path:
     return EXAMPLES_DIR
 
 
+class CountingPipeline:
+    """A pipeline for the monitor's tests that counts the readings it is given.
+
+    ``checkpoint_s``: the monitor checkpoints its state that often (0: with every batch,
+    as for a pipeline without the attribute, service/monitor.py).
+    """
+
+    def __init__(self, state, checkpoint_s: float = 0.0):
+        self.output_streams = {}
+        self.checkpoint_s = checkpoint_s
+        self.seen = int(state.get("counting", {}).get("seen", 0))
+
+    def step(self, readings, *, truth, now_s):
+        from antenna_metrology.pipeline.base import Step
+
+        self.seen += sum(len(c["seq"]) for c in readings.values())
+        return Step()
+
+    def state(self):
+        return {"counting": {"seen": self.seen}}
+
+    def command(self, name, **kw):
+        return {"ok": True}
+
+
+@pytest.fixture
+def counting_pipeline():
+    """:class:`CountingPipeline`, the class (tests build it with their store's state)."""
+    return CountingPipeline
+
+
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
     """Say loudly when the browser tests did not run (a skip is easy to miss)."""
     skipped = [

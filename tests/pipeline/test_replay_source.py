@@ -40,27 +40,9 @@ def test_flat_out_replay_keeps_the_streams_in_step(tmp_path):
     assert seen == {"encoders": n, "wavelengths": n // 5}
 
 
-class _Counting:
-    """Counts the readings it is given; state in every batch (no checkpoint_s)."""
-
-    def __init__(self, state):
-        self.output_streams = {}
-        self.seen = int(state.get("counting", {}).get("seen", 0))
-
-    def step(self, readings, *, truth, now_s):
-        from antenna_metrology.pipeline.base import Step
-
-        self.seen += sum(len(c["seq"]) for c in readings.values())
-        return Step()
-
-    def state(self):
-        return {"counting": {"seen": self.seen}}
-
-    def command(self, name, **kw):
-        return {"ok": True}
-
-
-def test_a_replay_without_storing_its_rows_runs_them_once_across_a_restart(tmp_path):
+def test_a_replay_without_storing_its_rows_runs_them_once_across_a_restart(
+    tmp_path, counting_pipeline
+):
     """store_inputs=False: the pipeline gets every row, the store none of them; the rows
     released are in the source's state, so a second run on the same store skips them."""
     from antenna_metrology.service.monitor import INPUT_STREAMS, Monitor
@@ -74,7 +56,7 @@ def test_a_replay_without_storing_its_rows_runs_them_once_across_a_restart(tmp_p
     def run(**kw):
         src = ReplaySource([tmp_path / "enc.parquet"], speed=None, chunk_rows=3000,
                            last_seq=store.last_seq(), store_inputs=False)  # fmt: skip
-        mon = Monitor(_Counting(store.state()), [src], store, **kw)
+        mon = Monitor(counting_pipeline(store.state()), [src], store, **kw)
         assert src.as_fast_as_possible and mon.checkpoint_s == 0.0
         return asyncio.run(mon.run()), mon
 

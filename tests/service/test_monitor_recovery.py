@@ -94,28 +94,6 @@ def test_recovery_feeds_the_logged_batches_and_gives_the_uninterrupted_state(cfg
     assert compared > 300
 
 
-class _Counting:
-    """A pipeline counting its readings, checkpointed every 0.05 s."""
-
-    checkpoint_s = 0.05
-
-    def __init__(self, state):
-        self.output_streams = {}
-        self.seen = int(state.get("counting", {}).get("seen", 0))
-
-    def step(self, readings, *, truth, now_s):
-        from antenna_metrology.pipeline.base import Step
-
-        self.seen += sum(len(c["seq"]) for c in readings.values())
-        return Step()
-
-    def state(self):
-        return {"counting": {"seen": self.seen}}
-
-    def command(self, name, **kw):
-        return {"ok": True}
-
-
 def _wl(start, n):
     t = T0 + np.arange(start, start + n) * 1e-3
     return {
@@ -130,9 +108,9 @@ def _wl(start, n):
     }
 
 
-def test_state_lags_between_checkpoints_and_recovery_catches_up(tmp_path):
+def test_state_lags_between_checkpoints_and_recovery_catches_up(tmp_path, counting_pipeline):
     store = Store(tmp_path / "m.db", INPUT_STREAMS)
-    mon = Monitor(_Counting({}), [], store)
+    mon = Monitor(counting_pipeline({}, checkpoint_s=0.05), [], store)
     mon.recover()  # a fresh store: a checkpoint of nothing
     for k in range(20):
         mon._process(_wl(10 * k, 10), None, {})
@@ -143,7 +121,7 @@ def test_state_lags_between_checkpoints_and_recovery_catches_up(tmp_path):
     logged = len(store.state()[RECOVERY_KEY]["batches"])
     assert store.count("wavelengths") == 250
     assert stored < 250 and logged >= 5
-    mon2 = Monitor(_Counting(store.state()), [], store)
+    mon2 = Monitor(counting_pipeline(store.state(), checkpoint_s=0.05), [], store)
     assert mon2.recover() == logged
     assert mon2.pipeline.seen == 250 and store.state()["counting"]["seen"] == 250
     assert [e["kind"] for e in store.events()][-1] == "recovered"
@@ -218,14 +196,14 @@ class _Silent:
         return None
 
 
-def test_an_idle_monitor_keeps_publishing_its_snapshot(tmp_path):
+def test_an_idle_monitor_keeps_publishing_its_snapshot(tmp_path, counting_pipeline):
     """No input at all: the snapshot is republished once a second (new t_s, ``idle``),
     so TANGO and HTTP readers tell an idle monitor from a dead one."""
     import asyncio
     import time
 
     store = Store(tmp_path / "m.db", INPUT_STREAMS)
-    mon = Monitor(_Counting({}), [_Silent()], store, duration_s=2.6)
+    mon = Monitor(counting_pipeline({}, checkpoint_s=0.05), [_Silent()], store, duration_s=2.6)
     t0 = time.time()
     asyncio.run(mon.run())
     snap = store.snapshot()
