@@ -8,7 +8,13 @@ user can catch it without catching programming errors.
 
 from __future__ import annotations
 
-__all__ = ["ConfigError", "DataFormatError", "InputError", "ShapeError"]
+__all__ = ["MAX_MAGNITUDE", "ConfigError", "DataFormatError", "InputError", "ShapeError"]
+
+#: Largest magnitude of a number any input takes (configuration, data files, command line):
+#: far beyond any physical value in mm, deg, Hz, MPa, kg/m3..., small enough that a product
+#: or a square of two stays finite (1e200 components passed a perpendicularity test through
+#: overflow; 1e300 poses overflowed in compare's squares).
+MAX_MAGNITUDE = 1e100
 
 
 class InputError(ValueError):

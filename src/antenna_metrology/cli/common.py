@@ -15,6 +15,7 @@ from typing import Any, TypeVar
 import click
 import numpy as np
 
+from ..errors import MAX_MAGNITUDE
 from ..io.tables import TABLE_SUFFIXES as _TABLE_SUFFIXES
 
 T = TypeVar("T")
@@ -277,10 +278,6 @@ def pitch_option(dest: str = "pitch", what: str = "Pitches", **kw: Any):
 
 TOML_OUT = OutputFile((".toml",))
 PLOT_OUT = OutputFile(PLOT_SUFFIXES)
-
-
-#: largest magnitude of a number on the command line (the files' and configuration's bound)
-MAX_MAGNITUDE = 1e100
 
 
 def parse_number(text: str, what: str) -> float:

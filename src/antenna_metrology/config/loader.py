@@ -12,7 +12,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from ..errors import ConfigError
+from ..errors import MAX_MAGNITUDE, ConfigError
 from .models import MetrologyConfig
 
 __all__ = [
@@ -116,10 +116,6 @@ def parse_config(data: dict[str, Any], source: str = "<config>") -> MetrologyCon
         raise ConfigError("\n".join(_messages(source, exc))) from None
 
 
-#: Largest magnitude of a number in a configuration: far beyond any physical value in mm,
-#: deg, Hz, MPa, kg/m3..., small enough that a product or a square of two stays finite
-#: (1e200 components passed a perpendicularity test through overflow).
-MAX_MAGNITUDE = 1e100
 
 
 #: Directions of any length (only the direction matters; the schema's checks normalise first).

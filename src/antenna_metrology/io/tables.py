@@ -34,7 +34,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ..errors import DataFormatError, InputError
+from ..errors import MAX_MAGNITUDE, DataFormatError, InputError
 
 __all__ = [
     "Column",
@@ -57,8 +57,6 @@ _FLOAT_RE = re.compile(
     r"[+-]?(?:(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|inf|infinity|nan)",
     re.IGNORECASE,
 )
-#: largest magnitude of a float cell (the configuration's bound too)
-MAX_MAGNITUDE = 1e100
 _INT64_DIGITS = 19  # 2**63 - 1 has 19 digits: longer text cannot fit, whatever its value
 # a non-zero digit before any exponent: the text is not a zero ("1e-400" reads as 0.0)
 _NONZERO_MANTISSA = re.compile(r"^[^eE]*[1-9]")
