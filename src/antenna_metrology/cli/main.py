@@ -117,18 +117,21 @@ def config_merge(base: Path, fragments: tuple[Path, ...], output: Path, as_json:
     from ..config.loader import merge_documents, parse_config, read_document
 
     with bad_input_exits():
-        doc = merge_documents(read_document(base), *(read_document(f) for f in fragments))
-        source = f"{base} + {', '.join(map(str, fragments))}"
-        cfg = parse_config(doc, source)
+        frags = [read_document(f) for f in fragments]  # each read once
+        doc = merge_documents(read_document(base), *frags)
+        sources = ", ".join(map(str, fragments))
+        cfg = parse_config(doc, f"{base} + {sources}")
         warnings = _compile_sections(cfg, output)
+        # what the fragments set: their tables' keys (fbg.sensors), or top-level values
         replaced = sorted(
-            {f"{k}.{j}" if isinstance(v, dict) else k for f in fragments
-             for k, v in read_document(f).items() for j in (v if isinstance(v, dict) else [k])}
-        )  # fmt: skip
-        write_toml(
-            output, doc, header=f"merged by antmet config merge: {base} + "
-            + ", ".join(map(str, fragments))
-        )  # fmt: skip
+            {
+                f"{k}.{j}" if isinstance(v, dict) else k
+                for frag in frags
+                for k, v in frag.items()
+                for j in (v if isinstance(v, dict) else [None])
+            }
+        )
+        write_toml(output, doc, header=f"merged by antmet config merge: {base} + {sources}")
     if as_json:
         emit_json({"output": str(output), "replaced": replaced, "warnings": warnings})
         return

@@ -116,8 +116,6 @@ def parse_config(data: dict[str, Any], source: str = "<config>") -> MetrologyCon
         raise ConfigError("\n".join(_messages(source, exc))) from None
 
 
-
-
 #: Directions of any length (only the direction matters; the schema's checks normalise first).
 _ANY_LENGTH = frozenset({"y_axis", "direction"})
 
