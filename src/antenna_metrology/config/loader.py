@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import datetime
 import json
 import math
@@ -258,8 +259,6 @@ def merge_documents(base: dict[str, Any], *fragments: dict[str, Any]) -> dict[st
     dict
         A new document.
     """
-    import copy
-
     out = copy.deepcopy(base)
     for frag in fragments:
         _merge_into(out, frag)
@@ -271,8 +270,6 @@ def _merge_into(dst: dict[str, Any], src: dict[str, Any]) -> None:
         if isinstance(v, dict) and isinstance(dst.get(k), dict):
             _merge_into(dst[k], v)
         else:
-            import copy
-
             dst[k] = copy.deepcopy(v)
 
 
