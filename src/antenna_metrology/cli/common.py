@@ -16,6 +16,7 @@ import click
 import numpy as np
 
 from ..errors import MAX_MAGNITUDE
+from ..io.tables import PLAIN_INTEGER_RE, PLAIN_NUMBER_RE
 from ..io.tables import TABLE_SUFFIXES as _TABLE_SUFFIXES
 
 T = TypeVar("T")
@@ -95,9 +96,9 @@ class Number(click.ParamType):
         return x
 
 
-_NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+_NUMBER = PLAIN_NUMBER_RE
 _SPECIAL = re.compile(r"[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
-_INTEGER = re.compile(r"[+-]?[0-9]+")
+_INTEGER = PLAIN_INTEGER_RE
 #: digits of an integer option at most (a seed below 10**20; a count far below)
 _INT_DIGITS = 20
 #: values of a START:STOP:STEP range at most (a sweep of every 0.01 deg of 0..90 is 9001)

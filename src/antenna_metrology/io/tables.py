@@ -52,14 +52,18 @@ log = logging.getLogger(__name__)
 Kind = Literal["int", "float", "str"]
 _NAN_TEXT = {"", "nan", "NaN", "NAN"}
 # ASCII only: Python's int() and float() also take "1_000" and other scripts' digits.
-_INT_RE = re.compile(r"[+-]?[0-9]+")
+#: The project's grammar of a number written as text (files, command line, HTTP queries):
+#: plain ASCII decimal or scientific notation; an integer is digits only.
+PLAIN_NUMBER_RE = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+PLAIN_INTEGER_RE = re.compile(r"[+-]?[0-9]+")
+_INT_RE = PLAIN_INTEGER_RE
 _FLOAT_RE = re.compile(
     r"[+-]?(?:(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|inf|infinity|nan)",
     re.IGNORECASE,
 )
 _INT64_DIGITS = 19  # 2**63 - 1 has 19 digits: longer text cannot fit, whatever its value
 # a non-zero digit before any exponent: the text is not a zero ("1e-400" reads as 0.0)
-_NONZERO_MANTISSA = re.compile(r"^[^eE]*[1-9]")
+NONZERO_MANTISSA_RE = re.compile(r"^[^eE]*[1-9]")
 
 
 @dataclass(frozen=True)
@@ -256,7 +260,7 @@ def _convert_text(values: list[str], col: Column, where: _Where) -> np.ndarray:
         x = float(t)
         if math.isinf(x) and "n" not in t.lower():  # "1e400", not "inf" / "infinity"
             raise where.fail(i, col.name, f"number {_short(t)} is out of range (beyond +-1.8e308)")
-        if x == 0.0 and _NONZERO_MANTISSA.match(t):  # "1e-400": not silently made 0
+        if x == 0.0 and NONZERO_MANTISSA_RE.match(t):  # "1e-400": not silently made 0
             raise where.fail(
                 i, col.name, f"number {_short(t)} is out of range (it underflows to 0 below 5e-324)"
             )
@@ -772,7 +776,7 @@ def _underflows(text: Any, values: np.ndarray) -> bool:
         return False
     pa, pc = _arrow_compute()
     cells = pc.filter(text, pa.array(zero))
-    return bool(pc.any(pc.match_substring_regex(cells, _NONZERO_MANTISSA.pattern)).as_py())
+    return bool(pc.any(pc.match_substring_regex(cells, NONZERO_MANTISSA_RE.pattern)).as_py())
 
 
 def _arrow_compute():

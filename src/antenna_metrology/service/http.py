@@ -51,6 +51,7 @@ from pydantic import BeforeValidator
 from starlette.concurrency import run_in_threadpool
 
 from ..errors import InputError
+from ..io.tables import NONZERO_MANTISSA_RE, PLAIN_INTEGER_RE, PLAIN_NUMBER_RE
 from ..results import jsonable
 from .monitor import NOT_REFUSED
 from .series import query_series
@@ -60,9 +61,6 @@ __all__ = ["COMMANDS", "STATIC_DIR", "create_app"]
 
 log = logging.getLogger(__name__)
 
-_NUMBER_TEXT = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
-_INT_TEXT = re.compile(r"[+-]?[0-9]+")
-
 
 def _plain(pattern: re.Pattern[str], what: str) -> BeforeValidator:
     """Refuse what Python's int()/float() also take: ``1_0``, other scripts' digits,
@@ -71,15 +69,15 @@ def _plain(pattern: re.Pattern[str], what: str) -> BeforeValidator:
     def check(v: Any) -> Any:
         if isinstance(v, str) and not pattern.fullmatch(v):
             raise ValueError(f"expected {what} in plain ASCII digits, got {v[:40]!r}")
-        if isinstance(v, str) and float(v) == 0.0 and re.match(r"^[^eE]*[1-9]", v):
+        if isinstance(v, str) and float(v) == 0.0 and NONZERO_MANTISSA_RE.match(v):
             raise ValueError(f"number {v[:40]!r} is out of range (it underflows to 0)")
         return v
 
     return BeforeValidator(check)
 
 
-_Num = _plain(_NUMBER_TEXT, "a number")
-_Int = _plain(_INT_TEXT, "an integer")
+_Num = _plain(PLAIN_NUMBER_RE, "a number")
+_Int = _plain(PLAIN_INTEGER_RE, "an integer")
 
 #: the dashboard's files (HTML, JS, CSS, vendored uPlot)
 STATIC_DIR = Path(__file__).with_name("static")
