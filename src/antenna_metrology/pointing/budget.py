@@ -452,6 +452,9 @@ class PointingBudget(Result):
         -------
         list of str
         """
+        def a(v: float) -> str:  # arcsec on the sky, through the one formatter
+            return units.angle_deg(float(v) / 3600.0)
+
         lines = []
         for stage, t in self.totals.items():
             r = t["radial_arcsec"]
@@ -461,10 +464,6 @@ class PointingBudget(Result):
             upper = r + t["sigma_radial_arcsec"]
             sure = bool(np.all(t["meets_requirement"]))
             j = int(np.nanargmax(upper))
-
-            def a(v: float) -> str:  # arcsec on the sky, through the one formatter
-                return units.angle_deg(float(v) / 3600.0)
-
             verdict = (
                 "met"
                 if sure
