@@ -452,6 +452,7 @@ class PointingBudget(Result):
         -------
         list of str
         """
+
         def a(v: float) -> str:  # arcsec on the sky, through the one formatter
             return units.angle_deg(float(v) / 3600.0)
 
