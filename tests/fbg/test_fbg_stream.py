@@ -168,9 +168,19 @@ def test_platform_stream_equals_whole_file(drift):
             got = np.concatenate([getattr(p, k) for p in parts])
             assert (got == getattr(whole, k)).all(), (cs, k)
         # per frame the same arithmetic on fewer rows: the matrix products may round
-        # differently in the last bits (BLAS blocking), nothing more: 1e-12 relative
-        for k in ("platform_displacement", "platform_displacement_sigma", "chi2",
-                  "mean_end_shift_mm"):  # fmt: skip
+        # differently in the last bits (BLAS blocking), nothing more. A solve rounds
+        # relative to its whole solution vector (about cond * eps * |x|), not to each
+        # component: a small rz beside 4 mm of y differed by 1.2e-14 deg (2.6e-12 of
+        # itself) on one machine, so the 6-DOF rows are held to 1e-12 of the frame's
+        # largest component (4e-12 there), the scalars to 1e-12 of themselves
+        for k in ("platform_displacement", "platform_displacement_sigma"):
+            got = np.concatenate([getattr(p, k) for p in parts])
+            want = getattr(whole, k)
+            assert (np.isnan(got) == np.isnan(want)).all(), (cs, k)
+            scale = np.nanmax(np.abs(want), axis=-1, keepdims=True)
+            err = np.where(np.isnan(want), 0.0, np.abs(got - want))
+            assert (err <= 1e-12 * scale + 1e-15).all(), (cs, k, float(np.nanmax(err / scale)))
+        for k in ("chi2", "mean_end_shift_mm"):
             got = np.concatenate([getattr(p, k) for p in parts])
             np.testing.assert_allclose(got, getattr(whole, k), rtol=1e-12, atol=1e-15,
                                        equal_nan=True, err_msg=f"{cs} {k}")  # fmt: skip

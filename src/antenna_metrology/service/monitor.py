@@ -163,6 +163,8 @@ class MonitorSummary(Result):
         Rows moved from the store into the archive per stream (hourly roll-over).
     rollover_s : float
         Wall time the roll-overs of the run took (s; 0: none ran).
+    rollover_peak_rss_mb : float or None
+        The largest resident memory of the roll-over processes (MB; None: none ran).
     rollover_latency_p50_ms, rollover_latency_p99_ms : float or None
         The latency of the batches published while a roll-over ran (None: none did).
     snapshot : dict
@@ -181,6 +183,7 @@ class MonitorSummary(Result):
     stopped_by: str
     archived: dict[str, int] = field(default_factory=dict)
     rollover_s: float = 0.0
+    rollover_peak_rss_mb: float | None = None
     rollover_latency_p50_ms: float | None = None
     rollover_latency_p99_ms: float | None = None
     snapshot: dict[str, Any] = field(default_factory=dict)
@@ -263,7 +266,11 @@ class Monitor:
         self.recovered_batches = 0
         self.checkpoints = 0
         self._roller: Any = None
+        self._roller_proc: Any = None
         self._rolled: Counter[str] = Counter()
+        #: at a stop, a roll-over still running after this long (s) stops at its next chunk
+        self.rollover_grace_s = 10.0
+        self.rollover_peak_rss_mb = 0.0  # the roll-over processes' largest resident memory
 
     # ------------------------------------------------------------------ control
 
@@ -359,8 +366,7 @@ class Monitor:
             except Exception:  # pragma: no cover - the store itself failed
                 log.exception("could not record the stop")
             self._pool.shutdown(wait=True)
-            if self._roller is not None:
-                self._roller.join()  # a roll-over in progress finishes its chunk and the rest
+            self._finish_roll()
             self.store.stop_checkpoints()
         return self.summary()
 
@@ -626,29 +632,51 @@ class Monitor:
         return n
 
     def _roll(self, before_s: float) -> None:
-        """Roll the store's past hours into the archive in a thread of its own (its own
-        connection, short transactions), so the batches are not held up."""
+        """Roll the store's past hours into the archive in a child process
+        (:class:`~antenna_metrology.service.roller.RollOverProcess`: its own connection,
+        short transactions, its own interpreter and memory), waited for by a thread, so
+        the batches are not held up."""
         import threading
+
+        from .roller import RollOverProcess
 
         if self._roller is not None and self._roller.is_alive():
             return  # the last one is still at it; the next hour change takes the rest
+        proc = RollOverProcess(self.store.path, self.store.streams, self.archive, before_s=before_s)
 
         def work() -> None:
             t0 = time.perf_counter()
             try:
-                store = Store(self.store.path, self.store.streams)
-                try:
-                    moved = store.roll_over(self.archive, before_s=before_s)
-                finally:
-                    store.close()
-                self._rolled.update(moved)
-            except Exception:  # logged: the rows stay in the store, the next roll takes them
+                res = proc.start().wait()
+                self._rolled.update(res.moved)
+                if res.peak_rss_mb is not None:
+                    self.rollover_peak_rss_mb = max(self.rollover_peak_rss_mb, res.peak_rss_mb)
+                if res.error is not None:  # the rows stay in the store, the next roll takes them
+                    log.error("roll-over into %s failed: %s", self.archive, res.error)
+                elif res.stopped:
+                    log.info(
+                        "roll-over into %s stopped after %d rows; the rest waits for the next",
+                        self.archive,
+                        sum(res.moved.values()),
+                    )
+            except Exception:  # pragma: no cover - the child could not even be started
                 log.exception("roll-over into %s failed", self.archive)
             finally:
                 self.rollover_s += time.perf_counter() - t0
 
+        self._roller_proc = proc
         self._roller = threading.Thread(target=work, name="antmet-roll-over", daemon=True)
         self._roller.start()
+
+    def _finish_roll(self) -> None:
+        """At the stop: a roll-over still running after ``rollover_grace_s`` is asked to
+        stop at its next chunk (the rest stays in the store for the next start)."""
+        if self._roller is None:
+            return
+        self._roller.join(self.rollover_grace_s)
+        if self._roller.is_alive():
+            self._roller_proc.stop()
+            self._roller.join()
 
     # ------------------------------------------------------------------ reporting
 
@@ -698,6 +726,7 @@ class Monitor:
             stopped_by=self._stopped_by,
             archived=dict(self._rolled),
             rollover_s=self.rollover_s,
+            rollover_peak_rss_mb=self.rollover_peak_rss_mb or None,
             rollover_latency_p50_ms=self.latency_rollover.quantile_ms(0.5),
             rollover_latency_p99_ms=self.latency_rollover.quantile_ms(0.99),
             snapshot=self.snapshot,

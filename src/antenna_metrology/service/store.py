@@ -864,6 +864,7 @@ class Store:
         before_s: float,
         chunk_rows: int = 50_000,
         pause_ratio: float = 1.0,
+        should_stop: Callable[[], bool] | None = None,
     ) -> dict[str, int]:
         """Move every row with ``t_s`` before ``before_s`` (an hour boundary) to the archive.
 
@@ -888,6 +889,9 @@ class Store:
             After each chunk, sleep this many times the chunk's own time: the roll-over
             takes at most ``1 / (1 + pause_ratio)`` of the wall time and leaves the rest,
             lock and interpreter free, to the live batches (0: as fast as possible).
+        should_stop : callable, optional
+            Asked before every chunk; True stops there (what is left stays in the store,
+            whole, for the next roll-over): a monitor stopping, or its process gone.
 
         Returns
         -------
@@ -899,7 +903,11 @@ class Store:
         failed: list[str] = []
         for stream, schema in self.streams.items():
             try:
-                n = self._roll_stream(archive, stream, schema, before_s, chunk_rows, pause_ratio)
+                if should_stop is not None and should_stop():
+                    break
+                n = self._roll_stream(
+                    archive, stream, schema, before_s, chunk_rows, pause_ratio, should_stop
+                )
                 if n:
                     moved[stream] = n
             except Exception as exc:  # the others still go; this one stays in the store
@@ -917,6 +925,7 @@ class Store:
         before_s: float,
         chunk_rows: int,
         pause_ratio: float = 0.0,
+        should_stop: Callable[[], bool] | None = None,
     ) -> int:
         """One stream's rows before ``before_s`` into the archive, a chunk at a time: rows moved."""
         from ..io.archive import write_part
@@ -928,24 +937,28 @@ class Store:
             f"SELECT rowid, source, seq, {', '.join(map(_ident, names))} FROM "
             f"{_ident(stream)} WHERE t_s < ? ORDER BY rowid LIMIT ?"
         )
-        while True:
+        while should_stop is None or not should_stop():
             c0 = time.perf_counter()
             rows = self._con.execute(q, (float(before_s), int(chunk_rows))).fetchall()
             if not rows:
                 break
             optional = {c.name for c in schema.columns if not c.required}
+            by_col = list(zip(*rows, strict=True))  # one transposition in C, not a loop per column
             cols = {
-                n: _typed([r[3 + j] for r in rows], kinds[n])
+                n: _typed(by_col[3 + j], kinds[n])
                 for j, n in enumerate(names)
                 # an optional column never filled is left out; a required one all
                 # NULL (a quantity not yet measured: NaN) is kept
-                if n not in optional or not all(r[3 + j] is None for r in rows)
+                if n not in optional or by_col[3 + j].count(None) < len(rows)
             }
             lo, hi = rows[0][0], rows[-1][0]
             write_part(archive, stream, schema, cols, tag=f"store-{lo}-{hi}")
-            tops: dict[str, int] = {}
-            for r in rows:
-                tops[r[1]] = max(tops.get(r[1], -1), int(r[2]))
+            # the largest seq per source, vectorised (a Python loop over the rows was a
+            # fifth of the roll-over's own time)
+            src_names, src_code = np.unique(np.array(by_col[1], dtype=object), return_inverse=True)
+            top = np.full(len(src_names), -1, dtype=np.int64)
+            np.maximum.at(top, src_code, np.array(by_col[2], dtype=np.int64))
+            tops = dict(zip(src_names.tolist(), top.tolist(), strict=True))
             c = self._con
             c.execute("BEGIN IMMEDIATE")
             try:
@@ -988,11 +1001,13 @@ def _sql_values(a: Any) -> list[Any]:
     return [None if isinstance(x, float) and math.isnan(x) else x for x in a]
 
 
-def _typed(vals: list[Any], kind: str) -> np.ndarray:
+def _typed(vals: Sequence[Any], kind: str) -> np.ndarray:
     if kind == "float":
-        return np.array([math.nan if v is None else v for v in vals], dtype=np.float64)
+        return np.array(vals, dtype=np.float64)  # a NULL (None) reads as NaN
     if kind == "int":
-        if any(v is None for v in vals):
+        if None in vals:
             raise StoreError("an integer column holds NULL in some rows only: a damaged store")
         return np.array(vals, dtype=np.int64)
-    return np.array(["" if v is None else v for v in vals], dtype=object)
+    if None in vals:
+        vals = ["" if v is None else v for v in vals]
+    return np.array(vals, dtype=object)
