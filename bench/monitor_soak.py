@@ -41,6 +41,15 @@ def _rss_mb(pid: int) -> float | None:
     return None
 
 
+def _children_rss_mb(pid: int) -> float:
+    """The resident memory of a process's direct children (the roll-over process)."""
+    try:
+        kids = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    except OSError:
+        return 0.0
+    return sum(_rss_mb(int(k)) or 0.0 for k in kids)
+
+
 def _lag_s(store: Path) -> float | None:
     """Backlog as time: now minus the newest stored wavelength (a store read-only)."""
     import sqlite3
@@ -60,21 +69,23 @@ def _antmet(*args: str) -> list[str]:
     return [sys.executable, "-m", "antenna_metrology.cli.main", *args]
 
 
-def soak(config: Path, minutes: float, work: Path) -> dict:
+def soak(config: Path, minutes: float, work: Path, roll_every_s: float | None = None) -> dict:
     store = work / "soak.db"
     out = work / "soak.json"
     cmd = _antmet(
         "monitor", str(config), "--source", "twin", "--store", str(store),
         "--duration", str(minutes * 60), "--json",
+        *([] if roll_every_s is None else ["--roll-over-every", str(roll_every_s)]),
     )  # fmt: skip
     t0 = time.time()
     with open(out, "w") as fh, open(work / "soak.err", "w") as err:
         proc = subprocess.Popen(cmd, stdout=fh, stderr=err, env={**os.environ})
-        samples, lags, loads = [], [], []
+        samples, lags, loads, kids = [], [], [], [0.0]
         while proc.poll() is None:
             rss = _rss_mb(proc.pid)
             if rss is not None:
                 samples.append((time.time() - t0, rss))
+            kids.append(_children_rss_mb(proc.pid))
             loads.append(os.getloadavg()[0])
             lag = _lag_s(store)
             if lag is not None:
@@ -103,6 +114,8 @@ def soak(config: Path, minutes: float, work: Path) -> dict:
         "rss_mb_late": sum(last) / len(last),
         "rss_growth_pct": 100 * (sum(last) / len(last) / (sum(first) / len(first)) - 1),
         "rss_peak_mb": max(r for _, r in samples),
+        "rss_children_peak_mb": max(kids),  # sampled each second: the roll-over process
+        "rollover_peak_rss_mb": doc.get("rollover_peak_rss_mb"),  # its own high-water mark
         "rss_timeline_mb": [(round(t), round(r)) for t, r in samples[::30]],
         "load1_min": min(loads),
         "load1_max": max(loads),
@@ -174,6 +187,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=10.0)
     ap.add_argument("--config", default="telescope-110m")
+    ap.add_argument(
+        "--roll-over-every",
+        type=float,
+        default=None,
+        help="the monitor's --roll-over-every (s): several roll-overs within one soak",
+    )
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="antmet-soak-") as tmp:
         work = Path(tmp)
@@ -185,7 +204,7 @@ def main() -> None:
             f"== soak: the twin at its default rates for {args.minutes:g} min ({time.ctime()}; "
             f"load average {os.getloadavg()})"
         )
-        s = soak(config, args.minutes, work)
+        s = soak(config, args.minutes, work, args.roll_over_every)
         print(
             f"  stored {s['readings_per_s']:.0f} readings/s; "
             f"latency p50 {s['latency_p50_ms']:.1f} ms, "
@@ -208,7 +227,9 @@ def main() -> None:
             print(
                 f"  roll-over into the archive: {sum(s['archived'].values())} rows in "
                 f"{s['rollover_s']:.1f} s; latency meanwhile p50 "
-                f"{s['rollover_latency_p50_ms']} ms, p99 {s['rollover_latency_p99_ms']} ms"
+                f"{s['rollover_latency_p50_ms']} ms, p99 {s['rollover_latency_p99_ms']} ms; "
+                f"the roll-over process's peak RSS {s['rollover_peak_rss_mb']} MB (apart from "
+                "the monitor's)"
             )
         else:
             print("  no roll-over in this run (start it shortly before a UTC hour to have one)")

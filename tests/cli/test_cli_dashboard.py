@@ -41,6 +41,11 @@ def test_bad_addresses_and_faults_are_refused_before_anything_starts(run, tmp_pa
     assert "needs --http" in r.stderr
     r = run("monitor", cfg, "--store", store, "--fault", "stuck:nope@5", code=2)
     assert "no sensor 'nope'" in r.stderr and "leg1-a" in r.stderr
+    for bad in ("700", "62.5"):  # not a whole divisor of the hour
+        r = run("monitor", cfg, "--store", store, "--roll-over-every", bad, code=2)
+        assert "divisor of 3600 s" in r.stderr and bad in r.stderr
+    r = run("monitor", cfg, "--store", store, "--roll-over-every", "30", code=2)
+    assert "--roll-over-every" in r.stderr
     assert not store.exists()  # refused before the store was made
 
 

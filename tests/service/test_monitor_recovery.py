@@ -127,6 +127,36 @@ def test_state_lags_between_checkpoints_and_recovery_catches_up(tmp_path, counti
     assert [e["kind"] for e in store.events()][-1] == "recovered"
 
 
+def test_a_heavy_step_leaves_its_checkpoint_to_a_lighter_batch(tmp_path, counting_pipeline):
+    import time
+
+    class Slow(counting_pipeline):
+        delay_s = 0.0
+
+        def step(self, readings, *, truth, now_s):
+            time.sleep(self.delay_s)  # a step longer than half the 20 ms batch period
+            return super().step(readings, truth=truth, now_s=now_s)
+
+    store = Store(tmp_path / "m.db", INPUT_STREAMS)
+    pipe = Slow({}, checkpoint_s=0.2)
+    mon = Monitor(pipe, [], store, batch_s=0.02)
+    mon.recover()
+    mon._process(_wl(0, 10), None, {})  # the first batch checkpoints
+    first = mon.checkpoints
+    mon._ck_wall = time.time() - 0.25  # one is due
+    pipe.delay_s = 0.015
+    mon._process(_wl(10, 10), None, {})
+    assert mon.checkpoints == first  # deferred: the step took 15 ms of 20
+    pipe.delay_s = 0.0
+    mon._process(_wl(20, 10), None, {})
+    assert mon.checkpoints == first + 1  # the next, light batch takes it
+    assert store.state()["counting"]["seen"] == 30
+    mon._ck_wall = time.time() - 0.65  # past three periods: a heavy batch checkpoints too
+    pipe.delay_s = 0.015
+    mon._process(_wl(30, 10), None, {})
+    assert mon.checkpoints == first + 2
+
+
 def _cat(parts):
     from antenna_metrology.pipeline.sources import concat_columns
 

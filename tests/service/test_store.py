@@ -158,3 +158,40 @@ def test_a_file_that_is_not_a_store_is_refused_at_open(tmp_path):
     (tmp_path / "c.toml").write_text("x = 1\n")
     with pytest.raises(StoreError, match="not a usable store"):
         Store(tmp_path / "c.toml", {}, readonly=True)
+
+
+def test_a_shorter_roll_over_period_rolls_finished_minutes_into_hourly_partitions(tmp_path):
+    import asyncio
+    import time
+
+    from antenna_metrology.errors import InputError
+    from antenna_metrology.pipeline.base import Step
+    from antenna_metrology.service.monitor import Monitor
+
+    class Nothing:
+        output_streams: dict = {}  # noqa: RUF012
+
+        def step(self, readings, *, truth, now_s):
+            return Step()
+
+        def state(self):
+            return {}
+
+    now = time.time()
+    rows = _wl(6)
+    # two rows older than any 60 s boundary to come, two far ahead of it: robust to a
+    # minute changing while the test runs
+    rows["t_s"] = np.array([now - 150, now - 130, now - 125, now - 61, now + 100, now + 200])
+    s = Store(tmp_path / "m.db", INPUT_STREAMS)
+    s.append({"wavelengths": rows})
+    with pytest.raises(InputError, match="divisor of 3600"):
+        Monitor(Nothing(), [], s, archive=tmp_path / "a", rollover_every_s=700)
+    mon = Monitor(Nothing(), [], s, duration_s=0.05, archive=tmp_path / "a", rollover_every_s=60)
+    summary = asyncio.run(mon.run())
+    assert summary.archived == {"wavelengths": 4}
+    assert s.count("wavelengths") == 2
+    got = query_archive(tmp_path / "a", "wavelengths")
+    assert sorted(got.columns["t_s"].tolist()) == sorted(rows["t_s"][:4].tolist())
+    hours = {f.parent.name for f in (tmp_path / "a").rglob("*.parquet")}
+    want = {f"hour={dt.datetime.fromtimestamp(t, dt.UTC):%H}" for t in rows["t_s"][:4]}
+    assert hours == want  # the partitions stay hourly

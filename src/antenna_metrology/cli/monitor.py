@@ -87,6 +87,15 @@ def _pipeline(cfg, config_path: Path, state: dict[str, Any]):
     help="Roll every finished UTC hour of the store into this archive "
     "[default: STORE's name + '-archive', beside it].",
 )
+@click.option(
+    "--roll-over-every",
+    "rollover_every_s",
+    type=Number(60, 3600, unit="s"),
+    default=3600.0,
+    show_default=True,
+    help="Roll the rows older than the last boundary of this period (a divisor of 3600 s) "
+    "into the archive's hourly partitions: shorter keeps the store small.",
+)
 @click.option("--listen", default="127.0.0.1:7878", show_default=True, help="tcp: HOST:PORT.")
 @click.option(
     "--speed",
@@ -142,6 +151,7 @@ def monitor(
     source: str,
     store_path: Path,
     archive_dir: Path | None,
+    rollover_every_s: float,
     listen: str,
     speed: float,
     flat_out: bool,
@@ -187,6 +197,13 @@ def monitor(
         sys.exit(EXIT_BAD_INPUT)
     if http_token_file is not None and not http:
         click.echo("antmet: --http-token-file needs --http HOST:PORT", err=True)
+        sys.exit(EXIT_BAD_INPUT)
+    if 3600 % rollover_every_s or not float(rollover_every_s).is_integer():
+        click.echo(  # refused before the store exists
+            "antmet: --roll-over-every: a whole divisor of 3600 s (e.g. 60, 300, 600, 900, "
+            f"1800, 3600), got {rollover_every_s:g} s",
+            err=True,
+        )
         sys.exit(EXIT_BAD_INPUT)
     fault_list = [_fault(f) for f in faults]
     if http:
@@ -256,6 +273,7 @@ def monitor(
         batch_s=batch_ms / 1e3,
         duration_s=duration,
         archive=archive_dir,
+        rollover_every_s=rollover_every_s,
         sinks=sinks,
     )
     tango_proc = None

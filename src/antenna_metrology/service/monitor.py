@@ -206,6 +206,10 @@ class Monitor:
         Stop after this long (s); None: until :meth:`stop` (a signal).
     archive : str or Path, optional
         Roll every finished UTC hour of the store into this archive folder.
+    rollover_every_s : float
+        How often the rows older than the last boundary of this period roll (s): 3600
+        (every hour change) or a divisor of it from 60 s, which keeps the store
+        smaller and each roll-over shorter (the partitions stay hourly).
     sinks : sequence of callables
         ``sink(snapshot, monitor)`` called on the loop after each commit (keep it quick).
     """
@@ -219,8 +223,16 @@ class Monitor:
         batch_s: float = 0.02,
         duration_s: float | None = None,
         archive: str | Path | None = None,
+        rollover_every_s: float = 3600.0,
         sinks: Sequence[Callable[[dict[str, Any], Monitor], None]] = (),
     ):
+        every = float(rollover_every_s)
+        if not (60.0 <= every <= 3600.0 and every.is_integer() and 3600 % int(every) == 0):
+            raise InputError(
+                f"roll-over period: a divisor of 3600 s from 60 s (60, 120, ..., 600, 1800, "
+                f"3600), got {rollover_every_s!r}"
+            )
+        self.rollover_every_s = every
         self.pipeline = pipeline
         self.sources = list(sources)
         self.store = store
@@ -243,7 +255,7 @@ class Monitor:
         self._out_seq: dict[tuple[str, str], int] = {
             k: v for k, v in store.last_seq().items() if k[0] in pipeline.output_streams
         }
-        self._hour = math.floor(time.time() / 3600.0)
+        self._slot = math.floor(time.time() / every)  # the roll-over period now running
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="antmet-batch")
         # checkpoints: the pipeline's state every checkpoint_s, the replay log between
         self.checkpoint_s = float(getattr(pipeline, "checkpoint_s", 0.0) or 0.0)
@@ -301,8 +313,8 @@ class Monitor:
         self.store.append({}, events=[(self.started_s, "start", "monitor", {})])
         for s in self.sources:
             await s.start()
-        if self.archive is not None:  # hours finished before a restart
-            self._roll(math.floor(time.time() / 3600.0) * 3600.0)
+        if self.archive is not None:  # periods finished before a restart
+            self._roll(math.floor(time.time() / self.rollover_every_s) * self.rollover_every_s)
         deadline = None if self.duration_s is None else self.started_s + self.duration_s
         # the drains on a fixed cadence, every batch_s from the last one (not batch_s after
         # the last batch was published: that made each batch carry batch_s plus the time
@@ -470,7 +482,9 @@ class Monitor:
         """In the worker thread: the pipeline's step, then one transaction (the readings
         of ``to_store``, default all; the outputs, states and events)."""
         now = time.time()
+        c0 = time.perf_counter()
         step = self.pipeline.step(merged, truth=truth, now_s=now)
+        step_s = time.perf_counter() - c0
         rows = dict(merged if to_store is None else to_store)
         for stream, cols in step.outputs.items():
             n = len(cols["t_s"])
@@ -493,7 +507,7 @@ class Monitor:
                 "arrived_s": np.full(n, now),
             }
         # JSON has no NaN: a quantity not measured is stored as null (read back as NaN)
-        checkpoint = self._checkpoint_now(now)
+        checkpoint = self._checkpoint_now(now, step_s)
         state = dict(self.pipeline.state()) if checkpoint else {}
         state.update(
             source_states or {}
@@ -517,18 +531,24 @@ class Monitor:
         for stream, cols in rows.items():
             if stream not in INPUT_STREAMS:
                 self.outputs[stream] += len(cols["seq"])
-        hour = math.floor(now / 3600.0)
-        if self.archive is not None and hour > self._hour:
-            self._roll(hour * 3600.0)
-            self._hour = hour
+        slot = math.floor(now / self.rollover_every_s)
+        if self.archive is not None and slot > self._slot:
+            self._roll(slot * self.rollover_every_s)
+            self._slot = slot
         return step
 
     # ------------------------------------------------------------------ checkpoints
 
-    def _checkpoint_now(self, now: float) -> bool:
+    def _checkpoint_now(self, now: float, step_s: float = 0.0) -> bool:
         if self.checkpoint_s <= 0 or self._ck_due:
             return True
-        if now - self._ck_wall < self.checkpoint_s:
+        since = now - self._ck_wall
+        if since < self.checkpoint_s:
+            return False
+        # a batch whose step took half the batch period already (an FBG window solved,
+        # fused and commanded) leaves the checkpoint's 4-8 ms to a lighter batch, for at
+        # most two more periods (the replay log covers the gap; its outputs are the same)
+        if step_s > self.batch_s / 2 and since < 3 * self.checkpoint_s:
             return False
         # a pipeline analysing beside the batches (the encoder lane) would make the
         # checkpoint wait for it: the next batch's then (the replay log covers the gap)
