@@ -195,3 +195,44 @@ def test_a_shorter_roll_over_period_rolls_finished_minutes_into_hourly_partition
     hours = {f.parent.name for f in (tmp_path / "a").rglob("*.parquet")}
     want = {f"hour={dt.datetime.fromtimestamp(t, dt.UTC):%H}" for t in rows["t_s"][:4]}
     assert hours == want  # the partitions stay hourly
+
+
+def test_a_roll_over_killed_between_delete_slices_is_finished_without_a_second_file(tmp_path):
+    s = Store(tmp_path / "m.db", INPUT_STREAMS)
+    s.append({"wavelengths": _wl(40)})  # 21:59:58 .. 22:00:17.5: 4 rows before 22:00
+    rows = _wl(40)
+    boundary = T0 + 40.0  # all 40 rows before it
+    arch = tmp_path / "archive"
+
+    class Killed(BaseException):
+        pass
+
+    real = s._con
+    calls = [0]
+
+    class DiesAtTheThirdSlice:
+        def execute(self, sql, *a):
+            if sql.startswith('DELETE FROM "wavelengths"'):
+                calls[0] += 1
+                if calls[0] == 3:
+                    raise Killed
+            return real.execute(sql, *a)
+
+        def __getattr__(self, name):
+            return getattr(real, name)
+
+    s._con = DiesAtTheThirdSlice()
+    with pytest.raises(Killed):
+        s.roll_over(arch, before_s=boundary, chunk_rows=25, delete_rows=10, pause_ratio=0)
+    s._con = real
+    assert calls[0] == 3  # two slices of 10 deleted, the third killed
+    assert s.count("wavelengths") == 20
+    assert real.execute("SELECT stream, lo FROM rolling").fetchall() == [("wavelengths", 1)]
+    files = sorted(arch.rglob("*.parquet"))  # the first chunk (25 rows, two hours)
+    moved = s.roll_over(arch, before_s=boundary, chunk_rows=25, delete_rows=10, pause_ratio=0)
+    assert moved == {"wavelengths": 20}  # 5 left of the first chunk, then the last 15
+    assert real.execute("SELECT count(*) FROM rolling").fetchone() == (0,)
+    assert s.count("wavelengths") == 0
+    assert set(files) <= set(arch.rglob("*.parquet"))  # the first chunk's files not rewritten
+    q = query_archive(arch, "wavelengths")
+    assert sorted(q.columns["t_s"].tolist()) == sorted(rows["t_s"].tolist())  # each row once

@@ -159,6 +159,12 @@ class Store:
             "CREATE TABLE IF NOT EXISTS rolled "
             "(stream TEXT, source TEXT, seq INTEGER, PRIMARY KEY (stream, source))"
         )
+        # the roll-over's journal: a chunk written to the archive whose rows are being
+        # deleted, slice by slice (a restart finishes the deletion, writes no file again)
+        c.execute(
+            "CREATE TABLE IF NOT EXISTS rolling "
+            "(stream TEXT PRIMARY KEY, lo INTEGER, hi INTEGER, before_s REAL)"
+        )
         c.execute("COMMIT")
 
     def _table_columns(self, name: str) -> list[str]:
@@ -865,16 +871,22 @@ class Store:
         chunk_rows: int = 50_000,
         pause_ratio: float = 1.0,
         should_stop: Callable[[], bool] | None = None,
+        delete_rows: int = 5_000,
     ) -> dict[str, int]:
         """Move every row with ``t_s`` before ``before_s`` (an hour boundary) to the archive.
 
         Rows go, ``chunk_rows`` at a time in rowid order (memory is one chunk), to
         their stream's Hive partitions (``stream=/date=/hour=``) as part files named
-        by the chunk's rowid range; each chunk is then deleted and ``rolled`` updated
-        with the largest ``seq`` per source, in one short transaction. Interrupted
-        before that transaction, a second run selects the same chunk and writes the
-        same part files again (same names: replaced, not duplicated). The monitor
-        runs it in a thread of its own, on a connection of its own, so that the
+        by the chunk's rowid range. Then one short transaction records the chunk in
+        the journal (table ``rolling``) and updates ``rolled`` with the largest ``seq``
+        per source, and the chunk's rows are deleted ``delete_rows`` at a time, each
+        slice its own transaction, the last one clearing the journal: the write
+        lock is held a few milliseconds at a time (a 50 000-row delete held it 46-89
+        ms, and every live batch's commit waited). Interrupted before the journal's
+        transaction, a second run selects the same chunk and writes the same part
+        files again (same names: replaced, not duplicated); after it, the second
+        run first finishes the journal's deletion and writes nothing again. The
+        monitor runs it in a process of its own (:mod:`.roller`), so that the
         batches go on meanwhile.
 
         Parameters
@@ -883,12 +895,14 @@ class Store:
         before_s : float
             Unix seconds; normally the start of the current hour.
         chunk_rows : int
-            Rows per part file and per transaction (50 000: the write lock and the
-            interpreter are held for tens of milliseconds at a time, not seconds).
+            Rows per part file (and in memory at a time).
         pause_ratio : float
-            After each chunk, sleep this many times the chunk's own time: the roll-over
-            takes at most ``1 / (1 + pause_ratio)`` of the wall time and leaves the rest,
-            lock and interpreter free, to the live batches (0: as fast as possible).
+            After each chunk and each delete slice, sleep this many times its own time:
+            the roll-over takes at most ``1 / (1 + pause_ratio)`` of the wall time and
+            leaves the rest, lock and CPU free, to the live batches (0: as fast as
+            possible).
+        delete_rows : int
+            Rows per delete transaction (5 000: about 5-9 ms of the write lock).
         should_stop : callable, optional
             Asked before every chunk; True stops there (what is left stays in the store,
             whole, for the next roll-over): a monitor stopping, or its process gone.
@@ -906,7 +920,14 @@ class Store:
                 if should_stop is not None and should_stop():
                     break
                 n = self._roll_stream(
-                    archive, stream, schema, before_s, chunk_rows, pause_ratio, should_stop
+                    archive,
+                    stream,
+                    schema,
+                    before_s,
+                    chunk_rows,
+                    pause_ratio,
+                    should_stop,
+                    delete_rows,
                 )
                 if n:
                     moved[stream] = n
@@ -926,11 +947,28 @@ class Store:
         chunk_rows: int,
         pause_ratio: float = 0.0,
         should_stop: Callable[[], bool] | None = None,
+        delete_rows: int = 5_000,
     ) -> int:
         """One stream's rows before ``before_s`` into the archive, a chunk at a time: rows moved."""
         from ..io.archive import write_part
 
+        c = self._con
         moved = 0
+        pending = c.execute(
+            "SELECT lo, hi, before_s FROM rolling WHERE stream = ?", (stream,)
+        ).fetchone()
+        if pending is not None:  # a chunk archived, its deletion interrupted: finish it
+            lo, hi, b = pending
+            ids = [
+                r[0]
+                for r in c.execute(
+                    f"SELECT rowid FROM {_ident(stream)} WHERE rowid BETWEEN ? AND ? "
+                    "AND t_s < ? ORDER BY rowid",
+                    (lo, hi, b),
+                )
+            ]
+            moved += self._delete_chunk(stream, ids, lo, hi, b, delete_rows, pause_ratio)
+            log.info("finished the interrupted roll-over of %s rows %d-%d", stream, lo, hi)
         names = [c.name for c in schema.columns]
         kinds = {c.name: c.kind for c in schema.columns}
         q = (
@@ -959,12 +997,11 @@ class Store:
             top = np.full(len(src_names), -1, dtype=np.int64)
             np.maximum.at(top, src_code, np.array(by_col[2], dtype=np.int64))
             tops = dict(zip(src_names.tolist(), top.tolist(), strict=True))
-            c = self._con
             c.execute("BEGIN IMMEDIATE")
             try:
                 c.execute(
-                    f"DELETE FROM {_ident(stream)} WHERE rowid BETWEEN ? AND ? AND t_s < ?",
-                    (lo, hi, float(before_s)),
+                    "INSERT OR REPLACE INTO rolling (stream, lo, hi, before_s) VALUES (?, ?, ?, ?)",
+                    (stream, lo, hi, float(before_s)),
                 )
                 c.executemany(
                     "INSERT INTO rolled (stream, source, seq) VALUES (?, ?, ?) "
@@ -975,12 +1012,51 @@ class Store:
             except BaseException:
                 c.execute("ROLLBACK")
                 raise
-            moved += len(rows)
             if pause_ratio > 0:
                 time.sleep(pause_ratio * (time.perf_counter() - c0))
+            moved += self._delete_chunk(
+                stream, list(by_col[0]), lo, hi, float(before_s), delete_rows, pause_ratio
+            )
         if moved:
             log.info("rolled %d %s rows before %s into %s", moved, stream, before_s, archive)
         return moved
+
+    def _delete_chunk(
+        self,
+        stream: str,
+        ids: list[int],
+        lo: int,
+        hi: int,
+        before_s: float,
+        delete_rows: int,
+        pause_ratio: float,
+    ) -> int:
+        """Delete an archived chunk's rows (rowids ``ids``, in order) in slices of
+        ``delete_rows``, each its own transaction; the last clears the journal."""
+        c = self._con
+        table = _ident(stream)
+        step = max(1, int(delete_rows))
+        starts = list(range(0, len(ids), step)) or [0]
+        deleted = 0
+        for k, a in enumerate(starts):
+            c0 = time.perf_counter()
+            c.execute("BEGIN IMMEDIATE")
+            try:
+                if ids:
+                    cur = c.execute(
+                        f"DELETE FROM {table} WHERE rowid BETWEEN ? AND ? AND t_s < ?",
+                        (ids[a], ids[min(a + step, len(ids)) - 1], before_s),
+                    )
+                    deleted += max(cur.rowcount, 0)
+                if k == len(starts) - 1:
+                    c.execute("DELETE FROM rolling WHERE stream = ? AND lo = ?", (stream, lo))
+                c.execute("COMMIT")
+            except BaseException:
+                c.execute("ROLLBACK")
+                raise
+            if pause_ratio > 0 and k < len(starts) - 1:
+                time.sleep(pause_ratio * (time.perf_counter() - c0))
+        return deleted
 
     def close(self) -> None:
         """Close the connection (a WAL checkpoint happens on the last close)."""
