@@ -423,3 +423,22 @@ def test_encoder_lane_results_apply_at_a_data_time_whatever_the_batches(cfg):
         for c in ref:
             np.testing.assert_array_equal(got[c], ref[c], err_msg=f"{c} {lane} {per_batch}")
         assert ev == ref_ev
+
+
+def test_warm_up_compiles_the_tracker_before_the_first_batch():
+    """numba compiles at a kernel's first call: a fresh checkout's first PSD frame took
+    5.7 s inside a batch; warm_up makes that call (in a fresh interpreter: a test process
+    may have compiled it already)."""
+    pytest.importorskip("numba")
+    code = (
+        "from antenna_metrology.config import load_example\n"
+        "from antenna_metrology.pipeline.chains import Pipeline\n"
+        "from antenna_metrology.psd import _kernel\n"
+        "p = Pipeline.from_config(load_example('telescope-110m'), compiled_tracker=True)\n"
+        "before = len(_kernel._lm_frames.signatures)\n"
+        "assert p.warm_up()\n"
+        "print(before, len(_kernel._lm_frames.signatures), len(p.state()))\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    before, after, _ = map(int, r.stdout.split())
+    assert before == 0 and after >= 1

@@ -738,7 +738,19 @@ class Pipeline:
             return False
         from ..psd.lm import COMPILED_MIN_TRACKED, prefer_compiled
 
-        return prefer_compiled(COMPILED_MIN_TRACKED, tracked=True)
+        if not prefer_compiled(COMPILED_MIN_TRACKED, tracked=True):
+            return False
+        # numba compiles a kernel at its first call (5.7 s with an empty cache, a fresh
+        # checkout's first run: a batch of 5.7 s): solve two frames at the nominal pose
+        # now, on a processor of their own (the pipeline's state is not touched)
+        from ..psd import PoseProcessor, SpotFrames, simulate_spots
+
+        cols = simulate_spots(
+            self.layout, np.tile(self.layout.body_nominal, (2, 1)), [0.0, 0.1], seed=0
+        )
+        frames = SpotFrames.from_columns(self.layout, cols, source="warm-up")
+        PoseProcessor(self.layout, method="ml", init="track").process(frames)
+        return True
 
     def step_stored(self, readings: dict[str, dict[str, np.ndarray]]) -> Step:
         """Process again a batch stored after the last checkpoint (the monitor's recovery).
