@@ -42,11 +42,14 @@ def _rss_mb(pid: int) -> float | None:
 
 
 def _children_rss_mb(pid: int) -> float:
-    """The resident memory of a process's direct children (the roll-over process)."""
-    try:
-        kids = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
-    except OSError:
-        return 0.0
+    """The resident memory of a process's direct children (the roll-over process, started
+    from one of its threads: every thread's ``children`` is read)."""
+    kids: list[str] = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            kids += (task / "children").read_text().split()
+        except OSError:
+            continue
     return sum(_rss_mb(int(k)) or 0.0 for k in kids)
 
 
@@ -131,9 +134,44 @@ def soak(config: Path, minutes: float, work: Path, roll_every_s: float | None = 
     }
 
 
+def replay_files(
+    config: Path, files: list[str], work: Path, name: str, *, store_inputs: bool = True
+) -> dict:
+    """``antmet monitor --source replay FILES --as-fast-as-possible`` into ``work/name.db``:
+    the recorded span over the wall time (the reference is real time itself)."""
+    import pyarrow.parquet as pq
+
+    spans = [pq.read_table(f, columns=["t_s"]).column("t_s").to_numpy() for f in files]
+    recorded_s = max(float(x.max()) for x in spans) - min(float(x.min()) for x in spans)
+    t0 = time.time()
+    r = subprocess.run(
+        _antmet(
+            "monitor", str(config), "--source", "replay", *map(str, files),
+            "--as-fast-as-possible", "--store", str(work / f"{name}.db"), "--json",
+            *([] if store_inputs else ["--no-store-inputs"]),
+        ),
+        capture_output=True,
+        text=True,
+    )  # fmt: skip
+    wall = time.time() - t0
+    if r.returncode != 0:
+        raise SystemExit(f"replay failed: {r.stderr[-2000:]}")
+    doc = json.loads(r.stdout)
+    return {
+        "recorded_s": recorded_s,
+        "wall_s": wall,
+        "times_real_time": recorded_s / wall,
+        "readings": sum(doc["readings"].values()),
+        "outputs": doc["outputs"],
+        "store_inputs": store_inputs,
+        "load": os.getloadavg()[0],
+    }
+
+
 def replay(
     config: Path, soak_store: Path, soak_s: float, work: Path, *, store_inputs: bool = True
 ) -> dict:
+    """The soak's store exported, then replayed (what the roll-over left in the store)."""
     exported = work / "exported"
     if not exported.exists():
         subprocess.run(
@@ -141,46 +179,13 @@ def replay(
             check=True,
             capture_output=True,
         )
-    name = "replay.db" if store_inputs else "replay-outputs.db"
     files = sorted(
         str(p)
         for p in exported.glob("*.parquet")
         if p.stem in ("spots", "wavelengths", "temperatures", "encoders")
     )
-    import pyarrow.parquet as pq
-
-    # the data span replayed: the export holds what the roll-over left in the store
-    spans = [pq.read_table(f, columns=["t_s"]).column("t_s").to_numpy() for f in files]
-    recorded_s = max(float(x.max()) for x in spans) - min(float(x.min()) for x in spans)
-    t0 = time.time()
-    r = subprocess.run(
-        _antmet(
-            "monitor",
-            str(config),
-            "--source",
-            "replay",
-            *files,
-            "--as-fast-as-possible",
-            "--store",
-            str(work / name),
-            "--json",
-            *([] if store_inputs else ["--no-store-inputs"]),
-        ),
-        capture_output=True,
-        text=True,
-    )
-    wall = time.time() - t0
-    if r.returncode != 0:
-        raise SystemExit(f"replay failed: {r.stderr[-2000:]}")
-    doc = json.loads(r.stdout)
-    return {
-        "recorded_s": recorded_s,
-        "soak_s": soak_s,
-        "wall_s": wall,
-        "times_real_time": recorded_s / wall,
-        "readings": sum(doc["readings"].values()),
-        "store_inputs": store_inputs,
-    }
+    name = "replay" if store_inputs else "replay-outputs"
+    return {"soak_s": soak_s} | replay_files(config, files, work, name, store_inputs=store_inputs)
 
 
 def main() -> None:

@@ -15,6 +15,20 @@ from antenna_metrology.service.store import Store, StoreError
 T0 = dt.datetime(2026, 12, 12, 21, 59, 58, tzinfo=dt.UTC).timestamp()
 
 
+class _Nothing:
+    """A pipeline that derives nothing (the monitor's roll-over alone)."""
+
+    output_streams: dict = {}  # noqa: RUF012
+
+    def step(self, readings, *, truth, now_s):
+        from antenna_metrology.pipeline.base import Step
+
+        return Step()
+
+    def state(self):
+        return {}
+
+
 def _wl(n, start=0, source="daq"):
     t = T0 + np.arange(start, start + n) * 0.5
     return {
@@ -123,24 +137,14 @@ def test_roll_over_moves_past_hours_once_even_when_repeated(tmp_path):
 def test_roll_over_in_chunks_and_by_the_monitor_at_start(tmp_path):
     import asyncio
 
-    from antenna_metrology.pipeline.base import Step
     from antenna_metrology.service.monitor import Monitor
-
-    class Nothing:
-        output_streams: dict = {}  # noqa: RUF012
-
-        def step(self, readings, *, truth, now_s):
-            return Step()
-
-        def state(self):
-            return {}
 
     s = Store(tmp_path / "m.db", INPUT_STREAMS)
     s.append({"wavelengths": _wl(10)})  # 4 rows before 22:00, 6 after (all in the past now)
     s.close()
     store = Store(tmp_path / "m.db", INPUT_STREAMS)
     arch = tmp_path / "archive"
-    mon = Monitor(Nothing(), [], store, duration_s=0.05, archive=arch)
+    mon = Monitor(_Nothing(), [], store, duration_s=0.05, archive=arch)
     summary = asyncio.run(mon.run())
     # every past hour rolled at start (the run's hour is the present one)
     assert summary.archived == {"wavelengths": 10}
@@ -165,17 +169,7 @@ def test_a_shorter_roll_over_period_rolls_finished_minutes_into_hourly_partition
     import time
 
     from antenna_metrology.errors import InputError
-    from antenna_metrology.pipeline.base import Step
     from antenna_metrology.service.monitor import Monitor
-
-    class Nothing:
-        output_streams: dict = {}  # noqa: RUF012
-
-        def step(self, readings, *, truth, now_s):
-            return Step()
-
-        def state(self):
-            return {}
 
     now = time.time()
     rows = _wl(6)
@@ -185,8 +179,8 @@ def test_a_shorter_roll_over_period_rolls_finished_minutes_into_hourly_partition
     s = Store(tmp_path / "m.db", INPUT_STREAMS)
     s.append({"wavelengths": rows})
     with pytest.raises(InputError, match="divisor of 3600"):
-        Monitor(Nothing(), [], s, archive=tmp_path / "a", rollover_every_s=700)
-    mon = Monitor(Nothing(), [], s, duration_s=0.05, archive=tmp_path / "a", rollover_every_s=60)
+        Monitor(_Nothing(), [], s, archive=tmp_path / "a", rollover_every_s=700)
+    mon = Monitor(_Nothing(), [], s, duration_s=0.05, archive=tmp_path / "a", rollover_every_s=60)
     summary = asyncio.run(mon.run())
     assert summary.archived == {"wavelengths": 4}
     assert s.count("wavelengths") == 2
