@@ -189,6 +189,9 @@ def test_a_shorter_roll_over_period_rolls_finished_minutes_into_hourly_partition
     hours = {f.parent.name for f in (tmp_path / "a").rglob("*.parquet")}
     want = {f"hour={dt.datetime.fromtimestamp(t, dt.UTC):%H}" for t in rows["t_s"][:4]}
     assert hours == want  # the partitions stay hourly
+    again = Monitor(_Nothing(), [], s, duration_s=0.05, archive=tmp_path / "a", rollover_every_s=60)
+    assert asyncio.run(again.run()).archived == {}
+    assert again._roller is None  # nothing older than the boundary: no process started
 
 
 def test_a_roll_over_killed_between_delete_slices_is_finished_without_a_second_file(tmp_path):

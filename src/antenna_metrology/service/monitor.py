@@ -662,6 +662,8 @@ class Monitor:
 
         if self._roller is not None and self._roller.is_alive():
             return  # the last one is still at it; the next hour change takes the rest
+        if not self.store.rows_before(before_s):
+            return  # nothing to roll: no process started (a start, a quiet period)
         proc = RollOverProcess(self.store.path, self.store.streams, self.archive, before_s=before_s)
 
         def work() -> None:

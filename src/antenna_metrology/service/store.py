@@ -863,6 +863,21 @@ class Store:
 
     # ------------------------------------------------------------------ archive
 
+    def rows_before(self, before_s: float) -> bool:
+        """Whether a roll-over to ``before_s`` has anything to do: a row of some stream
+        with an earlier ``t_s`` (the ``t_s`` index: one probe per stream), or a chunk in
+        the roll-over's journal."""
+        if self._con.execute("SELECT 1 FROM rolling LIMIT 1").fetchone() is not None:
+            return True
+        return any(
+            self._con.execute(
+                f"SELECT 1 FROM {_ident(s)} WHERE t_s < ? LIMIT 1", (float(before_s),)
+            ).fetchone()
+            is not None
+            for s in self.streams
+            if self._columns.get(s)
+        )
+
     def roll_over(
         self,
         archive: str | Path,
