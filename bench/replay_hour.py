@@ -1,7 +1,7 @@
 """Replay of a recorded hour (issue 13: ">= 20x real time for a recorded hour").
 
 Records ``--minutes`` (60 by default) of the telescope-110m twin at its default rates
-(36 gratings and 4 encoders at 1 kHz, 12 spots at 10 Hz, thermometers at 1 Hz) into
+(36 gratings, temperature gratings among them, and 4 encoders at 1 kHz; 12 spots at 10 Hz) into
 Parquet files of the standard formats (docs/formats.md), on an injected clock (no
 waiting: about 0.13 s of CPU per recorded second), then replays them through
 ``antmet monitor --source replay --as-fast-as-possible`` into a new store, with

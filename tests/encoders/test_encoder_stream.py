@@ -192,3 +192,29 @@ def test_per_cycle_statistics_are_the_masked_ones(enc, cols):
         sel[:a] = False
         sel[b + 1 :] = False
         assert got == E.ErrorStatistics.of(e[sel])
+
+
+def test_correction_state_taken_as_it_grows_equals_one_taken_at_the_end():
+    """The accumulator's TPOINT blocks are encoded once each (cached between states):
+    states taken after every addition, and through a JSON round trip, are the states
+    of an accumulator that never gave one."""
+    from antenna_metrology.encoders.correction import CorrectionAccumulator
+
+    rng = np.random.default_rng(5)
+    parts = []
+    for k in range(6):  # alternate pitch-up and pitch-down runs, each ending the last
+        el = np.linspace(20, 80, 400) if k % 2 == 0 else np.linspace(80, 20, 400)
+        parts.append((el, 1e-3 * np.sin(np.radians(el)) + 1e-5 * rng.normal(size=400),
+                      np.full(400, 1 if k % 2 == 0 else -1)))  # fmt: skip
+    often = CorrectionAccumulator("el", 2)
+    once = CorrectionAccumulator("el", 2)
+    states = []
+    for el, e, seg in parts:
+        often.add(el, e, seg)
+        once.add(el, e, seg)
+        states.append(json.dumps(often.state()))
+        if len(states) == 3:  # resumed from its JSON half-way, as after a restart
+            often = CorrectionAccumulator.from_state(json.loads(states[-1]))
+    assert json.loads(states[-1])["blocks"], "runs ended: blocks to encode"
+    assert json.loads(states[-1]) == json.loads(json.dumps(once.state()))
+    assert len(json.loads(states[-1])["blocks"]) > len(json.loads(states[1])["blocks"])

@@ -552,6 +552,9 @@ class CorrectionAccumulator:
         self._ate = np.zeros(3)
         self._se = self._se2 = 0.0
         self._blocks: list[tuple[NDArray, NDArray]] = []
+        # the blocks' JSON, encoded once each: they are only ever appended, and the state
+        # is taken after every refit (re-encoding them all grew with the run: O(n^2))
+        self._blocks_enc: list[list[Any]] = []
         self._run: list[tuple[NDArray, NDArray]] = []
         self._run_sign = 0
         self._lo, self._hi = np.inf, -np.inf
@@ -611,6 +614,12 @@ class CorrectionAccumulator:
         for a, b in zip(starts, ends, strict=True):
             self._extend_run(el[a:b], e[a:b], int(seg[a]))
 
+    def _encoded_blocks(self) -> list[list[Any]]:
+        enc = self._blocks_enc
+        for m, v in self._blocks[len(enc) :]:
+            enc.append([_enc(m), _enc(v)])
+        return list(enc)
+
     def state(self) -> dict[str, Any]:
         """Everything added so far, JSON-serialisable and exact (arrays as base64 bytes).
 
@@ -635,7 +644,7 @@ class CorrectionAccumulator:
             "ate": _enc(self._ate),
             "se": self._se,
             "se2": self._se2,
-            "blocks": [[_enc(m), _enc(v)] for m, v in self._blocks],
+            "blocks": self._encoded_blocks(),
             "run": [[_enc(el), _enc(e)] for el, e in self._run],
             "run_sign": self._run_sign,
             "lo": None if not np.isfinite(self._lo) else self._lo,
@@ -673,6 +682,7 @@ class CorrectionAccumulator:
         acc._ata, acc._ate = _dec(st["ata"]), _dec(st["ate"])
         acc._se, acc._se2 = float(st["se"]), float(st["se2"])
         acc._blocks = [(_dec(m), _dec(v)) for m, v in st["blocks"]]
+        acc._blocks_enc = [list(b) for b in st["blocks"]]
         acc._run = [(_dec(el), _dec(e)) for el, e in st["run"]]
         acc._run_sign = int(st["run_sign"])
         acc._lo = np.inf if st["lo"] is None else float(st["lo"])
