@@ -400,6 +400,36 @@ def test_duplicate_keys_found_as_a_row_by_row_scan_would(keys):
     assert _first_duplicate(schema, cols) == expected
 
 
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(
+    keys=st.lists(
+        st.tuples(st.sampled_from([-1.0, -0.0, 0.0, 2.5, 7.0]), st.sampled_from(["L1", "L2"])),
+        max_size=14,
+    ),
+    in_order=st.booleans(),
+)
+def test_duplicate_keys_of_a_file_in_time_order_found_as_a_scan_would(keys, in_order):
+    """A float first key in non-decreasing order takes the run-numbering path (no sort);
+    out of order, the general one: both against a row-by-row scan."""
+    from antenna_metrology.io.formats import FBG_WAVELENGTHS
+    from antenna_metrology.io.tables import _first_duplicate
+
+    if in_order:
+        keys = sorted(keys, key=lambda k: k[0])  # -0.0 and 0.0 stay in their given order
+    cols = {
+        "t_s": np.array([k[0] for k in keys], dtype=float),
+        "sensor": np.array([k[1] for k in keys], dtype=object),
+    }
+    seen: dict = {}
+    expected = None
+    for i, k in enumerate(keys):
+        if k in seen:  # Python: 0.0 == -0.0
+            expected = (i, seen[k])
+            break
+        seen[k] = i
+    assert _first_duplicate(FBG_WAVELENGTHS, cols) == expected
+
+
 # --------------------------------------------------------------------------- durable writes
 
 

@@ -406,12 +406,20 @@ def _first_duplicate(schema: TableSchema, cols: Mapping[str, np.ndarray]) -> tup
         keep &= ~_blank(cols[schema.key_requires_nonempty])
     code = np.zeros(n, dtype=np.int64)
     radix = 1
-    for k in schema.key:
+    for j, k in enumerate(schema.key):
         a = cols[k]
+        nan = None
         if a.dtype.kind == "f":
-            keep &= ~np.isnan(a)
-            a = np.where(np.isnan(a), 0.0, a) + 0.0  # -0.0 and 0.0 are one key, as in Python
-        c, m = _codes(a)
+            nan = np.isnan(a)
+            keep &= ~nan
+            a = np.where(nan, 0.0, a) + 0.0  # -0.0 and 0.0 are one key, as in Python
+        if j == 0 and nan is not None and not nan.any() and bool((a[1:] >= a[:-1]).all()):
+            # a file in time order (the usual case): equal first keys are adjacent, so the
+            # runs number them without sorting (np.unique sorted every chunk again)
+            c = np.concatenate([[0], np.cumsum(a[1:] != a[:-1])]).astype(np.int64)
+            m = int(c[-1]) + 1
+        else:
+            c, m = _codes(a)
         if radix * max(m, 1) >= 2**62:  # re-code the combined key before it overflows
             code, radix = _codes(code)
         code = code * max(m, 1) + c
