@@ -233,3 +233,64 @@ def test_a_roll_over_killed_between_delete_slices_is_finished_without_a_second_f
     assert set(files) <= set(arch.rglob("*.parquet"))  # the first chunk's files not rewritten
     q = query_archive(arch, "wavelengths")
     assert sorted(q.columns["t_s"].tolist()) == sorted(rows["t_s"].tolist())  # each row once
+
+
+def test_the_roll_over_leaves_the_rows_the_recovery_re_reads(tmp_path, counting_pipeline):
+    """Rows after the last checkpoint's marks, and the n before them that the pipeline's
+    state leaves out (the encoder block being filled), stay in the store whatever their
+    time: with a 60 s period they were rolled at every boundary and the restart lost them."""
+    import time
+
+    from antenna_metrology.service.monitor import Monitor
+
+    class NeedsThree(counting_pipeline):
+        def stored_inputs_needed(self):
+            return {"wavelengths": {"n": 3, "t_s": 0.0}}
+
+        def restore_inputs(self, stream, cols):
+            return cols is not None and len(cols["seq"]) == 3
+
+    s = Store(tmp_path / "m.db", INPUT_STREAMS)
+    mon = Monitor(NeedsThree({}, checkpoint_s=1000.0), [], s, archive=tmp_path / "a")
+    mon.recover()
+    mon._ck_due = True
+    mon._process({"wavelengths": _wl(10)}, None, {})  # checkpointed: marks at rowid 10
+    mon._process({"wavelengths": _wl(10, start=10)}, None, {})  # logged after it
+    assert mon._rows_recovery_needs() == {**{k: 0 for k in INPUT_STREAMS}, "wavelengths": 7}
+    mon._roll(time.time())  # every row is hours old
+    mon._roller.join()
+    assert mon.summary().archived == {"wavelengths": 7}
+    assert s.count("wavelengths") == 13  # the three before the mark and the ten after it
+    again = Monitor(NeedsThree(s.state(), checkpoint_s=1000.0), [], s)
+    assert again.recover() == 1  # the logged batch re-read, the block's three restored
+    assert [e["kind"] for e in s.events()][-1] == "recovered"
+
+
+def test_a_stream_that_cannot_roll_is_said_and_the_others_still_count(tmp_path):
+    import asyncio
+
+    from antenna_metrology.service.monitor import Monitor
+
+    s = Store(tmp_path / "m.db", INPUT_STREAMS)
+    s.append({"wavelengths": _wl(10)})
+    s.append(
+        {
+            "temperatures": {
+                "source": np.full(3, "daq", dtype=object),
+                "seq": np.arange(3),
+                "arrived_s": T0 + np.arange(3.0),
+                "t_s": T0 + np.arange(3.0),
+                "sensor": np.full(3, "T1", dtype=object),
+                "temperature_c": np.array([10.0, 10.5, 11.0]),
+            }
+        }
+    )
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / "stream=wavelengths").write_text("a file where a folder should be\n")
+    mon = Monitor(_Nothing(), [], s, duration_s=0.05, archive=tmp_path / "a")
+    summary = asyncio.run(mon.run())
+    assert summary.archived == {"temperatures": 3}  # the other stream did roll
+    assert len(summary.rollover_errors) == 1 and "wavelengths" in summary.rollover_errors[0]
+    assert s.count("wavelengths") == 10  # kept, for the next roll-over
+    failed = [e for e in s.events() if e["kind"] == "roll-over-failed"]
+    assert len(failed) == 1 and failed[0]["detail"]["moved"] == {"temperatures": 3}

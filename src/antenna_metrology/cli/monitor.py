@@ -85,7 +85,8 @@ def _pipeline(cfg, config_path: Path, state: dict[str, Any]):
     "archive_dir",
     type=click.Path(file_okay=False, path_type=Path),
     help="Roll every finished UTC hour of the store into this archive "
-    "[default: STORE's name + '-archive', beside it].",
+    "[default: beside STORE, its name without the suffix + '-archive': "
+    "monitor.db -> monitor-archive].",
 )
 @click.option(
     "--roll-over-every",
@@ -201,7 +202,7 @@ def monitor(
     if 3600 % rollover_every_s or not float(rollover_every_s).is_integer():
         click.echo(  # refused before the store exists
             "antmet: --roll-over-every: a whole divisor of 3600 s (e.g. 60, 300, 600, 900, "
-            f"1800, 3600), got {rollover_every_s:g} s",
+            f"1800, 3600), got {rollover_every_s!r} s",
             err=True,
         )
         sys.exit(EXIT_BAD_INPUT)
@@ -429,6 +430,14 @@ def _summary_text(doc: dict[str, Any]) -> str:
     chains = (doc.get("snapshot") or {}).get("chains") or {}
     if chains:
         lines.append("  chains: " + ", ".join(f"{k} {v}" for k, v in chains.items()))
+    if doc.get("archived"):
+        lines.append(
+            "  rolled into the archive: "
+            + ", ".join(f"{k} {v}" for k, v in sorted(doc["archived"].items()))
+            + f" ({doc.get('rollover_s', 0.0):.1f} s)"
+        )
+    for err in doc.get("rollover_errors") or []:
+        lines.append(f"  roll-over FAILED (the rows stay in the store): {err}")
     return "\n".join(lines)
 
 
@@ -542,6 +551,7 @@ def reprocess(archive_dir, config_path, chain, since, until, output, workers, sc
     else:
         where = res.scheduler or (f"{res.workers} local workers" if res.workers else "this process")
         click.echo(
-            f"{chain}: {res.partitions} hour partition(s) on {where}, {res.rows} rows -> "
+            f"{chain}: {res.partitions} hour partition(s) on {where}, {res.rows} "
+            f"row{'' if res.rows == 1 else 's'} -> "
             f"{res.output} in {res.wall_s:.1f} s"
         )

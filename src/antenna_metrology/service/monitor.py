@@ -165,6 +165,9 @@ class MonitorSummary(Result):
         Wall time the roll-overs of the run took (s; 0: none ran).
     rollover_peak_rss_mb : float or None
         The largest resident memory of the roll-over processes (MB; None: none ran).
+    rollover_errors : list of str
+        Why roll-overs failed (their rows stay in the store; each is also an event
+        ``roll-over-failed``); ``archived`` still counts what the other streams moved.
     rollover_latency_p50_ms, rollover_latency_p99_ms : float or None
         The latency of the batches published while a roll-over ran (None: none did).
     snapshot : dict
@@ -184,6 +187,7 @@ class MonitorSummary(Result):
     archived: dict[str, int] = field(default_factory=dict)
     rollover_s: float = 0.0
     rollover_peak_rss_mb: float | None = None
+    rollover_errors: list[str] = field(default_factory=list)
     rollover_latency_p50_ms: float | None = None
     rollover_latency_p99_ms: float | None = None
     snapshot: dict[str, Any] = field(default_factory=dict)
@@ -283,6 +287,8 @@ class Monitor:
         #: at a stop, a roll-over still running after this long (s) stops at its next chunk
         self.rollover_grace_s = 10.0
         self.rollover_peak_rss_mb = 0.0  # the roll-over processes' largest resident memory
+        self.rollover_errors: list[str] = []
+        self._roll_events: list[tuple[float, str, str, Any]] = []
 
     # ------------------------------------------------------------------ control
 
@@ -379,6 +385,13 @@ class Monitor:
                 log.exception("could not record the stop")
             self._pool.shutdown(wait=True)
             self._finish_roll()
+            if self._roll_events:  # a roll-over that failed after the last batch
+                try:
+                    self.store.append({}, events=self._roll_events)
+                    self.events += len(self._roll_events)
+                    self._roll_events = []
+                except Exception:  # pragma: no cover - the store itself failed
+                    log.exception("could not record the roll-over's failure")
             self.store.stop_checkpoints()
         return self.summary()
 
@@ -521,11 +534,15 @@ class Monitor:
         )  # fmt: skip
         self._published_s = now
         log_entry = self._log_entry(checkpoint) if self.checkpoint_s > 0 else None
-        self.store.append(rows, state=state, events=step.events, after_insert=log_entry)
+        events = step.events
+        if self._roll_events:  # a roll-over's failure, told by its thread
+            taken, self._roll_events = self._roll_events, []
+            events = [*events, *taken]
+        self.store.append(rows, state=state, events=events, after_insert=log_entry)
         if log_entry is not None:
             self._commit_log(checkpoint)
         self.batches += 1
-        self.events += len(step.events)
+        self.events += len(events)
         for stream, cols in merged.items():
             self.readings[stream] += len(cols["seq"])
         for stream, cols in rows.items():
@@ -611,16 +628,24 @@ class Monitor:
         # the rows fed before the checkpoint that its state leaves out (the encoder
         # stream's block being filled): the last n of each stream up to its mark
         need = getattr(self.pipeline, "stored_inputs_needed", None)
+        lost: list[tuple[float, str, str, Any]] = []
         for stream, want in (need() if callable(need) else {}).items():
             last = cur.get(stream)
             cols = None
             if last is not None:
                 try:
                     cols = self.store.read_rowids(stream, last - int(want["n"]), last)
-                except Exception:  # rolled into the archive, a damaged row: continue without
+                except Exception:  # a damaged row: continue without
                     log.exception("could not re-read the %s rows before the checkpoint", stream)
             if not self.pipeline.restore_inputs(stream, cols):
                 log.warning("the %s rows before the checkpoint could not be re-read", stream)
+                lost.append(
+                    (time.time(), "recovery-incomplete", "monitor",
+                     {"stream": stream, "rows": int(want["n"]),
+                      "error": "the rows before the checkpoint could not be re-read"})
+                )  # fmt: skip
+        if lost:
+            self.store.append({}, events=lost)
         n = 0
         try:
             for b in batches:
@@ -662,9 +687,12 @@ class Monitor:
 
         if self._roller is not None and self._roller.is_alive():
             return  # the last one is still at it; the next hour change takes the rest
-        if not self.store.rows_before(before_s):
+        keep = self._rows_recovery_needs()
+        if not self.store.rows_before(before_s, keep):
             return  # nothing to roll: no process started (a start, a quiet period)
-        proc = RollOverProcess(self.store.path, self.store.streams, self.archive, before_s=before_s)
+        proc = RollOverProcess(
+            self.store.path, self.store.streams, self.archive, before_s=before_s, max_rowid=keep
+        )
 
         def work() -> None:
             t0 = time.perf_counter()
@@ -675,6 +703,11 @@ class Monitor:
                     self.rollover_peak_rss_mb = max(self.rollover_peak_rss_mb, res.peak_rss_mb)
                 if res.error is not None:  # the rows stay in the store, the next roll takes them
                     log.error("roll-over into %s failed: %s", self.archive, res.error)
+                    self.rollover_errors.append(res.error)
+                    # stored with the next batch (this thread does not write the store)
+                    detail = {"archive": str(self.archive), "error": res.error}
+                    detail["moved"] = dict(res.moved)
+                    self._roll_events.append((time.time(), "roll-over-failed", "monitor", detail))
                 elif res.stopped:
                     log.info(
                         "roll-over into %s stopped after %d rows; the rest waits for the next",
@@ -689,6 +722,17 @@ class Monitor:
         self._roller_proc = proc
         self._roller = threading.Thread(target=work, name="antmet-roll-over", daemon=True)
         self._roller.start()
+
+    def _rows_recovery_needs(self) -> dict[str, int] | None:
+        """The largest rowid per input stream a roll-over may move: the recovery re-reads
+        the rows after the last checkpoint's marks, and the encoder block being filled
+        before them (a roll-over period of 60 s cut that block at every boundary)."""
+        marks = self._recovery.get("marks") if self.checkpoint_s > 0 else None
+        if not marks:
+            return None
+        need = getattr(self.pipeline, "stored_inputs_needed", None)
+        want = need() if callable(need) else {}
+        return {s: int(m) - int(want.get(s, {}).get("n", 0)) for s, m in marks.items()}
 
     def _finish_roll(self) -> None:
         """At the stop: a roll-over still running after ``rollover_grace_s`` is asked to
@@ -749,6 +793,7 @@ class Monitor:
             archived=dict(self._rolled),
             rollover_s=self.rollover_s,
             rollover_peak_rss_mb=self.rollover_peak_rss_mb or None,
+            rollover_errors=list(self.rollover_errors),
             rollover_latency_p50_ms=self.latency_rollover.quantile_ms(0.5),
             rollover_latency_p99_ms=self.latency_rollover.quantile_ms(0.99),
             snapshot=self.snapshot,

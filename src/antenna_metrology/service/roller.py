@@ -89,6 +89,7 @@ def roll_over_locked(
     chunk_rows: int = 50_000,
     pause_ratio: float = 1.0,
     should_stop: Any = None,
+    max_rowid: Mapping[str, int] | None = None,
 ) -> RollOverResult:
     """Roll a store's rows before ``before_s`` into ``archive`` under the store's roll-over lock.
 
@@ -122,12 +123,14 @@ def roll_over_locked(
                     chunk_rows=chunk_rows,
                     pause_ratio=pause_ratio,
                     should_stop=stop,
+                    max_rowid=max_rowid,
                 )
             finally:
                 store.close()
             res.stopped = stopped[0]
         except Exception as exc:  # the rows stay in the store; the next roll-over takes them
             res.error = str(exc) or type(exc).__name__
+            res.moved = dict(getattr(exc, "moved", {}))  # the streams that did roll
     res.wall_s = time.perf_counter() - t0
     return res
 
@@ -143,7 +146,7 @@ class RollOverProcess:
     archive : str or Path
     before_s : float
         Unix seconds: rows with an earlier ``t_s`` move.
-    chunk_rows, pause_ratio
+    chunk_rows, pause_ratio, max_rowid
         As :meth:`~antenna_metrology.service.store.Store.roll_over`.
     """
 
@@ -156,8 +159,10 @@ class RollOverProcess:
         before_s: float,
         chunk_rows: int = 50_000,
         pause_ratio: float = 1.0,
+        max_rowid: Mapping[str, int] | None = None,
     ):
         self.request = {
+            "max_rowid": None if max_rowid is None else {k: int(v) for k, v in max_rowid.items()},
             "store": str(store_path),
             "streams": dict(streams),
             "archive": str(archive),
@@ -249,6 +254,7 @@ def main() -> int:
         chunk_rows=req["chunk_rows"],
         pause_ratio=req["pause_ratio"],
         should_stop=should_stop,
+        max_rowid=req.get("max_rowid"),
     )
     res.peak_rss_mb = _peak_rss_mb()
     sys.stdout.write(json.dumps(res.as_dict()) + "\n")

@@ -57,7 +57,16 @@ _META = ("source", "seq", "arrived_s")
 
 
 class StoreError(InputError):
-    """A store that cannot be opened or used (not SQLite, damaged, another layout)."""
+    """A store that cannot be opened or used (not SQLite, damaged, another layout).
+
+    A roll-over that failed for some streams sets ``moved``: what the others moved.
+    """
+
+    moved: dict[str, int]
+
+
+#: no rowid is larger (SQLite's rowids are signed 64-bit)
+_MAX_ROWID = 2**63 - 1
 
 
 def _ident(name: str) -> str:
@@ -863,15 +872,17 @@ class Store:
 
     # ------------------------------------------------------------------ archive
 
-    def rows_before(self, before_s: float) -> bool:
+    def rows_before(self, before_s: float, max_rowid: Mapping[str, int] | None = None) -> bool:
         """Whether a roll-over to ``before_s`` has anything to do: a row of some stream
-        with an earlier ``t_s`` (the ``t_s`` index: one probe per stream), or a chunk in
-        the roll-over's journal."""
+        with an earlier ``t_s`` (and a rowid within ``max_rowid``; the ``t_s`` index: one
+        probe per stream), or a chunk in the roll-over's journal."""
         if self._con.execute("SELECT 1 FROM rolling LIMIT 1").fetchone() is not None:
             return True
+        cap = max_rowid or {}
         return any(
             self._con.execute(
-                f"SELECT 1 FROM {_ident(s)} WHERE t_s < ? LIMIT 1", (float(before_s),)
+                f"SELECT 1 FROM {_ident(s)} WHERE t_s < ? AND rowid <= ? LIMIT 1",
+                (float(before_s), int(cap.get(s, _MAX_ROWID))),
             ).fetchone()
             is not None
             for s in self.streams
@@ -887,6 +898,7 @@ class Store:
         pause_ratio: float = 1.0,
         should_stop: Callable[[], bool] | None = None,
         delete_rows: int = 5_000,
+        max_rowid: Mapping[str, int] | None = None,
     ) -> dict[str, int]:
         """Move every row with ``t_s`` before ``before_s`` (an hour boundary) to the archive.
 
@@ -918,6 +930,10 @@ class Store:
             possible).
         delete_rows : int
             Rows per delete transaction (5 000: about 5-9 ms of the write lock).
+        max_rowid : mapping of stream -> int, optional
+            Leave the rows above these rowids in the store whatever their time: the
+            monitor's recovery re-reads the rows after its last checkpoint (and the
+            encoder block being filled before it).
         should_stop : callable, optional
             Asked before every chunk; True stops there (what is left stays in the store,
             whole, for the next roll-over): a monitor stopping, or its process gone.
@@ -930,6 +946,7 @@ class Store:
 
         moved: dict[str, int] = {}
         failed: list[str] = []
+        cap = max_rowid or {}
         for stream, schema in self.streams.items():
             try:
                 if should_stop is not None and should_stop():
@@ -943,6 +960,7 @@ class Store:
                     pause_ratio,
                     should_stop,
                     delete_rows,
+                    int(cap.get(stream, _MAX_ROWID)),
                 )
                 if n:
                     moved[stream] = n
@@ -950,7 +968,9 @@ class Store:
                 log.error("roll-over of %s into %s failed: %s", stream, archive, exc)
                 failed.append(f"{stream}: {exc}")
         if failed:
-            raise StoreError("roll-over incomplete: " + "; ".join(failed))
+            err = StoreError("roll-over incomplete: " + "; ".join(failed))
+            err.moved = moved  # what the other streams moved meanwhile
+            raise err
         return moved
 
     def _roll_stream(
@@ -963,6 +983,7 @@ class Store:
         pause_ratio: float = 0.0,
         should_stop: Callable[[], bool] | None = None,
         delete_rows: int = 5_000,
+        max_rowid: int = 2**63 - 1,
     ) -> int:
         """One stream's rows before ``before_s`` into the archive, a chunk at a time: rows moved."""
         from ..io.archive import write_part
@@ -988,11 +1009,13 @@ class Store:
         kinds = {c.name: c.kind for c in schema.columns}
         q = (
             f"SELECT rowid, source, seq, {', '.join(map(_ident, names))} FROM "
-            f"{_ident(stream)} WHERE t_s < ? ORDER BY rowid LIMIT ?"
+            f"{_ident(stream)} WHERE t_s < ? AND rowid <= ? ORDER BY rowid LIMIT ?"
         )
         while should_stop is None or not should_stop():
             c0 = time.perf_counter()
-            rows = self._con.execute(q, (float(before_s), int(chunk_rows))).fetchall()
+            rows = self._con.execute(
+                q, (float(before_s), int(max_rowid), int(chunk_rows))
+            ).fetchall()
             if not rows:
                 break
             optional = {c.name for c in schema.columns if not c.required}
