@@ -983,42 +983,40 @@ class Store:
         pause_ratio: float = 0.0,
         should_stop: Callable[[], bool] | None = None,
         delete_rows: int = 5_000,
-        max_rowid: int = 2**63 - 1,
+        max_rowid: int = _MAX_ROWID,
     ) -> int:
         """One stream's rows before ``before_s`` into the archive, a chunk at a time: rows moved."""
         from ..io.archive import write_part
 
-        c = self._con
+        con = self._con
         moved = 0
-        pending = c.execute(
+        pending = con.execute(
             "SELECT lo, hi, before_s FROM rolling WHERE stream = ?", (stream,)
         ).fetchone()
         if pending is not None:  # a chunk archived, its deletion interrupted: finish it
             lo, hi, b = pending
             ids = [
                 r[0]
-                for r in c.execute(
+                for r in con.execute(
                     f"SELECT rowid FROM {_ident(stream)} WHERE rowid BETWEEN ? AND ? "
                     "AND t_s < ? ORDER BY rowid",
                     (lo, hi, b),
                 )
             ]
-            moved += self._delete_chunk(stream, ids, lo, hi, b, delete_rows, pause_ratio)
+            moved += self._delete_chunk(stream, ids, lo, b, delete_rows, pause_ratio)
             log.info("finished the interrupted roll-over of %s rows %d-%d", stream, lo, hi)
         names = [c.name for c in schema.columns]
         kinds = {c.name: c.kind for c in schema.columns}
+        optional = {c.name for c in schema.columns if not c.required}
         q = (
             f"SELECT rowid, source, seq, {', '.join(map(_ident, names))} FROM "
             f"{_ident(stream)} WHERE t_s < ? AND rowid <= ? ORDER BY rowid LIMIT ?"
         )
         while should_stop is None or not should_stop():
             c0 = time.perf_counter()
-            rows = self._con.execute(
-                q, (float(before_s), int(max_rowid), int(chunk_rows))
-            ).fetchall()
+            rows = con.execute(q, (float(before_s), int(max_rowid), int(chunk_rows))).fetchall()
             if not rows:
                 break
-            optional = {c.name for c in schema.columns if not c.required}
             by_col = list(zip(*rows, strict=True))  # one transposition in C, not a loop per column
             cols = {
                 n: _typed(by_col[3 + j], kinds[n])
@@ -1035,25 +1033,25 @@ class Store:
             top = np.full(len(src_names), -1, dtype=np.int64)
             np.maximum.at(top, src_code, np.array(by_col[2], dtype=np.int64))
             tops = dict(zip(src_names.tolist(), top.tolist(), strict=True))
-            c.execute("BEGIN IMMEDIATE")
+            con.execute("BEGIN IMMEDIATE")
             try:
-                c.execute(
+                con.execute(
                     "INSERT OR REPLACE INTO rolling (stream, lo, hi, before_s) VALUES (?, ?, ?, ?)",
                     (stream, lo, hi, float(before_s)),
                 )
-                c.executemany(
+                con.executemany(
                     "INSERT INTO rolled (stream, source, seq) VALUES (?, ?, ?) "
                     "ON CONFLICT(stream, source) DO UPDATE SET seq = max(seq, excluded.seq)",
                     [(stream, s, q) for s, q in tops.items()],
                 )
-                c.execute("COMMIT")
+                con.execute("COMMIT")
             except BaseException:
-                c.execute("ROLLBACK")
+                con.execute("ROLLBACK")
                 raise
             if pause_ratio > 0:
                 time.sleep(pause_ratio * (time.perf_counter() - c0))
             moved += self._delete_chunk(
-                stream, list(by_col[0]), lo, hi, float(before_s), delete_rows, pause_ratio
+                stream, list(by_col[0]), lo, float(before_s), delete_rows, pause_ratio
             )
         if moved:
             log.info("rolled %d %s rows before %s into %s", moved, stream, before_s, archive)
@@ -1064,13 +1062,13 @@ class Store:
         stream: str,
         ids: list[int],
         lo: int,
-        hi: int,
         before_s: float,
         delete_rows: int,
         pause_ratio: float,
     ) -> int:
-        """Delete an archived chunk's rows (rowids ``ids``, in order) in slices of
-        ``delete_rows``, each its own transaction; the last clears the journal."""
+        """Delete an archived chunk's rows (rowids ``ids``, in order; ``lo``: its journal
+        entry) in slices of ``delete_rows``, each its own transaction; the last clears
+        the journal."""
         c = self._con
         table = _ident(stream)
         step = max(1, int(delete_rows))
