@@ -178,7 +178,7 @@ def monitor(
     from ..pipeline.protocol import Vocabulary
     from ..pipeline.replay import ReplaySource
     from ..pipeline.tcp import TcpSource
-    from ..service.monitor import INPUT_STREAMS, Monitor
+    from ..service.monitor import INPUT_STREAMS, Monitor, rollover_period_s
     from ..service.store import Store
 
     if log_json:
@@ -199,13 +199,8 @@ def monitor(
     if http_token_file is not None and not http:
         click.echo("antmet: --http-token-file needs --http HOST:PORT", err=True)
         sys.exit(EXIT_BAD_INPUT)
-    if 3600 % rollover_every_s or not float(rollover_every_s).is_integer():
-        click.echo(  # refused before the store exists
-            "antmet: --roll-over-every: a whole divisor of 3600 s (e.g. 60, 300, 600, 900, "
-            f"1800, 3600), got {rollover_every_s!r} s",
-            err=True,
-        )
-        sys.exit(EXIT_BAD_INPUT)
+    with bad_input_exits():
+        rollover_period_s(rollover_every_s)  # the Monitor's own check, before the store exists
     fault_list = [_fault(f) for f in faults]
     if http:
         from .dashboard import read_token

@@ -51,7 +51,14 @@ from ..pipeline.sources import Arrival, Source, concat_columns
 from ..results import Result, jsonable
 from .store import Store
 
-__all__ = ["INPUT_STREAMS", "BadBatch", "LatencyHistogram", "Monitor", "MonitorSummary"]
+__all__ = [
+    "INPUT_STREAMS",
+    "BadBatch",
+    "LatencyHistogram",
+    "Monitor",
+    "MonitorSummary",
+    "rollover_period_s",
+]
 
 log = logging.getLogger(__name__)
 
@@ -193,6 +200,24 @@ class MonitorSummary(Result):
     snapshot: dict[str, Any] = field(default_factory=dict)
 
 
+def rollover_period_s(value: float) -> float:
+    """A roll-over period checked: a whole divisor of 3600 s from 60 s, so that every
+    hour change is a roll-over boundary (``antmet monitor --roll-over-every``).
+
+    Raises
+    ------
+    InputError
+        Naming the value given.
+    """
+    every = float(value)
+    if not (60.0 <= every <= 3600.0 and every.is_integer() and 3600 % int(every) == 0):
+        raise InputError(
+            "roll-over period (--roll-over-every): a whole divisor of 3600 s from 60 s "
+            f"(e.g. 60, 300, 600, 900, 1800, 3600), got {value!r} s"
+        )
+    return every
+
+
 class Monitor:
     """Run a pipeline over live sources, storing everything.
 
@@ -230,12 +255,7 @@ class Monitor:
         rollover_every_s: float = 3600.0,
         sinks: Sequence[Callable[[dict[str, Any], Monitor], None]] = (),
     ):
-        every = float(rollover_every_s)
-        if not (60.0 <= every <= 3600.0 and every.is_integer() and 3600 % int(every) == 0):
-            raise InputError(
-                f"roll-over period: a divisor of 3600 s from 60 s (60, 120, ..., 600, 1800, "
-                f"3600), got {rollover_every_s!r}"
-            )
+        every = rollover_period_s(rollover_every_s)
         self.rollover_every_s = every
         self.pipeline = pipeline
         self.sources = list(sources)
@@ -379,19 +399,15 @@ class Monitor:
         finally:
             for s in self.sources:
                 await s.close()
+            stop_s = time.time()
+            self._finish_roll()  # so that a roll-over's late failure goes with the stop
             try:
-                self.store.append({}, events=[(time.time(), "stop", "monitor", self._stopped_by)])
+                late, self._roll_events = self._roll_events, []
+                self.store.append({}, events=[*late, (stop_s, "stop", "monitor", self._stopped_by)])
+                self.events += len(late)
             except Exception:  # pragma: no cover - the store itself failed
                 log.exception("could not record the stop")
             self._pool.shutdown(wait=True)
-            self._finish_roll()
-            if self._roll_events:  # a roll-over that failed after the last batch
-                try:
-                    self.store.append({}, events=self._roll_events)
-                    self.events += len(self._roll_events)
-                    self._roll_events = []
-                except Exception:  # pragma: no cover - the store itself failed
-                    log.exception("could not record the roll-over's failure")
             self.store.stop_checkpoints()
         return self.summary()
 
@@ -644,8 +660,6 @@ class Monitor:
                      {"stream": stream, "rows": int(want["n"]),
                       "error": "the rows before the checkpoint could not be re-read"})
                 )  # fmt: skip
-        if lost:
-            self.store.append({}, events=lost)
         n = 0
         try:
             for b in batches:
@@ -669,7 +683,7 @@ class Monitor:
         state = jsonable(dict(self.pipeline.state()))
         self._ck_due = True
         entry = self._log_entry(True)
-        ev = [(time.time(), "recovered", "monitor", {"batches": n})] if n else []
+        ev = [*lost, *([(time.time(), "recovered", "monitor", {"batches": n})] if n else [])]
         self.store.append({}, state=state, events=ev, after_insert=entry)
         self._commit_log(True)
         if n:
