@@ -48,12 +48,30 @@ def record(config_name: str, minutes: float, work: Path) -> dict[str, Path]:
     for w in writers.values():
         w.__enter__()
     pending: dict[str, list[dict]] = {s: [] for s in INPUT_STREAMS}
+    loop: dict[str, list[dict]] = {s: [] for s in INPUT_STREAMS}
     batch_s = 0.02
     n = round(minutes * 60.0 / batch_s)
     try:
         for i in range(n):
             now[0] += batch_s
             a = twin.drain_batch()
+            # the pipeline runs beside the recording, as the monitor does: its strut
+            # commands reach the twin (which asks for the command in force), so the
+            # loop is closed. Without it the subreflector sags uncorrected with the
+            # elevation and every spot leaves its detector within 30 s (the PSD chain
+            # then solves nothing: a replay of that measured a pipeline doing less).
+            # Stepped every 0.5 s of data, not every 20 ms batch: 4x less CPU, and
+            # the sag changes over minutes
+            for s, cols in a.readings.items():
+                if len(cols["seq"]):
+                    loop[s].append(cols)
+            if (i + 1) % 25 == 0 or i == n - 1:
+                pipe.step(
+                    {s: {k: np.concatenate([c[k] for c in cs]) for k in cs[0]}
+                     for s, cs in loop.items() if cs},
+                    truth=a.truth,
+                )  # fmt: skip
+                loop = {s: [] for s in INPUT_STREAMS}
             for s, cols in a.readings.items():
                 if len(cols["seq"]):
                     pending[s].append(

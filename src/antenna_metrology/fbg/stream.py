@@ -22,12 +22,14 @@ from __future__ import annotations
 
 import math
 import re
+import sys
 from collections.abc import Mapping
 from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .. import _compiled
 from ..errors import InputError, ShapeError
 from .sensors import (
     _S_OK,
@@ -43,7 +45,13 @@ from .sensors import (
     wavelength_unit_hint,
 )
 
-__all__ = ["PlatformStream", "StrainStream"]
+__all__ = ["COMPILED_AFTER_SAMPLES", "PlatformStream", "StrainStream"]
+
+#: samples a stream screens with numpy before it loads the compiled kernel
+#: (``StrainStream(compiled=None)``): numpy's passes cost about 0.37 us a sample
+#: more (a batch of 36 gratings x 1 500 samples: 20.5 ms against 1.7 ms,
+#: 2026-12-25), loading numba and the cached kernel about 0.5 s
+COMPILED_AFTER_SAMPLES = 1_500_000
 
 _OK, _STEP, _LOST, _IMPL, _OOB, _SPIKE, _NO_T = range(7)
 _STATUS_OBJ = np.array(STRAIN_STATUSES, dtype=object)
@@ -70,6 +78,7 @@ def _screen_segments(
     step: float,
     origin: np.ndarray,
     eof: bool,
+    compiled: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`~.sensors._screen_codes` of every segment of ``v`` at once.
 
@@ -78,8 +87,16 @@ def _screen_segments(
     Each window, median and test reads the values of its own segment only, with
     the same NaN padding at the segment's ends, so every code and every final flag
     equals that of ``_screen_codes`` run on the segment alone (tested), for the
-    cost of one call instead of one per grating.
+    cost of one call instead of one per grating. ``compiled``: the same codes and
+    flags from the compiled kernel (:mod:`._kernel`, tested equal).
     """
+    if compiled:
+        from ._kernel import screen_segments
+
+        return screen_segments(
+            v, seg, nseg, noise=noise, window=window, threshold_sigma=threshold_sigma,
+            step=step, origin=origin, eof=eof,
+        )  # fmt: skip
     n = v.size
     out = np.zeros(n, dtype=np.int8)
     final = np.zeros(n, dtype=bool)
@@ -234,6 +251,13 @@ class StrainStream:
     state : dict, optional
         :meth:`state` of an earlier stream over the same set-up: resume after its
         last batch.
+    compiled : bool, optional
+        Screen with the compiled kernel (:mod:`._kernel`, numba: the ``fast`` extra;
+        8-12x faster than numpy's passes, the same codes bit for bit). ``None``
+        (default): once numba is loaded anyway, or once this stream has screened
+        :data:`COMPILED_AFTER_SAMPLES` samples with numpy (loading numba and the
+        cached kernel costs about 0.5 s, what numpy's passes lose on 1.5 M
+        samples). ``False``: never. Without numba, numpy's passes in every case.
 
     Notes
     -----
@@ -252,7 +276,10 @@ class StrainStream:
         model: Literal["bonded", "paper"] = "bonded",
         source: str = "wavelengths",
         state: Mapping[str, Any] | None = None,
+        compiled: bool | None = None,
     ) -> None:
+        self.compiled = compiled
+        self._screened = 0  # samples screened with numpy (compiled=None's switch)
         if reference not in ("config", "first"):
             raise InputError(f"reference: expected 'config' or 'first', got {reference!r}")
         if model not in ("bonded", "paper"):
@@ -576,6 +603,16 @@ class StrainStream:
             i = int(np.argmin(np.where(m, rows, np.iinfo(np.int64).max)))
             self._count(f"wl:{self.names[j]}", int(m.sum()), int(rows[i]), float(lam[i]))
 
+    def _use_compiled(self, n: int) -> bool:
+        """Whether to screen the next ``n`` samples with the compiled kernel
+        (``compiled``; the codes are the same either way, so switching is exact)."""
+        if self.compiled is False or not _compiled.available():
+            return False
+        if self.compiled or "numba" in sys.modules:
+            return True
+        self._screened += n
+        return self._screened > COMPILED_AFTER_SAMPLES
+
     def _screen_many(self, js: list[int], eof: bool) -> list[tuple[np.ndarray, int]]:
         """Statuses of each channel's buffer and how many leading samples are final
         (the screening of every channel in ``js`` at once: :func:`_screen_segments`)."""
@@ -595,6 +632,7 @@ class StrainStream:
             out = (lam_s < self._band_lo[jj]) | (lam_s > self._band_hi[jj])
         st[out & (st == _OK)] = _OOB
         good = np.flatnonzero(st == _OK)
+        compiled = self._use_compiled(good.size)
         codes, final = _screen_segments(
             lam_s[good] * 1e3,
             seg[good],
@@ -605,6 +643,7 @@ class StrainStream:
             step=sens.step_pm,
             origin=np.array([ch.origin for ch in chs], dtype=bool),
             eof=eof,
+            compiled=compiled,
         )
         st[good] = codes
         # final prefix: up to the first good sample not final, per channel

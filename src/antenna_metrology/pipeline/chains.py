@@ -46,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import _compiled
 from ..errors import InputError
 from ..frames import POSE_FIELDS, compose, pose_difference
 from ..io.formats import MONITOR_OUTPUTS
@@ -721,8 +722,8 @@ class Pipeline:
             )
 
     def warm_up(self) -> bool:
-        """Load the compiled PSD tracker now, when asked (``compiled_tracker``) and numba
-        is there (the ``fast`` extra).
+        """Load the compiled PSD tracker and the strain screening's kernel now, when
+        asked (``compiled_tracker``) and numba is there (the ``fast`` extra).
 
         The monitor calls it once before its first batch: a service running for
         hours repays the 0.4 s of loading within a minute (1.8 ms less per tracked
@@ -732,9 +733,21 @@ class Pipeline:
         Returns
         -------
         bool
-            True when the compiled kernel will be used.
+            True when the compiled PSD kernel will be used (the strain stream screens
+            with its kernel whenever numba is loaded: the same codes either way).
         """
-        if self.layout is None or not self.compiled_tracker:
+        if not self.compiled_tracker:
+            return False
+        if self.platform_model is not None and _compiled.available():
+            # the strain stream screens with the compiled kernel once numba is loaded
+            # (StrainStream(compiled=None)): load it now too, not in the first batch
+            from ..fbg._kernel import screen_segments
+
+            screen_segments(
+                np.zeros(3), np.zeros(3, np.int64), 1, noise=1.0, window=3,
+                threshold_sigma=6.0, step=50.0, origin=np.ones(1, bool), eof=True,
+            )  # fmt: skip
+        if self.layout is None:
             return False
         from ..psd.lm import COMPILED_MIN_TRACKED, prefer_compiled
 
