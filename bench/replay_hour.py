@@ -1,9 +1,12 @@
 """Replay of a recorded hour (issue 13: ">= 20x real time for a recorded hour").
 
 Records ``--minutes`` (60 by default) of the telescope-110m twin at its default rates
-(36 gratings, temperature gratings among them, and 4 encoders at 1 kHz; 12 spots at 10 Hz) into
-Parquet files of the standard formats (docs/formats.md), on an injected clock (no
-waiting: about 0.13 s of CPU per recorded second), then replays them through
+(36 gratings, temperature gratings among them, and 4 encoders at 1 kHz; 12 spots at 10 Hz; the
+hexapod's readback at each change) into Parquet files of the standard formats
+(docs/formats.md), on an injected clock (no waiting), closed-loop: a pipeline steps beside
+the recording every 0.5 s of data so that its strut commands reach the twin, as in the
+monitor (open-loop every spot leaves its detector within 30 s and the PSD chain has nothing
+to solve; about 0.15 s of CPU per recorded second), then replays them through
 ``antmet monitor --source replay --as-fast-as-possible`` into a new store, with
 ``--no-store-inputs`` (the files are the record; only the outputs are stored) and
 storing the rows again. The reference is real time itself: the recorded span over

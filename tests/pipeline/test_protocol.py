@@ -23,6 +23,7 @@ VOC = Vocabulary.from_names(
     gratings=["L1_0", "L1_90"],
     temperature_sensors=["T1"],
     encoder_channels="acd",
+    actuators=True,
 )
 T = 1_765_000_000.0
 
@@ -35,6 +36,8 @@ T = 1_765_000_000.0
         (f"wl 7 {T} L1_0 1550.125\n", Reading("wl", 7, T, ("L1_0", 1550.125))),
         (f"temp 8 {T} T1 -3.5", Reading("temp", 8, T, ("T1", -3.5))),
         (f"enc 9 {T} 100 - -5 7\n", Reading("enc", 9, T, (100, None, -5, 7))),
+        (f"act 3 {T} 0.5 -0.25 0 1e-3 0 -2\n",
+         Reading("act", 3, T, (0.5, -0.25, 0.0, 1e-3, 0.0, -2.0))),
     ],
 )
 def test_valid_lines_parse_and_round_trip(line, expect):
@@ -71,6 +74,10 @@ def test_hello_names_the_client():
         (f"enc 9 {T} {'9' * 20} - -5 7", "a_counts: expected an integer", 9),
         (f"spot 1 {T} -2 D1 B1 0 0", "frame: expected >= 0", 1),
         (f"spot 1 {T} 2 D1 B7 0 0", "unknown beam 'B7'", 1),
+        (f"act 4 {T} 0.5 0 0 0 0 nan", "l6_mm: NaN not allowed", 4),
+        (f"act 4 {T} 0.5 0 0 0 0 inf", "l6_mm: expected a number", 4),
+        (f"act 4 {T} 0.5 0 0 0 0", "act: expected 9 space-separated fields, got 8", 4),
+        (f"act 4 {T} 0.5 0 0 0 0 0,1", "l6_mm: expected a number", 4),
         ("pose 1 2 3", "unknown reading kind", None),
         ("", "unknown reading kind", None),
         ("hello", "hello: expected", None),
@@ -81,6 +88,15 @@ def test_malformed_lines_are_refused_with_a_reason(line, reason, seq):
         parse_line(line.encode(), VOC)
     assert reason in e.value.reason
     assert e.value.seq == seq
+
+
+def test_actuator_lines_need_a_hexapod():
+    """Without a [hexapod] in the configuration an ``act`` line has nothing to go to."""
+    no_hex = Vocabulary.from_names(gratings=["L1_0"])
+    with pytest.raises(ProtocolError, match="no \\[hexapod\\]") as e:
+        parse_line(f"act 1 {T} 0 0 0 0 0 0\n".encode(), no_hex)
+    assert e.value.seq == 1
+    assert parse_line(f"act 1 {T} 0 0 0 0 0 0\n".encode(), VOC).stream == "actuators"
 
 
 def test_long_and_non_utf8_lines_are_refused():

@@ -98,3 +98,39 @@ def test_an_encoder_log_at_another_rate_than_configured_is_refused(tmp_path):
         else:
             with pytest.raises(InputError, match=r"enc100.parquet: t_s: log sampled at about 100"):
                 asyncio.run(src.start())
+
+
+def test_an_actuators_table_replays_and_the_monitors_commands_are_refused(tmp_path):
+    """The hexapod's readback (t_s, l1_mm..l6_mm) is the actuators stream; the monitor's
+    own struts output (the commands it sent) has those columns too and is refused, by
+    name: replaying it as the lengths in force would pair frames with commands at the
+    wrong times. Without a [hexapod] an actuators table has nothing to go to."""
+    import pytest
+
+    from antenna_metrology.config import load_example
+    from antenna_metrology.errors import DataFormatError, InputError
+    from antenna_metrology.io.formats import ACTUATORS
+    from antenna_metrology.pipeline.protocol import Vocabulary
+    from antenna_metrology.pipeline.replay import detect_stream
+
+    p = tmp_path / "act.csv"
+    n = 5
+    cols = {
+        "t_s": T0 + np.arange(n) * 0.5,
+        **{f"l{i}_mm": np.full(n, 0.1 * i) for i in range(1, 7)},
+    }
+    write_table(p, ACTUATORS, cols)
+    assert detect_stream(p) == "actuators"
+    voc = Vocabulary.from_config(load_example("telescope-110m"))
+    src = ReplaySource([p], speed=None, vocabulary=voc)
+    asyncio.run(src.start())
+    got = src.drain_batch().readings["actuators"]
+    np.testing.assert_array_equal(got["l3_mm"], cols["l3_mm"])  # as written (CSV: repr)
+    np.testing.assert_array_equal(got["seq"], np.arange(n))
+    cmd = tmp_path / "struts.csv"
+    cmd.write_text("t_s,l1_mm,l2_mm,l3_mm,l4_mm,l5_mm,l6_mm,l1_target_mm,command\n")
+    with pytest.raises(DataFormatError, match="the monitor's strut commands"):
+        detect_stream(cmd)
+    no_hex = Vocabulary.from_names(gratings=["L1_0"])
+    with pytest.raises(InputError, match=r"act.csv: actuators, but .* no \[hexapod\]"):
+        asyncio.run(ReplaySource([p], speed=None, vocabulary=no_hex).start())

@@ -15,7 +15,13 @@ import pytest
 
 from antenna_metrology.config import load_example
 from antenna_metrology.errors import InputError
-from antenna_metrology.io.formats import ENCODER_LOG, FBG_WAVELENGTHS, SPOTS, TEMPERATURES
+from antenna_metrology.io.formats import (
+    ACTUATORS,
+    ENCODER_LOG,
+    FBG_WAVELENGTHS,
+    SPOTS,
+    TEMPERATURES,
+)
 from antenna_metrology.io.tables import read_table, write_table
 from antenna_metrology.pipeline.twin_source import STATE_KEY, TwinSource, fault_events
 
@@ -25,6 +31,7 @@ SCHEMAS = {
     "wavelengths": FBG_WAVELENGTHS,
     "temperatures": TEMPERATURES,
     "encoders": ENCODER_LOG,
+    "actuators": ACTUATORS,
 }
 
 
@@ -96,6 +103,11 @@ def test_rates_and_counts_per_stream(cfg):
     assert len(r["spots"]["seq"]) == 49 * 12  # 12 beams, multiplexed: one reading each
     assert len(truth["poses"]["t_s"]) == 500  # truth at 100 Hz
     assert "temperatures" not in r  # telescope-110m has FBG temperature gratings only
+    # the hexapod's readback: nothing applied (no pipeline), so all-zero changes, in force
+    # from the start (a row at T0: "after T0"), then at each whole second crossed (5)
+    act = r.pop("actuators")
+    assert act["t_s"][0] == T0 and np.all(np.diff(act["t_s"]) > 0.9)
+    assert len(act["t_s"]) == 6 and all(np.all(act[f"l{i}_mm"] == 0) for i in range(1, 7))
     for c in r.values():
         assert np.all(c["t_s"] > T0) and np.all(c["t_s"] <= T0 + 5.0)
         assert np.all(c["arrived_s"] >= c["t_s"])  # given only once its time has passed
@@ -113,7 +125,8 @@ def test_thermometers_at_1_hz(lab):
     th = src.thermometer_names
     assert len(th) == 4
     assert len(r["temperatures"]["seq"]) == 5 * len(th)
-    assert set(r) == {"wavelengths", "temperatures"}  # no [psd], no [encoders]
+    # no [psd], no [encoders]; the [hexapod]'s readback
+    assert set(r) == {"wavelengths", "temperatures", "actuators"}
 
 
 def test_seq_continuous_across_drains_and_a_restart(cfg):
@@ -155,7 +168,7 @@ def test_readings_follow_the_stream_schemas(cfg, tmp_path):
     clock = Clock()
     src = make(cfg, clock, elevation_limits_deg=(89.0, 90.0))
     r, _ = run(src, clock, 1.0, step_s=0.1)
-    assert set(r) == {"wavelengths", "spots", "encoders"}
+    assert set(r) == {"wavelengths", "spots", "encoders", "actuators"}
     for s, c in r.items():
         schema = SCHEMAS[s]
         cols = {k: v for k, v in c.items() if schema.column(k) is not None}

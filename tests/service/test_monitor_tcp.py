@@ -35,10 +35,10 @@ class CountingPipeline:
         return {"ok": True}
 
 
-async def _session(store_path, lines, *, name="daq"):
+async def _session(store_path, lines, *, name="daq", voc=VOC):
     store = Store(store_path, INPUT_STREAMS)
     reader_store = Store(store_path, INPUT_STREAMS, readonly=True)
-    src = TcpSource(VOC, find=reader_store.find, last_seq=store.last_seq())
+    src = TcpSource(voc, find=reader_store.find, last_seq=store.last_seq())
     pipe = CountingPipeline(store.state())
     mon = Monitor(pipe, [src], store, batch_s=0.01)
     task = asyncio.create_task(mon.run())
@@ -91,4 +91,30 @@ def test_acks_after_commit_naks_for_bad_lines_and_resends_stored_once(tmp_path):
     s = Store(db, INPUT_STREAMS, readonly=True)
     seq = s.read("wavelengths", meta=True)["seq"]
     assert list(seq) == list(range(210)) and len(np.unique(seq)) == 210
+    assert s.integrity_check() == "ok"
+
+
+def test_actuator_readback_lines_are_stored_and_resent_ones_once(tmp_path):
+    """``act`` lines (the hexapod's strut lengths in force) go to the actuators table,
+    acknowledged after commit; a repeated time is refused, a re-sent one stored once."""
+    voc = Vocabulary.from_names(gratings=["L1"], actuators=True)
+    db = tmp_path / "m.db"
+    lines = [f"act {i} {T0 + i * 0.1!r} {0.01 * i!r} 0 0 0 0 -0.5\n" for i in range(20)]
+    lines.insert(10, f"act 50 {T0 + 0.9!r} 0 0 0 0 0 0\n")  # t_s of seq 9 again
+    lines.insert(11, f"act 51 {T0 + 5!r} 0 0 0 0 0 nan\n")  # a length must be a number
+    answers, summary, _ = asyncio.run(_session(db, lines, voc=voc))
+    assert sorted(a for a in answers if a.startswith("ack")) == sorted(
+        f"ack {i}" for i in range(20)
+    )
+    assert any(a.startswith("nak 50 t_s repeated") for a in answers)
+    assert "nak 51 l6_mm: NaN not allowed" in answers
+    assert summary.readings == {"actuators": 20}
+    answers, summary, _ = asyncio.run(_session(db, lines[-3:], voc=voc))  # re-sent
+    assert answers == [f"ack {i}" for i in range(17, 20)]
+    assert summary.readings == {}
+    s = Store(db, INPUT_STREAMS, readonly=True)
+    got = s.read("actuators", meta=True)
+    assert list(got["seq"]) == list(range(20))
+    np.testing.assert_array_equal(got["l1_mm"], 0.01 * np.arange(20))
+    np.testing.assert_array_equal(got["l6_mm"], np.full(20, -0.5))
     assert s.integrity_check() == "ok"

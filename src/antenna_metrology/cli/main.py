@@ -225,6 +225,7 @@ def data() -> None:
             "wavelengths",
             "temperatures",
             "encoders",
+            "actuators",
             "strains",
             "elevations",
             "pitches",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from .formats import (
+    ACTUATORS,
     BEAM_CALIBRATION,
     ELEVATIONS,
     ENCODER_LOG,
@@ -18,6 +19,7 @@ from .formats import (
 from .tables import Column, Table, TableSchema, atomic_write, read_table, write_table
 
 __all__ = [
+    "ACTUATORS",
     "BEAM_CALIBRATION",
     "ELEVATIONS",
     "ENCODER_LOG",

@@ -17,6 +17,7 @@ from ..frames import POSE_FIELDS
 from .tables import Column, TableSchema
 
 __all__ = [
+    "ACTUATORS",
     "BEAM_CALIBRATION",
     "ELEVATIONS",
     "ENCODER_LOG",
@@ -206,6 +207,25 @@ ENCODER_LOG = TableSchema(
         Column("d_counts", "int", required=False),
     ),
 )
+
+# The hexapod controller's readback: the strut lengths in force. A row says "from
+# t_s on, until the next row, the struts are at nominal plus these changes": a
+# controller (or a bridge) sends one whenever the lengths change, and may repeat
+# it as a heartbeat. The monitor pairs every PSD frame and FBG window with the
+# lengths in force when it was taken; without this stream it can only assume that
+# its own command is in force (true of the twin, never of a replay).
+ACTUATORS = TableSchema(
+    "hexapod actuators",
+    (
+        _T,
+        *(
+            Column(f"l{i}_mm", "float", description=f"strut L{i}: length change from nominal, "
+                   "mm (positive: longer), in force after t_s")
+            for i in range(1, 7)
+        ),
+    ),
+    key=("t_s",),
+)  # fmt: skip
 
 
 def _strain_values_need_status(cols: Mapping[str, np.ndarray]):
@@ -513,6 +533,7 @@ SCHEMAS: dict[str, TableSchema] = {
     "wavelengths": FBG_WAVELENGTHS,
     "temperatures": TEMPERATURES,
     "encoders": ENCODER_LOG,
+    "actuators": ACTUATORS,
     "strains": STRAINS,
     "elevations": ELEVATIONS,
     "pitches": PITCHES,

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import logging
 import math
 from collections import deque
 from dataclasses import replace
@@ -53,6 +54,8 @@ from ..io.formats import MONITOR_OUTPUTS
 from ..io.tables import TableSchema
 from .base import Step
 from .fusion import fuse_poses
+
+log = logging.getLogger(__name__)
 
 __all__ = ["OUTPUT_STREAMS", "Pipeline"]
 
@@ -254,6 +257,7 @@ class Pipeline:
         self.fbg_phase_s = float(fbg_phase_s)
         self.checkpoint_s = float(checkpoint_s)
         self.compiled_tracker = bool(compiled_tracker)
+        self._actuators_said = False  # readback rows without a [hexapod]: said once
         self.fusion_max_dt_s = float(fusion_max_dt_s)
         self.fusion_wait_s = float(fusion_wait_s)
         self.static_elevation_deg = float(static_elevation_deg)
@@ -467,6 +471,11 @@ class Pipeline:
         self._force_hist: list[list[Any]] = [list(h) for h in st.get("force_hist", [])]
         self._force_base = np.asarray(st.get("force_base", self._in_force), dtype=float)
         self._hooked = bool(st.get("hooked", False))
+        # the hexapod's readback (the actuators stream) gives the command in force once
+        # a row has come: then neither the twin's asking nor the command sent sets it
+        self._readback = bool(st.get("readback", False))
+        self._readback_bad = int(st.get("readback_bad", 0))
+        self._fk_cache: dict[tuple[float, ...], np.ndarray | None] = {}
         self._fbg_jac_for: np.ndarray | None = None
 
     def _build_encoders(
@@ -606,19 +615,87 @@ class Pipeline:
             return None
         self._hooked = True
         pose = self.commander.pose if self.commander.enabled else self._s2f0
-        self._set_in_force(pose)
+        if not self._readback:  # the readback says when it took effect
+            self._set_in_force(pose)
         return self.commander.correction_mm() if self.commander.enabled else None
 
-    def _set_in_force(self, pose: np.ndarray) -> None:
-        if np.array_equal(pose, self._in_force):
+    def _set_in_force(self, pose: np.ndarray, since_s: float | None = None) -> None:
+        """Record ``pose`` (subreflector2platform) in force for readings later than
+        ``since_s`` (data time; default: the newest data time seen)."""
+        if since_s is None:
+            since_s = self._t_data if np.isfinite(self._t_data) else -1e300
+        last = self._force_hist[-1][0] if self._force_hist else -math.inf
+        if np.array_equal(pose, self._in_force) and since_s >= last:
             return
         if not self._force_hist:
             self._force_base = self._in_force.copy()
-        since = self._t_data if np.isfinite(self._t_data) else -1e300
-        self._force_hist.append([float(since), [float(v) for v in pose]])
-        self._in_force = np.asarray(pose, dtype=float).copy()
+        entry = [float(since_s), [float(v) for v in pose]]
+        if since_s >= last:
+            self._force_hist.append(entry)
+        else:  # a readback row older than the last change (two sources): in its place
+            import bisect
+
+            bisect.insort(self._force_hist, entry, key=lambda e: e[0])
+        self._in_force = np.asarray(self._force_hist[-1][1], dtype=float)
         while len(self._force_hist) > 1 and self._force_hist[1][0] < self._t_data - 10.0:
             self._force_base = np.asarray(self._force_hist.pop(0)[1], dtype=float)
+
+    def _step_actuators(self, cols: dict[str, np.ndarray] | None, events) -> None:
+        """The hexapod's readback: each row's lengths in force after its ``t_s``.
+
+        A row whose lengths are beyond the strut limits or the stroke, or whose
+        forward kinematics does not converge, cannot be the hexapod's state: it is
+        not used (counted, a ``fault-detected`` event for the first of a batch)."""
+        if cols is None or not len(cols.get("t_s", ())):
+            return
+        hx = self.hexapod
+        t = np.asarray(cols["t_s"], dtype=float)
+        ch = np.column_stack([np.asarray(cols[f"l{i}_mm"], dtype=float) for i in range(1, 7)])
+        order = np.argsort(t, kind="stable")
+        bad_rows = []
+        for i in order.tolist():
+            key = tuple(ch[i].tolist())
+            if key not in self._fk_cache:
+                if len(self._fk_cache) > 4096:
+                    self._fk_cache.clear()
+                self._fk_cache[key] = self._readback_pose(ch[i])
+            pose = self._fk_cache[key]
+            if pose is None:
+                bad_rows.append(i)
+                continue
+            self._readback = True
+            self._set_in_force(pose, since_s=float(t[i]))
+        if bad_rows:
+            self._readback_bad += len(bad_rows)
+            i = bad_rows[0]
+            events.append(
+                (float(t[i]), "fault-detected", "hexapod",
+                 {"kind": "implausible-readback", "rows": len(bad_rows),
+                  "l_mm": [float(v) for v in ch[i]],
+                  "why": f"beyond the strut limits ({hx.strut_min_mm:g}..{hx.strut_max_mm:g} "
+                         "mm) or the stroke, or no pose has these lengths"})
+            )  # fmt: skip
+
+    def _readback_pose(self, change_mm: np.ndarray) -> np.ndarray | None:
+        hx = self.hexapod
+        ln = hx.nominal_lengths + change_mm
+        stroke = hx.stroke_mm
+        if (
+            not np.isfinite(ln).all()
+            or (ln < hx.strut_min_mm).any()
+            or (ln > hx.strut_max_mm).any()
+            or (stroke is not None and (np.abs(change_mm) > stroke).any())
+        ):
+            return None
+        if not change_mm.any():
+            return self._s2f0.copy()
+        try:
+            fk = hx.forward(ln, start=self._in_force)
+        except InputError:
+            return None
+        if not bool(np.all(fk.converged)):
+            return None
+        return np.asarray(fk.subreflector2platform, dtype=float).reshape(6)
 
     def _in_force_at(self, t_s: float) -> np.ndarray:
         """The command in force when a reading at ``t_s`` was taken."""
@@ -847,6 +924,8 @@ class Pipeline:
                 "force_hist": self._force_hist,
                 "force_base": self._force_base.tolist(),
                 "hooked": self._hooked,
+                "readback": self._readback,
+                "readback_bad": self._readback_bad,
             }
         extra: dict[str, str] = {}
         if self.encoders is not None:
@@ -915,6 +994,15 @@ class Pipeline:
             self._take_truth(truth)
             self._truth_rows(truth, out)
             events += fault_events(truth)
+        if self.hexapod is not None:  # first: the readings were taken with these lengths
+            self._step_actuators(readings.get("actuators"), events)
+        elif readings.get("actuators") is not None and not self._actuators_said:
+            self._actuators_said = True
+            log.warning("actuators: readback rows ignored (the configuration has no [hexapod])")
+            events.append(
+                (self._t_data, "input-ignored", "hexapod",
+                 {"stream": "actuators", "why": "the configuration has no [hexapod]"})
+            )  # fmt: skip
         if self.encoders is not None:
             self._step_encoders(readings.get("encoders"), out, events)
         if self.platform_model is not None:
@@ -1759,7 +1847,8 @@ class Pipeline:
             "applied": bool(self.commander.enabled),
             "t_s": t,
         }
-        if not self._hooked:  # no twin asks: the command sent is in force
+        if not self._hooked and not self._readback:  # no twin asks, no readback: the
+            # command sent is taken to be in force
             self._set_in_force(self.commander.pose if self.commander.enabled else self._s2f0)
 
     # ------------------------------------------------------------------ statuses, snapshot

@@ -9,6 +9,8 @@ by ``\\n`` (a ``\\r`` before it is accepted), fields separated by single spaces:
     temp <seq> <t_s> <sensor> <temperature_c>            one temperature sensor
     enc  <seq> <t_s> <a_counts> <b_counts> <c_counts> <d_counts>   one encoder sample
                                                          ("-": a channel not fitted)
+    act  <seq> <t_s> <l1_mm> ... <l6_mm>                 the hexapod's strut length changes
+                                                         in force after t_s (its readback)
 
 and the service answers each reading with one line::
 
@@ -51,8 +53,9 @@ KINDS: dict[str, str] = {
     "wl": "wavelengths",
     "temp": "temperatures",
     "enc": "encoders",
+    "act": "actuators",
 }
-_FIELDS = {"spot": 8, "wl": 5, "temp": 5, "enc": 7}
+_FIELDS = {"spot": 8, "wl": 5, "temp": 5, "enc": 7, "act": 9}
 _INT = re.compile(r"[+-]?[0-9]{1,19}")
 _FLOAT = re.compile(
     r"[+-]?(?:(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|nan)", re.IGNORECASE
@@ -93,6 +96,8 @@ class Vocabulary:
     encoder_channels : frozenset of str
         The channels fitted (``a``, ``b``, ``c``, ``d``): a sample must carry
         exactly those (``-`` for the others).
+    actuators : bool
+        A ``[hexapod]`` is configured: ``act`` readings are taken.
     """
 
     detectors: frozenset[str] = field(default_factory=frozenset)
@@ -100,6 +105,7 @@ class Vocabulary:
     gratings: frozenset[str] = field(default_factory=frozenset)
     temperature_sensors: frozenset[str] = field(default_factory=frozenset)
     encoder_channels: frozenset[str] = field(default_factory=frozenset)
+    actuators: bool = False
 
     @classmethod
     def from_config(cls, cfg: Any) -> Vocabulary:
@@ -124,6 +130,7 @@ class Vocabulary:
             + [t.name for t in temps if t.kind == "fbg"],
             temperature_sensors=[t.name for t in temps],
             encoder_channels=[] if enc is None else [k for k in "abcd" if getattr(enc, k)],
+            actuators=getattr(cfg, "hexapod", None) is not None,
         )
 
     @classmethod
@@ -135,12 +142,14 @@ class Vocabulary:
         gratings: Iterable[str] = (),
         temperature_sensors: Iterable[str] = (),
         encoder_channels: Iterable[str] = (),
+        actuators: bool = False,
     ) -> Vocabulary:
         """Build from plain iterables of names.
 
         Parameters
         ----------
         detectors, beams, gratings, temperature_sensors, encoder_channels : iterable of str
+        actuators : bool
 
         Returns
         -------
@@ -152,6 +161,7 @@ class Vocabulary:
             frozenset(gratings),
             frozenset(temperature_sensors),
             frozenset(encoder_channels),
+            bool(actuators),
         )
 
 
@@ -161,14 +171,14 @@ class Reading:
 
     Attributes
     ----------
-    kind : {"spot", "wl", "temp", "enc"}
+    kind : {"spot", "wl", "temp", "enc", "act"}
     seq : int
     t_s : float
         Unix seconds.
     values : tuple
         The kind's fields after ``t_s``, typed: ``spot`` (frame, detector, beam,
         u_mm, v_mm) with beam ``""`` for ``-``; ``wl`` / ``temp`` (sensor, value);
-        ``enc`` (a, b, c, d) with None for ``-``.
+        ``enc`` (a, b, c, d) with None for ``-``; ``act`` (l1_mm, ..., l6_mm).
     """
 
     kind: str
@@ -288,6 +298,13 @@ def parse_line(line: bytes | str, vocabulary: Vocabulary) -> Reading | str:
         if kind == "temp" and x < -273.15:
             raise ProtocolError("temperature_c: below absolute zero", seq)
         return Reading(kind, seq, t, (sensor, x))
+    if kind == "act":  # the six strut length changes in force (mm), all finite
+        if not v.actuators:
+            raise ProtocolError("act: the configuration has no [hexapod]", seq)
+        return Reading(
+            kind, seq, t,
+            tuple(_float(c, f"l{i}_mm", seq, nan_ok=False) for i, c in enumerate(parts[3:], 1)),
+        )  # fmt: skip
     counts: list[int | None] = []
     for ch, cell in zip("abcd", parts[3:7], strict=True):
         if cell == "-":
@@ -317,6 +334,8 @@ def format_reading(r: Reading) -> str:
         cells = [str(frame), det, beam or "-", repr(float(u)), repr(float(v))]
     elif r.kind in ("wl", "temp"):
         cells = [r.values[0], repr(float(r.values[1]))]
+    elif r.kind == "act":
+        cells = [repr(float(v)) for v in r.values]
     else:
         cells = ["-" if c is None else str(int(c)) for c in r.values]
     return " ".join([r.kind, str(r.seq), repr(float(r.t_s)), *cells]) + "\n"

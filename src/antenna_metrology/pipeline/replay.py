@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import DataFormatError, InputError
-from ..io.formats import ENCODER_LOG, FBG_WAVELENGTHS, SPOTS, TEMPERATURES
+from ..io.formats import ACTUATORS, ENCODER_LOG, FBG_WAVELENGTHS, SPOTS, TEMPERATURES
 from ..io.tables import Table, TableSchema, iter_table
 from .sources import Arrival, concat_columns
 
@@ -37,6 +37,7 @@ _STREAMS: dict[str, TableSchema] = {
     "wavelengths": FBG_WAVELENGTHS,
     "temperatures": TEMPERATURES,
     "encoders": ENCODER_LOG,
+    "actuators": ACTUATORS,
 }
 
 
@@ -65,7 +66,7 @@ def detect_stream(path: str | Path) -> str:
     Returns
     -------
     str
-        ``spots``, ``wavelengths``, ``temperatures`` or ``encoders``.
+        ``spots``, ``wavelengths``, ``temperatures``, ``encoders`` or ``actuators``.
 
     Raises
     ------
@@ -84,9 +85,17 @@ def detect_stream(path: str | Path) -> str:
         return "temperatures"
     if any(c.endswith("_counts") for c in cols):
         return "encoders"
+    if "l1_mm" in cols:
+        if "command" in cols or "l1_target_mm" in cols:
+            raise DataFormatError(
+                f"{p}: the monitor's strut commands (its struts output), not the hexapod's "
+                "readback of the lengths in force (an actuators table: t_s, l1_mm..l6_mm; "
+                "docs/formats.md)"
+            )
+        return "actuators"
     raise DataFormatError(
-        f"{p}: not a recording the monitor replays (spots, FBG wavelengths, temperatures or "
-        f"an encoder log); its columns are {sorted(cols)}"
+        f"{p}: not a recording the monitor replays (spots, FBG wavelengths, temperatures, "
+        f"an encoder log or the hexapod's actuator readback); its columns are {sorted(cols)}"
     )
 
 
@@ -163,8 +172,9 @@ class ReplaySource:
     Parameters
     ----------
     files : sequence of str or Path
-        Recordings (CSV or Parquet) of spots, FBG wavelengths, temperatures or
-        encoder samples, in any mix; each in time order.
+        Recordings (CSV or Parquet) of spots, FBG wavelengths, temperatures,
+        encoder samples or the hexapod's actuator readback, in any mix; each in
+        time order.
     speed : float or None
         Replay clock rate (1: real time); None: as fast as the monitor takes batches.
     chunk_rows : int
@@ -265,7 +275,8 @@ class ReplaySource:
                 if not self._known(f.stream):
                     raise InputError(
                         f"{f.path}: {f.stream}, but the configuration has no chain that reads "
-                        "them (no names for them): nothing to replay it into"
+                        "them (no names for them, or no [hexapod] for an actuators table): "
+                        "nothing to replay it into"
                     )
         if self.encoder_rate_hz is not None:
             self._check_encoder_rates()
@@ -300,10 +311,11 @@ class ReplaySource:
             "wavelengths": v.gratings,
             "temperatures": v.temperature_sensors,
             "encoders": v.encoder_channels,
+            "actuators": frozenset({"l1_mm"}) if v.actuators else frozenset(),
         }[stream]
 
     def _check_names(self, f: _File, cols: dict[str, np.ndarray]) -> None:
-        if self.vocabulary is None or f.stream == "encoders":
+        if self.vocabulary is None or f.stream in ("encoders", "actuators"):
             return
         col = "detector" if f.stream == "spots" else "sensor"
         names = cols[col]

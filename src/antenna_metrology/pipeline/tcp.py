@@ -406,6 +406,9 @@ def readings_to_columns(accepted: list[Accepted]) -> dict[str, dict[str, np.ndar
             cols["sensor"] = np.array([v[0] for v in vals], dtype=object)
             name = "wavelength_nm" if stream == "wavelengths" else "temperature_c"
             cols[name] = np.array([v[1] for v in vals], dtype=float)
+        elif stream == "actuators":
+            for j in range(6):
+                cols[f"l{j + 1}_mm"] = np.array([v[j] for v in vals], dtype=float)
         else:
             for j, ch in enumerate("abcd"):
                 col = [v[j] for v in vals]

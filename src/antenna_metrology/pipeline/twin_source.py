@@ -20,7 +20,10 @@ What drives it (docs/monitor.md, "Sources: the twin"):
 * the subreflector = the fixed platform's rigid motion composed with the
   hexapod command in force: ``pipeline.applied_command()`` (six strut length
   changes from nominal, mm, or None: nothing applied) read at each drain and
-  turned into a pose by the hexapod's forward kinematics;
+  turned into a pose by the hexapod's forward kinematics; its readback, the
+  ``actuators`` stream (the changes in force and the time they took effect:
+  a row at each change, at the first drain and once a second), as a hexapod
+  controller reports its actuators;
 * the sensors: FBG wavelengths and FBG temperature gratings at 1 kHz
   (``fbg_rate_hz``), thermometers at 1 Hz, PSD frames at ``psd_rate_hz`` (10 Hz,
   :func:`..psd.simulate_spots` of the subreflector's displacement from nominal,
@@ -627,6 +630,34 @@ class TwinSource:
         while len(self._s2f_hist) > 1 and self._s2f_hist[1][0] < since_s - 10.0:
             self._s2f_before = self._s2f_hist.pop(0)[1]
 
+    def _actuators(
+        self, prev: float, now: float, before: np.ndarray | None
+    ) -> dict[str, np.ndarray] | None:
+        """The hexapod's readback (the ``actuators`` stream): one row whenever the
+        strut lengths change, at the time they took effect (the readings after it
+        were taken with them), at the first drain, and once a second as a
+        heartbeat; the lengths as nominal plus changes (mm)."""
+        if self.hexapod is None:
+            return None
+        first = "actuators" not in self._seq
+        changed = not (
+            (before is None and self._cmd_mm is None)
+            or (before is not None and self._cmd_mm is not None
+                and np.array_equal(before, self._cmd_mm))
+        )  # fmt: skip
+        if not (first or changed or math.floor(now) != math.floor(prev)):
+            return None
+        c = np.zeros(6) if self._cmd_mm is None else self._cmd_mm
+        s0 = self._seq.get("actuators", -1) + 1
+        self._seq["actuators"] = s0
+        cols: dict[str, np.ndarray] = {
+            "t_s": np.array([prev]),
+            **{f"l{i + 1}_mm": np.array([float(c[i])]) for i in range(6)},
+            "source": np.full(1, "twin", dtype=object),
+            "seq": np.array([s0], dtype=np.int64),
+        }
+        return cols
+
     def _read_command_now(self) -> None:
         get = getattr(self.pipeline, "applied_command", None)
         cmd = None
@@ -884,8 +915,12 @@ class TwinSource:
         now = float(self.clock())
         prev = self._now_s
         self._now_s = now
+        before = self._cmd_mm
         self._read_command(prev)
         readings: dict[str, dict[str, np.ndarray]] = {}
+        act = self._actuators(prev, now, before)
+        if act is not None:
+            readings["actuators"] = act
         spans = {}
         for stream, rate in self.rates.items():
             i0 = self._last_i[stream] + 1

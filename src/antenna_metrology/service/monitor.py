@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..io.formats import ENCODER_LOG, FBG_WAVELENGTHS, SPOTS, TEMPERATURES
+from ..io.formats import ACTUATORS, ENCODER_LOG, FBG_WAVELENGTHS, SPOTS, TEMPERATURES
 from ..io.tables import TableSchema
 from ..pipeline.base import PipelineLike, Step
 from ..pipeline.sources import Arrival, Source, concat_columns
@@ -71,6 +71,7 @@ INPUT_STREAMS: dict[str, TableSchema] = {
     "wavelengths": FBG_WAVELENGTHS,
     "temperatures": TEMPERATURES,
     "encoders": ENCODER_LOG,
+    "actuators": ACTUATORS,
 }
 
 
