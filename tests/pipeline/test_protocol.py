@@ -36,8 +36,10 @@ T = 1_765_000_000.0
         (f"wl 7 {T} L1_0 1550.125\n", Reading("wl", 7, T, ("L1_0", 1550.125))),
         (f"temp 8 {T} T1 -3.5", Reading("temp", 8, T, ("T1", -3.5))),
         (f"enc 9 {T} 100 - -5 7\n", Reading("enc", 9, T, (100, None, -5, 7))),
-        (f"act 3 {T} 0.5 -0.25 0 1e-3 0 -2\n",
-         Reading("act", 3, T, (0.5, -0.25, 0.0, 1e-3, 0.0, -2.0))),
+        (
+            f"act 3 {T} 0.5 -0.25 0 1e-3 0 -2\n",
+            Reading("act", 3, T, (0.5, -0.25, 0.0, 1e-3, 0.0, -2.0)),
+        ),
     ],
 )
 def test_valid_lines_parse_and_round_trip(line, expect):
