@@ -139,8 +139,11 @@ def rotation_from_euler_deg(r_deg: ArrayLike) -> FloatArray:
         degrees=True).as_matrix()``.
     """
     r = np.deg2rad(_trailing(r_deg, (3,), "r_deg"))
-    cx, cy, cz = np.cos(r[..., 0]), np.cos(r[..., 1]), np.cos(r[..., 2])
-    sx, sy, sz = np.sin(r[..., 0]), np.sin(r[..., 1]), np.sin(r[..., 2])
+    # one cos and one sin over all three angles (the same values as one call per
+    # angle): the call overhead, not the arithmetic, is the cost of small batches
+    c, s = np.cos(r), np.sin(r)
+    cx, cy, cz = c[..., 0], c[..., 1], c[..., 2]
+    sx, sy, sz = s[..., 0], s[..., 1], s[..., 2]
     out = np.empty((*r.shape[:-1], 3, 3))
     out[..., 0, 0] = cz * cy
     out[..., 0, 1] = cz * sy * sx - sz * cx

@@ -49,7 +49,7 @@ import numpy as np
 
 from .. import _compiled
 from ..errors import InputError
-from ..frames import POSE_FIELDS, compose, pose_difference
+from ..frames import POSE_FIELDS, compose, invert, pose_difference
 from ..io.formats import MONITOR_OUTPUTS
 from ..io.tables import TableSchema
 from .base import Step
@@ -450,6 +450,7 @@ class Pipeline:
     ) -> None:
         self.hexapod = None
         self._fbg_jac_for = None
+        self._a2s0 = None
         if cfg.hexapod is None:
             return
         from ..hexapod import StrutCommander
@@ -698,11 +699,12 @@ class Pipeline:
         return np.asarray(fk.subreflector2platform, dtype=float).reshape(6)
 
     def _in_force_at(self, t_s: float) -> np.ndarray:
-        """The command in force when a reading at ``t_s`` was taken."""
-        pose = self._force_base
-        for since, p in self._force_hist:
-            if since < t_s:
-                pose = p
+        """The command in force when a reading at ``t_s`` was taken: the last entry
+        whose ``since`` is earlier (the history is in ``since`` order)."""
+        import bisect
+
+        k = bisect.bisect_left(self._force_hist, t_s, key=lambda e: e[0])
+        pose = self._force_hist[k - 1][1] if k else self._force_base
         return np.asarray(pose, dtype=float)
 
     def command(self, name: str, **kwargs: Any) -> dict[str, Any]:
@@ -1702,15 +1704,22 @@ class Pipeline:
         """The FBG estimate of the subreflector's displacement: platform motion composed
         with the command in force at ``t_s`` (its covariance by the Jacobian there)."""
         s2f = self._in_force_at(t_s) if self.hexapod is not None else np.zeros(6)
-        s2a0 = compose(self._f2a0, self._s2f0) if self.hexapod is not None else self._f2a0
+        if self._a2s0 is None:  # invert(subreflector2antenna nominal), once
+            self._a2s0 = invert(self._s2a0 if self.hexapod is not None else self._f2a0)
+        a2s0 = self._a2s0
 
-        def fun(q: np.ndarray) -> np.ndarray:
-            return pose_difference(s2a0, compose(compose(q, self._f2a0), s2f))
+        def fun(q: np.ndarray) -> np.ndarray:  # = pose_difference(s2a0, ...)
+            return compose(a2s0, compose(compose(q, self._f2a0), s2f))
 
         if self._fbg_jac_for is None or not np.array_equal(self._fbg_jac_for, s2f):
-            self._fbg_jac = _jacobian(fun, np.zeros(6))
+            # the value at p and the Jacobian at 0 (central differences) in one call
+            steps = np.eye(6) * 1e-4
+            v = fun(np.concatenate([p[None], steps, -steps]))
+            self._fbg_jac = ((v[1:7] - v[7:13]) / 2e-4).T
             self._fbg_jac_for = s2f.copy()
-        x = fun(p[None])[0]
+            x = v[0]
+        else:
+            x = fun(p[None])[0]
         return x, self._fbg_jac @ cov @ self._fbg_jac.T
 
     def _nearest_fbg(self, t_s: float) -> tuple[dict[str, Any] | None, float]:

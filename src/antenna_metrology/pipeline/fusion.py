@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy import stats
+from scipy import special
 
 from ..results import Result
 
@@ -116,7 +116,9 @@ def fuse_poses(
         d = (a - b)[both]
         s = (pa + pb)[np.ix_(both, both)]
         chi2 = float(d @ np.linalg.pinv(s) @ d)
-        pval = float(stats.chi2.sf(chi2, dof))
+        # chi2.sf is chdtrc underneath, the same value without stats' 0.2 ms of
+        # argument handling per call (10 frames a second)
+        pval = float(special.chdtrc(dof, chi2))
         if pval < p_min:
             return FusedPose(a.copy(), pa.copy(), chi2, dof, pval, "inconsistent", ("1",))
     ia, ib = _info(pa, ma), _info(pb, mb)
