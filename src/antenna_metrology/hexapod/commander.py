@@ -181,18 +181,33 @@ class StrutCommander:
         nan6 = np.full(6, np.nan)
         target = None if target_pose is None else np.asarray(target_pose, dtype=float)
         have = target is not None and target.shape == (6,) and bool(np.isfinite(target).all())
-        tcorr = self.correction_mm(target) if have else nan6
-        sigma = nan6
-        if have and covariance is not None:
-            cov = np.asarray(covariance, dtype=float)
-            if cov.shape == (6, 6) and np.isfinite(cov).all():
-                jac = self._pose_jacobian(target)
-                sigma = np.sqrt(np.clip(np.einsum("ij,jk,ik->i", jac, cov, jac), 0, None))
+        tcorr = sigma = nan6
+        nominal = self.hexapod.nominal_lengths
+        if have:
+            # the lengths of the target, of the central differences about it
+            # (:meth:`_pose_jacobian`) and of the command now, in one call (14 rows)
+            h = 1e-4
+            steps = np.eye(6) * h
+            ln = self.hexapod.lengths(
+                np.concatenate([target[None], target + steps, target - steps, self.pose[None]])
+            )
+            tcorr = ln[0] - nominal
+            now_mm = ln[13] - nominal
+            if covariance is not None:
+                cov = np.asarray(covariance, dtype=float)
+                if cov.shape == (6, 6) and np.isfinite(cov).all():
+                    jac = ((ln[1:7] - ln[7:13]) / (2 * h)).T
+                    sigma = np.sqrt(np.clip(np.einsum("ij,jk,ik->i", jac, cov, jac), 0, None))
+        else:
+            now_mm = self.correction_mm()
 
         def step(status: str) -> CommandStep:
-            return CommandStep(
-                self.t_s, status, self.pose.copy(), self.correction_mm(), tcorr, sigma, self.enabled
-            )
+            # the row lengths do not depend on the batch they are computed in (checked
+            # on 2 000 poses): a target reached in full has the target's correction
+            corr = {"moved": tcorr, "rate-limited": None}.get(status, now_mm)
+            if corr is None:
+                corr = self.correction_mm()
+            return CommandStep(self.t_s, status, self.pose.copy(), corr, tcorr, sigma, self.enabled)
 
         if not have or not ok:
             return step("hold")
@@ -200,7 +215,7 @@ class StrutCommander:
             return step("out-of-range")
         if not self.enabled:
             return step("disabled")
-        change = tcorr - self.correction_mm()
+        change = tcorr - now_mm
         biggest = float(np.max(np.abs(change)))
         if biggest <= self.dead_band_mm:
             return step("dead-band")
