@@ -13,9 +13,10 @@ storing the rows again. The reference is real time itself: the recorded span ove
 the replay's wall time. A replay of the first 10 s gives the fixed cost (start-up,
 imports, the compiled tracker's load), said apart.
 
-    PYTHONPATH=src python bench/replay_hour.py [--minutes 60]
+    PYTHONPATH=src python bench/replay_hour.py [--minutes 60] [--recording DIR]
 
-Writes nothing into the repository; everything goes to a temporary folder.
+Writes nothing into the repository; everything goes to a temporary folder (the recording
+to ``--recording DIR`` when given, reused by the next run with the same minutes).
 """
 
 from __future__ import annotations
@@ -102,6 +103,12 @@ def main() -> None:
         action="store_true",
         help="only the --no-store-inputs replay (storing the rows again is SQLite-bound)",
     )
+    ap.add_argument(
+        "--recording",
+        type=Path,
+        help="keep the recording in this folder and reuse it when it is there already "
+        "(recording an hour takes about 9 minutes)",
+    )
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="antmet-replay-") as tmp:
         work = Path(tmp)
@@ -110,9 +117,15 @@ def main() -> None:
         config = work / f"{args.config}.toml"
         config.write_text(example_text(args.config))
         t0 = time.time()
-        full = work / "full"
-        full.mkdir()
-        files = record(args.config, args.minutes, full)
+        full = args.recording or work / "full"
+        full.mkdir(parents=True, exist_ok=True)
+        done = full / "recorded.json"
+        if done.exists() and json.loads(done.read_text()) == [args.config, args.minutes]:
+            files = {p.stem: p for p in sorted(full.glob("*.parquet"))}
+            print(f"== reusing the recording in {full}")
+        else:
+            files = record(args.config, args.minutes, full)
+            done.write_text(json.dumps([args.config, args.minutes]))
         size = sum(p.stat().st_size for p in files.values()) / 1e6
         print(
             f"== recorded {args.minutes:g} min of the twin in {time.time() - t0:.0f} s "
