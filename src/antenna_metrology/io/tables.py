@@ -280,6 +280,7 @@ def _validate(
     ``encoded``: str columns already known as distinct values and indices
     (:func:`_str_encode`'s form, from the Parquet reader).
     """
+    known: dict[str, tuple[np.ndarray, np.ndarray]] = dict(encoded or {})
     for name in present:
         col = schema.column(name)
         assert col is not None
@@ -307,9 +308,11 @@ def _validate(
                     i, name, f"number {a[i]:g} is out of range (at most {MAX_MAGNITUDE:g})"
                 )
         if col.kind == "str" and (not col.nullable or col.choices is not None):
-            enc = encoded.get(name) if encoded else None
+            enc = known.get(name)
             if enc is None:
                 enc = _str_encode(a)
+                if enc is not None:
+                    known[name] = enc  # the key's codes below, without encoding again
             if not col.nullable:
                 empty = _blank(a) if enc is None else _blank(enc[0])[enc[1]]
                 if empty.any():
@@ -334,7 +337,7 @@ def _validate(
                 op = ">" if col.minimum_exclusive else ">="
                 raise where.fail(i, name, f"expected a value {op} {col.minimum:g}, got {a[i]}")
     if schema.key:
-        dup = _first_duplicate(schema, cols)
+        dup = _first_duplicate(schema, cols, known)
         if dup is not None:
             i, first = dup
             desc = ", ".join(f"{n}={_item(cols[n][i])!r}" for n in schema.key)
@@ -392,11 +395,18 @@ def _codes(a: np.ndarray) -> tuple[np.ndarray, int]:
     return inv.reshape(-1).astype(np.int64), int(inv.max(initial=-1)) + 1
 
 
-def _first_duplicate(schema: TableSchema, cols: Mapping[str, np.ndarray]) -> tuple[int, int] | None:
+def _first_duplicate(
+    schema: TableSchema,
+    cols: Mapping[str, np.ndarray],
+    encoded: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None,
+) -> tuple[int, int] | None:
     """The first row (file order) whose key was seen before, and where; None if unique.
 
     Rows with a NaN in a key column are never duplicates (NaN equals nothing),
-    nor rows whose ``key_requires_nonempty`` cell is blank.
+    nor rows whose ``key_requires_nonempty`` cell is blank. ``encoded``: str key
+    columns already as distinct values and indices (:func:`_str_encode`'s form):
+    their codes come from the values (made unique again: a Parquet page's
+    dictionary need not be), not from encoding every cell once more.
     """
     n = len(cols[schema.key[0]])
     if n < 2:
@@ -413,7 +423,11 @@ def _first_duplicate(schema: TableSchema, cols: Mapping[str, np.ndarray]) -> tup
             nan = np.isnan(a)
             keep &= ~nan
             a = np.where(nan, 0.0, a) + 0.0  # -0.0 and 0.0 are one key, as in Python
-        if j == 0 and nan is not None and not nan.any() and bool((a[1:] >= a[:-1]).all()):
+        enc = encoded.get(k) if encoded else None
+        if enc is not None and a.dtype == object:
+            uniq, inv = np.unique(enc[0], return_inverse=True)  # Python str order
+            c, m = inv.reshape(-1).astype(np.int64)[enc[1]], len(uniq)
+        elif j == 0 and nan is not None and not nan.any() and bool((a[1:] >= a[:-1]).all()):
             # a file in time order (the usual case): equal first keys are adjacent, so the
             # runs number them without sorting (np.unique sorted every chunk again)
             c = np.concatenate([[0], np.cumsum(a[1:] != a[:-1])]).astype(np.int64)
