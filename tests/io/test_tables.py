@@ -428,6 +428,13 @@ def test_duplicate_keys_of_a_file_in_time_order_found_as_a_scan_would(keys, in_o
             break
         seen[k] = i
     assert _first_duplicate(FBG_WAVELENGTHS, cols) == expected
+    # the sensor's codes from an encoding already made, as the Parquet reader's
+    # dictionary may give it: each value twice in the dictionary, the cells split
+    # between the two entries (equal names, different indices: still one key)
+    names = sorted(set(cols["sensor"].tolist()))
+    values = np.array(names + names, dtype=object)
+    idx = np.array([names.index(v) + len(names) * (i % 2) for i, v in enumerate(cols["sensor"])])
+    assert _first_duplicate(FBG_WAVELENGTHS, cols, {"sensor": (values, idx)}) == expected
 
 
 # --------------------------------------------------------------------------- durable writes
