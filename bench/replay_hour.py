@@ -121,7 +121,13 @@ def main() -> None:
         full.mkdir(parents=True, exist_ok=True)
         done = full / "recorded.json"
         if done.exists() and json.loads(done.read_text()) == [args.config, args.minutes]:
-            files = {p.stem: p for p in sorted(full.glob("*.parquet"))}
+            import pyarrow.parquet as pq
+
+            files = {
+                p.stem: p
+                for p in sorted(full.glob("*.parquet"))
+                if pq.ParquetFile(p).metadata.num_rows  # as record() returns them
+            }
             print(f"== reusing the recording in {full}")
         else:
             files = record(args.config, args.minutes, full)

@@ -66,15 +66,25 @@ def test_an_implausible_readback_is_refused_and_said(cfg):
     pipe = Pipeline.from_config(cfg)
     hx = pipe.hexapod
     beyond = np.zeros(6)
-    beyond[2] = hx.strut_max_mm - hx.nominal_lengths[2] + 1.0  # 1 mm past strut L3's limit
-    st = pipe.step(_rows([T0, T0 + 1.0], [np.zeros(6), beyond]))
-    ev = [e for e in st.events if e[1] == "fault-detected" and e[2] == "hexapod"]
-    assert len(ev) == 1
+    beyond[2] = hx.stroke_mm + 1.0  # 1 mm past the stroke (telescope-110m: 100 mm, which
+    # binds before strut_max_mm, 150 mm above the nominal length)
+    st = pipe.step(_rows([T0, T0 + 1.0, T0 + 1.5], [np.zeros(6), beyond, beyond]))
+    ev = [e for e in st.events if e[2] == "hexapod" and e[1].startswith("fault")]
+    assert len(ev) == 1 and ev[0][1] == "fault-detected"  # once for the run of bad rows
     assert ev[0][0] == T0 + 1.0 and ev[0][3]["kind"] == "implausible-readback"
-    assert ev[0][3]["rows"] == 1 and ev[0][3]["l_mm"][2] == beyond[2]
-    # the lengths in force stay the last plausible ones
+    assert ev[0][3]["change_mm"][2] == beyond[2]
+    assert ev[0][3]["why"] == "strut L3: change +101 mm beyond stroke_mm 100 mm"
+    # the lengths in force stay the last plausible ones; the chain says so
     np.testing.assert_array_equal(pipe._in_force_at(T0 + 2.0), hx.subreflector2platform_nominal)
-    assert pipe.state()  # serialisable with the count
+    assert pipe._readback_bad == 2
+    assert pipe.step({}).snapshot["chains"]["hexapod"] != "ok"
+    # no pose at all: NaN (a file refuses it; a bridge's bug must not pass either)
+    assert "not a number" in pipe._readback_pose(np.full(6, np.nan))[1]
+    # the state keeps the fault; the next plausible row ends it
+    again = Pipeline.from_config(cfg, state=json.loads(json.dumps(pipe.state())))
+    st = again.step(_rows([T0 + 3.0], [np.zeros(6)]))
+    gone = [e for e in st.events if e[1] == "fault-gone" and e[2] == "hexapod"]
+    assert len(gone) == 1 and gone[0][3]["since_s"] == T0 + 1.0
 
 
 def _record(cfg, seconds):

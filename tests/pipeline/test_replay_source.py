@@ -134,3 +134,41 @@ def test_an_actuators_table_replays_and_the_monitors_commands_are_refused(tmp_pa
     no_hex = Vocabulary.from_names(gratings=["L1_0"])
     with pytest.raises(InputError, match=r"act.csv: actuators, but .* no \[hexapod\]"):
         asyncio.run(ReplaySource([p], speed=None, vocabulary=no_hex).start())
+
+
+def test_relative_files_of_one_recording_share_one_shift(tmp_path):
+    """Files with times from 0 are one recording: all shifted by the same amount (review
+    of issue 13: each was shifted to its own first row, so an actuators table starting
+    at its first change, 2.76 s in, was paired with frames 2.76 s too early; the
+    streams' first samples moved apart by tens of ms). A table stamped in milliseconds
+    is refused."""
+    import pytest
+
+    from antenna_metrology.errors import InputError
+    from antenna_metrology.io.formats import ACTUATORS
+
+    n = 3000
+    write_table(tmp_path / "enc.parquet", ENCODER_LOG,
+                {"t_s": 0.664 + np.arange(n) * 1e-3, "d_counts": np.arange(n)})  # fmt: skip
+    ta = np.array([2.76, 3.5])
+    write_table(tmp_path / "act.csv", ACTUATORS,
+                {"t_s": ta, **{f"l{i}_mm": np.zeros(2) for i in range(1, 7)}})  # fmt: skip
+    for speed in (None, 1000.0):
+        src = ReplaySource([tmp_path / "enc.parquet", tmp_path / "act.csv"], speed=speed)
+        asyncio.run(src.start())
+        got: dict = {}
+        while not src.finished:
+            for k, c in src.drain_batch().readings.items():
+                got.setdefault(k, []).append(c["t_s"])
+        enc, act = np.concatenate(got["encoders"]), np.concatenate(got["actuators"])
+        shifts = set(src.shifts().values())
+        assert len(shifts) == 1
+        (s,) = shifts
+        np.testing.assert_allclose(act, ta + s, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(enc[0], 0.664 + s, rtol=0, atol=1e-6)
+    zeros = {f"l{i}_mm": np.zeros(2) for i in range(1, 7)}
+    write_table(tmp_path / "ms.csv", ACTUATORS, {"t_s": 1.765e12 + ta, **zeros})
+    with pytest.raises(
+        InputError, match=r"ms.csv: row 1, column 't_s': 1.765e\+12 is after 2200.*milliseconds"
+    ):
+        asyncio.run(ReplaySource([tmp_path / "ms.csv"], speed=None).start())

@@ -313,6 +313,7 @@ def monitor(
         sys.stderr.write("\n")
     doc = summary.as_dict()
     doc["store"] = str(store_path)
+    doc["inputs_stored"] = not no_store_inputs
     if as_json:
         emit_json(doc)
     else:
@@ -407,7 +408,11 @@ def _summary_text(doc: dict[str, Any]) -> str:
     lines = [
         f"monitor: {doc['duration_s']:.1f} s, {doc['batches']} batches, stopped by "
         f"{doc['stopped_by']}; store {doc['store']}",
-        "  readings stored: "
+        (
+            "  readings stored: "
+            if doc.get("inputs_stored", True)
+            else "  readings taken (not stored: --no-store-inputs): "
+        )
         + (", ".join(f"{k} {v}" for k, v in sorted(doc["readings"].items())) or "none"),
         "  outputs stored:  "
         + (", ".join(f"{k} {v}" for k, v in sorted(doc["outputs"].items())) or "none"),

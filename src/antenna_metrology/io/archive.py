@@ -5,7 +5,8 @@ Layout (docs/formats.md, "Archive")::
     ARCHIVE/stream=<kind>/date=YYYY-MM-DD/hour=HH/part-<first t_s>-<id>.parquet
 
 ``<kind>`` is a data format of :mod:`.formats` with a time column (spots, poses,
-wavelengths, temperatures, encoders, strains, elevations, legs); each part file
+wavelengths, temperatures, encoders, actuators, strains, elevations, legs, the
+monitor's outputs); each part file
 is a valid table of that format, written atomically, so ``antmet data check``
 reads any of them. **In the archive ``t_s`` is absolute: seconds since
 1970-01-01 UTC** (a file whose times start at its own zero is imported with its

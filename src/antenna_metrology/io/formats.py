@@ -224,7 +224,8 @@ ACTUATORS = TableSchema(
             for i in range(1, 7)
         ),
     ),
-    key=("t_s",),
+    # no key: two rows at one t_s (two sources, a restart) are kept, the later in file
+    # order in force (the store takes them, so an export must write them)
 )  # fmt: skip
 
 

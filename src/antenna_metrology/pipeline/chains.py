@@ -476,6 +476,8 @@ class Pipeline:
         # a row has come: then neither the twin's asking nor the command sent sets it
         self._readback = bool(st.get("readback", False))
         self._readback_bad = int(st.get("readback_bad", 0))
+        # data time of the first implausible row of a run of them (None: the last was fine)
+        self._readback_fault: float | None = st.get("readback_fault")
         self._fk_cache: dict[tuple[float, ...], np.ndarray | None] = {}
         self._fbg_jac_for: np.ndarray | None = None
 
@@ -646,57 +648,68 @@ class Pipeline:
 
         A row whose lengths are beyond the strut limits or the stroke, or whose
         forward kinematics does not converge, cannot be the hexapod's state: it is
-        not used (counted, a ``fault-detected`` event for the first of a batch)."""
+        not used (counted); the first of a run of them is a ``fault-detected`` event
+        (its reason: the strut and the limit), the next plausible row ``fault-gone``,
+        and the hexapod chain is ``degraded`` in between. Rows at one ``t_s``: the
+        later in the batch is in force."""
         if cols is None or not len(cols.get("t_s", ())):
             return
-        hx = self.hexapod
         t = np.asarray(cols["t_s"], dtype=float)
         ch = np.column_stack([np.asarray(cols[f"l{i}_mm"], dtype=float) for i in range(1, 7)])
         order = np.argsort(t, kind="stable")
-        bad_rows = []
+        bad: list[tuple[int, str]] = []
         for i in order.tolist():
             key = tuple(ch[i].tolist())
             if key not in self._fk_cache:
                 if len(self._fk_cache) > 4096:
                     self._fk_cache.clear()
                 self._fk_cache[key] = self._readback_pose(ch[i])
-            pose = self._fk_cache[key]
+            pose, why = self._fk_cache[key]
             if pose is None:
-                bad_rows.append(i)
+                if self._readback_fault is None:  # said once, with the first row's reason
+                    events.append(
+                        (float(t[i]), "fault-detected", "hexapod",
+                         {"kind": "implausible-readback", "change_mm": [float(v) for v in ch[i]],
+                          "why": why})
+                    )  # fmt: skip
+                    self._readback_fault = float(t[i])
+                bad.append((i, why))
                 continue
+            if self._readback_fault is not None:
+                events.append(
+                    (float(t[i]), "fault-gone", "hexapod",
+                     {"kind": "implausible-readback", "since_s": self._readback_fault})
+                )  # fmt: skip
+                self._readback_fault = None
             self._readback = True
             self._set_in_force(pose, since_s=float(t[i]))
-        if bad_rows:
-            self._readback_bad += len(bad_rows)
-            i = bad_rows[0]
-            events.append(
-                (float(t[i]), "fault-detected", "hexapod",
-                 {"kind": "implausible-readback", "rows": len(bad_rows),
-                  "l_mm": [float(v) for v in ch[i]],
-                  "why": f"beyond the strut limits ({hx.strut_min_mm:g}..{hx.strut_max_mm:g} "
-                         "mm) or the stroke, or no pose has these lengths"})
-            )  # fmt: skip
+        self._readback_bad += len(bad)
 
-    def _readback_pose(self, change_mm: np.ndarray) -> np.ndarray | None:
+    def _readback_pose(self, change_mm: np.ndarray) -> tuple[np.ndarray | None, str]:
+        """The pose (subreflector2platform) of nominal + ``change_mm``, or None and why."""
         hx = self.hexapod
         ln = hx.nominal_lengths + change_mm
         stroke = hx.stroke_mm
-        if (
-            not np.isfinite(ln).all()
-            or (ln < hx.strut_min_mm).any()
-            or (ln > hx.strut_max_mm).any()
-            or (stroke is not None and (np.abs(change_mm) > stroke).any())
-        ):
-            return None
+        for j in range(6):
+            name = f"strut L{j + 1}"
+            if not np.isfinite(ln[j]):
+                return None, f"{name}: change {change_mm[j]} mm is not a number"
+            if stroke is not None and abs(change_mm[j]) > stroke:
+                return None, (f"{name}: change {change_mm[j]:+.6g} mm beyond stroke_mm "
+                              f"{stroke:g} mm")  # fmt: skip
+            if ln[j] > hx.strut_max_mm or ln[j] < hx.strut_min_mm:
+                return None, (f"{name}: length {ln[j]:.6g} mm (change {change_mm[j]:+.6g} mm) "
+                              f"outside strut_min_mm..strut_max_mm {hx.strut_min_mm:g}.."
+                              f"{hx.strut_max_mm:g} mm")  # fmt: skip
         if not change_mm.any():
-            return self._s2f0.copy()
+            return self._s2f0.copy(), ""
         try:
             fk = hx.forward(ln, start=self._in_force)
-        except InputError:
-            return None
+        except InputError as exc:
+            return None, f"no pose has these lengths ({exc})"
         if not bool(np.all(fk.converged)):
-            return None
-        return np.asarray(fk.subreflector2platform, dtype=float).reshape(6)
+            return None, "no pose has these lengths (the forward kinematics does not converge)"
+        return np.asarray(fk.subreflector2platform, dtype=float).reshape(6), ""
 
     def _in_force_at(self, t_s: float) -> np.ndarray:
         """The command in force when a reading at ``t_s`` was taken: the last entry
@@ -928,6 +941,7 @@ class Pipeline:
                 "hooked": self._hooked,
                 "readback": self._readback,
                 "readback_bad": self._readback_bad,
+                "readback_fault": self._readback_fault,
             }
         extra: dict[str, str] = {}
         if self.encoders is not None:
@@ -1891,6 +1905,8 @@ class Pipeline:
         if self.hexapod is not None:
             p = self._fresh("struts")
             new["hexapod"] = p["status"] if p else "no-data"
+            if self._readback_fault is not None and new["hexapod"] == "ok":
+                new["hexapod"] = "degraded"  # the lengths in force are the last plausible
         if self.encoders is not None:
             p = self._fresh("elevation")
             if p is None:

@@ -8,8 +8,9 @@ them, one chunk per batch).
 
 Times: a file whose ``t_s`` are Unix seconds (after 2000-01-01) keeps them, so
 that a recorded night is stored and archived at its own dates; a file with
-relative times (starting near 0) is shifted to start at the replay's start, and
-the shift is logged and recorded as an event.
+relative times (starting near 0) is shifted, with the other relative files (one
+shift for all: they are one recording), to start at the replay's start, and the
+shift is logged.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import numpy as np
 from ..errors import DataFormatError, InputError
 from ..io.formats import ACTUATORS, ENCODER_LOG, FBG_WAVELENGTHS, SPOTS, TEMPERATURES
 from ..io.tables import Table, TableSchema, iter_table
+from .protocol import T_MAX_S
 from .sources import Arrival, concat_columns
 
 __all__ = ["ReplaySource", "detect_stream"]
@@ -85,7 +87,7 @@ def detect_stream(path: str | Path) -> str:
         return "temperatures"
     if any(c.endswith("_counts") for c in cols):
         return "encoders"
-    if "l1_mm" in cols:
+    if any(f"l{i}_mm" in cols for i in range(1, 7)):
         if "command" in cols or "l1_target_mm" in cols:
             raise DataFormatError(
                 f"{p}: the monitor's strut commands (its struts output), not the hexapod's "
@@ -281,9 +283,25 @@ class ReplaySource:
         if self.encoder_rate_hz is not None:
             self._check_encoder_rates()
         self._start_wall = time.time()
-        firsts = [f.first_t() for f in self._files if f.first_t() is not None]
-        absolute = [t for t in firsts if t >= _EARLIEST_S]
+        firsts = [(f, f.first_t()) for f in self._files if f.first_t() is not None]
+        for f, t in firsts:
+            if t >= T_MAX_S:
+                raise InputError(
+                    f"{f.path}: row 1, column 't_s': {t:.6g} is after 2200-01-01 as Unix "
+                    "seconds; t_s is in seconds (milliseconds?)"
+                )
+        absolute = [t for _, t in firsts if t >= _EARLIEST_S]
         self._start_t = min(absolute) if absolute else self._start_wall
+        # the files with relative times are one recording: one shift for all of them,
+        # their earliest row to the replay's start (a file shifted to its own first row
+        # moved an actuators table that starts at its first change, and the streams'
+        # first samples, apart: review of issue 13)
+        relative = [t for _, t in firsts if t < _EARLIEST_S]
+        shift = self._start_t - min(relative) if relative else 0.0
+        for f, t in firsts:
+            f.shift_s = 0.0 if t >= _EARLIEST_S else shift
+            if f.shift_s:
+                log.info("%s: relative times shifted by %.3f s", f.path, f.shift_s)
         self.finished = all(f.done for f in self._files)
 
     def _check_encoder_rates(self) -> None:
