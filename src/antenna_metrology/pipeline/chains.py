@@ -478,7 +478,7 @@ class Pipeline:
         self._readback_bad = int(st.get("readback_bad", 0))
         # data time of the first implausible row of a run of them (None: the last was fine)
         self._readback_fault: float | None = st.get("readback_fault")
-        self._fk_cache: dict[tuple[float, ...], np.ndarray | None] = {}
+        self._fk_cache: dict[tuple[float, ...], tuple[np.ndarray | None, str]] = {}
         self._fbg_jac_for: np.ndarray | None = None
 
     def _build_encoders(
