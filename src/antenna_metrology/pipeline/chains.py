@@ -814,8 +814,9 @@ class Pipeline:
             )
 
     def warm_up(self) -> bool:
-        """Load the compiled PSD tracker and the strain screening's kernel now, when
-        asked (``compiled_tracker``) and numba is there (the ``fast`` extra).
+        """Load the compiled PSD tracker, the strain screening's kernel and the
+        hexapod's forward kinematics now, when asked (``compiled_tracker``) and numba
+        is there (the ``fast`` extra).
 
         The monitor calls it once before its first batch: a service running for
         hours repays the 0.4 s of loading within a minute (1.8 ms less per tracked
@@ -839,6 +840,12 @@ class Pipeline:
                 np.zeros(3), np.zeros(3, np.int64), 1, noise=1.0, window=3,
                 threshold_sigma=6.0, step=50.0, origin=np.ones(1, bool), eof=True,
             )  # fmt: skip
+        if self.hexapod is not None and _compiled.available():
+            # the hexapod's readback goes through the forward kinematics (compiled, as
+            # the twin's): compiled here, not at the first actuators row (a fresh
+            # checkout's demo had a p99 of 654 ms from that one batch)
+            hx = self.hexapod
+            hx.forward(hx.nominal_lengths + 1e-3, start=self._s2f0)
         if self.layout is None:
             return False
         from ..psd.lm import COMPILED_MIN_TRACKED, prefer_compiled
