@@ -140,16 +140,6 @@ class StrutCommander:
         p = self.pose if pose is None else np.asarray(pose, dtype=float)
         return self.hexapod.lengths(p) - self.hexapod.nominal_lengths
 
-    def _pose_jacobian(self, pose: np.ndarray) -> np.ndarray:
-        """d lengths / d pose in the pose's own units (mm, deg: Euler angles, not the
-        rotation vector of :meth:`Hexapod.jacobian`), by central differences; the
-        step (1e-4 mm or deg) makes the truncation error ~1e-9 of the derivative."""
-        h = 1e-4
-        steps = np.eye(6) * h
-        up = self.hexapod.lengths(pose + steps)
-        down = self.hexapod.lengths(pose - steps)
-        return ((up - down) / (2 * h)).T  # (strut, component)
-
     def update(
         self,
         t_s: float,
@@ -184,8 +174,10 @@ class StrutCommander:
         tcorr = sigma = nan6
         nominal = self.hexapod.nominal_lengths
         if have:
-            # the lengths of the target, of the central differences about it
-            # (:meth:`_pose_jacobian`) and of the command now, in one call (14 rows)
+            # the lengths of the target, of the central differences about it and of the
+            # command now, in one call (14 rows). d lengths / d pose is in the pose's own
+            # units (mm, deg: Euler angles, not the rotation vector of Hexapod.jacobian);
+            # the step (1e-4 mm or deg) makes the truncation error ~1e-9 of the derivative
             h = 1e-4
             steps = np.eye(6) * h
             ln = self.hexapod.lengths(

@@ -706,6 +706,30 @@ class Hexapod:
 
     # ------------------------------------------------------------------ limits
 
+    def length_excess(self, lengths_mm: ArrayLike) -> dict[str, FloatArray]:
+        """How far strut lengths are beyond ``strut_min_mm``, ``strut_max_mm`` and
+        ``stroke_mm`` (mm, >= 0; 0: within), by limit name, each shaped as the lengths.
+
+        Parameters
+        ----------
+        lengths_mm : array_like, shape (..., 6)
+
+        Returns
+        -------
+        dict of str -> ndarray
+        """
+        ln = np.asarray(lengths_mm, dtype=float)
+        z = np.zeros_like(ln)
+        return {
+            "strut_min_mm": np.maximum(self.strut_min_mm - ln, z),
+            "strut_max_mm": np.maximum(ln - self.strut_max_mm, z),
+            "stroke_mm": (
+                np.maximum(np.abs(ln - self.nominal_lengths) - self.stroke_mm, z)
+                if self.stroke_mm is not None
+                else z
+            ),
+        }
+
     def check(self, pose: ArrayLike) -> LimitCheck:
         """Strut, stroke and joint-angle limits, and the singularity measure.
 
@@ -721,13 +745,7 @@ class Hexapod:
         base_deg, plat_deg = self.joint_angles(pose)
         z = np.zeros_like(ln)
         excess = {
-            "strut_min_mm": np.maximum(self.strut_min_mm - ln, z),
-            "strut_max_mm": np.maximum(ln - self.strut_max_mm, z),
-            "stroke_mm": (
-                np.maximum(np.abs(ln - self.nominal_lengths) - self.stroke_mm, z)
-                if self.stroke_mm is not None
-                else z
-            ),
+            **self.length_excess(ln),
             "base_joint_max_deg": np.maximum(base_deg - self.base_joint_max_deg, z),
             "platform_joint_max_deg": np.maximum(plat_deg - self.platform_joint_max_deg, z),
         }

@@ -100,10 +100,14 @@ def _jacobian(fun: Any, x0: np.ndarray, h: float = 1e-4) -> np.ndarray:
     return ((up - down) / (2 * h)).T
 
 
-def _value_and_jacobian(fun: Any, x0: np.ndarray, h: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
-    """fun(x0) and :func:`_jacobian` at x0 from one call of ``fun`` on 13 rows."""
+def _value_and_jacobian(
+    fun: Any, x0: np.ndarray, h: float = 1e-4, *, value_at: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """fun(x0) (or fun(value_at)) and :func:`_jacobian` at x0 from one call of ``fun``
+    on 13 rows."""
     steps = np.eye(6) * h
-    v = fun(np.concatenate([x0[None], x0[None] + steps, x0[None] - steps]))
+    at = x0 if value_at is None else value_at
+    v = fun(np.concatenate([at[None], x0[None] + steps, x0[None] - steps]))
     return v[0], ((v[1:7] - v[7:13]) / (2 * h)).T
 
 
@@ -657,7 +661,7 @@ class Pipeline:
         t = np.asarray(cols["t_s"], dtype=float)
         ch = np.column_stack([np.asarray(cols[f"l{i}_mm"], dtype=float) for i in range(1, 7)])
         order = np.argsort(t, kind="stable")
-        bad: list[tuple[int, str]] = []
+        bad = 0
         for i in order.tolist():
             key = tuple(ch[i].tolist())
             if key not in self._fk_cache:
@@ -673,7 +677,7 @@ class Pipeline:
                           "why": why})
                     )  # fmt: skip
                     self._readback_fault = float(t[i])
-                bad.append((i, why))
+                bad += 1
                 continue
             if self._readback_fault is not None:
                 events.append(
@@ -683,21 +687,21 @@ class Pipeline:
                 self._readback_fault = None
             self._readback = True
             self._set_in_force(pose, since_s=float(t[i]))
-        self._readback_bad += len(bad)
+        self._readback_bad += bad
 
     def _readback_pose(self, change_mm: np.ndarray) -> tuple[np.ndarray | None, str]:
         """The pose (subreflector2platform) of nominal + ``change_mm``, or None and why."""
         hx = self.hexapod
         ln = hx.nominal_lengths + change_mm
-        stroke = hx.stroke_mm
+        excess = hx.length_excess(ln)  # the limits of Hexapod.check, on lengths
         for j in range(6):
             name = f"strut L{j + 1}"
             if not np.isfinite(ln[j]):
                 return None, f"{name}: change {change_mm[j]} mm is not a number"
-            if stroke is not None and abs(change_mm[j]) > stroke:
+            if excess["stroke_mm"][j] > 0:
                 return None, (f"{name}: change {change_mm[j]:+.6g} mm beyond stroke_mm "
-                              f"{stroke:g} mm")  # fmt: skip
-            if ln[j] > hx.strut_max_mm or ln[j] < hx.strut_min_mm:
+                              f"{hx.stroke_mm:g} mm")  # fmt: skip
+            if excess["strut_max_mm"][j] > 0 or excess["strut_min_mm"][j] > 0:
                 return None, (f"{name}: length {ln[j]:.6g} mm (change {change_mm[j]:+.6g} mm) "
                               f"outside strut_min_mm..strut_max_mm {hx.strut_min_mm:g}.."
                               f"{hx.strut_max_mm:g} mm")  # fmt: skip
@@ -1733,12 +1737,9 @@ class Pipeline:
             return compose(a2s0, compose(compose(q, self._f2a0), s2f))
 
         if self._fbg_jac_for is None or not np.array_equal(self._fbg_jac_for, s2f):
-            # the value at p and the Jacobian at 0 (central differences) in one call
-            steps = np.eye(6) * 1e-4
-            v = fun(np.concatenate([p[None], steps, -steps]))
-            self._fbg_jac = ((v[1:7] - v[7:13]) / 2e-4).T
+            # the value at p and the Jacobian at 0 in one call
+            x, self._fbg_jac = _value_and_jacobian(fun, np.zeros(6), value_at=p)
             self._fbg_jac_for = s2f.copy()
-            x = v[0]
         else:
             x = fun(p[None])[0]
         return x, self._fbg_jac @ cov @ self._fbg_jac.T

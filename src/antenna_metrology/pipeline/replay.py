@@ -130,27 +130,15 @@ class _File:
 
     def last_t(self) -> float:
         """The shifted time of the last row held (the end of the chunk)."""
-        assert self.buf is not None
-        t = self.buf["t_s"]
-        shift = self.shift_s
-        if shift is None:
-            shift = 0.0 if t[0] >= _EARLIEST_S else None
-        if shift is None:
-            return np.inf  # relative times: shifted at the first take
-        return float(t[-1]) + shift
+        assert self.buf is not None and self.shift_s is not None  # set by ReplaySource.start
+        return float(self.buf["t_s"][-1]) + self.shift_s
 
-    def take(self, until_s: float | None, start_s: float) -> dict[str, np.ndarray] | None:
+    def take(self, until_s: float | None) -> dict[str, np.ndarray] | None:
         """Rows with shifted t_s <= until_s from the buffered chunk (None: the whole chunk)."""
         if self.buf is None:
             return None
-        t = self.buf["t_s"]
-        if self.shift_s is None:
-            self.shift_s = 0.0 if t[0] >= _EARLIEST_S else start_s - float(t[0])
-            if self.shift_s:
-                log.info(
-                    "%s: relative times shifted by %.3f s to start now", self.path, self.shift_s
-                )
-        ts = t + self.shift_s
+        assert self.shift_s is not None  # set by ReplaySource.start for a file with rows
+        ts = self.buf["t_s"] + self.shift_s
         n = len(ts) if until_s is None else int(np.searchsorted(ts, until_s, side="right"))
         if until_s is not None and n < len(ts) and np.any(np.diff(ts[: n + 1]) < 0):
             n = len(ts)  # out of time order: release the chunk whole, the pipeline reports it
@@ -365,7 +353,7 @@ class ReplaySource:
             until = self._start_t + (now - self._start_wall) * self.speed
         parts: dict[str, list[dict[str, np.ndarray]]] = {}
         for f in self._files:
-            got = f.take(until, self._start_wall)
+            got = f.take(until)
             name = f"replay:{f.path.name}"
             done = self._last_seq.get((f.stream, name), -1)
             while got is not None:
@@ -383,7 +371,7 @@ class ReplaySource:
                 parts.setdefault(f.stream, []).append(got)
                 if self.speed is None:
                     break  # one chunk's worth per file per batch when running flat out
-                got = f.take(until, self._start_wall)
+                got = f.take(until)
         self.finished = all(f.done for f in self._files)
         return Arrival({stream: concat_columns(ps) for stream, ps in parts.items()})
 
