@@ -324,3 +324,70 @@ class TestHelmert:
 @given(arrays(np.float64, (3, 3), elements=st.floats(-1e3, 1e3)))
 def test_skew_is_cross_product(m):
     np.testing.assert_allclose(F.skew(m[0]) @ m[1], np.cross(m[0], m[1]), atol=1e-9)
+
+
+# ------------------------------------------------------------------ compiled pose algebra
+
+needs_numba = pytest.mark.skipif(
+    not __import__("antenna_metrology._compiled", fromlist=["x"]).available(),
+    reason="numba (the fast extra) is not installed",
+)
+
+
+def _random_poses(shape, rng):
+    p = rng.normal(size=(*shape, 6)) * np.array([800.0, 800.0, 3000.0, 40.0, 25.0, 60.0])
+    return p
+
+
+def _numpy_path(monkeypatch):
+    from antenna_metrology import _compiled
+
+    monkeypatch.setattr(_compiled, "loaded", lambda: False)
+
+
+@needs_numba
+@pytest.mark.parametrize(
+    "shape_b, shape_a",
+    [((6,), (6,)), ((13, 6), (13, 6)), ((1, 6), (5, 6)), ((6,), (4, 6)), ((4, 6), (6,)),
+     ((0, 6), (6,)), ((0, 6), (1, 6))],
+)  # fmt: skip
+def test_compiled_compose_and_invert_agree_with_numpy(shape_b, shape_a, monkeypatch):
+    from antenna_metrology import _compiled
+
+    assert _compiled.load()
+    rng = np.random.default_rng(7)
+    b, a = _random_poses(shape_b[:-1], rng), _random_poses(shape_a[:-1], rng)
+    assert F._compiled_compose(b, a) is not None  # this shape takes the kernel
+    got, got_inv = F.compose(b, a), F.invert(b)
+    _numpy_path(monkeypatch)
+    want, want_inv = F.compose(b, a), F.invert(b)
+    assert got.shape == want.shape and got_inv.shape == want_inv.shape
+    # the same arithmetic, the products summed in another order: translations of a few
+    # metres agree to ~1e-12 mm (seen: 9e-13), angles to ~1e-13 deg (seen: 3e-14)
+    np.testing.assert_allclose(got[..., :3], want[..., :3], rtol=0, atol=1e-11)
+    np.testing.assert_allclose(got[..., 3:], want[..., 3:], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got_inv[..., :3], want_inv[..., :3], rtol=0, atol=1e-11)
+    np.testing.assert_allclose(got_inv[..., 3:], want_inv[..., 3:], rtol=0, atol=1e-12)
+
+
+@needs_numba
+def test_compiled_compose_keeps_numpys_gimbal_lock_nan_and_errors(monkeypatch):
+    from antenna_metrology import _compiled
+
+    assert _compiled.load()
+    locked = np.array([[1.0, 2.0, 3.0, 10.0, 90.0, 0.0], [0.0, 0.0, 0.0, 0.0, -90.0, 30.0]])
+    a = np.array([[5.0, 0.0, 0.0, 0.0, 0.0, 20.0], [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]])
+    nan = np.array([[np.nan, 0, 0, 1.0, 2.0, 3.0], [0, 0, 0, np.nan, 0, 0]])
+    got = F.compose(locked, np.zeros(6)), F.compose(nan, a), F.invert(nan), F.compose(locked, a)
+    with pytest.raises(ValueError):  # rows that do not broadcast: numpy's error
+        F.compose(locked, np.zeros((3, 6)))
+    with pytest.raises(ShapeError, match=r"expected shape \(\.\.\., 6\)"):
+        F.compose(np.zeros(5), np.zeros(6))
+    _numpy_path(monkeypatch)
+    want = F.compose(locked, np.zeros(6)), F.compose(nan, a), F.invert(nan), F.compose(locked, a)
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(np.isnan(g), np.isnan(w))  # NaN where numpy's
+        np.testing.assert_allclose(g, w, rtol=0, atol=1e-12, equal_nan=True)
+    # at the lock (ry = +-90 deg) all of rx and rz is put in rx, as numpy's path does
+    np.testing.assert_array_equal(got[0][:, 5], 0.0)
+    np.testing.assert_allclose(np.abs(got[0][:, 4]), 90.0, rtol=0, atol=1e-12)

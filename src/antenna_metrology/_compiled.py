@@ -7,6 +7,14 @@ the cached kernels more, which a 10-frame job must not pay. :func:`jit` imports
 numba on first use (when a kernel module is imported), and the helpers below
 (``rot_from_euler``, ...) are compiled on first access as module attributes.
 
+The pose algebra of the shared core (``frames.compose``/``invert``, the strut lengths
+and limits of ``hexapod``, the covariance fusion of ``pipeline.fusion``) has compiled
+kernels here too, taken only once numba is loaded in the process (:func:`loaded`;
+the monitor loads it through ``Pipeline.warm_up``), never loading it themselves: a
+compose of a few rows costs ~35 us of numpy's call overhead, 2-7 us compiled, and
+the monitor makes tens of them per PSD frame. Each is tested against its numpy path
+(the same values to rounding; tests/test_frames.py, tests/hexapod, tests/pipeline).
+
 numba's on-disk cache of the compiled kernels goes to a per-user folder
 (``$XDG_CACHE_HOME/antenna-metrology/numba``, by default
 ``~/.cache/antenna-metrology/numba``) rather than beside the installed sources,
@@ -18,9 +26,13 @@ from __future__ import annotations
 import importlib.util
 import math
 import os
+import sys
 from typing import Any
 
-__all__ = ["available", "jit"]  # and the helpers of _LAZY, compiled on first access
+import numpy as np
+
+# and the helpers of _LAZY, compiled on first access
+__all__ = ["available", "jit", "load", "loaded"]
 
 
 def _cache_dir() -> str:
@@ -37,6 +49,28 @@ if _HAVE:  # pragma: no cover - depends on the environment
 def available() -> bool:
     """True when the compiled kernels can be used (numba installed, not turned off)."""
     return _HAVE and not os.environ.get("ANTMET_NO_NUMBA")
+
+
+def loaded() -> bool:
+    """True when the compiled kernels can be used and numba is already imported in
+    this process (something asked for a kernel): the rule of the helpers that must
+    not load numba for a short job themselves (``frames.compose``, the strain
+    stream's screening)."""
+    return available() and "numba" in sys.modules
+
+
+def load() -> bool:
+    """Import numba now (when available), so that the helpers that follow
+    :func:`loaded` take their compiled kernels from here on.
+
+    Returns
+    -------
+    bool
+        :func:`loaded`.
+    """
+    if available():
+        import numba  # noqa: F401  (deliberately lazy: module docstring)
+    return loaded()
 
 
 def jit(f):
@@ -132,7 +166,115 @@ def _solve6(a, y, x):
         x[i] = acc / (a[i, i] if a[i, i] != 0.0 else 1e-300)
 
 
+# numpy's own constants of np.deg2rad / np.rad2deg (the same products, bit for bit)
+_D2R = math.pi / 180.0
+_R2D = 180.0 / math.pi
+
+
+def _pose_rt(p, r, t):
+    """Rotation (3, 3) and translation (3,) of one pose (mm, deg), as
+    ``frames.rt_from_pose``."""
+    cx, cy, cz = math.cos(p[3] * _D2R), math.cos(p[4] * _D2R), math.cos(p[5] * _D2R)
+    sx, sy, sz = math.sin(p[3] * _D2R), math.sin(p[4] * _D2R), math.sin(p[5] * _D2R)
+    r[0, 0] = cz * cy
+    r[0, 1] = cz * sy * sx - sz * cx
+    r[0, 2] = cz * sy * cx + sz * sx
+    r[1, 0] = sz * cy
+    r[1, 1] = sz * sy * sx + cz * cx
+    r[1, 2] = sz * sy * cx - cz * sx
+    r[2, 0] = -sy
+    r[2, 1] = cy * sx
+    r[2, 2] = cy * cx
+    t[0], t[1], t[2] = p[0], p[1], p[2]
+
+
+def _rt_pose(r, t, out):
+    """Pose (mm, deg) of a rotation and a translation, as ``frames.pose_from_rt``."""
+    cy = math.hypot(r[0, 0], r[1, 0])
+    ry = math.atan2(-r[2, 0], cy)
+    if cy < 1e-12:  # gimbal lock: all of it in rx (frames.euler_deg_from_rotation)
+        rx = math.atan2(-r[1, 2], r[1, 1])
+        rz = 0.0
+    else:
+        rx = math.atan2(r[2, 1], r[2, 2])
+        rz = math.atan2(r[1, 0], r[0, 0])
+    out[0], out[1], out[2] = t[0], t[1], t[2]
+    out[3], out[4], out[5] = rx * _R2D, ry * _R2D, rz * _R2D
+
+
+def _compose_rows(b2c, a2b, out):
+    """``out[k] = b2c[k] o a2b[k]`` for poses (n, 6) (mm, deg); a one-row input is
+    broadcast. ``frames.compose`` on 1-D and 2-D input (the same values to an ulp)."""
+    rb = np.empty((3, 3))
+    ra = np.empty((3, 3))
+    r = np.empty((3, 3))
+    tb = np.empty(3)
+    ta = np.empty(3)
+    t = np.empty(3)
+    one_b, one_a = b2c.shape[0] == 1, a2b.shape[0] == 1
+    for k in range(out.shape[0]):
+        _pose_rt(b2c[0 if one_b else k], rb, tb)
+        _pose_rt(a2b[0 if one_a else k], ra, ta)
+        for i in range(3):
+            for j in range(3):
+                r[i, j] = rb[i, 0] * ra[0, j] + rb[i, 1] * ra[1, j] + rb[i, 2] * ra[2, j]
+            t[i] = tb[i] + (rb[i, 0] * ta[0] + rb[i, 1] * ta[1] + rb[i, 2] * ta[2])
+        _rt_pose(r, t, out[k])
+
+
+def _invert_rows(a2b, out):
+    """``out[k] = invert(a2b[k])`` for poses (n, 6) (``frames.invert``)."""
+    r = np.empty((3, 3))
+    rt = np.empty((3, 3))
+    t = np.empty(3)
+    ti = np.empty(3)
+    for k in range(out.shape[0]):
+        _pose_rt(a2b[k], r, t)
+        for i in range(3):
+            for j in range(3):
+                rt[i, j] = r[j, i]
+            ti[i] = -(rt[i, 0] * t[0] + rt[i, 1] * t[1] + rt[i, 2] * t[2])
+        _rt_pose(rt, ti, out[k])
+
+
+def _strut_lengths(poses, plat, base, out):
+    """``|t + R P_i - B_i|`` of each pose (n, 6) and strut i (``Hexapod.lengths``)."""
+    r = np.empty((3, 3))
+    t = np.empty(3)
+    for k in range(out.shape[0]):
+        _pose_rt(poses[k], r, t)
+        for i in range(plat.shape[0]):
+            acc = 0.0
+            for c in range(3):
+                v = t[c] + (r[c, 0] * plat[i, 0] + r[c, 1] * plat[i, 1] + r[c, 2] * plat[i, 2])
+                v -= base[i, c]
+                acc += v * v
+            out[k, i] = math.sqrt(acc)
+
+
+def _fuse_full(a, pa, b, pb, x_out, p_out):
+    """The information-form fusion of two fully measured 6-vectors (``fusion.fuse_poses``
+    with every component measured by both): the chi2 of their difference; ``x_out`` and
+    ``p_out`` the fused estimate and covariance. numpy's algorithm (``pinv`` by SVD,
+    rcond 1e-15), compiled: the same values to rounding."""
+    d = a - b
+    chi2 = d @ np.linalg.pinv(pa + pb, 1e-15) @ d
+    ia = np.linalg.pinv(pa, 1e-15)
+    ib = np.linalg.pinv(pb, 1e-15)
+    p = np.linalg.pinv(ia + ib, 1e-15)
+    x = p @ (ia @ a + ib @ b)
+    for i in range(6):
+        x_out[i] = x[i]
+        for j in range(6):
+            p_out[i, j] = p[i, j]
+    return chi2
+
+
 _LAZY = {
+    "compose_rows": _compose_rows,
+    "fuse_full": _fuse_full,
+    "invert_rows": _invert_rows,
+    "strut_lengths": _strut_lengths,
     "euler_from_rot": _euler_from_rot,
     "mat3": _mat3,
     "rot_from_euler": _rot_from_euler,
@@ -141,9 +283,18 @@ _LAZY = {
 }
 
 
+#: helpers called from the kernels above: compiled in place (their module globals
+#: become numba functions) before the first kernel that calls them is compiled
+_CALLED = ("_pose_rt", "_rt_pose")
+
+
 def __getattr__(name: str) -> Any:
     """The helpers, compiled on first access (numba imported then)."""
     if name in _LAZY:
+        g = globals()
+        for h in _CALLED:
+            if not hasattr(g[h], "py_func"):
+                g[h] = jit(g[h])
         f = jit(_LAZY[name])
         globals()[name] = f
         return f

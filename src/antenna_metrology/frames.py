@@ -34,6 +34,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from . import _compiled
 from .errors import InputError, ShapeError
 
 __all__ = [
@@ -333,6 +334,33 @@ def pose_from_matrix(matrix: ArrayLike) -> FloatArray:
     return pose_from_rt(m[..., :3, :3], m[..., :3, 3])
 
 
+def _pose_rows(x: ArrayLike) -> FloatArray | None:
+    """``x`` as poses (n, 6), float64 and C-ordered, for the compiled kernels; None
+    when it is not one or two dimensions of poses (the numpy path then)."""
+    a = np.asarray(x, dtype=np.float64)
+    if a.ndim not in (1, 2) or a.shape[-1] != 6:
+        return None
+    return np.ascontiguousarray(a.reshape(-1, 6))
+
+
+def _compiled_compose(b2c: ArrayLike, a2b: ArrayLike) -> FloatArray | None:
+    """:func:`compose` by the compiled kernel, for one or two dimensions of poses whose
+    rows broadcast; None otherwise. The same values as numpy's to an ulp (the sums in
+    another order): used once numba is loaded (``_compiled.loaded()``), as by the
+    monitor, where the numpy path's ~35 us of call overhead per compose of a few rows
+    was a tenth of a replay's batch thread."""
+    b, a = _pose_rows(b2c), _pose_rows(a2b)
+    if b is None or a is None:
+        return None
+    nb, na = len(b), len(a)
+    if nb != na and nb != 1 and na != 1:
+        return None  # numpy's path raises its broadcast error
+    n = 0 if min(nb, na) == 0 else max(nb, na)
+    out = np.empty((n, 6))
+    _compiled.compose_rows(b, a, out)
+    return out if max(np.ndim(b2c), np.ndim(a2b)) == 2 else out[0]
+
+
 def compose(b2c: ArrayLike, a2b: ArrayLike) -> FloatArray:
     """Chain two poses: ``a2c = b2c o a2b`` (matrix order ``T_b2c @ T_a2b``).
 
@@ -345,7 +373,17 @@ def compose(b2c: ArrayLike, a2b: ArrayLike) -> FloatArray:
     -------
     ndarray, shape (..., 6)
         Pose of frame a in frame c.
+
+    Notes
+    -----
+    Once numba is loaded in the process (the ``fast`` extra; the monitor loads it),
+    one- and two-dimensional input goes through a compiled kernel: the same values
+    to an ulp, 15-30x less time for a few rows.
     """
+    if _compiled.loaded():
+        out = _compiled_compose(b2c, a2b)
+        if out is not None:
+            return out
     r_bc, t_bc = rt_from_pose(b2c)
     r_ab, t_ab = rt_from_pose(a2b)
     r = r_bc @ r_ab
@@ -364,6 +402,12 @@ def invert(a2b: ArrayLike) -> FloatArray:
     -------
     ndarray, shape (..., 6)
     """
+    if _compiled.loaded():  # as compose's fast path
+        rows = _pose_rows(a2b)
+        if rows is not None:
+            out = np.empty(rows.shape)
+            _compiled.invert_rows(rows, out)
+            return out if np.ndim(a2b) == 2 else out[0]
     r, t = rt_from_pose(a2b)
     rt = np.swapaxes(r, -1, -2)
     return pose_from_rt(rt, -np.einsum("...ij,...j->...i", rt, t))

@@ -244,3 +244,44 @@ def test_fk_converges_for_large_displacements():
         _close(fk.subreflector2platform, pose, 1e-9, 1e-9)
         sol = TEL.solve_pose(TEL.lengths(pose))
         assert sol.status == "out-of-range"  # converged, beyond the stroke: not no-convergence
+
+
+@pytest.mark.skipif(
+    not __import__("antenna_metrology._compiled", fromlist=["x"]).available(),
+    reason="numba (the fast extra) is not installed",
+)
+@pytest.mark.parametrize("hx", [LAB, TEL], ids=["lab", "telescope"])
+def test_compiled_lengths_and_limits_agree_with_numpy(hx, monkeypatch, rng):
+    from antenna_metrology import _compiled
+
+    assert _compiled.load()
+    # poses within, beyond (stroke, strut and joint limits) and far from the limits,
+    # one not finite and one singular (the platform in the base plane: every strut
+    # horizontal)
+    span = np.array([1.0, 1.0, 1.0, 0.1, 0.1, 0.1]) * np.array([hx.stroke_mm] * 3 + [30.0] * 3)
+    poses = hx.subreflector2platform_nominal + rng.uniform(-1, 1, (60, 6)) * span
+    poses[3, 4] = np.nan
+    poses[4] = hx.subreflector2platform_nominal
+    poses[4, 2] = 0.0
+    got = hx.lengths(poses), hx.lengths(poses[0]), hx.check(poses), hx.check(poses[0])
+    _numpy_path = lambda: False  # noqa: E731
+    monkeypatch.setattr(_compiled, "loaded", _numpy_path)
+    want = hx.lengths(poses), hx.lengths(poses[0]), hx.check(poses), hx.check(poses[0])
+    # the same sums in another order: lengths of metres to 1e-12 mm (seen: 0, the same
+    # order), joint angles to 1e-12 deg (seen: 1e-14), condition numbers (SVD of the
+    # same Jacobian, LAPACK both) to 1e-12 relative (seen: 1e-15)
+    np.testing.assert_allclose(got[0], want[0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got[1], want[1], rtol=0, atol=1e-12)
+    assert got[1].shape == (6,) and isinstance(got[3].condition, float)
+    for g, w in ((got[2], want[2]), (got[3], want[3])):
+        np.testing.assert_array_equal(g.ok, w.ok)
+        np.testing.assert_array_equal(g.near_singular, w.near_singular)
+        for k in w.excess:
+            np.testing.assert_allclose(g.excess[k], w.excess[k], rtol=0, atol=1e-9, err_msg=k)
+            np.testing.assert_array_equal(g.excess[k] > 0, w.excess[k] > 0, err_msg=k)
+        fin = np.isfinite(w.condition)
+        np.testing.assert_array_equal(np.isfinite(g.condition), fin)
+        np.testing.assert_allclose(np.asarray(g.condition)[fin], np.asarray(w.condition)[fin],
+                                   rtol=1e-12)  # fmt: skip
+    assert not want[2].ok.all() and want[2].ok.any()  # both kinds of pose were tried
+    assert want[2].near_singular[4] and not want[2].ok[3]

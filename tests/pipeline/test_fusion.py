@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from scipy import stats
 
+from antenna_metrology import _compiled
 from antenna_metrology.pipeline.fusion import fuse_poses
 
 
@@ -74,3 +76,32 @@ def test_one_or_no_input():
     p = np.eye(6)
     assert fuse_poses(None, None, np.ones(6), p).status == "single"
     assert fuse_poses(np.full(6, np.nan), p, None, None).status == "none"
+
+
+@pytest.mark.skipif(not _compiled.available(), reason="numba (the fast extra) not installed")
+def test_the_compiled_fusion_agrees_with_numpys(monkeypatch):
+    # the monitor's frames (every component from both) take one compiled call once numba
+    # is loaded: the same algebra (pinv by SVD, rcond 1e-15), so the same values to
+    # rounding times the covariances' condition number
+    assert _compiled.load()
+    rng = np.random.default_rng(11)
+    cases = []
+    for k in range(300):
+        p1 = _cov(rng, np.array([3e-4, 3e-4, 4e-3, 6e-4, 6e-4, 3e-5]) * rng.uniform(0.5, 2))
+        p2 = _cov(rng, np.array([1e-3, 1e-3, 1e-3, 1e-4, 1e-4, 1e-4]) * rng.uniform(0.5, 2))
+        x1 = rng.normal(size=6) * 1e-3
+        x2 = x1 + rng.multivariate_normal(np.zeros(6), p1 + p2) * (1 if k % 3 else 8)
+        cases.append((x1, p1, x2, p2))
+    got = [fuse_poses(*c) for c in cases]
+    monkeypatch.setattr(_compiled, "loaded", lambda: False)
+    want = [fuse_poses(*c) for c in cases]
+    assert {w.status for w in want} == {"ok", "inconsistent"}  # both outcomes tried
+    for c, g, w in zip(cases, got, want, strict=True):
+        assert (g.status, g.dof, g.used) == (w.status, w.dof, w.used)
+        cond = max(np.linalg.cond(c[1]), np.linalg.cond(c[3]))
+        tol = 1e-15 * cond * 10  # seen: 1.4e-12 relative at a median condition of 1e7
+        assert abs(g.chi2 - w.chi2) <= tol * w.chi2 and abs(g.p_value - w.p_value) <= 1e-9
+        np.testing.assert_allclose(g.pose, w.pose, rtol=0, atol=tol * np.abs(w.pose).max())
+        np.testing.assert_allclose(
+            g.covariance, w.covariance, rtol=0, atol=tol * np.abs(w.covariance).max()
+        )

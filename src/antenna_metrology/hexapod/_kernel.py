@@ -110,3 +110,63 @@ def forward(base, plat, target, start, tol_mm, max_iter, cap_mm=10.0, cap_rad=0.
         resid,
     )
     return pose, iters, resid
+
+
+@jit
+def _limits(poses, plat, base, u0_f, u0_s, rot_scale, ln_out, base_out, plat_out, cond_out):
+    r = np.zeros((3, 3))
+    jac = np.zeros((6, 6))
+    u = np.zeros(3)
+    us = np.zeros(3)
+    rp = np.zeros(3)
+    for k in range(poses.shape[0]):
+        rot_from_euler(poses[k, 3] * _DEG, poses[k, 4] * _DEG, poses[k, 5] * _DEG, r)
+        finite = True
+        for i in range(6):
+            for a in range(3):
+                rp[a] = r[a, 0] * plat[i, 0] + r[a, 1] * plat[i, 1] + r[a, 2] * plat[i, 2]
+            v0 = poses[k, 0] + rp[0] - base[i, 0]
+            v1 = poses[k, 1] + rp[1] - base[i, 1]
+            v2 = poses[k, 2] + rp[2] - base[i, 2]
+            ln = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+            ln_out[k, i] = ln
+            u[0], u[1], u[2] = v0 / ln, v1 / ln, v2 / ln
+            # the strut seen from the platform: R^T u
+            for a in range(3):
+                us[a] = r[0, a] * u[0] + r[1, a] * u[1] + r[2, a] * u[2]
+            base_out[k, i] = _angle(u, u0_f[i])
+            plat_out[k, i] = _angle(us, u0_s[i])
+            jac[i, 0], jac[i, 1], jac[i, 2] = u[0], u[1], u[2]
+            jac[i, 3] = (rp[1] * u[2] - rp[2] * u[1]) * rot_scale
+            jac[i, 4] = (rp[2] * u[0] - rp[0] * u[2]) * rot_scale
+            jac[i, 5] = (rp[0] * u[1] - rp[1] * u[0]) * rot_scale
+            for a in range(6):
+                if not math.isfinite(jac[i, a]):
+                    finite = False
+        if finite:
+            s = np.linalg.svd(jac)[1]
+            # numpy's s_max / s_min, inf at a singular pose (numba raises on / 0.0)
+            cond_out[k] = s[0] / s[5] if s[5] > 0.0 else math.inf
+        else:
+            cond_out[k] = math.nan
+
+
+@jit
+def _angle(a, b):
+    """Angle between unit vectors (deg), the atan2 form of ``kinematics._angle_deg``."""
+    c0 = a[1] * b[2] - a[2] * b[1]
+    c1 = a[2] * b[0] - a[0] * b[2]
+    c2 = a[0] * b[1] - a[1] * b[0]
+    s = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+    return math.atan2(s, a[0] * b[0] + a[1] * b[1] + a[2] * b[2]) / _DEG
+
+
+def limits(hexapod, poses, rot_scale):
+    """Strut lengths (n, 6), base and platform joint angles (n, 6, deg) and the scaled
+    Jacobian's condition number (n,) of poses (n, 6): :meth:`Hexapod.check`'s inputs."""
+    u0_f, u0_s = hexapod._nominal_axes()
+    n = poses.shape[0]
+    ln, bd, pd, cond = np.empty((n, 6)), np.empty((n, 6)), np.empty((n, 6)), np.empty(n)
+    plat, base = hexapod._joints_c()
+    _limits(poses, plat, base, u0_f, u0_s, float(rot_scale), ln, bd, pd, cond)
+    return ln, bd, pd, cond

@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .. import _compiled
 from ..errors import InputError, ShapeError
 from ..frames import (
     POSE_FIELDS,
@@ -456,6 +457,32 @@ class Hexapod:
         vec = t[..., None, :] + rp - self.base_joints_mm
         return r, rp, vec
 
+    def _joints_c(self) -> tuple[FloatArray, FloatArray]:
+        """(platform, base) joints as C-ordered float64, for the compiled kernels."""
+        if "joints" not in self._cache:
+            self._cache["joints"] = tuple(
+                np.ascontiguousarray(j, dtype=np.float64)
+                for j in (self.platform_joints_mm, self.base_joints_mm)
+            )
+        return self._cache["joints"]
+
+    def _nominal_axes(self) -> tuple[FloatArray, FloatArray]:
+        """The struts' unit axes at the nominal pose, in F and in S (rows: R0^T u0)."""
+        if "u0" not in self._cache:
+            r0, _, v0 = self._struts(self.subreflector2platform_nominal)
+            u0 = v0 / np.linalg.norm(v0, axis=-1, keepdims=True)
+            self._cache["u0"] = (np.ascontiguousarray(u0), np.ascontiguousarray(u0 @ r0))
+        return self._cache["u0"]
+
+    @property
+    def _rot_scale(self) -> float:
+        """1 / the platform radius: the Jacobian's rotation columns in :meth:`condition`."""
+        if "radius" not in self._cache:
+            self._cache["radius"] = float(
+                np.linalg.norm(self.platform_joints_mm[:, :2], axis=-1).mean()
+            )
+        return 1.0 / self._cache["radius"]
+
     def lengths(self, pose: ArrayLike) -> FloatArray:
         """Inverse kinematics, ``L_i = |t + R P_i - B_i|`` (Zhao et al. App. A), batched.
 
@@ -469,6 +496,13 @@ class Hexapod:
         ndarray, shape (..., 6)
             Strut lengths (mm).
         """
+        if _compiled.loaded():  # the compiled kernel for one or two dimensions of poses
+            p = _floats(pose, "pose")
+            if p.ndim in (1, 2) and p.shape[-1] == 6:
+                rows = np.ascontiguousarray(p.reshape(-1, 6))
+                out = np.empty((len(rows), 6))
+                _compiled.strut_lengths(rows, *self._joints_c(), out)
+                return out if p.ndim == 2 else out[0]
         return np.linalg.norm(self._struts(pose)[2], axis=-1)
 
     @property
@@ -509,11 +543,7 @@ class Hexapod:
         """
         r, _, vec = self._struts(pose)
         u = vec / np.linalg.norm(vec, axis=-1, keepdims=True)
-        if "u0" not in self._cache:
-            r0, _, v0 = self._struts(self.subreflector2platform_nominal)
-            u0 = v0 / np.linalg.norm(v0, axis=-1, keepdims=True)
-            self._cache["u0"] = (u0, u0 @ r0)  # in F, and in S (rows: R0^T u0)
-        u0_f, u0_s = self._cache["u0"]
+        u0_f, u0_s = self._nominal_axes()
         u_s = np.einsum("...ji,...kj->...ki", r, u)  # R^T u: strut seen from S
         return _angle_deg(u, u0_f), _angle_deg(u_s, u0_s)
 
@@ -741,8 +771,18 @@ class Hexapod:
         -------
         LimitCheck
         """
-        ln = self.lengths(pose)
-        base_deg, plat_deg = self.joint_angles(pose)
+        p = _floats(pose, "pose")
+        if _compiled.loaded() and p.ndim in (1, 2) and p.shape[-1] == 6:
+            # one compiled pass for the lengths, the joint angles and the condition
+            # number (the numpy path's ~0.2 ms of small-array calls, per strut command)
+            rows = np.ascontiguousarray(p.reshape(-1, 6))
+            ln, base_deg, plat_deg, cond = _kernel.limits(self, rows, self._rot_scale)
+            if p.ndim == 1:
+                ln, base_deg, plat_deg, cond = ln[0], base_deg[0], plat_deg[0], float(cond[0])
+        else:
+            ln = self.lengths(p)
+            base_deg, plat_deg = self.joint_angles(p)
+            cond = self.condition(p)
         z = np.zeros_like(ln)
         excess = {
             **self.length_excess(ln),
@@ -753,7 +793,6 @@ class Hexapod:
         ok = np.all(np.stack([e <= 0 for e in excess.values()]), axis=(0, -1)) & np.isfinite(
             ln
         ).all(-1)
-        cond = self.condition(pose)
         with np.errstate(invalid="ignore"):
             near = np.asarray(cond) > self.singular_condition
         return LimitCheck(ok, excess, cond, near)
@@ -771,8 +810,7 @@ class Hexapod:
             Dimensionless; NaN where the pose is not finite.
         """
         jac = self.jacobian(pose)
-        radius = float(np.linalg.norm(self.platform_joints_mm[:, :2], axis=-1).mean())
-        jac = jac * np.concatenate([np.ones(3), np.full(3, 1.0 / radius)])
+        jac = jac * np.concatenate([np.ones(3), np.full(3, self._rot_scale)])
         finite = np.isfinite(jac).all((-1, -2))
         out = np.full(jac.shape[:-2], np.nan)
         if np.any(finite):

@@ -844,12 +844,19 @@ class Pipeline:
                 np.zeros(3), np.zeros(3, np.int64), 1, noise=1.0, window=3,
                 threshold_sigma=6.0, step=50.0, origin=np.ones(1, bool), eof=True,
             )  # fmt: skip
+        if _compiled.load():
+            # frames.compose/invert and the strut lengths take their compiled kernels
+            # once numba is loaded (the per-frame pose algebra of the fusion and the
+            # strut command: a tenth of a replay's batch thread in numpy's call
+            # overhead); compiled or loaded from the cache now, not in a batch
+            compose(invert(self._f2a0), self._f2a0)
         if self.hexapod is not None and _compiled.available():
             # the hexapod's readback goes through the forward kinematics (compiled, as
             # the twin's): compiled here, not at the first actuators row (a fresh
             # checkout's demo had a p99 of 654 ms from that one batch)
             hx = self.hexapod
             hx.forward(hx.nominal_lengths + 1e-3, start=self._s2f0)
+            hx.lengths(self._s2f0)
         if self.layout is None:
             return False
         from ..psd.lm import COMPILED_MIN_TRACKED, prefer_compiled
@@ -1375,12 +1382,12 @@ class Pipeline:
         keep = code >= 0
         w = self.fbg_window_s
         # raw wavelength extremes per window and grating (the stuck test)
-        wi = _window_index(t, w)
-        for k in np.unique(wi[keep]).tolist():
-            m = keep & (wi == k)
+        order, groups = _window_groups(_window_index(t[keep], w))
+        ck, xk = code[keep][order], lam[keep][order]
+        for k, sl in groups:
             acc = self._window(k, g)
-            c = code[m]
-            x = lam[m]
+            c = ck[sl]
+            x = xk[sl]
             fin = np.isfinite(x)
             np.fmin.at(acc["lo"], c[fin], x[fin])
             np.fmax.at(acc["hi"], c[fin], x[fin])
@@ -1446,19 +1453,23 @@ class Pipeline:
         code = name_codes(np.asarray(res.sensor, dtype=object), self._gidx, self._gidx_memo_res)
         st = np.asarray(res.status, dtype=object)
         usable = (st == "ok") | (st == "step")
-        wi = _window_index(np.asarray(res.t_s), w)
-        for k in np.unique(wi).tolist():
+        order, groups = _window_groups(_window_index(np.asarray(res.t_s), w))
+        strain = np.asarray(res.strain, dtype=float)[order]
+        dt_k = np.asarray(res.delta_t_k, dtype=float)[order]
+        t_o = np.asarray(res.t_s, dtype=float)[order]
+        code_o, usable_o = code[order], usable[order]
+        good_o = usable_o & np.isfinite(strain)
+        dt_o = np.where(np.isfinite(dt_k), dt_k, 0.0)
+        for k, sl in groups:
             if k <= self._win_done:
                 continue
-            m = wi == k
             acc = self._window(k, g)
-            u = m & usable & np.isfinite(res.strain)
-            acc["sum"] += np.bincount(code[u], res.strain[u], minlength=g)
-            dt = np.where(np.isfinite(res.delta_t_k), res.delta_t_k, 0.0)
-            acc["dt"] += np.bincount(code[u], dt[u], minlength=g)
-            acc["n"] += np.bincount(code[u], minlength=g)
-            acc["bad"] += np.bincount(code[m & ~usable], minlength=g)
-            acc["t_max"][0] = max(acc["t_max"][0], float(np.max(res.t_s[m])))
+            c, u = code_o[sl], good_o[sl]
+            acc["sum"] += np.bincount(c[u], strain[sl][u], minlength=g)
+            acc["dt"] += np.bincount(c[u], dt_o[sl][u], minlength=g)
+            acc["n"] += np.bincount(c[u], minlength=g)
+            acc["bad"] += np.bincount(c[~usable_o[sl]], minlength=g)
+            acc["t_max"][0] = max(acc["t_max"][0], float(np.max(t_o[sl])))
         bad = sorted({str(s) for s in res.sensor[~usable].tolist()})
         self._last["fbg_bad_rows"] = {s: str(st[res.sensor == s][0]) for s in bad}
 
@@ -2021,6 +2032,24 @@ def _window_index(t_s: np.ndarray, width_s: float) -> np.ndarray:
     """``floor(t / width)`` with a tolerance of 1e-4 window: Unix times near 1.8e9 s
     carry 2e-7 s of rounding, so a sample on a boundary is not put in the window before."""
     return np.floor(np.asarray(t_s, dtype=float) / width_s + 1e-4).astype(np.int64)
+
+
+def _window_groups(wi: np.ndarray) -> tuple[np.ndarray, list[tuple[int, slice]]]:
+    """The rows in window order and ``(k, slice)`` per window ``k`` of that order.
+
+    Stable, so each window's rows keep their own order: sums over ``x[order][sl]`` are
+    those over ``x[wi == k]`` bit for bit, without a mask per window (18 windows of a
+    1.8 s batch made 2 x 18 passes over its 65 000 rows). Rows in time order (the
+    usual case) sort in one pass.
+    """
+    if wi.size == 0:
+        return np.zeros(0, np.int64), []
+    order = np.argsort(wi, kind="stable")
+    ws = wi[order]
+    cut = np.flatnonzero(ws[1:] != ws[:-1]) + 1
+    lo = [0, *cut.tolist()]
+    hi = [*cut.tolist(), int(ws.size)]
+    return order, [(int(ws[a]), slice(a, b)) for a, b in zip(lo, hi, strict=True)]
 
 
 def _columns(stream: str, rows: list[dict[str, Any]]) -> dict[str, np.ndarray]:

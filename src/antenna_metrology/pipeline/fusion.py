@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy import special
 
+from .. import _compiled
 from ..results import Result
 
 __all__ = ["FusedPose", "fuse_poses"]
@@ -111,6 +112,15 @@ def fuse_poses(
         return FusedPose(x.copy(), p.copy(), np.nan, 0, np.nan, "single", (tag,))
     both = ma & mb
     dof = int(both.sum())
+    if dof == 6 and _compiled.loaded():
+        # every component from both (the monitor's usual frame): the same algebra in
+        # one compiled call, 4x less time than numpy's small-array calls
+        x, p = np.empty(6), np.empty((6, 6))
+        chi2 = float(_compiled.fuse_full(a, pa, b, pb, x, p))
+        pval = float(special.chdtrc(dof, chi2))
+        if pval < p_min:
+            return FusedPose(a.copy(), pa.copy(), chi2, dof, pval, "inconsistent", ("1",))
+        return FusedPose(x, p, chi2, dof, pval, "ok", ("1", "2"))
     chi2, pval = np.nan, np.nan
     if dof:
         d = (a - b)[both]
