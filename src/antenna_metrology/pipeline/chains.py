@@ -833,6 +833,10 @@ class Pipeline:
             True when the compiled PSD kernel will be used (the strain stream screens
             with its kernel whenever numba is loaded: the same codes either way).
         """
+        if self.platform_model is not None:
+            # the FBG window solve's chi2 quantiles come from scipy.stats, 0.8 s to import:
+            # imported here, not in the first window's batch
+            import scipy.stats  # noqa: F401
         if not self.compiled_tracker:
             return False
         if self.platform_model is not None and _compiled.available():
@@ -850,6 +854,8 @@ class Pipeline:
             # strut command: a tenth of a replay's batch thread in numpy's call
             # overhead); compiled or loaded from the cache now, not in a batch
             compose(invert(self._f2a0), self._f2a0)
+            eye = np.eye(6)
+            fuse_poses(np.zeros(6), eye, np.zeros(6), eye)
         if self.hexapod is not None and _compiled.available():
             # the hexapod's readback goes through the forward kinematics (compiled, as
             # the twin's): compiled here, not at the first actuators row (a fresh
@@ -857,6 +863,7 @@ class Pipeline:
             hx = self.hexapod
             hx.forward(hx.nominal_lengths + 1e-3, start=self._s2f0)
             hx.lengths(self._s2f0)
+            hx.check(self._s2f0)
         if self.layout is None:
             return False
         from ..psd.lm import COMPILED_MIN_TRACKED, prefer_compiled
