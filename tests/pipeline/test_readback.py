@@ -119,27 +119,50 @@ def _replay(cfg, drains, *, batch, streams):
         st = pipe.step(cols)
         if "subreflector_poses" in st.outputs:
             sp = st.outputs["subreflector_poses"]
-            fusion += list(zip(sp["fusion"].tolist(), sp["chi2"].tolist(), strict=True))
+            fusion += list(
+                zip(sp["fusion"].tolist(), sp["chi2"].tolist(), sp["fbg_dt_s"].tolist(),
+                    sp["t_s"].tolist(), strict=True)
+            )  # fmt: skip
     return fusion
 
 
-def test_a_replay_with_the_readback_fuses_what_the_live_run_fused(cfg):
-    drains = _record(cfg, 8.0)
+@pytest.fixture(scope="module")
+def drains(cfg):
+    return _record(cfg, 8.0)
+
+
+def test_a_replay_with_the_readback_fuses_what_the_live_run_fused(cfg, drains):
     assert sum("actuators" in d for d in drains) >= 40  # the struts moved (a row per change)
     base = ("spots", "wavelengths", "temperatures", "encoders")
     with_rb = _replay(cfg, drains, batch=50, streams=(*base, "actuators"))
     without = _replay(cfg, drains, batch=50, streams=base)
-    f1 = np.array([f for f, _ in with_rb])
-    f0 = np.array([f for f, _ in without])
+    f1 = np.array([f for f, *_ in with_rb])
+    f0 = np.array([f for f, *_ in without])
     fused = f1 == "ok"
     # with the lengths in force the two estimates agree as the live run's do: every
     # frame fused (observed: all 76);
     # the agreement's chi2 (6 dof) has its expected mean (observed 5.3 over 76 frames) ...
     assert (f1 == "inconsistent").sum() == 0
     assert fused.mean() > 0.9
-    chi2 = np.array([c for f, c in with_rb if f == "ok"])
+    chi2 = np.array([c for f, c, *_ in with_rb if f == "ok"])
     # 6 +- 5 standard errors of a mean of 76 chi2(6) draws (sqrt(12 / 76) = 0.40)
     assert 4.0 < chi2.mean() < 8.0
     # ... without it, the replay's own commands stand for those of the recording, and
     # the estimates part within seconds (observed: 76 % of the frames inconsistent)
     assert (f0 == "inconsistent").mean() > 0.3
+
+
+def test_a_replay_fuses_the_same_frames_whatever_its_batches(cfg, drains):
+    # a flat-out replay steps whole chunks (1.8 s of a recorded hour); the FBG windows
+    # solved in one such batch (18) had pushed those of the frames still waiting from the
+    # batch before out of a 16-window buffer: 16 % of a replayed hour's frames came out
+    # "single" (PSD only), the rest sometimes fused with a window 0.1 s away instead of
+    # 0.05 s. The frames, their windows (fbg_dt_s) and statuses must not depend on the
+    # batching; their numbers only through the order of sums (strain windows: 1e-19)
+    streams = ("spots", "wavelengths", "temperatures", "encoders", "actuators")
+    runs = [_replay(cfg, drains, batch=b, streams=streams) for b in (5, 50, 125, 400)]
+    ref = runs[0]
+    assert len(ref) >= 70 and all(f == "ok" for f, *_ in ref)
+    for other in runs[1:]:
+        assert [(f, dt, t) for f, _, dt, t in other] == [(f, dt, t) for f, _, dt, t in ref]
+        np.testing.assert_allclose([c for _, c, *_ in other], [c for _, c, *_ in ref], rtol=1e-9)

@@ -401,8 +401,11 @@ class Pipeline:
                 for key, val in w.items()
             }  # JSON null (a NaN through strict JSON) back to NaN
         self._win_done = int(st.get("win_done", -(2**62)))
-        # the FBG windows a PSD frame may be fused with: fusion_wait_s and a margin
-        self._fbg_recent: deque = deque(st.get("recent", []), maxlen=16)
+        # the FBG windows a PSD frame may be fused with: pruned by data time after each
+        # step (_prune_fbg_recent), not to a fixed count: a replay's batch of 1.8 s solves
+        # 18 windows at once, and a deque of 16 had dropped the windows of the frames
+        # still waiting from the batch before (16 % of a replayed hour's frames "single")
+        self._fbg_recent: deque = deque(st.get("recent", []))
         self._fbg_buf: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self._fbg_fed_t = float(st.get("fed_t", -1e18))  # newest wavelength at the last feed
         if st.get("held"):
@@ -1485,8 +1488,16 @@ class Pipeline:
         if not self._win:
             return
         w = self.fbg_window_s
-        if final_t is not None:  # bounded: a window whose strains never came is dropped
-            for k in [k for k in self._win if (k + 1) * w < final_t - 5.0]:
+        newest = max(float(a["t_max"][0]) for a in self._win.values())
+        if final_t is not None:  # bounded: a window whose strains never came is dropped;
+            # not one that a later window's final rows close now (a batch of more than
+            # 5 s of data, a replay's chunk of a few gratings, had dropped its first
+            # windows unsolved)
+            stale = [
+                k for k in self._win
+                if (k + 1) * w < final_t - 5.0 and (k + 2) * w > newest + 1e-9
+            ]  # fmt: skip
+            for k in stale:
                 acc = self._win.pop(k)
                 self._win_done = max(self._win_done, k)
                 # said, never silent: a gap in the platform poses has a reason in the events
@@ -1497,7 +1508,6 @@ class Pipeline:
                 )  # fmt: skip
         if not self._win:
             return
-        newest = max(float(a["t_max"][0]) for a in self._win.values())
         ready = sorted(k for k in self._win if (k + 2) * w <= newest + 1e-9)
         if not ready:
             return
@@ -1778,6 +1788,7 @@ class Pipeline:
             # FBG only: the subreflector from the platform at every FBG window
             for r in out["platform_poses"]:
                 self._emit_subreflector(r["t_s"], None, self._recent_at(r["t_s"]), 0.0, out)
+            self._prune_fbg_recent()
             return
         fbg_t = self._fbg_recent[-1]["t_s"] if (have_fbg and self._fbg_recent) else -math.inf
         keep = []
@@ -1790,6 +1801,22 @@ class Pipeline:
             f, dt = self._nearest_fbg(t) if have_fbg else (None, math.nan)
             self._emit_subreflector(t, p, f, dt, out)
         self._pending = keep
+        self._prune_fbg_recent()
+
+    def _prune_fbg_recent(self, keep_last: int = 16) -> None:
+        """Drop the FBG windows no frame can be fused with any more: older than the
+        oldest frame still waiting, and than the data time less the longest wait, by
+        more than ``fusion_max_dt_s`` (the newest ``keep_last`` are always kept)."""
+        rec = getattr(self, "_fbg_recent", None)  # none without [fbg]
+        if not rec or len(rec) <= keep_last:
+            return
+        floor = self._t_data - self.fusion_wait_s
+        pending = getattr(self, "_pending", None)  # PSD frames (none without a layout)
+        if pending:
+            floor = min(floor, min(float(p["t_s"]) for p in pending))
+        floor -= 2 * self.fusion_max_dt_s
+        while len(rec) > keep_last and rec[0]["t_s"] < floor:
+            rec.popleft()
 
     def _recent_at(self, t_s: float) -> dict[str, Any] | None:
         for r in reversed(self._fbg_recent):
