@@ -13,7 +13,9 @@ kernels here too, taken only once numba is loaded in the process (:func:`loaded`
 the monitor loads it through ``Pipeline.warm_up``), never loading it themselves: a
 compose of a few rows costs ~35 us of numpy's call overhead, 2-7 us compiled, and
 the monitor makes tens of them per PSD frame. Each is tested against its numpy path
-(the same values to rounding; tests/test_frames.py, tests/hexapod, tests/pipeline).
+(the same values to rounding, an angle at +-180 deg on either side of the cut;
+tests/test_frames.py, tests/hexapod, tests/pipeline). Importing a chain never imports
+numba (the hexapod's kernels compile on first use).
 
 numba's on-disk cache of the compiled kernels goes to a per-user folder
 (``$XDG_CACHE_HOME/antenna-metrology/numba``, by default
@@ -174,32 +176,16 @@ _R2D = 180.0 / math.pi
 def _pose_rt(p, r, t):
     """Rotation (3, 3) and translation (3,) of one pose (mm, deg), as
     ``frames.rt_from_pose``."""
-    cx, cy, cz = math.cos(p[3] * _D2R), math.cos(p[4] * _D2R), math.cos(p[5] * _D2R)
-    sx, sy, sz = math.sin(p[3] * _D2R), math.sin(p[4] * _D2R), math.sin(p[5] * _D2R)
-    r[0, 0] = cz * cy
-    r[0, 1] = cz * sy * sx - sz * cx
-    r[0, 2] = cz * sy * cx + sz * sx
-    r[1, 0] = sz * cy
-    r[1, 1] = sz * sy * sx + cz * cx
-    r[1, 2] = sz * sy * cx - cz * sx
-    r[2, 0] = -sy
-    r[2, 1] = cy * sx
-    r[2, 2] = cy * cx
+    _rot_from_euler(p[3] * _D2R, p[4] * _D2R, p[5] * _D2R, r)
     t[0], t[1], t[2] = p[0], p[1], p[2]
 
 
 def _rt_pose(r, t, out):
-    """Pose (mm, deg) of a rotation and a translation, as ``frames.pose_from_rt``."""
-    cy = math.hypot(r[0, 0], r[1, 0])
-    ry = math.atan2(-r[2, 0], cy)
-    if cy < 1e-12:  # gimbal lock: all of it in rx (frames.euler_deg_from_rotation)
-        rx = math.atan2(-r[1, 2], r[1, 1])
-        rz = 0.0
-    else:
-        rx = math.atan2(r[2, 1], r[2, 2])
-        rz = math.atan2(r[1, 0], r[0, 0])
+    """Pose (mm, deg) of a rotation and a translation, as ``frames.pose_from_rt``
+    (at the gimbal lock all of rx and rz in rx, as ``frames.euler_deg_from_rotation``)."""
+    _euler_from_rot(r, out[3:])
     out[0], out[1], out[2] = t[0], t[1], t[2]
-    out[3], out[4], out[5] = rx * _R2D, ry * _R2D, rz * _R2D
+    out[3], out[4], out[5] = out[3] * _R2D, out[4] * _R2D, out[5] * _R2D
 
 
 def _compose_rows(b2c, a2b, out):
@@ -285,7 +271,7 @@ _LAZY = {
 
 #: helpers called from the kernels above: compiled in place (their module globals
 #: become numba functions) before the first kernel that calls them is compiled
-_CALLED = ("_pose_rt", "_rt_pose")
+_CALLED = ("_rot_from_euler", "_euler_from_rot", "_pose_rt", "_rt_pose")
 
 
 def __getattr__(name: str) -> Any:

@@ -346,9 +346,9 @@ def _pose_rows(x: ArrayLike) -> FloatArray | None:
 def _compiled_compose(b2c: ArrayLike, a2b: ArrayLike) -> FloatArray | None:
     """:func:`compose` by the compiled kernel, for one or two dimensions of poses whose
     rows broadcast; None otherwise. The same values as numpy's to an ulp (the sums in
-    another order): used once numba is loaded (``_compiled.loaded()``), as by the
-    monitor, where the numpy path's ~35 us of call overhead per compose of a few rows
-    was a tenth of a replay's batch thread."""
+    another order; at the +-180 deg cut either side): used once numba is loaded
+    (``_compiled.loaded()``), as by the monitor, where the numpy path's ~35 us of call
+    overhead per compose of a few rows was a tenth of a replay's batch thread."""
     b, a = _pose_rows(b2c), _pose_rows(a2b)
     if b is None or a is None:
         return None
@@ -378,7 +378,9 @@ def compose(b2c: ArrayLike, a2b: ArrayLike) -> FloatArray:
     -----
     Once numba is loaded in the process (the ``fast`` extra; the monitor loads it),
     one- and two-dimensional input goes through a compiled kernel: the same values
-    to an ulp, 15-30x less time for a few rows.
+    to an ulp, 15-30x less time for a few rows; an angle at +-180 deg may land on the
+    other side of the cut than numpy's path puts it (the same rotation: compare
+    angles modulo 360).
     """
     if _compiled.loaded():
         out = _compiled_compose(b2c, a2b)

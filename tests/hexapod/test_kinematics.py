@@ -285,3 +285,59 @@ def test_compiled_lengths_and_limits_agree_with_numpy(hx, monkeypatch, rng):
                                    rtol=1e-12)  # fmt: skip
     assert not want[2].ok.all() and want[2].ok.any()  # both kinds of pose were tried
     assert want[2].near_singular[4] and not want[2].ok[3]
+
+
+def test_a_strut_of_no_length_is_refused_not_an_error(monkeypatch):
+    # the platform joint on its base joint (review of issue 13: the compiled limits
+    # divided by the length, and numba raises on / 0.0: `hexapod ik` exit 1, not 3)
+    from antenna_metrology import _compiled
+
+    pose = np.r_[TEL.base_joints_mm[0] - TEL.platform_joints_mm[0], 0.0, 0.0, 0.0]
+    got = []
+    for loaded in (_compiled.load(), False):
+        monkeypatch.setattr(_compiled, "loaded", lambda v=loaded: v)
+        chk = TEL.check(np.stack([pose, TEL.subreflector2platform_nominal]))
+        got.append(chk)
+        assert not chk.ok[0] and chk.ok[1]
+        assert TEL.lengths(pose)[0] == pytest.approx(0.0, abs=1e-9)
+        assert not np.isfinite(chk.condition[0])
+    np.testing.assert_array_equal(got[0].ok, got[1].ok)
+
+
+def test_a_replaced_hexapod_computes_with_its_own_geometry():
+    # dataclasses.replace handed the copy the original's cache (nominal lengths, joints,
+    # platform radius), and the copy computed with the original's geometry
+    import dataclasses
+
+    nom = TEL.subreflector2platform_nominal
+    TEL.lengths(nom), TEL.condition(nom), TEL.check(nom), TEL.nominal_lengths  # fill it
+    moved = dataclasses.replace(
+        TEL, base_joints_mm=TEL.base_joints_mm + np.array([100.0, 0.0, 0.0])
+    )
+    small = dataclasses.replace(TEL, platform_joints_mm=TEL.platform_joints_mm * 0.5)
+    for hx in (moved, small):
+        fresh = Hexapod(**{f.name: getattr(hx, f.name) for f in dataclasses.fields(hx) if f.init})
+        np.testing.assert_array_equal(hx.lengths(nom), fresh.lengths(nom))
+        np.testing.assert_array_equal(hx.nominal_lengths, fresh.nominal_lengths)
+        assert hx.condition(nom) == fresh.condition(nom)
+    assert moved.lengths(nom)[0] != TEL.lengths(nom)[0]
+    assert small.condition(nom) != TEL.condition(nom)
+
+
+def test_importing_the_hexapod_does_not_import_numba():
+    # its kernels compile on first use: a one-pose `antmet hexapod ik` must not pay numba's
+    # import and the loading of every compiled path (0.9 -> 1.6 s warm, 5 s cold)
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "import antenna_metrology.cli.main, antenna_metrology.hexapod as h\n"
+        "import antenna_metrology.pipeline.chains\n"
+        "from antenna_metrology import load_example\n"
+        "hx = h.Hexapod.from_config(load_example('telescope-110m').hexapod)\n"
+        "hx.check(hx.subreflector2platform_nominal)\n"
+        "print('numba' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.stdout.strip() == "False", out.stderr

@@ -105,3 +105,15 @@ def test_the_compiled_fusion_agrees_with_numpys(monkeypatch):
         np.testing.assert_allclose(
             g.covariance, w.covariance, rtol=0, atol=tol * np.abs(w.covariance).max()
         )
+
+
+@pytest.mark.skipif(not _compiled.available(), reason="numba (the fast extra) not installed")
+def test_a_misshapen_estimate_is_refused_as_by_numpy(monkeypatch):
+    # a (1, 6) estimate took the compiled branch and raised numba's TypingError (not a
+    # ValueError) instead of numpy's ValueError (review of issue 13)
+    assert _compiled.load()
+    x, p = np.zeros(6), np.eye(6) * 1e-6
+    for loaded in (True, False):
+        monkeypatch.setattr(_compiled, "loaded", lambda v=loaded: v)
+        with pytest.raises(ValueError):
+            fuse_poses(x[None], p, x, p)

@@ -1,5 +1,11 @@
 """Compiled Newton forward kinematics (numba, ``fast`` extra): the algorithm of
-:meth:`.kinematics.Hexapod.forward`, one pose at a time, tested against it."""
+:meth:`.kinematics.Hexapod.forward`, one pose at a time, tested against it; and the
+strut limits of :meth:`.kinematics.Hexapod.check` in one pass.
+
+Compiled on first use (:func:`_kernel_of`), not at import: importing the hexapod must
+not import numba (0.4 s, and loading every kernel of the process's compiled paths
+with it, which a one-pose ``antmet hexapod ik`` must not pay).
+"""
 
 from __future__ import annotations
 
@@ -7,14 +13,33 @@ import math
 
 import numpy as np
 
-from .._compiled import available, euler_from_rot, jit, rot_from_euler, so3_exp, solve6
+from .. import _compiled
+from .._compiled import available, jit
 
-__all__ = ["available", "forward"]
+__all__ = ["available", "forward", "limits"]
+
+# the shared helpers the kernels call, bound on first use (_kernel_of)
+rot_from_euler = euler_from_rot = so3_exp = solve6 = None
+_KERNELS: dict = {}
+
+
+def _kernel_of(name: str):
+    """The compiled kernel ``name`` (numba imported and the helpers bound now)."""
+    k = _KERNELS.get(name)
+    if k is None:
+        g = globals()
+        for h in ("rot_from_euler", "euler_from_rot", "so3_exp", "solve6"):
+            if g[h] is None:
+                g[h] = getattr(_compiled, h)
+        if not hasattr(g["_angle"], "py_func"):
+            g["_angle"] = jit(g["_angle"])
+        k = _KERNELS[name] = jit(g[name])
+    return k
+
 
 _DEG = math.pi / 180.0
 
 
-@jit
 def _forward(
     base, plat, target, start, tol, max_iter, cap_mm, cap_rad, pose_out, iters_out, resid_out
 ):
@@ -96,7 +121,7 @@ def forward(base, plat, target, start, tol_mm, max_iter, cap_mm=10.0, cap_rad=0.
     pose = np.empty((n, 6))
     iters = np.zeros(n, dtype=np.int64)
     resid = np.empty(n)
-    _forward(
+    _kernel_of("_forward")(
         np.ascontiguousarray(base),
         np.ascontiguousarray(plat),
         np.ascontiguousarray(target),
@@ -112,7 +137,6 @@ def forward(base, plat, target, start, tol_mm, max_iter, cap_mm=10.0, cap_rad=0.
     return pose, iters, resid
 
 
-@jit
 def _limits(poses, plat, base, u0_f, u0_s, rot_scale, ln_out, base_out, plat_out, cond_out):
     r = np.zeros((3, 3))
     jac = np.zeros((6, 6))
@@ -130,7 +154,10 @@ def _limits(poses, plat, base, u0_f, u0_s, rot_scale, ln_out, base_out, plat_out
             v2 = poses[k, 2] + rp[2] - base[i, 2]
             ln = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
             ln_out[k, i] = ln
-            u[0], u[1], u[2] = v0 / ln, v1 / ln, v2 / ln
+            if ln > 0.0:
+                u[0], u[1], u[2] = v0 / ln, v1 / ln, v2 / ln
+            else:  # a strut of no length has no axis: NaN, as numpy's 0 / 0 (never ok)
+                u[0] = u[1] = u[2] = math.nan
             # the strut seen from the platform: R^T u
             for a in range(3):
                 us[a] = r[0, a] * u[0] + r[1, a] * u[1] + r[2, a] * u[2]
@@ -151,7 +178,6 @@ def _limits(poses, plat, base, u0_f, u0_s, rot_scale, ln_out, base_out, plat_out
             cond_out[k] = math.nan
 
 
-@jit
 def _angle(a, b):
     """Angle between unit vectors (deg), the atan2 form of ``kinematics._angle_deg``."""
     c0 = a[1] * b[2] - a[2] * b[1]
@@ -168,5 +194,5 @@ def limits(hexapod, poses, rot_scale):
     n = poses.shape[0]
     ln, bd, pd, cond = np.empty((n, 6)), np.empty((n, 6)), np.empty((n, 6)), np.empty(n)
     plat, base = hexapod._joints_c()
-    _limits(poses, plat, base, u0_f, u0_s, float(rot_scale), ln, bd, pd, cond)
+    _kernel_of("_limits")(poses, plat, base, u0_f, u0_s, float(rot_scale), ln, bd, pd, cond)
     return ln, bd, pd, cond

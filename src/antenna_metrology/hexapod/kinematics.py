@@ -416,7 +416,10 @@ class Hexapod:
     base_joint_max_deg: float
     platform_joint_max_deg: float
     singular_condition: float = 1e3
-    _cache: dict = field(default_factory=dict, compare=False, repr=False)
+    # not an __init__ field: dataclasses.replace() gives the copy a cache of its own (it
+    # handed on the original's, and with it the original's nominal lengths, joints and
+    # platform radius: review of issue 13)
+    _cache: dict = field(default_factory=dict, init=False, compare=False, repr=False)
 
     @classmethod
     def from_config(cls, hx: HexapodSection) -> Hexapod:
@@ -525,7 +528,8 @@ class Hexapod:
             For a translation ``dt`` (mm) and a left rotation vector (rad).
         """
         _, rp, vec = self._struts(pose)
-        u = vec / np.linalg.norm(vec, axis=-1, keepdims=True)
+        with np.errstate(invalid="ignore", divide="ignore"):  # a strut of no length: NaN
+            u = vec / np.linalg.norm(vec, axis=-1, keepdims=True)
         return np.concatenate([u, _cross(rp, u)], axis=-1)
 
     def joint_angles(self, pose: ArrayLike) -> tuple[FloatArray, FloatArray]:
@@ -542,7 +546,8 @@ class Hexapod:
             platform frame) and from the platform (subreflector frame) (deg).
         """
         r, _, vec = self._struts(pose)
-        u = vec / np.linalg.norm(vec, axis=-1, keepdims=True)
+        with np.errstate(invalid="ignore", divide="ignore"):  # a strut of no length: NaN
+            u = vec / np.linalg.norm(vec, axis=-1, keepdims=True)
         u0_f, u0_s = self._nominal_axes()
         u_s = np.einsum("...ji,...kj->...ki", r, u)  # R^T u: strut seen from S
         return _angle_deg(u, u0_f), _angle_deg(u_s, u0_s)

@@ -112,7 +112,7 @@ def fuse_poses(
         return FusedPose(x.copy(), p.copy(), np.nan, 0, np.nan, "single", (tag,))
     both = ma & mb
     dof = int(both.sum())
-    if dof == 6 and _compiled.loaded():
+    if dof == 6 and a.shape == b.shape == (6,) and _compiled.loaded():
         # every component from both (the monitor's usual frame): the same algebra in
         # one compiled call, 4x less time than numpy's small-array calls
         x, p = np.empty(6), np.empty((6, 6))
