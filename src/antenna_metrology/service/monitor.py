@@ -342,7 +342,10 @@ class Monitor:
             await s.start()
         if self.archive is not None:  # periods finished before a restart
             self._roll(math.floor(time.time() / self.rollover_every_s) * self.rollover_every_s)
-        deadline = None if self.duration_s is None else self.started_s + self.duration_s
+        # the duration counts from here, after the start-up (the compiled kernels loaded or,
+        # after an install, compiled: up to ~15 s; the recovery), so that a run of S seconds
+        # holds S seconds of data
+        deadline = None if self.duration_s is None else time.time() + self.duration_s
         # the drains on a fixed cadence, every batch_s from the last one (not batch_s after
         # the last batch was published: that made each batch carry batch_s plus the time
         # the previous one took, and the larger batch took longer again); a batch that
