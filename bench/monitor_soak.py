@@ -102,6 +102,9 @@ def soak(config: Path, minutes: float, work: Path, roll_every_s: float | None = 
     first = [r for t, r in samples[n // 6 : n // 3]] or [samples[0][1]]
     last = [r for t, r in samples[-n // 6 :]] or [samples[-1][1]]
     stored = sum(doc["readings"].values())
+    # the last seconds are the stop's (the batch flushed; a roll-over running at the end
+    # is waited for, up to 10 s): no readings come, and "now" runs away from the newest
+    lags = lags[:-15] if len(lags) > 60 else lags
     m = len(lags)
     return {
         "lag_s_early": sum(lags[m // 6 : m // 3]) / max(len(lags[m // 6 : m // 3]), 1),

@@ -31,6 +31,7 @@ checkpoint. A pipeline without ``checkpoint_s`` is checkpointed with every batch
 from __future__ import annotations
 
 import asyncio
+import gc
 import logging
 import math
 import time
@@ -342,6 +343,12 @@ class Monitor:
             await s.start()
         if self.archive is not None:  # periods finished before a restart
             self._roll(math.floor(time.time() / self.rollover_every_s) * self.rollover_every_s)
+        # the start-up's objects (the chains' models, the twin's, numba's: ~200 000) moved
+        # out of the cyclic collector's reach: its full collections scanned them all, a
+        # pause of ~140 ms inside some batch about once a minute (the objects made later
+        # are still collected; refcounting frees the rest as before)
+        gc.collect()
+        gc.freeze()
         # the duration counts from here, after the start-up (the compiled kernels loaded or,
         # after an install, compiled: up to ~15 s; the recovery), so that a run of S seconds
         # holds S seconds of data
@@ -413,6 +420,7 @@ class Monitor:
                 log.exception("could not record the stop")
             self._pool.shutdown(wait=True)
             self.store.stop_checkpoints()
+            gc.unfreeze()  # a process that runs the monitor again (the tests) collects them
         return self.summary()
 
     async def _run_commands(self, loop: asyncio.AbstractEventLoop) -> None:
