@@ -318,3 +318,51 @@ def test_a_restart_resumes_the_encoder_block_and_the_correction_fit(cfg, tmp_pat
                 pipe3.step_stored(d)
         bad = rows([pipe3.step(d, truth=None) for d in drains[kill:]])
         assert not np.array_equal(bad["correction_deg"], want["correction_deg"], equal_nan=True)
+
+
+class _SlowStart:
+    """A pipeline whose warm-up takes 0.6 s (numba compiling after an install) and
+    that derives nothing."""
+
+    output_streams: dict = {}  # noqa: RUF012
+
+    def warm_up(self):
+        import time
+
+        time.sleep(0.6)
+
+    def step(self, readings, *, truth, now_s):
+        from antenna_metrology.pipeline.base import Step
+
+        return Step()
+
+    def state(self):
+        return {}
+
+
+class _Clocked(_Silent):
+    """An idle source that notes when it is drained."""
+
+    def __init__(self):
+        self.drained_at = []
+
+    def drain_batch(self):
+        import time
+
+        self.drained_at.append(time.monotonic())
+        return super().drain_batch()
+
+
+def test_the_duration_counts_from_the_first_drain_and_the_collector_is_left_as_found(tmp_path):
+    # a cold numba cache made the kernels compile inside --duration (a 20 s run held 11 s
+    # of data); and the start-up's objects are frozen out of the cyclic collector for
+    # the run only (a process running the monitor again collects them)
+    import gc
+
+    src = _Clocked()
+    store = Store(tmp_path / "d.db", INPUT_STREAMS)
+    frozen = gc.get_freeze_count()
+    asyncio.run(Monitor(_SlowStart(), [src], store, duration_s=0.5).run())
+    span = src.drained_at[-1] - src.drained_at[0]
+    assert 0.45 <= span <= 1.0  # the 0.5 s of drains, not 0.5 s less the 0.6 s warm-up
+    assert gc.get_freeze_count() == frozen == 0
