@@ -7,10 +7,11 @@ the cached kernels more, which a 10-frame job must not pay. :func:`jit` imports
 numba on first use (when a kernel module is imported), and the helpers below
 (``rot_from_euler``, ...) are compiled on first access as module attributes.
 
-The pose algebra of the shared core (``frames.compose``/``invert``, the strut lengths
-and limits of ``hexapod``, the covariance fusion of ``pipeline.fusion``) has compiled
-kernels here too, taken only once numba is loaded in the process (:func:`loaded`;
-the monitor loads it through ``Pipeline.warm_up``), never loading it themselves: a
+The pose algebra (``frames.compose``/``invert`` and the covariance fusion of
+``pipeline.fusion`` here; the strut lengths and limits of ``hexapod`` in
+``hexapod/_kernel.py``) has compiled kernels, taken only once numba is loaded in the
+process (:func:`loaded`; the monitor loads it through ``Pipeline.warm_up``), never
+loading it themselves: a
 compose of a few rows costs ~35 us of numpy's call overhead, 2-7 us compiled, and
 the monitor makes tens of them per PSD frame. Each is tested against its numpy path
 (the same values to rounding, an angle at +-180 deg on either side of the cut;
@@ -223,21 +224,6 @@ def _invert_rows(a2b, out):
         _rt_pose(rt, ti, out[k])
 
 
-def _strut_lengths(poses, plat, base, out):
-    """``|t + R P_i - B_i|`` of each pose (n, 6) and strut i (``Hexapod.lengths``)."""
-    r = np.empty((3, 3))
-    t = np.empty(3)
-    for k in range(out.shape[0]):
-        _pose_rt(poses[k], r, t)
-        for i in range(plat.shape[0]):
-            acc = 0.0
-            for c in range(3):
-                v = t[c] + (r[c, 0] * plat[i, 0] + r[c, 1] * plat[i, 1] + r[c, 2] * plat[i, 2])
-                v -= base[i, c]
-                acc += v * v
-            out[k, i] = math.sqrt(acc)
-
-
 def _fuse_full(a, pa, b, pb, x_out, p_out):
     """The information-form fusion of two fully measured 6-vectors (``fusion.fuse_poses``
     with every component measured by both): the chi2 of their difference; ``x_out`` and
@@ -260,7 +246,6 @@ _LAZY = {
     "compose_rows": _compose_rows,
     "fuse_full": _fuse_full,
     "invert_rows": _invert_rows,
-    "strut_lengths": _strut_lengths,
     "euler_from_rot": _euler_from_rot,
     "mat3": _mat3,
     "rot_from_euler": _rot_from_euler,

@@ -193,8 +193,6 @@ def test_stream_rows_equal_with_and_without_the_kernel():
 def test_stream_chooses_the_kernel_by_its_rule(monkeypatch):
     """``compiled=None`` screens with numpy until COMPILED_AFTER_SAMPLES samples (numba
     not loaded), then with the kernel; at once when numba is loaded; ``False``: never."""
-    from types import SimpleNamespace
-
     from antenna_metrology import fbg as F
     from antenna_metrology.fbg import stream as stream_mod
     from antenna_metrology.twin.fbg_validation import seed_fbg
@@ -202,14 +200,14 @@ def test_stream_chooses_the_kernel_by_its_rule(monkeypatch):
     se = F.SensorModel.from_config(seed_fbg())
     monkeypatch.setattr(stream_mod._compiled, "available", lambda: True)
     monkeypatch.setattr(stream_mod, "COMPILED_AFTER_SAMPLES", 1000)
-    monkeypatch.setattr(stream_mod, "sys", SimpleNamespace(modules={}))
+    monkeypatch.setattr(stream_mod._compiled, "loaded", lambda: False)  # numba not imported
     s = F.StrainStream(se)
     assert not s._use_compiled(600)
     assert not s._use_compiled(400)
     assert s._use_compiled(1)  # past 1000
     assert not F.StrainStream(se, compiled=False)._use_compiled(10**7)
     assert F.StrainStream(se, compiled=True)._use_compiled(1)
-    monkeypatch.setattr(stream_mod, "sys", SimpleNamespace(modules={"numba": object()}))
+    monkeypatch.setattr(stream_mod._compiled, "loaded", lambda: True)  # numba imported
     assert F.StrainStream(se)._use_compiled(1)
     monkeypatch.setattr(stream_mod._compiled, "available", lambda: False)
     assert not F.StrainStream(se, compiled=True)._use_compiled(1)

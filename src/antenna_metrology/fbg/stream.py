@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import math
 import re
-import sys
 from collections.abc import Mapping
 from typing import Any, Literal
 
@@ -608,7 +607,7 @@ class StrainStream:
         (``compiled``; the codes are the same either way, so switching is exact)."""
         if self.compiled is False or not _compiled.available():
             return False
-        if self.compiled or "numba" in sys.modules:
+        if self.compiled or _compiled.loaded():
             return True
         self._screened += n
         return self._screened > COMPILED_AFTER_SAMPLES

@@ -16,7 +16,7 @@ import numpy as np
 from .. import _compiled
 from .._compiled import available, jit
 
-__all__ = ["available", "forward", "limits"]
+__all__ = ["available", "forward", "lengths", "limits"]
 
 # the shared helpers the kernels call, bound on first use (_kernel_of)
 rot_from_euler = euler_from_rot = so3_exp = solve6 = None
@@ -135,6 +135,29 @@ def forward(base, plat, target, start, tol_mm, max_iter, cap_mm=10.0, cap_rad=0.
         resid,
     )
     return pose, iters, resid
+
+
+def _strut_lengths(poses, plat, base, out):
+    """``|t + R P_i - B_i|`` of each pose (n, 6) and strut i (``Hexapod.lengths``)."""
+    r = np.zeros((3, 3))
+    for k in range(poses.shape[0]):
+        rot_from_euler(poses[k, 3] * _DEG, poses[k, 4] * _DEG, poses[k, 5] * _DEG, r)
+        for i in range(6):
+            acc = 0.0
+            for a in range(3):
+                v = poses[k, a] + (
+                    r[a, 0] * plat[i, 0] + r[a, 1] * plat[i, 1] + r[a, 2] * plat[i, 2]
+                )
+                v -= base[i, a]
+                acc += v * v
+            out[k, i] = math.sqrt(acc)
+
+
+def lengths(hexapod, poses):
+    """Strut lengths (n, 6) of poses (n, 6): :meth:`Hexapod.lengths`."""
+    out = np.empty((poses.shape[0], 6))
+    _kernel_of("_strut_lengths")(poses, *hexapod._joints_c(), out)
+    return out
 
 
 def _limits(poses, plat, base, u0_f, u0_s, rot_scale, ln_out, base_out, plat_out, cond_out):

@@ -196,9 +196,12 @@ class StrutCommander:
         def step(status: str) -> CommandStep:
             # the row lengths do not depend on the batch they are computed in (checked
             # on 2 000 poses): a target reached in full has the target's correction
-            corr = {"moved": tcorr, "rate-limited": None}.get(status, now_mm)
-            if corr is None:
+            if status == "moved":
+                corr = tcorr
+            elif status == "rate-limited":  # a pose between: its own lengths
                 corr = self.correction_mm()
+            else:  # the command unchanged
+                corr = now_mm
             return CommandStep(self.t_s, status, self.pose.copy(), corr, tcorr, sigma, self.enabled)
 
         if not have or not ok:

@@ -502,9 +502,7 @@ class Hexapod:
         if _compiled.loaded():  # the compiled kernel for one or two dimensions of poses
             p = _floats(pose, "pose")
             if p.ndim in (1, 2) and p.shape[-1] == 6:
-                rows = np.ascontiguousarray(p.reshape(-1, 6))
-                out = np.empty((len(rows), 6))
-                _compiled.strut_lengths(rows, *self._joints_c(), out)
+                out = _kernel.lengths(self, np.ascontiguousarray(p.reshape(-1, 6)))
                 return out if p.ndim == 2 else out[0]
         return np.linalg.norm(self._struts(pose)[2], axis=-1)
 

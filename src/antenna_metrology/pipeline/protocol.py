@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ..errors import MAX_MAGNITUDE
+from ..io.tables import NONZERO_MANTISSA_RE
 
 __all__ = [
     "KINDS",
@@ -62,7 +63,6 @@ _INT = re.compile(r"[+-]?[0-9]{1,19}")
 _FLOAT = re.compile(
     r"[+-]?(?:(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|nan)", re.IGNORECASE
 )
-_NONZERO = re.compile(r"[1-9]")  # a digit that makes a mantissa non-zero
 _NAME = re.compile(r"[A-Za-z0-9_.:/+-]{1,64}")
 #: Unix seconds accepted (2000-01-01 .. 2200-01-01): a relative time is refused
 T_MIN_S, T_MAX_S = 946_684_800.0, 7_258_118_400.0
@@ -214,7 +214,7 @@ def _float(text: str, what: str, seq: int | None, *, nan_ok: bool) -> float:
     elif not math.isfinite(v) or abs(v) > MAX_MAGNITUDE:
         # the table grammar (docs/formats.md): beyond 1e100 nothing measured here is near
         raise ProtocolError(f"{what}: out of range (at most {MAX_MAGNITUDE:g})", seq)
-    elif v == 0.0 and _NONZERO.search(text.split("e")[0].split("E")[0]):
+    elif v == 0.0 and NONZERO_MANTISSA_RE.match(text):  # "1e-400", as the tables refuse it
         raise ProtocolError(f"{what}: non-zero number underflows to 0", seq)
     return v
 
