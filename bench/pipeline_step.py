@@ -2,11 +2,12 @@
 
 telescope-110m (36 gratings at 1 kHz, encoders a-d at 1 kHz, PSD at 10 Hz), the default
 scan from the top, 20 ms batches on an injected clock, each batch through the monitor's
-own ``Monitor._process`` (the pipeline's step, its checkpoint rule, the snapshot, the
-store's transaction with the background WAL checkpoints): CPU time of this thread
-(``time.thread_time``, so other jobs on the machine inflate it less than wall time) per
-part, per simulated second and per batch (p50, p99, worst), the step's own parts, and
-the batches above 10 ms. The encoder lane's CPU (the block analysis, in its own
+own ``Monitor._publish`` (the pipeline's step, its checkpoint rule, the snapshot, the
+store's transaction with the background WAL checkpoints) and, when one is due, its
+``Monitor._checkpoint``: CPU time of this thread (``time.thread_time``, so other jobs on
+the machine inflate it less than wall time) per part, per simulated second and per batch
+(p50, p99, worst), the step's own parts, and the batches above 10 ms. ``publish_*`` is
+the part a reading waits for (the batch without its checkpoint). The encoder lane's CPU (the block analysis, in its own
 thread) is given apart (``encoder_lane``), not in the batches' times.
 
     PYTHONPATH=src python bench/pipeline_step.py [SECONDS]
@@ -70,7 +71,7 @@ def main(seconds: float = 20.0, batch_s: float = 0.02) -> dict[str, float]:
         setattr(pipe, name, timed(name, getattr(pipe, name)))
     # the encoder block analysis runs in the lane's thread (its CPU, not the batch's)
     pipe._enc_work = timed("encoder_lane", pipe._enc_work)
-    total = []
+    total, publish = [], []
     for _ in range(round(seconds / batch_s)):
         for v in cost.values():
             v.append(0.0)
@@ -79,7 +80,11 @@ def main(seconds: float = 20.0, batch_s: float = 0.02) -> dict[str, float]:
         a = twin.drain_batch()
         cost["twin"][-1] = time.thread_time() - c
         merged = {s: cols for s, cols in a.readings.items() if len(cols["seq"])}
-        mon._process(merged, a.truth, twin.state())
+        c1 = time.thread_time()
+        _, checkpoint = mon._publish(merged, a.truth, twin.state())
+        publish.append(time.thread_time() - c1)
+        if checkpoint:  # as Monitor._batch: after the publication
+            mon._checkpoint()
         total.append(time.thread_time() - c)  # this thread's: the lane's is apart
         time.sleep(batch_s / 2)  # the writer idle between batches, as live
     store.stop_checkpoints()
@@ -89,6 +94,11 @@ def main(seconds: float = 20.0, batch_s: float = 0.02) -> dict[str, float]:
     out["batch_p99_ms"] = float(np.percentile(t_ms, 99))
     out["batch_worst_ms"] = float(t_ms.max())
     out["batches_over_10_ms_pct"] = float(100 * np.mean(t_ms > 10.0))
+    # a reading's latency: its batch's step and transaction (the checkpoint comes after)
+    p_ms = np.array(publish[1:]) * 1e3
+    out["publish_p50_ms"] = float(np.percentile(p_ms, 50))
+    out["publish_p99_ms"] = float(np.percentile(p_ms, 99))
+    out["publish_worst_ms"] = float(p_ms.max())
     for k, v in cost.items():
         out[f"{k}_p99_ms"] = float(np.percentile(np.array(v[1:]) * 1e3, 99))
     out["checkpoints"] = mon.checkpoints

@@ -116,14 +116,20 @@ def _replay(cfg, drains, *, batch, streams):
             got = [d[s] for d in part if s in d]
             if got:
                 cols[s] = {k: np.concatenate([g[k] for g in got]) for k in got[0]}
-        st = pipe.step(cols)
-        if "subreflector_poses" in st.outputs:
-            sp = st.outputs["subreflector_poses"]
-            fusion += list(
-                zip(sp["fusion"].tolist(), sp["chi2"].tolist(), sp["fbg_dt_s"].tolist(),
-                    sp["t_s"].tolist(), strict=True)
-            )  # fmt: skip
-    return fusion
+        fusion += _fused(pipe.step(cols))
+    # a step of less than an FBG feed (0.1 s) leaves the windows its feed made ready to
+    # the next step: one without data stands for the next batch of a live run
+    return fusion + _fused(pipe.step({}))
+
+
+def _fused(st):
+    if "subreflector_poses" not in st.outputs:
+        return []
+    sp = st.outputs["subreflector_poses"]
+    return list(
+        zip(sp["fusion"].tolist(), sp["chi2"].tolist(), sp["fbg_dt_s"].tolist(),
+            sp["t_s"].tolist(), strict=True)
+    )  # fmt: skip
 
 
 @pytest.fixture(scope="module")

@@ -1407,13 +1407,24 @@ class Pipeline:
         # (fbg_phase_s), so that its flush and window solves fall in another batch than
         # the PSD solve: the load of a batch is spread, the rows the same
         self._fbg_buf.append((t[keep], sensor[keep], lam[keep]))
+        fed = False
         if keep.any():
             newest = float(t[keep][-1])
             c, ph = self.fbg_chunk_s, self.fbg_phase_s
             if c <= 0 or math.floor((newest - ph) / c) != math.floor((self._fbg_fed_t - ph) / c):
+                # the windows an earlier feed made ready (none dropped as stale here: the
+                # strains of this step's data are still to come)
+                self._close_windows(out, events, final_t=None)
                 self._flush_fbg()
                 self._fbg_fed_t = newest
-        self._close_windows(out, events, final_t=float(t[-1]))
+                fed = True
+        # the windows this feed made ready are solved by the next step when this one is a
+        # live batch (less data than a feed): the feed's pass (~3 ms) and the solves,
+        # fusion and strut command (~4 ms) then fall in two batches, not one (a batch's
+        # latency). A longer step (a replay's chunk) solves them now. The values are the
+        # same either way: a window is solved from its own final strains
+        if not fed or float(t[-1]) - float(t[0]) >= self.fbg_chunk_s:
+            self._close_windows(out, events, final_t=float(t[-1]))
 
     def _flush_fbg(self) -> None:
         if not self._fbg_buf:

@@ -17,7 +17,9 @@ numbers continue.
 :class:`~antenna_metrology.pipeline.chains.Pipeline`: 1 s) has its state
 serialised and stored only every ``checkpoint_s`` of wall time, after a command,
 on the first batch and at the stop, not with every batch (36 gratings of strain
-context cost 3-4 ms a batch to encode). Every batch still commits its readings,
+context cost 3-4 ms a batch to encode), and in a transaction of its own right after
+the batch that made it due is published and acknowledged (its 5-15 ms are no
+reading's latency; the next batch waits for it). Every batch still commits its readings,
 outputs, events, the sources' resume state, the snapshot and one entry of the
 *replay log* (the ``recovery`` state: the last rowid of every input stream per
 batch since the checkpoint) in one transaction, so every acknowledged reading's
@@ -478,8 +480,8 @@ class Monitor:
                 get = getattr(src, "state", None)
                 if callable(get):
                     source_states.update(get())
-            step = await loop.run_in_executor(
-                self._pool, self._process, merged, truth or None, source_states, to_store
+            step, checkpoint = await loop.run_in_executor(
+                self._pool, self._publish, merged, truth or None, source_states, to_store
             )
         except Exception as exc:
             for s, a in zip(self.sources, arrivals, strict=True):
@@ -502,6 +504,12 @@ class Monitor:
                 sink(self.snapshot, self)
             except Exception:  # a sink never stops the measurement
                 log.exception("sink %r failed", sink)
+        if checkpoint:  # after the publication: its 5-15 ms are no reading's latency
+            try:
+                await loop.run_in_executor(self._pool, self._checkpoint)
+            except Exception as exc:  # the batch is stored and logged; the store failed
+                log.exception("checkpoint not stored")
+                raise RuntimeError(f"checkpoint not stored: {exc}") from exc
 
     def _heartbeat(self) -> None:
         """No input: the last snapshot published again (new time, current health) once a
@@ -520,8 +528,31 @@ class Monitor:
         source_states: dict[str, Any] | None = None,
         to_store: dict[str, dict[str, np.ndarray]] | None = None,
     ) -> Step:
+        """One batch as :meth:`run` does it, in one call: :meth:`_publish`, then the
+        checkpoint when one is due (:meth:`_checkpoint`)."""
+        step, checkpoint = self._publish(merged, truth, source_states, to_store)
+        if checkpoint:
+            self._checkpoint()
+        return step
+
+    def _publish(
+        self,
+        merged: dict[str, dict[str, np.ndarray]],
+        truth: Any,
+        source_states: dict[str, Any] | None = None,
+        to_store: dict[str, dict[str, np.ndarray]] | None = None,
+    ) -> tuple[Step, bool]:
         """In the worker thread: the pipeline's step, then one transaction (the readings
-        of ``to_store``, default all; the outputs, states and events)."""
+        of ``to_store``, default all; the outputs, the snapshot, the sources' states,
+        the events and the batch's entry in the replay log).
+
+        Returns the step and whether a checkpoint is due: the pipeline's state then
+        goes in a transaction of its own (:meth:`_checkpoint`), after the batch is
+        published and acknowledged, so that serialising it (5-15 ms a second) delays no
+        reading's output. A crash between the two transactions loses nothing: the
+        batch is in the replay log. A pipeline without ``checkpoint_s`` has its state
+        in the batch's own transaction, every batch (returns False).
+        """
         now = time.time()
         c0 = time.perf_counter()
         step = self.pipeline.step(merged, truth=truth, now_s=now)
@@ -549,7 +580,8 @@ class Monitor:
             }
         # JSON has no NaN: a quantity not measured is stored as null (read back as NaN)
         checkpoint = self._checkpoint_now(now, step_s)
-        state = dict(self.pipeline.state()) if checkpoint else {}
+        inline = self.checkpoint_s <= 0  # no replay log: the state with every batch
+        state = dict(self.pipeline.state()) if inline else {}
         state.update(
             source_states or {}
         )  # the sources' resume state (the twin's seq), same transaction
@@ -561,14 +593,14 @@ class Monitor:
              "health": self.rates()}
         )  # fmt: skip
         self._published_s = now
-        log_entry = self._log_entry(checkpoint) if self.checkpoint_s > 0 else None
+        log_entry = None if inline else self._log_entry(False)
         events = step.events
         if self._roll_events:  # a roll-over's failure, told by its thread
             taken, self._roll_events = self._roll_events, []
             events = [*events, *taken]
         self.store.append(rows, state=state, events=events, after_insert=log_entry)
         if log_entry is not None:
-            self._commit_log(checkpoint)
+            self._commit_log(False)
         self.batches += 1
         self.events += len(events)
         for stream, cols in merged.items():
@@ -580,7 +612,16 @@ class Monitor:
         if self.archive is not None and slot > self._slot:
             self._roll(slot * self.rollover_every_s)
             self._slot = slot
-        return step
+        return step, checkpoint and not inline
+
+    def _checkpoint(self, events: Sequence[tuple[float, str, str, Any]] = ()) -> None:
+        """In the worker thread, between two steps: the pipeline's state and a replay
+        log that starts again from it (its marks: the last rowid of every input stream),
+        in one transaction."""
+        state = jsonable(dict(self.pipeline.state()))
+        entry = self._log_entry(True)
+        self.store.append({}, state=state, events=events, after_insert=entry)
+        self._commit_log(True)
 
     # ------------------------------------------------------------------ checkpoints
 
@@ -692,12 +733,9 @@ class Monitor:
                 {}, events=[(time.time(), "recovery-incomplete", "monitor", {"error": str(exc)})]
             )
         self.recovered_batches = n
-        state = jsonable(dict(self.pipeline.state()))
-        self._ck_due = True
-        entry = self._log_entry(True)
-        ev = [*lost, *([(time.time(), "recovered", "monitor", {"batches": n})] if n else [])]
-        self.store.append({}, state=state, events=ev, after_insert=entry)
-        self._commit_log(True)
+        self._checkpoint(
+            [*lost, *([(time.time(), "recovered", "monitor", {"batches": n})] if n else [])]
+        )
         if n:
             log.info("recovered %d batches stored after the last checkpoint", n)
         return n
