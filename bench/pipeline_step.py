@@ -7,8 +7,9 @@ store's transaction with the background WAL checkpoints) and, when one is due, i
 ``Monitor._checkpoint``: CPU time of this thread (``time.thread_time``, so other jobs on
 the machine inflate it less than wall time) per part, per simulated second and per batch
 (p50, p99, worst), the step's own parts, and the batches above 10 ms. ``publish_*`` is
-the part a reading waits for (the batch without its checkpoint). The encoder lane's CPU (the block analysis, in its own
-thread) is given apart (``encoder_lane``), not in the batches' times.
+the part a reading waits for (the batch without its checkpoint). The encoder lane's CPU
+(the block analysis, in its own thread) is given apart (``encoder_lane``), not in the
+batches' times.
 
     PYTHONPATH=src python bench/pipeline_step.py [SECONDS]
 """
