@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -25,10 +27,12 @@ def test_sigma_against_monte_carlo_and_coverage(lab):
         st, se, [30.0], wavelength_noise_pm=1.0, temperature_noise_k=0.1, repeats=300,
         seed=3, truth=truth,
     )  # fmt: skip
-    r = F.solve_readings(se, pm, sim.wavelengths, sim.temperatures, sim.elevations)
+    # the read-out noise alone (the default adds the strain model's error: a bias)
+    se0 = dataclasses.replace(se, model_error_fraction=0.0)
+    r = F.solve_readings(se0, pm, sim.wavelengths, sim.temperatures, sim.elevations)
     ok = r.status == "ok"
     err = r.platform_displacement[ok] - truth.platform_displacement[0]
-    err -= err.mean(0)  # the model error is a bias; the sigma is about the scatter
+    err -= err.mean(0)  # the model error is a bias; this sigma is about the scatter
     sig = r.platform_displacement_sigma[ok]
     # the reported sigma against the scatter: 300 samples give a 4 % std of a std
     np.testing.assert_allclose(err.std(0), sig[0], rtol=0.2)
@@ -202,7 +206,7 @@ def test_microstrain_matrix_and_missing_temperatures_say_so(lab):
 
 def test_covariance_per_frame_grows_with_a_lost_grating(lab):
     _sec, st, se, pm = lab
-    noise = F.propagate_noise(se, pm, thermal=False)
+    noise = F.propagate_noise(se, pm, thermal=False, model_error_fraction=0.0)
     eps = np.repeat(F.solve_structure(st, [30.0]).strain, 2, axis=0)
     eps[1, 0] = np.nan  # frame 1 lost leg1-a
     r = F.solve_platform(pm, eps, pm.gravity_change([30.0, 30.0]), noise=noise)

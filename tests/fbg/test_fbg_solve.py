@@ -207,3 +207,79 @@ def test_leg_deflection_ends_at_the_end_node(model, truth):
         np.testing.assert_allclose(
             d.shift_global_mm[:, j], d.shift_mm[:, j] @ leg.local2global.T, atol=1e-12
         )
+
+
+# ---------------------------------------------------------------- the model error term
+
+
+def test_the_model_error_goes_into_every_frames_covariance(model, sensors, truth):
+    """``model_error_fraction`` f adds (f |t|)^2 / 3 to each translation's variance and
+    (f |r|)^2 / 3 to each rotation's (t, r: the frame's solved displacement), and
+    nothing off the diagonal; the mean end shift likewise; f = 0 is the noise alone."""
+    g = model.gravity_change(truth.pitch_deg)
+    n0 = F.propagate_noise(sensors, model, thermal=False, model_error_fraction=0.0)
+    n1 = F.propagate_noise(sensors, model, thermal=False, model_error_fraction=0.004)
+    assert n1.model_error_fraction == 0.004
+    # the summary sigmas stay the read-out noise's (the Monte Carlo checks use them)
+    np.testing.assert_array_equal(n1.platform_displacement_sigma, n0.platform_displacement_sigma)
+    r0 = F.solve_platform(model, truth.strain, g, noise=n0)
+    r1 = F.solve_platform(model, truth.strain, g, noise=n1)
+    np.testing.assert_array_equal(r1.platform_displacement, r0.platform_displacement)
+    d = r0.platform_displacement
+    want = np.repeat(
+        np.stack([np.linalg.norm(d[:, :3], axis=1) ** 2, np.linalg.norm(d[:, 3:], axis=1) ** 2], 1),
+        3,
+        axis=1,
+    ) * (0.004**2 / 3)
+    added = r1.platform_displacement_covariance - r0.platform_displacement_covariance
+    np.testing.assert_allclose(np.diagonal(added, axis1=1, axis2=2), want, rtol=1e-9, atol=1e-18)
+    off = ~np.eye(6, dtype=bool)
+    np.testing.assert_allclose(added[:, off], 0.0, atol=1e-18)
+    np.testing.assert_allclose(
+        r1.platform_displacement_sigma**2, np.diagonal(r1.platform_displacement_covariance, 0, 1, 2)
+    )
+    m = r0.mean_end_shift_mm
+    np.testing.assert_allclose(
+        r1.mean_end_shift_sigma_mm**2 - r0.mean_end_shift_sigma_mm**2,
+        np.repeat(np.linalg.norm(m, axis=1)[:, None] ** 2 * (0.004**2 / 3), 3, axis=1),
+        rtol=1e-9, atol=1e-18,
+    )  # fmt: skip
+    # the reference state (pitch 0): no displacement, no model error (to rounding)
+    np.testing.assert_allclose(
+        r1.platform_displacement_sigma[0], r0.platform_displacement_sigma[0], rtol=1e-12
+    )
+    # no noise model: no sigma at all, the term does not invent one
+    assert np.isnan(F.solve_platform(model, truth.strain, g).platform_displacement_sigma).all()
+
+
+@pytest.mark.parametrize("bad", [-0.001, float("nan"), float("inf")])
+def test_a_bad_model_error_fraction_is_refused_by_name(model, sensors, bad):
+    with pytest.raises(InputError, match="model_error_fraction"):
+        F.propagate_noise(sensors, model, model_error_fraction=bad)
+
+
+@pytest.mark.parametrize("example", ["lab", "telescope-110m"])
+def test_the_default_model_error_covers_the_inverse_models_own_error(example):
+    """Against the forward model (PyNiteFEA with the Saint-Venant surface shear, which the
+    iFEM's Timoshenko kinematics do not share), noise-free: the inverse element's error
+    vector is proportional to the displacement, and the configured default fraction
+    (0.4 %) is its size. Observed |e_t|/|t| 0.268 % (lab) and 0.369 % (telescope) at every
+    pitch, |e_r|/|r| 0.280 % and 0.385-0.435 % (the telescope's grows towards the
+    horizon, 9 % past the default at pitch 85 deg)."""
+    from antenna_metrology.config import load_example
+    from antenna_metrology.twin.fbg_validation import seed_fbg
+
+    sec = seed_fbg() if example == "lab" else load_example(example).fbg
+    f = F.SensorModel.from_config(sec).model_error_fraction
+    assert f == 0.004  # the schema's default (docs/fbg.md, "Model error")
+    st, pm = F.StructureModel.from_config(sec), F.PlatformModel.from_config(sec)
+    pitch = np.array([10.0, 30.0, 45.0, 60.0, 85.0])
+    tr = F.solve_structure(st, pitch)
+    r = F.solve_platform(pm, tr.strain, pm.gravity_change(pitch))
+    e = r.platform_displacement - tr.platform_displacement
+    d = tr.platform_displacement
+    rel_t = np.linalg.norm(e[:, :3], axis=1) / np.linalg.norm(d[:, :3], axis=1)
+    rel_r = np.linalg.norm(e[:, 3:], axis=1) / np.linalg.norm(d[:, 3:], axis=1)
+    # within 0.5x-1.1x of the default: stated, not inflated tenfold, nor a tenth of it
+    assert np.all((rel_t > 0.5 * f) & (rel_t < 1.1 * f)), rel_t
+    assert np.all((rel_r > 0.5 * f) & (rel_r < 1.1 * f)), rel_r

@@ -331,10 +331,21 @@ class FbgTwin(_Model):
 
 
 class FbgNoise(_Model):
-    """Read-out noise the FBG solve reports its one-sigma from (and screens against)."""
+    """Read-out noise the FBG solve reports its one-sigma from (and screens against), and
+    the inverse model's own error.
+
+    ``model_error_fraction``: the platform displacement's error from the strain model
+    itself, the error vector's length as a fraction of the displacement's (translation
+    and rotation alike), added to the read-out noise's covariance, a third of its
+    square on each component. The iFEM's Timoshenko shear against a beam's Saint-Venant
+    surface shear gives 0.37 % (translation) and 0.39-0.44 % (rotation) on the telescope
+    example and 0.27-0.28 % on the laboratory one (docs/fbg.md, "Model error"): a lower
+    bound for a real structure; 0 reports the read-out noise alone.
+    """
 
     wavelength_pm: Annotated[float, Field(gt=0, lt=1e3)] = 1.0
     temperature_k: Annotated[float, Field(ge=0, lt=100)] = 0.1
+    model_error_fraction: Annotated[float, Field(ge=0, lt=0.5)] = 0.004
 
 
 class FbgScreening(_Model):

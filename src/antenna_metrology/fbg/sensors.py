@@ -142,6 +142,9 @@ class SensorModel:
         False-alarm probability of the per-leg chi2 test (``[fbg.screening]``).
     temperature_range_c, wavelength_range_nm : tuple of float
         Plausible temperature (deg C) and wavelength (nm) bounds.
+    model_error_fraction : float
+        The strain model's own error, a fraction of the platform displacement
+        (``[fbg.noise]``; :func:`~.solve.propagate_noise`).
     """
 
     strain: tuple[StrainChannel, ...]
@@ -159,6 +162,7 @@ class SensorModel:
     chi2_p_value: float = 1e-4
     temperature_range_c: tuple[float, float] = (-60.0, 80.0)
     wavelength_range_nm: tuple[float, float] = (800.0, 1700.0)
+    model_error_fraction: float = 0.0
 
     @classmethod
     def from_config(cls, fbg: FbgSection | None) -> SensorModel:
@@ -211,6 +215,7 @@ class SensorModel:
             float(scr.chi2_p_value),
             (float(pl.temperature_c[0]), float(pl.temperature_c[1])),
             (float(pl.wavelength_nm[0]), float(pl.wavelength_nm[1])),
+            model_error_fraction=float(fbg.noise.model_error_fraction),
         )
 
     @property

@@ -104,7 +104,8 @@ class PlatformResult(Result):
     mean_end_shift_mm : ndarray, shape (F, 3)
         Eq. 18: the mean of the end-node shifts (mm); NaN unless every leg is solved.
     mean_end_shift_sigma_mm : ndarray, shape (F, 3)
-        Its one-sigma from the configured read-out noise (mm); NaN without a noise model.
+        Its one-sigma from the configured read-out noise and the noise model's
+        ``model_error_fraction`` (mm); NaN without a noise model.
     platform_displacement : ndarray, shape (F, 6)
         The rigid 6-DOF pose: the fixed platform's rigid motion ``(dU, R1)`` in the
         global (antenna) frame ``(x_mm, y_mm, z_mm, rx_deg, ry_deg, rz_deg)`` (Eq. A1):
@@ -113,7 +114,10 @@ class PlatformResult(Result):
         Its one-sigma, first order (mm, deg); NaN without a noise model.
     platform_displacement_covariance : ndarray, shape (F, 6, 6)
         Its covariance per frame (mm^2, mm deg, deg^2), lost and excluded
-        gratings and missing legs accounted for; NaN without a noise model.
+        gratings and missing legs accounted for: the read-out noise's, plus the
+        strain model's own error when the noise model has a
+        ``model_error_fraction`` (:class:`NoisePropagation`); NaN without a noise
+        model.
     mean_end_shift_covariance_mm2 : ndarray, shape (F, 3, 3)
         The Eq. 18 mean's covariance per frame (mm^2).
     platform2antenna : ndarray, shape (F, 6)
@@ -974,6 +978,20 @@ def solve_platform(
                     mf = per_leg.mean(axis=1)  # (1, 3, src)
                     shift_sigma[sel] = np.sqrt((mf**2).sum(-1))
                     shift_cov[sel] = np.einsum("ras,rbs->rab", mf, mf)
+    f_model = float(getattr(noise, "model_error_fraction", 0.0) or 0.0)
+    if f_model > 0:
+        # the strain model's own error (docs/fbg.md, "Model error"): an error vector of
+        # length f |t| (f |r|), proportional to the displacement, in no direction known
+        # beforehand (the legs' shear error turns the platform's sag partly sideways),
+        # so spread evenly over the three components: (f |t|)^2 / 3 each
+        var_t = (f_model * np.linalg.norm(disp[:, :3], axis=1)) ** 2 / 3.0
+        var_r = (f_model * np.linalg.norm(disp[:, 3:], axis=1)) ** 2 / 3.0
+        idx = np.arange(6)
+        disp_cov[:, idx, idx] += np.repeat(np.stack([var_t, var_r], 1), 3, axis=1)
+        disp_sigma = np.sqrt(np.clip(np.diagonal(disp_cov, axis1=1, axis2=2), 0, None))
+        var_m = (f_model * np.linalg.norm(shift, axis=1)) ** 2 / 3.0
+        shift_cov[:, idx[:3], idx[:3]] += var_m[:, None]
+        shift_sigma = np.sqrt(np.clip(np.diagonal(shift_cov, axis1=1, axis2=2), 0, None))
     nominal = model.platform2antenna_nominal
     groups_t = set(noise.sources[m_all:]) if noise is not None else set()
     notes: list[str] = pre_notes
@@ -1504,6 +1522,13 @@ class NoisePropagation(Result):
         what the thermal-strain removal sees.
     sources : tuple of str, length s
         The noise sources' names.
+    model_error_fraction : float
+        The strain model's own error as a fraction of the displacement (the error
+        vector's length over the displacement's): :func:`solve_platform` adds
+        ``(f |t|)^2 / 3`` to each translation's variance and ``(f |r|)^2 / 3`` to each
+        rotation's (``t``, ``r``: the frame's solved translation and rotation vectors;
+        the mean end shift likewise). Not in the summary
+        sigmas above (those are the read-out noise's, for the Monte Carlo checks).
     """
 
     strain_covariance: FloatArray
@@ -1513,6 +1538,7 @@ class NoisePropagation(Result):
     strain_noise_factor: FloatArray
     temperature_noise_factor: FloatArray
     sources: tuple[str, ...] = ()
+    model_error_fraction: float = 0.0
 
     def __repr__(self) -> str:
         m = self.strain_covariance.shape[0]
@@ -1530,6 +1556,7 @@ def propagate_noise(
     wavelength_noise_pm: float | None = None,
     temperature_noise_k: float | None = None,
     thermal: bool = True,
+    model_error_fraction: float | None = None,
 ) -> NoisePropagation:
     """Predicted scatter of the solve from independent Gaussian read-out noise.
 
@@ -1556,6 +1583,10 @@ def propagate_noise(
         The summary sigmas with the legs' thermal strain removed (default: what
         the solve does when the strains carry temperatures); False for strains
         solved without temperatures.
+    model_error_fraction : float, optional
+        The strain model's own error, a fraction of the displacement, that
+        :func:`solve_platform` adds to each frame's covariance (default the
+        configured ``[fbg.noise] model_error_fraction``; 0: the read-out noise only).
 
     Returns
     -------
@@ -1563,7 +1594,10 @@ def propagate_noise(
     """
     wl = sensors.wavelength_noise_pm if wavelength_noise_pm is None else wavelength_noise_pm
     tk = sensors.temperature_noise_k if temperature_noise_k is None else temperature_noise_k
-    for name, v in (("wavelength_noise_pm", wl), ("temperature_noise_k", tk)):
+    fm = sensors.model_error_fraction if model_error_fraction is None else model_error_fraction
+    for name, v in (
+        ("wavelength_noise_pm", wl), ("temperature_noise_k", tk), ("model_error_fraction", fm)
+    ):  # fmt: skip
         if not (np.isfinite(v) and v >= 0):
             raise InputError(f"{name}: expected a finite value >= 0, got {v}")
     k = 1.0 - sensors.photoelastic_pe
@@ -1605,4 +1639,5 @@ def propagate_noise(
         b,
         bt,
         tuple(names) + tuple(t_names),
+        float(fm),
     )
