@@ -150,7 +150,9 @@ def test_gravity_terms_predict_unseen_elevations(cfg):
         assert g.model.values_arcsec["P8"] == pytest.approx(
             -sag0, abs=5 * g.model.sigma_arcsec["P8"]
         )
-        assert any("P7 (IE) and P8 (ECEC)" in w for w in g.model.warnings)
+        # IE is not separated from the gravity terms over this arc (P11: -0.990 with the
+        # FBG's model error in the weights; P8 too, -0.964, with the read-out noise only)
+        assert any("does not separate P7 (IE)" in w for w in g.model.warnings)
     z = np.asarray(z)
     # within their sigma: every |z| < 3 (12 values) and the RMS of order 1 (observed 1.05)
     assert np.all(np.abs(z) < 3.0), z

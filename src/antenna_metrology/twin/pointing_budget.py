@@ -109,8 +109,9 @@ def pointing_budget(
     # the chains' subreflector displacements turn about their frame's origin (the hexapod
     # frame, from the FBG and hexapod geometry): re-expressed about the optics' pivot
     qz = float(s2a0[2])
-    src_fbg = f"fbg platform covariance ({cfg.fbg.noise.wavelength_pm:g} pm, "
-    src_fbg += f"{cfg.fbg.noise.temperature_k:g} K)"
+    nz = cfg.fbg.noise
+    src_fbg = f"fbg platform covariance ({nz.wavelength_pm:g} pm, {nz.temperature_k:g} K"
+    src_fbg += f", model error {100 * nz.model_error_fraction:g} %)"
     contribs: list[Contribution] = [
         subreflector_contribution(
             optics, TERMS["truth"], "reference", sub_from_platform(p_true), turns_about_z_mm=qz
