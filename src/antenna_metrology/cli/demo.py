@@ -228,8 +228,9 @@ def _print_monitor(res: dict) -> None:
         )
     _say(
         "the FBG and fused rows have no separate bound: their reported sigma is the noise "
-        "propagated through the linear estimator (iFEM + least squares), which is its bound; "
-        "RMS and sigma agreeing is the check"
+        "propagated through the linear estimator (iFEM + least squares) plus the strain "
+        "model's own error (0.4 % of the displacement, spread evenly over the components: "
+        "docs/fbg.md, 'Model error'); RMS and sigma agreeing is the check"
     )
     _print_fault(res.get("fault") or {})
 
