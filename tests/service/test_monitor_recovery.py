@@ -366,3 +366,93 @@ def test_the_duration_counts_from_the_first_drain_and_the_collector_is_left_as_f
     span = src.drained_at[-1] - src.drained_at[0]
     assert 0.45 <= span <= 1.0  # the 0.5 s of drains, not 0.5 s less the 0.6 s warm-up
     assert gc.get_freeze_count() == frozen == 0
+
+
+class _Feeding(_Silent):
+    """A source of ten wavelength rows per drain, for ``n`` drains, then finished."""
+
+    def __init__(self, n):
+        self.n, self.k, self.confirmed = n, 0, []
+
+    def drain_batch(self):
+        import time
+
+        from antenna_metrology.pipeline.sources import Arrival
+
+        if self.k >= self.n:
+            self.finished = True
+            return Arrival({}, token=None)
+        cols = _wl(10 * self.k, 10)["wavelengths"]
+        cols["arrived_s"] = np.full(10, time.time())
+        self.k += 1
+        return Arrival({"wavelengths": cols}, token=self.k)
+
+    def confirm(self, arrival, ok, why=""):
+        self.confirmed.append(arrival.token)
+
+
+def test_a_checkpoint_follows_the_publication_of_its_batch(tmp_path, counting_pipeline):
+    """The state is serialised after the batch that made the checkpoint due is stored,
+    acknowledged and counted in the latency, never before (its 5-15 ms were in every
+    checkpoint batch's latency), and before the next batch's step."""
+    order = []
+
+    class Noting(counting_pipeline):
+        def step(self, readings, *, truth, now_s):
+            order.append("step")
+            return super().step(readings, truth=truth, now_s=now_s)
+
+        def state(self):
+            order.append("state")
+            return super().state()
+
+    src = _Feeding(6)
+    store = Store(tmp_path / "m.db", INPUT_STREAMS)
+    mon = Monitor(Noting({}, checkpoint_s=1000.0), [src], store, batch_s=0.01)
+    add = mon.latency.add
+
+    def noted(lat):
+        order.append("published")
+        add(lat)
+
+    mon.latency.add = noted
+    orig = src.confirm
+    src.confirm = lambda a, ok, why="": (order.append("ack"), orig(a, ok, why))
+    orig_recover = mon.recover
+
+    def recover():
+        n = orig_recover()
+        mon._ck_due = True  # a command came: the next batch checkpoints
+        return n
+
+    mon.recover = recover
+    asyncio.run(mon.run())
+    assert src.confirmed[:6] == [1, 2, 3, 4, 5, 6]
+    assert order[0] == "state"  # the recovery's checkpoint
+    batches = order[1:]
+    # the first batch's checkpoint (due) comes after its ack and publication, before the
+    # next step; the stop's comes after the last batch, whose drain was empty
+    assert batches[:5] == ["step", "ack", "published", "state", "step"]
+    assert batches.count("state") == 2 and batches.count("step") == 6
+    assert batches[-1] == "state" and batches[-2] == "ack"
+    assert store.state()["counting"]["seen"] == 60
+    assert RECOVERY_KEY in store.state() and store.state()[RECOVERY_KEY]["batches"] == []
+
+
+def test_a_crash_between_a_batch_and_its_checkpoint_loses_nothing(tmp_path, counting_pipeline):
+    """The batch is in the replay log before its checkpoint is written: a crash between
+    the two transactions is recovered from the previous checkpoint and the log."""
+    store = Store(tmp_path / "m.db", INPUT_STREAMS)
+    mon = Monitor(counting_pipeline({}, checkpoint_s=1000.0), [], store)
+    mon.recover()
+    mon._ck_due = True
+    mon._process(_wl(0, 10), None, {})  # a batch and its checkpoint
+    assert store.state()["counting"]["seen"] == 10
+    mon._ck_due = True
+    _, due = mon._publish(_wl(10, 10), None, {})
+    assert due  # ... and the process dies here, before mon._checkpoint()
+    assert store.state()["counting"]["seen"] == 10  # the checkpoint's, one batch behind
+    assert len(store.state()[RECOVERY_KEY]["batches"]) == 1
+    again = Monitor(counting_pipeline(store.state(), checkpoint_s=1000.0), [], store)
+    assert again.recover() == 1
+    assert again.pipeline.seen == 20 and store.state()["counting"]["seen"] == 20

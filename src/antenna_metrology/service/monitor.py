@@ -402,6 +402,10 @@ class Monitor:
                 else:
                     await self._batch(loop, arrivals)
                 if done:
+                    if self._ck_due and self.checkpoint_s > 0 and self.batches:
+                        # the last drain had nothing (a replay's end): the stop's
+                        # checkpoint all the same, so a restart has no batch to replay
+                        await loop.run_in_executor(self._pool, self._checkpoint)
                     break
         except InputError as exc:  # bad input in a source (a replayed file): one line, exit 2
             log.error("monitor stopped: %s", exc)
