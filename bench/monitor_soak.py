@@ -4,8 +4,10 @@ soak: ``antmet monitor`` on the twin at the default rates for ``--minutes`` (10 
 default), its resident memory sampled every second from /proc: the backlog
 (readings produced by the twin minus readings stored, from the store), memory
 growth between the first and last thirds of the run, the latency from a reading's
-arrival to its published output (p50 / p99, the monitor's own histogram) and the
-readings stored per second.
+arrival to its published output (p50 / p99, the monitor's own histogram), the
+readings stored per second, and the rest of the machine beside it (from /proc/stat:
+the cores other jobs kept busy, the hypervisor's steal), which sets the tail on a
+shared machine.
 
 replay: the soak's own store exported and replayed with ``--as-fast-as-possible``
 into a new store: the replay's speed against real time, twice: storing the rows
@@ -20,6 +22,7 @@ Writes nothing into the repository; everything goes to a temporary folder.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import subprocess
@@ -68,6 +71,42 @@ def _lag_s(store: Path) -> float | None:
     return None if t is None else time.time() - t
 
 
+def _cpu_jiffies(pid: int) -> tuple[int, int, int] | None:
+    """The machine's busy and stolen jiffies (/proc/stat) and the monitor's own
+    (utime + stime of its process, threads included), for the machine's load beside it."""
+    try:
+        f = Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]
+        user, nice, system, _idle, _iow, irq, softirq, steal = (int(x) for x in f[:8])
+        own = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return user + nice + system + irq + softirq, steal, int(own[11]) + int(own[12])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _others(ticks: list[tuple[float, tuple[int, int, int]]]) -> dict[str, float]:
+    """Per second: the cores the rest of the machine kept busy (busy less the monitor's)
+    and the cores the hypervisor took (steal)."""
+    hz = os.sysconf("SC_CLK_TCK")
+    others, steal = [], []
+    for (t0, a), (t1, b) in itertools.pairwise(ticks):
+        dt = (t1 - t0) * hz
+        if dt <= 0:
+            continue
+        others.append(max((b[0] - a[0]) - (b[2] - a[2]), 0) / dt)
+        steal.append((b[1] - a[1]) / dt)
+    if not others:
+        return {}
+    o = sorted(others)
+    return {
+        "others_cores_mean": sum(o) / len(o),
+        "others_cores_p90": o[int(0.9 * (len(o) - 1))],
+        "others_cores_max": o[-1],
+        "busy_seconds_pct": 100 * sum(x > 0.5 for x in o) / len(o),
+        "steal_cores_mean": sum(steal) / len(steal),
+        "steal_cores_max": max(steal),
+    }
+
+
 def _antmet(*args: str) -> list[str]:
     return [sys.executable, "-m", "antenna_metrology.cli.main", *args]
 
@@ -83,8 +122,11 @@ def soak(config: Path, minutes: float, work: Path, roll_every_s: float | None = 
     t0 = time.time()
     with open(out, "w") as fh, open(work / "soak.err", "w") as err:
         proc = subprocess.Popen(cmd, stdout=fh, stderr=err, env={**os.environ})
-        samples, lags, loads, kids = [], [], [], [0.0]
+        samples, lags, loads, kids, ticks = [], [], [], [0.0], []
         while proc.poll() is None:
+            tick = _cpu_jiffies(proc.pid)
+            if tick is not None:
+                ticks.append((time.time(), tick))
             rss = _rss_mb(proc.pid)
             if rss is not None:
                 samples.append((time.time() - t0, rss))
@@ -132,6 +174,9 @@ def soak(config: Path, minutes: float, work: Path, roll_every_s: float | None = 
         "rollover_latency_p50_ms": doc.get("rollover_latency_p50_ms"),
         "rollover_latency_p99_ms": doc.get("rollover_latency_p99_ms"),
         "loadavg_end": os.getloadavg(),
+        # the rest of the machine beside the monitor: other jobs' cores (busy_seconds_pct:
+        # the seconds they kept more than half a core busy) and the hypervisor's steal
+        **_others(ticks[5:]),
         "store": str(store),
         "duration_s": doc["duration_s"],
     }
@@ -231,6 +276,13 @@ def main() -> None:
             f"  load average (1 min) during the soak: {s['load1_min']:.2f}-{s['load1_max']:.2f}, "
             f"mean {s['load1_mean']:.2f}"
         )
+        if "others_cores_mean" in s:
+            print(
+                f"  the rest of the machine: {s['others_cores_mean']:.2f} cores busy on average "
+                f"(p90 {s['others_cores_p90']:.2f}, max {s['others_cores_max']:.2f}; more than "
+                f"half a core in {s['busy_seconds_pct']:.0f} % of the seconds), steal "
+                f"{s['steal_cores_mean']:.3f} cores (max {s['steal_cores_max']:.2f})"
+            )
         if s["rollover_s"]:
             print(
                 f"  roll-over into the archive: {sum(s['archived'].values())} rows in "
