@@ -17,6 +17,7 @@ Run: ``python examples/fbg_platform.py [OUTDIR]`` (writes fbg_platform.png).
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -46,14 +47,20 @@ def main(outdir: Path) -> dict:
         repeats=REPEATS,
         seed=SEED,
     )
-    res = fbg.solve_readings(sensors, platform, sim.wavelengths, sim.temperatures, sim.elevations)
+    # the read-out noise alone: the model error is taken out below from the exact solve
+    # (the default sigma adds it too, [fbg.noise] model_error_fraction: docs/fbg.md)
+    noise_only = dataclasses.replace(sensors, model_error_fraction=0.0)
+    res = fbg.solve_readings(
+        noise_only, platform, sim.wavelengths, sim.temperatures, sim.elevations
+    )
     truth = sim.truth
 
     # the model error: exact strains through the same solve
     exact = fbg.solve_platform(platform, truth.strain, platform.gravity_change(PITCH_DEG))
     pred = fbg.propagate_noise(
-        sensors, platform, wavelength_noise_pm=NOISE_PM, temperature_noise_k=NOISE_K, thermal=True
-    )
+        noise_only, platform, wavelength_noise_pm=NOISE_PM, temperature_noise_k=NOISE_K,
+        thermal=True,
+    )  # fmt: skip
     est = np.concatenate([res.mean_end_shift_mm, res.platform_displacement], axis=1)
     want = np.concatenate([truth.mean_end_shift_mm, truth.platform_displacement], axis=1)
     model_err = np.concatenate([exact.mean_end_shift_mm, exact.platform_displacement], axis=1)
