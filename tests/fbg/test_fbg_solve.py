@@ -283,3 +283,15 @@ def test_the_default_model_error_covers_the_inverse_models_own_error(example):
     # within 0.5x-1.1x of the default: stated, not inflated tenfold, nor a tenth of it
     assert np.all((rel_t > 0.5 * f) & (rel_t < 1.1 * f)), rel_t
     assert np.all((rel_r > 0.5 * f) & (rel_r < 1.1 * f)), rel_r
+
+
+@pytest.mark.parametrize("bad", [0.5, 0.7, True, "0.1", [0.01], None])
+def test_the_api_takes_the_model_error_fraction_as_the_configuration_does(model, sensors, bad):
+    # 0.5 and up, booleans, strings and lists are refused by the configuration: by the
+    # function too, naming the parameter (a list had raised numpy's TypeError, 0.7 had
+    # given a sigma 26x the read-out noise's)
+    if bad is None:  # None: the configured value (0.004)
+        assert F.propagate_noise(sensors, model, model_error_fraction=bad).model_error_fraction
+        return
+    with pytest.raises(InputError, match="model_error_fraction: expected a finite number"):
+        F.propagate_noise(sensors, model, model_error_fraction=bad)

@@ -1595,11 +1595,18 @@ def propagate_noise(
     wl = sensors.wavelength_noise_pm if wavelength_noise_pm is None else wavelength_noise_pm
     tk = sensors.temperature_noise_k if temperature_noise_k is None else temperature_noise_k
     fm = sensors.model_error_fraction if model_error_fraction is None else model_error_fraction
-    for name, v in (
-        ("wavelength_noise_pm", wl), ("temperature_noise_k", tk), ("model_error_fraction", fm)
+    for name, v, top in (
+        ("wavelength_noise_pm", wl, np.inf), ("temperature_noise_k", tk, np.inf),
+        ("model_error_fraction", fm, 0.5),  # the config's bound: half the displacement
     ):  # fmt: skip
-        if not (np.isfinite(v) and v >= 0):
-            raise InputError(f"{name}: expected a finite value >= 0, got {v}")
+        # a number, not a bool, a string or an array (as the configuration takes them)
+        ok = isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(
+            v, (bool, np.bool_)
+        )
+        if not (ok and np.isfinite(v) and 0 <= v < top):
+            want = "a finite number >= 0" + ("" if top == np.inf else f" and < {top:g}")
+            raise InputError(f"{name}: expected {want}, got {v!r}")
+    wl, tk, fm = float(wl), float(tk), float(fm)
     k = 1.0 - sensors.photoelastic_pe
     chan = {s.name: s for s in sensors.strain}
     temp = {t.name: t for t in sensors.temperature}
