@@ -31,13 +31,25 @@ def _kernel_of(name: str):
         for h in ("rot_from_euler", "euler_from_rot", "so3_exp", "solve6"):
             if g[h] is None:
                 g[h] = getattr(_compiled, h)
-        if not hasattr(g["_angle"], "py_func"):
-            g["_angle"] = jit(g["_angle"])
+        for h in ("_angle", "_strut"):  # the module's own helpers, compiled in place
+            if not hasattr(g[h], "py_func"):
+                g[h] = jit(g[h])
         k = _KERNELS[name] = jit(g[name])
     return k
 
 
 _DEG = math.pi / 180.0
+
+
+def _strut(r, t0, t1, t2, plat, base, i, rp, v):
+    """Strut ``i`` of the pose ``(t, R)``: ``rp = R P_i`` and ``v = t + R P_i - B_i`` into
+    the buffers given; returns its length ``|v|`` (the one loop of every kernel here)."""
+    for a in range(3):
+        rp[a] = r[a, 0] * plat[i, 0] + r[a, 1] * plat[i, 1] + r[a, 2] * plat[i, 2]
+    v[0] = t0 + rp[0] - base[i, 0]
+    v[1] = t1 + rp[1] - base[i, 1]
+    v[2] = t2 + rp[2] - base[i, 2]
+    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
 
 
 def _forward(
@@ -53,6 +65,8 @@ def _forward(
     step = np.zeros(6)
     eul = np.zeros(3)
     rp = np.zeros((6, 3))
+    v = np.zeros(3)
+    q = np.zeros(3)
     for k in range(n):
         rot_from_euler(start[k, 3] * _DEG, start[k, 4] * _DEG, start[k, 5] * _DEG, r)
         t0, t1, t2 = start[k, 0], start[k, 1], start[k, 2]
@@ -60,15 +74,10 @@ def _forward(
         while it < max_iter:
             worst = 0.0
             for i in range(6):
-                for a in range(3):
-                    rp[i, a] = r[a, 0] * plat[i, 0] + r[a, 1] * plat[i, 1] + r[a, 2] * plat[i, 2]
-                v0 = rp[i, 0] + t0 - base[i, 0]
-                v1 = rp[i, 1] + t1 - base[i, 1]
-                v2 = rp[i, 2] + t2 - base[i, 2]
-                ln = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+                ln = _strut(r, t0, t1, t2, plat, base, i, rp[i], v)
                 f[i] = ln - target[k, i]
                 worst = max(worst, abs(f[i]))
-                u0, u1, u2 = v0 / ln, v1 / ln, v2 / ln
+                u0, u1, u2 = v[0] / ln, v[1] / ln, v[2] / ln
                 jac[i, 0], jac[i, 1], jac[i, 2] = u0, u1, u2
                 jac[i, 3] = rp[i, 1] * u2 - rp[i, 2] * u1
                 jac[i, 4] = rp[i, 2] * u0 - rp[i, 0] * u2
@@ -100,16 +109,7 @@ def _forward(
         rot_from_euler(eul[0], eul[1], eul[2], r)
         worst = 0.0
         for i in range(6):
-            v = np.zeros(3)
-            for a in range(3):
-                v[a] = (
-                    r[a, 0] * plat[i, 0]
-                    + r[a, 1] * plat[i, 1]
-                    + r[a, 2] * plat[i, 2]
-                    + pose_out[k, a]
-                    - base[i, a]
-                )
-            ln = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+            ln = _strut(r, pose_out[k, 0], pose_out[k, 1], pose_out[k, 2], plat, base, i, q, v)
             worst = max(worst, abs(ln - target[k, i]))
         resid_out[k] = worst
         iters_out[k] = it
@@ -140,17 +140,12 @@ def forward(base, plat, target, start, tol_mm, max_iter, cap_mm=10.0, cap_rad=0.
 def _strut_lengths(poses, plat, base, out):
     """``|t + R P_i - B_i|`` of each pose (n, 6) and strut i (``Hexapod.lengths``)."""
     r = np.zeros((3, 3))
+    rp = np.zeros(3)
+    v = np.zeros(3)
     for k in range(poses.shape[0]):
         rot_from_euler(poses[k, 3] * _DEG, poses[k, 4] * _DEG, poses[k, 5] * _DEG, r)
         for i in range(6):
-            acc = 0.0
-            for a in range(3):
-                v = poses[k, a] + (
-                    r[a, 0] * plat[i, 0] + r[a, 1] * plat[i, 1] + r[a, 2] * plat[i, 2]
-                )
-                v -= base[i, a]
-                acc += v * v
-            out[k, i] = math.sqrt(acc)
+            out[k, i] = _strut(r, poses[k, 0], poses[k, 1], poses[k, 2], plat, base, i, rp, v)
 
 
 def lengths(hexapod, poses):
@@ -166,19 +161,15 @@ def _limits(poses, plat, base, u0_f, u0_s, rot_scale, ln_out, base_out, plat_out
     u = np.zeros(3)
     us = np.zeros(3)
     rp = np.zeros(3)
+    v = np.zeros(3)
     for k in range(poses.shape[0]):
         rot_from_euler(poses[k, 3] * _DEG, poses[k, 4] * _DEG, poses[k, 5] * _DEG, r)
         finite = True
         for i in range(6):
-            for a in range(3):
-                rp[a] = r[a, 0] * plat[i, 0] + r[a, 1] * plat[i, 1] + r[a, 2] * plat[i, 2]
-            v0 = poses[k, 0] + rp[0] - base[i, 0]
-            v1 = poses[k, 1] + rp[1] - base[i, 1]
-            v2 = poses[k, 2] + rp[2] - base[i, 2]
-            ln = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+            ln = _strut(r, poses[k, 0], poses[k, 1], poses[k, 2], plat, base, i, rp, v)
             ln_out[k, i] = ln
             if ln > 0.0:
-                u[0], u[1], u[2] = v0 / ln, v1 / ln, v2 / ln
+                u[0], u[1], u[2] = v[0] / ln, v[1] / ln, v[2] / ln
             else:  # a strut of no length has no axis: NaN, as numpy's 0 / 0 (never ok)
                 u[0] = u[1] = u[2] = math.nan
             # the strut seen from the platform: R^T u
