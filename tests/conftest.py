@@ -26,6 +26,22 @@ def examples_dir() -> Path:
     return EXAMPLES_DIR
 
 
+@pytest.fixture
+def imports_numba():
+    """``imports_numba(code)``: whether running ``code`` in a fresh interpreter leaves
+    numba imported (the code must succeed; its stderr is shown if not)."""
+    import subprocess
+    import sys
+
+    def run(code: str) -> bool:
+        probe = code + "\nimport sys\nprint('numba' in sys.modules)\n"
+        out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
+        assert out.returncode == 0, out.stderr
+        return out.stdout.strip().splitlines()[-1] == "True"
+
+    return run
+
+
 class CountingPipeline:
     """A pipeline for the monitor's tests that counts the readings it is given.
 

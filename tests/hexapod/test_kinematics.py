@@ -324,20 +324,14 @@ def test_a_replaced_hexapod_computes_with_its_own_geometry():
     assert small.condition(nom) != TEL.condition(nom)
 
 
-def test_importing_the_hexapod_does_not_import_numba():
+def test_importing_the_hexapod_does_not_import_numba(imports_numba):
     # its kernels compile on first use: a one-pose `antmet hexapod ik` must not pay numba's
     # import and the loading of every compiled path (0.9 -> 1.6 s warm, 5 s cold)
-    import subprocess
-    import sys
-
     code = (
-        "import sys\n"
         "import antenna_metrology.cli.main, antenna_metrology.hexapod as h\n"
         "import antenna_metrology.pipeline.chains\n"
         "from antenna_metrology import load_example\n"
         "hx = h.Hexapod.from_config(load_example('telescope-110m').hexapod)\n"
         "hx.check(hx.subreflector2platform_nominal)\n"
-        "print('numba' in sys.modules)\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-    assert out.stdout.strip() == "False", out.stderr
+    assert imports_numba(code) is False

@@ -150,19 +150,14 @@ def test_track_arguments(telescope):
         solve_poses(telescope, frames, init="track", track_from=([0.0] * 5, 3))
 
 
-def test_numba_is_not_imported_until_a_batch_is_worth_it(telescope):
+def test_numba_is_not_imported_until_a_batch_is_worth_it(telescope, imports_numba):
     # the 10-frame CLI must not pay numba's import and cache loading (docs/psd.md)
-    import subprocess
-    import sys
-
     code = (
-        "import sys, numpy as np\n"
+        "import numpy as np\n"
         "import antenna_metrology.cli.main, antenna_metrology.psd as psd\n"
         "from antenna_metrology import load_example\n"
         "lay = psd.Layout.from_config(load_example('telescope-110m').psd)\n"
         "cols = psd.simulate_spots(lay, np.tile(lay.body_nominal, (10, 1)), np.arange(10.0))\n"
         "psd.solve_poses(lay, cols, init='track')\n"
-        "print('numba' in sys.modules)\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-    assert out.stdout.strip() == "False", out.stderr
+    assert imports_numba(code) is False
